@@ -1,0 +1,283 @@
+"""Binary wire codec: a 4-byte header (magic, schema version, kind) and a body.
+
+Hot-path messages (scans, walls, drive commands) use fixed little-endian struct layouts with raw
+float32 arrays; the rest are pydantic JSON. Decoding checks every length and value it relies on and
+raises :class:`DecodeError` naming what is wrong, so services can reject, count and carry on.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+from typing import Callable, TypeVar
+
+import numpy as np
+from pydantic import BaseModel, ValidationError
+
+from schemas.messages import (
+    ControllerState,
+    Corner,
+    DriveCommand,
+    FollowedWall,
+    GroundTruth,
+    LaserScan,
+    MuxStatus,
+    ParamReply,
+    SafetyStatus,
+    ServiceHealth,
+    WallEnd,
+    Walls,
+    WallSegment,
+)
+
+SCHEMA_VERSION = 1
+MAGIC = b"WF"
+_HEADER = struct.Struct("<2sBB")
+MAX_BEAMS = 100_000
+MAX_SEGMENTS = 10_000
+
+M = TypeVar("M", bound=BaseModel)
+
+
+class DecodeError(ValueError):
+    """A payload that is not a valid message of the expected type; the text says why."""
+
+
+def _check_finite(name: str, *values: float) -> None:
+    for v in values:
+        if not math.isfinite(v):
+            raise DecodeError(f"{name} is {v}, must be finite")
+
+
+def _read_str(payload: memoryview, offset: int, what: str) -> tuple[str, int]:
+    if offset + 2 > len(payload):
+        raise DecodeError(f"truncated before the length of {what}")
+    (n,) = struct.unpack_from("<H", payload, offset)
+    offset += 2
+    if offset + n > len(payload):
+        raise DecodeError(f"{what}: length says {n} bytes, only {len(payload) - offset} left")
+    try:
+        text = bytes(payload[offset : offset + n]).decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise DecodeError(f"{what} is not UTF-8: {exc}") from None
+    return text, offset + n
+
+
+def _pack_str(text: str) -> bytes:
+    raw = text.encode("utf-8")
+    if len(raw) > 0xFFFF:
+        raise ValueError("string too long for the wire format")
+    return struct.pack("<H", len(raw)) + raw
+
+
+def _unpack(fmt: struct.Struct, payload: memoryview, offset: int, what: str) -> tuple:
+    if offset + fmt.size > len(payload):
+        raise DecodeError(f"{what}: truncated, need {fmt.size} bytes at offset {offset}, have {len(payload) - offset}")
+    return fmt.unpack_from(payload, offset)
+
+
+# --- LaserScan -------------------------------------------------------------------------------
+
+_SCAN = struct.Struct("<dQdddffffII")
+
+
+def _encode_scan(m: LaserScan) -> bytes:
+    ranges = np.ascontiguousarray(m.ranges, dtype="<f4")
+    intensities = np.ascontiguousarray(m.intensities, dtype="<f4")
+    head = _SCAN.pack(
+        m.stamp, m.seq, m.angle_min, m.angle_max, m.angle_increment, m.time_increment,
+        m.scan_time, m.range_min, m.range_max, ranges.size, intensities.size,
+    )
+    return b"".join((head, _pack_str(m.frame_id), ranges.tobytes(), intensities.tobytes()))
+
+
+def _decode_scan(payload: memoryview, offset: int) -> LaserScan:
+    (stamp, seq, a_min, a_max, a_inc, t_inc, scan_time, r_min, r_max, n, n_int) = _unpack(_SCAN, payload, offset, "LaserScan header")
+    offset += _SCAN.size
+    _check_finite("stamp", stamp)
+    _check_finite("angle_min/angle_max/angle_increment", a_min, a_max, a_inc)
+    _check_finite("time_increment/scan_time/range_min/range_max", t_inc, scan_time, r_min, r_max)
+    if a_inc == 0.0:
+        raise DecodeError("angle_increment is 0")
+    if r_min < 0.0 or r_max <= 0.0:
+        raise DecodeError(f"range limits [{r_min}, {r_max}] are invalid")
+    if n > MAX_BEAMS or n_int > MAX_BEAMS:
+        raise DecodeError(f"{n} ranges / {n_int} intensities exceed the limit of {MAX_BEAMS}")
+    if n_int not in (0, n):
+        raise DecodeError(f"intensities has {n_int} values for {n} ranges")
+    frame_id, offset = _read_str(payload, offset, "frame_id")
+    need = 4 * (n + n_int)
+    have = len(payload) - offset
+    if have != need:
+        raise DecodeError(f"ranges: header says {n} + {n_int} float32 values ({need} bytes), payload holds {have} bytes")
+    ranges = np.frombuffer(payload, dtype="<f4", count=n, offset=offset).astype(np.float32)
+    intensities = np.frombuffer(payload, dtype="<f4", count=n_int, offset=offset + 4 * n).astype(np.float32)
+    if np.isnan(intensities).any():
+        raise DecodeError("intensities contain NaN")
+    # Ranges may hold +inf / -inf / NaN: REP 117 invalid readings are data, not errors.
+    return LaserScan.model_construct(
+        stamp=stamp, frame_id=frame_id, seq=seq, angle_min=a_min, angle_max=a_max,
+        angle_increment=a_inc, time_increment=t_inc, scan_time=scan_time, range_min=r_min,
+        range_max=r_max, ranges=ranges, intensities=intensities,
+    )
+
+
+# --- Walls -----------------------------------------------------------------------------------
+
+_WALLS = struct.Struct("<dQdB")
+_FOLLOWED = struct.Struct("<ddi")
+_CORNER = struct.Struct("<dddB")
+_POINT = struct.Struct("<dd")
+_SEGMENT_FIELDS = ("x0", "y0", "x1", "y1", "r", "theta", "n_points", "residual")
+_CORNER_KINDS = ("acute", "right", "obtuse")
+
+
+def _encode_walls(m: Walls) -> bytes:
+    flags = (m.left is not None) | (m.right is not None) << 1 | (m.corner is not None) << 2 | (m.wall_end is not None) << 3
+    parts = [_WALLS.pack(m.stamp, m.seq, m.front_distance, flags), _pack_str(m.frame_id), _pack_str(m.method)]
+    for wall in (m.left, m.right):
+        if wall is not None:
+            parts.append(_FOLLOWED.pack(wall.distance, wall.angle, wall.segment))
+    if m.corner is not None:
+        parts.append(_CORNER.pack(m.corner.x, m.corner.y, m.corner.angle, _CORNER_KINDS.index(m.corner.kind)))
+    if m.wall_end is not None:
+        parts.append(_POINT.pack(m.wall_end.x, m.wall_end.y))
+    seg = np.array([[getattr(s, f) for f in _SEGMENT_FIELDS] for s in m.segments], dtype="<f8").reshape(-1, 8)
+    parts.append(struct.pack("<I", len(m.segments)))
+    parts.append(seg.tobytes())
+    return b"".join(parts)
+
+
+def _decode_walls(payload: memoryview, offset: int) -> Walls:
+    stamp, seq, front, flags = _unpack(_WALLS, payload, offset, "Walls header")
+    offset += _WALLS.size
+    _check_finite("stamp", stamp)
+    if math.isnan(front) or front < 0:
+        raise DecodeError(f"front_distance is {front}, must be >= 0 or inf")
+    if flags > 0b1111:
+        raise DecodeError(f"unknown Walls flags {flags:#x}")
+    frame_id, offset = _read_str(payload, offset, "frame_id")
+    method, offset = _read_str(payload, offset, "method")
+    followed: dict[str, FollowedWall | None] = {"left": None, "right": None}
+    for bit, side in ((1, "left"), (2, "right")):
+        if flags & bit:
+            distance, angle, segment = _unpack(_FOLLOWED, payload, offset, f"{side} wall")
+            offset += _FOLLOWED.size
+            _check_finite(f"{side} wall distance/angle", distance, angle)
+            followed[side] = FollowedWall.model_construct(side=side, distance=distance, angle=angle, segment=segment)
+    corner = wall_end = None
+    if flags & 4:
+        x, y, angle, kind = _unpack(_CORNER, payload, offset, "corner")
+        offset += _CORNER.size
+        _check_finite("corner", x, y, angle)
+        if kind >= len(_CORNER_KINDS):
+            raise DecodeError(f"corner kind {kind} is unknown")
+        corner = Corner.model_construct(x=x, y=y, angle=angle, kind=_CORNER_KINDS[kind])
+    if flags & 8:
+        x, y = _unpack(_POINT, payload, offset, "wall_end")
+        offset += _POINT.size
+        _check_finite("wall_end", x, y)
+        wall_end = WallEnd.model_construct(x=x, y=y)
+    (n,) = _unpack(struct.Struct("<I"), payload, offset, "segment count")
+    offset += 4
+    if n > MAX_SEGMENTS:
+        raise DecodeError(f"{n} segments exceed the limit of {MAX_SEGMENTS}")
+    have = len(payload) - offset
+    if have != n * 64:
+        raise DecodeError(f"segments: count says {n} ({n * 64} bytes), payload holds {have} bytes")
+    rows = np.frombuffer(payload, dtype="<f8", count=n * 8, offset=offset).reshape(n, 8)
+    if not np.isfinite(rows).all():
+        raise DecodeError("segments contain NaN or inf")
+    segments = [
+        WallSegment.model_construct(x0=r[0], y0=r[1], x1=r[2], y1=r[3], r=r[4], theta=r[5], n_points=int(r[6]), residual=r[7])
+        for r in rows.tolist()
+    ]
+    for side in ("left", "right"):
+        wall = followed[side]
+        if wall is not None and not 0 <= wall.segment < n:
+            raise DecodeError(f"{side} wall names segment {wall.segment}, there are {n}")
+    return Walls.model_construct(
+        stamp=stamp, seq=seq, frame_id=frame_id, method=method, segments=segments,
+        left=followed["left"], right=followed["right"], front_distance=front, corner=corner, wall_end=wall_end,
+    )
+
+
+# --- DriveCommand ----------------------------------------------------------------------------
+
+_DRIVE = struct.Struct("<dQddddd")
+
+
+def _encode_drive(m: DriveCommand) -> bytes:
+    return _DRIVE.pack(m.stamp, m.seq, m.speed, m.steering_angle, m.acceleration, m.jerk, m.steering_angle_velocity) + _pack_str(m.source)
+
+
+def _decode_drive(payload: memoryview, offset: int) -> DriveCommand:
+    stamp, seq, speed, steer, accel, jerk, sav = _unpack(_DRIVE, payload, offset, "DriveCommand")
+    offset += _DRIVE.size
+    _check_finite("stamp/speed/steering_angle/acceleration/jerk/steering_angle_velocity", stamp, speed, steer, accel, jerk, sav)
+    source, offset = _read_str(payload, offset, "source")
+    if offset != len(payload):
+        raise DecodeError(f"{len(payload) - offset} trailing bytes after DriveCommand")
+    return DriveCommand.model_construct(
+        stamp=stamp, seq=seq, source=source, speed=speed, steering_angle=steer,
+        acceleration=accel, jerk=jerk, steering_angle_velocity=sav,
+    )
+
+
+# --- JSON-bodied messages --------------------------------------------------------------------
+
+
+def _json_codec(model: type[M]) -> tuple[Callable[[M], bytes], Callable[[memoryview, int], M]]:
+    def enc(m: M) -> bytes:
+        return m.model_dump_json().encode("utf-8")
+
+    def dec(payload: memoryview, offset: int) -> M:
+        try:
+            return model.model_validate_json(bytes(payload[offset:]))
+        except ValidationError as exc:
+            problems = "; ".join(f"{'.'.join(map(str, e['loc'])) or model.__name__}: {e['msg']}" for e in exc.errors()[:5])
+            raise DecodeError(f"invalid {model.__name__}: {problems}") from None
+        except (ValueError, json.JSONDecodeError) as exc:
+            raise DecodeError(f"invalid {model.__name__} JSON: {exc}") from None
+
+    return enc, dec
+
+
+_KINDS: dict[type[BaseModel], tuple[int, Callable, Callable]] = {
+    LaserScan: (1, _encode_scan, _decode_scan),
+    Walls: (2, _encode_walls, _decode_walls),
+    DriveCommand: (3, _encode_drive, _decode_drive),
+}
+for _kind_id, _model in enumerate(
+    (SafetyStatus, GroundTruth, ControllerState, MuxStatus, ServiceHealth, ParamReply), start=16
+):
+    _KINDS[_model] = (_kind_id, *_json_codec(_model))
+_NAMES = {kid: model.__name__ for model, (kid, _, _) in _KINDS.items()}
+
+
+def encode(message: BaseModel) -> bytes:
+    """Serialise a message with its header."""
+    kind, enc, _ = _KINDS[type(message)]
+    return _HEADER.pack(MAGIC, SCHEMA_VERSION, kind) + enc(message)
+
+
+def decode(payload: bytes | bytearray | memoryview, expected: type[M]) -> M:
+    """Parse ``payload`` as a message of type ``expected`` or raise DecodeError saying why."""
+    view = memoryview(payload)
+    if len(view) < _HEADER.size:
+        raise DecodeError(f"payload of {len(view)} bytes is shorter than the {_HEADER.size}-byte header")
+    magic, version, kind = _HEADER.unpack_from(view, 0)
+    if magic != MAGIC:
+        raise DecodeError(f"bad magic {bytes(magic)!r}, expected {MAGIC!r}: not a wallfollow message")
+    if version != SCHEMA_VERSION:
+        raise DecodeError(f"schema version {version}, this build speaks version {SCHEMA_VERSION}")
+    want, _, dec = _KINDS[expected]
+    if kind != want:
+        raise DecodeError(f"message kind {kind} ({_NAMES.get(kind, 'unknown')}) where {expected.__name__} was expected")
+    try:
+        return dec(view, _HEADER.size)
+    except DecodeError:
+        raise
+    except (struct.error, ValueError, OverflowError) as exc:
+        raise DecodeError(f"malformed {expected.__name__}: {exc}") from None

@@ -1,0 +1,251 @@
+"""Typed messages exchanged between services.
+
+Every message carries ``stamp``: seconds on the clock of the data source (simulation time or the
+car's sensor clock). Control math reads stamps, never the wall clock, so lockstep simulation faster
+than real time gives the same result as real time.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, PlainValidator, field_validator
+
+Side = Literal["left", "right"]
+
+
+def _as_float32_vector(value: object) -> np.ndarray:
+    array = np.asarray(value, dtype=np.float32)
+    if array.ndim != 1:
+        raise ValueError(f"expected a 1-D array, got shape {array.shape}")
+    return array
+
+
+Float32Vector = Annotated[
+    np.ndarray,
+    PlainValidator(_as_float32_vector),
+    PlainSerializer(lambda a: [float(x) for x in a], return_type=list),
+]
+"""A 1-D float32 numpy array; JSON-serialised as a list (only off the hot path)."""
+
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class Message(BaseModel):
+    """Base of all messages: frozen-ish data, numpy arrays allowed, unknown fields refused."""
+
+    model_config = ConfigDict(arbitrary_types_allowed=True, extra="forbid")
+
+
+class LaserScan(Message):
+    """sensor_msgs/LaserScan. Beam i points at angle_min + i * angle_increment (laser frame).
+
+    Invalid readings follow REP 117: +inf no return, -inf too close, NaN measurement error.
+    """
+
+    stamp: FiniteFloat
+    frame_id: str = "laser"
+    seq: int = Field(default=0, ge=0)
+    angle_min: FiniteFloat
+    angle_max: FiniteFloat
+    angle_increment: FiniteFloat
+    time_increment: FiniteFloat = 0.0
+    scan_time: FiniteFloat = 0.0
+    range_min: FiniteFloat = Field(ge=0.0)
+    range_max: FiniteFloat = Field(gt=0.0)
+    ranges: Float32Vector
+    intensities: Float32Vector = Field(default_factory=lambda: np.zeros(0, dtype=np.float32))
+
+    @field_validator("angle_increment")
+    @classmethod
+    def _nonzero_increment(cls, value: float) -> float:
+        if value == 0.0:
+            raise ValueError("angle_increment must be non-zero")
+        return value
+
+    def angles(self) -> np.ndarray:
+        """Beam angles in radians (float64), exactly angle_min + i * angle_increment."""
+        return self.angle_min + np.arange(self.ranges.size, dtype=np.float64) * self.angle_increment
+
+    def valid_mask(self) -> np.ndarray:
+        """Readings that are real returns: finite and within [range_min, range_max]."""
+        r = self.ranges
+        with np.errstate(invalid="ignore"):
+            return np.isfinite(r) & (r >= self.range_min) & (r <= self.range_max) & (r > 0.0)
+
+
+class WallSegment(Message):
+    """A straight wall piece in the laser frame: endpoints, Hesse normal form (r, theta), fit quality."""
+
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+    r: float
+    """Perpendicular distance from the laser origin to the infinite line (m, >= 0)."""
+    theta: float
+    """Direction of the line's normal from the origin (rad): the line is x cos(theta) + y sin(theta) = r."""
+    n_points: int = 0
+    residual: float = 0.0
+    """RMS orthogonal distance of the points to the line (m)."""
+
+    def length(self) -> float:
+        return math.hypot(self.x1 - self.x0, self.y1 - self.y0)
+
+
+class FollowedWall(Message):
+    """The wall on one side: what the controller tracks."""
+
+    side: Side
+    distance: float
+    """Perpendicular distance from the laser origin to the wall line (m)."""
+    angle: float
+    """Direction of the wall line relative to the car's x axis (rad, CCW positive, folded into
+    (-pi/2, pi/2]). Zero when the car is parallel to the wall; negative when the car's nose points
+    to the left of the wall's direction (the wall appears rotated clockwise)."""
+    segment: int
+    """Index into Walls.segments."""
+
+
+class Corner(Message):
+    """Where the followed-side wall meets the wall ahead."""
+
+    x: float
+    y: float
+    angle: float
+    """Interior angle between the two walls (rad)."""
+    kind: Literal["acute", "right", "obtuse"]
+
+
+class WallEnd(Message):
+    """The followed wall stops (doorway or convex corner) at this point."""
+
+    x: float
+    y: float
+
+
+class Walls(Message):
+    """Perception output for one scan, in the laser frame."""
+
+    stamp: FiniteFloat
+    seq: int = Field(default=0, ge=0)
+    """Sequence number of the scan these walls came from."""
+    frame_id: str = "laser"
+    method: str = ""
+    segments: list[WallSegment] = Field(default_factory=list)
+    left: FollowedWall | None = None
+    right: FollowedWall | None = None
+    front_distance: float = math.inf
+    """Distance to the nearest wall point straight ahead within the car's width (m, inf if none)."""
+    corner: Corner | None = None
+    wall_end: WallEnd | None = None
+
+    def followed(self, side: Side) -> FollowedWall | None:
+        return self.left if side == "left" else self.right
+
+
+class DriveCommand(Message):
+    """ackermann_msgs/AckermannDrive plus provenance.
+
+    ``stamp`` is the stamp of the scan this command answers, so latency and staleness are measured
+    on the data clock; ``seq`` is that scan's sequence number.
+    """
+
+    stamp: FiniteFloat
+    seq: int = Field(default=0, ge=0)
+    source: str = ""
+    speed: FiniteFloat = 0.0
+    steering_angle: FiniteFloat = 0.0
+    acceleration: FiniteFloat = 0.0
+    jerk: FiniteFloat = 0.0
+    steering_angle_velocity: FiniteFloat = 0.0
+
+
+class SafetyStatus(Message):
+    stamp: FiniteFloat
+    seq: int = 0
+    stop: bool
+    reason: str = ""
+    rule: str = ""
+    box_length: float = 0.0
+    box_width: float = 0.0
+    share_inside: float = 0.0
+    points_inside: int = 0
+    threshold: float = 0.0
+
+
+class Pose(Message):
+    """Pose of the rear axle centre in the map frame."""
+
+    x: FiniteFloat
+    y: FiniteFloat
+    yaw: FiniteFloat
+
+
+class GroundTruth(Message):
+    """What the simulator knows for sure, for scoring and the dashboard."""
+
+    stamp: FiniteFloat
+    seq: int = 0
+    pose: Pose
+    speed: float = 0.0
+    steering_angle: float = 0.0
+    wall_distance_left: float = math.inf
+    wall_distance_right: float = math.inf
+    """True perpendicular distance from the car (laser) to the nearest map wall on each side (m)."""
+    collision: bool = False
+    command_age: float = 0.0
+    """Seconds since the bridge last received a drive command (inf-safe: large when none)."""
+    map_name: str = ""
+
+
+class ControllerState(Message):
+    stamp: FiniteFloat
+    seq: int = 0
+    controller: str = ""
+    mode: str = ""
+    side: Side = "left"
+    desired_distance: float = 0.0
+    distance_error: float = 0.0
+    angle_error: float = 0.0
+    steering_angle: float = 0.0
+    speed: float = 0.0
+    target_x: float = math.nan
+    target_y: float = math.nan
+
+
+class MuxStatus(Message):
+    stamp: FiniteFloat
+    winner: str
+    """Name of the input whose command went out, or "none" when none is live (zero speed)."""
+    live: list[str] = Field(default_factory=list)
+    estop_latched: bool = False
+
+
+class ServiceHealth(Message):
+    """Published by every service about once a second."""
+
+    service: str
+    pid: int
+    host: str = ""
+    wall_time: float
+    uptime: float
+    rate_hz: float = 0.0
+    latency_ms_p50: float = 0.0
+    latency_ms_max: float = 0.0
+    processed: int = 0
+    rejected: int = 0
+    dropped: int = 0
+    """Inputs overwritten by a newer one before being processed (latest-wins skipping)."""
+    last_error: str = ""
+
+
+class ParamReply(Message):
+    """Answer to a parameter query or change request."""
+
+    service: str
+    ok: bool
+    values: dict = Field(default_factory=dict)
+    reason: str = ""

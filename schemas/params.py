@@ -1,0 +1,136 @@
+"""Live parameters of each service: bounds and units in one place.
+
+A change request is a partial JSON object; it is merged onto the current values and validated
+against the model as a whole, so a bad value is refused with pydantic's reason and nothing changes.
+The dashboard builds its sliders from these models' JSON schema (bounds in ``minimum``/``maximum``,
+the unit in ``unit``).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from schemas import car
+
+
+def P(default: Any, lo: float | None = None, hi: float | None = None, unit: str = "", doc: str = "") -> Any:
+    """A bounded, unit-annotated parameter field."""
+    return Field(default, ge=lo, le=hi, description=doc, json_schema_extra={"unit": unit})
+
+
+class Params(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+    def merged(self, change: dict[str, Any]) -> "Params":
+        """Return a validated copy with ``change`` applied; raise ParamError with the reason."""
+        if not isinstance(change, dict):
+            raise ParamError(f"a parameter change must be a JSON object, got {type(change).__name__}")
+        try:
+            return type(self).model_validate({**self.model_dump(), **change})
+        except ValidationError as exc:
+            raise ParamError(
+                "; ".join(f"{'.'.join(map(str, e['loc'])) or 'params'}: {e['msg']}" for e in exc.errors())
+            ) from None
+
+
+class ParamError(ValueError):
+    """A refused parameter change; the text is the reason shown to the user."""
+
+
+class PerceptionParams(Params):
+    method: Literal["downsample"] = P("downsample", doc="wall extraction method")
+    downsample_n: int = P(12, 1, 200, "beams", "keep every n-th valid beam (report: downsampling)")
+    merge_angle: float = P(0.2, 0.0, 1.0, "rad", "merge consecutive pieces whose directions differ less")
+    max_gap: float = P(0.6, 0.05, 5.0, "m", "consecutive samples farther apart do not form a wall")
+    max_range: float = P(8.0, 0.5, 30.0, "m", "ignore returns beyond this range")
+    front_width: float = P(car.CAR_WIDTH_M, 0.05, 2.0, "m", "corridor width in which the front wall is measured")
+    side_window: float = P(1.2, 0.1, 1.57, "rad", "half-width of the angular window around +-90 deg that selects the side wall")
+
+
+class ControllerParams(Params):
+    controller: Literal["dual_mode"] = P("dual_mode", doc="control law")
+    side: Literal["left", "right"] = P("left", doc="wall to follow")
+    desired_distance: float = P(0.6, 0.15, 3.0, "m", "target distance from the followed wall")
+    speed: float = P(1.0, 0.0, car.MAX_SPEED_MPS, "m/s", "forward speed command")
+    mode_threshold: float = P(0.1, 0.0, 1.0, "m", "|distance error| above this uses distance mode (report: 0.1)")
+    distance_kp: float = P(1.2, 0.0, 20.0, "rad/m", "distance mode proportional gain")
+    distance_kd: float = P(0.25, 0.0, 5.0, "rad s/m", "distance mode derivative gain")
+    angle_kp: float = P(1.5, 0.0, 20.0, "rad/rad", "angle mode proportional gain")
+    angle_kd: float = P(0.05, 0.0, 5.0, "rad s/rad", "angle mode derivative gain")
+    max_steering: float = P(car.MAX_STEERING_RAD, 0.05, 0.6, "rad", "steering limit")
+    wheelbase: float = P(car.WHEELBASE_M, 0.1, 1.0, "m", "for R_turn = wheelbase / tan(max_steering)")
+    corner_turn: bool = P(True, doc="hard turn when the front wall is nearer than R_turn + desired_distance")
+    walls_timeout: float = P(0.25, 0.05, 2.0, "s", "no walls for this long (on the scan clock): stop commanding")
+
+
+class SafetyParams(Params):
+    rule: Literal["turn", "friction"] = P("turn", doc="box length: R_turn - c, or v^2 / (2 mu g)")
+    width: float = P(car.CAR_WIDTH_M, 0.05, 2.0, "m", "box width: the car's width (report: 0.28)")
+    margin: float = P(0.0, 0.0, 0.5, "m", "added on each side of the box")
+    c: float = P(0.25, 0.0, 1.0, "m", "turn rule: s = R_turn - c (report: 0.25)")
+    mu: float = P(0.2, 0.05, 1.5, "", "friction rule: coefficient of friction (report: 0.2)")
+    min_length: float = P(0.15, 0.0, 3.0, "m", "the box is never shorter than this")
+    threshold: float = P(0.025, 0.001, 1.0, "", "stop when this share of the scan's beams lies in the box (report: 2.5%)")
+    hold_time: float = P(0.5, 0.0, 10.0, "s", "a stop is held until the box has been clear this long")
+    scan_timeout: float = P(0.25, 0.05, 2.0, "s", "no scan for this long (wall clock): stop")
+    wheelbase: float = P(car.WHEELBASE_M, 0.1, 1.0, "m", "for R_turn")
+    max_steering: float = P(car.MAX_STEERING_RAD, 0.05, 0.6, "rad", "for R_turn")
+
+
+class MuxInput(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: Literal["estop", "teleop", "safety", "autonomy"]
+    priority: int = Field(ge=0, le=1000)
+    timeout: float = Field(gt=0.0, le=10.0, description="seconds without a command: the input is dead")
+    latched: bool = Field(False, description="a command latches the input until released (e-stop)")
+
+
+def _default_inputs() -> list[MuxInput]:
+    return [
+        MuxInput(name="estop", priority=100, timeout=0.2, latched=True),
+        MuxInput(name="teleop", priority=10, timeout=0.2),
+        MuxInput(name="safety", priority=5, timeout=0.2),
+        MuxInput(name="autonomy", priority=0, timeout=0.2),
+    ]
+
+
+class MuxParams(Params):
+    inputs: list[MuxInput] = Field(default_factory=_default_inputs, description="priorities and timeouts (racecar low-level mux)")
+    output_rate: float = P(50.0, 5.0, 200.0, "Hz", "drive/out is published at least this often")
+    estop_latched: bool = P(False, doc="true while the e-stop is engaged; set false to release")
+
+    @model_validator(mode="after")
+    def _unique_names(self) -> "MuxParams":
+        names = [i.name for i in self.inputs]
+        if len(set(names)) != len(names):
+            raise ValueError(f"input names must be unique, got {names}")
+        return self
+
+
+class SimParams(Params):
+    map: str = P("building_31", doc="map name (sim_bridge/maps) or path to a map_server YAML")
+    start_x: float = P(6.0, doc="m, map frame (default: the long south wall of building 31's big room)")
+    start_y: float = P(-5.35, doc="m, map frame")
+    start_yaw: float = P(3.14159, -3.15, 3.15, "rad")
+    clock: Literal["realtime", "lockstep"] = P("realtime", doc="realtime at the sensor rate, or lockstep with the stack")
+    lidar_rate: float = P(40.0, 1.0, 200.0, "Hz")
+    noise_std: float = P(0.0, 0.0, 0.5, "m", "Gaussian range noise")
+    command_timeout: float = P(0.25, 0.05, 2.0, "s", "no drive command for this long: the car stops by itself")
+    lockstep_timeout: float = P(0.5, 0.01, 10.0, "s", "lockstep: wall-clock wait for the answer to a scan")
+    seed: int = P(0, 0, 2**31 - 1)
+
+
+class DashboardParams(Params):
+    rate: float = P(20.0, 1.0, 60.0, "Hz", "scene refresh rate")
+
+
+SERVICE_PARAMS: dict[str, type[Params]] = {
+    "perception": PerceptionParams,
+    "controller": ControllerParams,
+    "safety": SafetyParams,
+    "mux": MuxParams,
+    "sim_bridge": SimParams,
+    "dashboard": DashboardParams,
+}

@@ -1,0 +1,204 @@
+"""The ``wallfollow`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+import time
+
+from services.runtime.zenoh_config import DEFAULT_ENDPOINT, ZenohSettings
+
+
+def _zenoh_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--mode", choices=["peer", "client"], help="zenoh mode (default: peer, or WF_ZENOH_MODE)")
+    p.add_argument("--connect", action="append", help="endpoint to connect to, e.g. tcp/10.0.0.2:7447 (repeatable)")
+    p.add_argument("--listen", action="append", help="endpoint to listen on (peer mode)")
+    p.add_argument("--zenoh-config", help="JSON5 zenoh config file (auth, TLS, access control)")
+    p.add_argument("--car", help="car namespace: keys live under wf/<car>/ (default car0)")
+
+
+def _settings(args: argparse.Namespace) -> ZenohSettings:
+    s = ZenohSettings.from_env()
+    if args.mode:
+        s.mode = args.mode
+    if args.connect:
+        s.connect = args.connect
+    if args.listen:
+        s.listen = args.listen
+    if args.zenoh_config:
+        s.config_file = args.zenoh_config
+    if args.car:
+        s.car = args.car
+    return s
+
+
+def _parse_sets(items: list[str]) -> dict[str, dict]:
+    """['sim_bridge.start_x=1.5', 'controller.side=right'] -> {'sim_bridge': {'start_x': 1.5}, ...}"""
+    out: dict[str, dict] = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        service, dot, name = key.partition(".")
+        if not sep or not dot:
+            raise SystemExit(f"--set expects service.param=value, got {item!r}")
+        try:
+            parsed = json.loads(value)
+        except ValueError:
+            parsed = value
+        out.setdefault(service, {})[name] = parsed
+    return out
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    from services.launcher import Launcher
+    from services.registry import SERVICES
+
+    names = [s.name for s in SERVICES]
+    if args.only:
+        names = args.only.split(",")
+    if args.no_dashboard and "dashboard" in names:
+        names.remove("dashboard")
+    overrides = _parse_sets(args.set)
+    if args.dashboard_port:
+        overrides.setdefault("dashboard", {})["port"] = args.dashboard_port
+    if args.dashboard_host:
+        overrides.setdefault("dashboard", {})["host"] = args.dashboard_host
+    launcher = Launcher(names=names, endpoint=args.endpoint, router=args.router, car=args.car or "car0", overrides=overrides, log_dir=args.log_dir)
+    if "dashboard" in names:
+        host = overrides.get("dashboard", {}).get("host", "127.0.0.1")
+        port = overrides.get("dashboard", {}).get("port", 8080)
+        print(f"[up] dashboard: http://{host}:{port}", flush=True)
+    launcher.run()
+    return 0
+
+
+def cmd_service(args: argparse.Namespace) -> int:
+    from services.registry import build
+
+    if args.set:
+        import os
+
+        merged = json.loads(os.environ.get("WF_PARAMS") or "{}")
+        for svc, values in _parse_sets(args.set).items():
+            merged.setdefault(svc, {}).update(values)
+        os.environ["WF_PARAMS"] = json.dumps(merged)
+    node = build(args.name, _settings(args))
+    node.run()
+    return 0
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    import zenoh
+
+    config = zenoh.Config.from_file(args.zenoh_config) if args.zenoh_config else zenoh.Config()
+    config.insert_json5("mode", '"router"')
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("listen/endpoints", json.dumps(args.listen or [DEFAULT_ENDPOINT]))
+    session = zenoh.open(config)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    print(f"[router] listening on {', '.join(args.listen or [DEFAULT_ENDPOINT])}", flush=True)
+    stop.wait()
+    session.close()
+    return 0
+
+
+def cmd_params(args: argparse.Namespace) -> int:
+    from services.runtime.client import StackClient
+
+    with StackClient(_settings(args)) as client:
+        change = {}
+        for item in args.assignments:
+            key, sep, value = item.partition("=")
+            if not sep:
+                raise SystemExit(f"expected key=value, got {item!r}")
+            try:
+                change[key] = json.loads(value)
+            except ValueError:
+                change[key] = value
+        reply = client.set_params(args.service, change) if change else client.get_params(args.service)
+    print(json.dumps(reply.model_dump(), indent=2))
+    return 0 if reply.ok else 1
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    from services.runtime.client import StackClient
+
+    with StackClient(_settings(args)) as client:
+        time.sleep(args.wait)
+        alive = client.alive()
+        health = client.health(wait=1.5)
+    print(f"{'service':<12} {'alive':<6} {'rate Hz':>8} {'p50 ms':>8} {'max ms':>8} {'rejected':>9} {'dropped':>8}")
+    for name in sorted(set(alive) | set(health)):
+        h = health.get(name)
+        if h:
+            print(f"{name:<12} {str(name in alive):<6} {h.rate_hz:8.1f} {h.latency_ms_p50:8.2f} {h.latency_ms_max:8.2f} {h.rejected:9d} {h.dropped:8d}")
+        else:
+            print(f"{name:<12} {str(name in alive):<6}")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace, rest: list[str]) -> int:
+    try:
+        module = importlib.import_module(f"bench.{args.name}")
+    except ModuleNotFoundError:
+        import pkgutil
+
+        import bench
+
+        known = sorted(m.name for m in pkgutil.iter_modules(bench.__path__) if not m.name.startswith("_"))
+        raise SystemExit(f"unknown benchmark {args.name!r}; known: {', '.join(known)}")
+    return int(module.main(rest) or 0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="wallfollow", description="Distributed wall following over zenoh")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    up = sub.add_parser("up", help="run the whole stack, each service its own process")
+    up.add_argument("--router", action="store_true", help="start a zenoh router; services connect as clients")
+    up.add_argument("--endpoint", default=DEFAULT_ENDPOINT, help="where the stack meets (default %(default)s)")
+    up.add_argument("--only", help="comma-separated services to run (default: all)")
+    up.add_argument("--no-dashboard", action="store_true")
+    up.add_argument("--dashboard-port", type=int)
+    up.add_argument("--dashboard-host", help="address the dashboard binds (default 127.0.0.1)")
+    up.add_argument("--set", action="append", help="initial parameter, service.name=value (repeatable)")
+    up.add_argument("--car", help="car namespace (default car0)")
+    up.add_argument("--log-dir", help="write each service's output to DIR/<service>.log")
+
+    svc = sub.add_parser("service", help="run one service (e.g. on another machine)")
+    svc.add_argument("name")
+    svc.add_argument("--set", action="append", help="initial parameter, service.name=value")
+    _zenoh_args(svc)
+
+    router = sub.add_parser("router", help="run a zenoh router")
+    router.add_argument("--listen", action="append")
+    router.add_argument("--zenoh-config")
+
+    params = sub.add_parser("params", help="show or change a running service's parameters")
+    params.add_argument("service")
+    params.add_argument("assignments", nargs="*", help="key=value (JSON values)")
+    _zenoh_args(params)
+
+    status = sub.add_parser("status", help="which services are alive, with their health")
+    status.add_argument("--wait", type=float, default=0.5)
+    _zenoh_args(status)
+
+    bench = sub.add_parser("bench", help="run a benchmark: codec, latency, sim, ...")
+    bench.add_argument("name")
+
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["bench"]:
+        args, rest = parser.parse_known_args(argv)
+        return cmd_bench(args, rest)
+    args = parser.parse_intermixed_args(argv)
+    return {"up": cmd_up, "service": cmd_service, "router": cmd_router, "params": cmd_params, "status": cmd_status}[args.command](args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

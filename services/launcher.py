@@ -1,0 +1,175 @@
+"""``wallfollow up``: run every service of the registry as its own OS process and keep them running.
+
+It reconciles what runs against the declarative list: a process that dies is restarted (with a
+growing back-off if it keeps dying); Ctrl-C stops them all with SIGINT, then SIGKILL after 5 s.
+In the default topology the launcher's own zenoh peer listens on the stack endpoint and the
+services, peers too, meet there; with ``router=True`` a zenoh router process listens there instead
+and every service is its client.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+import zenoh
+
+from schemas.topics import alive_key
+from services.registry import SERVICES
+from services.runtime.zenoh_config import ZenohSettings, open_session
+
+STOP_GRACE_S = 5.0
+
+
+@dataclass
+class Managed:
+    name: str
+    argv: list[str]
+    env: dict[str, str]
+    process: subprocess.Popen | None = None
+    started: float = 0.0
+    restarts: int = 0
+    backoff: float = 0.5
+    next_start: float = 0.0
+    log: str | None = None
+
+
+def _service_argv(name: str) -> list[str]:
+    return [sys.executable, "-m", "services.cli", "service", name]
+
+
+@dataclass
+class Launcher:
+    names: list[str]
+    endpoint: str = "tcp/127.0.0.1:7447"
+    router: bool = False
+    car: str = "car0"
+    overrides: dict[str, dict] = field(default_factory=dict)
+    """Initial parameter values per service (WF_PARAMS), e.g. {"sim_bridge": {"start_x": 1}}."""
+    extra_env: dict[str, str] = field(default_factory=dict)
+    log_dir: str | None = None
+    quiet: bool = False
+
+    def __post_init__(self) -> None:
+        self.stop_event = threading.Event()
+        self.alive: set[str] = set()
+        self.managed: list[Managed] = []
+        self._session: zenoh.Session | None = None
+        self._lock = threading.Lock()
+
+    def say(self, text: str) -> None:
+        if not self.quiet:
+            print(f"[up] {text}", flush=True)
+
+    def service_settings(self) -> ZenohSettings:
+        if self.router:
+            return ZenohSettings(mode="client", connect=[self.endpoint], car=self.car)
+        return ZenohSettings(mode="peer", connect=[self.endpoint], listen=["tcp/127.0.0.1:0"], car=self.car)
+
+    def start(self) -> None:
+        env_base = {**os.environ, **self.extra_env, "PYTHONUNBUFFERED": "1"}
+        if self.overrides:
+            env_base["WF_PARAMS"] = json.dumps(self.overrides)
+        if self.router:
+            argv = [sys.executable, "-m", "services.cli", "router", "--listen", self.endpoint]
+            self.managed.append(Managed("router", argv, env_base))
+            own = ZenohSettings(mode="client", connect=[self.endpoint], car=self.car)
+        else:
+            own = ZenohSettings(mode="peer", connect=[], listen=[self.endpoint], car=self.car)
+        settings_env = {**env_base, **self.service_settings().to_env()}
+        known = {s.name for s in SERVICES}
+        for name in self.names:
+            if name not in known:
+                raise SystemExit(f"unknown service {name!r}; known: {', '.join(sorted(known))}")
+            self.managed.append(Managed(name, _service_argv(name), settings_env))
+        for m in self.managed:
+            self._spawn(m)
+            if m.name == "router":
+                time.sleep(0.3)
+        self._session = open_session(own, self.stop_event, log=self.say)
+        self._watch = self._session.liveliness().declare_subscriber(alive_key(self.car, "*"), self._on_alive, history=True)
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.alive.add(name)
+            else:
+                self.alive.discard(name)
+        self.say(f"{'alive' if sample.kind == zenoh.SampleKind.PUT else 'gone '}: {name}  (alive: {', '.join(sorted(self.alive)) or '-'})")
+
+    def _spawn(self, m: Managed) -> None:
+        out = None
+        if self.log_dir:
+            os.makedirs(self.log_dir, exist_ok=True)
+            m.log = os.path.join(self.log_dir, f"{m.name}.log")
+            out = open(m.log, "ab")
+        m.process = subprocess.Popen(m.argv, env=m.env, stdout=out, stderr=subprocess.STDOUT if out else None, start_new_session=True)
+        if out:
+            out.close()
+        m.started = time.monotonic()
+        self.say(f"started {m.name} (pid {m.process.pid})")
+
+    def reconcile(self) -> None:
+        """Restart what died, with back-off for a process that dies young."""
+        now = time.monotonic()
+        for m in self.managed:
+            if m.process is None or m.process.poll() is None:
+                if m.process is not None and now - m.started > 30:
+                    m.backoff = 0.5
+                continue
+            if m.next_start == 0.0:
+                self.say(f"{m.name} exited with code {m.process.returncode}; restarting in {m.backoff:.1f} s")
+                m.next_start = now + m.backoff
+            elif now >= m.next_start:
+                m.restarts += 1
+                m.backoff = min(m.backoff * 2, 10.0)
+                m.next_start = 0.0
+                self._spawn(m)
+
+    def pid(self, name: str) -> int | None:
+        for m in self.managed:
+            if m.name == name and m.process is not None and m.process.poll() is None:
+                return m.process.pid
+        return None
+
+    def run(self) -> None:
+        """Start, reconcile until SIGINT/SIGTERM, then stop everything."""
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, lambda *_: self.stop_event.set())
+        self.start()
+        try:
+            while not self.stop_event.wait(0.2):
+                self.reconcile()
+        finally:
+            self.stop()
+
+    def stop(self) -> None:
+        self.stop_event.set()
+        procs = [m.process for m in reversed(self.managed) if m.process is not None and m.process.poll() is None]
+        for p in procs:
+            try:
+                p.send_signal(signal.SIGINT)
+            except ProcessLookupError:
+                pass
+        deadline = time.monotonic() + STOP_GRACE_S
+        for p in procs:
+            try:
+                p.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        if self._session is not None:
+            try:
+                self._session.close()
+            except Exception:
+                pass
+            self._session = None
+        self.say("stopped")

@@ -1,0 +1,19 @@
+"""Perception service: scan in, walls out (latest scan wins; a slow method skips, never queues)."""
+
+from schemas.messages import LaserScan
+from schemas.params import PerceptionParams
+from schemas.topics import SCAN, WALLS
+from services.perception.core import extract_walls
+from services.runtime.node import Node
+from services.runtime.zenoh_config import ZenohSettings
+
+
+def build(settings: ZenohSettings) -> Node:
+    node = Node("perception", settings, PerceptionParams())
+    walls_out = node.publisher(WALLS)
+
+    def on_scan(scan: LaserScan) -> None:
+        walls_out.put(extract_walls(scan, node.params))
+
+    node.subscribe(SCAN, on_scan)
+    return node

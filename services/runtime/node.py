@@ -1,0 +1,271 @@
+"""The one small base every service uses: typed pub/sub, latest-wins inboxes, live parameters,
+liveliness and health, timers, and clean shutdown.
+
+Zenoh callbacks only store the raw payload and wake the service's own thread; decoding, the
+service's handlers, parameter changes and every zenoh call happen on that thread, so no zenoh call
+is ever made from inside a zenoh callback, and a slow handler skips stale samples of state topics
+instead of queueing them.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import logging
+import os
+import signal
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Generic, TypeVar
+
+import numpy as np
+import zenoh
+from pydantic import BaseModel
+
+from schemas.codec import DecodeError, decode, encode
+from schemas.messages import ParamReply, ServiceHealth
+from schemas.params import ParamError, Params
+from schemas.topics import Topic, alive_key, health_topic, params_key, params_state_key
+from services.runtime.zenoh_config import ZenohSettings, open_session
+
+M = TypeVar("M", bound=BaseModel)
+P = TypeVar("P", bound=Params)
+log = logging.getLogger("wallfollow")
+
+
+@dataclass
+class _Inbox:
+    topic: Topic
+    handler: Callable[[Any], None]
+    latest: bool
+    pending: collections.deque = field(default_factory=collections.deque)
+
+
+@dataclass
+class _Timer:
+    period: float
+    fn: Callable[[], None]
+    due: float
+
+
+class Publisher(Generic[M]):
+    """Typed publisher: encodes with the wire codec."""
+
+    def __init__(self, node: "Node", topic: Topic) -> None:
+        self.topic = topic
+        self._pub = node.session.declare_publisher(
+            topic.key(node.car), congestion_control=zenoh.CongestionControl.DROP, express=True
+        )
+
+    def put(self, message: M) -> None:
+        self._pub.put(encode(message))
+
+
+class Node(Generic[P]):
+    def __init__(self, name: str, settings: ZenohSettings, params: P | None = None) -> None:
+        self.name = name
+        self.car = settings.car
+        self.settings = settings
+        if params is not None:
+            overrides = json.loads(os.environ.get("WF_PARAMS") or "{}").get(name)
+            if overrides:
+                params = params.merged(overrides)  # a bad override fails loudly at start
+        self.params: P | None = params
+        self.on_params: Callable[[P, P], None] | None = None
+        """Called on the service thread after a change was accepted: (old, new)."""
+        self.stop_event = threading.Event()
+        self._wake = threading.Condition()
+        self._inboxes: list[_Inbox] = []
+        self._timers: list[_Timer] = []
+        self._queries: collections.deque = collections.deque(maxlen=256)
+        self._started = time.monotonic()
+        self._processed = 0
+        self._rejected = 0
+        self._dropped = 0
+        self._last_error = ""
+        self._latencies: collections.deque = collections.deque(maxlen=400)
+        self._arrivals: collections.deque = collections.deque(maxlen=101)
+        self.session = open_session(settings, self.stop_event, log=self.log)
+        self._declared: list[Any] = []
+        self._token = self.session.liveliness().declare_token(alive_key(self.car, name))
+        self._health = Publisher(self, health_topic(name))
+        if params is not None:
+            self._declared.append(self.session.declare_queryable(params_key(self.car, name), self._on_query))
+            self._params_state = self.session.declare_publisher(params_state_key(self.car, name))
+        self.every(1.0, self._publish_health)
+
+    # --- declarations ---------------------------------------------------------------------
+
+    def subscribe(self, topic: Topic, handler: Callable[[M], None], latest: bool | None = None) -> None:
+        """Call ``handler(message)`` on the service thread. State topics keep only the newest
+        sample (older unprocessed ones count as dropped); event topics queue every sample."""
+        inbox = _Inbox(topic, handler, topic.delivery == "latest" if latest is None else latest)
+        self._inboxes.append(inbox)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            payload = sample.payload.to_bytes()
+            with self._wake:
+                if inbox.latest and inbox.pending:
+                    inbox.pending.clear()
+                    self._dropped += 1
+                inbox.pending.append((payload, time.monotonic()))
+                self._wake.notify()
+
+        self._declared.append(self.session.declare_subscriber(topic.key(self.car), on_sample))
+
+    def publisher(self, topic: Topic) -> Publisher:
+        return Publisher(self, topic)
+
+    def every(self, period: float, fn: Callable[[], None]) -> _Timer:
+        """Call ``fn`` on the service thread every ``period`` seconds (change ``.period`` live)."""
+        timer = _Timer(period, fn, time.monotonic() + period)
+        self._timers.append(timer)
+        return timer
+
+    def log(self, text: str) -> None:
+        print(f"[{self.name}] {text}", flush=True)
+
+    def reject(self, reason: str) -> None:
+        """Count and log an input that was refused; the service keeps its last good state."""
+        self._rejected += 1
+        self._last_error = reason
+        if self._rejected <= 20 or self._rejected % 100 == 0:
+            self.log(f"rejected input ({self._rejected} so far): {reason}")
+
+    def set_params(self, change: dict[str, Any]) -> P:
+        """Apply a change from inside the service (same validation and broadcast as a remote one)."""
+        assert self.params is not None
+        old, new = self.params, self.params.merged(change)
+        self.params = new
+        if self.on_params:
+            self.on_params(old, new)
+        self._params_state.put(self._param_reply(True).model_dump_json())
+        return new
+
+    # --- the service thread ---------------------------------------------------------------
+
+    def spin_once(self, timeout: float) -> None:
+        """Wait up to ``timeout`` for input or a timer, then handle everything pending."""
+        now = time.monotonic()
+        next_due = min((t.due for t in self._timers), default=now + timeout)
+        wait = max(0.0, min(timeout, next_due - now))
+        with self._wake:
+            if not self._has_pending():
+                self._wake.wait(wait)
+            batches = [(inbox, list(inbox.pending)) for inbox in self._inboxes if inbox.pending]
+            for inbox, _ in batches:
+                inbox.pending.clear()
+            queries = list(self._queries)
+            self._queries.clear()
+        for query in queries:
+            self._handle_query(query)
+        for inbox, items in batches:
+            for payload, received in items:
+                self._dispatch(inbox, payload, received)
+        now = time.monotonic()
+        for timer in self._timers:
+            if now >= timer.due:
+                timer.due = max(timer.due + timer.period, now)
+                try:
+                    timer.fn()
+                except Exception as exc:  # a bad timer must not kill the service
+                    self._last_error = f"timer {getattr(timer.fn, '__name__', timer.fn)}: {exc!r}"
+                    self.log(self._last_error)
+
+    def _has_pending(self) -> bool:
+        return bool(self._queries) or any(inbox.pending for inbox in self._inboxes)
+
+    def _dispatch(self, inbox: _Inbox, payload: bytes, received: float) -> None:
+        try:
+            message = decode(payload, inbox.topic.message)
+        except DecodeError as exc:
+            self.reject(f"{inbox.topic.name}: {exc}")
+            return
+        self._arrivals.append(received)
+        try:
+            inbox.handler(message)
+        except Exception as exc:
+            self.reject(f"{inbox.topic.name}: handler failed on this message: {exc!r}")
+            return
+        self._processed += 1
+        self._latencies.append(time.monotonic() - received)
+
+    def run(self) -> None:
+        """Serve until SIGINT/SIGTERM or ``stop_event``; then close everything."""
+        self.install_signal_handlers()
+        self.log(f"running (car {self.car}, pid {os.getpid()}, zenoh {self.settings.mode})")
+        try:
+            while not self.stop_event.is_set():
+                self.spin_once(0.05)
+        finally:
+            self.close()
+
+    def install_signal_handlers(self) -> None:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, lambda *_: self.stop_event.set())
+
+    def close(self) -> None:
+        self.stop_event.set()
+        try:
+            self._token.undeclare()
+            self.session.close()
+        except Exception:
+            pass
+
+    # --- parameters -----------------------------------------------------------------------
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        with self._wake:
+            self._queries.append(query)
+            self._wake.notify()
+
+    def _param_reply(self, ok: bool, reason: str = "") -> ParamReply:
+        values = self.params.model_dump(mode="json") if self.params is not None else {}
+        return ParamReply(service=self.name, ok=ok, values=values, reason=reason)
+
+    def _handle_query(self, query: zenoh.Query) -> None:
+        key = params_key(self.car, self.name)
+        try:
+            raw = query.payload.to_bytes() if query.payload is not None else b""
+            if not raw.strip():
+                query.reply(key, self._param_reply(True).model_dump_json())
+                return
+            try:
+                change = json.loads(raw)
+            except (ValueError, UnicodeDecodeError) as exc:
+                raise ParamError(f"not JSON: {exc}") from None
+            self.set_params(change)
+            self.log(f"parameters changed: {change}")
+            query.reply(key, self._param_reply(True).model_dump_json())
+        except ParamError as exc:
+            self.reject(f"parameter change refused: {exc}")
+            query.reply_err(self._param_reply(False, str(exc)).model_dump_json())
+        except Exception as exc:
+            self.reject(f"parameter query failed: {exc!r}")
+            try:
+                query.reply_err(self._param_reply(False, repr(exc)).model_dump_json())
+            except Exception:
+                pass
+        finally:
+            query.drop()
+
+    # --- health ---------------------------------------------------------------------------
+
+    def health(self) -> ServiceHealth:
+        arrivals = list(self._arrivals)
+        rate = 0.0
+        if len(arrivals) >= 2 and time.monotonic() - arrivals[-1] < 2.0:
+            rate = (len(arrivals) - 1) / max(arrivals[-1] - arrivals[0], 1e-9)
+        lat = np.array(self._latencies) * 1e3 if self._latencies else np.zeros(1)
+        return ServiceHealth(
+            service=self.name, pid=os.getpid(), host=socket.gethostname(), wall_time=time.time(),
+            uptime=time.monotonic() - self._started, rate_hz=rate, latency_ms_p50=float(np.median(lat)),
+            latency_ms_max=float(lat.max()), processed=self._processed, rejected=self._rejected,
+            dropped=self._dropped, last_error=self._last_error,
+        )
+
+    def _publish_health(self) -> None:
+        self._health.put(self.health())
