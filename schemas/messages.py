@@ -36,7 +36,7 @@ FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 class Message(BaseModel):
     """Base of all messages: frozen-ish data, numpy arrays allowed, unknown fields refused."""
 
-    model_config = ConfigDict(arbitrary_types_allowed=True, extra="forbid")
+    model_config = ConfigDict(arbitrary_types_allowed=True, extra="forbid", ser_json_inf_nan="constants")
 
 
 class LaserScan(Message):

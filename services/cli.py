@@ -192,11 +192,14 @@ def main(argv: list[str] | None = None) -> int:
     bench = sub.add_parser("bench", help="run a benchmark: codec, latency, sim, ...")
     bench.add_argument("name")
 
-    argv = sys.argv[1:] if argv is None else argv
-    if argv[:1] == ["bench"]:
-        args, rest = parser.parse_known_args(argv)
+    args, rest = parser.parse_known_args(argv)
+    if args.command == "bench":
         return cmd_bench(args, rest)
-    args = parser.parse_intermixed_args(argv)
+    if args.command == "params":  # key=value pairs may follow the options
+        args.assignments += [r for r in rest if "=" in r and not r.startswith("-")]
+        rest = [r for r in rest if r not in args.assignments]
+    if rest:
+        parser.error(f"unrecognized arguments: {' '.join(rest)}")
     return {"up": cmd_up, "service": cmd_service, "router": cmd_router, "params": cmd_params, "status": cmd_status}[args.command](args)
 
 

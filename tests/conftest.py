@@ -1,0 +1,72 @@
+"""Shared fixtures: a free loopback port and a running stack of real service processes."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import pytest
+
+from services.launcher import Launcher
+from services.runtime.client import StackClient
+from services.runtime.zenoh_config import ZenohSettings
+
+CONTROL_PATH = ["sim_bridge", "perception", "controller", "safety", "mux"]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class RunningStack:
+    """A Launcher running in a background thread plus a StackClient on the same endpoint."""
+
+    def __init__(self, names: list[str], overrides: dict | None = None, router: bool = False, log_dir: str | None = None) -> None:
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.launcher = Launcher(names=names, endpoint=self.endpoint, router=router, overrides=overrides or {}, log_dir=log_dir, quiet=True)
+        self.launcher.start()
+        self._thread = threading.Thread(target=self._reconcile, daemon=True)
+        self._thread.start()
+        mode = "client" if router else "peer"
+        self.client = StackClient(ZenohSettings(mode=mode, connect=[self.endpoint], listen=["tcp/127.0.0.1:0"]))
+        missing = self.client.wait_alive(names, timeout=60)
+        if missing:
+            self.stop()
+            raise RuntimeError(f"services did not come up: {missing}")
+
+    def _reconcile(self) -> None:
+        while not self.launcher.stop_event.wait(0.1):
+            self.launcher.reconcile()
+
+    def stop(self) -> None:
+        self.client.close()
+        self.launcher.stop()
+        self._thread.join(timeout=5)
+
+
+@pytest.fixture
+def stack_factory(tmp_path):
+    stacks: list[RunningStack] = []
+
+    def make(names=CONTROL_PATH, overrides=None, router=False) -> RunningStack:
+        stack = RunningStack(list(names), overrides, router, log_dir=str(tmp_path / "logs"))
+        stacks.append(stack)
+        return stack
+
+    yield make
+    for stack in stacks:
+        stack.stop()
+
+
+def wait_for(predicate, timeout: float, interval: float = 0.02):
+    """Poll ``predicate`` until it returns a truthy value or ``timeout`` passes; return the value."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(interval)
+    return predicate()

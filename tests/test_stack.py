@@ -1,0 +1,70 @@
+"""The whole loop across real OS processes over zenoh on loopback."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import numpy as np
+
+from schemas.topics import DRIVE_OUT, TRUTH
+from tests.conftest import wait_for
+
+DESIRED = 0.6  # ControllerParams default, the report's distance
+
+
+def _driving_truths(tap):
+    """Ground-truth samples from the first one where the car moves."""
+    truths = tap.messages()
+    start = next((i for i, t in enumerate(truths) if t.speed > 0.05), None)
+    return [] if start is None else truths[start:]
+
+
+def test_car_follows_straight_wall_across_processes(stack_factory):
+    stack = stack_factory()
+    truth = stack.client.tap(TRUTH)
+    # 10 s of simulated time after the car starts moving.
+    assert wait_for(lambda: len(_driving_truths(truth)) and _driving_truths(truth)[-1].stamp - _driving_truths(truth)[0].stamp >= 10.0, timeout=40), \
+        "the car never drove 10 s of simulated time"
+    run = _driving_truths(truth)
+    t0 = run[0].stamp
+    settled = [t for t in run if t.stamp - t0 >= 2.0 and t.stamp - t0 <= 10.0]
+    assert settled, "no samples after settling"
+    errors = np.array([t.wall_distance_left - DESIRED for t in settled])
+    assert not any(t.collision for t in run)
+    assert np.abs(errors).max() <= 0.15, f"max |error| {np.abs(errors).max():.3f} m"
+    travelled = np.hypot(run[-1].pose.x - run[0].pose.x, run[-1].pose.y - run[0].pose.y)
+    assert travelled > 5.0, f"car only travelled {travelled:.2f} m"
+
+
+def test_killing_the_controller_commands_zero_speed_within_half_a_second(stack_factory):
+    stack = stack_factory()
+    drive = stack.client.tap(DRIVE_OUT)
+    assert wait_for(lambda: drive.latest is not None and drive.latest.speed > 0.5, timeout=30), "car never drove"
+    pid = stack.launcher.pid("controller")
+    os.kill(pid, signal.SIGKILL)
+    killed = time.monotonic()
+    stopped = wait_for(
+        lambda: next((t for t, m in list(drive.samples) if t > killed and m.speed == 0.0), None), timeout=2.0
+    )
+    assert stopped is not None, "no zero-speed command after the controller died"
+    assert stopped - killed <= 0.5, f"zero speed only after {stopped - killed:.3f} s"
+    # Every command after the stop is zero until the controller is back: never a stale command.
+    after = [m for t, m in list(drive.samples) if stopped <= t <= stopped + 0.3]
+    assert after and all(m.speed == 0.0 for m in after)
+    # The launcher restarts it and the loop resumes.
+    assert wait_for(lambda: stack.launcher.pid("controller") not in (None, pid), timeout=10)
+    assert wait_for(lambda: drive.latest is not None and drive.latest.speed > 0.5 and drive.latest.source == "autonomy", timeout=30)
+
+
+def test_parameters_change_live_and_bad_values_are_refused_with_a_reason(stack_factory):
+    stack = stack_factory(names=["controller"])
+    reply = stack.client.set_params("controller", {"speed": 99})
+    assert not reply.ok and "speed" in reply.reason and "less than or equal" in reply.reason
+    assert stack.client.get_params("controller").values["speed"] == 1.0  # last good value kept
+    reply = stack.client.set_params("controller", {"speed": 1.5, "side": "right"})
+    assert reply.ok and reply.values["speed"] == 1.5 and reply.values["side"] == "right"
+    assert stack.client.get_params("controller").values["side"] == "right"
+    reply = stack.client.set_params("controller", {"no_such_gain": 1})
+    assert not reply.ok and "no_such_gain" in reply.reason
