@@ -124,6 +124,8 @@ class SimParams(Params):
 
 class DashboardParams(Params):
     rate: float = P(20.0, 1.0, 60.0, "Hz", "scene refresh rate")
+    host: str = P("127.0.0.1", doc="address the web server binds (read at start; 0.0.0.0 exposes it)")
+    port: int = P(8080, 1, 65535, doc="web server port (read at start)")
 
 
 SERVICE_PARAMS: dict[str, type[Params]] = {

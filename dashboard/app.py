@@ -1,0 +1,407 @@
+"""The dashboard service: a viser web page to watch and tune the running car live.
+
+It is an observer off the control path. Zenoh callbacks and the node thread only store the newest
+sample of each topic (latest wins); a render thread draws a snapshot at ``rate`` Hz; a request
+thread sends parameter changes (the services' params queryables decide and give the reason when
+they refuse) and the e-stop. So a slow browser or a slow answer never slows the control loop, and
+no zenoh call is made from inside a zenoh callback. Scene and widgets are server-wide: every
+browser sees the same state.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import queue
+import threading
+import time
+import traceback
+from typing import Any
+
+import numpy as np
+import viser
+import zenoh
+
+from dashboard.controls import ParamPanel, control_specs
+from dashboard.scene import COLORS, SceneView, yaw_wxyz
+from dashboard.state import LiveState, Snapshot
+from dashboard import geometry as geo
+from schemas.messages import DriveCommand, ParamReply, ServiceHealth
+from schemas.params import SERVICE_PARAMS, DashboardParams
+from schemas.topics import (
+    CONTROLLER_STATE, DRIVE_ESTOP, DRIVE_OUT, MUX_STATUS, SAFETY_STATUS, SCAN, TRUTH, WALLS,
+    Topic, alive_key, params_key, params_state_key,
+)
+from services.runtime.node import Node
+from services.runtime.zenoh_config import ZenohSettings
+from sim_bridge.occupancy_map import MAPS_DIR, MapError, load_map
+
+TUNED = ("perception", "controller", "safety", "mux", "sim_bridge")
+"""Services whose parameters get a tab, in this order."""
+LATEST = {"scan": SCAN, "walls": WALLS, "safety": SAFETY_STATUS, "controller": CONTROLLER_STATE,
+          "mux": MUX_STATUS, "truth": TRUTH, "drive_out": DRIVE_OUT}
+HEALTH_ALL = Topic("health/*", ServiceHealth, 1.0, "queue")
+QUERY_TIMEOUT_S = 2.0
+REFRESH_S = 2.0
+"""Services that have not told us their parameters yet are asked again this often."""
+ESTOP_REPEAT = 3
+NUDGE_M = 1e-4
+"""Reset moves the start pose by this much (far below a map cell) so the bridge rebuilds the sim."""
+
+
+LEGEND = ("<small>scene: red scan points · green followed wall (light green: desired distance) · blue other side · "
+          "orange front wall · grey other walls · yellow safety box (red when it fires) · black car, blue heading · "
+          "cyan steering arc · purple trail · magenta corner / wall end</small>")
+
+
+def query_params(session: zenoh.Session, car: str, service: str, change: dict | None, timeout: float = QUERY_TIMEOUT_S) -> ParamReply:
+    """The params protocol (as StackClient): no payload reads, a JSON object asks for a change."""
+    payload = json.dumps(change).encode() if change is not None else None
+    for reply in session.get(params_key(car, service), payload=payload, timeout=timeout):
+        if reply.ok is not None:
+            return ParamReply.model_validate_json(reply.ok.payload.to_bytes())
+        raw = reply.err.payload.to_bytes()
+        try:
+            return ParamReply.model_validate_json(raw)
+        except ValueError:
+            return ParamReply(service=service, ok=False, reason=raw.decode("utf-8", "replace"))
+    return ParamReply(service=service, ok=False, reason=f"no answer from {service} within {timeout} s (is it running?)")
+
+
+def shipped_maps() -> list[str]:
+    return sorted({p.stem for p in MAPS_DIR.glob("*.y*ml")})
+
+
+def quat_yaw(wxyz: np.ndarray) -> float:
+    w, x, y, z = (float(v) for v in wxyz)
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+class Dashboard:
+    """Node-like: ``run()`` serves until SIGINT/SIGTERM; ``params``, ``stop_event`` and ``close()``."""
+
+    def __init__(self, settings: ZenohSettings, params: DashboardParams | None = None) -> None:
+        self.node: Node[DashboardParams] = Node("dashboard", settings, params or DashboardParams())
+        self.car = self.node.car
+        self.state = LiveState()
+        self.stop_event = self.node.stop_event
+        self._requests: queue.Queue = queue.Queue()
+        self._need_params: set[str] = set(TUNED)
+        self._need_lock = threading.Lock()
+        self._log_times: dict[str, float] = {}
+        self._map_param: str | None = None
+        self._dragging = False
+
+        for name, topic in LATEST.items():
+            self.node.subscribe(topic, lambda m, name=name: self.state.put(name, m))
+        self.node.subscribe(HEALTH_ALL, self.state.put_health, latest=False)
+        self._estop_out = self.node.publisher(DRIVE_ESTOP)
+        session = self.node.session
+        self._subs = [
+            session.liveliness().declare_subscriber(alive_key(self.car, "*"), self._on_alive, history=True),
+            session.declare_subscriber(params_state_key(self.car, "*"), self._on_params_state),
+        ]
+
+        p = self.node.params
+        self.server = viser.ViserServer(host=p.host, port=p.port, label="wallfollow", verbose=False)
+        self.url = f"http://{p.host}:{self.server.get_port()}"
+        if self.server.get_port() != p.port:
+            self.node.log(f"port {p.port} is busy; serving on {self.server.get_port()} instead")
+        self.scene = SceneView(self.server)
+        self._build_gui()
+        self._threads = [
+            threading.Thread(target=self._render_loop, name="dashboard-render", daemon=True),
+            threading.Thread(target=self._request_loop, name="dashboard-requests", daemon=True),
+        ]
+
+    @property
+    def params(self) -> DashboardParams:
+        return self.node.params
+
+    # --- zenoh callbacks: store only --------------------------------------------------------
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        up = sample.kind == zenoh.SampleKind.PUT
+        self.state.set_alive(name, up)
+        if up and name in TUNED:
+            with self._need_lock:
+                self._need_params.add(name)  # a (re)started service may hold other values
+
+    def _on_params_state(self, sample: zenoh.Sample) -> None:
+        try:
+            reply = ParamReply.model_validate_json(sample.payload.to_bytes())
+        except ValueError:
+            return
+        if reply.ok:
+            self.state.set_params(reply.service, reply.values)
+
+    # --- the page ---------------------------------------------------------------------------
+
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        gui.configure_theme(control_width="large", dark_mode=False, show_share_button=False)
+        self.estop_button = gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP, hint="zero speed at the mux's top priority, latched until released")
+        self.release_button = gui.add_button("Release e-stop", color="green")
+        self.estop_md = gui.add_markdown("")
+        self.estop_button.on_click(lambda _: self._requests.put(("estop",)))
+        self.release_button.on_click(lambda _: self._requests.put(("set", "mux", {"estop_latched": False}, "estop")))
+
+        with gui.add_folder("Status"):
+            self.status_md = gui.add_markdown("_waiting for the stack…_")
+            gui.add_markdown(LEGEND)
+            self.plot = gui.add_uplot(
+                (np.array([-20.0, 0.0]), np.zeros(2), np.zeros(2)),
+                ({"label": "t [s]"}, {"label": "distance error [m]", "stroke": "#14aa3c", "width": 2},
+                 {"label": "steering [rad]", "stroke": "#2850e6", "width": 2}),
+                title="last 20 s", scales={"x": {"time": False, "range": [-20.0, 0.0]}}, aspect=1.6,
+            )
+        with gui.add_folder("Health", expand_by_default=True):
+            self.health_md = gui.add_markdown("_no health reports yet_")
+        with gui.add_folder("Simulation", expand_by_default=True):
+            self.sim_md = gui.add_markdown("_no simulator seen_")
+            self.reset_button = gui.add_button("Reset car to start pose")
+            self.reset_button.on_click(lambda _: self._requests.put(("reset",)))
+            self.place_checkbox = gui.add_checkbox("Drag to place (start-pose gizmo)", initial_value=True)
+            self.place_checkbox.on_update(lambda _: self._gizmo_visibility())
+        self.panels: dict[str, ParamPanel] = {}
+        with gui.add_folder("Parameters"):
+            tabs = gui.add_tab_group()
+            for service in TUNED:
+                model = SERVICE_PARAMS[service]
+                choices = {"map": shipped_maps()} if service == "sim_bridge" else {}
+                with tabs.add_tab(service):
+                    panel = ParamPanel(gui, service, control_specs(model, choices=choices), self._request_change)
+                    panel.build(model().model_dump(mode="json"))
+                    self.panels[service] = panel
+        self.gizmo = None
+
+    def _request_change(self, service: str, change: dict) -> None:
+        self._requests.put(("set", service, change, service))
+
+    def _gizmo_visibility(self) -> None:
+        if self.gizmo is not None:
+            self.gizmo.visible = bool(self.place_checkbox.value) and "sim_bridge" in self.state.snapshot().alive
+
+    def _ensure_gizmo(self, sim: dict) -> None:
+        pos = (float(sim.get("start_x", 0.0)), float(sim.get("start_y", 0.0)), 0.0)
+        wxyz = yaw_wxyz(float(sim.get("start_yaw", 0.0)))
+        if self.gizmo is None:
+            self.gizmo = self.server.scene.add_transform_controls(
+                "/start_pose", scale=1.2, disable_axes=True, position=pos, wxyz=wxyz,
+                active_axes=(True, True, True), depth_test=False,
+                translation_limits=((-1e4, 1e4), (-1e4, 1e4), (0.0, 0.0)),
+                rotation_limits=((0.0, 0.0), (0.0, 0.0), (-1e4, 1e4)),
+            )
+            fp = geo.footprint()
+            self.server.scene.add_line_segments("/start_pose/ghost", geo.polyline_segments(fp, 0.01), COLORS["start"], thickness=0.03)
+            self.gizmo.on_update(self._on_gizmo)
+        elif not self._dragging:
+            self.gizmo.position = pos
+            self.gizmo.wxyz = wxyz
+        self._gizmo_visibility()
+
+    def _on_gizmo(self, event: Any) -> None:
+        self._dragging = event.phase != "end"
+        if event.phase == "end" and event.client is not None:
+            x, y, _ = (float(v) for v in event.target.position)
+            yaw = quat_yaw(np.asarray(event.target.wxyz))
+            self._requests.put(("set", "sim_bridge", {"start_x": round(x, 3), "start_y": round(y, 3), "start_yaw": round(yaw, 4)}, "sim_bridge"))
+
+    # --- the request thread -----------------------------------------------------------------
+
+    def _request_loop(self) -> None:
+        next_refresh = 0.0
+        while not self.stop_event.is_set():
+            try:
+                item = self._requests.get(timeout=0.2)
+            except queue.Empty:
+                item = None
+            try:
+                if item is not None:
+                    self._handle_request(self._coalesce(item))
+                if time.monotonic() >= next_refresh:
+                    next_refresh = time.monotonic() + REFRESH_S
+                    self._refresh_params()
+            except Exception as exc:  # keep serving; the page shows what went wrong
+                self._log_once("request", f"request failed: {exc!r}\n{traceback.format_exc()}")
+
+    def _coalesce(self, item: tuple) -> tuple:
+        """Merge queued changes to the same service (a dragged slider sends many)."""
+        while item[0] == "set":
+            try:
+                nxt = self._requests.queue[0]
+            except IndexError:
+                break
+            if nxt[0] != "set" or nxt[1] != item[1] or nxt[3] != item[3]:
+                break
+            self._requests.get_nowait()
+            item = ("set", item[1], {**item[2], **nxt[2]}, item[3])
+        return item
+
+    def _handle_request(self, item: tuple) -> None:
+        kind = item[0]
+        if kind == "set":
+            _, service, change, where = item
+            reply = query_params(self.node.session, self.car, service, change)
+            if reply.ok:
+                self.state.set_params(service, reply.values)
+                self.state.set_param_error(where, "")
+            else:
+                self.state.set_param_error(where, reply.reason or "refused")
+                if reply.values:
+                    self.state.set_params(service, reply.values)
+        elif kind == "estop":
+            stamp = max((getattr(m, "stamp", 0.0) for m in (self.state.get("scan"), self.state.get("drive_out")) if m is not None), default=0.0)
+            for _ in range(ESTOP_REPEAT):
+                self._estop_out.put(DriveCommand(stamp=stamp, seq=0, source="dashboard", speed=0.0, steering_angle=0.0))
+                time.sleep(0.02)
+            self.state.set_param_error("estop", "")
+            with self._need_lock:
+                self._need_params.add("mux")
+        elif kind == "reset":
+            sim = self.state.params("sim_bridge")
+            if sim is None:
+                self.state.set_param_error("sim_bridge", "no simulator parameters known (is sim_bridge running?)")
+                return
+            # The bridge rebuilds the simulator when the start pose changes: move it by 0.1 mm.
+            x = float(sim["start_x"])
+            nudged = x + NUDGE_M if round(x / NUDGE_M) % 2 == 0 else x - NUDGE_M
+            self._handle_request(("set", "sim_bridge", {"start_x": round(nudged, 6)}, "sim_bridge"))
+            self.state.clear_trail()
+
+    def _refresh_params(self) -> None:
+        alive = self.state.snapshot().alive
+        with self._need_lock:
+            wanted = [s for s in TUNED if s in self._need_params and s in alive]
+        for service in wanted:
+            reply = query_params(self.node.session, self.car, service, None, timeout=1.0)
+            if reply.ok:
+                self.state.set_params(service, reply.values)
+                with self._need_lock:
+                    self._need_params.discard(service)
+
+    # --- the render thread ------------------------------------------------------------------
+
+    def _render_loop(self) -> None:
+        last_panel = last_health = 0.0
+        seen_version = -1
+        while not self.stop_event.is_set():
+            started = time.monotonic()
+            try:
+                snap = self.state.snapshot()
+                if snap.params_version != seen_version:
+                    seen_version = snap.params_version
+                    self._sync_params(snap)
+                self.scene.update(snap)
+                if started - last_panel >= 0.1:
+                    last_panel = started
+                    self._update_status(snap)
+                    self._update_plot(snap)
+                if started - last_health >= 0.5:
+                    last_health = started
+                    self._update_health(snap)
+            except Exception as exc:
+                self._log_once("render", f"render failed: {exc!r}\n{traceback.format_exc()}")
+            period = 1.0 / self.node.params.rate
+            self.stop_event.wait(max(0.0, period - (time.monotonic() - started)))
+
+    def _sync_params(self, snap: Snapshot) -> None:
+        for service, panel in self.panels.items():
+            panel.sync(snap.params.get(service), snap.param_errors.get(service, ""), service in snap.alive)
+        sim = snap.params.get("sim_bridge")
+        if sim is not None:
+            if sim.get("map") != self._map_param:
+                self._map_param = sim.get("map")
+                try:
+                    self.scene.show_map(load_map(self._map_param))
+                    self.sim_md.content = f"map **{self._map_param}**; drag the blue gizmo to place the car, release to restart there"
+                except (MapError, OSError, ValueError) as exc:
+                    self.sim_md.content = f"**⚠ map {self._map_param!r} cannot be shown:** {exc}"
+            self._ensure_gizmo(sim)
+        err = snap.param_errors.get("estop", "")
+        if err:
+            self.estop_md.content = f"**⚠ release refused:** {err}"
+
+    def _update_status(self, snap: Snapshot) -> None:
+        L = snap.latest
+        ctrl, mux, safety, truth, out = L.get("controller"), L.get("mux"), L.get("safety"), L.get("truth"), L.get("drive_out")
+        lines = []
+        if ctrl is not None:
+            lines.append(f"**Controller** {ctrl.controller or '?'} · mode **{ctrl.mode or '?'}** · side {ctrl.side} · want {ctrl.desired_distance:.2f} m")
+            lines.append(f"**Error** {ctrl.distance_error:+.3f} m · angle {ctrl.angle_error:+.3f} rad · steering {ctrl.steering_angle:+.3f} rad")
+        else:
+            lines.append("**Controller** no state")
+        if mux is not None:
+            lines.append(f"**Mux winner** {mux.winner} · live: {', '.join(mux.live) or '-'}")
+        speed = out.speed if out is not None else None
+        if truth is not None:
+            lines.append(f"**Speed** cmd {speed if speed is not None else float('nan'):.2f} m/s · actual {truth.speed:.2f} m/s"
+                         + (" · **COLLISION**" if truth.collision else ""))
+        elif speed is not None:
+            lines.append(f"**Speed** cmd {speed:.2f} m/s")
+        if safety is not None:
+            lines.append(f"**Safety** {'**STOP**: ' + safety.reason if safety.stop else 'clear'} · box {safety.box_length:.2f} m · {safety.share_inside:.1%} inside")
+        self.status_md.content = "  \n".join(lines)
+        latched = (mux is not None and mux.estop_latched) or bool(snap.params.get("mux", {}).get("estop_latched"))
+        if not snap.param_errors.get("estop"):
+            self.estop_md.content = "**🛑 E-STOP LATCHED** (zero speed until released)" if latched else "e-stop: released"
+
+    def _update_plot(self, snap: Snapshot) -> None:
+        h = snap.history
+        if len(h) < 2:
+            return
+        t = h[:, 0] - h[-1, 0]
+        self.plot.data = (t, h[:, 1], h[:, 2])
+
+    def _update_health(self, snap: Snapshot) -> None:
+        names = sorted(set(snap.alive) | set(snap.health))
+        if not names:
+            return
+        rows = ["| service | alive | Hz | p50 ms | max ms | rejected | dropped |", "|---|---|---:|---:|---:|---:|---:|"]
+        for name in names:
+            entry = snap.health.get(name)
+            alive = "✅" if name in snap.alive else "❌"
+            if entry is None:
+                rows.append(f"| {name} | {alive} | | | | | |")
+                continue
+            h, received = entry
+            stale = " (stale)" if snap.now - received > 3.0 else ""
+            rows.append(f"| {name}{stale} | {alive} | {h.rate_hz:.1f} | {h.latency_ms_p50:.2f} | {h.latency_ms_max:.1f} | {h.rejected} | {h.dropped} |")
+        errors = [f"- **{n}**: {snap.health[n][0].last_error[:160]}" for n in names if n in snap.health and snap.health[n][0].last_error]
+        content = "\n".join(rows) + ("\n\nlast errors:\n" + "\n".join(errors) if errors else "")
+        if content != self.health_md.content:
+            self.health_md.content = content
+
+    # --- lifecycle --------------------------------------------------------------------------
+
+    def _log_once(self, key: str, text: str, every: float = 10.0) -> None:
+        now = time.monotonic()
+        if now - self._log_times.get(key, -1e9) >= every:
+            self._log_times[key] = now
+            self.node.log(text)
+
+    def run(self) -> None:
+        """Serve until SIGINT/SIGTERM or ``stop_event``."""
+        self.node.log(f"dashboard on {self.url}")
+        for t in self._threads:
+            t.start()
+        try:
+            self.node.run()
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        self.stop_event.set()
+        for t in self._threads:
+            if t.is_alive():
+                t.join(timeout=2.0)
+        try:
+            self.server.stop()
+        except Exception:
+            pass
+        self.node.close()
+
+
+def build(settings: ZenohSettings, params: DashboardParams | None = None) -> Dashboard:
+    return Dashboard(settings, params)

@@ -1,0 +1,214 @@
+"""The top-down viser scene: map, scan, walls by role, safety box, car, trail and plans.
+
+Scene nodes live on the server (not per client), so every browser sees the same picture. Each
+frame replaces only the geometry of existing nodes; nothing here talks to zenoh.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from dashboard import geometry as geo
+from dashboard.state import Snapshot
+from schemas import car
+from schemas.messages import ControllerState, GroundTruth, LaserScan, MuxStatus, SafetyStatus, Walls
+from sim_bridge.occupancy_map import OccupancyMap
+
+COLORS = {
+    "scan": (230, 30, 30),
+    "followed": (20, 170, 60),
+    "other_side": (40, 110, 230),
+    "front": (250, 140, 0),
+    "other": (130, 130, 130),
+    "desired": (120, 220, 150),
+    "box": (210, 180, 0),
+    "box_stop": (230, 0, 0),
+    "car": (20, 20, 20),
+    "heading": (20, 40, 200),
+    "trail": (150, 60, 200),
+    "arc": (0, 170, 200),
+    "corner": (220, 0, 200),
+    "start": (0, 120, 255),
+}
+MAX_MAP_PIXELS = 1600
+"""The map image is downsampled so its longest side has at most this many pixels."""
+
+
+def yaw_wxyz(yaw: float) -> tuple[float, float, float, float]:
+    return (math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0))
+
+
+def map_image(grid: OccupancyMap) -> tuple[np.ndarray, float, float, tuple[float, float, float]]:
+    """(RGB image top row = far edge, width m, height m, centre position) for a grid."""
+    rows, cols = grid.shape
+    k = max(1, math.ceil(max(rows, cols) / MAX_MAP_PIXELS))
+    blocked = grid.blocked[: rows - rows % k or rows, : cols - cols % k or cols]
+    r2, c2 = blocked.shape[0] // k, blocked.shape[1] // k
+    blocked = blocked[: r2 * k, : c2 * k].reshape(r2, k, c2, k).any(axis=(1, 3))
+    img = np.where(blocked[::-1, :, None], np.uint8(70), np.uint8(245)).repeat(3, axis=2)
+    width, height = c2 * k * grid.resolution, r2 * k * grid.resolution
+    cx, cy = grid.grid_to_world(c2 * k / 2.0, r2 * k / 2.0)
+    return np.ascontiguousarray(img), width, height, (float(cx), float(cy), -0.02)
+
+
+class SceneView:
+    def __init__(self, server: Any) -> None:
+        self.server = server
+        scene = server.scene
+        scene.set_up_direction("+z")
+        scene.configure_default_lights(cast_shadow=False)
+        scene.configure_environment_map(None)
+        scene.world_axes.visible = False
+        self._lines: dict[str, Any] = {}
+        self._points: Any = None
+        self._markers: dict[str, Any] = {}
+        self.map_name: str | None = None
+        self.frame: str = ""
+        """"map" (poses from the simulator's ground truth) or "car" (no ground truth)."""
+        self.grid_handle = scene.add_grid("/grid", width=40.0, height=40.0, cell_size=1.0, plane="xy", position=(0.0, 0.0, -0.03))
+
+    # --- helpers --------------------------------------------------------------------------
+
+    def _line(self, name: str, segments: np.ndarray, color: tuple[int, int, int], thickness: float) -> None:
+        handle = self._lines.get(name)
+        if len(segments) == 0:
+            if handle is not None and handle.visible:
+                handle.visible = False
+            return
+        segments = np.asarray(segments, dtype=np.float32)
+        if handle is None or handle.points.shape != segments.shape:
+            self._lines[name] = self.server.scene.add_line_segments(f"/live/{name}", segments, color, thickness=thickness)
+            return
+        handle.points = segments
+        if not handle.visible:
+            handle.visible = True
+
+    def _polyline(self, name: str, points: np.ndarray, color, thickness: float, z: float) -> None:
+        self._line(name, geo.polyline_segments(points, z), color, thickness)
+
+    def _marker(self, name: str, xy: tuple[float, float] | None, color, radius: float) -> None:
+        handle = self._markers.get(name)
+        if xy is None:
+            if handle is not None and handle.visible:
+                handle.visible = False
+            return
+        if handle is None:
+            handle = self._markers[name] = self.server.scene.add_icosphere(f"/live/{name}", radius=radius, color=color, subdivisions=2)
+        handle.position = (float(xy[0]), float(xy[1]), 0.03)
+        if not handle.visible:
+            handle.visible = True
+
+    # --- the map --------------------------------------------------------------------------
+
+    def show_map(self, grid: OccupancyMap) -> None:
+        img, w, h, centre = map_image(grid)
+        self.server.scene.add_image("/map", img, w, h, format="png", cast_shadow=False, receive_shadow=False,
+                                    position=centre, wxyz=yaw_wxyz(grid.origin[2]))
+        self.map_name = grid.name
+        self.grid_handle.visible = False
+        self.frame_camera(centre[0], centre[1], max(w, h))
+
+    def frame_camera(self, cx: float, cy: float, size: float) -> None:
+        """Top-down: straight above the centre, high enough to see ``size`` metres."""
+        cam = self.server.initial_camera
+        height = max(3.0, 0.55 * size / math.tan(math.radians(37.5)))
+        cam.look_at = (cx, cy, 0.0)
+        cam.position = (cx, cy - 1e-3 * height, height)
+        cam.up = (0.0, 1.0, 0.0)
+        for client in self.server.get_clients().values():
+            client.camera.look_at = (cx, cy, 0.0)
+            client.camera.position = (cx, cy - 1e-3 * height, height)
+
+    # --- one frame ------------------------------------------------------------------------
+
+    def update(self, snap: Snapshot) -> None:
+        latest = snap.latest
+        truth: GroundTruth | None = latest.get("truth")
+        scan: LaserScan | None = latest.get("scan")
+        walls: Walls | None = latest.get("walls")
+        safety: SafetyStatus | None = latest.get("safety")
+        ctrl: ControllerState | None = latest.get("controller")
+        mux: MuxStatus | None = latest.get("mux")
+        controller_params = snap.params.get("controller", {})
+        perception_params = snap.params.get("perception", {})
+        side = (ctrl.side if ctrl is not None else None) or controller_params.get("side", "left")
+        desired = ctrl.desired_distance if ctrl is not None and ctrl.desired_distance > 0 else controller_params.get("desired_distance", 0.6)
+        pose = truth.pose if truth is not None else geo.ORIGIN
+        frame = "map" if truth is not None else "car"
+        if frame != self.frame:
+            self.frame = frame
+            if frame == "car":
+                self.frame_camera(2.0, 0.0, 8.0)
+
+        with self.server.atomic():
+            # scan points
+            if scan is not None:
+                pts = geo.scan_points(scan, pose)
+                xyz = np.zeros((len(pts), 3), dtype=np.float32)
+                xyz[:, :2] = pts
+                xyz[:, 2] = 0.02
+                if len(xyz) == 0:
+                    xyz = np.zeros((1, 3), dtype=np.float32) + np.float32(1e6)
+                if self._points is None:
+                    self._points = self.server.scene.add_point_cloud("/live/scan", xyz, COLORS["scan"], point_size=0.07,
+                                                                     point_shape="circle", point_shading="flat")
+                else:
+                    self._points.points = xyz
+
+            # walls by role, the desired-distance line, corner and wall end
+            by_role: dict[str, list] = {"followed": [], "other_side": [], "front": [], "other": []}
+            desired_xy = corner = wall_end = None
+            if walls is not None:
+                roles = geo.segment_roles(walls, side, perception_params.get("front_width", car.CAR_WIDTH_M))
+                for seg, role in zip(walls.segments, roles):
+                    by_role[role].append(((seg.x0, seg.y0), (seg.x1, seg.y1)))
+                line = geo.desired_line(walls, side, desired)
+                if line is not None:
+                    desired_xy = np.stack(geo.laser_to_display(line[:, 0], line[:, 1], pose), axis=1)
+                if walls.corner is not None:
+                    corner = tuple(float(v[0]) for v in geo.laser_to_display([walls.corner.x], [walls.corner.y], pose))
+                if walls.wall_end is not None:
+                    wall_end = tuple(float(v[0]) for v in geo.laser_to_display([walls.wall_end.x], [walls.wall_end.y], pose))
+            for role, segs in by_role.items():
+                out = np.zeros((len(segs), 2, 3), dtype=np.float32)
+                if segs:
+                    a = np.array(segs, dtype=np.float64)  # (N, 2, 2)
+                    x, y = geo.laser_to_display(a[..., 0], a[..., 1], pose)
+                    out[..., 0], out[..., 1], out[..., 2] = x, y, 0.01
+                self._line(f"walls_{role}", out, COLORS[role], 0.06 if role == "followed" else 0.04)
+            self._polyline("desired", desired_xy if desired_xy is not None else np.zeros((0, 2)), COLORS["desired"], 0.025, 0.012)
+            self._marker("corner", corner, COLORS["corner"], 0.09)
+            self._marker("wall_end", wall_end, COLORS["corner"], 0.06)
+
+            # safety box in the laser frame
+            if safety is not None and safety.box_length > 0:
+                box = geo.safety_box(safety.box_length, safety.box_width)
+                bx, by = geo.laser_to_display(box[:, 0], box[:, 1], pose)
+                stop_color = COLORS["box_stop"] if safety.stop else COLORS["box"]
+                self._polyline("safety_box_stop" if safety.stop else "safety_box", np.stack([bx, by], 1), stop_color, 0.04, 0.015)
+                self._polyline("safety_box" if safety.stop else "safety_box_stop", np.zeros((0, 2)), stop_color, 0.04, 0.015)
+
+            # the car, its heading and the arc it is steering along
+            fp = geo.footprint()
+            fx, fy = geo.body_to_display(fp[:, 0], fp[:, 1], pose)
+            self._polyline("car", np.stack([fx, fy], 1), COLORS["car"], 0.03, 0.02)
+            hx, hy = geo.body_to_display(np.array([0.0, car.CAR_LENGTH_M + 0.3]), np.zeros(2), pose)
+            self._polyline("heading", np.stack([hx, hy], 1), COLORS["heading"], 0.04, 0.021)
+            steering = truth.steering_angle if truth is not None else (ctrl.steering_angle if ctrl is not None else 0.0)
+            if mux is not None and mux.winner in ("estop", "none"):
+                arc = np.zeros((0, 2))
+            else:
+                a = geo.planned_arc(steering, controller_params.get("wheelbase", car.WHEELBASE_M))
+                ax, ay = geo.body_to_display(a[:, 0], a[:, 1], pose)
+                arc = np.stack([ax, ay], 1)
+            self._polyline("arc", arc, COLORS["arc"], 0.02, 0.018)
+            target = None
+            if ctrl is not None and math.isfinite(ctrl.target_x) and math.isfinite(ctrl.target_y):
+                target = tuple(float(v[0]) for v in geo.laser_to_display([ctrl.target_x], [ctrl.target_y], pose))
+            self._marker("target", target, COLORS["arc"], 0.06)
+
+            # trail (map frame only)
+            self._polyline("trail", snap.trail if frame == "map" else np.zeros((0, 2)), COLORS["trail"], 0.02, 0.005)
