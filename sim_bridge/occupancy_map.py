@@ -34,10 +34,13 @@ class OccupancyMap:
     blocked: np.ndarray
     """bool (rows, cols), row 0 at the *bottom* (max row index = top of the image); True = wall or unknown."""
     distance: np.ndarray = field(init=False, repr=False)
-    """float32 (rows, cols): distance in cells from each cell centre to the nearest blocked cell centre."""
+    """float32 (rows, cols): distance in cells from each cell centre to the nearest blocked cell centre,
+    where the cells just outside the map count as blocked (off the map is a wall)."""
 
     def __post_init__(self) -> None:
-        self.distance = distance_transform_edt(~self.blocked).astype(np.float32)
+        self.blocked = np.ascontiguousarray(self.blocked, dtype=bool)
+        padded = np.pad(~self.blocked, 1, constant_values=False)
+        self.distance = np.ascontiguousarray(distance_transform_edt(padded)[1:-1, 1:-1], dtype=np.float32)
         self._cos = math.cos(self.origin[2])
         self._sin = math.sin(self.origin[2])
 

@@ -1,0 +1,77 @@
+"""The fast ray caster against the exact reference and against hand-computed geometry."""
+
+import math
+
+import numpy as np
+import pytest
+
+from bench.sim import free_poses
+from sim_bridge.lidar import PROFILES, cast_rays, cast_rays_exact
+from sim_bridge.occupancy_map import OccupancyMap, load_map
+
+
+def room(rows=40, cols=60, res=0.05, origin=(0.0, 0.0, 0.0)) -> OccupancyMap:
+    blocked = np.zeros((rows, cols), dtype=bool)
+    blocked[0, :] = blocked[-1, :] = blocked[:, 0] = blocked[:, -1] = True
+    return OccupancyMap("room", res, origin, blocked)
+
+
+@pytest.mark.parametrize("name", ["building_31", "stata_basement", "basement_hallways_5cm"])
+def test_golden_scans_match_exact_reference_within_a_cell(name):
+    grid = load_map(name)
+    angles = PROFILES["ust10lx"].angles()[::3]  # every third beam keeps the slow reference quick
+    for x, y, yaw in free_poses(grid, 4, 0.3, seed=1):
+        fast = cast_rays(grid, x, y, angles, 10.0, yaw=yaw)
+        ref = cast_rays_exact(grid, x, y, yaw + angles, 10.0)
+        same_kind = np.isfinite(fast) == np.isfinite(ref)
+        # a beam ending within float rounding of max range may land on either side
+        near_limit = np.abs(np.where(np.isfinite(ref), ref, 10.0) - 10.0) < 1e-6
+        assert np.all(same_kind | near_limit)
+        both = np.isfinite(fast) & np.isfinite(ref)
+        assert np.abs(fast[both] - ref[both]).max() < grid.resolution
+
+
+def test_room_walls_at_hand_computed_ranges():
+    grid = room()  # free interior x in [0.05, 2.95], y in [0.05, 1.95]
+    r = cast_rays(grid, 1.0, 1.0, np.array([0.0, math.pi / 2, math.pi, -math.pi / 2]), 10.0)
+    np.testing.assert_allclose(r, [1.95, 0.95, 0.95, 0.95], atol=1e-9)
+    diag = cast_rays(grid, 1.0, 1.0, np.array([math.atan2(0.95, 0.95)]), 10.0)
+    np.testing.assert_allclose(diag, [math.hypot(0.95, 0.95)], atol=1e-6)
+
+
+def test_rotated_map_gives_the_same_world_ranges():
+    """A map whose origin yaw is pi: the same room, so the same world-frame ranges."""
+    plain = room()
+    turned = room(origin=(3.0, 2.0, math.pi))  # occupies x in [0, 3], y in [0, 2] as well
+    angles = np.linspace(-3.0, 3.0, 37)
+    a = cast_rays(plain, 1.2, 0.7, angles, 10.0)
+    b = cast_rays(turned, 1.2, 0.7, angles, 10.0)
+    np.testing.assert_allclose(a, b, atol=1e-6)
+
+
+def test_beyond_max_range_is_inf_and_off_the_map_is_a_wall():
+    grid = room(rows=20, cols=400)  # 20 m long
+    r = cast_rays(grid, 0.5, 0.5, np.array([0.0]), 10.0)
+    assert r[0] == np.inf
+    open_grid = OccupancyMap("open", 0.05, (0.0, 0.0, 0.0), np.zeros((20, 20), dtype=bool))
+    np.testing.assert_allclose(cast_rays(open_grid, 0.5, 0.5, np.array([0.0]), 10.0), [0.5], atol=1e-9)
+
+
+def test_thin_post_thinner_than_a_cell_is_seen():
+    grid = room(rows=80, cols=80)
+    post = np.array([[2.0, 2.0, 0.01]])  # 2 cm chair leg, 1 m ahead
+    angles = np.radians(np.linspace(-5, 5, 401))
+    r = cast_rays(grid, 1.0, 2.0, angles, 10.0, circles=post)
+    assert r.min() == pytest.approx(0.99, abs=1e-9)
+    hits = np.abs(r - 1.0) < 0.02
+    # the post subtends atan(0.01 / 1) ~ 0.57 deg each side: a handful of beams
+    assert 5 <= hits.sum() <= 50
+
+
+def test_box_segments_are_intersected_exactly():
+    grid = room(rows=80, cols=80)
+    seg = np.array([[2.0, 1.5, 2.0, 2.5]])  # a wall piece 1 m ahead, 1 m wide
+    r = cast_rays(grid, 1.0, 2.0, np.array([0.0, math.atan2(0.4, 1.0), math.atan2(0.6, 1.0)]), 10.0, segments=seg)
+    assert r[0] == pytest.approx(1.0)
+    assert r[1] == pytest.approx(math.hypot(1.0, 0.4))
+    assert r[2] > 2.0  # misses the segment, hits the room wall
