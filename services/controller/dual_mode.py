@@ -1,18 +1,23 @@
-"""The report's dual-mode PD controller (section 2.3) with its hard-turn corner rule (section 2.6).
+"""The report's dual-mode controller (section 2.3) with its hard-turn corner rule (section 2.6).
 
-Far from the target distance (|error| > mode_threshold) it steers on the distance error with
-aggressive gains; near it, it only keeps the car parallel to the wall (error = the fitted wall's
-angle to the car). When the front wall is nearer than R_turn + d_t it turns at full lock away from
-the followed wall until no front wall is seen. Derivatives use scan stamps, never the wall clock.
+Far from the target distance (|error| > mode_threshold, the report's 0.1 m) it steers on the
+distance error with aggressive gains; near it, it only keeps the car parallel to the wall (error =
+the fitted wall's angle to the car). Each mode has its own PID gains (the report used PD: the
+integral gains default to 0); the mode not in use is reset so a switch starts clean. When the
+front wall is nearer than R_turn + d_t it turns at full lock away from the followed wall, and keeps
+turning until the front is clear again (R_turn + d_t plus a hysteresis, so it does not chatter at
+the threshold). With no wall on the followed side it curves toward that side at half lock
+(the report's behaviour, including its spiralling in open space).
 """
 
 from __future__ import annotations
 
-import math
-
-from schemas import car
 from schemas.messages import ControllerState, DriveCommand, Walls
 from schemas.params import ControllerParams
+from services.controller.common import PID, away_sign, outputs, r_turn
+
+CORNER_HYSTERESIS_M = 0.3
+"""The hard turn ends when the front is this much farther than where it started."""
 
 
 class DualModeController:
@@ -22,47 +27,39 @@ class DualModeController:
         self.reset()
 
     def reset(self) -> None:
-        self._prev_stamp: float | None = None
-        self._prev_distance_error = 0.0
-        self._prev_angle_error = 0.0
+        self.distance_pid = PID()
+        self.angle_pid = PID()
+        self.cornering = False
 
     def update(self, walls: Walls, p: ControllerParams) -> tuple[DriveCommand, ControllerState]:
-        away = -1.0 if p.side == "left" else 1.0  # steering sign that moves away from the wall
-        dt = None if self._prev_stamp is None else walls.stamp - self._prev_stamp
-        if dt is not None and dt <= 0:
-            dt = None  # duplicate or out-of-order stamp: no derivative this cycle
+        away = away_sign(p.side)
         wall = walls.followed(p.side)
-        r_turn = car.turning_radius(p.wheelbase, p.max_steering)
-        distance_error = angle_error = 0.0
-        if p.corner_turn and walls.front_distance < r_turn + p.desired_distance:
-            mode, steering = "corner", away * p.max_steering
-        elif wall is None:
-            mode, steering = "seek", -away * 0.5 * p.max_steering
+        start = r_turn(p) + p.desired_distance
+        if p.corner_turn and (walls.front_distance < start or (self.cornering and walls.front_distance < start + CORNER_HYSTERESIS_M)):
+            self.cornering = True
+            self.distance_pid.reset()
+            self.angle_pid.reset()
+            return outputs(self.name, walls, p, "corner", away * p.max_steering)
+        self.cornering = False
+        if wall is None:
+            self.distance_pid.reset()
+            self.angle_pid.reset()
+            return outputs(self.name, walls, p, "seek", -away * 0.5 * p.max_steering)
+        distance_error = p.desired_distance - wall.distance  # > 0: too close
+        angle_error = wall.angle
+        if abs(distance_error) > p.mode_threshold:
+            self.angle_pid.reset()
+            steering = away * self.distance_pid.step(distance_error, walls.stamp, p.distance_kp, p.distance_ki, p.distance_kd, p.integral_limit)
+            mode = "distance"
         else:
-            distance_error = p.desired_distance - wall.distance  # > 0: too close
-            angle_error = wall.angle
-            if abs(distance_error) > p.mode_threshold:
-                mode = "distance"
-                rate = 0.0 if dt is None else (distance_error - self._prev_distance_error) / dt
-                steering = away * (p.distance_kp * distance_error + p.distance_kd * rate)
-            else:
-                mode = "angle"
-                rate = 0.0 if dt is None else (angle_error - self._prev_angle_error) / dt
-                steering = p.angle_kp * angle_error + p.angle_kd * rate
-            self._prev_distance_error, self._prev_angle_error = distance_error, angle_error
-        steering = max(-p.max_steering, min(p.max_steering, steering))
-        self._prev_stamp = walls.stamp
-        command = DriveCommand(stamp=walls.stamp, seq=walls.seq, source="autonomy", speed=p.speed, steering_angle=steering)
-        state = ControllerState(
-            stamp=walls.stamp, seq=walls.seq, controller=self.name, mode=mode, side=p.side,
-            desired_distance=p.desired_distance, distance_error=distance_error, angle_error=angle_error,
-            steering_angle=steering, speed=p.speed,
-        )
-        return command, state
+            self.distance_pid.reset()
+            steering = self.angle_pid.step(angle_error, walls.stamp, p.angle_kp, p.angle_ki, p.angle_kd, p.integral_limit)
+            mode = "angle"
+        return outputs(self.name, walls, p, mode, steering, distance_error=distance_error, angle_error=angle_error)
 
 
-CONTROLLERS = {"dual_mode": DualModeController}
+def make_controller(name: str):
+    """Kept for callers of the first version; the registry lives in services.controller.laws."""
+    from services.controller.laws import make_controller as make
 
-
-def make_controller(name: str) -> DualModeController:
-    return CONTROLLERS[name]()
+    return make(name)

@@ -7,7 +7,7 @@ autonomy input out and sends zero speed (never a stale command).
 from schemas.messages import Walls
 from schemas.params import ControllerParams
 from schemas.topics import CONTROLLER_STATE, DRIVE_AUTONOMY, WALLS
-from services.controller.dual_mode import make_controller
+from services.controller.laws import make_controller
 from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
 

@@ -1,0 +1,163 @@
+"""Our controller: pure pursuit on a path built from the walls, look-ahead scheduled by speed.
+
+Each cycle the walls of one scan become a path in the laser frame:
+  * the followed wall offset by d_t toward the car;
+  * a concave corner (a wall ahead meeting the followed wall) joins that line to the front wall's
+    offset line with an arc the car can drive (radius 1.15 R_turn);
+  * a convex corner (the followed wall ends within ``convex_range``: the wall turns away, as in a
+    left turn while following the left wall) joins it, with the same arc, to the offset of the wall
+    that starts at the end, or to a perpendicular one when that wall is not seen yet;
+  * a doorway (the wall resumes on the same line within ``door_gap``) is driven straight past;
+  * no followed wall: seek the nearest wall (on the followed side first), whichever way it lies,
+    by following its offset line; nothing at all in view: drive straight (no spiralling).
+The rear axle then pursues the point one look-ahead L = L0 + v * T (at most L_max) along that
+path: curvature 2 y / |g|^2 in the rear-axle frame. One path model covers straights, both corner
+kinds at any angle and open space, so there are no mode switches to tune.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from schemas import car
+from schemas.messages import ControllerState, DriveCommand, Walls
+from schemas.params import ControllerParams
+from services.controller import wall_geometry as wg
+from services.controller.common import outputs, r_turn
+
+ARC_FACTOR = 1.15
+"""Path arcs are this much wider than the car's tightest turn, leaving steering in reserve."""
+BEHIND_M = 3.0
+AHEAD_M = 8.0
+
+
+def _rotate_toward(u: np.ndarray, side: str) -> np.ndarray:
+    """u turned 90 degrees toward the followed side."""
+    return np.array([-u[1], u[0]]) if side == "left" else np.array([u[1], -u[0]])
+
+
+def seek_target(walls: Walls, side: str) -> int | None:
+    """The wall to approach with none on the followed side: the nearest long one on that side of
+    the car, else the nearest long one anywhere."""
+    sign = 1.0 if side == "left" else -1.0
+    best: tuple[bool, float, int] | None = None
+    for i, s in enumerate(walls.segments):
+        if s.length() < wg.MIN_WALL_M:
+            continue
+        a, b = wg.endpoints(s)
+        ab = b - a
+        t = min(1.0, max(0.0, float(-a @ ab) / float(ab @ ab)))
+        closest = a + t * ab
+        key = (not (sign * closest[1] > 0.0), float(np.hypot(*closest)), i)
+        if best is None or key < best:
+            best = key
+    return None if best is None else best[2]
+
+
+def build_path(walls: Walls, index: int, p: ControllerParams) -> tuple[np.ndarray, str, tuple[float, float]]:
+    """(polyline (N, 2), mode, (start, end) arc length of the corner arc or (inf, inf))."""
+    side, d = p.side, p.desired_distance
+    s = walls.segments[index]
+    n, u = wg.normal(s), wg.travel(s, side)
+    foot = (s.r - d) * n
+    rho = ARC_FACTOR * r_turn(p)
+    start = foot - BEHIND_M * u
+    corner = wg.concave_corner(walls, index, side)
+    end = wg.forward_end(s, side)
+    wall_ends = float(np.hypot(*end)) < p.convex_range and float(end @ u) > -1.0
+    pivot, u_out, mode = None, None, "follow"
+    if corner is not None and (not wall_ends or float(corner.corner @ u) <= float(end @ u) + 0.6):
+        t = walls.segments[corner.front]
+        pivot = wg.intersect(n, s.r - d, wg.normal(t), t.r - d)
+        u_out, mode = wg.travel(t, side), "concave"
+    elif wall_ends:
+        if wg.continuation(walls, index, side, p.door_gap) is not None:
+            mode = "doorway"
+        else:
+            u_out = _rotate_toward(u, side)
+            pivot = end - d * n + d * u
+            toward = 1.0 if side == "left" else -1.0
+            for i, t in enumerate(walls.segments):
+                if i == index or t.length() < wg.MIN_WALL_M:
+                    continue
+                if float(np.hypot(*(wg.rear_end(t, side) - end))) > 0.5:
+                    continue
+                u_t = wg.travel(t, side)
+                turn = math.atan2(wg.cross(u, u_t), float(u @ u_t))
+                if math.radians(20) < toward * turn < math.radians(170):
+                    meet = wg.intersect(n, s.r - d, wg.normal(t), t.r - d)
+                    if meet is not None:
+                        pivot, u_out = meet, u_t
+                    break
+            mode = "convex"
+    if pivot is None:
+        poly = np.array([start, foot + AHEAD_M * u])
+        return poly, mode, (math.inf, math.inf)
+    arc = wg.fillet(pivot, u, u_out, rho)
+    poly = np.vstack([start[None, :], arc, (arc[-1] + AHEAD_M * u_out)[None, :]])
+    lengths = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(poly, axis=0).T))])
+    return poly, mode, (float(lengths[1]), float(lengths[-2]))
+
+
+def project(poly: np.ndarray, point: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """(arc length, closest point, unit tangent) of the polyline point nearest ``point``."""
+    a, b = poly[:-1], poly[1:]
+    ab = b - a
+    l2 = np.einsum("ij,ij->i", ab, ab)
+    t = np.clip(np.einsum("ij,ij->i", point - a, ab) / np.where(l2 > 0, l2, 1.0), 0.0, 1.0)
+    closest = a + t[:, None] * ab
+    k = int(np.argmin(np.einsum("ij,ij->i", closest - point, closest - point)))
+    seg_len = np.sqrt(l2)
+    s = float(seg_len[:k].sum() + t[k] * seg_len[k])
+    tangent = ab[k] / max(seg_len[k], 1e-12)
+    return s, closest[k], tangent
+
+
+def point_at(poly: np.ndarray, s: float) -> np.ndarray:
+    """The point at arc length ``s``, extrapolated along the last piece beyond the end."""
+    seg = np.hypot(*np.diff(poly, axis=0).T)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    k = int(np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1))
+    while seg[k] <= 1e-12 and k > 0:
+        k -= 1
+    u = (poly[k + 1] - poly[k]) / max(seg[k], 1e-12)
+    return poly[k] + (s - cum[k]) * u
+
+
+class PursuitController:
+    name = "pursuit"
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        pass  # stateless: every cycle plans from the current scan's walls
+
+    def update(self, walls: Walls, p: ControllerParams) -> tuple[DriveCommand, ControllerState]:
+        wall = walls.followed(p.side)
+        index = wall.segment if wall is not None else seek_target(walls, p.side)
+        if index is None:
+            return outputs(self.name, walls, p, "open", 0.0)
+        poly, mode, (arc_start, arc_end) = build_path(walls, index, p)
+        if wall is None:
+            mode = "seek"
+        lookahead = min(p.pursuit_lookahead + p.speed * p.pursuit_lookahead_time, p.pursuit_lookahead_max)
+        rear = np.array([-car.LIDAR_X_OFFSET_M, 0.0])
+        s_rear, _, _ = project(poly, rear)
+        goal = point_at(poly, s_rear + lookahead)
+        g = goal - rear
+        curvature = 2.0 * g[1] / max(float(g @ g), 1e-6)
+        _, closest, tangent = project(poly, np.zeros(2))
+        heading_error = math.atan2(tangent[1], tangent[0])
+        steering = math.atan(p.wheelbase * curvature) + p.pursuit_angle_kp * heading_error
+        lateral = wg.cross(tangent, -closest)  # > 0: the laser is left of the path
+        distance_error = lateral if p.side == "left" else -lateral
+        speed = p.speed
+        if p.corner_speed > 0 and s_rear + lookahead >= arc_start and s_rear <= arc_end:
+            speed = min(speed, p.corner_speed)
+        return outputs(
+            self.name, walls, p, mode, steering, speed=speed, distance_error=distance_error,
+            angle_error=heading_error, target=(float(goal[0]), float(goal[1])),
+        )

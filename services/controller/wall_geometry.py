@@ -1,0 +1,141 @@
+"""Wall lines as the controllers see them: offsets toward the car, travel directions, corners.
+
+All in the laser frame (x forward, y left). A WallSegment's Hesse normal n = (cos theta, sin theta)
+points from the car to the wall (r >= 0), so the wall offset by d toward the car is n.x = r - d.
+The *travel direction* of a wall is the direction along it that keeps the wall on the followed
+side; it is defined for any wall, a front wall included, which is what lets one rule handle side
+walls, walls ahead and walls seen at any angle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from schemas.messages import Walls, WallSegment
+
+MIN_WALL_M = 0.25
+"""Shorter segments are clutter, not walls to follow or turn on."""
+
+
+def normal(seg: WallSegment) -> np.ndarray:
+    return np.array([math.cos(seg.theta), math.sin(seg.theta)])
+
+
+def travel(seg: WallSegment, side: str) -> np.ndarray:
+    """Unit direction along the wall with the wall on ``side`` of the car."""
+    n = normal(seg)
+    return np.array([n[1], -n[0]]) if side == "left" else np.array([-n[1], n[0]])
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> float:
+    return float(a[0] * b[1] - a[1] * b[0])
+
+
+def intersect(n1: np.ndarray, c1: float, n2: np.ndarray, c2: float) -> np.ndarray | None:
+    """Point with n1.x = c1 and n2.x = c2, None for (nearly) parallel lines."""
+    det = n1[0] * n2[1] - n1[1] * n2[0]
+    if abs(det) < 1e-6:
+        return None
+    return np.array([(c1 * n2[1] - c2 * n1[1]) / det, (n1[0] * c2 - n2[0] * c1) / det])
+
+
+def endpoints(seg: WallSegment) -> tuple[np.ndarray, np.ndarray]:
+    return np.array([seg.x0, seg.y0]), np.array([seg.x1, seg.y1])
+
+
+def point_segment_distance(p: np.ndarray, seg: WallSegment) -> float:
+    a, b = endpoints(seg)
+    ab = b - a
+    l2 = float(ab @ ab)
+    t = 0.0 if l2 == 0 else min(1.0, max(0.0, float((p - a) @ ab) / l2))
+    return float(np.hypot(*(a + t * ab - p)))
+
+
+def forward_end(seg: WallSegment, side: str) -> np.ndarray:
+    """The endpoint that lies farther along the travel direction."""
+    a, b = endpoints(seg)
+    u = travel(seg, side)
+    return b if b @ u >= a @ u else a
+
+
+def rear_end(seg: WallSegment, side: str) -> np.ndarray:
+    a, b = endpoints(seg)
+    u = travel(seg, side)
+    return a if b @ u >= a @ u else b
+
+
+@dataclass
+class Concave:
+    """The followed wall meets a wall ahead that turns away from the followed side."""
+
+    front: int
+    """Index of the front wall in Walls.segments."""
+    corner: np.ndarray
+    """Where the two wall lines meet (laser frame)."""
+    turn: float
+    """Signed turning angle from the followed wall's travel direction to the front wall's (rad)."""
+
+
+def concave_corner(walls: Walls, followed: int, side: str, tolerance: float = 0.6) -> Concave | None:
+    """The nearest wall ahead that meets the followed wall in a concave corner.
+
+    A candidate turns away from the followed side by 20..170 degrees, and the lines' meeting point
+    lies ahead of the car and within ``tolerance`` of both finite segments (so a far wall that only
+    its infinite line would reach is not a corner).
+    """
+    s = walls.segments[followed]
+    n_s, u_s = normal(s), travel(s, side)
+    best: Concave | None = None
+    away = -1.0 if side == "left" else 1.0
+    for i, t in enumerate(walls.segments):
+        if i == followed or t.length() < MIN_WALL_M:
+            continue
+        u_t = travel(t, side)
+        turn = math.atan2(cross(u_s, u_t), float(u_s @ u_t))
+        if not (math.radians(20) < turn * away < math.radians(170)):
+            continue
+        c = intersect(n_s, s.r, normal(t), t.r)
+        if c is None or c @ u_s <= 0.0:
+            continue
+        if point_segment_distance(c, s) > tolerance or point_segment_distance(c, t) > tolerance:
+            continue
+        if best is None or c @ u_s < best.corner @ u_s:
+            best = Concave(front=i, corner=c, turn=turn)
+    return best
+
+
+def continuation(walls: Walls, followed: int, side: str, max_gap: float) -> int | None:
+    """A segment that continues the followed wall's line after a gap of at most ``max_gap``: a doorway."""
+    s = walls.segments[followed]
+    n_s, u_s = normal(s), travel(s, side)
+    end = forward_end(s, side)
+    for i, t in enumerate(walls.segments):
+        if i == followed or t.length() < MIN_WALL_M:
+            continue
+        if abs(cross(u_s, travel(t, side))) > 0.25 or float(u_s @ travel(t, side)) < 0:
+            continue
+        start = rear_end(t, side)
+        if abs(float(start @ n_s) - s.r) > 0.25:
+            continue
+        gap = float((start - end) @ u_s)
+        if -0.1 <= gap <= max_gap:
+            return i
+    return None
+
+
+def fillet(p: np.ndarray, u_in: np.ndarray, u_out: np.ndarray, radius: float, step: float = 0.05) -> np.ndarray:
+    """Points of the arc of ``radius`` tangent to the line into ``p`` along u_in and out along u_out."""
+    turn = math.atan2(cross(u_in, u_out), float(u_in @ u_out))
+    if abs(turn) < 1e-3:
+        return p[None, :]
+    tangent = radius * math.tan(abs(turn) / 2.0)
+    start = p - tangent * u_in
+    left = np.array([-u_in[1], u_in[0]])
+    centre = start + math.copysign(radius, turn) * left
+    a0 = math.atan2(*(start - centre)[::-1])
+    n = max(2, int(abs(turn) * radius / step) + 1)
+    a = a0 + np.linspace(0.0, turn, n)
+    return np.column_stack((centre[0] + radius * np.cos(a), centre[1] + radius * np.sin(a)))

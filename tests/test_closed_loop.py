@@ -1,0 +1,193 @@
+"""Closed loop in one process: simulator + perception core + controller + safety + mux arbiter.
+
+Every cycle: the simulator's scan -> perception -> controller (autonomy input) and safety (safety
+input) -> arbiter (receive time = the scan stamp) -> the winning command moves the car 1/40 s.
+Corner maps are built here (corridors as unions of rectangles, so corners are sharp on both sides).
+The error is the simulator's true distance from the laser to the followed wall minus the desired
+distance, as the evaluation scores it. Run ``python tests/test_closed_loop.py`` for the score table.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from schemas.messages import DriveCommand, Pose
+from schemas.params import ControllerParams, MuxParams, PerceptionParams, SafetyParams
+from services.controller.laws import make_controller
+from services.mux.arbiter import Arbiter
+from services.perception.core import extract_walls
+from services.safety.bounded_box import BoundedBoxSafety
+from sim_bridge.occupancy_map import OccupancyMap
+from sim_bridge.simulator import Simulator
+from sim_bridge.vehicle import VehicleLimits
+
+RES = 0.05
+WIDTH = 2.0
+"""Corridor width (m)."""
+
+
+def corridor_map(name: str, legs: list[tuple[tuple[float, float], tuple[float, float]]], width: float = WIDTH, margin: float = 1.0) -> OccupancyMap:
+    """Free space = union of the legs, each a rectangle ``width`` wide around its centre line,
+    extended at inner joints so that consecutive legs' outer walls meet in a sharp corner."""
+    pts = np.array([p for leg in legs for p in leg])
+    lo = pts.min(axis=0) - width - margin
+    hi = pts.max(axis=0) + width + margin
+    cols, rows = (np.ceil((hi - lo) / RES)).astype(int)
+    xs = lo[0] + (np.arange(cols) + 0.5) * RES
+    ys = lo[1] + (np.arange(rows) + 0.5) * RES
+    X, Y = np.meshgrid(xs, ys)
+    free = np.zeros((rows, cols), dtype=bool)
+    for k, (a, b) in enumerate(legs):
+        a, b = np.array(a, float), np.array(b, float)
+        u = (b - a) / np.linalg.norm(b - a)
+        ext0 = ext1 = 0.0
+        if k > 0:
+            ext0 = _extension(legs[k - 1], (a, b), width)
+        if k + 1 < len(legs):
+            ext1 = _extension((a, b), legs[k + 1], width)
+        along = (X - a[0]) * u[0] + (Y - a[1]) * u[1]
+        across = -(X - a[0]) * u[1] + (Y - a[1]) * u[0]
+        free |= (along >= -ext0) & (along <= np.linalg.norm(b - a) + ext1) & (np.abs(across) <= width / 2)
+    return OccupancyMap(name, RES, (float(lo[0]), float(lo[1]), 0.0), ~free)
+
+
+def _extension(leg_in, leg_out, width: float) -> float:
+    u = np.subtract(leg_in[1], leg_in[0]); u = u / np.linalg.norm(u)
+    v = np.subtract(leg_out[1], leg_out[0]); v = v / np.linalg.norm(v)
+    phi = abs(math.atan2(u[0] * v[1] - u[1] * v[0], float(u @ v)))
+    return width / 2 * math.tan(phi / 2)
+
+
+def ring_map(size: float = 8.0, width: float = WIDTH) -> OccupancyMap:
+    """A square loop corridor (outer side ``size`` + width), for laps."""
+    h = size / 2
+    legs = [((-h, -h), (h, -h)), ((h, -h), (h, h)), ((h, h), (-h, h)), ((-h, h), (-h, -h))]
+    pts_lo, pts_hi = -h - width - 1.0, h + width + 1.0
+    n = int(math.ceil((pts_hi - pts_lo) / RES))
+    c = pts_lo + (np.arange(n) + 0.5) * RES
+    X, Y = np.meshgrid(c, c)
+    outer = (np.abs(X) <= h + width / 2) & (np.abs(Y) <= h + width / 2)
+    inner = (np.abs(X) < h - width / 2) & (np.abs(Y) < h - width / 2)
+    del legs
+    return OccupancyMap("ring", RES, (pts_lo, pts_lo, 0.0), ~(outer & ~inner))
+
+
+@dataclass
+class Case:
+    name: str
+    grid: OccupancyMap
+    start: Pose
+    side: str
+    duration: float
+    goal: tuple[float, float] | None = None
+    """Stop early when the laser gets within 0.8 m of this point."""
+
+
+@dataclass
+class Result:
+    case: str
+    controller: str
+    speed: float
+    collided: bool
+    reached: bool
+    mean_abs_error: float
+    settled_max_error: float
+    stops: int
+    time: float
+
+    @property
+    def score(self) -> float:
+        return 1.0 / (1.0 + self.mean_abs_error**2)
+
+
+def run(case: Case, controller: str, speed: float, d: float = 0.6, settle: float = 2.0, **gains) -> Result:
+    """Drive one case; the error is sampled every cycle after the start."""
+    sim = Simulator(case.grid, case.start, limits=VehicleLimits(max_accel=3.5))
+    law = make_controller(controller)
+    cp = ControllerParams(controller=controller, side=case.side, desired_distance=d, speed=speed, **gains)
+    pp, sp, mp = PerceptionParams(), SafetyParams(), MuxParams()
+    safety, arbiter = BoundedBoxSafety(), Arbiter()
+    dt = 1.0 / sim.lidar.rate_hz
+    errors, settled, stops, speed_now, reached = [], [], 0, 0.0, False
+    while sim.time < case.duration and not sim.collided:
+        scan = sim.scan()
+        walls = extract_walls(scan, pp)
+        command, _ = law.update(walls, cp)
+        arbiter.offer("autonomy", command, scan.stamp)
+        status = safety.update(scan, speed_now, sp)
+        if status.stop:
+            stops += 1
+            arbiter.offer("safety", DriveCommand(stamp=scan.stamp, seq=scan.seq, source="safety", speed=0.0), scan.stamp)
+        _, out = arbiter.select(mp, scan.stamp)
+        speed_now = out.speed
+        err = sim.side_distance(case.side) - d
+        if math.isfinite(err):
+            errors.append(abs(err))
+            if sim.time >= settle:
+                settled.append(abs(err))
+        sim.advance(out.speed, out.steering_angle, dt)
+        if case.goal is not None and math.dist(sim.laser_position(), case.goal) < 0.8:
+            reached = True
+            break
+    return Result(
+        case.name, controller, speed, sim.collided, reached or case.goal is None,
+        float(np.mean(errors)) if errors else math.inf, float(max(settled)) if settled else math.inf, stops, sim.time,
+    )
+
+
+# --- the cases: corridors are WIDTH wide; the car starts 0.6 m from the followed wall. ---
+
+def _l_corridor() -> OccupancyMap:
+    return corridor_map("l_right", [((0.0, 0.0), (10.0, 0.0)), ((10.0, 0.0), (10.0, -8.0))])
+
+
+def _bend(deg: float) -> OccupancyMap:
+    a = math.radians(deg)
+    return corridor_map(f"bend{deg:g}", [((0.0, 0.0), (9.0, 0.0)), ((9.0, 0.0), (9.0 + 8.0 * math.cos(a), 8.0 * math.sin(a)))])
+
+
+def cases(side: str) -> list[Case]:
+    """straight, 45-degree start, right turn, left turn, lap, acute and obtuse bends, for ``side``."""
+    s = 1.0 if side == "left" else -1.0
+    off = WIDTH / 2 - 0.6  # centre line to the start line 0.6 m from the followed wall
+    straight = corridor_map("straight", [((0.0, 0.0), (14.0, 0.0))])
+    l_map = _l_corridor()
+    ring = ring_map()
+    out = [
+        Case("straight", straight, Pose(x=0.5, y=s * off, yaw=0.0), side, 12.0, goal=(12.5, s * off)),
+        Case("start45", straight, Pose(x=0.5, y=s * off, yaw=-s * math.pi / 4), side, 12.0, goal=(12.5, s * off)),
+    ]
+    # Driving east then south is a right turn; the reverse route (north then west) a left turn.
+    right_turn = Case("right_turn", l_map, Pose(x=2.0, y=off, yaw=0.0), "left", 14.0, goal=(10.0, -6.5))
+    left_turn = Case("left_turn", l_map, Pose(x=10.0 - off, y=-7.0, yaw=math.pi / 2), "left", 14.0, goal=(2.0, 0.0))
+    if side == "right":  # the same turns with the right wall followed: drive the other legs' sides
+        right_turn = Case("right_turn", l_map, Pose(x=2.0, y=-off, yaw=0.0), "right", 14.0, goal=(10.0, -6.5))
+        left_turn = Case("left_turn", l_map, Pose(x=10.0 + off, y=-7.0, yaw=math.pi / 2), "right", 14.0, goal=(2.0, 0.0))
+    out += [right_turn, left_turn]
+    h = 4.0
+    # Lap: counter-clockwise with the left (inner) wall or clockwise... the followed wall decides.
+    if side == "left":
+        out.append(Case("lap", ring, Pose(x=-h + 2.0, y=-h - off, yaw=0.0), side, 40.0))
+    else:
+        out.append(Case("lap", ring, Pose(x=-h + 2.0, y=-h + off, yaw=0.0), side, 40.0))
+    return out
+
+
+CONTROLLER = "pursuit"
+SPEEDS = (0.5, 1.0, 2.0, 3.0)
+
+
+@pytest.mark.parametrize("side", ["left", "right"])
+@pytest.mark.parametrize("speed", SPEEDS)
+def test_right_and_left_turns_without_collision(side: str, speed: float) -> None:
+    for case in cases(side)[2:4]:
+        r = run(case, CONTROLLER, speed)
+        assert not r.collided, r
+        assert r.reached, r
+        assert r.settled_max_error < 0.7, r
+        assert r.mean_abs_error < 0.25, r
