@@ -153,3 +153,37 @@ SERVICE_PARAMS: dict[str, type[Params]] = {
     "sim_bridge": SimParams,
     "dashboard": DashboardParams,
 }
+_ROS_NAME = r"^/?[A-Za-z_~][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$"
+
+
+class CarBridgeParams(Params):
+    """A real ROS 2 car reached over zenoh (rmw_zenoh, or zenoh-bridge-ros2dds in front of DDS)."""
+
+    backend: Literal["rmw_zenoh", "ros2dds"] = P("rmw_zenoh", doc="how the car speaks zenoh")
+    car_connect: list[str] = Field(default_factory=list, description="the car's zenoh router, e.g. tcp/192.168.0.10:7447; empty: the stack's own session")
+    car_mode: Literal["client", "peer"] = P("client", doc="zenoh mode towards the car's router")
+    domain_id: int = P(0, 0, 232, doc="ROS_DOMAIN_ID (rmw_zenoh keys start with it)")
+    ros_distro: Literal["jazzy", "humble"] = P("jazzy", doc="rmw_zenoh: type hash used until the car's own key is discovered (humble: TypeHashNotSupported)")
+    namespace: str = P("", doc="ros2dds: the bridge's namespace prefix of every key")
+    scan_topic: str = Field("/scan", pattern=_ROS_NAME, description="the car's sensor_msgs/LaserScan topic")
+    drive_topic: str = Field("/vesc/low_level/input/navigation", pattern=_ROS_NAME, description="the car's AckermannDriveStamped input (e.g. /drive)")
+    drive_frame_id: str = P("base_link", doc="frame_id of the drive messages")
+    drive_rate: float = P(20.0, 6.0, 200.0, "Hz", "drive messages are sent at least this often (the car's mux drops inputs after 0.2 s)")
+    command_timeout: float = P(0.25, 0.05, 2.0, "s", "no mux command for this long: send zero speed")
+
+
+class ReplayParams(Params):
+    """Real recordings played onto the scan topic: ROS 1/2 bags, CARMEN logs, single JSON scans."""
+
+    source: str = P("", doc="path of a .bag, a ROS 2 bag folder/.mcap/.db3, a CARMEN .log[.gz] or a scan .json")
+    topic: str = P("", doc="bag topic to play as the scan (remap); empty: the first LaserScan topic")
+    rate: float = P(0.0, 0.0, 200.0, "Hz", "fixed scan rate; 0: the recorded stamps (a fixed rate is used where they are broken)")
+    fallback_rate: float = P(10.0, 0.5, 200.0, "Hz", "rate used where the recorded stamps are broken or absent")
+    speed: float = P(1.0, 0.01, 100.0, "", "playback speed factor on the recorded timing")
+    loop: bool = P(True, doc="start again at the end")
+    max_range: float = P(40.0, 1.0, 200.0, "m", "returns beyond this are no-return codes: published as +inf")
+    min_range: float = P(0.0, 0.0, 1.0, "m", "returns below this are error codes: published as NaN (0: the scan's range_min)")
+
+
+    "car_bridge": CarBridgeParams,
+    "replay_bridge": ReplayParams,

@@ -52,9 +52,11 @@ def _parse_sets(items: list[str]) -> dict[str, dict]:
 
 def cmd_up(args: argparse.Namespace) -> int:
     from services.launcher import Launcher
-    from services.registry import SERVICES
+    from services.registry import BRIDGES, DEFAULT_SERVICES
 
-    names = [s.name for s in SERVICES]
+    names = [s.name for s in DEFAULT_SERVICES]
+    bridge = BRIDGES[getattr(args, "bridge", None) or "sim"]
+    names = [bridge if n == "sim_bridge" else n for n in names]
     if args.only:
         names = args.only.split(",")
     if args.no_dashboard and "dashboard" in names:
@@ -170,6 +172,8 @@ def main(argv: list[str] | None = None) -> int:
     up.add_argument("--set", action="append", help="initial parameter, service.name=value (repeatable)")
     up.add_argument("--car", help="car namespace (default car0)")
     up.add_argument("--log-dir", help="write each service's output to DIR/<service>.log")
+    up.add_argument("--bridge", choices=["sim", "car", "replay"], default="sim",
+                    help="what feeds scans and takes drive/out: the simulator, a real ROS 2 car (car_bridge), or a recording (replay_bridge)")
 
     svc = sub.add_parser("service", help="run one service (e.g. on another machine)")
     svc.add_argument("name")

@@ -17,6 +17,8 @@ class ServiceSpec:
     """Module with ``build(settings) -> Node``."""
     on_control_path: bool = True
     """False for observers (the dashboard): the car keeps driving safely without them."""
+    default: bool = True
+    """Started by a plain ``wallfollow up``; the other bridges replace sim_bridge on request."""
 
 
 SERVICES: tuple[ServiceSpec, ...] = (
@@ -26,8 +28,13 @@ SERVICES: tuple[ServiceSpec, ...] = (
     ServiceSpec("safety", "services.safety.service"),
     ServiceSpec("mux", "services.mux.service"),
     ServiceSpec("dashboard", "dashboard.app", on_control_path=False),
+    ServiceSpec("car_bridge", "services.car_bridge.service", default=False),
+    ServiceSpec("replay_bridge", "services.replay_bridge.service", default=False),
 )
 BY_NAME = {s.name: s for s in SERVICES}
+DEFAULT_SERVICES: tuple[ServiceSpec, ...] = tuple(s for s in SERVICES if s.default)
+BRIDGES = {"sim": "sim_bridge", "car": "car_bridge", "replay": "replay_bridge"}
+"""``wallfollow up --bridge NAME``: which service feeds scans and takes drive/out."""
 
 
 def build(name: str, settings):

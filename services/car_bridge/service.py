@@ -1,0 +1,89 @@
+"""Car bridge service: the sim bridge's stand-in for a real ROS 2 car.
+
+Car LaserScan -> our SCAN; our DRIVE_OUT -> the car's AckermannDriveStamped input, at least
+``drive_rate`` times a second, zero speed when the mux has been silent for ``command_timeout``, and
+a last zero-speed message when the service stops.
+"""
+
+from __future__ import annotations
+
+import time
+
+from schemas.messages import DriveCommand, LaserScan
+from schemas.params import CarBridgeParams
+from schemas.topics import DRIVE_OUT, SCAN
+from services.car_bridge.gate import DriveGate
+from services.car_bridge.link import CarLink, open_link
+from services.runtime.node import Node
+from services.runtime.zenoh_config import ZenohSettings
+
+_LINK_FIELDS = ("backend", "car_connect", "car_mode", "domain_id", "ros_distro", "namespace", "scan_topic", "drive_topic")
+
+
+class CarBridge:
+    def __init__(self, node: Node) -> None:
+        self.node = node
+        p: CarBridgeParams = node.params
+        self.gate = DriveGate(timeout=p.command_timeout, rate=p.drive_rate)
+        self.scan_out = node.publisher(SCAN)
+        self.link: CarLink | None = None
+        self.relink(p)
+
+    def relink(self, p: CarBridgeParams) -> None:
+        if self.link is not None:
+            self.link.close()
+        self.link = open_link(self.node.session, p, on_scan=self.on_car_scan, on_error=self.node.reject,
+                              stop=self.node.stop_event, log=self.node.log)
+
+    def on_car_scan(self, scan: LaserScan) -> None:
+        """Runs in the car session's callback: forward at once (see link.py)."""
+        self.gate.saw_stamp(scan.stamp)
+        self.scan_out.put(scan)
+
+    def on_drive(self, cmd: DriveCommand) -> None:
+        now = time.monotonic()
+        self.gate.offer(cmd, now)
+        self.link.send(self.gate.output(now))
+
+    def tick(self) -> None:
+        now = time.monotonic()
+        if self.gate.due(now) or not self.gate.live(now):
+            self.link.send(self.gate.output(now))
+
+    def discovery(self) -> None:
+        self.link.poll()
+
+    def close(self) -> None:
+        if self.link is None:
+            return
+        try:
+            self.link.send(DriveCommand(stamp=self.gate.last_stamp, source="car_bridge_stop", speed=0.0))
+        except Exception:
+            pass
+        self.link.close()
+        self.link = None
+
+
+def build(settings: ZenohSettings, params: CarBridgeParams | None = None) -> Node:
+    node = Node("car_bridge", settings, params or CarBridgeParams())
+    bridge = CarBridge(node)
+    node.subscribe(DRIVE_OUT, bridge.on_drive)
+    timer = node.every(1.0 / node.params.drive_rate, bridge.tick)
+    node.every(0.5, bridge.discovery)
+
+    def on_params(old: CarBridgeParams, new: CarBridgeParams) -> None:
+        bridge.gate.timeout, bridge.gate.rate = new.command_timeout, new.drive_rate
+        timer.period = 1.0 / new.drive_rate
+        if any(getattr(old, f) != getattr(new, f) for f in _LINK_FIELDS):
+            bridge.relink(new)
+
+    node.on_params = on_params
+    node_close = node.close
+
+    def close() -> None:
+        bridge.close()
+        node_close()
+
+    node.close = close  # type: ignore[method-assign]
+    node.bridge = bridge  # type: ignore[attr-defined]
+    return node

@@ -1,0 +1,300 @@
+"""Car bridge: ROS 2 formats (keys, CDR, attachment) and a stand-in ROS 2 car for both backends.
+
+The stand-in car is a separate zenoh session (a router, as rmw_zenohd or zenoh-bridge-ros2dds run
+on a car) that speaks only the ROS formats: CDR made by rosbags, the exact keys and attachment.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+import threading
+import time
+
+import numpy as np
+import pytest
+import zenoh
+
+from schemas.messages import DriveCommand
+from schemas.params import CarBridgeParams, ParamError
+from schemas.topics import DRIVE_OUT, SCAN
+from services.car_bridge import attachment, keys, ros_msgs
+from services.car_bridge.gate import DriveGate
+from services.runtime.client import StackClient
+from services.runtime.zenoh_config import ZenohSettings
+from tests.conftest import free_port, wait_for
+
+ISSUE_HASHES = {
+    "sensor_msgs/msg/LaserScan": "RIHS01_64c191398013af96509d518dac71d5164f9382553fce5c1f8cca5be7924bd828",
+    "ackermann_msgs/msg/AckermannDriveStamped": "RIHS01_48ca7612a08d3bb72744fd98b71b7cf2ea24c6ad50fa4e1aa0bbad963c90d8cf",
+}
+
+
+# --- formats --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("typename", list(ISSUE_HASHES))
+def test_type_hashes_computed_by_rosbags_match_jazzy(typename):
+    assert ros_msgs.type_hash(typename) == ISSUE_HASHES[typename]
+    assert keys.KNOWN_HASHES[typename] == ISSUE_HASHES[typename]
+
+
+def test_rmw_zenoh_keys_for_jazzy_and_humble():
+    assert keys.rmw_zenoh_key(0, "/scan", ros_msgs.LASERSCAN, keys.type_hash_for(ros_msgs.LASERSCAN, "jazzy")) == (
+        "0/scan/sensor_msgs::msg::dds_::LaserScan_/RIHS01_64c191398013af96509d518dac71d5164f9382553fce5c1f8cca5be7924bd828")
+    assert keys.rmw_zenoh_key(3, "/vesc/low_level/input/navigation", ros_msgs.ACKERMANN_DRIVE_STAMPED, "TypeHashNotSupported") == (
+        "3/vesc/low_level/input/navigation/ackermann_msgs::msg::dds_::AckermannDriveStamped_/TypeHashNotSupported")
+    assert keys.type_hash_for(ros_msgs.ACKERMANN_DRIVE_STAMPED, "humble") == "TypeHashNotSupported"
+    assert keys.rmw_zenoh_subscription_key(0, "scan", ros_msgs.LASERSCAN) == "0/scan/sensor_msgs::msg::dds_::LaserScan_/*"
+
+
+def test_ros2dds_keys_drop_the_leading_slash_and_take_a_namespace():
+    assert keys.ros2dds_key("/vesc/low_level/input/navigation") == "vesc/low_level/input/navigation"
+    assert keys.ros2dds_key("/scan", "car1") == "car1/scan"
+    assert keys.ros2dds_key("drive", "/robots/a/") == "robots/a/drive"
+    with pytest.raises(ValueError):
+        keys.ros2dds_key("/")
+    with pytest.raises(ValueError):
+        keys.ros2dds_key("/sc*an")
+
+
+def test_liveliness_token_of_a_jazzy_subscription_gives_the_exact_data_key():
+    token = ("@ros2_lv/0/8b20917502ee955ac4476e0266340d5c/0/12/MS/%/%/ackermann_mux/"
+             "%vesc%low_level%input%navigation/ackermann_msgs::msg::dds_::AckermannDriveStamped_/TypeHashNotSupported/::,7:,:,:,,")
+    e = keys.parse_token(token)
+    assert e is not None and e.kind == "MS" and e.node == "ackermann_mux"
+    assert e.topic == "/vesc/low_level/input/navigation"
+    assert e.data_key() == "0/vesc/low_level/input/navigation/ackermann_msgs::msg::dds_::AckermannDriveStamped_/TypeHashNotSupported"
+    assert keys.find_endpoint([e], "/vesc/low_level/input/navigation", ros_msgs.ACKERMANN_DRIVE_STAMPED) == e
+    assert keys.find_endpoint([e], "/drive", ros_msgs.ACKERMANN_DRIVE_STAMPED) is None
+    # Node tokens and foreign layouts are not endpoints.
+    assert keys.parse_token("@ros2_lv/0/8b20/0/0/NN/%/%/talker") is None
+    assert keys.parse_token("wf/car0/alive/mux") is None
+
+
+def test_our_own_tokens_parse_back():
+    t = keys.liveliness_token(0, "abcd", 0, 2, "MP", "wallfollow_car_bridge", "/drive", ros_msgs.ACKERMANN_DRIVE_STAMPED, "TypeHashNotSupported")
+    e = keys.parse_token(t)
+    assert (e.kind, e.topic, e.type_hash) == ("MP", "/drive", "TypeHashNotSupported")
+
+
+def test_attachment_is_33_bytes_seq_timestamp_16_gid():
+    gid = bytes(range(16))
+    raw = attachment.Attachment(42, 1_700_000_000_123_456_789, gid).encode()
+    assert len(raw) == 33
+    assert struct.unpack_from("<qq", raw) == (42, 1_700_000_000_123_456_789)
+    assert raw[16] == 16 and raw[17:] == gid
+    back = attachment.decode(raw)
+    assert (back.sequence, back.timestamp_ns, back.gid) == (42, 1_700_000_000_123_456_789, gid)
+    with pytest.raises(ValueError, match="33 bytes"):
+        attachment.decode(raw[:-1])
+    with pytest.raises(ValueError, match="length byte"):
+        attachment.decode(raw[:16] + b"\x0f" + gid)
+
+
+def test_scan_cdr_is_little_endian_and_stamps_become_float_seconds():
+    from tests.test_codec import make_scan
+
+    scan = make_scan(1081, stamp=1700000000.25)
+    scan.ranges[:3] = [np.inf, -np.inf, np.nan]
+    cdr = ros_msgs.scan_to_cdr(scan)
+    assert cdr[:4] == b"\x00\x01\x00\x00"
+    msg = ros_msgs.typestore().deserialize_cdr(cdr, ros_msgs.LASERSCAN)
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (1700000000, 250_000_000)
+    back = ros_msgs.scan_from_cdr(cdr, seq=5)
+    assert back.stamp == pytest.approx(1700000000.25, abs=1e-6) and back.seq == 5
+    np.testing.assert_array_equal(back.ranges, scan.ranges)
+    assert back.angle_increment == pytest.approx(scan.angle_increment, rel=1e-6)
+
+
+def test_bad_scans_are_refused_with_a_reason():
+    from tests.test_codec import make_scan
+
+    cdr = ros_msgs.scan_to_cdr(make_scan(100))
+    with pytest.raises(ros_msgs.RosDecodeError, match="malformed CDR"):
+        ros_msgs.scan_from_cdr(cdr[:60], 0)
+    with pytest.raises(ros_msgs.RosDecodeError, match="not little-endian"):
+        ros_msgs.scan_from_cdr(b"\x00\x00\x00\x00" + cdr[4:], 0)
+    store = ros_msgs.typestore()
+    msg = store.deserialize_cdr(cdr, ros_msgs.LASERSCAN)
+    msg.angle_increment = 0.0
+    with pytest.raises(ros_msgs.RosDecodeError, match="angle_increment"):
+        ros_msgs.scan_from_cdr(bytes(store.serialize_cdr(msg, ros_msgs.LASERSCAN)), 0)
+
+
+def test_drive_cdr_round_trips():
+    cmd = DriveCommand(stamp=12.75, speed=1.25, steering_angle=-0.2, acceleration=0.5)
+    back = ros_msgs.drive_from_cdr(ros_msgs.drive_to_cdr(cmd, frame_id="base_link"))
+    assert back.speed == pytest.approx(1.25) and back.steering_angle == pytest.approx(-0.2)
+    assert back.stamp == pytest.approx(12.75) and back.source == "base_link"
+
+
+@pytest.mark.parametrize("stamp", [0.0, 1.999999999, 12.5, 1e9 + 0.1])
+def test_split_stamp_keeps_nanoseconds_in_range(stamp):
+    sec, nsec = ros_msgs.split_stamp(stamp)
+    assert 0 <= nsec < 1_000_000_000
+    assert sec + nsec * 1e-9 == pytest.approx(stamp, abs=1e-6)
+
+
+def test_gate_keeps_alive_then_sends_zero_speed():
+    gate = DriveGate(timeout=0.25, rate=20.0)
+    assert gate.output(0.0).speed == 0.0  # nothing yet: zero
+    gate.offer(DriveCommand(stamp=5.0, speed=2.0, steering_angle=0.1), now=1.0)
+    assert gate.output(1.0).speed == 2.0
+    assert not gate.due(1.02) and gate.due(1.051)
+    assert gate.output(1.2).speed == 2.0  # still live: keep-alive repeats it
+    zero = gate.output(1.26)
+    assert zero.speed == 0.0 and zero.steering_angle == 0.0 and zero.stamp == 5.0
+
+
+def test_params_refuse_a_slow_drive_rate_and_bad_topic():
+    with pytest.raises(ParamError, match="drive_rate"):
+        CarBridgeParams().merged({"drive_rate": 4.0})
+    with pytest.raises(ParamError, match="drive_topic"):
+        CarBridgeParams().merged({"drive_topic": "/bad topic"})
+    assert CarBridgeParams().merged({"drive_topic": "/drive"}).drive_topic == "/drive"
+
+
+# --- a stand-in ROS 2 car -------------------------------------------------------------------
+
+
+def _router(port: int) -> zenoh.Session:
+    config = zenoh.Config()
+    config.insert_json5("mode", '"router"')
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    return zenoh.open(config)
+
+
+class StandInCar:
+    """Publishes LaserScan CDR on the car's scan key and records what arrives on its drive key."""
+
+    def __init__(self, backend: str, drive_topic: str, namespace: str = "") -> None:
+        self.port = free_port()
+        self.session = _router(self.port)
+        self.backend = backend
+        self.received: list[tuple[DriveCommand, bytes | None]] = []
+        self.bad: list[str] = []
+        self.seq = 0
+        self.gid = bytes(range(100, 116))
+        self._declared = []
+        if backend == "rmw_zenoh":
+            # A Humble car: its subscription announces TypeHashNotSupported, the bridge must use that key.
+            self.drive_key = keys.rmw_zenoh_key(0, drive_topic, ros_msgs.ACKERMANN_DRIVE_STAMPED, keys.HUMBLE_HASH)
+            self.scan_key = keys.rmw_zenoh_key(0, "/scan", ros_msgs.LASERSCAN, keys.HUMBLE_HASH)
+            zid = str(self.session.info.zid())
+            self._declared.append(self.session.liveliness().declare_token(
+                f"@ros2_lv/0/{zid}/0/12/MS/%/%/ackermann_mux/{drive_topic.replace('/', '%')}/"
+                f"ackermann_msgs::msg::dds_::AckermannDriveStamped_/{keys.HUMBLE_HASH}/::,7:,:,:,,"))
+        else:
+            prefix = f"{namespace}/" if namespace else ""
+            self.drive_key = prefix + drive_topic.lstrip("/")
+            self.scan_key = prefix + "scan"
+        self._declared.append(self.session.declare_subscriber(self.drive_key, self._on_drive))
+
+    def _on_drive(self, sample: zenoh.Sample) -> None:
+        att = sample.attachment.to_bytes() if sample.attachment is not None else None
+        try:
+            cmd = ros_msgs.drive_from_cdr(sample.payload.to_bytes())
+        except ValueError as exc:
+            self.bad.append(str(exc))
+            return
+        self.received.append((cmd, att))
+
+    def publish_scan(self, stamp: float) -> None:
+        from tests.test_codec import make_scan
+
+        self.seq += 1
+        payload = ros_msgs.scan_to_cdr(make_scan(270, stamp=stamp, seq=0))
+        if self.backend == "rmw_zenoh":
+            att = attachment.Attachment(self.seq, time.time_ns(), self.gid).encode()
+            self.session.put(self.scan_key, payload, attachment=att)
+        else:
+            self.session.put(self.scan_key, payload)
+
+    def close(self) -> None:
+        for d in self._declared:
+            d.undeclare()
+        self.session.close()
+
+
+@pytest.fixture
+def bridge_with_car():
+    made = []
+
+    def make(backend: str, **params):
+        drive_topic = params.get("drive_topic", "/vesc/low_level/input/navigation")
+        car = StandInCar(backend, drive_topic, params.get("namespace", ""))
+        stack_ep = f"tcp/127.0.0.1:{free_port()}"
+        from services.car_bridge.service import build
+
+        p = CarBridgeParams(backend=backend, car_connect=[f"tcp/127.0.0.1:{car.port}"], ros_distro="jazzy", **params)
+        node = build(ZenohSettings(mode="peer", connect=[], listen=[stack_ep]), p)
+        thread = threading.Thread(target=node.run, daemon=True)
+        thread.start()
+        client = StackClient(ZenohSettings(mode="peer", connect=[stack_ep], listen=["tcp/127.0.0.1:0"]))
+        made.append((car, node, thread, client))
+        return car, node, client
+
+    yield make
+    for car, node, thread, client in made:
+        client.close()
+        node.stop_event.set()
+        thread.join(timeout=5)
+        car.close()
+
+
+@pytest.mark.parametrize("backend,params", [
+    ("rmw_zenoh", {}),
+    ("ros2dds", {"namespace": "car1", "drive_topic": "/drive"}),
+])
+def test_stand_in_car_gets_drive_messages_and_we_get_its_scans(bridge_with_car, backend, params):
+    car, node, client = bridge_with_car(backend, **params)
+    scans = client.tap(SCAN)
+    drive = client.publisher(DRIVE_OUT)
+    if backend == "rmw_zenoh":  # the exact key comes from the car's liveliness token (Humble hash)
+        assert wait_for(lambda: node.bridge.link.drive_key == car.drive_key, 10), node.bridge.link.drive_key
+
+    # Scans: the car publishes CDR, the stack sees our LaserScan with float-second stamps.
+    def scan_arrived():
+        car.publish_scan(1700000000.5 + car.seq * 0.025)
+        return scans.latest
+
+    got = wait_for(scan_arrived, 10, interval=0.05)
+    assert got is not None, "no scan crossed the bridge"
+    assert got.ranges.size == 270 and got.frame_id == "laser"
+    k = (got.stamp - 1700000000.5) / 0.025  # (sec, nanosec) -> float seconds: one of the stamps sent
+    assert abs(k - round(k)) < 1e-3 and 0 <= round(k) < car.seq, got.stamp
+    if backend == "rmw_zenoh":
+        assert 1 <= got.seq <= car.seq  # rmw_zenoh's sequence number travels in the attachment
+
+    # Drive: our mux output reaches the car as AckermannDriveStamped, with the attachment on rmw_zenoh.
+    def commanded():
+        drive(DriveCommand(stamp=got.stamp, seq=got.seq, source="autonomy", speed=1.3, steering_angle=0.12))
+        return any(abs(c.speed - 1.3) < 1e-6 for c, _ in car.received)
+
+    assert wait_for(commanded, 10, interval=0.02), f"car got {len(car.received)} drive messages, bad: {car.bad[:3]}"
+    cmd, att = next((c, a) for c, a in car.received if abs(c.speed - 1.3) < 1e-6)
+    assert cmd.steering_angle == pytest.approx(0.12) and cmd.stamp == pytest.approx(got.stamp, abs=1e-6)
+    if backend == "rmw_zenoh":
+        assert att is not None and len(att) == 33 and att[16] == 16
+        seqs = [attachment.decode(a).sequence for _, a in car.received]
+        assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+    else:
+        assert att is None
+
+    # The mux goes silent: the bridge keeps the car fed and then sends zero speed by itself.
+    n = len(car.received)
+    assert wait_for(lambda: len(car.received) > n + 2 and car.received[-1][0].speed == 0.0, 10), \
+        [c.speed for c, _ in car.received[n:]][:20]
+    assert not car.bad
+
+
+def test_bridge_sends_zero_speed_when_it_stops(bridge_with_car):
+    car, node, client = bridge_with_car("ros2dds")
+    drive = client.publisher(DRIVE_OUT)
+    assert wait_for(lambda: (drive(DriveCommand(stamp=1.0, speed=2.0)), any(c.speed == 2.0 for c, _ in car.received))[1], 10)
+    for _ in range(5):
+        drive(DriveCommand(stamp=1.0, speed=2.0))
+    node.stop_event.set()
+    assert wait_for(lambda: car.received and car.received[-1][0].speed == 0.0, 10)
