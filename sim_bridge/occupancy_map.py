@@ -87,13 +87,13 @@ class OccupancyMap:
 
 
 def load_map(name_or_path: str | Path) -> OccupancyMap:
-    """Load a shipped map by name (``building_31``) or any map_server YAML by path."""
+    """Load a shipped map by name (``building_31``, ``generated/loop``) or any map_server YAML by path."""
     path = Path(name_or_path)
     if not path.suffix:
-        candidates = [MAPS_DIR / f"{path.name}.yaml", MAPS_DIR / f"{path.name}.yml"]
+        candidates = [MAPS_DIR / f"{path}.yaml", MAPS_DIR / f"{path}.yml"]
         found = [c for c in candidates if c.exists()]
         if not found:
-            known = sorted(p.stem for p in MAPS_DIR.glob("*.y*ml"))
+            known = sorted(str(p.relative_to(MAPS_DIR).with_suffix("")) for p in MAPS_DIR.glob("**/*.y*ml"))
             raise MapError(f"no map named {str(name_or_path)!r}; shipped maps: {', '.join(known)}")
         path = found[0]
     if not path.exists():
@@ -123,9 +123,17 @@ def load_map(name_or_path: str | Path) -> OccupancyMap:
     free = occupancy < free_thresh
     blocked_top_down = ~free  # occupied and unknown are both walls
     return OccupancyMap(
-        name=path.stem, resolution=resolution, origin=(origin[0], origin[1], origin[2]),
+        name=_map_name(path), resolution=resolution, origin=(origin[0], origin[1], origin[2]),
         blocked=np.ascontiguousarray(blocked_top_down[::-1]),
     )
+
+
+def _map_name(path: Path) -> str:
+    """The name ``load_map`` accepts for a shipped map (``generated/loop``), else the file stem."""
+    try:
+        return str(path.resolve().relative_to(MAPS_DIR).with_suffix(""))
+    except ValueError:
+        return path.stem
 
 
 def save_map(path: Path, blocked: np.ndarray, resolution: float, origin: tuple[float, float, float]) -> Path:
