@@ -83,6 +83,12 @@ class StackClient:
         self._declared.append(pub)
         return lambda message: pub.put(encode(message))
 
+    def publisher_raw(self, topic: Topic):
+        """Publish arbitrary bytes on a topic (fuzzing, replay of recorded payloads)."""
+        pub = self.session.declare_publisher(topic.key(self.car), express=True)
+        self._declared.append(pub)
+        return lambda payload: pub.put(payload)
+
     # --- parameters -----------------------------------------------------------------------
 
     def _query(self, service: str, payload: bytes | None, timeout: float) -> ParamReply:

@@ -1,0 +1,1 @@
+"""Scenario evaluation: run scenarios through the stack, score them as the report did, draw them."""
