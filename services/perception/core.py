@@ -1,4 +1,10 @@
-"""Perception core: LaserScan -> Walls with the method named in the parameters. No zenoh here."""
+"""Perception core: LaserScan -> Walls with the method named in the parameters. No zenoh here.
+
+Each method lives in its own module and returns runs (inclusive index ranges into the scan's
+ordered valid points); ``geometry.fit_runs`` fits them all at once and ``summary.describe`` turns
+the fits into Walls (side walls, front distance, corner, wall end). ``METHODS`` gives each method
+as points -> list[WallSegment] for callers that only want segments.
+"""
 
 from __future__ import annotations
 
@@ -8,18 +14,38 @@ import numpy as np
 
 from schemas.messages import LaserScan, Walls, WallSegment
 from schemas.params import PerceptionParams
-from services.perception import downsample
-from services.perception.geometry import describe, scan_points
+from services.perception import downsample, hough, ransac, recursion, regression, split_merge
+from services.perception.geometry import fit_runs, scan_points, to_segments
+from services.perception.summary import describe
 
+Runs = Callable[[np.ndarray, np.ndarray, PerceptionParams], tuple[np.ndarray, np.ndarray]]
 Method = Callable[[np.ndarray, np.ndarray, PerceptionParams], list[WallSegment]]
 
-METHODS: dict[str, Method] = {
-    "downsample": downsample.segment,
+RUNS: dict[str, Runs] = {
+    "downsample": downsample.runs,
+    "regression": regression.runs,
+    "hough": hough.runs,
+    "recursion": recursion.runs,
+    "split_merge": split_merge.runs,
+    "ransac": ransac.runs,
 }
 
 
+def _as_method(find: Runs) -> Method:
+    def segment(points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -> list[WallSegment]:
+        lo, hi = find(points, beam_index, params)
+        return to_segments(fit_runs(points, lo, hi))
+
+    segment.__doc__ = find.__module__ and f"Segments found by {find.__module__}."
+    return segment
+
+
+METHODS: dict[str, Method] = {name: _as_method(find) for name, find in RUNS.items()}
+
+
 def extract_walls(scan: LaserScan, params: PerceptionParams) -> Walls:
-    """Find wall segments, the followed-wall candidates on both sides, and the front distance."""
+    """Find wall segments, the side-wall candidates, the front distance, a corner and a wall end."""
     points, beam_index = scan_points(scan, params.max_range)
-    segments = METHODS[params.method](points, beam_index, params)
-    return describe(scan, params.method, segments, points, params)
+    lo, hi = RUNS[params.method](points, beam_index, params)
+    fits = fit_runs(points, lo, hi)
+    return describe(scan, params.method, fits, points, beam_index, params)

@@ -1,9 +1,13 @@
 """Downsampling segmentation, the report's final perception method (section 2.5).
 
 Keep every n-th valid beam: a very low-fidelity LiDAR whose consecutive samples, joined, are wall
-pieces. Pieces that continue each other (no gap, direction change below ``merge_angle``) are merged
-into one wall, and each wall is refitted by least squares over all the raw points it spans, so the
-downsampling rejects bumps while the fit keeps the full scan's precision.
+pieces. A piece continues the current wall when it does not cross a gap and either turns less than
+``merge_angle`` from the previous piece or its end stays within ``2 * max_residual`` of the wall's
+chord (first sample to last); the chord test keeps noisy short pieces, which zigzag by more than
+any sensible angle, from cutting a straight wall into dozens of bits, and the chord's total drift is
+capped at ``2 * merge_angle``. Each wall is then refitted by least squares over all the raw points it
+spans, so the downsampling rejects bumps while the fit keeps the full scan's precision. Only the
+walk over the samples (about beams / n of them) is a Python loop; the rest is vectorised.
 """
 
 from __future__ import annotations
@@ -12,47 +16,55 @@ import math
 
 import numpy as np
 
-from schemas.messages import LaserScan, WallSegment
 from schemas.params import PerceptionParams
-from services.perception.geometry import fit_segment
+
+TWO_PI = 2.0 * math.pi
 
 
-def segment(points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -> list[WallSegment]:
+def runs(points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -> tuple[np.ndarray, np.ndarray]:
     n = params.downsample_n
-    if len(points) < 2:
-        return []
+    if len(points) < 3:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     picks = np.arange(0, len(points), n)
     if picks[-1] != len(points) - 1:
         picks = np.append(picks, len(points) - 1)
-    samples = points[picks]
-    steps = np.diff(samples, axis=0)
-    lengths = np.hypot(steps[:, 0], steps[:, 1])
-    beam_gaps = np.diff(beam_index[picks])
-    connected = (lengths <= params.max_gap) & (beam_gaps <= 2 * n + 1) & (lengths > 0)
-    directions = np.arctan2(steps[:, 1], steps[:, 0])
+    sx, sy = points[picks, 0], points[picks, 1]
+    ex, ey = np.diff(sx), np.diff(sy)
+    lengths2 = ex * ex + ey * ey
+    connected = ((lengths2 <= params.max_gap**2) & (np.diff(beam_index[picks]) <= 2 * n + 1) & (lengths2 > 0)).tolist()
+    directions = np.arctan2(ey, ex).tolist()
+    xs, ys = sx.tolist(), sy.tolist()
+    limit, drift_limit, tol = params.merge_angle, 2.0 * params.merge_angle, 2.0 * params.max_residual
+    pi, atan2, hypot = math.pi, math.atan2, math.hypot
 
-    walls: list[tuple[int, int]] = []  # runs of pieces [first, last]
-    start = None
-    for i in range(len(steps)):
-        if not connected[i]:
-            if start is not None:
-                walls.append((start, i - 1))
-                start = None
+    firsts: list[int] = []
+    lasts: list[int] = []
+    start = -1
+    for i, ok in enumerate(connected):
+        if not ok:
+            if start >= 0:
+                firsts.append(start)
+                lasts.append(i - 1)
+                start = -1
             continue
-        if start is None:
+        if start < 0:
             start = i
             continue
-        turn = abs(math.remainder(directions[i] - directions[i - 1], 2 * math.pi))
-        drift = abs(math.remainder(directions[i] - directions[start], 2 * math.pi))
-        if turn > params.merge_angle or drift > 2 * params.merge_angle:
-            walls.append((start, i - 1))
+        # Piece i runs from sample i to i + 1; the wall so far from sample ``start`` to sample i.
+        cx, cy = xs[i] - xs[start], ys[i] - ys[start]
+        chord = hypot(cx, cy)
+        off = abs((xs[i + 1] - xs[start]) * cy - (ys[i + 1] - ys[start]) * cx) / chord if chord > 0 else 0.0
+        turn = abs((directions[i] - directions[i - 1] + pi) % TWO_PI - pi)
+        drift = abs((directions[i] - atan2(cy, cx) + pi) % TWO_PI - pi) if chord > 0 else 0.0
+        if not (turn <= limit or off <= tol) or (drift > drift_limit and off > tol):
+            firsts.append(start)
+            lasts.append(i - 1)
             start = i
-    if start is not None:
-        walls.append((start, len(steps) - 1))
+    if start >= 0:
+        firsts.append(start)
+        lasts.append(len(connected) - 1)
 
-    segments = []
-    for first, last in walls:
-        lo, hi = picks[first], picks[last + 1]
-        if hi - lo + 1 >= 3:
-            segments.append(fit_segment(points[lo : hi + 1]))
-    return segments
+    lo = picks[np.asarray(firsts, dtype=np.int64)]
+    hi = picks[np.asarray(lasts, dtype=np.int64) + 1]
+    keep = hi - lo + 1 >= 3
+    return lo[keep], hi[keep]

@@ -1,0 +1,42 @@
+"""Progressive recursion (report section 2.5): fit, shrink until straight, cut, repeat.
+
+From the first unassigned point, the longest run whose straightness reaches ``recursion_r2`` is cut
+off as a wall and the search restarts after it. The report dropped it for its many trial fits; here
+every trial fit is O(1) from prefix sums and all trial ends of one start are scored in one vectorised
+step, so a scan costs O(segments x points) numpy work. Straightness is 1 - l_min / l_max of the
+run's scatter (the orientation-free R^2). Runs never cross a range jump of more than ``max_gap``.
+R^2 alone lets a long wall swallow a short perpendicular leg (a 7 m wall with 1 m of the next wall
+still scores 0.99), so a run must also fit its line within ``max_residual`` RMS.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from schemas.params import PerceptionParams
+from services.perception.geometry import PrefixSums, gap_breaks, r_squared, residuals
+
+
+def runs(points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -> tuple[np.ndarray, np.ndarray]:
+    out_lo: list[int] = []
+    out_hi: list[int] = []
+    if len(points) < 3:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    sums = PrefixSums(points)
+    m = max(3, params.split_min_points)
+    skip = max(1, m // 2)
+    gap_lo, gap_hi = gap_breaks(points, beam_index, params.max_gap)
+    for a, b in zip(gap_lo.tolist(), gap_hi.tolist()):
+        s = a
+        while b - s + 1 >= m:
+            ends = np.arange(s + m - 1, b + 1)
+            starts = np.full(ends.size, s)
+            ok = np.flatnonzero((r_squared(sums, starts, ends) >= params.recursion_r2) & (residuals(sums, starts, ends) <= params.max_residual))
+            if ok.size == 0:
+                s += skip  # no straight run starts here: move on past the clutter
+                continue
+            e = int(ends[ok[-1]])
+            out_lo.append(s)
+            out_hi.append(e)
+            s = e + 1
+    return np.asarray(out_lo, dtype=np.int64), np.asarray(out_hi, dtype=np.int64)

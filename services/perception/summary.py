@@ -1,0 +1,204 @@
+"""From segments to what the controller needs: the followed-wall candidates on both sides, the front
+wall distance, a corner ahead and the point where a side wall ends.
+
+Perception does not know which side the controller follows, so both ``left`` and ``right`` are
+reported; for the corner and the wall end (single fields in ``Walls``) the side whose event is
+nearest the car wins — its side is the sign of the point's ``y`` (REP 103: +y is left).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from schemas.messages import Corner, FollowedWall, LaserScan, WallEnd, Walls
+from schemas.params import PerceptionParams
+from services.perception.geometry import Fits, construct, fold_direction, to_segments
+
+MIN_WALL_LENGTH_M = 0.25
+"""Shorter segments are kept in Walls.segments but never chosen as the followed or front wall."""
+FRONT_MIN_ANGLE_RAD = math.radians(20.0)
+"""A front wall crosses the car's heading at least this steeply (a side wall ahead is not a front wall)."""
+CORNER_MIN_ANGLE_RAD = math.radians(20.0)
+"""Two walls meeting at less than this (or more than pi minus this) are one wall, not a corner."""
+
+
+def _closest_points(f: Fits) -> tuple[np.ndarray, np.ndarray]:
+    """Point of each segment closest to the laser origin."""
+    dx, dy = f.x1 - f.x0, f.y1 - f.y0
+    length2 = dx * dx + dy * dy
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.clip(-(f.x0 * dx + f.y0 * dy) / length2, 0.0, 1.0)
+    t[~(length2 > 0)] = 0.0
+    return f.x0 + t * dx, f.y0 + t * dy
+
+
+def side_indices(f: Fits, window: float) -> tuple[int | None, int | None]:
+    """Per side, the nearest long segment whose closest point lies within ``window`` of +-90 deg."""
+    if len(f) == 0:
+        return None, None
+    cx, cy = _closest_points(f)
+    bearing = np.arctan2(cy, cx)
+    d = np.hypot(cx, cy)
+    d[f.length < MIN_WALL_LENGTH_M] = np.inf
+    left = np.where(np.abs(bearing - math.pi / 2) <= window, d, np.inf)
+    right = np.where(np.abs(bearing + math.pi / 2) <= window, d, np.inf)
+    kl, kr = int(left.argmin()), int(right.argmin())
+    return (kl if left[kl] < np.inf else None), (kr if right[kr] < np.inf else None)
+
+
+def followed_index(f: Fits, side: str, window: float) -> int | None:
+    """The nearest long segment whose closest point lies within ``window`` of +-90 deg."""
+    return side_indices(f, window)[0 if side == "left" else 1]
+
+
+def front_index(f: Fits, width: float) -> int | None:
+    """The nearest long, steep segment crossing the strip of the car's width straight ahead."""
+    if len(f) == 0:
+        return None
+    half = width / 2.0
+    ylo, yhi = np.minimum(f.y0, f.y1), np.maximum(f.y0, f.y1)
+    dx, dy = f.x1 - f.x0, f.y1 - f.y0
+    steep = np.abs(dy) >= np.abs(dx) * math.tan(FRONT_MIN_ANGLE_RAD)
+    crosses = (ylo <= half) & (yhi >= -half) & steep & (f.length >= MIN_WALL_LENGTH_M)
+    if not crosses.any():
+        return None
+    y_at = np.clip(0.0, np.maximum(ylo, -half), np.minimum(yhi, half))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        x_at = f.x0 + (y_at - f.y0) * dx / dy
+    x_at[~(crosses & (x_at > 0))] = np.inf
+    k = int(np.argmin(x_at))
+    return k if x_at[k] < np.inf else None
+
+
+def _intersection(f: Fits, i: int, j: int) -> tuple[float, float] | None:
+    t1, t2 = f.theta[i], f.theta[j]
+    det = math.sin(t2 - t1)
+    if abs(det) < math.sin(CORNER_MIN_ANGLE_RAD):
+        return None
+    r1, r2 = f.r[i], f.r[j]
+    x = (r1 * math.sin(t2) - r2 * math.sin(t1)) / det
+    y = (r2 * math.cos(t1) - r1 * math.cos(t2)) / det
+    return x, y
+
+
+def _far_end(f: Fits, k: int, x: float, y: float) -> tuple[float, float]:
+    a, b = (f.x0[k], f.y0[k]), (f.x1[k], f.y1[k])
+    return a if math.hypot(a[0] - x, a[1] - y) >= math.hypot(b[0] - x, b[1] - y) else b
+
+
+def _distance_to_segment(f: Fits, k: int, x: float, y: float) -> float:
+    ax, ay, bx, by = f.x0[k], f.y0[k], f.x1[k], f.y1[k]
+    dx, dy = bx - ax, by - ay
+    l2 = dx * dx + dy * dy
+    t = 0.0 if l2 == 0 else min(1.0, max(0.0, ((x - ax) * dx + (y - ay) * dy) / l2))
+    return math.hypot(ax + t * dx - x, ay + t * dy - y)
+
+
+def corner(f: Fits, side_k: int, front_k: int, params: PerceptionParams) -> Corner | None:
+    """Where the side wall's line meets the front wall's line, if both segments reach that point."""
+    if side_k == front_k:
+        return None
+    p = _intersection(f, side_k, front_k)
+    if p is None:
+        return None
+    x, y = p
+    if x <= 0 or _distance_to_segment(f, side_k, x, y) > params.corner_join or _distance_to_segment(f, front_k, x, y) > params.corner_join:
+        return None
+    u, v = _far_end(f, side_k, x, y), _far_end(f, front_k, x, y)
+    ux, uy, vx, vy = u[0] - x, u[1] - y, v[0] - x, v[1] - y
+    norm = math.hypot(ux, uy) * math.hypot(vx, vy)
+    if norm == 0:
+        return None
+    angle = math.acos(max(-1.0, min(1.0, (ux * vx + uy * vy) / norm)))
+    if abs(angle - math.pi / 2) <= params.corner_tolerance:
+        kind = "right"
+    else:
+        kind = "acute" if angle < math.pi / 2 else "obtuse"
+    return construct(Corner, {"x": x, "y": y, "angle": angle, "kind": kind})
+
+
+WALL_END_LOOKAHEAD = 64
+"""Points examined beyond a segment's end to find where its surface really stops."""
+
+
+def wall_end(f: Fits, k: int, side: str, points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -> WallEnd | None:
+    """The forward end of the side wall, when the wall really stops there.
+
+    The forward end is the run's first point on the left (beams sweep counter-clockwise) and its last
+    point on the right. Methods trim runs (downsampling ends on a sample), so the surface is first
+    followed past the run over points that stay on the wall's line (within ``3 * max_residual``,
+    no jump over ``max_gap``). The wall stops when the next point beyond that is missing (more than
+    ``wall_end_beams`` beams without a return) or lies more than ``max_gap`` away without being
+    nearer (a nearer return is an object hiding the wall, not its end). An end at the range limit or
+    behind the laser is not reported.
+    """
+    step = -1 if side == "left" else 1
+    end_i = int(f.lo[k]) if side == "left" else int(f.hi[k])
+    nx, ny, r = math.cos(f.theta[k]), math.sin(f.theta[k]), float(f.r[k])
+    stop = max(-1, end_i - WALL_END_LOOKAHEAD - 1) if step < 0 else min(len(points), end_i + WALL_END_LOOKAHEAD + 1)
+    ahead = np.arange(end_i + step, stop, step)
+    if ahead.size:
+        chain = np.concatenate(([end_i], ahead))
+        px, py = points[chain, 0], points[chain, 1]
+        on_line = np.abs(px * nx + py * ny - r) <= 3.0 * params.max_residual
+        joined = (np.diff(px) ** 2 + np.diff(py) ** 2 <= params.max_gap**2) & (np.abs(np.diff(beam_index[chain])) <= params.wall_end_beams)
+        follows = on_line[1:] & joined
+        broken = np.flatnonzero(~follows)
+        if broken.size == 0:
+            if stop in (-1, len(points)):
+                broken = np.array([ahead.size])  # the surface runs to the edge of the scan
+            else:
+                return None  # the wall goes on beyond the segment
+        end_i = int(chain[broken[0]])
+    nxt = end_i + step
+    ex, ey = float(points[end_i, 0]), float(points[end_i, 1])
+    if ex <= 0.0:
+        return None
+    end_range = math.hypot(ex, ey)
+    if end_range >= 0.95 * params.max_range:
+        return None
+    if 0 <= nxt < len(points) and abs(int(beam_index[nxt]) - int(beam_index[end_i])) <= params.wall_end_beams:
+        qx, qy = float(points[nxt, 0]), float(points[nxt, 1])
+        if math.hypot(qx, qy) < end_range - params.max_gap:
+            return None  # occluded
+        if math.hypot(qx - ex, qy - ey) <= params.max_gap:
+            return None  # the surface goes on (a concave bend, not an end)
+    d = ex * nx + ey * ny - r  # report the end on the wall's line
+    return construct(WallEnd, {"x": ex - d * nx, "y": ey - d * ny})
+
+
+def front_distance(points: np.ndarray, width: float) -> float:
+    """Nearest point straight ahead within the car's width (m), inf when the way is open."""
+    if points.size == 0:
+        return math.inf
+    ahead = (points[:, 0] > 0.0) & (np.abs(points[:, 1]) <= width / 2.0)
+    return float(points[ahead, 0].min()) if ahead.any() else math.inf
+
+
+def describe(scan: LaserScan, method: str, fits: Fits, points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -> Walls:
+    """Wrap a method's fits into Walls: both side walls, the front distance, corner and wall end."""
+    sides: dict[str, FollowedWall | None] = {}
+    corners: list[tuple[float, Corner]] = []
+    ends: list[tuple[float, WallEnd]] = []
+    front_k = front_index(fits, params.front_width)
+    for side, k in zip(("left", "right"), side_indices(fits, params.side_window)):
+        if k is None:
+            sides[side] = None
+            continue
+        direction = math.atan2(fits.y1[k] - fits.y0[k], fits.x1[k] - fits.x0[k])
+        sides[side] = construct(FollowedWall, {"side": side, "distance": float(fits.r[k]), "angle": fold_direction(direction), "segment": k})
+        c = corner(fits, k, front_k, params) if front_k is not None else None
+        if c is not None:
+            corners.append((math.hypot(c.x, c.y), c))
+            continue
+        e = wall_end(fits, k, side, points, beam_index, params)
+        if e is not None:
+            ends.append((math.hypot(e.x, e.y), e))
+    return construct(Walls, {
+        "stamp": scan.stamp, "seq": scan.seq, "frame_id": scan.frame_id, "method": method, "segments": to_segments(fits),
+        "left": sides["left"], "right": sides["right"], "front_distance": front_distance(points, params.front_width),
+        "corner": min(corners, key=lambda t: t[0])[1] if corners else None,
+        "wall_end": min(ends, key=lambda t: t[0])[1] if ends else None,
+    })
