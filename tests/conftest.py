@@ -24,9 +24,11 @@ def free_port() -> int:
 class RunningStack:
     """A Launcher running in a background thread plus a StackClient on the same endpoint."""
 
-    def __init__(self, names: list[str], overrides: dict | None = None, router: bool = False, log_dir: str | None = None) -> None:
+    def __init__(self, names: list[str], overrides: dict | None = None, router: bool = False, log_dir: str | None = None,
+                 extra_env: dict[str, str] | None = None) -> None:
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
-        self.launcher = Launcher(names=names, endpoint=self.endpoint, router=router, overrides=overrides or {}, log_dir=log_dir, quiet=True)
+        self.launcher = Launcher(names=names, endpoint=self.endpoint, router=router, overrides=overrides or {}, log_dir=log_dir,
+                                 quiet=True, extra_env=extra_env or {})
         self.launcher.start()
         self._thread = threading.Thread(target=self._reconcile, daemon=True)
         self._thread.start()
@@ -51,8 +53,8 @@ class RunningStack:
 def stack_factory(tmp_path):
     stacks: list[RunningStack] = []
 
-    def make(names=CONTROL_PATH, overrides=None, router=False) -> RunningStack:
-        stack = RunningStack(list(names), overrides, router, log_dir=str(tmp_path / "logs"))
+    def make(names=CONTROL_PATH, overrides=None, router=False, extra_env=None) -> RunningStack:
+        stack = RunningStack(list(names), overrides, router, log_dir=str(tmp_path / "logs"), extra_env=extra_env)
         stacks.append(stack)
         return stack
 

@@ -89,6 +89,8 @@ class Node(Generic[P]):
         self._arrivals: collections.deque = collections.deque(maxlen=101)
         self.session = open_session(settings, self.stop_event, log=self.log)
         self._declared: list[Any] = []
+        self._fault_delay = float(os.environ.get(f"WF_FAULT_DELAY_{name.upper()}", "0") or 0)
+        """Fault injection for tests and benchmarks: extra seconds spent on every input."""
         self._token = self.session.liveliness().declare_token(alive_key(self.car, name))
         self._health = Publisher(self, health_topic(name))
         if params is not None:
@@ -184,6 +186,8 @@ class Node(Generic[P]):
             self.reject(f"{inbox.topic.name}: {exc}")
             return
         self._arrivals.append(received)
+        if self._fault_delay:
+            time.sleep(self._fault_delay)
         try:
             inbox.handler(message)
         except Exception as exc:
