@@ -145,6 +145,35 @@ def cmd_status(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_record(args: argparse.Namespace) -> int:
+    from services.recorder.record import record
+
+    print(f"[record] recording wf/{_settings(args).car}/** into {args.file} (Ctrl-C stops)", flush=True)
+    import signal
+    import threading
+
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    stats = record(_settings(args), args.file, duration=args.duration, json_mirror=not args.no_json, stop=stop)
+    for key, n in sorted(stats.counts.items()):
+        print(f"  {key:<40} {n:8d}")
+    print(f"[record] {stats.total} samples in {stats.seconds:.1f} s -> {args.file}", flush=True)
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from services.recorder.replay import SOURCES, replay
+
+    topics = None if args.topics == "all" else (set(args.topics.split(",")) if args.topics else set(SOURCES))
+    stats = replay(_settings(args), args.file, speed=0.0 if args.fast else args.speed, topics=topics, answer_timeout=args.answer_timeout)
+    for name, n in sorted(stats.published.items()):
+        print(f"  {name:<30} {n:8d}")
+    extra = f", {stats.answered} scans answered, {stats.unanswered} timed out" if args.fast else ""
+    print(f"[replay] {sum(stats.published.values())} samples in {stats.seconds:.1f} s{extra}", flush=True)
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace, rest: list[str]) -> int:
     try:
         module = importlib.import_module(f"bench.{args.name}")
@@ -193,6 +222,20 @@ def main(argv: list[str] | None = None) -> int:
     status.add_argument("--wait", type=float, default=0.5)
     _zenoh_args(status)
 
+    rec = sub.add_parser("record", help="record every wf/<car>/** topic of a running stack into an MCAP file")
+    rec.add_argument("file", help="output .mcap (opens in Foxglove)")
+    rec.add_argument("--duration", type=float, help="stop after this many seconds (default: Ctrl-C)")
+    rec.add_argument("--no-json", action="store_true", help="raw wire payloads only, no foxglove/ JSON mirror channels")
+    _zenoh_args(rec)
+
+    rep = sub.add_parser("replay", help="play an MCAP recording back into running services")
+    rep.add_argument("file")
+    rep.add_argument("--speed", type=float, default=1.0, help="factor on the recorded timing (default 1)")
+    rep.add_argument("--fast", action="store_true", help="as fast as the services go: each scan waits for its answer")
+    rep.add_argument("--answer-timeout", type=float, default=0.5, help="--fast: longest wait for a scan's answer (s)")
+    rep.add_argument("--topics", help="comma-separated topic paths to replay, or 'all' (default: scan,sim/truth)")
+    _zenoh_args(rep)
+
     bench = sub.add_parser("bench", help="run a benchmark: codec, latency, sim, ...")
     bench.add_argument("name")
 
@@ -204,7 +247,8 @@ def main(argv: list[str] | None = None) -> int:
         rest = [r for r in rest if r not in args.assignments]
     if rest:
         parser.error(f"unrecognized arguments: {' '.join(rest)}")
-    return {"up": cmd_up, "service": cmd_service, "router": cmd_router, "params": cmd_params, "status": cmd_status}[args.command](args)
+    return {"up": cmd_up, "service": cmd_service, "router": cmd_router, "params": cmd_params, "status": cmd_status,
+            "record": cmd_record, "replay": cmd_replay}[args.command](args)
 
 
 if __name__ == "__main__":
