@@ -199,6 +199,18 @@ class GroundTruth(Message):
     command_age: float = 0.0
     """Seconds since the bridge last received a drive command (inf-safe: large when none)."""
     map_name: str = ""
+    side: Side = "left"
+    wall_distance: float = math.inf
+    """True perpendicular distance from the laser to the followed wall (``side``) of the map (m)."""
+    distance_travelled: float = 0.0
+    """Path length of the rear axle since the start (m)."""
+    collision_with: str = ""
+    """What the footprint hit: "map" or the obstacle's name (or kind), empty before any collision."""
+    finished: bool = False
+    """The scenario's end condition is met (the car is then held still)."""
+    end_reason: str = ""
+    lockstep_misses: int = 0
+    """Lockstep: scans whose answer did not arrive within the timeout."""
 
 
 class ControllerState(Message):

@@ -13,6 +13,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from schemas import car
+from schemas.scenario import EndCondition, Obstacle
 
 
 def P(default: Any, lo: float | None = None, hi: float | None = None, unit: str = "", doc: str = "") -> Any:
@@ -155,6 +156,15 @@ class SimParams(Params):
     command_timeout: float = P(0.25, 0.05, 2.0, "s", "no drive command for this long: the car stops by itself")
     lockstep_timeout: float = P(0.5, 0.01, 10.0, "s", "lockstep: wall-clock wait for the answer to a scan")
     seed: int = P(0, 0, 2**31 - 1)
+    lidar_profile: Literal["ust10lx", "mit_sim"] = P("ust10lx", doc="beams, field of view and range limits (sim_bridge/lidar.py)")
+    dropout: float = P(0.0, 0.0, 0.5, "", "probability that a beam returns nothing (+inf)")
+    realism: bool = P(False, doc="apply max_accel, max_steering_rate and command_latency (scenarios turn it on)")
+    max_accel: float = P(3.5, 0.1, 50.0, "m/s^2", "realism: speed changes at most this fast")
+    max_steering_rate: float = P(3.2, 0.1, 50.0, "rad/s", "realism: steering angle changes at most this fast")
+    command_latency: float = P(0.02, 0.0, 0.5, "s", "realism: the car acts on a command this long after it arrives")
+    side: Literal["left", "right"] = P("left", doc="followed wall, for the ground-truth distance")
+    obstacles: list[Obstacle] = Field(default_factory=list, description="boxes, posts and moving obstacles (schemas/scenario.py)")
+    end: EndCondition | None = Field(None, description="when set, the car is held still once the run has ended")
 
 
 class DashboardParams(Params):

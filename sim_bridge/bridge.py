@@ -3,6 +3,13 @@
 Real-time clock: every 1/rate seconds of wall clock the car advances 1/rate seconds of simulated
 time under the latest mux command, then a scan and the ground truth are published. With no command
 for ``command_timeout`` the car stops by itself.
+
+Lockstep clock (``clock: lockstep``): publish scan N, wait (wall clock, at most
+``lockstep_timeout``) for the drive/out command answering it (``seq == N``), then advance one scan
+period under that command and publish scan N+1. A timeout counts as a miss (``lockstep_misses`` in
+the ground truth) and the car keeps its previous command for that period. The mux releases the
+answer to scan N only once every per-scan input has spoken for N (services/mux/service.py), so
+the trajectory is the same on every run for a seed.
 """
 
 from __future__ import annotations
@@ -18,12 +25,21 @@ from services.runtime.zenoh_config import ZenohSettings
 from sim_bridge.lidar import PROFILES
 from sim_bridge.occupancy_map import load_map
 from sim_bridge.simulator import Simulator
+from sim_bridge.vehicle import VehicleLimits
 from dataclasses import replace
+
+_REBUILD = ("map", "start_x", "start_y", "start_yaw", "noise_std", "seed", "lidar_profile", "dropout", "lidar_rate",
+            "realism", "max_accel", "max_steering_rate", "command_latency", "obstacles", "end", "side")
+"""Parameters whose change restarts the simulation from the start pose."""
 
 
 def make_simulator(p: SimParams) -> Simulator:
-    lidar = replace(PROFILES["ust10lx"], rate_hz=p.lidar_rate, noise_std=p.noise_std)
-    return Simulator(load_map(p.map), Pose(x=p.start_x, y=p.start_y, yaw=p.start_yaw), lidar, seed=p.seed)
+    lidar = replace(PROFILES[p.lidar_profile], rate_hz=p.lidar_rate, noise_std=p.noise_std, dropout=p.dropout)
+    limits = VehicleLimits(max_accel=p.max_accel, max_steering_rate=p.max_steering_rate) if p.realism else VehicleLimits()
+    return Simulator(
+        load_map(p.map), Pose(x=p.start_x, y=p.start_y, yaw=p.start_yaw), lidar, limits, seed=p.seed,
+        obstacles=p.obstacles, command_latency=p.command_latency if p.realism else 0.0, side=p.side, end=p.end,
+    )
 
 
 class SimBridge:
@@ -37,7 +53,14 @@ class SimBridge:
         self.sent_at: collections.OrderedDict[int, float] = collections.OrderedDict()
         self.latencies: list[float] = []
         """Seconds from publishing scan N to receiving the mux command that answers it."""
-        node.subscribe(DRIVE_OUT, self.on_drive)
+        self.misses = 0
+        self.waiting: int | None = None
+        """Lockstep: seq of the scan whose answer we wait for."""
+        self.answer: DriveCommand | None = None
+        self.held = (0.0, 0.0)
+        """Lockstep: (speed, steering) of the last answer, kept through a miss."""
+        self.busy = False
+        node.subscribe(DRIVE_OUT, self.on_drive, latest=False)
 
     def on_drive(self, cmd: DriveCommand) -> None:
         now = time.monotonic()
@@ -45,8 +68,20 @@ class SimBridge:
         sent = self.sent_at.pop(cmd.seq, None)
         if sent is not None and cmd.source != "none":
             self.latencies.append(now - sent)
+        if self.waiting is not None and cmd.seq == self.waiting and self.answer is None:
+            self.answer = cmd
+
+    def publish(self, age: float = 0.0):
+        scan = self.sim.scan()
+        self.sent_at[scan.seq] = time.monotonic()
+        while len(self.sent_at) > 200:
+            self.sent_at.popitem(last=False)
+        self.scan_out.put(scan)
+        self.truth_out.put(self.sim.truth(command_age=min(age, 1e6), lockstep_misses=self.misses))
+        return scan
 
     def tick(self) -> None:
+        """Real-time clock: one scan period under the latest command, then publish."""
         p: SimParams = self.node.params
         dt = 1.0 / p.lidar_rate
         age = time.monotonic() - self.command_at
@@ -55,26 +90,62 @@ class SimBridge:
         else:
             speed, steering = self.command.speed, self.command.steering_angle
         self.sim.advance(speed, steering, dt)
-        scan = self.sim.scan()
-        self.sent_at[scan.seq] = time.monotonic()
-        while len(self.sent_at) > 200:
-            self.sent_at.popitem(last=False)
-        self.scan_out.put(scan)
-        self.truth_out.put(self.sim.truth(command_age=min(age, 1e6)))
+        self.publish(age)
+
+    def lockstep(self) -> None:
+        """Lockstep clock: publish scan N, serve the node until its answer or the timeout, step."""
+        if self.busy:
+            return  # the timer fired inside our own wait
+        self.busy = True
+        try:
+            self._lockstep()
+        finally:
+            self.busy = False
+
+    def _lockstep(self) -> None:
+        node, p = self.node, self.node.params
+        scan = self.publish()
+        self.waiting, self.answer = scan.seq, None
+        deadline = time.monotonic() + p.lockstep_timeout
+        while self.answer is None and not node.stop_event.is_set() and node.params.clock == "lockstep":
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            node.spin_once(min(left, 0.05))
+        self.waiting = None
+        if self.answer is not None:
+            self.held = (self.answer.speed, self.answer.steering_angle)
+        else:
+            self.misses += 1
+        self.sim.advance(*self.held, 1.0 / p.lidar_rate)
 
 
 def build(settings: ZenohSettings, params: SimParams | None = None) -> Node:
     node = Node("sim_bridge", settings, params or SimParams())
     p = node.params
     bridge = SimBridge(node, p)
-    timer = node.every(1.0 / p.lidar_rate, bridge.tick)
+
+    def tick() -> None:
+        if node.params.clock == "lockstep":
+            bridge.lockstep()  # serves the node itself while it waits
+        else:
+            bridge.tick()
+
+    timer = node.every(1.0 / p.lidar_rate, tick)
+
+    def set_period(q: SimParams) -> None:
+        timer.period = 1e-4 if q.clock == "lockstep" else 1.0 / q.lidar_rate
+
+    set_period(p)
 
     def on_params(old: SimParams, new: SimParams) -> None:
-        timer.period = 1.0 / new.lidar_rate
-        if (new.map, new.start_x, new.start_y, new.start_yaw, new.noise_std, new.seed) != (
-            old.map, old.start_x, old.start_y, old.start_yaw, old.noise_std, old.seed
-        ):
-            bridge.sim = make_simulator(new)
+        set_period(new)
+        if any(getattr(new, k) != getattr(old, k) for k in _REBUILD):
+            try:
+                bridge.sim = make_simulator(new)
+                bridge.misses = 0
+            except ValueError as exc:  # e.g. a start pose inside a wall: keep the old simulation
+                node.log(f"simulation not restarted: {exc}")
 
     node.on_params = on_params
     node.bridge = bridge  # type: ignore[attr-defined]

@@ -1,21 +1,36 @@
-"""The 2D simulator core: a car on a map with a LiDAR. No zenoh here; the bridge drives it."""
+"""The 2D simulator core: a car on a map with a LiDAR and obstacles. No zenoh here; the bridge and
+the lockstep runner drive it.
+
+Collision footprint: a box ``schemas.car.CAR_LENGTH_M`` = 0.55 m long (wheelbase 0.325 m plus
+0.1125 m overhang at each end, starting 0.1125 m behind the rear axle) by ``FOOTPRINT_WIDTH_M`` =
+0.2 m wide. It is tested against the map at half-cell spacing over its whole area and against
+obstacles exactly; the motion is cut into sub-steps of at most ``MAX_SUBSTEP_M`` so a fast car
+cannot jump over a thin post. A collision stops the car at its last free pose and is reported.
+"""
 
 from __future__ import annotations
 
+import collections
 import math
 
 import numpy as np
 
 from schemas import car
 from schemas.messages import GroundTruth, LaserScan, Pose
-from sim_bridge.lidar import LidarProfile, PROFILES, cast_rays
+from schemas.scenario import EndCondition, Obstacle
+from sim_bridge.lidar import LidarProfile, PROFILES, cast_beams
+from sim_bridge.obstacles import ObstacleField
 from sim_bridge.occupancy_map import OccupancyMap
 from sim_bridge.vehicle import VehicleLimits, VehicleState, step
 
-FOOTPRINT_LENGTH_M = car.WHEELBASE_M + 0.1
-"""Collision box length: wheelbase plus 0.1 m of overhang, half behind the rear axle, half ahead of the front."""
+FOOTPRINT_LENGTH_M = car.CAR_LENGTH_M
+FOOTPRINT_REAR_M = car.CAR_REAR_OVERHANG_M
+"""The footprint starts this far behind the rear axle."""
 FOOTPRINT_WIDTH_M = 0.2
-_SIDE_FAN = np.linspace(math.radians(30.0), math.radians(150.0), 121)
+MAX_SUBSTEP_M = 0.01
+"""Longest move between two collision checks (m): below a 2 cm post's diameter."""
+_SIDE_FAN = np.radians(np.linspace(30.0, 150.0, 241))
+_SIDE_COS, _SIDE_SIN = np.cos(_SIDE_FAN), np.sin(_SIDE_FAN)
 
 
 class Simulator:
@@ -26,29 +41,58 @@ class Simulator:
         lidar: LidarProfile = PROFILES["ust10lx"],
         limits: VehicleLimits = VehicleLimits(),
         seed: int = 0,
+        obstacles: list[Obstacle] = (),
+        command_latency: float = 0.0,
+        side: str = "left",
+        end: EndCondition | None = None,
     ) -> None:
         self.grid = grid
         self.lidar = lidar
         self.limits = limits
-        self.rng = np.random.default_rng(seed)
-        self._beam_angles = lidar.angles()
+        self.seed = seed
+        self.obstacle_specs = list(obstacles)
+        self.command_latency = command_latency
+        self.side = side
+        self.end = end
+        angles = lidar.angles()
+        self._cos, self._sin = np.cos(angles), np.sin(angles)
+        n = max(2, int(math.ceil(FOOTPRINT_LENGTH_M / (grid.resolution / 2))) + 1)
+        m = max(2, int(math.ceil(FOOTPRINT_WIDTH_M / (grid.resolution / 2))) + 1)
+        fx, fy = np.meshgrid(np.linspace(-FOOTPRINT_REAR_M, FOOTPRINT_LENGTH_M - FOOTPRINT_REAR_M, n),
+                             np.linspace(-FOOTPRINT_WIDTH_M / 2, FOOTPRINT_WIDTH_M / 2, m))
+        self._foot_x, self._foot_y = fx.ravel(), fy.ravel()
         self.reset(start)
 
     def reset(self, start: Pose) -> None:
+        self.start = start
         self.state = VehicleState(x=start.x, y=start.y, yaw=start.yaw)
         self.time = 0.0
         self.seq = 0
         self.collided = False
+        self.collision_with = ""
+        self.travelled = 0.0
+        self.finished = False
+        self.end_reason = ""
+        self.rng = np.random.default_rng(self.seed)
+        self.obstacles = ObstacleField(self.obstacle_specs)
+        self._pending: collections.deque[tuple[float, float, float]] = collections.deque()
+        self._active = (0.0, self.state.steering)
+        if self.footprint_hit(self.state):
+            raise ValueError(f"start pose ({start.x:.2f}, {start.y:.2f}, {start.yaw:.2f}) puts the car inside {self.footprint_hit(self.state)}")
+
+    # --- sensing --------------------------------------------------------------------------
 
     def laser_position(self) -> tuple[float, float]:
         s = self.state
         return s.x + car.LIDAR_X_OFFSET_M * math.cos(s.yaw), s.y + car.LIDAR_X_OFFSET_M * math.sin(s.yaw)
 
     def scan(self) -> LaserScan:
-        """A scan at the current pose, stamped with the simulation time."""
+        """A scan at the current pose, stamped with the simulation time (the next seq)."""
         lx, ly = self.laser_position()
         p = self.lidar
-        ranges = cast_rays(self.grid, lx, ly, self.state.yaw + self._beam_angles, p.range_max)
+        ob = self.obstacles
+        ranges = cast_beams(self.grid, lx, ly, self.state.yaw, self._cos, self._sin, p.range_max,
+                            ob.circles if len(ob.circles) else None, ob.segments if len(ob.segments) else None)
         if p.noise_std > 0:
             finite = np.isfinite(ranges)
             ranges[finite] += self.rng.normal(0.0, p.noise_std, int(finite.sum()))
@@ -64,43 +108,104 @@ class Simulator:
             ranges=ranges.astype(np.float32),
         )
 
-    def advance(self, speed: float, steering: float, dt: float) -> None:
-        """Move the car for ``dt`` seconds of simulated time; a collision stops it where it was."""
-        self.time += dt
-        if self.collided:
-            self.state.speed = 0.0
-            return
-        nxt = step(self.state, speed, steering, dt, self.limits)
-        if self.footprint_blocked(nxt):
-            self.collided = True
-            self.state.speed = 0.0
-            return
-        self.state = nxt
+    # --- motion ---------------------------------------------------------------------------
 
-    def footprint_blocked(self, s: VehicleState) -> bool:
-        rear = -(FOOTPRINT_LENGTH_M - car.WHEELBASE_M) / 2.0
-        n_long = max(2, int(FOOTPRINT_LENGTH_M / (self.grid.resolution / 2)) + 1)
-        n_lat = max(2, int(FOOTPRINT_WIDTH_M / (self.grid.resolution / 2)) + 1)
-        xs = np.linspace(rear, rear + FOOTPRINT_LENGTH_M, n_long)
-        ys = np.linspace(-FOOTPRINT_WIDTH_M / 2, FOOTPRINT_WIDTH_M / 2, n_lat)
-        px = np.concatenate([xs, xs, np.full(n_lat, xs[0]), np.full(n_lat, xs[-1])])
-        py = np.concatenate([np.full(n_long, ys[0]), np.full(n_long, ys[-1]), ys, ys])
+    def advance(self, speed: float, steering: float, dt: float) -> None:
+        """Receive the command (speed, steering) now and move for ``dt`` seconds of sim time.
+
+        With ``command_latency`` > 0 the car acts on the command that many seconds later; until
+        then the previous one holds. A collision stops the car where it was; once the end
+        condition is met the car is held still.
+        """
+        t_end = self.time + dt
+        self._pending.append((self.time + self.command_latency, speed, steering))
+        while self.time < t_end - 1e-12:
+            while self._pending and self._pending[0][0] <= self.time + 1e-12:
+                _, v, s = self._pending.popleft()
+                self._active = (v, s)
+            nxt = min(t_end, self._pending[0][0]) if self._pending else t_end
+            self._move(*self._active, nxt - self.time)
+            self.time = nxt
+        self.obstacles.update(self.time, self.travelled)
+        self._check_end()
+
+    def _move(self, speed: float, steering: float, dt: float) -> None:
+        if dt <= 0:
+            return
+        if self.collided or self.finished:
+            self.state.speed = 0.0
+            self.obstacles.update(self.time, self.travelled)
+            return
+        # sub-steps: short enough for the collision check and for the rate limits to act smoothly
+        reach = max(abs(self.state.speed), abs(speed)) * dt
+        n = max(1, int(math.ceil(reach / MAX_SUBSTEP_M)))
+        h = dt / n
+        for i in range(n):
+            self.obstacles.update(self.time + i * h, self.travelled)
+            nxt = step(self.state, speed, steering, h, self.limits)
+            hit = self.footprint_hit(nxt)
+            if hit:
+                self.collided, self.collision_with = True, hit
+                self.state.speed = 0.0
+                return
+            self.travelled += abs(nxt.speed) * h  # step() moves along the arc at the new speed
+            self.state = nxt
+
+    def footprint_corners(self, s: VehicleState) -> np.ndarray:
         c, sn = math.cos(s.yaw), math.sin(s.yaw)
-        wx = s.x + c * px - sn * py
-        wy = s.y + sn * px + c * py
-        return bool(self.grid.is_blocked(wx, wy).any())
+        r, f, w = -FOOTPRINT_REAR_M, FOOTPRINT_LENGTH_M - FOOTPRINT_REAR_M, FOOTPRINT_WIDTH_M / 2
+        local = np.array([[f, w], [r, w], [r, -w], [f, -w]])
+        return np.column_stack([s.x + c * local[:, 0] - sn * local[:, 1], s.y + sn * local[:, 0] + c * local[:, 1]])
+
+    def footprint_hit(self, s: VehicleState) -> str:
+        """'map', an obstacle's name, or '' when the footprint at ``s`` is free."""
+        c, sn = math.cos(s.yaw), math.sin(s.yaw)
+        wx = s.x + c * self._foot_x - sn * self._foot_y
+        wy = s.y + sn * self._foot_x + c * self._foot_y
+        if self.grid.is_blocked(wx, wy).any():
+            return "map"
+        if self.obstacles:
+            return self.obstacles.hit(self.footprint_corners(s))
+        return ""
+
+    def _check_end(self) -> None:
+        if self.finished:
+            return
+        reason = ""
+        e = self.end
+        if self.collided:
+            reason = f"collision with {self.collision_with}"
+        elif e is not None:
+            if e.reach is not None and self.travelled >= e.min_distance and math.hypot(self.state.x - e.reach.x, self.state.y - e.reach.y) <= e.reach.radius:
+                reason = f"reached ({e.reach.x:.2f}, {e.reach.y:.2f})"
+            elif e.distance is not None and self.travelled >= e.distance:
+                reason = f"travelled {e.distance:.2f} m"
+            elif self.time >= e.time_limit - 1e-9:
+                reason = f"time limit {e.time_limit:.1f} s"
+        if reason and (e is not None or self.collided):
+            self.end_reason = reason
+            self.finished = e is not None  # without an end condition a collision is reported, not an end
+            if self.finished:
+                self.state.speed = 0.0
+
+    # --- ground truth ---------------------------------------------------------------------
 
     def side_distance(self, side: str) -> float:
-        """True perpendicular distance from the laser to the nearest wall on one side (min over a fan)."""
+        """True perpendicular distance from the laser to the nearest map wall on one side: the
+        minimum over a fan of 241 exact rays from 30 to 150 deg off the heading (0.5 deg apart,
+        so the error against the perpendicular is below d (1 - cos 0.25 deg) ~ 1e-5 d)."""
         lx, ly = self.laser_position()
-        fan = _SIDE_FAN if side == "left" else -_SIDE_FAN
-        return float(np.min(cast_rays(self.grid, lx, ly, self.state.yaw + fan, 20.0)))
+        sin = _SIDE_SIN if side == "left" else -_SIDE_SIN
+        return float(np.min(cast_beams(self.grid, lx, ly, self.state.yaw, _SIDE_COS, sin, 20.0)))
 
-    def truth(self, command_age: float = 0.0) -> GroundTruth:
+    def truth(self, command_age: float = 0.0, lockstep_misses: int = 0) -> GroundTruth:
         s = self.state
+        left, right = self.side_distance("left"), self.side_distance("right")
         return GroundTruth(
             stamp=self.time, seq=self.seq, pose=Pose(x=s.x, y=s.y, yaw=s.yaw), speed=s.speed,
-            steering_angle=s.steering, wall_distance_left=self.side_distance("left"),
-            wall_distance_right=self.side_distance("right"), collision=self.collided,
-            command_age=command_age, map_name=self.grid.name,
+            steering_angle=s.steering, wall_distance_left=left, wall_distance_right=right,
+            collision=self.collided, command_age=command_age, map_name=self.grid.name,
+            side=self.side, wall_distance=left if self.side == "left" else right,
+            distance_travelled=self.travelled, collision_with=self.collision_with,
+            finished=self.finished, end_reason=self.end_reason, lockstep_misses=lockstep_misses,
         )

@@ -1,0 +1,196 @@
+"""Scenario files: one test drive (map, start, wall, speed, end condition, obstacles, sensor, seed).
+
+A scenario is YAML validated by ``Scenario``; unknown keys and bad values are refused with the path
+of the offending field. ``Scenario.overrides()`` maps it onto the services' initial parameters
+(``wallfollow up --scenario FILE``); the lockstep runners and the evaluation read it directly.
+Obstacle models live here too because ``SimParams`` carries them to the simulator.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from schemas import car
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class Box(_Strict):
+    """A static box (a brick, a crate): ``length`` along ``yaw``, ``width`` across, centred on (x, y)."""
+
+    kind: Literal["box"] = "box"
+    name: str = ""
+    x: Finite
+    y: Finite
+    yaw: Finite = 0.0
+    length: Positive
+    width: Positive
+
+    def corners(self) -> list[tuple[float, float]]:
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        hl, hw = self.length / 2, self.width / 2
+        return [(self.x + c * a - s * b, self.y + s * a + c * b) for a, b in ((hl, hw), (-hl, hw), (-hl, -hw), (hl, -hw))]
+
+
+class Post(_Strict):
+    """A thin round post (a chair leg: radius 0.01 m is a 2 cm leg, thinner than a map cell)."""
+
+    kind: Literal["post"] = "post"
+    name: str = ""
+    x: Finite
+    y: Finite
+    radius: Positive = 0.01
+
+
+class Moving(_Strict):
+    """A round obstacle (a foot) that waits at ``start`` and, once triggered, moves in a straight
+    line to ``end`` at ``speed``, then stays. Triggered at sim time ``at_time`` or once the car has
+    travelled ``at_distance`` metres, whichever is given (exactly one)."""
+
+    kind: Literal["moving"] = "moving"
+    name: str = ""
+    radius: Positive = 0.06
+    start: tuple[Finite, Finite]
+    end: tuple[Finite, Finite]
+    speed: Positive = 0.5
+    at_time: Annotated[float, Field(ge=0.0)] | None = None
+    at_distance: Annotated[float, Field(ge=0.0)] | None = None
+
+    @model_validator(mode="after")
+    def _one_trigger(self) -> "Moving":
+        if (self.at_time is None) == (self.at_distance is None):
+            raise ValueError("give exactly one trigger: at_time (s) or at_distance (m travelled by the car)")
+        return self
+
+
+Obstacle = Annotated[Union[Box, Post, Moving], Field(discriminator="kind")]
+
+
+class Pose2D(_Strict):
+    x: Finite
+    y: Finite
+    yaw: Finite = 0.0
+    """rad, map frame; ``yaw_deg`` may be given instead."""
+    yaw_deg: Finite | None = None
+
+    @model_validator(mode="after")
+    def _degrees(self) -> "Pose2D":
+        if self.yaw_deg is not None:
+            if self.yaw != 0.0:
+                raise ValueError("give yaw (rad) or yaw_deg, not both")
+            self.yaw = math.radians(self.yaw_deg)
+            self.yaw_deg = None
+        self.yaw = (self.yaw + math.pi) % (2 * math.pi) - math.pi
+        return self
+
+
+class Goal(_Strict):
+    x: Finite
+    y: Finite
+    radius: Positive = 0.5
+
+
+class EndCondition(_Strict):
+    """The run ends at the first of: the rear axle within ``reach.radius`` of ``reach`` (after
+    ``min_distance`` m of travel, so a lap may end where it started), ``distance`` m travelled,
+    ``time_limit`` s of sim time. A collision ends it too."""
+
+    reach: Goal | None = None
+    min_distance: Annotated[float, Field(ge=0.0)] = 0.0
+    distance: Positive | None = None
+    time_limit: Positive = 60.0
+
+
+class LidarSpec(_Strict):
+    profile: Literal["ust10lx", "mit_sim"] = "ust10lx"
+    noise_std: Annotated[float, Field(ge=0.0, le=0.5)] | None = None
+    """Gaussian range noise (m); None keeps the profile's own (0 for ust10lx, 0.01 for mit_sim)."""
+    dropout: Annotated[float, Field(ge=0.0, le=0.5)] = 0.0
+
+
+class VehicleSpec(_Strict):
+    """Optional realism, on by default in scenarios (evaluation) and off in the plain live stack."""
+
+    realism: bool = True
+    max_accel: Positive = 3.5
+    """m/s^2."""
+    max_steering_rate: Positive = 3.2
+    """rad/s (f1tenth_gym's sv_max)."""
+    command_latency: Annotated[float, Field(ge=0.0, le=0.5)] = 0.02
+    """s from the command reaching the simulator to the car acting on it."""
+
+
+class Scenario(_Strict):
+    name: str = ""
+    description: str = ""
+    map: str
+    """Shipped map name (``building_31``, ``generated/loop``) or a path to a map_server YAML."""
+    start: Pose2D
+    side: Literal["left", "right"] = "left"
+    desired_distance: Annotated[float, Field(ge=0.15, le=3.0)] = 0.6
+    speed: Annotated[float, Field(gt=0.0, le=car.MAX_SPEED_MPS)] = 1.0
+    end: EndCondition = Field(default_factory=EndCondition)
+    obstacles: list[Obstacle] = Field(default_factory=list)
+    lidar: LidarSpec = Field(default_factory=LidarSpec)
+    vehicle: VehicleSpec = Field(default_factory=VehicleSpec)
+    clock: Literal["realtime", "lockstep"] = "lockstep"
+    seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
+
+    def overrides(self) -> dict[str, dict[str, Any]]:
+        """Initial parameters per service for the launcher (WF_PARAMS)."""
+        sim = {
+            "map": self.map, "start_x": self.start.x, "start_y": self.start.y, "start_yaw": self.start.yaw,
+            "clock": self.clock, "lidar_profile": self.lidar.profile, "dropout": self.lidar.dropout,
+            "realism": self.vehicle.realism, "max_accel": self.vehicle.max_accel,
+            "max_steering_rate": self.vehicle.max_steering_rate, "command_latency": self.vehicle.command_latency,
+            "side": self.side, "seed": self.seed,
+            "obstacles": [o.model_dump() for o in self.obstacles], "end": self.end.model_dump(),
+        }
+        sim["noise_std"] = self.lidar.noise_std if self.lidar.noise_std is not None else (0.01 if self.lidar.profile == "mit_sim" else 0.0)
+        sim["lidar_rate"] = 50.0 if self.lidar.profile == "mit_sim" else 40.0
+        return {
+            "sim_bridge": sim,
+            "controller": {"side": self.side, "desired_distance": self.desired_distance, "speed": self.speed},
+        }
+
+
+class ScenarioError(ValueError):
+    """A scenario file that cannot be used; the text names the file and each bad field."""
+
+
+def format_errors(exc: ValidationError) -> str:
+    return "; ".join(f"{'.'.join(map(str, e['loc'])) or 'scenario'}: {e['msg']}" for e in exc.errors())
+
+
+def parse_scenario(data: Any, source: str = "scenario") -> Scenario:
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{source}: a scenario is a mapping of keys (map, start, ...), got {type(data).__name__}")
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        raise ScenarioError(f"{source}: {format_errors(exc)}") from None
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario YAML file (the map itself is checked by the simulator)."""
+    path = Path(path)
+    if not path.exists():
+        raise ScenarioError(f"scenario file {path} does not exist")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"{path}: not valid YAML: {exc}") from None
+    scenario = parse_scenario(data, str(path))
+    if not scenario.name:
+        scenario.name = path.stem
+    return scenario
