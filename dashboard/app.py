@@ -45,6 +45,7 @@ QUERY_TIMEOUT_S = 2.0
 REFRESH_S = 2.0
 """Services that have not told us their parameters yet are asked again this often."""
 ESTOP_REPEAT = 3
+FOLLOW_HEIGHT_M = 14.0
 NUDGE_M = 1e-4
 """Reset moves the start pose by this much (far below a map cell) so the bridge rebuilds the sim."""
 
@@ -91,6 +92,7 @@ class Dashboard:
         self._log_times: dict[str, float] = {}
         self._map_param: str | None = None
         self._dragging = False
+        self._followed_once: dict[int, bool] = {}
 
         for name, topic in LATEST.items():
             self.node.subscribe(topic, lambda m, name=name: self.state.put(name, m))
@@ -147,6 +149,9 @@ class Dashboard:
         self.estop_button.on_click(lambda _: self._requests.put(("estop",)))
         self.release_button.on_click(lambda _: self._requests.put(("set", "mux", {"estop_latched": False}, "estop")))
 
+        self.view = gui.add_dropdown("View", options=["follow car", "whole map"], initial_value="follow car",
+                                     hint="follow car: the camera tracks the car (zoom with the wheel); whole map: fixed top-down view")
+        self.view.on_update(lambda _: self._view_changed())
         with gui.add_folder("Status"):
             self.status_md = gui.add_markdown("_waiting for the stack…_")
             gui.add_markdown(LEGEND)
@@ -284,7 +289,7 @@ class Dashboard:
     # --- the render thread ------------------------------------------------------------------
 
     def _render_loop(self) -> None:
-        last_panel = last_health = 0.0
+        last_panel = last_health = last_follow = 0.0
         seen_version = -1
         while not self.stop_event.is_set():
             started = time.monotonic()
@@ -298,6 +303,9 @@ class Dashboard:
                     last_panel = started
                     self._update_status(snap)
                     self._update_plot(snap)
+                if started - last_follow >= 0.2:
+                    last_follow = started
+                    self._follow(snap)
                 if started - last_health >= 0.5:
                     last_health = started
                     self._update_health(snap)
@@ -305,6 +313,27 @@ class Dashboard:
                 self._log_once("render", f"render failed: {exc!r}\n{traceback.format_exc()}")
             period = 1.0 / self.node.params.rate
             self.stop_event.wait(max(0.0, period - (time.monotonic() - started)))
+
+    def _view_changed(self) -> None:
+        if self.view.value == "whole map" and self.scene.map_view is not None:
+            self.scene.frame_camera(*self.scene.map_view)
+
+    def _follow(self, snap: Snapshot) -> None:
+        """Keep every browser's camera above the car (its own height, so zooming still works)."""
+        truth = snap.latest.get("truth")
+        if self.view.value != "follow car" or truth is None:
+            return
+        x, y = truth.pose.x, truth.pose.y
+        for client in self.server.get_clients().values():
+            cam = client.camera
+            height = float(np.clip(cam.position[2] - float(cam.look_at[2]), 2.0, 200.0))
+            if self._followed_once.get(client.client_id) is None:
+                height = FOLLOW_HEIGHT_M  # first follow: a view of the car and its surroundings
+            self._followed_once[client.client_id] = True
+            if math.hypot(float(cam.look_at[0]) - x, float(cam.look_at[1]) - y) < 0.05:
+                continue
+            cam.look_at = (x, y, 0.0)
+            cam.position = (x, y - 1e-3 * height, height)
 
     def _sync_params(self, snap: Snapshot) -> None:
         for service, panel in self.panels.items():
@@ -361,7 +390,7 @@ class Dashboard:
         rows = ["| service | alive | Hz | p50 ms | max ms | rejected | dropped |", "|---|---|---:|---:|---:|---:|---:|"]
         for name in names:
             entry = snap.health.get(name)
-            alive = "✅" if name in snap.alive else "❌"
+            alive = "yes" if name in snap.alive else "**no**"
             if entry is None:
                 rows.append(f"| {name} | {alive} | | | | | |")
                 continue

@@ -66,6 +66,8 @@ class SceneView:
         self._points: Any = None
         self._markers: dict[str, Any] = {}
         self.map_name: str | None = None
+        self.map_view: tuple[float, float, float] | None = None
+        """(centre x, centre y, size) of the whole-map view."""
         self.frame: str = ""
         """"map" (poses from the simulator's ground truth) or "car" (no ground truth)."""
         self.grid_handle = scene.add_grid("/grid", width=40.0, height=40.0, cell_size=1.0, plane="xy", position=(0.0, 0.0, -0.03))
@@ -109,7 +111,8 @@ class SceneView:
                                     position=centre, wxyz=yaw_wxyz(grid.origin[2]))
         self.map_name = grid.name
         self.grid_handle.visible = False
-        self.frame_camera(centre[0], centre[1], max(w, h))
+        self.map_view = (centre[0], centre[1], max(w, h))
+        self.frame_camera(*self.map_view)
 
     def frame_camera(self, cx: float, cy: float, size: float) -> None:
         """Top-down: straight above the centre, high enough to see ``size`` metres."""
@@ -149,11 +152,11 @@ class SceneView:
                 pts = geo.scan_points(scan, pose)
                 xyz = np.zeros((len(pts), 3), dtype=np.float32)
                 xyz[:, :2] = pts
-                xyz[:, 2] = 0.02
+                xyz[:, 2] = 0.01
                 if len(xyz) == 0:
                     xyz = np.zeros((1, 3), dtype=np.float32) + np.float32(1e6)
                 if self._points is None:
-                    self._points = self.server.scene.add_point_cloud("/live/scan", xyz, COLORS["scan"], point_size=0.07,
+                    self._points = self.server.scene.add_point_cloud("/live/scan", xyz, COLORS["scan"], point_size=0.045,
                                                                      point_shape="circle", point_shading="flat")
                 else:
                     self._points.points = xyz
@@ -177,9 +180,9 @@ class SceneView:
                 if segs:
                     a = np.array(segs, dtype=np.float64)  # (N, 2, 2)
                     x, y = geo.laser_to_display(a[..., 0], a[..., 1], pose)
-                    out[..., 0], out[..., 1], out[..., 2] = x, y, 0.01
+                    out[..., 0], out[..., 1], out[..., 2] = x, y, 0.03
                 self._line(f"walls_{role}", out, COLORS[role], 0.06 if role == "followed" else 0.04)
-            self._polyline("desired", desired_xy if desired_xy is not None else np.zeros((0, 2)), COLORS["desired"], 0.025, 0.012)
+            self._polyline("desired", desired_xy if desired_xy is not None else np.zeros((0, 2)), COLORS["desired"], 0.025, 0.025)
             self._marker("corner", corner, COLORS["corner"], 0.09)
             self._marker("wall_end", wall_end, COLORS["corner"], 0.06)
 

@@ -1,0 +1,217 @@
+"""The dashboard in a real browser (headless Debian chromium driven by playwright) against the
+whole stack running on the simulator, each service its own process.
+
+Needs ``apt-get install -y chromium`` and ``pip install playwright``; skips with the reason otherwise.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from schemas.messages import DriveCommand
+from schemas.topics import DRIVE_OUT, DRIVE_TELEOP, SCAN, TRUTH
+from services.launcher import Launcher
+from services.runtime.client import StackClient
+from services.runtime.zenoh_config import ZenohSettings
+from tests.conftest import free_port
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+    "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
+]
+NAMES = ["sim_bridge", "perception", "controller", "safety", "mux", "dashboard"]
+SCAN_RGB = np.array([230, 30, 30])
+
+sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
+if not (os.path.exists(CHROMIUM) or shutil.which("chromium")):
+    pytest.skip("Debian chromium is not installed at /usr/bin/chromium (apt-get install -y chromium)", allow_module_level=True)
+
+
+def wait_for(predicate, timeout: float = 20.0, interval: float = 0.2):
+    """Poll until ``predicate()`` is truthy; return its last value (falsy on timeout)."""
+    deadline = time.monotonic() + timeout
+    value = predicate()
+    while not value and time.monotonic() < deadline:
+        time.sleep(interval)
+        value = predicate()
+    return value
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory):
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    logs = tmp_path_factory.mktemp("dashboard_logs")
+    launcher = Launcher(names=NAMES, endpoint=endpoint, overrides={"dashboard": {"port": port}}, log_dir=str(logs), quiet=True)
+    launcher.start()
+    stop = threading.Event()
+
+    def reconcile() -> None:
+        while not stop.wait(0.1):
+            launcher.reconcile()
+
+    reconciler = threading.Thread(target=reconcile, daemon=True)
+    reconciler.start()
+    client = StackClient(ZenohSettings(mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"]))
+    try:
+        missing = client.wait_alive(NAMES, timeout=60)
+        if missing:
+            pytest.fail(f"services did not come up: {missing}; logs in {logs}")
+        yield {"url": f"http://127.0.0.1:{port}", "client": client, "logs": logs}
+    finally:
+        client.close()
+        stop.set()
+        launcher.stop()
+
+
+@pytest.fixture(scope="module")
+def page(stack):
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
+        page.goto(stack["url"])
+        page.get_by_text("Mux winner").first.wait_for(timeout=30_000)
+        yield page
+        browser.close()
+
+
+def control_for(page, label: str):
+    """The element a viser label points at (its ``for`` attribute names the input's id)."""
+    target = page.get_by_text(label, exact=True).first.get_attribute("for")
+    return page.locator(f'[id="{target}"]')
+
+
+def input_for(page, label: str):
+    """The visible input in the row of a viser label."""
+    row = page.get_by_text(label, exact=True).first.locator("xpath=ancestor::div[.//input][1]")
+    return row.locator("input:not([type=hidden]), textarea").first
+
+
+def scan_pixels(png: bytes, panel_left: int = 980) -> int:
+    from io import BytesIO
+
+    from PIL import Image
+
+    img = np.asarray(Image.open(BytesIO(png)).convert("RGB"), dtype=np.int16)[:, :panel_left]
+    return int((np.abs(img - SCAN_RGB).max(axis=2) <= 25).sum())
+
+
+def test_scene_renders_scan_points(stack, page, tmp_path):
+    client = stack["client"]
+    tap = client.tap(SCAN)
+    assert tap.event.wait(10), "the simulator publishes no scans"
+    page.get_by_text("Controller", exact=True).first.wait_for(timeout=20_000)
+
+    def count():
+        png = page.screenshot(path=str(tmp_path / "scene.png"))
+        return scan_pixels(png)
+
+    pixels = wait_for(lambda: count() > 200, timeout=20)
+    assert pixels, f"no scan points drawn: {count()} scan-coloured pixels (screenshot {tmp_path / 'scene.png'})"
+
+
+def test_moving_a_gain_slider_changes_the_controller(stack, page):
+    client = stack["client"]
+    before = client.get_params("controller")
+    assert before.ok, before.reason
+    page.get_by_role("tab", name="controller").click()
+    slider = control_for(page, "distance_kp [rad/m]")
+    thumb = slider.get_by_role("slider")
+    thumb.scroll_into_view_if_needed()
+    thumb.focus()
+    for _ in range(5):
+        thumb.press("ArrowRight")
+    expected = before.values["distance_kp"] + 0.5  # five steps of 0.1 (20 / 200)
+
+    def changed():
+        reply = client.get_params("controller")
+        return reply.ok and abs(reply.values["distance_kp"] - expected) < 1e-6
+
+    assert wait_for(changed, timeout=10), f"controller still has distance_kp={client.get_params('controller').values.get('distance_kp')}, expected {expected}"
+    # the page follows a change made elsewhere (here: the command-line client)
+    assert client.set_params("controller", {"distance_kp": 2.0}).ok
+    assert wait_for(lambda: thumb.get_attribute("aria-valuenow") == "2", timeout=10), thumb.get_attribute("aria-valuenow")
+
+
+def test_refused_value_shows_the_reason(stack, page):
+    client = stack["client"]
+    before = client.get_params("controller").values["angle_kp"]
+    page.get_by_role("tab", name="controller").click()
+    box = input_for(page, "set controller")
+    box.scroll_into_view_if_needed()
+    box.fill("angle_kp = 500")
+    page.get_by_role("button", name="Apply to controller").click()
+    message = page.get_by_text("controller refused:")
+    message.first.wait_for(timeout=10_000)
+    text = message.first.locator("xpath=..").inner_text()
+    assert "angle_kp" in text and "20" in text, text
+    assert client.get_params("controller").values["angle_kp"] == before
+
+
+def test_estop_gives_the_bridge_zero_speed_until_released(stack, page):
+    """A teleop input keeps asking for 1 m/s (it outranks autonomy and safety, so the test does not
+    depend on how well the car drives); the page's E-STOP must still bring drive/out to zero."""
+    client = stack["client"]
+    out = client.tap(DRIVE_OUT)
+    teleop = client.publisher(DRIVE_TELEOP)
+    stop = threading.Event()
+
+    def drive() -> None:
+        while not stop.wait(0.04):
+            teleop(DriveCommand(stamp=0.0, source="test", speed=1.0))
+
+    driver = threading.Thread(target=drive, daemon=True)
+    driver.start()
+    try:
+        assert wait_for(lambda: any(m.speed == 1.0 and m.source == "teleop" for m in out.messages()[-10:]), timeout=10), \
+            "the teleop command never reached the bridge"
+        page.get_by_role("button", name="E-STOP", exact=True).click()
+        assert wait_for(lambda: client.get_params("mux").values.get("estop_latched"), timeout=10), "the mux did not latch the e-stop"
+        time.sleep(0.3)
+        mark = len(out.samples)
+        time.sleep(1.0)
+        after: list[DriveCommand] = [m for _, m in list(out.samples)[mark:]]
+        assert after, "no drive commands reached the bridge after the e-stop"
+        assert all(m.speed == 0.0 for m in after), [m.speed for m in after if m.speed != 0.0][:5]
+        assert {m.source for m in after} == {"estop"}
+        page.get_by_text("E-STOP LATCHED").first.wait_for(timeout=10_000)
+        page.get_by_role("button", name="Release e-stop").click()
+        assert wait_for(lambda: client.get_params("mux").values.get("estop_latched") is False, timeout=10)
+        assert wait_for(lambda: any(m.speed == 1.0 for m in out.messages()[-10:]), timeout=10), "driving did not resume after release"
+    finally:
+        stop.set()
+        driver.join(timeout=2)
+
+
+def test_two_browsers_share_state_and_reset_moves_the_car(stack, page):
+    client = stack["client"]
+    second = page.context.browser.new_page(  # a second page is a second viser client
+viewport={"width": 1200, "height": 800})
+    try:
+        second.goto(stack["url"])
+        second.get_by_text("Mux winner").first.wait_for(timeout=30_000)
+        assert client.set_params("controller", {"desired_distance": 0.8}).ok
+        for pg in (page, second):
+            pg.get_by_role("tab", name="controller").click()
+            thumb = control_for(pg, "desired_distance [m]").get_by_role("slider")
+            assert wait_for(lambda: thumb.get_attribute("aria-valuenow") == "0.8", timeout=10), thumb.get_attribute("aria-valuenow")
+        truth = client.tap(TRUTH)
+        assert truth.event.wait(10)
+        start = client.get_params("sim_bridge").values
+        time.sleep(1.5)  # let the car drive away from its start pose
+        second.get_by_role("button", name="Reset car to start pose").click()
+
+        def back_at_start():
+            m = truth.latest
+            return m is not None and m.stamp < 0.5 and abs(m.pose.x - start["start_x"]) < 0.2 and abs(m.pose.y - start["start_y"]) < 0.2
+
+        assert wait_for(back_at_start, timeout=10), truth.latest
+    finally:
+        second.close()
