@@ -1,0 +1,155 @@
+"""Several hosts: a router, the sim bridge and the other services in three Linux network
+namespaces joined by veth pairs, and the car still follows the wall.
+
+    [wf-sim] 10.77.1.2 --veth-- 10.77.1.1 [wf-router] 10.77.2.1 --veth-- 10.77.2.2 [wf-stack]
+    sim_bridge (client)            zenoh router :7447            perception, controller, safety,
+                                                                 mux (clients), and the observer
+
+Only addresses inside namespaces this test creates are used. Needs root and iproute2; skipped
+with the reason otherwise.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+DESIRED = 0.6
+TAG = f"wf{os.getpid() % 100000}"
+NS = {"router": f"{TAG}r", "sim": f"{TAG}s", "stack": f"{TAG}c"}
+ROUTER_PORT = 7447  # inside its own namespace: no clash with anything on the host
+
+
+def _ip(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["ip", *args], capture_output=True, text=True)
+
+
+def _netns_unavailable() -> str | None:
+    if shutil.which("ip") is None:
+        return "iproute2 (ip) is not installed"
+    if os.geteuid() != 0:
+        return "network namespaces need root"
+    probe = f"{TAG}p"
+    r = _ip("netns", "add", probe)
+    if r.returncode != 0:
+        return f"'ip netns add' is not allowed here: {r.stderr.strip()}"
+    _ip("netns", "del", probe)
+    return None
+
+
+_REASON = _netns_unavailable()
+pytestmark = pytest.mark.skipif(_REASON is not None, reason=_REASON or "")
+
+
+def _check(r: subprocess.CompletedProcess) -> None:
+    if r.returncode != 0:
+        raise RuntimeError(f"{' '.join(r.args)}: {r.stderr.strip()}")
+
+
+@pytest.fixture
+def hosts():
+    made: list[str] = []
+    try:
+        for ns in NS.values():
+            _check(_ip("netns", "add", ns))
+            made.append(ns)
+            _check(_ip("-n", ns, "link", "set", "lo", "up"))
+        for i, side in ((1, "sim"), (2, "stack")):
+            a, b = f"{TAG}a{i}", f"{TAG}b{i}"
+            _check(_ip("link", "add", a, "netns", NS["router"], "type", "veth", "peer", "name", b, "netns", NS[side]))
+            _check(_ip("-n", NS["router"], "addr", "add", f"10.77.{i}.1/24", "dev", a))
+            _check(_ip("-n", NS[side], "addr", "add", f"10.77.{i}.2/24", "dev", b))
+            _check(_ip("-n", NS["router"], "link", "set", a, "up"))
+            _check(_ip("-n", NS[side], "link", "set", b, "up"))
+        yield NS
+    finally:
+        for ns in made:
+            _ip("netns", "del", ns)  # deleting a namespace removes its veth ends too
+
+
+class Processes:
+    def __init__(self, log_dir) -> None:
+        self.procs: list[subprocess.Popen] = []
+        self.log_dir = log_dir
+
+    def start(self, ns: str, name: str, argv: list[str], env: dict[str, str] | None = None) -> subprocess.Popen:
+        log = open(self.log_dir / f"{name}.log", "wb")
+        p = subprocess.Popen(["ip", "netns", "exec", ns, *argv], env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})},
+                             stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        log.close()
+        self.procs.append(p)
+        return p
+
+    def stop(self) -> None:
+        for p in reversed(self.procs):
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGINT)
+        for p in self.procs:
+            try:
+                p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+
+
+OBSERVER = textwrap.dedent("""
+    import json, sys, time
+    import numpy as np
+    from schemas.topics import TRUTH
+    from services.runtime.client import StackClient
+    from services.runtime.zenoh_config import ZenohSettings
+
+    client = StackClient(ZenohSettings(mode="client", connect=[sys.argv[1]]))
+    tap = client.tap(TRUTH)
+    deadline = time.monotonic() + 60
+    run = []
+    while time.monotonic() < deadline:
+        truths = tap.messages()
+        start = next((i for i, t in enumerate(truths) if t.speed > 0.05), None)
+        run = [] if start is None else truths[start:]
+        if run and run[-1].stamp - run[0].stamp >= 10.0:
+            break
+        time.sleep(0.2)
+    alive = client.alive()
+    client.close()
+    t0 = run[0].stamp if run else 0.0
+    settled = [t.wall_distance_left for t in run if 2.0 <= t.stamp - t0 <= 10.0]
+    print(json.dumps({
+        "samples": len(run), "sim_seconds": (run[-1].stamp - t0) if run else 0.0,
+        "max_error": float(np.max(np.abs(np.array(settled) - %r))) if settled else None,
+        "collision": any(t.collision for t in run),
+        "travelled": float(np.hypot(run[-1].pose.x - run[0].pose.x, run[-1].pose.y - run[0].pose.y)) if run else 0.0,
+        "alive": alive,
+    }))
+""" % DESIRED)
+
+
+def test_car_follows_the_wall_across_three_network_namespaces(hosts, tmp_path):
+    procs = Processes(tmp_path)
+    py = sys.executable
+    try:
+        procs.start(hosts["router"], "router", [py, "-m", "services.cli", "router", "--listen", f"tcp/0.0.0.0:{ROUTER_PORT}"])
+        sim_env = {"WF_ZENOH_MODE": "client", "WF_CONNECT": f"tcp/10.77.1.1:{ROUTER_PORT}"}
+        stack_env = {"WF_ZENOH_MODE": "client", "WF_CONNECT": f"tcp/10.77.2.1:{ROUTER_PORT}"}
+        procs.start(hosts["sim"], "sim_bridge", [py, "-m", "services.cli", "service", "sim_bridge"], sim_env)
+        for name in ("perception", "controller", "safety", "mux"):
+            procs.start(hosts["stack"], name, [py, "-m", "services.cli", "service", name], stack_env)
+        observer = subprocess.run(["ip", "netns", "exec", hosts["stack"], py, "-c", OBSERVER, f"tcp/10.77.2.1:{ROUTER_PORT}"],
+                                  capture_output=True, text=True, timeout=120, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    finally:
+        procs.stop()
+    logs = {p.name: p.read_text(errors="replace")[-600:] for p in tmp_path.glob("*.log")}
+    assert observer.returncode == 0, observer.stderr[-2000:]
+    result = json.loads(observer.stdout.strip().splitlines()[-1])
+    assert result["sim_seconds"] >= 10.0, (result, logs)
+    assert set(result["alive"]) >= {"sim_bridge", "perception", "controller", "safety", "mux"}, result
+    assert not result["collision"]
+    assert result["max_error"] is not None and result["max_error"] <= 0.15, result
+    assert result["travelled"] > 5.0, result
