@@ -27,10 +27,14 @@ class ZenohSettings:
     listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:0"])
     config_file: str | None = None
     car: str = "car0"
+    user: str | None = None
+    """zenoh user/password authentication (the router's dictionary file lists the users); see SECURITY.md."""
+    password: str | None = None
 
     @classmethod
     def from_env(cls) -> "ZenohSettings":
-        """WF_ZENOH_MODE, WF_CONNECT (comma separated), WF_LISTEN, WF_ZENOH_CONFIG, WF_CAR."""
+        """WF_ZENOH_MODE, WF_CONNECT (comma separated), WF_LISTEN, WF_ZENOH_CONFIG, WF_CAR,
+        WF_ZENOH_USER and WF_ZENOH_PASSWORD."""
         s = cls()
         s.mode = os.environ.get("WF_ZENOH_MODE", s.mode)
         if os.environ.get("WF_CONNECT"):
@@ -39,12 +43,18 @@ class ZenohSettings:
             s.listen = [e for e in os.environ["WF_LISTEN"].split(",") if e]
         s.config_file = os.environ.get("WF_ZENOH_CONFIG") or None
         s.car = os.environ.get("WF_CAR", s.car)
+        s.user = os.environ.get("WF_ZENOH_USER") or None
+        s.password = os.environ.get("WF_ZENOH_PASSWORD") or None
         return s
 
     def to_env(self) -> dict[str, str]:
         env = {"WF_ZENOH_MODE": self.mode, "WF_CONNECT": ",".join(self.connect), "WF_LISTEN": ",".join(self.listen), "WF_CAR": self.car}
         if self.config_file:
             env["WF_ZENOH_CONFIG"] = self.config_file
+        if self.user:
+            env["WF_ZENOH_USER"] = self.user
+        if self.password:
+            env["WF_ZENOH_PASSWORD"] = self.password
         return env
 
     def zenoh_config(self) -> zenoh.Config:
@@ -57,6 +67,11 @@ class ZenohSettings:
         config.insert_json5("connect/endpoints", json.dumps(self.connect))
         if self.mode != "client":
             config.insert_json5("listen/endpoints", json.dumps(self.listen))
+        if self.user or self.password:
+            if not (self.user and self.password):
+                raise ValueError("zenoh authentication needs both a user and a password (WF_ZENOH_USER, WF_ZENOH_PASSWORD)")
+            config.insert_json5("transport/auth/usrpwd/user", json.dumps(self.user))
+            config.insert_json5("transport/auth/usrpwd/password", json.dumps(self.password))
         return config
 
 
