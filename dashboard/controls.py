@@ -103,6 +103,9 @@ def parse_assignment(text: str) -> dict[str, Any]:
 
 
 def same_value(a: Any, b: Any) -> bool:
+    """Equal as parameter values: floats within rounding, bools never equal to numbers."""
+    if isinstance(a, bool) or isinstance(b, bool):
+        return type(a) is type(b) and a == b
     if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool) and not isinstance(b, bool):
         return math.isclose(float(a), float(b), rel_tol=1e-9, abs_tol=1e-12)
     return a == b

@@ -1,0 +1,226 @@
+"""The dashboard's pure parts: geometry into the display frame, controls from the parameter
+schemas, the live state store; and the service itself against a real parameter queryable."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from dashboard import geometry as geo
+from dashboard.controls import control_specs, nice_step, parse_assignment, same_value
+from dashboard.scene import map_image
+from dashboard.state import LiveState
+from schemas import car
+from schemas.messages import ControllerState, FollowedWall, GroundTruth, LaserScan, Pose, Walls, WallSegment
+from schemas.params import SERVICE_PARAMS, ControllerParams, DashboardParams, ParamError, SimParams
+from sim_bridge.occupancy_map import load_map
+
+
+def seg(x0, y0, x1, y1) -> WallSegment:
+    """A segment with its Hesse normal form computed from the endpoints."""
+    dx, dy = x1 - x0, y1 - y0
+    nx, ny = -dy, dx
+    n = math.hypot(nx, ny)
+    nx, ny = nx / n, ny / n
+    r = x0 * nx + y0 * ny
+    if r < 0:
+        nx, ny, r = -nx, -ny, -r
+    return WallSegment(x0=x0, y0=y0, x1=x1, y1=y1, r=r, theta=math.atan2(ny, nx))
+
+
+# --- geometry -------------------------------------------------------------------------------
+
+
+def test_laser_sits_ahead_of_the_rear_axle_in_any_heading():
+    for yaw in (0.0, math.pi / 2, math.pi, -2.0):
+        lx, ly, lyaw = geo.laser_pose(Pose(x=1.0, y=2.0, yaw=yaw))
+        assert math.hypot(lx - 1.0, ly - 2.0) == pytest.approx(car.LIDAR_X_OFFSET_M)
+        assert math.atan2(ly - 2.0, lx - 1.0) == pytest.approx(math.atan2(math.sin(yaw), math.cos(yaw)))
+        assert lyaw == yaw
+
+
+def test_scan_points_go_to_the_map_frame_and_skip_invalid_readings():
+    # beams at -90, 0, +90 deg; the middle one has no return (+inf), another is NaN
+    scan = LaserScan(stamp=0.0, angle_min=-math.pi / 2, angle_max=math.pi, angle_increment=math.pi / 2,
+                     range_min=0.1, range_max=10.0, ranges=np.array([1.0, np.inf, 2.0, np.nan], dtype=np.float32))
+    pose = Pose(x=3.0, y=-1.0, yaw=math.pi / 2)  # facing +y: laser at (3, -1 + 0.275)
+    pts = geo.scan_points(scan, pose)
+    assert pts.shape == (2, 2)
+    ly = -1.0 + car.LIDAR_X_OFFSET_M
+    # -90 deg in the laser frame is the car's right: +x in the map when facing +y
+    np.testing.assert_allclose(pts[0], [3.0 + 1.0, ly], atol=1e-9)
+    np.testing.assert_allclose(pts[1], [3.0 - 2.0, ly], atol=1e-9)
+
+
+def test_without_ground_truth_the_display_frame_is_the_car_frame():
+    x, y = geo.laser_to_display(np.array([1.0]), np.array([0.0]), geo.ORIGIN)
+    assert (x[0], y[0]) == pytest.approx((1.0 + car.LIDAR_X_OFFSET_M, 0.0))
+
+
+def test_segment_roles_follow_the_controllers_side_and_find_the_front_wall():
+    left = seg(-1.0, 0.8, 3.0, 0.8)
+    right = seg(-1.0, -0.5, 3.0, -0.5)
+    front = seg(2.0, -2.0, 2.0, 2.0)
+    far_front = seg(5.0, -2.0, 5.0, 2.0)
+    behind = seg(-2.0, -2.0, -2.0, 2.0)
+    walls = Walls(stamp=0.0, segments=[left, right, far_front, front, behind],
+                  left=FollowedWall(side="left", distance=0.8, angle=0.0, segment=0),
+                  right=FollowedWall(side="right", distance=0.5, angle=0.0, segment=1))
+    assert geo.segment_roles(walls, "left") == ["followed", "other_side", "other", "front", "other"]
+    assert geo.segment_roles(walls, "right") == ["other_side", "followed", "other", "front", "other"]
+    assert geo.front_segment(Walls(stamp=0.0, segments=[left, behind]), 0.28) is None
+
+
+def test_desired_line_is_the_followed_wall_moved_towards_the_car():
+    walls = Walls(stamp=0.0, segments=[seg(0.0, 1.0, 2.0, 1.0)], left=FollowedWall(side="left", distance=1.0, angle=0.0, segment=0))
+    line = geo.desired_line(walls, "left", 0.6)
+    np.testing.assert_allclose(line, [[0.0, 0.4], [2.0, 0.4]], atol=1e-9)
+    assert geo.desired_line(walls, "right", 0.6) is None
+
+
+def test_planned_arc_turns_the_way_the_wheels_point():
+    straight = geo.planned_arc(0.0, length=1.0)
+    np.testing.assert_allclose(straight[-1], [1.0, 0.0])
+    left, right = geo.planned_arc(0.3), geo.planned_arc(-0.3)
+    assert left[-1, 1] > 0.1 and right[-1, 1] < -0.1
+    np.testing.assert_allclose(left[:, 1], -right[:, 1])
+    # every point lies on the circle of radius wheelbase / tan(steering) around (0, R)
+    radius = car.WHEELBASE_M / math.tan(0.3)
+    np.testing.assert_allclose(np.hypot(left[:, 0], left[:, 1] - radius), radius)
+
+
+def test_footprint_and_safety_box_outlines():
+    fp = geo.footprint()
+    assert fp[:, 0].min() == pytest.approx(-car.CAR_REAR_OVERHANG_M)
+    assert fp[:, 0].max() - fp[:, 0].min() == pytest.approx(car.CAR_LENGTH_M)
+    assert fp[:, 1].max() == pytest.approx(car.CAR_WIDTH_M / 2)
+    box = geo.safety_box(0.67, 0.4)
+    assert box[:, 0].max() == pytest.approx(0.67) and box[:, 1].max() == pytest.approx(0.2)
+    assert geo.polyline_segments(box).shape == (4, 2, 3)
+    assert geo.polyline_segments(np.zeros((1, 2))).shape == (0, 2, 3)
+
+
+def test_map_image_is_placed_where_the_grid_is():
+    grid = load_map("building_31")
+    img, w, h, (cx, cy, _) = map_image(grid)
+    rows, cols = grid.shape
+    assert img.dtype == np.uint8 and img.shape[2] == 3 and max(img.shape[:2]) <= 1600
+    assert w == pytest.approx(img.shape[1] * grid.resolution * math.ceil(max(rows, cols) / 1600), rel=0.01)
+    assert cx == pytest.approx(grid.origin[0] + w / 2) and cy == pytest.approx(grid.origin[1] + h / 2)
+    # top image row is the far (+y) edge of the map: compare with the grid's top row
+    k = math.ceil(max(rows, cols) / 1600)
+    top = grid.blocked[(img.shape[0] - 1) * k : img.shape[0] * k].any(axis=0)[: img.shape[1] * k : k]
+    assert ((img[0, :, 0] < 128) == top[: img.shape[1]]).mean() > 0.9
+
+
+# --- controls -------------------------------------------------------------------------------
+
+
+def test_every_scalar_parameter_of_every_service_gets_a_control_with_its_bounds():
+    for service, model in SERVICE_PARAMS.items():
+        specs = {s.name: s for s in control_specs(model)}
+        schema = model.model_json_schema()["properties"]
+        for name, prop in schema.items():
+            if prop.get("type") in ("array", "object") or "anyOf" in prop or "$ref" in prop:
+                continue
+            assert name in specs, f"{service}.{name} has no control"
+            s = specs[name]
+            if s.kind == "slider":
+                assert (s.minimum, s.maximum) == (prop["minimum"], prop["maximum"])
+                assert 0 < s.step <= (s.maximum - s.minimum) / 50
+    c = {s.name: s for s in control_specs(ControllerParams)}
+    assert c["distance_kp"].kind == "slider" and c["distance_kp"].label == "distance_kp [rad/m]"
+    assert c["side"].kind == "dropdown" and c["side"].options == ("left", "right")
+    assert c["corner_turn"].kind == "checkbox"
+    sim = {s.name: s for s in control_specs(SimParams, choices={"map": ["a", "b"]})}
+    assert sim["start_x"].kind == "number" and sim["start_x"].minimum is None
+    assert sim["seed"].kind == "number"  # too wide for a slider
+    assert sim["map"].kind == "dropdown" and sim["map"].options == ("a", "b")
+    assert "obstacles" not in sim
+    assert "port" not in {s.name for s in control_specs(DashboardParams, skip=("port",))}
+
+
+def test_nice_step():
+    assert nice_step(0.0, 20.0) == pytest.approx(0.1)
+    assert nice_step(0.0, 1.0) == pytest.approx(0.005)
+    assert nice_step(0.15, 3.0) == pytest.approx(0.02)
+
+
+def test_parse_assignment():
+    assert parse_assignment("angle_kp = 2.5") == {"angle_kp": 2.5}
+    assert parse_assignment("side=right") == {"side": "right"}
+    assert parse_assignment('inputs = [{"name": "estop", "priority": 1, "timeout": 0.2}]')["inputs"][0]["priority"] == 1
+    with pytest.raises(ValueError, match="name = value"):
+        parse_assignment("angle_kp 2.5")
+    assert same_value(0.1 + 0.2, 0.3) and not same_value(True, 1.0) and same_value("a", "a")
+
+
+def test_dashboard_params_bound_the_port():
+    p = DashboardParams()
+    assert (p.host, p.port) == ("127.0.0.1", 8080)
+    with pytest.raises(ParamError, match="port"):
+        p.merged({"port": 70000})
+
+
+# --- live state -----------------------------------------------------------------------------
+
+
+def test_history_keeps_the_last_20_seconds_and_restarts_when_the_clock_goes_back():
+    state = LiveState()
+    for i in range(300):
+        state.put("controller", ControllerState(stamp=i * 0.1, distance_error=0.01 * i, steering_angle=-0.001 * i))
+    h = state.snapshot().history
+    assert h[-1, 0] == pytest.approx(29.9) and h[0, 0] >= 29.9 - 20.0 - 1e-9
+    assert h[-1, 1] == pytest.approx(2.99) and h[-1, 2] == pytest.approx(-0.299)
+    state.put("controller", ControllerState(stamp=0.05))
+    assert len(state.snapshot().history) == 1
+
+
+def test_trail_skips_tiny_steps_and_restarts_after_a_jump():
+    state = LiveState()
+    for i in range(50):
+        state.put("truth", GroundTruth(stamp=i * 0.025, pose=Pose(x=i * 0.01, y=0.0, yaw=0.0)))
+    trail = state.snapshot().trail
+    assert 10 <= len(trail) <= 20 and np.all(np.diff(trail[:, 0]) >= 0.03 - 1e-9)
+    state.put("truth", GroundTruth(stamp=2.0, pose=Pose(x=10.0, y=5.0, yaw=0.0)))
+    np.testing.assert_allclose(state.snapshot().trail, [[10.0, 5.0]])
+
+
+def test_params_version_moves_only_on_a_change():
+    state = LiveState()
+    state.set_params("controller", {"speed": 1.0})
+    v = state.snapshot().params_version
+    state.set_params("controller", {"speed": 1.0})
+    assert state.snapshot().params_version == v
+    state.set_params("controller", {"speed": 1.5})
+    state.set_param_error("controller", "nope")
+    snap = state.snapshot()
+    assert snap.params_version == v + 2 and snap.param_errors == {"controller": "nope"}
+
+
+def test_writers_and_a_reader_on_different_threads():
+    state = LiveState()
+    stop = threading.Event()
+
+    def writer():
+        i = 0
+        while not stop.is_set():
+            state.put("truth", GroundTruth(stamp=i * 0.01, pose=Pose(x=i * 0.05, y=0.0, yaw=0.0)))
+            state.put("controller", ControllerState(stamp=i * 0.01))
+            i += 1
+
+    threads = [threading.Thread(target=writer) for _ in range(2)]
+    for t in threads:
+        t.start()
+    try:
+        for _ in range(200):
+            snap = state.snapshot()
+            assert snap.history.shape[1] == 3 and snap.trail.shape[1] == 2
+    finally:
+        stop.set()
+        for t in threads:
+            t.join()
