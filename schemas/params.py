@@ -44,7 +44,7 @@ class PerceptionParams(Params):
     method: Literal["downsample", "regression", "hough", "recursion", "split_merge", "ransac"] = P("downsample", doc="wall extraction method")
     downsample_n: int = P(12, 1, 200, "beams", "keep every n-th valid beam (report: downsampling)")
     regression_window: float = P(0.2, 0.02, 1.6, "rad", "regression: width of each angle window fitted by a line")
-    max_residual: float = P(0.04, 0.001, 1.0, "m", "regression, recursion, downsample: a wall's line fits its points within this RMS distance")
+    max_residual: float = P(0.05, 0.001, 1.0, "m", "regression, recursion, downsample: a wall's line fits its points within this RMS distance")
     hough_n: int = P(10, 1, 100, "points", "hough: sliding-window average over this many points before voting (report: 10)")
     hough_theta_res: float = P(0.035, 0.005, 0.35, "rad", "hough: accumulator cell size in theta")
     hough_r_res: float = P(0.05, 0.005, 1.0, "m", "hough: accumulator cell size in r")

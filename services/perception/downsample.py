@@ -32,7 +32,9 @@ def runs(points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -
     ex, ey = np.diff(sx), np.diff(sy)
     lengths2 = ex * ex + ey * ey
     connected = ((lengths2 <= params.max_gap**2) & (np.diff(beam_index[picks]) <= 2 * n + 1) & (lengths2 > 0)).tolist()
-    directions = np.arctan2(ey, ex).tolist()
+    directions = np.arctan2(ey, ex)
+    turn = np.abs(np.remainder(np.diff(directions) + math.pi, TWO_PI) - math.pi).tolist()
+    directions = directions.tolist()
     xs, ys = sx.tolist(), sy.tolist()
     limit, drift_limit, tol = params.merge_angle, 2.0 * params.merge_angle, 2.0 * params.max_residual
     pi, atan2, hypot = math.pi, math.atan2, math.hypot
@@ -51,12 +53,19 @@ def runs(points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -
             start = i
             continue
         # Piece i runs from sample i to i + 1; the wall so far from sample ``start`` to sample i.
-        cx, cy = xs[i] - xs[start], ys[i] - ys[start]
+        # Split when the piece turns and leaves the chord, or drifts from the chord's direction and
+        # leaves it (the chord terms are only computed when the cheap test does not decide).
+        if i - 1 == start and turn[i - 1] <= limit:
+            continue
+        x0, y0 = xs[start], ys[start]
+        cx, cy = xs[i] - x0, ys[i] - y0
         chord = hypot(cx, cy)
-        off = abs((xs[i + 1] - xs[start]) * cy - (ys[i + 1] - ys[start]) * cx) / chord if chord > 0 else 0.0
-        turn = abs((directions[i] - directions[i - 1] + pi) % TWO_PI - pi)
-        drift = abs((directions[i] - atan2(cy, cx) + pi) % TWO_PI - pi) if chord > 0 else 0.0
-        if not (turn <= limit or off <= tol) or (drift > drift_limit and off > tol):
+        if chord == 0.0:
+            continue
+        off = abs((xs[i + 1] - x0) * cy - (ys[i + 1] - y0) * cx) / chord
+        if off <= tol:
+            continue
+        if turn[i - 1] > limit or abs((directions[i] - atan2(cy, cx) + pi) % TWO_PI - pi) > drift_limit:
             firsts.append(start)
             lasts.append(i - 1)
             start = i

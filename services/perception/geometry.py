@@ -20,12 +20,19 @@ def scan_points(scan: LaserScan, max_range: float) -> tuple[np.ndarray, np.ndarr
     """Valid returns as laser-frame points (N, 2) in beam order, and their beam indices.
 
     Invalid: NaN, +-inf, zero, below range_min, above range_max or ``max_range`` (REP 117).
+    A scan with a negative increment (clockwise sweep) is reversed, so points always run
+    counter-clockwise and ``beam_index`` counts beams in that order (the methods and the wall-end
+    test rely on it).
     """
     r = np.asarray(scan.ranges, dtype=np.float64)
+    angle_min, increment = scan.angle_min, scan.angle_increment
+    if increment < 0:
+        r = r[::-1]
+        angle_min, increment = angle_min + (r.size - 1) * increment, -increment
     with np.errstate(invalid="ignore"):
         ok = np.isfinite(r) & (r > 0.0) & (r >= scan.range_min) & (r <= min(scan.range_max, max_range))
     index = np.flatnonzero(ok)
-    angles = scan.angle_min + index * scan.angle_increment
+    angles = angle_min + index * increment
     rv = r[index]
     points = np.empty((index.size, 2), order="F")  # columns contiguous: x and y reductions are fast
     np.multiply(rv, np.cos(angles), out=points[:, 0])
@@ -87,6 +94,20 @@ def residuals(sums: PrefixSums, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """RMS orthogonal distance of each run's points to its total-least-squares line."""
     _, _, _, a, b, c = sums.moments(lo, hi)
     return np.sqrt(eigen(a, b, c)[1])
+
+
+def tail_residuals(sums: PrefixSums, lo: np.ndarray, hi: np.ndarray, tail: int) -> np.ndarray:
+    """RMS distance of the last ``tail`` points of each run [lo, hi] to the whole run's line, O(1) each:
+    sum((n.p - c)^2) expands into the tail's prefix sums."""
+    n, mx, my, a, b, c = sums.moments(lo, hi)
+    _, _, phi = eigen(a, b, c)
+    nx, ny = -np.sin(phi), np.cos(phi)
+    rc = nx * mx + ny * my
+    t = np.maximum(lo, hi - tail + 1)
+    sx, sy, sxx, sxy, syy = sums.table[:, hi + 1] - sums.table[:, t]
+    count = (hi + 1 - t).astype(np.float64)
+    sq = nx * nx * sxx + 2 * nx * ny * sxy + ny * ny * syy - 2 * rc * (nx * sx + ny * sy) + rc * rc * count
+    return np.sqrt(np.maximum(sq, 0.0) / count)
 
 
 @dataclass
@@ -178,28 +199,47 @@ def gap_breaks(points: np.ndarray, beam_index: np.ndarray, max_gap: float, max_b
     return lo, hi
 
 
-def merge_collinear(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, max_angle: float, max_residual: float,
-                    max_gap: float, sums: PrefixSums | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Join neighbouring runs (at most ``max_gap`` apart in space, no point between them unassigned
-    beyond one) whose fitted directions differ by at most ``max_angle`` and whose joint line fits
-    within ``max_residual`` RMS. One vectorised pass over neighbour pairs; chains join as a whole."""
+def merge_sequential(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, max_residual: float, max_gap: float,
+                     sums: PrefixSums | None = None, max_skip: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Greedily join each run to the wall before it while one line still fits the whole joined wall
+    within ``max_residual`` RMS (runs must be at most ``max_skip`` points and ``max_gap`` metres apart;
+    the points skipped between them join the wall).
+
+    Checking the whole joined wall, not just neighbour pairs, keeps a chain of small pieces from
+    bending round a corner. Each check is O(1) from the prefix sums, in plain floats.
+    """
     if lo.size < 2:
         return lo, hi
     if sums is None:
         sums = PrefixSums(points)
-    f = fit_runs(points, lo, hi, sums)
-    joint = fit_runs(points, lo[:-1], hi[1:], sums)
-    turn = np.abs(np.remainder(np.diff(f.theta) + math.pi / 2, math.pi) - math.pi / 2)
-    a, b = points[hi[:-1]], points[lo[1:]]
-    near = ((a[:, 0] - b[:, 0]) ** 2 + (a[:, 1] - b[:, 1]) ** 2) <= max_gap * max_gap
-    join = (lo[1:] <= hi[:-1] + 2) & near & (turn <= max_angle) & (joint.residual <= max_residual)
-    if not join.any():
-        return lo, hi
-    heads = np.concatenate(([True], ~join))
-    group = np.cumsum(heads) - 1
-    out_hi = np.zeros(int(heads.sum()), dtype=np.int64)
-    np.maximum.at(out_hi, group, hi)
-    return lo[heads], out_hi
+    t_lo = sums.table[:, lo].T.tolist()
+    t_hi = sums.table[:, hi + 1].T.tolist()
+    los, his = lo.tolist(), hi.tolist()
+    px, py = points[:, 0], points[:, 1]
+    ends_x, ends_y = px[hi].tolist(), py[hi].tolist()
+    starts_x, starts_y = px[lo].tolist(), py[lo].tolist()
+    limit2, gap2 = max_residual * max_residual, max_gap * max_gap
+    out_lo, out_hi = [los[0]], [his[0]]
+    g = 0  # run index where the current wall starts
+    for k in range(1, len(los)):
+        prev = k - 1
+        touching = los[k] <= his[prev] + 1 + max_skip and (starts_x[k] - ends_x[prev]) ** 2 + (starts_y[k] - ends_y[prev]) ** 2 <= gap2
+        if touching:
+            a, b = t_lo[g], t_hi[k]
+            n = his[k] + 1 - los[g]
+            mx, my = (b[0] - a[0]) / n, (b[1] - a[1]) / n
+            sa = (b[2] - a[2]) / n - mx * mx
+            sb = (b[3] - a[3]) / n - mx * my
+            sc = (b[4] - a[4]) / n - my * my
+            half = 0.5 * (sa + sc)
+            smallest = half - math.sqrt((0.5 * (sa - sc)) ** 2 + sb * sb)
+            if smallest <= limit2:
+                out_hi[-1] = his[k]
+                continue
+        out_lo.append(los[k])
+        out_hi.append(his[k])
+        g = k
+    return np.asarray(out_lo, dtype=np.int64), np.asarray(out_hi, dtype=np.int64)
 
 
 def keep_runs(lo: np.ndarray, hi: np.ndarray, min_points: int) -> tuple[np.ndarray, np.ndarray]:

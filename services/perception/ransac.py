@@ -28,44 +28,48 @@ def runs(points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -
     total = len(points)
     if total < m:
         return empty, empty
+    k = params.ransac_hypotheses
+    max_rounds = params.ransac_max_lines + MAX_FAILED_ROUNDS * 4
     rng = np.random.default_rng(params.ransac_seed)
+    draws = rng.random((max_rounds, k))  # all random numbers at once: one call, not two per round
+    offsets = rng.integers(1 - 4 * m, 4 * m, (max_rounds, k))
     free = np.ones(total, dtype=bool)
     x, y = points[:, 0], points[:, 1]
-    tol, gap2 = params.ransac_threshold, params.max_gap**2
+    tol, gap2, min_len2 = params.ransac_threshold, params.max_gap**2, params.split_min_length**2
     out_lo: list[int] = []
     out_hi: list[int] = []
     failed = 0
-    while len(out_lo) < params.ransac_max_lines and failed < MAX_FAILED_ROUNDS:
-        pool = np.flatnonzero(free)
-        if pool.size < m:
+    for rnd in range(max_rounds):
+        if len(out_lo) >= params.ransac_max_lines or failed >= MAX_FAILED_ROUNDS:
             break
-        k = params.ransac_hypotheses
-        a = rng.integers(0, pool.size, k)
-        b = np.clip(a + rng.integers(m - 1, 4 * m, k) * rng.choice((-1, 1), k), 0, pool.size - 1)
+        pool = np.flatnonzero(free)
+        size = pool.size
+        if size < m:
+            break
+        a = (draws[rnd] * size).astype(np.int64)
+        b = np.clip(a + offsets[rnd], 0, size - 1)
         pa, pb = pool[a], pool[b]
-        nx, ny = -(y[pb] - y[pa]), x[pb] - x[pa]
-        norm = np.hypot(nx, ny)
-        ok = norm > 0
-        nx, ny, pa = nx[ok] / norm[ok], ny[ok] / norm[ok], pa[ok]
-        if nx.size == 0:
-            failed += 1
-            continue
-        c = nx * x[pa] + ny * y[pa]
-        sample = pool[:: max(1, pool.size // SCORE_POINTS)]
-        score = (np.abs(np.outer(nx, x[sample]) + np.outer(ny, y[sample]) - c[:, None]) <= tol).sum(axis=1)
-        best = int(score.argmax())
-        inl = pool[np.abs(nx[best] * x[pool] + ny[best] * y[pool] - c[best]) <= tol]
+        xa, ya = x[pa], y[pa]
+        nx, ny = ya - y[pb], x[pb] - xa
+        norm = np.hypot(nx, ny) + 1e-300
+        nx /= norm
+        ny /= norm
+        c = nx * xa + ny * ya
+        c[norm < 1e-9] = np.inf  # a pair of one point twice is no line: nothing may fit it
+        sample = pool[:: max(1, size // SCORE_POINTS)]
+        dist = nx[:, None] * x[sample] + ny[:, None] * y[sample] - c[:, None]
+        best = int((np.abs(dist) <= tol).sum(axis=1).argmax())
+        px, py = x[pool], y[pool]
+        inl = pool[np.abs(nx[best] * px + ny[best] * py - c[best]) <= tol]
         if inl.size < m:
             failed += 1
             continue
-        step = np.diff(inl)
-        jump = (x[inl[1:]] - x[inl[:-1]]) ** 2 + (y[inl[1:]] - y[inl[:-1]]) ** 2
-        cut = np.flatnonzero((step > MAX_INDEX_SKIP) | (jump > gap2))
-        lo = np.concatenate((inl[:1], inl[cut + 1]))
-        hi = np.concatenate((inl[cut], inl[-1:]))
-        size = np.diff(np.concatenate(([0], cut + 1, [inl.size])))
-        length2 = (x[hi] - x[lo]) ** 2 + (y[hi] - y[lo]) ** 2
-        keep = (size >= m) & (length2 >= params.split_min_length**2)
+        ix, iy = x[inl], y[inl]
+        cut = np.flatnonzero(((inl[1:] - inl[:-1]) > MAX_INDEX_SKIP) | (((ix[1:] - ix[:-1]) ** 2 + (iy[1:] - iy[:-1]) ** 2) > gap2))
+        first = np.concatenate(([0], cut + 1))
+        last = np.concatenate((cut, [inl.size - 1]))
+        lo, hi = inl[first], inl[last]
+        keep = ((last - first + 1) >= m) & (((x[hi] - x[lo]) ** 2 + (y[hi] - y[lo]) ** 2) >= min_len2)
         if not keep.any():
             free[pa[best]] = False  # this seed leads nowhere; do not draw it again
             failed += 1

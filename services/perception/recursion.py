@@ -6,7 +6,8 @@ every trial fit is O(1) from prefix sums and all trial ends of one start are sco
 step, so a scan costs O(segments x points) numpy work. Straightness is 1 - l_min / l_max of the
 run's scatter (the orientation-free R^2). Runs never cross a range jump of more than ``max_gap``.
 R^2 alone lets a long wall swallow a short perpendicular leg (a 7 m wall with 1 m of the next wall
-still scores 0.99), so a run must also fit its line within ``max_residual`` RMS.
+still scores 0.99), so a run must also fit its line within ``max_residual`` RMS, and its last
+``split_min_points`` points within twice that (a leg round a corner shows first at the run's tail).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from schemas.params import PerceptionParams
-from services.perception.geometry import PrefixSums, gap_breaks, r_squared, residuals
+from services.perception.geometry import PrefixSums, gap_breaks, r_squared, residuals, tail_residuals
 
 
 def runs(points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -> tuple[np.ndarray, np.ndarray]:
@@ -31,7 +32,11 @@ def runs(points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -
         while b - s + 1 >= m:
             ends = np.arange(s + m - 1, b + 1)
             starts = np.full(ends.size, s)
-            ok = np.flatnonzero((r_squared(sums, starts, ends) >= params.recursion_r2) & (residuals(sums, starts, ends) <= params.max_residual))
+            ok = np.flatnonzero(
+                (r_squared(sums, starts, ends) >= params.recursion_r2)
+                & (residuals(sums, starts, ends) <= params.max_residual)
+                & (tail_residuals(sums, starts, ends, m) <= 2.0 * params.max_residual)
+            )
             if ok.size == 0:
                 s += skip  # no straight run starts here: move on past the clutter
                 continue

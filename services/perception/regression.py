@@ -2,7 +2,7 @@
 
 The scan is cut into fixed windows of beam angle; each window's points (split further at range
 jumps) get a least-squares line, windows that fit badly (corners, clutter) are dropped, and
-neighbouring windows whose lines point the same way are joined into one wall. Its known weakness,
+touching windows are joined into one wall while a single line still fits them all. Its known weakness,
 kept on purpose: a corner that falls inside a window spoils that window. Windows are widened to
 hold at least ``split_min_points`` beams on coarse scans (the 100-beam simulator profile).
 """
@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from schemas.params import PerceptionParams
-from services.perception.geometry import PrefixSums, fit_runs, gap_breaks
+from services.perception.geometry import PrefixSums, fit_runs, merge_sequential
 
 
 def runs(points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -> tuple[np.ndarray, np.ndarray]:
@@ -39,19 +39,6 @@ def runs(points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -
     sums = PrefixSums(points)
     fits = fit_runs(points, lo, hi, sums)
     good = fits.residual <= params.max_residual
-    lo, hi, theta = lo[good], hi[good], fits.theta[good]
-    if lo.size < 2:
-        return lo, hi
-    # Join touching windows (no point between them, no range jump) whose lines agree in direction.
-    direction = theta + math.pi / 2
-    turn = np.abs(np.remainder(np.diff(direction) + math.pi / 2, math.pi) - math.pi / 2)
-    gap_lo, _ = gap_breaks(points, beam_index, params.max_gap)
-    starts = np.zeros(len(points) + 1, dtype=bool)
-    starts[gap_lo] = True
-    joined = (lo[1:] == hi[:-1] + 1) & ~starts[lo[1:]] & (turn <= params.merge_angle)
-    heads = np.concatenate(([True], ~joined))
-    group = np.cumsum(heads) - 1
-    out_lo = lo[heads]
-    out_hi = np.zeros_like(out_lo)
-    np.maximum.at(out_hi, group, hi)
-    return out_lo, out_hi
+    # Join touching windows while one line fits them all (short windows' own directions are too
+    # noisy to compare).
+    return merge_sequential(points, lo[good], hi[good], params.max_residual, params.max_gap, sums)

@@ -2,7 +2,8 @@
 
 Runs are first cut at range jumps (``max_gap``); each run is split at its point farthest from the
 chord between its end points while that distance exceeds ``split_distance``; then touching pieces
-are merged back when one line fits both within ``split_distance``; pieces with fewer than
+are merged back while one line fits the joined wall within ``max_residual`` RMS (with sensor noise
+near ``split_distance`` the split over-cuts, and the merge restores the wall); pieces with fewer than
 ``split_min_points`` points or shorter than ``split_min_length`` are dropped. Nguyen et al. (2005)
 rate it the best speed/correctness trade-off for 2D laser scans.
 """
@@ -12,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from schemas.params import PerceptionParams
-from services.perception.geometry import PrefixSums, fit_runs, gap_breaks
+from services.perception.geometry import gap_breaks, merge_sequential
 
 
 def _split(x: np.ndarray, y: np.ndarray, a: int, b: int, tol: float, m: int, out: list[tuple[int, int]]) -> None:
@@ -49,21 +50,11 @@ def runs(points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -
     if not pieces:
         return empty, empty
     pieces.sort()
-    # Merge touching neighbours that one line fits within split_distance.
-    sums = PrefixSums(points)
-    merged: list[list[int]] = [list(pieces[0])]
-    for a, b in pieces[1:]:
-        last = merged[-1]
-        if a == last[1] + 1:
-            f = fit_runs(points, np.array([last[0]]), np.array([b]), sums)
-            nx, ny = np.cos(f.theta[0]), np.sin(f.theta[0])
-            span = slice(last[0], b + 1)
-            if np.abs(x[span] * nx + y[span] * ny - f.r[0]).max() <= params.split_distance:
-                last[1] = b
-                continue
-        merged.append([a, b])
-    lo = np.array([p[0] for p in merged], dtype=np.int64)
-    hi = np.array([p[1] for p in merged], dtype=np.int64)
+    lo = np.array([p[0] for p in pieces], dtype=np.int64)
+    hi = np.array([p[1] for p in pieces], dtype=np.int64)
+    # Merge: grow each wall over the following pieces while one line fits it within max_residual
+    # RMS (a max-distance test would undo nothing but also merge nothing on noisy scans).
+    lo, hi = merge_sequential(points, lo, hi, params.max_residual, params.max_gap, max_skip=m)
     if params.split_min_length > 0:
         long_enough = np.hypot(x[hi] - x[lo], y[hi] - y[lo]) >= params.split_min_length
         lo, hi = lo[long_enough], hi[long_enough]

@@ -18,6 +18,8 @@ from services.perception.geometry import Fits, construct, fold_direction, to_seg
 
 MIN_WALL_LENGTH_M = 0.25
 """Shorter segments are kept in Walls.segments but never chosen as the followed or front wall."""
+SAME_WALL_M = 0.15
+"""Side-wall candidates this much farther than the nearest still compete: the longest one wins."""
 FRONT_MIN_ANGLE_RAD = math.radians(20.0)
 """A front wall crosses the car's heading at least this steeply (a side wall ahead is not a front wall)."""
 CORNER_MIN_ANGLE_RAD = math.radians(20.0)
@@ -35,17 +37,26 @@ def _closest_points(f: Fits) -> tuple[np.ndarray, np.ndarray]:
 
 
 def side_indices(f: Fits, window: float) -> tuple[int | None, int | None]:
-    """Per side, the nearest long segment whose closest point lies within ``window`` of +-90 deg."""
+    """Per side, the wall to follow: of the segments at least MIN_WALL_LENGTH_M long whose point
+    closest to the laser lies within ``window`` of +-90 deg, the longest of those within SAME_WALL_M
+    of the nearest."""
     if len(f) == 0:
         return None, None
     cx, cy = _closest_points(f)
     bearing = np.arctan2(cy, cx)
     d = np.hypot(cx, cy)
-    d[f.length < MIN_WALL_LENGTH_M] = np.inf
-    left = np.where(np.abs(bearing - math.pi / 2) <= window, d, np.inf)
-    right = np.where(np.abs(bearing + math.pi / 2) <= window, d, np.inf)
-    kl, kr = int(left.argmin()), int(right.argmin())
-    return (kl if left[kl] < np.inf else None), (kr if right[kr] < np.inf else None)
+    length = f.length
+    d[length < MIN_WALL_LENGTH_M] = np.inf
+    out: list[int | None] = []
+    for centre in (math.pi / 2, -math.pi / 2):
+        ds = np.where(np.abs(bearing - centre) <= window, d, np.inf)
+        nearest = ds.min()
+        if nearest == np.inf:
+            out.append(None)
+            continue
+        # Pieces of one wall lie at about the same distance: of those, the longest fits best.
+        out.append(int(np.where(ds <= nearest + SAME_WALL_M, length, -1.0).argmax()))
+    return out[0], out[1]
 
 
 def followed_index(f: Fits, side: str, window: float) -> int | None:
@@ -136,6 +147,8 @@ def wall_end(f: Fits, k: int, side: str, points: np.ndarray, beam_index: np.ndar
     """
     step = -1 if side == "left" else 1
     end_i = int(f.lo[k]) if side == "left" else int(f.hi[k])
+    if (f.x0[k] if side == "left" else f.x1[k]) <= -params.max_gap:
+        return None  # the wall's forward end is behind the car: nothing ahead to report
     nx, ny, r = math.cos(f.theta[k]), math.sin(f.theta[k]), float(f.r[k])
     stop = max(-1, end_i - WALL_END_LOOKAHEAD - 1) if step < 0 else min(len(points), end_i + WALL_END_LOOKAHEAD + 1)
     ahead = np.arange(end_i + step, stop, step)
@@ -143,7 +156,8 @@ def wall_end(f: Fits, k: int, side: str, points: np.ndarray, beam_index: np.ndar
         chain = np.concatenate(([end_i], ahead))
         px, py = points[chain, 0], points[chain, 1]
         on_line = np.abs(px * nx + py * ny - r) <= 3.0 * params.max_residual
-        joined = (np.diff(px) ** 2 + np.diff(py) ** 2 <= params.max_gap**2) & (np.abs(np.diff(beam_index[chain])) <= params.wall_end_beams)
+        bi = beam_index[chain]
+        joined = ((px[1:] - px[:-1]) ** 2 + (py[1:] - py[:-1]) ** 2 <= params.max_gap**2) & (np.abs(bi[1:] - bi[:-1]) <= params.wall_end_beams)
         follows = on_line[1:] & joined
         broken = np.flatnonzero(~follows)
         if broken.size == 0:
