@@ -106,3 +106,17 @@ def test_same_topology_as_plain_processes_drives_the_car(compose, stack_factory)
     truth = stack.client.tap(TRUTH)
     assert wait_for(lambda: truth.latest is not None and truth.latest.speed > 0.5, timeout=40), "the car never drove"
     assert not any(t.collision for t in truth.messages())
+
+
+@pytest.mark.parametrize("bridge,expected", [("sim", "sim_bridge"), ("car", "car_bridge"), ("replay", "replay_bridge")])
+def test_up_swaps_the_sim_bridge_for_the_chosen_bridge(monkeypatch, bridge, expected):
+    from services import cli, launcher
+
+    started = {}
+    monkeypatch.setattr(launcher.Launcher, "run", lambda self: started.setdefault("names", list(self.names)))
+    argv = ["up", "--no-dashboard", "--endpoint", "tcp/127.0.0.1:17849"] + ([] if bridge == "sim" else ["--bridge", bridge])
+    assert cli.main(argv) == 0
+    names = started["names"]
+    assert expected in names and names.count(expected) == 1
+    assert not (set(BRIDGES.values()) - {expected}) & set(names), names
+    assert {"perception", "controller", "safety", "mux"} <= set(names)
