@@ -174,6 +174,13 @@ class SafetyStatus(Message):
     share_inside: float = 0.0
     points_inside: int = 0
     threshold: float = 0.0
+    method: str = ""
+    """Which checks ran: box, ttc or box+ttc (SafetyParams.method)."""
+    ttc_min: float = math.inf
+    """Smallest time to collision over the swept corridor (s; inf when nothing is ahead)."""
+    ttc_points: int = 0
+    """Returns whose time to collision is below the TTC threshold."""
+    ttc_threshold: float = 0.0
 
 
 class Pose(Message):

@@ -91,6 +91,7 @@ class ControllerParams(Params):
     pursuit_lookahead: float = P(0.6, 0.2, 5.0, "m", "pursuit: look-ahead at standstill")
     pursuit_lookahead_time: float = P(0.45, 0.0, 3.0, "s", "pursuit: look-ahead grows by speed x this")
     pursuit_lookahead_max: float = P(2.5, 0.3, 8.0, "m", "pursuit: look-ahead ceiling")
+    pursuit_corner_lookahead: float = P(1.0, 0.0, 5.0, "m", "pursuit: look-ahead ceiling while a corner arc is within reach (0 = none); keeps fast turns on the arc")
     pursuit_angle_kp: float = P(0.0, 0.0, 5.0, "rad/rad", "pursuit: extra steering on the heading error to the path")
     door_gap: float = P(1.2, 0.0, 5.0, "m", "pursuit: a gap in the followed wall up to this wide is a doorway, driven past")
     convex_range: float = P(3.0, 0.5, 10.0, "m", "pursuit: a followed-wall end nearer than this is a convex corner to turn around")
@@ -109,10 +110,14 @@ class SafetyParams(Params):
     mu: float = P(0.2, 0.05, 1.5, "", "friction rule: coefficient of friction (report: 0.2)")
     min_length: float = P(0.15, 0.0, 3.0, "m", "the box is never shorter than this")
     threshold: float = P(0.025, 0.001, 1.0, "", "stop when this share of the scan's beams lies in the box (report: 2.5%)")
+    box_min_points: int = P(4, 0, 1081, "beams", "box: this many returns in the box are a stop whatever their share (thin posts; 0 = share rule only)")
     hold_time: float = P(0.5, 0.0, 10.0, "s", "a stop is held until the box has been clear this long")
     scan_timeout: float = P(0.25, 0.05, 2.0, "s", "no scan for this long (wall clock): stop")
     wheelbase: float = P(car.WHEELBASE_M, 0.1, 1.0, "m", "for R_turn")
     max_steering: float = P(car.MAX_STEERING_RAD, 0.05, 0.6, "rad", "for R_turn")
+    method: Literal["box", "ttc", "box+ttc"] = P("box+ttc", doc="the report's bounded box, time to collision along the driven arc, or both (either stops)")
+    ttc_threshold: float = P(0.5, 0.05, 5.0, "s", "ttc: stop when a return in the swept corridor is nearer than this in time")
+    ttc_min_points: int = P(3, 1, 200, "beams", "ttc: this many returns below the threshold make a stop (a 2 cm post at 0.5 m is ~9)")
 
 
 class MuxInput(BaseModel):

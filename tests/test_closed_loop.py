@@ -83,7 +83,8 @@ class Case:
     grid: OccupancyMap
     start: Pose
     side: str
-    duration: float
+    route: float
+    """Route length (m): the run lasts route / speed + 6 s at most."""
     goal: tuple[float, float] | None = None
     """Stop early when the laser gets within 0.8 m of this point."""
 
@@ -113,18 +114,20 @@ def run(case: Case, controller: str, speed: float, d: float = 0.6, settle: float
     pp, sp, mp = PerceptionParams(), SafetyParams(), MuxParams()
     safety, arbiter = BoundedBoxSafety(), Arbiter()
     dt = 1.0 / sim.lidar.rate_hz
-    errors, settled, stops, speed_now, reached = [], [], 0, 0.0, False
-    while sim.time < case.duration and not sim.collided:
+    errors, settled, stops, speed_now, steer_now, reached = [], [], 0, 0.0, 0.0, False
+    duration = case.route / max(speed, 0.1) + 6.0
+    while sim.time < duration and not sim.collided:
         scan = sim.scan()
         walls = extract_walls(scan, pp)
         command, _ = law.update(walls, cp)
         arbiter.offer("autonomy", command, scan.stamp)
-        status = safety.update(scan, speed_now, sp)
+        status = safety.update(scan, speed_now, sp, steer_now)
         if status.stop:
             stops += 1
-            arbiter.offer("safety", DriveCommand(stamp=scan.stamp, seq=scan.seq, source="safety", speed=0.0), scan.stamp)
+            stop = DriveCommand(stamp=scan.stamp, seq=scan.seq, source="safety", speed=0.0, steering_angle=steer_now)
+            arbiter.offer("safety", stop, scan.stamp)
         _, out = arbiter.select(mp, scan.stamp)
-        speed_now = out.speed
+        speed_now, steer_now = out.speed, out.steering_angle
         err = sim.side_distance(case.side) - d
         if math.isfinite(err):
             errors.append(abs(err))
@@ -163,18 +166,19 @@ def cases(side: str) -> list[Case]:
         Case("start45", straight, Pose(x=0.5, y=s * off, yaw=-s * math.pi / 4), side, 12.0, goal=(12.5, s * off)),
     ]
     # Driving east then south is a right turn; the reverse route (north then west) a left turn.
-    right_turn = Case("right_turn", l_map, Pose(x=2.0, y=off, yaw=0.0), "left", 14.0, goal=(10.0, -6.5))
-    left_turn = Case("left_turn", l_map, Pose(x=10.0 - off, y=-7.0, yaw=math.pi / 2), "left", 14.0, goal=(2.0, 0.0))
+    right_turn = Case("right_turn", l_map, Pose(x=2.0, y=off, yaw=0.0), "left", 14.5, goal=(10.0, -6.5))
+    left_turn = Case("left_turn", l_map, Pose(x=10.0 - off, y=-7.0, yaw=math.pi / 2), "left", 14.5, goal=(2.0, 0.0))
     if side == "right":  # the same turns with the right wall followed: drive the other legs' sides
-        right_turn = Case("right_turn", l_map, Pose(x=2.0, y=-off, yaw=0.0), "right", 14.0, goal=(10.0, -6.5))
-        left_turn = Case("left_turn", l_map, Pose(x=10.0 + off, y=-7.0, yaw=math.pi / 2), "right", 14.0, goal=(2.0, 0.0))
+        right_turn = Case("right_turn", l_map, Pose(x=2.0, y=-off, yaw=0.0), "right", 16.5, goal=(10.0, -6.5))
+        left_turn = Case("left_turn", l_map, Pose(x=10.0 + off, y=-7.0, yaw=math.pi / 2), "right", 16.5, goal=(2.0, 0.0))
     out += [right_turn, left_turn]
     h = 4.0
-    # Lap: counter-clockwise with the left (inner) wall or clockwise... the followed wall decides.
+    # Lap, counter-clockwise: the left wall is the inner one (four convex corners), the right wall
+    # the outer one (four concave corners).
     if side == "left":
-        out.append(Case("lap", ring, Pose(x=-h + 2.0, y=-h - off, yaw=0.0), side, 40.0))
+        out.append(Case("lap", ring, Pose(x=-h + 2.0, y=-h + off, yaw=0.0), side, 28.0))
     else:
-        out.append(Case("lap", ring, Pose(x=-h + 2.0, y=-h + off, yaw=0.0), side, 40.0))
+        out.append(Case("lap", ring, Pose(x=-h + 2.0, y=-h - off, yaw=0.0), side, 36.0))
     return out
 
 

@@ -3,7 +3,7 @@
 Each cycle the walls of one scan become a path in the laser frame:
   * the followed wall offset by d_t toward the car;
   * a concave corner (a wall ahead meeting the followed wall) joins that line to the front wall's
-    offset line with an arc the car can drive (radius 1.15 R_turn);
+    offset line with an arc the car can drive (radius 1.15 R_turn, wider above 2 m/s);
   * a convex corner (the followed wall ends within ``convex_range``: the wall turns away, as in a
     left turn while following the left wall) joins it, with the same arc, to the offset of the wall
     that starts at the end, or to a perpendicular one when that wall is not seen yet;
@@ -11,7 +11,9 @@ Each cycle the walls of one scan become a path in the laser frame:
   * no followed wall: seek the nearest wall (on the followed side first), whichever way it lies,
     by following its offset line; nothing at all in view: drive straight (no spiralling).
 The rear axle then pursues the point one look-ahead L = L0 + v * T (at most L_max) along that
-path: curvature 2 y / |g|^2 in the rear-axle frame. One path model covers straights, both corner
+path: curvature 2 y / |g|^2 in the rear-axle frame. While a corner arc is within reach the
+look-ahead is capped (``pursuit_corner_lookahead``): a long look-ahead cuts the arc, which at a
+convex corner means driving at the corner itself. One path model covers straights, both corner
 kinds at any angle and open space, so there are no mode switches to tune.
 """
 
@@ -29,6 +31,9 @@ from services.controller.common import outputs, r_turn
 
 ARC_FACTOR = 1.15
 """Path arcs are this much wider than the car's tightest turn, leaving steering in reserve."""
+ARC_SPEED = 2.0
+"""Above this speed (m/s) the arcs widen in proportion: pure pursuit enters an arc late by about
+the same distance at any speed, so a faster car needs a gentler arc (at 3 m/s, 1.5x)."""
 BEHIND_M = 3.0
 AHEAD_M = 8.0
 
@@ -44,7 +49,7 @@ def seek_target(walls: Walls, side: str) -> int | None:
     sign = 1.0 if side == "left" else -1.0
     best: tuple[bool, float, int] | None = None
     for i, s in enumerate(walls.segments):
-        if s.length() < wg.MIN_WALL_M:
+        if not wg.usable(s):
             continue
         a, b = wg.endpoints(s)
         ab = b - a
@@ -62,8 +67,12 @@ def build_path(walls: Walls, index: int, p: ControllerParams) -> tuple[np.ndarra
     s = walls.segments[index]
     n, u = wg.normal(s), wg.travel(s, side)
     foot = (s.r - d) * n
-    rho = ARC_FACTOR * r_turn(p)
+    rho = ARC_FACTOR * r_turn(p) * max(1.0, p.speed / ARC_SPEED)
     start = foot - BEHIND_M * u
+    if not wg.usable(s):
+        # Two walls fitted as one (a corner seen obliquely): its line is a chamfer across the
+        # corner, a fair path on its own; its ends are no corner to plan around.
+        return np.array([start, foot + AHEAD_M * u]), "chamfer", (math.inf, math.inf)
     corner = wg.concave_corner(walls, index, side)
     end = wg.forward_end(s, side)
     wall_ends = float(np.hypot(*end)) < p.convex_range and float(end @ u) > -1.0
@@ -80,7 +89,7 @@ def build_path(walls: Walls, index: int, p: ControllerParams) -> tuple[np.ndarra
             pivot = end - d * n + d * u
             toward = 1.0 if side == "left" else -1.0
             for i, t in enumerate(walls.segments):
-                if i == index or t.length() < wg.MIN_WALL_M:
+                if i == index or not wg.usable(t):
                     continue
                 if float(np.hypot(*(wg.rear_end(t, side) - end))) > 0.5:
                     continue
@@ -146,6 +155,9 @@ class PursuitController:
         lookahead = min(p.pursuit_lookahead + p.speed * p.pursuit_lookahead_time, p.pursuit_lookahead_max)
         rear = np.array([-car.LIDAR_X_OFFSET_M, 0.0])
         s_rear, _, _ = project(poly, rear)
+        in_turn = s_rear + lookahead >= arc_start and s_rear <= arc_end
+        if in_turn and p.pursuit_corner_lookahead > 0:
+            lookahead = min(lookahead, p.pursuit_corner_lookahead)
         goal = point_at(poly, s_rear + lookahead)
         g = goal - rear
         curvature = 2.0 * g[1] / max(float(g @ g), 1e-6)
@@ -155,7 +167,7 @@ class PursuitController:
         lateral = wg.cross(tangent, -closest)  # > 0: the laser is left of the path
         distance_error = lateral if p.side == "left" else -lateral
         speed = p.speed
-        if p.corner_speed > 0 and s_rear + lookahead >= arc_start and s_rear <= arc_end:
+        if p.corner_speed > 0 and in_turn:
             speed = min(speed, p.corner_speed)
         return outputs(
             self.name, walls, p, mode, steering, speed=speed, distance_error=distance_error,

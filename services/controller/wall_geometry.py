@@ -18,6 +18,12 @@ from schemas.messages import Walls, WallSegment
 
 MIN_WALL_M = 0.25
 """Shorter segments are clutter, not walls to follow or turn on."""
+MAX_RESIDUAL_M = 0.06
+"""A fit this poor (RMS) is two walls fitted as one (a corner seen obliquely), not a wall."""
+
+
+def usable(seg: WallSegment) -> bool:
+    return seg.length() >= MIN_WALL_M and seg.residual <= MAX_RESIDUAL_M
 
 
 def normal(seg: WallSegment) -> np.ndarray:
@@ -91,7 +97,7 @@ def concave_corner(walls: Walls, followed: int, side: str, tolerance: float = 0.
     best: Concave | None = None
     away = -1.0 if side == "left" else 1.0
     for i, t in enumerate(walls.segments):
-        if i == followed or t.length() < MIN_WALL_M:
+        if i == followed or not usable(t):
             continue
         u_t = travel(t, side)
         turn = math.atan2(cross(u_s, u_t), float(u_s @ u_t))
@@ -113,7 +119,7 @@ def continuation(walls: Walls, followed: int, side: str, max_gap: float) -> int 
     n_s, u_s = normal(s), travel(s, side)
     end = forward_end(s, side)
     for i, t in enumerate(walls.segments):
-        if i == followed or t.length() < MIN_WALL_M:
+        if i == followed or not usable(t):
             continue
         if abs(cross(u_s, travel(t, side))) > 0.25 or float(u_s @ travel(t, side)) < 0:
             continue
