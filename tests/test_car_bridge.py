@@ -298,3 +298,35 @@ def test_bridge_sends_zero_speed_when_it_stops(bridge_with_car):
         drive(DriveCommand(stamp=1.0, speed=2.0))
     node.stop_event.set()
     assert wait_for(lambda: car.received and car.received[-1][0].speed == 0.0, 10)
+
+
+def test_car_on_the_stacks_own_network_needs_no_second_session():
+    """car_connect empty: the car's keys are reached through the stack's own zenoh session."""
+    from services.car_bridge.service import build
+
+    stack_ep = f"tcp/127.0.0.1:{free_port()}"
+    node = build(ZenohSettings(mode="peer", connect=[], listen=[stack_ep]), CarBridgeParams(backend="ros2dds", drive_topic="/drive"))
+    thread = threading.Thread(target=node.run, daemon=True)
+    thread.start()
+    config = zenoh.Config()
+    config.insert_json5("mode", '"peer"')
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("connect/endpoints", json.dumps([stack_ep]))
+    car = zenoh.open(config)
+    client = StackClient(ZenohSettings(mode="peer", connect=[stack_ep], listen=["tcp/127.0.0.1:0"]))
+    try:
+        got = []
+        sub = car.declare_subscriber("drive", lambda s: got.append(ros_msgs.drive_from_cdr(s.payload.to_bytes())))
+        scans = client.tap(SCAN)
+        from tests.test_codec import make_scan
+
+        assert wait_for(lambda: (car.put("scan", ros_msgs.scan_to_cdr(make_scan(50, stamp=3.5))), scans.latest)[1], 10)
+        assert scans.latest.stamp == pytest.approx(3.5)
+        assert wait_for(lambda: got, 10)  # keep-alives (zero speed: no mux) reach the car
+        assert all(c.speed == 0.0 for c in got)
+        sub.undeclare()
+    finally:
+        client.close()
+        node.stop_event.set()
+        thread.join(timeout=5)
+        car.close()
