@@ -147,6 +147,9 @@ class MuxParams(Params):
         names = [i.name for i in self.inputs]
         if len(set(names)) != len(names):
             raise ValueError(f"input names must be unique, got {names}")
+        priorities = [i.priority for i in self.inputs]
+        if len(set(priorities)) != len(priorities):
+            raise ValueError(f"input priorities must be distinct (a tie has no winner), got {priorities}")
         return self
 
 

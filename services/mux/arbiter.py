@@ -3,7 +3,8 @@
 The freshest command of the highest-priority live input wins; an input is live while its last
 command is younger than its timeout (receive time, monotonic clock: liveness is about the link).
 With no live input the output is zero speed. A latched input (e-stop) wins with zero speed from its
-first command until it is released.
+first command until it is released. Commands are forwarded unchanged (a safety stop keeps the
+steering it was sent with) except for ``source``, which names the winner.
 """
 
 from __future__ import annotations
@@ -26,23 +27,27 @@ class Arbiter:
         self._last_stamp = 0.0
 
     def offer(self, name: str, command: DriveCommand, received: float) -> None:
+        """Store an input's latest command and when it arrived (the shell's clock)."""
         self._last[name] = _Last(command, received)
-        self._last_stamp = max(self._last_stamp, command.stamp)
+        self._last_stamp = command.stamp  # the newest data clock (it restarts when the sim resets)
+
+    def forget(self, name: str) -> None:
+        self._last.pop(name, None)
 
     def live(self, p: MuxParams, now: float) -> list[str]:
-        return [i.name for i in p.inputs if i.name in self._last and now - self._last[i.name].received <= i.timeout]
+        """Configured inputs whose last command is younger than their timeout, by priority."""
+        specs = sorted(p.inputs, key=lambda i: -i.priority)
+        return [i.name for i in specs if i.name in self._last and now - self._last[i.name].received <= i.timeout]
 
     def select(self, p: MuxParams, now: float) -> tuple[str, DriveCommand]:
         """(winner name, command to send). ``p.estop_latched`` forces zero speed."""
         if p.estop_latched:
             return "estop", self._zero("estop")
-        live = set(self.live(p, now))
-        for spec in sorted(p.inputs, key=lambda i: -i.priority):
-            if spec.name in live:
-                cmd = self._last[spec.name].command
-                if spec.latched:
-                    return spec.name, self._zero(spec.name)
-                return spec.name, cmd.model_copy(update={"source": spec.name})
+        specs = {i.name: i for i in p.inputs}
+        for name in self.live(p, now):
+            if specs[name].latched:
+                return name, self._zero(name)
+            return name, self._last[name].command.model_copy(update={"source": name})
         return "none", self._zero("none")
 
     def _zero(self, source: str) -> DriveCommand:
