@@ -18,6 +18,9 @@ from services.perception.geometry import Fits, construct, fold_direction, to_seg
 
 MIN_WALL_LENGTH_M = 0.25
 """Shorter segments are kept in Walls.segments but never chosen as the followed or front wall."""
+EDGE_ON_RATIO = 0.3
+"""A segment whose line passes the laser nearer than this share of its closest point's distance is
+seen edge-on."""
 SAME_WALL_M = 0.15
 """Side-wall candidates this much farther than the nearest still compete: the longest one wins."""
 FRONT_MIN_ANGLE_RAD = math.radians(20.0)
@@ -46,7 +49,9 @@ def side_indices(f: Fits, window: float) -> tuple[int | None, int | None]:
     bearing = np.arctan2(cy, cx)
     d = np.hypot(cx, cy)
     length = f.length
-    d[length < MIN_WALL_LENGTH_M] = np.inf
+    # Too short, or seen edge-on (its line passes near the laser: mixed pixels at a range jump,
+    # a surface pointing at the car): not a wall to follow.
+    d[(length < MIN_WALL_LENGTH_M) | (f.r < EDGE_ON_RATIO * d)] = np.inf
     out: list[int | None] = []
     for centre in (math.pi / 2, -math.pi / 2):
         ds = np.where(np.abs(bearing - centre) <= window, d, np.inf)
