@@ -7,7 +7,9 @@ for ``command_timeout`` the car stops by itself.
 Lockstep clock (``clock: lockstep``): publish scan N, wait (wall clock, at most
 ``lockstep_timeout``) for the drive/out command answering it (``seq == N``), then advance one scan
 period under that command and publish scan N+1. A timeout counts as a miss (``lockstep_misses`` in
-the ground truth) and the car keeps its previous command for that period. The mux releases the
+the ground truth) and the car keeps its previous command for that period. Until the first answer
+ever arrives (services still starting) the same scan is re-sent and the clock does not move, so a
+slow start cannot change the trajectory. The mux releases the
 answer to scan N only once every per-scan input has spoken for N (services/mux/service.py), so
 the trajectory is the same on every run for a seed.
 """
@@ -60,6 +62,9 @@ class SimBridge:
         self.held = (0.0, 0.0)
         """Lockstep: (speed, steering) of the last answer, kept through a miss."""
         self.busy = False
+        self.answered = False
+        """Lockstep: some scan has been answered (the warm-up is over)."""
+        self.unanswered = None
         node.subscribe(DRIVE_OUT, self.on_drive, latest=False)
 
     def on_drive(self, cmd: DriveCommand) -> None:
@@ -73,11 +78,13 @@ class SimBridge:
 
     def publish(self, age: float = 0.0):
         scan = self.sim.scan()
+        truth = self.sim.truth(command_age=min(age, 1e6), lockstep_misses=self.misses)
         self.sent_at[scan.seq] = time.monotonic()
         while len(self.sent_at) > 200:
             self.sent_at.popitem(last=False)
         self.scan_out.put(scan)
-        self.truth_out.put(self.sim.truth(command_age=min(age, 1e6), lockstep_misses=self.misses))
+        self.truth_out.put(truth)
+        self.unanswered = (scan, truth)
         return scan
 
     def tick(self) -> None:
@@ -97,14 +104,26 @@ class SimBridge:
         if self.busy:
             return  # the timer fired inside our own wait
         self.busy = True
+        timer = getattr(self, "timer", None)
+        if timer is not None:
+            timer.due = time.monotonic() + 3600.0  # so the wait inside blocks instead of spinning
         try:
             self._lockstep()
         finally:
             self.busy = False
+            if timer is not None:
+                timer.due = time.monotonic()  # next scan at once
 
     def _lockstep(self) -> None:
         node, p = self.node, self.node.params
-        scan = self.publish()
+        if self.answered or self.unanswered is None:
+            scan = self.publish()
+        else:
+            # warm-up: nothing has answered yet (services still starting or zenoh routes not yet
+            # up); send the same scan again rather than let the car's clock run ahead
+            scan, truth = self.unanswered
+            self.scan_out.put(scan)
+            self.truth_out.put(truth)
         self.waiting, self.answer = scan.seq, None
         deadline = time.monotonic() + p.lockstep_timeout
         while self.answer is None and not node.stop_event.is_set() and node.params.clock == "lockstep":
@@ -113,7 +132,10 @@ class SimBridge:
                 break
             node.spin_once(min(left, 0.05))
         self.waiting = None
+        if self.answer is None and not self.answered:
+            return  # still warming up: no step, no miss
         if self.answer is not None:
+            self.answered = True
             self.held = (self.answer.speed, self.answer.steering_angle)
         else:
             self.misses += 1
@@ -132,9 +154,10 @@ def build(settings: ZenohSettings, params: SimParams | None = None) -> Node:
             bridge.tick()
 
     timer = node.every(1.0 / p.lidar_rate, tick)
+    bridge.timer = timer
 
     def set_period(q: SimParams) -> None:
-        timer.period = 1e-4 if q.clock == "lockstep" else 1.0 / q.lidar_rate
+        timer.period = 0.0 if q.clock == "lockstep" else 1.0 / q.lidar_rate
 
     set_period(p)
 
@@ -143,7 +166,7 @@ def build(settings: ZenohSettings, params: SimParams | None = None) -> Node:
         if any(getattr(new, k) != getattr(old, k) for k in _REBUILD):
             try:
                 bridge.sim = make_simulator(new)
-                bridge.misses = 0
+                bridge.misses, bridge.answered, bridge.unanswered = 0, False, None
             except ValueError as exc:  # e.g. a start pose inside a wall: keep the old simulation
                 node.log(f"simulation not restarted: {exc}")
 

@@ -1,0 +1,165 @@
+"""Lockstep runs of a scenario: in one process, or across the real service processes.
+
+Both give a ``Trajectory`` (the ground truth at every scan) and, for a seed, the same one:
+
+- ``run_in_process(scenario)``: the same cores the services call, in the order lockstep imposes --
+  simulator scan N -> perception -> controller (autonomy) and safety (status, stop) -> the mux's
+  per-scan arbitration -> the answer moves the car one scan period. Safety sees the mux output
+  that answered scan N-1, as the safety service does.
+- ``run_stack(scenario)``: ``wallfollow up``'s launcher starts sim_bridge, perception, controller,
+  safety and mux as processes with the scenario's parameters and ``clock: lockstep``; the ground
+  truth is collected from the sim/truth topic until the end condition is met.
+
+The evaluation builds on both; ``Trajectory.same_as`` is the determinism check.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from schemas.messages import DriveCommand, GroundTruth
+from schemas.params import ControllerParams, MuxParams, PerceptionParams, SafetyParams, SimParams
+from schemas.scenario import Scenario
+from services.mux.arbiter import Arbiter
+from sim_bridge.bridge import make_simulator
+
+CONTROL_PATH = ["sim_bridge", "perception", "controller", "safety", "mux"]
+
+
+@dataclass
+class Trajectory:
+    scenario: str
+    truths: list[GroundTruth] = field(default_factory=list)
+    commands: list[DriveCommand] = field(default_factory=list)
+    """In-process runs only: the mux answer to each scan."""
+    wall_seconds: float = 0.0
+    """Wall clock of the run (for run_stack: from the second scan on, i.e. without the warm-up)."""
+
+    def array(self) -> np.ndarray:
+        """(n, 7): stamp, x, y, yaw, speed, steering, followed-wall distance."""
+        return np.array([[t.stamp, t.pose.x, t.pose.y, t.pose.yaw, t.speed, t.steering_angle, t.wall_distance] for t in self.truths]).reshape(-1, 7)
+
+    @property
+    def final(self) -> GroundTruth:
+        return self.truths[-1]
+
+    @property
+    def finished(self) -> bool:
+        return bool(self.truths) and self.truths[-1].finished
+
+    def same_as(self, other: "Trajectory") -> bool:
+        """Bit-identical poses, speeds and steering at every scan."""
+        a, b = self.array(), other.array()
+        return a.shape == b.shape and bool(np.array_equal(a, b, equal_nan=True))
+
+
+def sim_params(scenario: Scenario) -> SimParams:
+    return SimParams().merged({**scenario.overrides()["sim_bridge"], "clock": "lockstep"})
+
+
+def run_in_process(scenario: Scenario, max_scans: int | None = None) -> Trajectory:
+    """The whole control path in this process, one scan at a time (no zenoh)."""
+    from services.controller.laws import make_controller
+    from services.perception.core import extract_walls
+    from services.safety.bounded_box import BoundedBoxSafety
+
+    over = scenario.overrides()
+    sp = sim_params(scenario)
+    sim = make_simulator(sp)
+    pp = PerceptionParams().merged(over.get("perception", {}))
+    cp = ControllerParams().merged(over["controller"])
+    safety_p = SafetyParams().merged(over.get("safety", {}))
+    mp = MuxParams()
+    law = make_controller(cp.controller)
+    safety = BoundedBoxSafety()
+    names = {i.name for i in mp.inputs}
+    out_speed, out_steer = 0.0, 0.0  # what safety last heard on drive/out
+    traj = Trajectory(scenario.name)
+    limit = max_scans if max_scans is not None else int(math.ceil(scenario.end.time_limit * sp.lidar_rate)) + 2
+    t0 = time.perf_counter()
+    for _ in range(limit):
+        scan = sim.scan()
+        truth = sim.truth(command_age=0.0, lockstep_misses=0)
+        traj.truths.append(truth)
+        if truth.finished:
+            break
+        arb = Arbiter()
+        if "autonomy" in names:
+            walls = extract_walls(scan, pp)
+            command, _ = law.update(walls, cp)
+            arb.offer("autonomy", command, 0.0)
+        if "safety" in names:
+            status = safety.update(scan, out_speed, safety_p, out_steer)
+            if status.stop:
+                arb.offer("safety", DriveCommand(stamp=scan.stamp, seq=scan.seq, source="safety", speed=0.0), 0.0)
+        _, answer = arb.select(mp, 0.0)
+        answer = answer.model_copy(update={"seq": scan.seq})
+        traj.commands.append(answer)
+        out_speed, out_steer = answer.speed, answer.steering_angle
+        sim.advance(answer.speed, answer.steering_angle, 1.0 / sp.lidar_rate)
+    traj.wall_seconds = time.perf_counter() - t0
+    return traj
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | None = None,
+              log_dir: str | None = None, startup_timeout: float = 60.0) -> Trajectory:
+    """The scenario on the real services, each its own process, lockstep over zenoh on ``endpoint``
+    (default: a free loopback port). Stops everything it started before returning."""
+    from schemas.topics import TRUTH
+    from services.launcher import Launcher
+    from services.runtime.client import StackClient
+    from services.runtime.zenoh_config import ZenohSettings
+
+    endpoint = endpoint or f"tcp/127.0.0.1:{_free_port()}"
+    over = scenario.overrides()
+    over["sim_bridge"]["clock"] = "lockstep"
+    launcher = Launcher(names=list(CONTROL_PATH), endpoint=endpoint, overrides=over, quiet=True, log_dir=log_dir)
+    truths: dict[int, GroundTruth] = {}
+    done = threading.Event()
+
+    arrivals: dict[int, float] = {}
+
+    def on_truth(t: GroundTruth) -> None:
+        arrivals.setdefault(t.seq, time.perf_counter())
+        truths.setdefault(t.seq, t)  # warm-up re-sends the first scan's truth: keep one
+        if t.finished:
+            done.set()
+
+    traj = Trajectory(scenario.name)
+    client = None
+    try:
+        launcher.start()
+        client = StackClient(ZenohSettings(mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"]))
+        client.tap(TRUTH, on_truth)
+        missing = client.wait_alive(CONTROL_PATH, timeout=startup_timeout)
+        if missing:
+            raise RuntimeError(f"services did not come up: {missing} (logs: {log_dir or 'pass log_dir'})")
+        t0 = time.perf_counter()
+        budget = timeout if timeout is not None else startup_timeout + 20.0 * scenario.end.time_limit
+        while not done.wait(0.1):
+            launcher.reconcile()
+            if time.perf_counter() - t0 > budget:
+                raise TimeoutError(f"{scenario.name}: not finished after {budget:.0f} s of wall clock ({len(truths)} scans)")
+        traj.wall_seconds = time.perf_counter() - arrivals.get(2, t0)
+    finally:
+        launcher.stop()
+        if client is not None:
+            client.close()
+    last = min(s for s, t in truths.items() if t.finished)
+    traj.truths = [truths[s] for s in sorted(truths) if s <= last]
+    gaps = sorted(set(range(1, last + 1)) - set(truths))
+    if gaps:
+        raise RuntimeError(f"{scenario.name}: ground truth of scans {gaps[:10]} never arrived; the trajectory is incomplete")
+    return traj
