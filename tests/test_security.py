@@ -25,7 +25,7 @@ import zenoh
 from schemas.codec import encode
 from schemas.messages import DriveCommand, MuxStatus
 from schemas.params import DashboardParams
-from schemas.topics import DRIVE_AUTONOMY, DRIVE_OUT, MUX_STATUS
+from schemas.topics import DRIVE_AUTONOMY, DRIVE_OUT, MUX_STATUS, params_key
 from services.mux.service import build as build_mux
 from services.registry import SERVICES
 from services.runtime import security
@@ -250,6 +250,14 @@ def test_acl_only_mux_drives_and_only_dashboard_and_cli_set_parameters(sec, tmp_
                 for key in ["wf/car0/params/*", "wf/**"]:
                     assert list(other.session.get(key, payload=b'{"output_rate": 21.0}', timeout=1.0)) == []
             assert cli.get_params("mux").values["output_rate"] == 50.0
+            # Nor can perception answer in the mux's name: its queryable on params/mux is refused.
+            fake = per.session.declare_queryable(params_key("car0", "mux"), lambda q: q.reply(params_key("car0", "mux"), b'{"fake": true}'))
+            try:
+                answers = [r.ok.payload.to_bytes() for r in cli.session.get(params_key("car0", "mux"), timeout=2.0, target=zenoh.QueryTarget.ALL,
+                                                                    consolidation=zenoh.ConsolidationMode.NONE) if r.ok is not None]
+                assert len(answers) == 1 and b"fake" not in answers[0]
+            finally:
+                fake.undeclare()
             # The dashboard and the CLI can, and a refused change still answers with its reason.
             assert dash.set_params("mux", {"output_rate": 25.0}).values["output_rate"] == 25.0
             assert cli.set_params("mux", {"output_rate": 30.0}).values["output_rate"] == 30.0

@@ -144,6 +144,10 @@ def build_config(name: str, paths: Paths, host: str = "127.0.0.1", port: int = D
     config: dict = {"mode": "router" if name.startswith("router") else "client", "scouting": {"multicast": {"enabled": False}}}
     if config["mode"] == "router":
         config["listen"] = {"endpoints": [endpoint]}
+        # Clients only: no gossip, so the router never hands out a peer's unauthenticated locator;
+        # the admin space (router config, sessions) stays closed, as in zenoh's default.
+        config["scouting"]["gossip"] = {"enabled": False}
+        config["adminspace"] = {"enabled": False}
     else:
         config["connect"] = {"endpoints": [endpoint]}
     link: dict = {}
