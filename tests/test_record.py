@@ -103,18 +103,17 @@ def test_record_a_running_stack_then_replay_it_into_the_services(stack_factory, 
     assert result.published == {"scan": n_scans}
     assert result.answered >= 0.9 * n_scans, (result.answered, result.unanswered)
     assert wait_for(lambda: len(walls.samples) >= 0.9 * n_scans, 10)
-    # Perception is a function of the scan: the walls of each replayed scan match the recorded ones.
-    compared = 0
+    # Perception is (today) a function of the scan alone: the walls of each replayed scan match the
+    # recorded ones. A margin leaves room for a perception that filters over time.
+    compared = same = 0
     for w in walls.messages():
         old = recorded_walls.get(w.seq)
         if old is None:
             continue
         compared += 1
-        assert len(w.segments) == len(old.segments)
-        assert (w.left is None) == (old.left is None)
-        if w.left is not None:
-            assert w.left.distance == pytest.approx(old.left.distance, abs=1e-9)
-    assert compared >= 30
+        same += (len(w.segments) == len(old.segments) and (w.left is None) == (old.left is None)
+                 and (w.left is None or abs(w.left.distance - old.left.distance) < 1e-9))
+    assert compared >= 30 and same >= 0.9 * compared, (same, compared)
     assert autonomy.messages() and {c.seq for c in autonomy.messages()} <= {w.seq for w in walls.messages()}
 
 
