@@ -16,6 +16,7 @@ import queue
 import threading
 import time
 import traceback
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -34,6 +35,7 @@ from schemas.topics import (
 )
 from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
+from schemas.scenario import ScenarioError, load_scenario
 from sim_bridge.occupancy_map import MAPS_DIR, MapError, load_map
 
 TUNED = ("perception", "controller", "safety", "mux", "sim_bridge")
@@ -73,6 +75,12 @@ def shipped_maps() -> list[str]:
     return sorted({p.stem for p in MAPS_DIR.glob("*.y*ml")})
 
 
+def scenario_files() -> list[str]:
+    """Scenario YAMLs shipped in the repository's scenarios/ folder (if there is one)."""
+    root = Path(__file__).resolve().parents[1] / "scenarios"
+    return sorted(str(p) for p in root.rglob("*.y*ml")) if root.is_dir() else []
+
+
 def quat_yaw(wxyz: np.ndarray) -> float:
     w, x, y, z = (float(v) for v in wxyz)
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
@@ -92,7 +100,7 @@ class Dashboard:
         self._log_times: dict[str, float] = {}
         self._map_param: str | None = None
         self._dragging = False
-        self._followed_once: dict[int, bool] = {}
+        self._followed: dict[int, tuple] = {}
 
         for name, topic in LATEST.items():
             self.node.subscribe(topic, lambda m, name=name: self.state.put(name, m))
@@ -152,6 +160,8 @@ class Dashboard:
         self.view = gui.add_dropdown("View", options=["follow car", "whole map"], initial_value="follow car",
                                      hint="follow car: the camera tracks the car (zoom with the wheel); whole map: fixed top-down view")
         self.view.on_update(lambda _: self._view_changed())
+        self.follow_height = gui.add_slider("Follow height [m]", min=2.0, max=100.0, step=1.0, initial_value=FOLLOW_HEIGHT_M,
+                                            hint="camera height above the car in follow mode")
         with gui.add_folder("Status"):
             self.status_md = gui.add_markdown("_waiting for the stack…_")
             gui.add_markdown(LEGEND)
@@ -167,6 +177,14 @@ class Dashboard:
             self.sim_md = gui.add_markdown("_no simulator seen_")
             self.reset_button = gui.add_button("Reset car to start pose")
             self.reset_button.on_click(lambda _: self._requests.put(("reset",)))
+            found = scenario_files()
+            self.scenario_text = gui.add_text("Scenario", initial_value=found[0] if found else "",
+                                              hint="a scenario YAML (schemas/scenario.py): map, start pose, obstacles, side, speed")
+            if found:
+                self.scenario_pick = gui.add_dropdown("Known scenarios", options=found, initial_value=found[0])
+                self.scenario_pick.on_update(lambda e: setattr(self.scenario_text, "value", e.target.value) if e.client is not None else None)
+            self.scenario_button = gui.add_button("Load scenario")
+            self.scenario_button.on_click(lambda _: self._requests.put(("scenario", self.scenario_text.value)))
             self.place_checkbox = gui.add_checkbox("Drag to place (start-pose gizmo)", initial_value=True)
             self.place_checkbox.on_update(lambda _: self._gizmo_visibility())
         self.panels: dict[str, ParamPanel] = {}
@@ -264,6 +282,18 @@ class Dashboard:
             self.state.set_param_error("estop", "")
             with self._need_lock:
                 self._need_params.add("mux")
+        elif kind == "scenario":
+            try:
+                scenario = load_scenario(item[1].strip())
+            except ScenarioError as exc:
+                self.state.set_param_error("sim_bridge", str(exc))
+                return
+            overrides = scenario.overrides()
+            overrides["sim_bridge"]["clock"] = "realtime"  # a person is watching: real time
+            for service in ("controller", "sim_bridge"):  # the controller first, so the car starts with its settings
+                if service in overrides:
+                    self._handle_request(("set", service, overrides[service], "sim_bridge"))
+            self.state.clear_trail()
         elif kind == "reset":
             sim = self.state.params("sim_bridge")
             if sim is None:
@@ -319,21 +349,21 @@ class Dashboard:
             self.scene.frame_camera(*self.scene.map_view)
 
     def _follow(self, snap: Snapshot) -> None:
-        """Keep every browser's camera above the car (its own height, so zooming still works)."""
+        """Keep every browser's camera straight above the car at the chosen height."""
         truth = snap.latest.get("truth")
         if self.view.value != "follow car" or truth is None:
             return
-        x, y = truth.pose.x, truth.pose.y
-        for client in self.server.get_clients().values():
-            cam = client.camera
-            height = float(np.clip(cam.position[2] - float(cam.look_at[2]), 2.0, 200.0))
-            if self._followed_once.get(client.client_id) is None:
-                height = FOLLOW_HEIGHT_M  # first follow: a view of the car and its surroundings
-            self._followed_once[client.client_id] = True
-            if math.hypot(float(cam.look_at[0]) - x, float(cam.look_at[1]) - y) < 0.05:
+        x, y, height = truth.pose.x, truth.pose.y, float(self.follow_height.value)
+        target = (round(x, 2), round(y, 2), height)
+        clients = self.server.get_clients()
+        for cid, client in clients.items():
+            if self._followed.get(cid) == target:
                 continue
-            cam.look_at = (x, y, 0.0)
-            cam.position = (x, y - 1e-3 * height, height)
+            self._followed[cid] = target
+            client.camera.position = (x, y - 1e-3 * height, height)  # position first: it drags look_at along
+            client.camera.look_at = (x, y, 0.0)
+        for cid in set(self._followed) - set(clients):
+            del self._followed[cid]
 
     def _sync_params(self, snap: Snapshot) -> None:
         for service, panel in self.panels.items():
@@ -348,6 +378,7 @@ class Dashboard:
                 except (MapError, OSError, ValueError) as exc:
                     self.sim_md.content = f"**⚠ map {self._map_param!r} cannot be shown:** {exc}"
             self._ensure_gizmo(sim)
+            self.scene.show_obstacles(sim.get("obstacles") or [])
         err = snap.param_errors.get("estop", "")
         if err:
             self.estop_md.content = f"**⚠ release refused:** {err}"
@@ -366,7 +397,8 @@ class Dashboard:
         speed = out.speed if out is not None else None
         if truth is not None:
             lines.append(f"**Speed** cmd {speed if speed is not None else float('nan'):.2f} m/s · actual {truth.speed:.2f} m/s"
-                         + (" · **COLLISION**" if truth.collision else ""))
+                         + (f" · **COLLISION** with {truth.collision_with or 'map'}" if truth.collision else "")
+                         + (f" · run ended: {truth.end_reason}" if truth.finished else ""))
         elif speed is not None:
             lines.append(f"**Speed** cmd {speed:.2f} m/s")
         if safety is not None:

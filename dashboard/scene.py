@@ -32,6 +32,7 @@ COLORS = {
     "arc": (0, 170, 200),
     "corner": (220, 0, 200),
     "start": (0, 120, 255),
+    "obstacle": (140, 80, 20),
 }
 MAX_MAP_PIXELS = 1600
 """The map image is downsampled so its longest side has at most this many pixels."""
@@ -122,8 +123,31 @@ class SceneView:
         cam.position = (cx, cy - 1e-3 * height, height)
         cam.up = (0.0, 1.0, 0.0)
         for client in self.server.get_clients().values():
+            client.camera.position = (cx, cy - 1e-3 * height, height)  # position first: it drags look_at along
             client.camera.look_at = (cx, cy, 0.0)
-            client.camera.position = (cx, cy - 1e-3 * height, height)
+
+    # --- obstacles of the simulation (static: drawn when the sim parameters change) -----------
+
+    def show_obstacles(self, obstacles: list[dict]) -> None:
+        segs = []
+        for o in obstacles or []:
+            kind = o.get("kind")
+            try:
+                if kind == "box":
+                    c, s_ = math.cos(o.get("yaw", 0.0)), math.sin(o.get("yaw", 0.0))
+                    hl, hw = o["length"] / 2, o["width"] / 2
+                    pts = [(o["x"] + c * a - s_ * b, o["y"] + s_ * a + c * b) for a, b in ((hl, hw), (-hl, hw), (-hl, -hw), (hl, -hw), (hl, hw))]
+                    segs.append(geo.polyline_segments(np.array(pts), 0.02))
+                elif kind in ("post", "moving"):
+                    cx, cy = (o["x"], o["y"]) if kind == "post" else o["start"]
+                    r = max(float(o.get("radius", 0.01)), 0.03)
+                    a = np.linspace(0, 2 * math.pi, 17)
+                    segs.append(geo.polyline_segments(np.stack([cx + r * np.cos(a), cy + r * np.sin(a)], 1), 0.02))
+                    if kind == "moving":
+                        segs.append(geo.polyline_segments(np.array([o["start"], o["end"]], dtype=float), 0.02))
+            except (KeyError, TypeError, ValueError):
+                continue  # a malformed entry: the simulator refuses it anyway
+        self._line("obstacles", np.concatenate(segs) if segs else np.zeros((0, 2, 3)), COLORS["obstacle"], 0.03)
 
     # --- one frame ------------------------------------------------------------------------
 
