@@ -148,6 +148,18 @@ def test_every_registered_service_has_an_identity_and_only_mux_writes_drive_out(
     assert setters == {"dashboard", "cli"}
 
 
+def test_init_keeps_secrets_private_and_never_replaces_a_users_file(sec):
+    d, creds = sec
+    lines = (d / "users.txt").read_text().splitlines()
+    assert sorted(line.split(":", 1)[0] for line in lines) == sorted(security.ROLES)
+    assert len(set(creds.values())) == len(creds)
+    for secret in [d / "users.txt", d / "tls" / "router-key.pem", d / "tls" / "ca-key.pem", d / "credentials" / "mux.env"]:
+        assert secret.stat().st_mode & 0o077 == 0, secret
+    with pytest.raises(FileExistsError):
+        security.init(d)
+    assert (d / "users.txt").read_text().splitlines() == lines
+
+
 def test_dashboard_binds_loopback_unless_told_otherwise():
     assert DashboardParams().host == "127.0.0.1"
     assert DashboardParams().merged({"host": "0.0.0.0"}).host == "0.0.0.0"

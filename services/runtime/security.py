@@ -254,9 +254,12 @@ def make_certificates(directory: str | os.PathLike, hosts=("localhost", "127.0.0
 
 
 def init(directory: str | os.PathLike, host: str = "127.0.0.1", port: int = DEFAULT_PORT, car: str = "*",
-         hosts=("localhost", "127.0.0.1")) -> dict[str, str]:
-    """Everything a deployment needs in one directory; returns the generated credentials."""
+         hosts=("localhost", "127.0.0.1"), force: bool = False) -> dict[str, str]:
+    """Everything a deployment needs in one directory; returns the generated credentials.
+    Refuses to replace an existing users file (running services would lose their logins)."""
     d = Path(directory)
+    if (d / "users.txt").exists() and not force:
+        raise FileExistsError(f"{d / 'users.txt'} exists; new passwords would lock out running services (use force / --force)")
     d.mkdir(parents=True, exist_ok=True)
     creds = write_users(d / "users.txt")
     for user, password in creds.items():
@@ -287,12 +290,17 @@ def main(argv: list[str] | None = None) -> int:
     p_init.add_argument("--port", type=int, default=DEFAULT_PORT)
     p_init.add_argument("--car", default="*", help="confine the ACL to this car's keys (default: every car)")
     p_init.add_argument("--san", action="append", default=[], help="extra host name or IP for the router certificate")
+    p_init.add_argument("--force", action="store_true", help="replace an existing users file, keys and configs")
     sub.add_parser("ship", help="rewrite deploy/zenoh/ from this module")
     p_acl = sub.add_parser("acl", help="print the access_control section as JSON")
     p_acl.add_argument("--car", default="*")
     args = parser.parse_args(argv)
     if args.command == "init":
-        creds = init(args.dir, host=args.host, port=args.port, car=args.car, hosts=("localhost", "127.0.0.1", *args.san))
+        try:
+            creds = init(args.dir, host=args.host, port=args.port, car=args.car, hosts=("localhost", "127.0.0.1", *args.san), force=args.force)
+        except FileExistsError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 1
         print(f"wrote {args.dir}: users.txt ({len(creds)} users), credentials/<user>.env, tls/, {', '.join(n + '.json5' for n in CONFIGS)}")
     elif args.command == "ship":
         for path in ship():
