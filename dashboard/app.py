@@ -38,7 +38,7 @@ from services.runtime.zenoh_config import ZenohSettings
 from schemas.scenario import ScenarioError, load_scenario
 from sim_bridge.occupancy_map import MAPS_DIR, MapError, load_map
 
-TUNED = ("perception", "controller", "safety", "mux", "sim_bridge")
+TUNED = ("perception", "controller", "safety", "mux", "sim_bridge", "dashboard")
 """Services whose parameters get a tab, in this order."""
 LATEST = {"scan": SCAN, "walls": WALLS, "safety": SAFETY_STATUS, "controller": CONTROLLER_STATE,
           "mux": MUX_STATUS, "truth": TRUTH, "drive_out": DRIVE_OUT}
@@ -194,7 +194,8 @@ class Dashboard:
                 model = SERVICE_PARAMS[service]
                 choices = {"map": shipped_maps()} if service == "sim_bridge" else {}
                 with tabs.add_tab(service):
-                    panel = ParamPanel(gui, service, control_specs(model, choices=choices), self._request_change)
+                    skip = ("host", "port") if service == "dashboard" else ()  # read once at start
+                    panel = ParamPanel(gui, service, control_specs(model, skip=skip, choices=choices), self._request_change)
                     panel.build(model().model_dump(mode="json"))
                     self.panels[service] = panel
         self.gizmo = None

@@ -224,3 +224,40 @@ def test_writers_and_a_reader_on_different_threads():
         stop.set()
         for t in threads:
             t.join()
+
+
+# --- widgets on a real viser server (no browser) ----------------------------------------------
+
+
+def test_param_panel_follows_the_service_without_echoing_requests():
+    import viser
+
+    from dashboard.controls import ParamPanel
+    from tests.conftest import free_port
+
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        requests: list[tuple[str, dict]] = []
+        panel = ParamPanel(server.gui, "controller", control_specs(ControllerParams), lambda s, c: requests.append((s, c)))
+        panel.build(ControllerParams().model_dump(mode="json"))
+        values = ControllerParams(distance_kp=3.0, side="right", corner_turn=False).model_dump(mode="json")
+        panel.sync(values)
+        assert panel.widgets["distance_kp"].value == 3.0
+        assert panel.widgets["side"].value == "right"
+        assert panel.widgets["corner_turn"].value is False
+        assert "live" in panel.status.content
+        assert requests == []  # moving widgets to the service's values is not a change request
+        panel.sync(values, error="angle_kp: Input should be less than or equal to 20")
+        assert "refused" in panel.status.content and "angle_kp" in panel.status.content
+        panel.sync(None)
+        assert "no answer" in panel.status.content
+    finally:
+        server.stop()
+
+
+def test_gizmo_yaw_from_quaternion():
+    from dashboard.app import quat_yaw
+    from dashboard.scene import yaw_wxyz
+
+    for yaw in (0.0, 1.0, -2.5, 3.1):
+        assert quat_yaw(np.array(yaw_wxyz(yaw))) == pytest.approx(yaw)

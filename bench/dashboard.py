@@ -1,0 +1,158 @@
+"""``wallfollow bench dashboard``: what the dashboard costs, and that it does not slow the control loop.
+
+1. render: one scene frame (scan of the simulator's LiDAR, walls from perception, safety box, car,
+   trail) drawn into a viser server in this process, no browser: ms per frame at the 20 Hz budget
+   of 50 ms.
+2. stack: the control loop's scan -> drive/out latency as seen by a zenoh client (scan N received
+   -> drive/out answering scan N received, one clock; autonomy or safety commands), on the simulator stack without the
+   dashboard, then with it and ``--browsers`` headless chromium pages watching (if installed).
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import numpy as np
+
+from bench._util import parser, percentiles_ms, write_json
+
+CHROMIUM_ARGS = [
+    "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+    "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
+]
+CONTROL = ["sim_bridge", "perception", "controller", "safety", "mux"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def bench_render(frames: int) -> dict:
+    import viser
+
+    from dashboard.scene import SceneView
+    from dashboard.state import LiveState
+    from schemas.messages import ControllerState, SafetyStatus
+    from schemas.params import PerceptionParams, SimParams
+    from services.perception.core import extract_walls
+    from sim_bridge.bridge import make_simulator
+
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        view = SceneView(server)
+        sim = make_simulator(SimParams())
+        state = LiveState()
+        times = []
+        for i in range(frames):
+            sim.advance(1.0, 0.05 * np.sin(i / 10), 0.025)
+            scan = sim.scan()
+            state.put("scan", scan)
+            state.put("truth", sim.truth())
+            state.put("walls", extract_walls(scan, PerceptionParams()))
+            state.put("safety", SafetyStatus(stamp=scan.stamp, stop=i % 40 < 5, box_length=0.67, box_width=0.28))
+            state.put("controller", ControllerState(stamp=scan.stamp, side="left", desired_distance=0.6, steering_angle=0.05))
+            snap = state.snapshot()
+            t0 = time.perf_counter()
+            view.update(snap)
+            times.append(time.perf_counter() - t0)
+        return {"frames": frames, "beams": int(scan.ranges.size), "segments": len(snap.latest["walls"].segments), **percentiles_ms(times)}
+    finally:
+        server.stop()
+
+
+def _loop_latency(client, seconds: float) -> list[float]:
+    from schemas.topics import DRIVE_OUT, SCAN
+
+    scans: dict[int, float] = {}
+    lat: list[float] = []
+    lock = threading.Lock()
+
+    def on_scan(m) -> None:
+        with lock:
+            scans[m.seq] = time.monotonic()
+            if len(scans) > 500:
+                scans.pop(next(iter(scans)))
+
+    def on_drive(m) -> None:
+        now = time.monotonic()
+        with lock:
+            t = scans.pop(m.seq, None) if m.source in ("autonomy", "safety") else None
+        if t is not None:
+            lat.append(now - t)
+
+    client.tap(SCAN, on_scan, maxlen=1)
+    client.tap(DRIVE_OUT, on_drive, maxlen=1)
+    time.sleep(seconds)
+    return list(lat)
+
+
+def bench_stack(seconds: float, browsers: int) -> dict:
+    from services.launcher import Launcher
+    from services.runtime.client import StackClient
+    from services.runtime.zenoh_config import ZenohSettings
+
+    results = {}
+    for label, names in (("without_dashboard", CONTROL), ("with_dashboard", CONTROL + ["dashboard"])):
+        port = _free_port()
+        endpoint = f"tcp/127.0.0.1:{_free_port()}"
+        overrides = {"dashboard": {"port": port}}
+        launcher = Launcher(names=names, endpoint=endpoint, overrides=overrides, quiet=True)
+        launcher.start()
+        client = StackClient(ZenohSettings(mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"]))
+        pw = browser = None
+        try:
+            missing = client.wait_alive(names, timeout=60)
+            if missing:
+                raise SystemExit(f"services did not come up: {missing}")
+            watching = 0
+            if "dashboard" in names and browsers > 0:
+                try:
+                    from playwright.sync_api import sync_playwright
+
+                    pw = sync_playwright().start()
+                    browser = pw.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
+                    for _ in range(browsers):
+                        page = browser.new_page(viewport={"width": 1280, "height": 800})
+                        page.goto(f"http://127.0.0.1:{port}")
+                        watching += 1
+                except Exception as exc:  # no chromium/playwright: measure the dashboard alone
+                    print(f"(no browser: {exc.__class__.__name__}: {str(exc)[:120]})")
+            time.sleep(3.0)  # warm up
+            lat = _loop_latency(client, seconds)
+            results[label] = {"browsers": watching, **percentiles_ms(lat), "rate_hz": len(lat) / seconds}
+        finally:
+            if browser is not None:
+                browser.close()
+            if pw is not None:
+                pw.stop()
+            client.close()
+            launcher.stop()
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = parser(__doc__.splitlines()[0])
+    p.add_argument("--frames", type=int, default=300)
+    p.add_argument("--seconds", type=float, default=10.0, help="measurement time per stack configuration")
+    p.add_argument("--browsers", type=int, default=1, help="headless chromium pages watching the dashboard")
+    p.add_argument("--skip-stack", action="store_true", help="only the in-process render benchmark")
+    args = p.parse_args(argv)
+    figures = {"render": bench_render(args.frames)}
+    r = figures["render"]
+    print(f"render: {r['frames']} frames ({r['beams']} beams, {r['segments']} segments): p50 {r['p50_ms']:.2f} ms, "
+          f"p99 {r['p99_ms']:.2f} ms, max {r['max_ms']:.2f} ms per frame (budget at 20 Hz: 50 ms)")
+    if not args.skip_stack:
+        figures["stack"] = bench_stack(args.seconds, args.browsers)
+        for label, s in figures["stack"].items():
+            print(f"control loop scan -> drive/out, {label} ({s['browsers']} browsers): n {s['n']}, {s['rate_hz']:.1f} Hz, "
+                  f"p50 {s['p50_ms']:.2f} ms, p99 {s['p99_ms']:.2f} ms, max {s['max_ms']:.2f} ms")
+    write_json(args.json, figures)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
