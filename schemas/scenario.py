@@ -143,7 +143,8 @@ class Scenario(_Strict):
     obstacles: list[Obstacle] = Field(default_factory=list)
     lidar: LidarSpec = Field(default_factory=LidarSpec)
     vehicle: VehicleSpec = Field(default_factory=VehicleSpec)
-    clock: Literal["realtime", "lockstep"] = "lockstep"
+    clock: Literal["realtime", "lockstep"] = "realtime"
+    """``wallfollow up --scenario`` runs on this clock; the lockstep runners always use lockstep."""
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
 
     def overrides(self) -> dict[str, dict[str, Any]]:

@@ -50,6 +50,24 @@ def _parse_sets(items: list[str]) -> dict[str, dict]:
     return out
 
 
+def _scenario_overrides(path: str, sets: dict[str, dict]) -> dict[str, dict]:
+    """The scenario's initial parameters per service, with --set values on top."""
+    from schemas.scenario import ScenarioError
+    from sim_bridge.scenarios import load
+
+    try:
+        scenario = load(path)
+    except ScenarioError as exc:
+        raise SystemExit(f"--scenario: {exc}") from None
+    merged = scenario.overrides()
+    for service, values in sets.items():
+        merged.setdefault(service, {}).update(values)
+    print(f"[up] scenario {scenario.name}: {scenario.map}, start ({scenario.start.x:.2f}, {scenario.start.y:.2f}, "
+          f"{scenario.start.yaw:.2f}), {scenario.side} wall at {scenario.desired_distance} m, {scenario.speed} m/s, "
+          f"clock {merged['sim_bridge'].get('clock')}", flush=True)
+    return merged
+
+
 def cmd_up(args: argparse.Namespace) -> int:
     from services.launcher import Launcher
     from services.registry import BRIDGES, DEFAULT_SERVICES
@@ -62,6 +80,8 @@ def cmd_up(args: argparse.Namespace) -> int:
     if args.no_dashboard and "dashboard" in names:
         names.remove("dashboard")
     overrides = _parse_sets(args.set)
+    if getattr(args, "scenario", None):
+        overrides = _scenario_overrides(args.scenario, overrides)
     if args.dashboard_port:
         overrides.setdefault("dashboard", {})["port"] = args.dashboard_port
     if args.dashboard_host:
@@ -199,6 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     up.add_argument("--dashboard-port", type=int)
     up.add_argument("--dashboard-host", help="address the dashboard binds (default 127.0.0.1)")
     up.add_argument("--set", action="append", help="initial parameter, service.name=value (repeatable)")
+    up.add_argument("--scenario", help="scenario YAML (or a shipped name, e.g. lap_26m): map, start, wall, speed, obstacles, ...; --set wins")
     up.add_argument("--car", help="car namespace (default car0)")
     up.add_argument("--log-dir", help="write each service's output to DIR/<service>.log")
     up.add_argument("--bridge", choices=["sim", "car", "replay"], default="sim",

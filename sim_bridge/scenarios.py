@@ -1,0 +1,43 @@
+"""Scenario files checked against the world: the schema validates the fields, this module checks
+that the map loads, that the car fits at the start pose and that a goal lies in free space, so a
+bad file fails before any process starts, with the reason."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from schemas.scenario import Scenario, ScenarioError, load_scenario
+from sim_bridge.occupancy_map import MapError, load_map
+
+SCENARIOS_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+"""The shipped scenarios (the report's five tasks)."""
+
+
+def check(scenario: Scenario, source: str = "scenario") -> Scenario:
+    from sim_bridge.bridge import make_simulator
+    from sim_bridge.lockstep import sim_params
+
+    try:
+        grid = load_map(scenario.map)
+    except MapError as exc:
+        raise ScenarioError(f"{source}: map: {exc}") from None
+    try:
+        make_simulator(sim_params(scenario))
+    except ValueError as exc:
+        raise ScenarioError(f"{source}: start: {exc}") from None
+    goal = scenario.end.reach
+    if goal is not None and grid.is_blocked(goal.x, goal.y):
+        raise ScenarioError(f"{source}: end.reach: the goal ({goal.x}, {goal.y}) is inside a wall or off the map")
+    return scenario
+
+
+def load(path_or_name: str | Path) -> Scenario:
+    """A scenario by path, or by the name of a shipped one (``lap_26m``), validated and checked."""
+    path = Path(path_or_name)
+    if not path.exists() and not path.suffix and (SCENARIOS_DIR / f"{path}.yaml").exists():
+        path = SCENARIOS_DIR / f"{path}.yaml"
+    return check(load_scenario(path), str(path))
+
+
+def shipped() -> list[Path]:
+    return sorted(SCENARIOS_DIR.glob("*.yaml"))

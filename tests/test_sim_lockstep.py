@@ -1,0 +1,76 @@
+"""Lockstep determinism: the same scenario and seed give bit-identical trajectories, in one process
+and across the real service processes; and the mux's per-scan gate."""
+
+import pytest
+
+from schemas.messages import DriveCommand, SafetyStatus
+from schemas.scenario import parse_scenario
+from services.mux.service import LockstepGate
+from sim_bridge.lockstep import run_in_process, run_stack
+
+SHORT = {
+    "name": "short", "map": "generated/l_corner_right", "start": {"x": 5.0, "y": 8.4, "yaw": 0.05},
+    "speed": 1.5, "end": {"distance": 4.5, "time_limit": 10.0},
+    "lidar": {"noise_std": 0.02, "dropout": 0.02}, "seed": 11,
+}
+"""Into the right-hand corner with noise and dropouts: the corner turn, safety and the noise
+generator all take part, so any ordering difference would show."""
+
+
+def test_in_process_runs_repeat_exactly_and_follow_the_seed():
+    s = parse_scenario(SHORT)
+    a, b = run_in_process(s), run_in_process(s)
+    assert a.finished and len(a.truths) > 100
+    assert a.same_as(b)
+    other = run_in_process(parse_scenario({**SHORT, "seed": 12}))
+    assert not a.same_as(other)
+
+
+def test_cross_process_lockstep_equals_in_process_twice(tmp_path):
+    s = parse_scenario(SHORT)
+    ref = run_in_process(s)
+    first = run_stack(s, log_dir=str(tmp_path / "run1"))
+    assert first.final.lockstep_misses == 0
+    assert first.same_as(ref), _first_difference(first, ref)
+    second = run_stack(s, log_dir=str(tmp_path / "run2"))
+    assert second.same_as(first), _first_difference(second, first)
+
+
+def _first_difference(a, b) -> str:
+    import numpy as np
+
+    x, y = a.array(), b.array()
+    n = min(len(x), len(y))
+    diff = np.nonzero(np.any(x[:n] != y[:n], axis=1))[0]
+    return f"lengths {len(x)} vs {len(y)}; first differing scan: {diff[0] if diff.size else None}"
+
+
+def _cmd(seq, source, speed=1.0):
+    return DriveCommand(stamp=seq * 0.025, seq=seq, source=source, speed=speed)
+
+
+def _status(seq, stop):
+    return SafetyStatus(stamp=seq * 0.025, seq=seq, stop=stop)
+
+
+def test_gate_waits_for_autonomy_and_safety_status():
+    gate, need = LockstepGate(), {"autonomy", "safety"}
+    gate.note(3, "autonomy", _cmd(3, "autonomy"))
+    assert gate.complete(3, need) is None  # safety has not spoken for 3
+    gate.note(3, "status", _status(3, stop=False))
+    got = gate.complete(3, need)
+    assert got is not None and got["autonomy"].seq == 3
+    gate.note(3, "autonomy", _cmd(3, "autonomy"))  # late duplicates of a released scan are ignored
+    assert gate.complete(3, need) is None
+
+
+@pytest.mark.parametrize("order", [("status", "autonomy", "safety"), ("autonomy", "status", "safety"), ("safety", "autonomy", "status")])
+def test_gate_holds_a_stop_verdict_until_the_stop_command_arrives(order):
+    gate, need = LockstepGate(), {"autonomy", "safety"}
+    items = {"status": _status(5, stop=True), "autonomy": _cmd(5, "autonomy"), "safety": _cmd(5, "safety", 0.0)}
+    results = []
+    for key in order:
+        gate.note(5, key, items[key])
+        results.append(gate.complete(5, need))
+    assert all(r is None for r in results[:-1])
+    assert results[-1] is not None and results[-1]["safety"].speed == 0.0
