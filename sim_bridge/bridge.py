@@ -8,8 +8,9 @@ Lockstep clock (``clock: lockstep``): publish scan N, wait (wall clock, at most
 ``lockstep_timeout``) for the drive/out command answering it (``seq == N``), then advance one scan
 period under that command and publish scan N+1. A timeout counts as a miss (``lockstep_misses`` in
 the ground truth) and the car keeps its previous command for that period. Until the first answer
-ever arrives (services still starting) the same scan is re-sent and the clock does not move, so a
-slow start cannot change the trajectory. The mux releases the
+ever arrives the first scan waits for the services that answer it to be alive, then the same scan
+is re-sent until answered and the clock does not move, so a slow start cannot change the
+trajectory. The mux releases the
 answer to scan N only once every per-scan input has spoken for N (services/mux/service.py), so
 the trajectory is the same on every run for a seed.
 """
@@ -21,7 +22,7 @@ import time
 
 from schemas.messages import DriveCommand, Pose
 from schemas.params import SimParams
-from schemas.topics import DRIVE_OUT, SCAN, TRUTH
+from schemas.topics import DRIVE_OUT, SCAN, TRUTH, alive_key
 from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
 from sim_bridge.lidar import PROFILES
@@ -33,6 +34,11 @@ from dataclasses import replace
 _REBUILD = ("map", "start_x", "start_y", "start_yaw", "noise_std", "seed", "lidar_profile", "dropout", "lidar_rate",
             "realism", "max_accel", "max_steering_rate", "command_latency", "obstacles", "end", "side")
 """Parameters whose change restarts the simulation from the start pose."""
+LOCKSTEP_PEERS = ("perception", "controller", "safety", "mux")
+"""Lockstep: the first scan waits until these are alive (at most WARMUP_WAIT_S)."""
+WARMUP_WAIT_S = 30.0
+WARMUP_GRACE_S = 0.5
+"""After the peers are alive: time for their subscriptions to reach us."""
 
 
 def make_simulator(p: SimParams) -> Simulator:
@@ -65,6 +71,8 @@ class SimBridge:
         self.answered = False
         """Lockstep: some scan has been answered (the warm-up is over)."""
         self.unanswered = None
+        self.ready_at: float | None = None
+        self.warmup_since: float | None = None
         node.subscribe(DRIVE_OUT, self.on_drive, latest=False)
 
     def on_drive(self, cmd: DriveCommand) -> None:
@@ -114,8 +122,27 @@ class SimBridge:
             if timer is not None:
                 timer.due = time.monotonic()  # next scan at once
 
+    def _peers_ready(self) -> bool:
+        """Lockstep warm-up: the services that answer a scan hold liveliness tokens (or we have
+        waited ``WARMUP_WAIT_S``), plus a short grace for their subscriptions to be routed."""
+        now = time.monotonic()
+        if self.ready_at is None:
+            self.warmup_since = self.warmup_since or now
+            replies = self.node.session.liveliness().get(alive_key(self.node.car, "*"), timeout=0.3)
+            alive = {str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None}
+            missing = sorted(set(LOCKSTEP_PEERS) - alive)
+            if missing and now - self.warmup_since < WARMUP_WAIT_S:
+                return False
+            if missing:
+                self.node.log(f"lockstep: starting without {', '.join(missing)}; their scans will be misses")
+            self.ready_at = now + WARMUP_GRACE_S
+        return now >= self.ready_at
+
     def _lockstep(self) -> None:
         node, p = self.node, self.node.params
+        if not self.answered and self.unanswered is None and not self._peers_ready():
+            node.spin_once(0.1)
+            return
         if self.answered or self.unanswered is None:
             scan = self.publish()
         else:
@@ -167,6 +194,7 @@ def build(settings: ZenohSettings, params: SimParams | None = None) -> Node:
             try:
                 bridge.sim = make_simulator(new)
                 bridge.misses, bridge.answered, bridge.unanswered = 0, False, None
+                bridge.ready_at = bridge.warmup_since = None
             except ValueError as exc:  # e.g. a start pose inside a wall: keep the old simulation
                 node.log(f"simulation not restarted: {exc}")
 
