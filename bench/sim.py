@@ -4,20 +4,57 @@ Poses: a fixed-seed sample of free-space cells at least ``--clearance`` metres f
 uniform headings; the LiDAR is the ``ust10lx`` profile (1081 beams, 270 deg, 10 m). Each map is
 warmed up once (numba loads its cached machine code), then every pose is cast ``--repeat`` times;
 per-scan times are wall-clock ``perf_counter`` around ``cast_beams``. One core, no threads.
+``scans/s`` is scans over the total time; on a loaded machine ``1/median`` is the steadier figure.
+For the choice of method it also times the numpy sphere tracer that was replaced and the exact
+(pure Python) reference, and checks the fast caster's error against the reference.
 
-    wallfollow bench sim [--poses 500] [--repeat 3] [--json PATH]
+    wallfollow bench sim [--poses 500] [--repeat 3] [--exact 5] [--compare 50] [--json PATH]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 
 import numpy as np
 
 from sim_bridge.lidar import PROFILES, cast_beams, cast_rays_exact
 from sim_bridge.occupancy_map import MAPS_DIR, load_map
+
+
+MIN_STEP = 0.3
+_HALF_DIAGONAL = 0.7072
+
+
+def cast_rays_numpy(grid, x: float, y: float, angles: np.ndarray, max_range: float) -> np.ndarray:
+    """The vectorised numpy sphere tracer the numba caster replaced (kept here only to measure it):
+    all beams advance together by max(EDT - half diagonal, 0.3 cells) until they enter a wall."""
+    gx, gy = grid.world_to_grid(x, y)
+    theta = np.asarray(angles, dtype=np.float64) - grid.origin[2]
+    dx, dy = np.cos(theta), np.sin(theta)
+    rows, cols = grid.blocked.shape
+    dist = grid.distance
+    limit = max_range / grid.resolution
+    t = np.zeros(theta.shape)
+    result = np.full(theta.shape, np.inf)
+    active = np.arange(theta.size)
+    while active.size:
+        px = gx + t[active] * dx[active]
+        py = gy + t[active] * dy[active]
+        col = np.floor(px).astype(np.int64)
+        row = np.floor(py).astype(np.int64)
+        inside = (col >= 0) & (col < cols) & (row >= 0) & (row < rows)
+        d = np.zeros(active.size, dtype=np.float32)
+        d[inside] = dist[row[inside], col[inside]]
+        hit = d <= 0.0
+        result[active[hit]] = t[active[hit]]
+        t[active] += np.maximum(d - _HALF_DIAGONAL, MIN_STEP)
+        active = active[~hit & (t[active] <= limit)]
+    result *= grid.resolution
+    result[result > max_range] = np.inf
+    return result
 
 
 def free_poses(grid, n: int, clearance: float, seed: int) -> np.ndarray:
@@ -31,7 +68,7 @@ def free_poses(grid, n: int, clearance: float, seed: int) -> np.ndarray:
     return np.column_stack([x, y, rng.uniform(-np.pi, np.pi, n)])
 
 
-def bench_map(name: str, n: int, repeat: int, clearance: float, seed: int, exact: int) -> dict:
+def bench_map(name: str, n: int, repeat: int, clearance: float, seed: int, exact: int, compare: int = 0) -> dict:
     grid = load_map(name)
     lidar = PROFILES["ust10lx"]
     angles = lidar.angles()
@@ -50,7 +87,7 @@ def bench_map(name: str, n: int, repeat: int, clearance: float, seed: int, exact
     total = time.perf_counter() - total0
     out = {
         "map": name, "cells": list(grid.shape), "poses": n, "scans": len(times),
-        "scans_per_s": len(times) / total, "median_ms": float(np.median(times)) * 1e3,
+        "scans_per_s": len(times) / total, "scans_per_s_at_median": 1.0 / float(np.median(times)), "median_ms": float(np.median(times)) * 1e3,
         "p99_ms": float(np.percentile(times, 99)) * 1e3, "first_call_s": first,
     }
     if exact:
@@ -61,9 +98,30 @@ def bench_map(name: str, n: int, repeat: int, clearance: float, seed: int, exact
             ref = cast_rays_exact(grid, x, y, yaw + angles, lidar.range_max)
             both = np.isfinite(fast) & np.isfinite(ref)
             worst = max(worst, float(np.abs(fast[both] - ref[both]).max(initial=0.0)))
-        out["exact_scans_per_s"] = exact / (time.perf_counter() - t) / 2  # roughly: the fast part is negligible
+        out["exact_scans_per_s"] = exact / (time.perf_counter() - t)  # the fast casts in the loop are negligible
         out["max_error_vs_exact_m"] = worst
+    if compare:
+        t = time.perf_counter()
+        for x, y, yaw in poses[:compare]:
+            cast_rays_numpy(grid, x, y, yaw + angles, lidar.range_max)
+        out["numpy_scans_per_s"] = compare / (time.perf_counter() - t)
     return out
+
+
+def bench_step(seed: int, steps: int = 400) -> dict:
+    """Whole simulator steps as the bridge and the lockstep runner call them."""
+    from schemas.params import SimParams
+    from sim_bridge.bridge import make_simulator
+
+    sim = make_simulator(SimParams(seed=seed))
+    times = []
+    for i in range(steps):
+        t = time.perf_counter()
+        sim.advance(1.0, 0.02 * math.sin(i / 20.0), 0.025)
+        sim.scan()
+        sim.truth()
+        times.append(time.perf_counter() - t)
+    return {"steps": steps, "steps_per_s": steps / sum(times), "median_ms": float(np.median(times)) * 1e3}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -73,19 +131,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--clearance", type=float, default=0.3, help="m from any wall (default %(default)s)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--exact", type=int, default=5, help="also compare this many poses with the exact reference")
+    ap.add_argument("--compare", type=int, default=50, help="also time the old numpy sphere tracer on this many poses")
     ap.add_argument("--maps", help="comma-separated (default: every shipped map)")
     ap.add_argument("--json", help="write the figures here")
     args = ap.parse_args(argv)
     names = args.maps.split(",") if args.maps else sorted({p.stem for p in MAPS_DIR.glob("*.y*ml")})
     results = []
-    print(f"{'map':<24} {'cells':>11} {'scans/s':>9} {'median ms':>10} {'p99 ms':>8} {'first s':>8} {'err m':>8}")
+    print(f"{'map':<24} {'cells':>11} {'scans/s':>9} {'1/median':>9} {'median ms':>10} {'p99 ms':>8} {'first s':>8} {'err m':>8} {'numpy/s':>8} {'exact/s':>8}")
     for name in names:
-        r = bench_map(name, args.poses, args.repeat, args.clearance, args.seed, args.exact)
+        r = bench_map(name, args.poses, args.repeat, args.clearance, args.seed, args.exact, args.compare)
         results.append(r)
         err = f"{r['max_error_vs_exact_m']:.1e}" if "max_error_vs_exact_m" in r else "-"
-        print(f"{name:<24} {r['cells'][0]:>5}x{r['cells'][1]:<5} {r['scans_per_s']:9.0f} {r['median_ms']:10.3f} "
-              f"{r['p99_ms']:8.3f} {r['first_call_s']:8.3f} {err:>8}", flush=True)
+        npy = f"{r['numpy_scans_per_s']:.0f}" if "numpy_scans_per_s" in r else "-"
+        ex = f"{r['exact_scans_per_s']:.1f}" if "exact_scans_per_s" in r else "-"
+        print(f"{name:<24} {r['cells'][0]:>5}x{r['cells'][1]:<5} {r['scans_per_s']:9.0f} {1e3 / r['median_ms']:9.0f} {r['median_ms']:10.3f} "
+              f"{r['p99_ms']:8.3f} {r['first_call_s']:8.3f} {err:>8} {npy:>8} {ex:>8}", flush=True)
+    step = bench_step(args.seed)
+    print(f"simulator step (advance 1/40 s + 1081-beam scan + ground truth), building_31 default start: "
+          f"{step['steps_per_s']:.0f} steps/s, median {step['median_ms']:.3f} ms", flush=True)
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"benchmark": "sim", "lidar": "ust10lx", "method": "numba sphere tracing + exact cell walk", "maps": results}, f, indent=2)
+            json.dump({"benchmark": "sim", "lidar": "ust10lx", "method": "numba sphere tracing + exact cell walk",
+                       "maps": results, "step": step}, f, indent=2)
     return 0
