@@ -54,7 +54,7 @@ class Post(_Strict):
 
 class Moving(_Strict):
     """A round obstacle (a foot) that waits at ``start`` and, once triggered, moves in a straight
-    line to ``end`` at ``speed``, then stays. Triggered at sim time ``at_time`` or once the car has
+    line to ``end`` at ``speed``, then stays (or, with ``hold``, goes back after that long). Triggered at sim time ``at_time`` or once the car has
     travelled ``at_distance`` metres, whichever is given (exactly one)."""
 
     kind: Literal["moving"] = "moving"
@@ -65,6 +65,8 @@ class Moving(_Strict):
     speed: Positive = 0.5
     at_time: Annotated[float, Field(ge=0.0)] | None = None
     at_distance: Annotated[float, Field(ge=0.0)] | None = None
+    hold: Annotated[float, Field(ge=0.0)] | None = None
+    """When given: after ``hold`` s at ``end`` it walks back to ``start`` (a foot steps in and out)."""
 
     @model_validator(mode="after")
     def _one_trigger(self) -> "Moving":

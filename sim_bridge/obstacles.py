@@ -61,7 +61,12 @@ class ObstacleField:
         length = math.hypot(x1 - x0, y1 - y0)
         if length == 0.0:
             return x0, y0
-        f = min(1.0, m.spec.speed * (time - m.triggered_at) / length)
+        walk = length / m.spec.speed
+        t = time - m.triggered_at
+        if m.spec.hold is not None and t > walk + m.spec.hold:
+            f = max(0.0, 1.0 - (t - walk - m.spec.hold) / walk)  # walking back
+        else:
+            f = min(1.0, t / walk)
         return x0 + f * (x1 - x0), y0 + f * (y1 - y0)
 
     def names(self) -> list[str]:

@@ -156,3 +156,17 @@ def test_noise_and_dropouts_follow_the_seed():
     lost = np.isinf(drop[returns]).mean()
     assert 0.1 < lost < 0.5  # about 30 % of the real returns vanish (REP 117: +inf)
     np.testing.assert_array_equal(drop[returns & np.isfinite(drop)], clean[returns & np.isfinite(drop)])
+
+
+def test_a_foot_with_hold_steps_back_out():
+    foot = Moving(name="foot", start=(9.0, 7.0), end=(9.0, 5.0), speed=1.0, at_time=0.0, hold=1.0)
+    sim = Simulator(open_room(), Pose(x=5.0, y=5.0, yaw=0.0), obstacles=[foot])
+    ys = []
+    for _ in range(20):
+        sim.advance(0.0, 0.0, 0.25)
+        ys.append(float(sim.obstacles.circles[0, 1]))
+    assert ys[3] == pytest.approx(6.0)  # t = 1 s: half way in
+    assert ys[7] == pytest.approx(5.0)  # t = 2 s: in the path
+    assert ys[11] == pytest.approx(5.0)  # t = 3 s: end of the hold
+    assert ys[15] == pytest.approx(6.0)  # t = 4 s: half way out
+    assert ys[19] == pytest.approx(7.0)  # back where it started
