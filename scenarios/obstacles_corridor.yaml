@@ -3,7 +3,7 @@
 # (y = 2.4). Two 2 cm chair legs stand beside the path, a brick lies across it at x = 12, and a
 # foot steps into the path once the car has travelled 2 m and out again 2 s later. Noise and
 # dropouts on. Safety should stop for the foot, drive on once it has gone, and then stop for good
-# in front of the brick, which blocks the corridor, so a safe car stops in front of it and the run ends at the time limit.
+# in front of the brick, which blocks the corridor: the run ends at the time limit.
 name: obstacles_corridor
 description: chair legs beside the path, a foot stepping in after 2 m, a brick across the path
 map: generated/straight_corridor
