@@ -31,10 +31,14 @@ RUNS: dict[str, Runs] = {
 }
 
 
+REJECT_RESIDUAL_FACTOR = 2.0
+"""Segments whose RMS residual exceeds this many ``max_residual`` are dropped, for every method."""
+
 def _as_method(find: Runs) -> Method:
     def segment(points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -> list[WallSegment]:
         lo, hi = find(points, beam_index, params)
-        return to_segments(fit_runs(points, lo, hi))
+        fits = fit_runs(points, lo, hi)
+        return to_segments(fits.select(fits.residual <= REJECT_RESIDUAL_FACTOR * params.max_residual))
 
     segment.__doc__ = find.__module__ and f"Segments found by {find.__module__}."
     return segment
@@ -48,4 +52,6 @@ def extract_walls(scan: LaserScan, params: PerceptionParams) -> Walls:
     points, beam_index = scan_points(scan, params.max_range)
     lo, hi = RUNS[params.method](points, beam_index, params)
     fits = fit_runs(points, lo, hi)
+    # Whatever a method's search, a run its line fits worse than this is clutter, not a wall.
+    fits = fits.select(fits.residual <= REJECT_RESIDUAL_FACTOR * params.max_residual)
     return describe(scan, params.method, fits, points, beam_index, params)

@@ -78,36 +78,21 @@ def eigen(a, b, c):
     return half + root, np.maximum(half - root, 0.0), 0.5 * np.arctan2(2.0 * b, a - c)
 
 
-def r_squared(sums: PrefixSums, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Straightness of each run, 1 - lambda_min / lambda_max: 1 on a line, 0 for a round blob.
-
-    The orientation-free analogue of the regression R^2 (which depends on which axis is 'y').
-    """
-    _, _, _, a, b, c = sums.moments(lo, hi)
-    big, small, _ = eigen(a, b, c)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = 1.0 - small / big
-    return np.where(big > 0, out, 0.0)
-
-
-def residuals(sums: PrefixSums, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """RMS orthogonal distance of each run's points to its total-least-squares line."""
-    _, _, _, a, b, c = sums.moments(lo, hi)
-    return np.sqrt(eigen(a, b, c)[1])
-
-
-def tail_residuals(sums: PrefixSums, lo: np.ndarray, hi: np.ndarray, tail: int) -> np.ndarray:
-    """RMS distance of the last ``tail`` points of each run [lo, hi] to the whole run's line, O(1) each:
-    sum((n.p - c)^2) expands into the tail's prefix sums."""
+def straightness(sums: PrefixSums, lo: np.ndarray, hi: np.ndarray, tail: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For each run [lo, hi]: the orientation-free R^2 (1 - l_min / l_max), the RMS distance of its
+    points to its line, and the RMS distance of its last ``tail`` points to that same line. All O(1)
+    per run from one moments lookup: sum((n.p - c)^2) over the tail expands into prefix sums."""
     n, mx, my, a, b, c = sums.moments(lo, hi)
-    _, _, phi = eigen(a, b, c)
+    big, small, phi = eigen(a, b, c)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r2 = np.where(big > 0, 1.0 - small / big, 0.0)
     nx, ny = -np.sin(phi), np.cos(phi)
     rc = nx * mx + ny * my
     t = np.maximum(lo, hi - tail + 1)
     sx, sy, sxx, sxy, syy = sums.table[:, hi + 1] - sums.table[:, t]
     count = (hi + 1 - t).astype(np.float64)
     sq = nx * nx * sxx + 2 * nx * ny * sxy + ny * ny * syy - 2 * rc * (nx * sx + ny * sy) + rc * rc * count
-    return np.sqrt(np.maximum(sq, 0.0) / count)
+    return r2, np.sqrt(small), np.sqrt(np.maximum(sq, 0.0) / count)
 
 
 @dataclass

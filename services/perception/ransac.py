@@ -15,7 +15,7 @@ import numpy as np
 
 from schemas.params import PerceptionParams
 
-SCORE_POINTS = 256
+SCORE_POINTS = 160
 """Candidates are scored on about this many of the remaining points."""
 MAX_INDEX_SKIP = 3
 """Inliers more than this many points apart in scan order belong to different stretches."""
@@ -29,7 +29,7 @@ def runs(points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -
     if total < m:
         return empty, empty
     k = params.ransac_hypotheses
-    max_rounds = params.ransac_max_lines + MAX_FAILED_ROUNDS * 4
+    max_rounds = params.ransac_max_lines + 2 * MAX_FAILED_ROUNDS
     rng = np.random.default_rng(params.ransac_seed)
     draws = rng.random((max_rounds, k))  # all random numbers at once: one call, not two per round
     offsets = rng.integers(1 - 4 * m, 4 * m, (max_rounds, k))

@@ -188,6 +188,22 @@ def wall_end(f: Fits, k: int, side: str, points: np.ndarray, beam_index: np.ndar
     return construct(WallEnd, {"x": ex - d * nx, "y": ey - d * ny})
 
 
+def corridor_width(walls: Walls, min_length: float = 2.0, max_angle: float = math.radians(5.0)) -> float | None:
+    """Width of the corridor the laser stands in: two segments at least ``min_length`` long,
+    parallel within ``max_angle``, one on each side of the laser (their normals point opposite
+    ways). The pair with the most total length wins; None when there is no such pair."""
+    long_ = [s for s in walls.segments if s.length() >= min_length]
+    best: tuple[float, float] | None = None
+    for i, a in enumerate(long_):
+        for b in long_[i + 1 :]:
+            opposite = abs(math.remainder(a.theta - b.theta - math.pi, 2 * math.pi))
+            if opposite <= max_angle:
+                total = a.length() + b.length()
+                if best is None or total > best[0]:
+                    best = (total, a.r + b.r)
+    return None if best is None else best[1]
+
+
 def front_distance(points: np.ndarray, width: float) -> float:
     """Nearest point straight ahead within the car's width (m), inf when the way is open."""
     if points.size == 0:
