@@ -192,7 +192,9 @@ def build(settings: ZenohSettings, params: SimParams | None = None) -> Node:
         set_period(new)
         if any(getattr(new, k) != getattr(old, k) for k in _REBUILD):
             try:
+                seq = bridge.sim.seq
                 bridge.sim = make_simulator(new)
+                bridge.sim.seq = seq  # scan numbers keep counting up: consumers key on them
                 bridge.misses, bridge.answered, bridge.unanswered = 0, False, None
                 bridge.ready_at = bridge.warmup_since = None
             except ValueError as exc:  # e.g. a start pose inside a wall: keep the old simulation

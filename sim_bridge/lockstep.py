@@ -163,3 +163,38 @@ def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | 
     if gaps:
         raise RuntimeError(f"{scenario.name}: ground truth of scans {gaps[:10]} never arrived; the trajectory is incomplete")
     return traj
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m sim_bridge.lockstep SCENARIO [--stack] [--png PATH]``: run and summarise."""
+    import argparse
+
+    from sim_bridge import scenarios
+    from sim_bridge.occupancy_map import load_map
+    from sim_bridge.render import render
+
+    ap = argparse.ArgumentParser(prog="python -m sim_bridge.lockstep", description=main.__doc__)
+    ap.add_argument("scenario", help="scenario YAML or shipped name (e.g. lap_26m)")
+    ap.add_argument("--stack", action="store_true", help="run the real service processes (else in this process)")
+    ap.add_argument("--endpoint", help="zenoh endpoint for --stack (default: a free loopback port)")
+    ap.add_argument("--png", help="draw the map, the trajectory and the obstacles here")
+    args = ap.parse_args(argv)
+    s = scenarios.load(args.scenario)
+    traj = run_stack(s, endpoint=args.endpoint) if args.stack else run_in_process(s)
+    a = traj.array()
+    err = np.abs(a[:, 6] - s.desired_distance)
+    f = traj.final
+    print(f"{s.name}: {len(a)} scans, {f.stamp:.2f} s sim in {traj.wall_seconds:.2f} s wall, {f.distance_travelled:.2f} m; "
+          f"end: {f.end_reason or 'none'}; collision: {f.collision_with or 'no'}; misses {f.lockstep_misses}; "
+          f"|wall distance - {s.desired_distance}| mean {err[np.isfinite(err)].mean():.3f} m, max {err[np.isfinite(err)].max():.3f} m")
+    if args.png:
+        sp = sim_params(s)
+        sim = make_simulator(sp)
+        goal = [(s.end.reach.x, s.end.reach.y)] if s.end.reach else []
+        render(load_map(s.map), args.png, px_per_m=40, poses=[(s.start.x, s.start.y, s.start.yaw)], trajectory=a[:, 1:3],
+               circles=sim.obstacles.circles, segments=sim.obstacles.segments, points=goal)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

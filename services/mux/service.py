@@ -39,6 +39,8 @@ class LockstepGate:
         """The last released answer, sent again if its scan is re-sent (simulator warm-up)."""
 
     def note(self, seq: int, key: str, value) -> None:
+        if seq < self.released:  # the simulator restarted its count: start over
+            self.pending, self.released, self.answer = {}, 0, None
         if seq > self.released:
             self.pending.setdefault(seq, {})[key] = value
 
