@@ -81,6 +81,15 @@ def scenario_files() -> list[str]:
     return sorted(str(p) for p in root.rglob("*.y*ml")) if root.is_dir() else []
 
 
+def ground_hit(origin, direction) -> tuple[float, float] | None:
+    """Where a view ray meets the ground plane z = 0 (None if it points away from it)."""
+    oz, dz = float(origin[2]), float(direction[2])
+    if abs(dz) < 1e-9 or -oz / dz <= 0:
+        return None
+    t = -oz / dz
+    return float(origin[0]) + t * float(direction[0]), float(origin[1]) + t * float(direction[1])
+
+
 def quat_yaw(wxyz: np.ndarray) -> float:
     w, x, y, z = (float(v) for v in wxyz)
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
@@ -199,6 +208,14 @@ class Dashboard:
                     panel.build(model().model_dump(mode="json"))
                     self.panels[service] = panel
         self.gizmo = None
+        self.server.scene.on_click(modifier="shift")(self._on_shift_click)
+
+    def _on_shift_click(self, event: Any) -> None:
+        """Shift+click on the ground: restart the simulated car there, keeping its start heading."""
+        hit = ground_hit(event.ray_origin, event.ray_direction)
+        if hit is None:
+            return
+        self._requests.put(("set", "sim_bridge", {"start_x": round(hit[0], 3), "start_y": round(hit[1], 3)}, "sim_bridge"))
 
     def _request_change(self, service: str, change: dict) -> None:
         self._requests.put(("set", service, change, service))
@@ -375,7 +392,8 @@ class Dashboard:
                 self._map_param = sim.get("map")
                 try:
                     self.scene.show_map(load_map(self._map_param))
-                    self.sim_md.content = f"map **{self._map_param}**; drag the blue gizmo to place the car, release to restart there"
+                    self.sim_md.content = (f"map **{self._map_param}**. Place the car: drag the blue start-pose gizmo "
+                                           "(release restarts there) or shift+click the map")
                 except (MapError, OSError, ValueError) as exc:
                     self.sim_md.content = f"**⚠ map {self._map_param!r} cannot be shown:** {exc}"
             self._ensure_gizmo(sim)

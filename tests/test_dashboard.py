@@ -261,3 +261,11 @@ def test_gizmo_yaw_from_quaternion():
 
     for yaw in (0.0, 1.0, -2.5, 3.1):
         assert quat_yaw(np.array(yaw_wxyz(yaw))) == pytest.approx(yaw)
+
+
+def test_ground_hit():
+    from dashboard.app import ground_hit
+
+    assert ground_hit((1.0, 2.0, 10.0), (0.0, 0.0, -1.0)) == pytest.approx((1.0, 2.0))
+    assert ground_hit((0.0, 0.0, 10.0), (1.0, 0.0, -1.0)) == pytest.approx((10.0, 0.0))
+    assert ground_hit((0.0, 0.0, 10.0), (1.0, 0.0, 0.5)) is None

@@ -215,3 +215,31 @@ viewport={"width": 1200, "height": 800})
         assert wait_for(back_at_start, timeout=10), truth.latest
     finally:
         second.close()
+
+
+def test_shift_click_places_the_car(stack, page):
+    """In follow view the camera is straight above the car, so the canvas centre is the car; a
+    shift+click 120 px left of it (-x on the map, back along the corridor it came from: free
+    floor) restarts the simulation that far west."""
+    client = stack["client"]
+    truth = client.tap(TRUTH)
+    assert truth.event.wait(10)
+    canvas = page.locator("canvas").first
+    box = canvas.bounding_box()
+    height = 14.0  # the follow height slider's default
+    metres_per_px = 2 * height * np.tan(np.radians(75.0) / 2) / box["height"]
+    assert client.set_params("controller", {"speed": 0.0}).ok  # hold the car so the view is still
+    time.sleep(1.0)
+    car = truth.latest.pose
+    page.keyboard.down("Shift")
+    page.mouse.click(box["x"] + box["width"] / 2 - 120, box["y"] + box["height"] / 2)
+    page.keyboard.up("Shift")
+    expected_x, expected_y = car.x - 120 * metres_per_px, car.y
+
+    def placed():
+        v = client.get_params("sim_bridge").values
+        return abs(v["start_x"] - expected_x) < 0.4 and abs(v["start_y"] - expected_y) < 0.4
+
+    assert wait_for(placed, timeout=10), (client.get_params("sim_bridge").values, expected_x, expected_y)
+    assert wait_for(lambda: truth.latest.stamp < 1.0 and abs(truth.latest.pose.x - expected_x) < 0.4, timeout=10), truth.latest
+    assert client.set_params("controller", {"speed": 1.0}).ok
