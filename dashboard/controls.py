@@ -34,6 +34,25 @@ class ControlSpec:
     options: tuple[str, ...] = ()
     integer: bool = False
     default: Any = None
+    only_for: tuple[str, tuple[str, ...]] | None = None
+    """(selector field, its values) when the doc says "method_a / method_b: ..." — the widget is
+    shown only while the selector (e.g. the controller law) has one of those values."""
+
+
+ALL_METHODS = ("both", "all")
+"""Selector values that use every method's parameters."""
+
+
+def method_scope(doc: str, selectors: dict[str, tuple[str, ...]]) -> tuple[str, tuple[str, ...]] | None:
+    """"ransac: inlier distance" -> ("method", ("ransac",)) when "ransac" is a value of the selector."""
+    head, sep, _ = doc.partition(":")
+    if not sep:
+        return None
+    tokens = tuple(t.strip() for t in head.replace("/", ",").split(",") if t.strip())
+    for name, options in selectors.items():
+        if tokens and all(t in options for t in tokens):
+            return name, tokens
+    return None
 
 
 def nice_step(lo: float, hi: float, divisions: int = 200) -> float:
@@ -86,7 +105,11 @@ def control_specs(model: type[Params], skip: tuple[str, ...] = (), choices: dict
         elif kind == "string":
             specs.append(ControlSpec(kind="text", **common))
         # arrays / objects (e.g. the mux inputs): edited through the "set" box as JSON.
-    return specs
+    selectors = {s.name: s.options for s in specs if s.kind == "dropdown" and len(s.options) > 1}
+    return [
+        ControlSpec(**{**s.__dict__, "only_for": method_scope(s.doc, {k: v for k, v in selectors.items() if k != s.name})})
+        for s in specs
+    ]
 
 
 def parse_assignment(text: str) -> dict[str, Any]:
@@ -192,6 +215,13 @@ class ParamPanel:
                     w.value = v
                 except Exception:
                     pass
+        specs = {s.name: s for s in self.specs}
+        for name, w in self.widgets.items():
+            scope = specs[name].only_for
+            if scope is not None and scope[0] in values:
+                shown = str(values[scope[0]]) in scope[1] or str(values[scope[0]]) in ALL_METHODS
+                if w.visible != shown:
+                    w.visible = shown
         if error:
             self.status.content = f"**⚠ {self.service} refused:** {error}"
         elif not alive:

@@ -247,6 +247,12 @@ def test_param_panel_follows_the_service_without_echoing_requests():
         assert panel.widgets["corner_turn"].value is False
         assert "live" in panel.status.content
         assert requests == []  # moving widgets to the service's values is not a change request
+        if "pid_kp" in panel.widgets and "pursuit" in ControllerParams.model_json_schema()["properties"]["controller"].get("enum", []):
+            panel.sync({**values, "controller": "pursuit"})
+            assert not panel.widgets["pid_kp"].visible and panel.widgets["pursuit_lookahead"].visible
+            assert panel.widgets["distance_kp"].visible
+            panel.sync({**values, "controller": "lookahead_pid"})
+            assert panel.widgets["pid_kp"].visible and not panel.widgets["pursuit_lookahead"].visible
         panel.sync(values, error="angle_kp: Input should be less than or equal to 20")
         assert "refused" in panel.status.content and "angle_kp" in panel.status.content
         panel.sync(None)
@@ -269,3 +275,17 @@ def test_ground_hit():
     assert ground_hit((1.0, 2.0, 10.0), (0.0, 0.0, -1.0)) == pytest.approx((1.0, 2.0))
     assert ground_hit((0.0, 0.0, 10.0), (1.0, 0.0, -1.0)) == pytest.approx((10.0, 0.0))
     assert ground_hit((0.0, 0.0, 10.0), (1.0, 0.0, 0.5)) is None
+
+
+def test_method_specific_parameters_are_scoped_to_their_method():
+    from dashboard.controls import method_scope
+
+    selectors = {"method": ("downsample", "regression", "ransac", "split_merge", "recursion")}
+    assert method_scope("ransac: inlier distance from the line", selectors) == ("method", ("ransac",))
+    assert method_scope("split_merge / recursion / ransac: fewer points make no wall", selectors) == ("method", ("split_merge", "recursion", "ransac"))
+    assert method_scope("turn rule: s = R_turn - c", selectors) is None
+    assert method_scope("a corner needs both walls", selectors) is None
+    specs = {s.name: s for s in control_specs(ControllerParams)}
+    if "pid_kp" in specs:  # the lookahead_pid law's gains show only while it is selected
+        assert specs["pid_kp"].only_for == ("controller", ("lookahead_pid",))
+    assert specs["distance_kp"].only_for is None
