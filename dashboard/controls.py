@@ -40,7 +40,7 @@ class ControlSpec:
 
 
 ALL_METHODS = ("both", "all")
-"""Selector values that use every method's parameters."""
+"""Selector values that use every method's parameters ("a+b" uses those of a and of b)."""
 
 
 def method_scope(doc: str, selectors: dict[str, tuple[str, ...]]) -> tuple[str, tuple[str, ...]] | None:
@@ -219,7 +219,8 @@ class ParamPanel:
         for name, w in self.widgets.items():
             scope = specs[name].only_for
             if scope is not None and scope[0] in values:
-                shown = str(values[scope[0]]) in scope[1] or str(values[scope[0]]) in ALL_METHODS
+                selected = str(values[scope[0]])
+                shown = selected in ALL_METHODS or any(part in scope[1] for part in selected.split("+"))
                 if w.visible != shown:
                     w.visible = shown
         if error:

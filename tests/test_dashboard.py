@@ -289,3 +289,29 @@ def test_method_specific_parameters_are_scoped_to_their_method():
     if "pid_kp" in specs:  # the lookahead_pid law's gains show only while it is selected
         assert specs["pid_kp"].only_for == ("controller", ("lookahead_pid",))
     assert specs["distance_kp"].only_for is None
+
+
+def test_combined_methods_show_the_parameters_of_each():
+    import viser
+
+    from dashboard.controls import ControlSpec, ParamPanel
+    from tests.conftest import free_port
+
+    specs = [
+        ControlSpec(name="method", kind="dropdown", label="method", options=("box", "ttc", "box+ttc")),
+        ControlSpec(name="ttc_threshold", kind="slider", label="ttc_threshold", minimum=0.0, maximum=5.0, step=0.1, only_for=("method", ("ttc",))),
+        ControlSpec(name="box_min_points", kind="slider", label="box_min_points", minimum=0, maximum=50, step=1, integer=True, only_for=("method", ("box",))),
+    ]
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        panel = ParamPanel(server.gui, "safety", specs, lambda s, c: None)
+        panel.build({"method": "box", "ttc_threshold": 1.0, "box_min_points": 4})
+        shown = lambda: {n for n, w in panel.widgets.items() if w.visible}  # noqa: E731
+        panel.sync({"method": "box", "ttc_threshold": 1.0, "box_min_points": 4})
+        assert shown() == {"method", "box_min_points"}
+        panel.sync({"method": "box+ttc", "ttc_threshold": 1.0, "box_min_points": 4})
+        assert shown() == {"method", "box_min_points", "ttc_threshold"}
+        panel.sync({"method": "ttc", "ttc_threshold": 1.0, "box_min_points": 4})
+        assert shown() == {"method", "ttc_threshold"}
+    finally:
+        server.stop()
