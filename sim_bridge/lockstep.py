@@ -114,9 +114,12 @@ def _free_port() -> int:
 
 
 def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | None = None,
-              log_dir: str | None = None, startup_timeout: float = 60.0) -> Trajectory:
+              log_dir: str | None = None, startup_timeout: float = 60.0, lockstep_timeout: float | None = None) -> Trajectory:
     """The scenario on the real services, each its own process, lockstep over zenoh on ``endpoint``
-    (default: a free loopback port). Stops everything it started before returning."""
+    (default: a free loopback port). Stops everything it started before returning.
+
+    ``lockstep_timeout`` (s, default SimParams') bounds the wait for each answer; a longer one
+    keeps a heavily loaded machine from turning slow answers into misses."""
     from schemas.topics import TRUTH
     from services.launcher import Launcher
     from services.runtime.client import StackClient
@@ -125,6 +128,8 @@ def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | 
     endpoint = endpoint or f"tcp/127.0.0.1:{_free_port()}"
     over = scenario.overrides()
     over["sim_bridge"]["clock"] = "lockstep"
+    if lockstep_timeout is not None:
+        over["sim_bridge"]["lockstep_timeout"] = lockstep_timeout
     launcher = Launcher(names=list(CONTROL_PATH), endpoint=endpoint, overrides=over, quiet=True, log_dir=log_dir)
     truths: dict[int, GroundTruth] = {}
     done = threading.Event()

@@ -29,10 +29,10 @@ def test_in_process_runs_repeat_exactly_and_follow_the_seed():
 def test_cross_process_lockstep_equals_in_process_twice(tmp_path):
     s = parse_scenario(SHORT)
     ref = run_in_process(s)
-    first = run_stack(s, log_dir=str(tmp_path / "run1"))
+    first = run_stack(s, log_dir=str(tmp_path / "run1"), lockstep_timeout=5.0)
     assert first.final.lockstep_misses == 0
     assert first.same_as(ref), _first_difference(first, ref)
-    second = run_stack(s, log_dir=str(tmp_path / "run2"))
+    second = run_stack(s, log_dir=str(tmp_path / "run2"), lockstep_timeout=5.0)
     assert second.same_as(first), _first_difference(second, first)
 
 
