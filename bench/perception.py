@@ -6,8 +6,9 @@ for every wall-extraction method.
 - accuracy: fixed-seed poses in free space on every shipped map, at sigma 0.01 and 0.03 m. The
   truth for a side is the map's own wall: the boundary cells within 0.6 m of the nearest noise-free
   hit on that side (30-150 deg), fitted by a line; sides where those cells are not straight are not
-  scored. Errors: followed-wall distance (mean, p95) and angle (mean, p95), and how often a true
-  side wall was missed. Segments: a segment is a true positive when at least 80 % of points sampled
+  scored, nor walls turned more than 45 deg from the heading. Poses are wall-following poses:
+  heading along the nearest straight wall (either way) +- N(0, 15 deg). Errors: followed-wall
+  distance (mean, p95) and angle (mean, p95), and how often a true side wall was missed. Segments: a segment is a true positive when at least 80 % of points sampled
   every 5 cm along it lie within 2 cells of a blocked cell; TP rate = TP / segments, FP rate = 1 - TP
   rate; coverage = share of valid beams inside some segment.
 - real data: every method on every scan of every recording in ``--data`` (default
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 from pathlib import Path
 
@@ -45,6 +47,7 @@ METHODS = sorted(RUNS, key=lambda m: (m != "downsample", m))
 TRUTH_RADIUS_M = 0.6
 TRUTH_MAX_RESIDUAL_CELLS = 0.6
 TRUTH_MAX_DISTANCE_M = 3.0
+TRUTH_MAX_ANGLE = math.radians(45.0)
 TP_CELLS = 2.0
 TP_SHARE = 0.8
 UST_BEAMS_PER_RAD = 1080 / math.radians(270.0)
@@ -63,16 +66,30 @@ def shipped_maps() -> list[str]:
     return sorted(str(p.relative_to(MAPS_DIR).with_suffix("")) for p in MAPS_DIR.glob("**/*.y*ml"))
 
 
-def free_poses(grid: OccupancyMap, n: int, rng: np.random.Generator) -> list[Pose]:
-    """Poses with 0.35-2.5 m clearance (a car fits, a wall is near), uniform yaw."""
+def free_poses(grid: OccupancyMap, n: int, rng: np.random.Generator, truth: "MapTruth | None" = None) -> list[Pose]:
+    """Poses with 0.35-2.5 m clearance (a car fits, a wall is near). With ``truth``, poses are
+    wall-following poses: heading along the nearest straight wall (either way) +- N(0, 15 deg);
+    without it, uniform yaw."""
     clearance = grid.distance * grid.resolution
     rows, cols = np.nonzero((clearance >= 0.35) & (clearance <= 2.5))
     if rows.size == 0:
         return []
-    pick = rng.choice(rows.size, size=min(n, rows.size), replace=False)
-    gx, gy = cols[pick] + 0.5, rows[pick] + 0.5
-    wx, wy = grid.grid_to_world(gx, gy)
-    return [Pose(x=float(x), y=float(y), yaw=float(rng.uniform(-math.pi, math.pi))) for x, y in zip(wx, wy)]
+    pick = rng.choice(rows.size, size=min(n * (4 if truth else 1), rows.size), replace=False)
+    wx, wy = grid.grid_to_world(cols[pick] + 0.5, rows[pick] + 0.5)
+    poses = []
+    for x, y in zip(wx.tolist(), wy.tolist()):
+        if len(poses) == n:
+            break
+        if truth is None:
+            poses.append(Pose(x=x, y=y, yaw=float(rng.uniform(-math.pi, math.pi))))
+            continue
+        _, i = truth.tree.query((x, y))
+        line = truth.local_line(*truth.cells[i])
+        if line is None:
+            continue
+        heading = math.atan2(line[1][1], line[1][0]) + (math.pi if rng.random() < 0.5 else 0.0) + rng.normal(0.0, math.radians(15.0))
+        poses.append(Pose(x=x, y=y, yaw=math.remainder(heading, 2 * math.pi)))
+    return poses
 
 
 def simulate(grid: OccupancyMap, pose: Pose, noise: float, seed: int) -> Simulator | None:
@@ -103,15 +120,8 @@ class MapTruth:
         cells = np.column_stack((wx, wy))
         return cls(grid, cKDTree(cells), cells)
 
-    def side_wall(self, lx: float, ly: float, yaw: float, side: str) -> tuple[float, float] | None:
-        """True (perpendicular distance, folded direction in the laser frame) of the nearest wall on
-        ``side``, or None when it is farther than TRUTH_MAX_DISTANCE_M or not straight."""
-        fan = np.radians(np.linspace(30.0, 150.0, 121)) * (1 if side == "left" else -1)
-        ranges = cast_rays(self.grid, lx, ly, yaw + fan, TRUTH_MAX_DISTANCE_M + 1.0)
-        k = int(np.argmin(ranges))
-        if not math.isfinite(ranges[k]) or ranges[k] > TRUTH_MAX_DISTANCE_M:
-            return None
-        hx, hy = lx + ranges[k] * math.cos(yaw + fan[k]), ly + ranges[k] * math.sin(yaw + fan[k])
+    def local_line(self, hx: float, hy: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """Centre and direction of the map's wall cells within TRUTH_RADIUS_M of a point, if straight."""
         near = self.cells[self.tree.query_ball_point((hx, hy), TRUTH_RADIUS_M)]
         if len(near) < 8:
             return None
@@ -119,9 +129,26 @@ class MapTruth:
         w, v = np.linalg.eigh(np.cov((near - c).T))
         if math.sqrt(max(w[0], 0.0)) > TRUTH_MAX_RESIDUAL_CELLS * self.grid.resolution:
             return None  # a corner, a pillar or clutter: no single true line
-        direction, normal = v[:, 1], v[:, 0]
-        distance = abs(float(normal @ (np.array([lx, ly]) - c)))
-        return distance, fold_direction(math.atan2(direction[1], direction[0]) - yaw)
+        return c, v[:, 1]
+
+    def side_wall(self, lx: float, ly: float, yaw: float, side: str) -> tuple[float, float] | None:
+        """True (perpendicular distance, folded direction in the laser frame) of the nearest wall on
+        ``side``, or None when it is farther than TRUTH_MAX_DISTANCE_M, not straight, or turned more
+        than TRUTH_MAX_ANGLE from the car's heading (not a wall one would follow)."""
+        fan = np.radians(np.linspace(30.0, 150.0, 121)) * (1 if side == "left" else -1)
+        ranges = cast_rays(self.grid, lx, ly, yaw + fan, TRUTH_MAX_DISTANCE_M + 1.0)
+        k = int(np.argmin(ranges))
+        if not math.isfinite(ranges[k]) or ranges[k] > TRUTH_MAX_DISTANCE_M:
+            return None
+        line = self.local_line(lx + ranges[k] * math.cos(yaw + fan[k]), ly + ranges[k] * math.sin(yaw + fan[k]))
+        if line is None:
+            return None
+        c, direction = line
+        normal = np.array([-direction[1], direction[0]])
+        angle = fold_direction(math.atan2(direction[1], direction[0]) - yaw)
+        if abs(angle) > TRUTH_MAX_ANGLE:
+            return None
+        return abs(float(normal @ (np.array([lx, ly]) - c))), angle
 
     def segment_on_walls(self, seg, lx: float, ly: float, yaw: float) -> bool:
         n = max(2, int(seg.length() / 0.05) + 1)
@@ -143,7 +170,7 @@ def accuracy(poses_per_map: int, seed: int) -> dict:
         grid = load_map(name)
         truth = MapTruth.of(grid)
         kept = 0
-        for pose in free_poses(grid, 4 * poses_per_map, rng):
+        for pose in free_poses(grid, 4 * poses_per_map, rng, truth):
             if kept == poses_per_map:
                 break
             sims = {}
@@ -208,14 +235,17 @@ def speed(repeat: int, seed: int) -> dict:
         p = PerceptionParams(method=method)
         for scan in scans[:5]:
             extract_walls(scan, p)  # warm caches
-        times = []
+        times, cpu = [], []
         for _ in range(repeat):
             for scan in scans:
+                c = time.thread_time()
                 t = time.perf_counter()
                 extract_walls(scan, p)
                 times.append(time.perf_counter() - t)
-        out[method] = percentiles_ms(times)
-    return {"beams": int(scans[0].ranges.size), "scans": len(scans), "repeat": repeat, "rows": out}
+                cpu.append(time.thread_time() - c)
+        out[method] = {**percentiles_ms(times), "cpu_p50_ms": float(np.median(cpu) * 1e3)}
+    return {"beams": int(scans[0].ranges.size), "scans": len(scans), "repeat": repeat, "rows": out,
+            "load_average": list(os.getloadavg()), "cpus": os.cpu_count()}
 
 
 # --- real data ---------------------------------------------------------------------------------
@@ -339,11 +369,12 @@ def main(argv: list[str] | None = None) -> int:
     if "speed" not in args.skip:
         sp = speed(args.repeat, args.seed)
         figures["speed"] = sp
-        print(f"SPEED: extract_walls per {sp['beams']}-beam scan ({sp['scans']} scans x {sp['repeat']} passes)")
-        print(f"{'method':<12} {'median ms':>10} {'p99 ms':>8}  target")
+        print(f"SPEED: extract_walls per {sp['beams']}-beam scan ({sp['scans']} scans x {sp['repeat']} passes); "
+              f"load average {sp['load_average'][0]:.1f} on {sp['cpus']} CPUs (wall-clock figures suffer when it exceeds them; CPU time less so)")
+        print(f"{'method':<12} {'median ms':>10} {'p99 ms':>8} {'cpu med ms':>10}  target")
         for m, r in sp["rows"].items():
             target = 0.3 if m == "downsample" else 1.0
-            print(f"{m:<12} {r['p50_ms']:>10.3f} {r['p99_ms']:>8.3f}  <= {target} ms median: {'met' if r['p50_ms'] <= target else 'NOT met'}")
+            print(f"{m:<12} {r['p50_ms']:>10.3f} {r['p99_ms']:>8.3f} {r['cpu_p50_ms']:>10.3f}  <= {target} ms median: {'met' if r['p50_ms'] <= target else 'NOT met'}")
         figures["speed_targets_met"] = all(r["p50_ms"] <= (0.3 if m == "downsample" else 1.0) for m, r in sp["rows"].items())
 
     if "accuracy" not in args.skip:

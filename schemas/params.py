@@ -54,7 +54,7 @@ class PerceptionParams(Params):
     split_distance: float = P(0.05, 0.002, 1.0, "m", "split_merge: split where a point is farther than this from the chord")
     split_min_points: int = P(5, 2, 500, "points", "split_merge / recursion / ransac: fewer points make no wall")
     split_min_length: float = P(0.1, 0.0, 10.0, "m", "split_merge / ransac: shorter segments are dropped")
-    ransac_threshold: float = P(0.03, 0.002, 0.5, "m", "ransac: inlier distance from the line")
+    ransac_threshold: float = P(0.05, 0.002, 0.5, "m", "ransac: inlier distance from the line")
     ransac_hypotheses: int = P(48, 4, 512, "", "ransac: candidate lines tried per extracted line")
     ransac_max_lines: int = P(12, 1, 64, "", "ransac: stop after this many lines")
     ransac_seed: int = P(0, 0, 2**31 - 1, "", "ransac: seed of the sampler (results repeat for a given scan)")
