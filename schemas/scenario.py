@@ -145,6 +145,9 @@ class Scenario(_Strict):
     obstacles: list[Obstacle] = Field(default_factory=list)
     lidar: LidarSpec = Field(default_factory=LidarSpec)
     vehicle: VehicleSpec = Field(default_factory=VehicleSpec)
+    params: dict[str, dict[str, Any]] = Field(default_factory=dict)
+    """Further initial parameters per service, e.g. ``{perception: {method: ransac}}``; applied
+    last, and checked against each service's parameter model (sim_bridge.scenarios.check)."""
     clock: Literal["realtime", "lockstep"] = "realtime"
     """``wallfollow up --scenario`` runs on this clock; the lockstep runners always use lockstep."""
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
@@ -161,10 +164,13 @@ class Scenario(_Strict):
         }
         sim["noise_std"] = self.lidar.noise_std if self.lidar.noise_std is not None else (0.01 if self.lidar.profile == "mit_sim" else 0.0)
         sim["lidar_rate"] = 50.0 if self.lidar.profile == "mit_sim" else 40.0
-        return {
+        out: dict[str, dict[str, Any]] = {
             "sim_bridge": sim,
             "controller": {"side": self.side, "desired_distance": self.desired_distance, "speed": self.speed},
         }
+        for service, values in self.params.items():
+            out.setdefault(service, {}).update(values)
+        return out
 
 
 class ScenarioError(ValueError):

@@ -59,23 +59,33 @@ class Trajectory:
         return a.shape == b.shape and bool(np.array_equal(a, b, equal_nan=True))
 
 
-def sim_params(scenario: Scenario) -> SimParams:
-    return SimParams().merged({**scenario.overrides()["sim_bridge"], "clock": "lockstep"})
+def merged_overrides(scenario: Scenario, extra: dict[str, dict] | None = None) -> dict[str, dict]:
+    """The scenario's initial parameters per service with ``extra`` on top, on the lockstep clock."""
+    over = scenario.overrides()
+    for service, values in (extra or {}).items():
+        over.setdefault(service, {}).update(values)
+    over["sim_bridge"]["clock"] = "lockstep"
+    return over
 
 
-def run_in_process(scenario: Scenario, max_scans: int | None = None) -> Trajectory:
-    """The whole control path in this process, one scan at a time (no zenoh)."""
+def sim_params(scenario: Scenario, extra: dict[str, dict] | None = None) -> SimParams:
+    return SimParams().merged(merged_overrides(scenario, extra)["sim_bridge"])
+
+
+def run_in_process(scenario: Scenario, max_scans: int | None = None, overrides: dict[str, dict] | None = None) -> Trajectory:
+    """The whole control path in this process, one scan at a time (no zenoh). ``overrides``
+    ({service: {param: value}}) go on top of the scenario's parameters, as ``--set`` would."""
     from services.controller.laws import make_controller
     from services.perception.core import extract_walls
     from services.safety.bounded_box import BoundedBoxSafety
 
-    over = scenario.overrides()
-    sp = sim_params(scenario)
+    over = merged_overrides(scenario, overrides)
+    sp = sim_params(scenario, overrides)
     sim = make_simulator(sp)
     pp = PerceptionParams().merged(over.get("perception", {}))
     cp = ControllerParams().merged(over["controller"])
     safety_p = SafetyParams().merged(over.get("safety", {}))
-    mp = MuxParams()
+    mp = MuxParams().merged(over.get("mux", {}))
     law = make_controller(cp.controller)
     safety = BoundedBoxSafety()
     names = {i.name for i in mp.inputs}
@@ -114,7 +124,8 @@ def _free_port() -> int:
 
 
 def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | None = None,
-              log_dir: str | None = None, startup_timeout: float = 60.0, lockstep_timeout: float | None = None) -> Trajectory:
+              log_dir: str | None = None, startup_timeout: float = 60.0, lockstep_timeout: float | None = None,
+              overrides: dict[str, dict] | None = None) -> Trajectory:
     """The scenario on the real services, each its own process, lockstep over zenoh on ``endpoint``
     (default: a free loopback port). Stops everything it started before returning.
 
@@ -126,8 +137,7 @@ def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | 
     from services.runtime.zenoh_config import ZenohSettings
 
     endpoint = endpoint or f"tcp/127.0.0.1:{_free_port()}"
-    over = scenario.overrides()
-    over["sim_bridge"]["clock"] = "lockstep"
+    over = merged_overrides(scenario, overrides)
     if lockstep_timeout is not None:
         over["sim_bridge"]["lockstep_timeout"] = lockstep_timeout
     launcher = Launcher(names=list(CONTROL_PATH), endpoint=endpoint, overrides=over, quiet=True, log_dir=log_dir)

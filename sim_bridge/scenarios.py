@@ -17,6 +17,15 @@ def check(scenario: Scenario, source: str = "scenario") -> Scenario:
     from sim_bridge.bridge import make_simulator
     from sim_bridge.lockstep import sim_params
 
+    from schemas.params import SERVICE_PARAMS, ParamError
+
+    for service, values in scenario.overrides().items():
+        if service not in SERVICE_PARAMS:
+            raise ScenarioError(f"{source}: params: no service {service!r} takes parameters; known: {', '.join(SERVICE_PARAMS)}")
+        try:
+            SERVICE_PARAMS[service]().merged(values)
+        except ParamError as exc:
+            raise ScenarioError(f"{source}: params.{service}: {exc}") from None
     try:
         grid = load_map(scenario.map)
     except MapError as exc:

@@ -84,3 +84,13 @@ def test_cli_maps_a_scenario_onto_overrides_and_set_wins():
     assert over["sim_bridge"]["clock"] == "lockstep"
     with pytest.raises(SystemExit, match="--scenario: .*does not exist"):
         _scenario_overrides("/nonexistent/x.yaml", {})
+
+
+def test_service_params_in_a_scenario_are_checked_and_applied():
+    with pytest.raises(ScenarioError, match="params.perception: method: Input should be"):
+        scenarios.check(parse_scenario({**BASE, "params": {"perception": {"method": "bogus"}}}))
+    with pytest.raises(ScenarioError, match="params: no service 'radar'"):
+        scenarios.check(parse_scenario({**BASE, "params": {"radar": {"x": 1}}}))
+    s = scenarios.check(parse_scenario({**BASE, "speed": 1.0, "params": {"controller": {"speed": 0.5}, "safety": {"margin": 0.05}}}))
+    over = s.overrides()
+    assert over["controller"]["speed"] == 0.5 and over["safety"] == {"margin": 0.05}
