@@ -10,15 +10,15 @@ period under that command and publish scan N+1. A timeout counts as a miss (``lo
 the ground truth) and the car keeps its previous command for that period. Until the first answer
 ever arrives the first scan waits for the services that answer it to be alive, then the same scan
 is re-sent until answered and the clock does not move, so a slow start cannot change the
-trajectory. The mux releases the
-answer to scan N only once every per-scan input has spoken for N (services/mux/service.py), so
-the trajectory is the same on every run for a seed.
+trajectory. The mux releases the answer to scan N only once every per-scan input has spoken for
+N (services/mux/service.py), so the trajectory is the same on every run for a seed.
 """
 
 from __future__ import annotations
 
 import collections
 import time
+from dataclasses import replace
 
 from schemas.messages import DriveCommand, Pose
 from schemas.params import SimParams
@@ -29,7 +29,6 @@ from sim_bridge.lidar import PROFILES
 from sim_bridge.occupancy_map import load_map
 from sim_bridge.simulator import Simulator
 from sim_bridge.vehicle import VehicleLimits
-from dataclasses import replace
 
 _REBUILD = ("map", "start_x", "start_y", "start_yaw", "noise_std", "seed", "lidar_profile", "dropout", "lidar_rate",
             "realism", "max_accel", "max_steering_rate", "command_latency", "obstacles", "end", "side")
@@ -71,6 +70,7 @@ class SimBridge:
         self.answered = False
         """Lockstep: some scan has been answered (the warm-up is over)."""
         self.unanswered = None
+        """Lockstep: (scan, truth) last published, re-sent during the warm-up."""
         self.ready_at: float | None = None
         self.warmup_since: float | None = None
         node.subscribe(DRIVE_OUT, self.on_drive, latest=False)
