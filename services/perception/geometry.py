@@ -81,17 +81,24 @@ def eigen(a, b, c):
 def straightness(sums: PrefixSums, lo: np.ndarray, hi: np.ndarray, tail: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For each run [lo, hi]: the orientation-free R^2 (1 - l_min / l_max), the RMS distance of its
     points to its line, and the RMS distance of its last ``tail`` points to that same line. All O(1)
-    per run from one moments lookup: sum((n.p - c)^2) over the tail expands into prefix sums."""
-    n, mx, my, a, b, c = sums.moments(lo, hi)
-    big, small, phi = eigen(a, b, c)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        r2 = np.where(big > 0, 1.0 - small / big, 0.0)
+    per run from the prefix sums: sum((n.p - c)^2) over the tail expands into them too. Hot in
+    progressive recursion, hence the economy of numpy calls."""
+    table = sums.table
+    at_hi = table[:, hi + 1]
+    n = (hi + 1 - lo).astype(np.float64)
+    sx, sy, sxx, sxy, syy = (at_hi - table[:, lo]) / n
+    a, b, c = sxx - sx * sx, sxy - sx * sy, syy - sy * sy
+    half = 0.5 * (a + c)
+    root = np.sqrt((0.5 * (a - c)) ** 2 + b * b)
+    big, small = half + root, np.maximum(half - root, 0.0)
+    r2 = 1.0 - small / np.maximum(big, 1e-300)
+    phi = 0.5 * np.arctan2(2.0 * b, a - c)
     nx, ny = -np.sin(phi), np.cos(phi)
-    rc = nx * mx + ny * my
+    rc = nx * sx + ny * sy
     t = np.maximum(lo, hi - tail + 1)
-    sx, sy, sxx, sxy, syy = sums.table[:, hi + 1] - sums.table[:, t]
+    tx, ty, txx, txy, tyy = at_hi - table[:, t]
     count = (hi + 1 - t).astype(np.float64)
-    sq = nx * nx * sxx + 2 * nx * ny * sxy + ny * ny * syy - 2 * rc * (nx * sx + ny * sy) + rc * rc * count
+    sq = nx * nx * txx + 2 * nx * ny * txy + ny * ny * tyy - 2 * rc * (nx * tx + ny * ty) + rc * rc * count
     return r2, np.sqrt(small), np.sqrt(np.maximum(sq, 0.0) / count)
 
 

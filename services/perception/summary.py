@@ -29,63 +29,61 @@ CORNER_MIN_ANGLE_RAD = math.radians(20.0)
 """Two walls meeting at less than this (or more than pi minus this) are one wall, not a corner."""
 
 
-def _closest_points(f: Fits) -> tuple[np.ndarray, np.ndarray]:
-    """Point of each segment closest to the laser origin."""
-    dx, dy = f.x1 - f.x0, f.y1 - f.y0
-    length2 = dx * dx + dy * dy
-    with np.errstate(invalid="ignore", divide="ignore"):
-        t = np.clip(-(f.x0 * dx + f.y0 * dy) / length2, 0.0, 1.0)
-    t[~(length2 > 0)] = 0.0
-    return f.x0 + t * dx, f.y0 + t * dy
-
-
 def side_indices(f: Fits, window: float) -> tuple[int | None, int | None]:
     """Per side, the wall to follow: of the segments at least MIN_WALL_LENGTH_M long whose point
     closest to the laser lies within ``window`` of +-90 deg, the longest of those within SAME_WALL_M
-    of the nearest."""
-    if len(f) == 0:
-        return None, None
-    cx, cy = _closest_points(f)
-    bearing = np.arctan2(cy, cx)
-    d = np.hypot(cx, cy)
-    length = f.length
-    # Too short, or seen edge-on (its line passes near the laser: mixed pixels at a range jump,
-    # a surface pointing at the car): not a wall to follow.
-    d[(length < MIN_WALL_LENGTH_M) | (f.r < EDGE_ON_RATIO * d)] = np.inf
+    of the nearest. Segments seen edge-on (their line passes the laser nearer than EDGE_ON_RATIO of
+    their closest point's distance: mixed pixels at a range jump, a surface pointing at the car) are
+    not walls to follow. Plain floats: a scan has tens of segments, too few for numpy to pay."""
+    candidates: dict[str, list[tuple[float, float, int]]] = {"left": [], "right": []}
+    half_pi = math.pi / 2
+    for k, (x0, y0, x1, y1, r) in enumerate(zip(f.x0.tolist(), f.y0.tolist(), f.x1.tolist(), f.y1.tolist(), f.r.tolist())):
+        dx, dy = x1 - x0, y1 - y0
+        length2 = dx * dx + dy * dy
+        if length2 < MIN_WALL_LENGTH_M * MIN_WALL_LENGTH_M:
+            continue
+        t = min(1.0, max(0.0, -(x0 * dx + y0 * dy) / length2))
+        cx, cy = x0 + t * dx, y0 + t * dy
+        d = math.hypot(cx, cy)
+        if r < EDGE_ON_RATIO * d:
+            continue
+        bearing = math.atan2(cy, cx)
+        if abs(bearing - half_pi) <= window:
+            candidates["left"].append((d, length2, k))
+        elif abs(bearing + half_pi) <= window:
+            candidates["right"].append((d, length2, k))
     out: list[int | None] = []
-    for centre in (math.pi / 2, -math.pi / 2):
-        ds = np.where(np.abs(bearing - centre) <= window, d, np.inf)
-        nearest = ds.min()
-        if nearest == np.inf:
+    for side in ("left", "right"):
+        c = candidates[side]
+        if not c:
             out.append(None)
             continue
+        nearest = min(d for d, _, _ in c)
         # Pieces of one wall lie at about the same distance: of those, the longest fits best.
-        out.append(int(np.where(ds <= nearest + SAME_WALL_M, length, -1.0).argmax()))
+        out.append(max((l2, k) for d, l2, k in c if d <= nearest + SAME_WALL_M)[1])
     return out[0], out[1]
 
 
 def followed_index(f: Fits, side: str, window: float) -> int | None:
-    """The nearest long segment whose closest point lies within ``window`` of +-90 deg."""
+    """The segment ``side_indices`` picks on ``side``."""
     return side_indices(f, window)[0 if side == "left" else 1]
 
 
 def front_index(f: Fits, width: float) -> int | None:
     """The nearest long, steep segment crossing the strip of the car's width straight ahead."""
-    if len(f) == 0:
-        return None
     half = width / 2.0
-    ylo, yhi = np.minimum(f.y0, f.y1), np.maximum(f.y0, f.y1)
-    dx, dy = f.x1 - f.x0, f.y1 - f.y0
-    steep = np.abs(dy) >= np.abs(dx) * math.tan(FRONT_MIN_ANGLE_RAD)
-    crosses = (ylo <= half) & (yhi >= -half) & steep & (f.length >= MIN_WALL_LENGTH_M)
-    if not crosses.any():
-        return None
-    y_at = np.clip(0.0, np.maximum(ylo, -half), np.minimum(yhi, half))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        x_at = f.x0 + (y_at - f.y0) * dx / dy
-    x_at[~(crosses & (x_at > 0))] = np.inf
-    k = int(np.argmin(x_at))
-    return k if x_at[k] < np.inf else None
+    steep = math.tan(FRONT_MIN_ANGLE_RAD)
+    best, best_x = None, math.inf
+    for k, (x0, y0, x1, y1) in enumerate(zip(f.x0.tolist(), f.y0.tolist(), f.x1.tolist(), f.y1.tolist())):
+        dx, dy = x1 - x0, y1 - y0
+        ylo, yhi = min(y0, y1), max(y0, y1)
+        if ylo > half or yhi < -half or abs(dy) < abs(dx) * steep or dx * dx + dy * dy < MIN_WALL_LENGTH_M**2:
+            continue
+        y_at = min(max(0.0, max(ylo, -half)), min(yhi, half))
+        x_at = x0 + (y_at - y0) * dx / dy
+        if 0 < x_at < best_x:
+            best, best_x = k, x_at
+    return best
 
 
 def _intersection(f: Fits, i: int, j: int) -> tuple[float, float] | None:
@@ -152,8 +150,9 @@ def wall_end(f: Fits, k: int, side: str, points: np.ndarray, beam_index: np.ndar
     """
     step = -1 if side == "left" else 1
     end_i = int(f.lo[k]) if side == "left" else int(f.hi[k])
-    if (f.x0[k] if side == "left" else f.x1[k]) <= -params.max_gap:
-        return None  # the wall's forward end is behind the car: nothing ahead to report
+    fx, fy = (float(f.x0[k]), float(f.y0[k])) if side == "left" else (float(f.x1[k]), float(f.y1[k]))
+    if fx <= -params.max_gap or math.hypot(fx, fy) >= 0.95 * params.max_range:
+        return None  # the forward end is behind the car, or at the range limit (followed on, it only gets farther)
     nx, ny, r = math.cos(f.theta[k]), math.sin(f.theta[k]), float(f.r[k])
     stop = max(-1, end_i - WALL_END_LOOKAHEAD - 1) if step < 0 else min(len(points), end_i + WALL_END_LOOKAHEAD + 1)
     ahead = np.arange(end_i + step, stop, step)
