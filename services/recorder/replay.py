@@ -26,6 +26,9 @@ from services.runtime.client import StackClient
 from services.runtime.zenoh_config import ZenohSettings
 
 SOURCES = frozenset({SCAN.name, TRUTH.name})
+BLOCK = zenoh.CongestionControl.BLOCK
+"""A replay must deliver every sample: zenoh's default (drop after ~1 ms of a full queue) loses
+bursts when the CPU is busy."""
 
 
 @dataclass
@@ -71,7 +74,7 @@ def replay(settings: ZenohSettings, path: str, speed: float = 1.0, topics: set[s
         for key in summary(f):
             split = channels.split_key(key)
             if split is not None and (topics is None or split[1] in topics):
-                pubs[remap(key, client.car)] = client.session.declare_publisher(remap(key, client.car), express=True)
+                pubs[remap(key, client.car)] = client.session.declare_publisher(remap(key, client.car), express=True, congestion_control=BLOCK)
         f.seek(0)
         deadline = time.monotonic() + match_timeout
         while pubs and time.monotonic() < deadline and not all(p.matching_status.matching for p in pubs.values()):
@@ -90,7 +93,7 @@ def replay(settings: ZenohSettings, path: str, speed: float = 1.0, topics: set[s
                 if delay > 0 and stop.wait(delay):
                     break
             if key not in pubs:
-                pubs[key] = client.session.declare_publisher(key, express=True)
+                pubs[key] = client.session.declare_publisher(key, express=True, congestion_control=BLOCK)
             pubs[key].put(sample.payload)
             name = channels.split_key(key)[1] if channels.split_key(key) else key
             stats.published[name] = stats.published.get(name, 0) + 1
