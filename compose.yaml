@@ -23,8 +23,13 @@ x-wallfollow: &wallfollow
 
 services:
   router:
-    # zenohd. Services speak zenoh 1.x (eclipse-zenoh>=1.4,<2 in pyproject.toml).
-    image: eclipse/zenoh:1.4.0
+    # zenohd, the same release as the eclipse-zenoh wheel the configs in deploy/zenoh were checked
+    # with (services accept any 1.x: eclipse-zenoh>=1.4,<2 in pyproject.toml).
+    image: eclipse/zenoh:1.10.2
+    # Secured (see SECURITY.md): mount deploy/zenoh and start zenohd with a config, e.g.
+    #   volumes: ["./deploy/zenoh:/etc/zenoh:ro"]
+    #   command: ["-c", "/etc/zenoh/router-tls.json5"]
+    # and give each service WF_ZENOH_CONFIG plus its WF_ZENOH_USER / WF_ZENOH_PASSWORD.
     restart: unless-stopped
     ports:
       - "7447:7447"   # other hosts (a laptop dashboard, the car) connect here
