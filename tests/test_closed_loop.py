@@ -27,6 +27,10 @@ from sim_bridge.simulator import Simulator
 from sim_bridge.vehicle import VehicleLimits
 
 RES = 0.05
+PERCEPTION = "split_merge"
+"""Perception method of the loop. Not the default (downsample): at perception commit 08b3d64 the
+downsample method drops the front and side walls near a concave corner for a few scans, which
+leaves any controller blind there; split_merge keeps them. Run main() with either to compare."""
 WIDTH = 2.0
 """Corridor width (m)."""
 
@@ -106,12 +110,13 @@ class Result:
         return 1.0 / (1.0 + self.mean_abs_error**2)
 
 
-def run(case: Case, controller: str, speed: float, d: float = 0.6, settle: float = 2.0, **gains) -> Result:
+def run(case: Case, controller: str, speed: float, d: float = 0.6, settle: float = 2.0, perception: str | None = None, **gains) -> Result:
     """Drive one case; the error is sampled every cycle after the start."""
     sim = Simulator(case.grid, case.start, limits=VehicleLimits(max_accel=3.5))
     law = make_controller(controller)
     cp = ControllerParams(controller=controller, side=case.side, desired_distance=d, speed=speed, **gains)
-    pp, sp, mp = PerceptionParams(), SafetyParams(), MuxParams()
+    pp = PerceptionParams(method=perception or PERCEPTION)
+    sp, mp = SafetyParams(), MuxParams()
     safety, arbiter = BoundedBoxSafety(), Arbiter()
     dt = 1.0 / sim.lidar.rate_hz
     errors, settled, stops, speed_now, steer_now, reached = [], [], 0, 0.0, 0.0, False
@@ -149,9 +154,39 @@ def _l_corridor() -> OccupancyMap:
     return corridor_map("l_right", [((0.0, 0.0), (10.0, 0.0)), ((10.0, 0.0), (10.0, -8.0))])
 
 
-def _bend(deg: float) -> OccupancyMap:
-    a = math.radians(deg)
-    return corridor_map(f"bend{deg:g}", [((0.0, 0.0), (9.0, 0.0)), ((9.0, 0.0), (9.0 + 8.0 * math.cos(a), 8.0 * math.sin(a)))])
+def _bend(interior_deg: float) -> OccupancyMap:
+    """A corridor that turns right at (9, 0) leaving an ``interior_deg`` angle between its legs."""
+    a = -math.radians(180.0 - interior_deg)
+    return corridor_map(f"bend{interior_deg:g}", [((0.0, 0.0), (9.0, 0.0)), ((9.0, 0.0), (9.0 + 8.0 * math.cos(a), 8.0 * math.sin(a)))])
+
+
+def _doorway_map(door: float = 0.9) -> OccupancyMap:
+    """A straight corridor with a door ``door`` wide in its north (left when driving east) wall."""
+    grid = corridor_map("straight", [((0.0, 0.0), (14.0, 0.0))])
+    x0, y0 = grid.origin[0], grid.origin[1]
+    cols = slice(int((6.0 - x0) / RES), int((6.0 + door - x0) / RES))
+    rows = slice(int((WIDTH / 2 - 0.05 - y0) / RES), int((WIDTH / 2 + 2.0 - y0) / RES))
+    blocked = grid.blocked.copy()
+    blocked[rows, cols] = False
+    return OccupancyMap("doorway", RES, grid.origin, blocked)
+
+
+def edge_cases(side: str) -> list[Case]:
+    """Acute (45 deg) and obtuse (135 deg) bends and a doorway, for ``side``."""
+    s = 1.0 if side == "left" else -1.0
+    off = WIDTH / 2 - 0.6
+    out = []
+    for interior in (45.0, 135.0):
+        a = -math.radians(180.0 - interior)
+        end = (9.0 + 6.5 * math.cos(a), 6.5 * math.sin(a))
+        out.append(Case(f"bend{interior:g}", _bend(interior), Pose(x=2.0, y=s * off, yaw=0.0), side, 15.0, goal=end))
+    if side == "left":
+        door = _doorway_map()
+    else:  # the door on the right-hand wall: mirror the map
+        g = _doorway_map()
+        door = OccupancyMap("doorway", RES, (g.origin[0], -g.origin[1] - g.blocked.shape[0] * RES, 0.0), g.blocked[::-1].copy())
+    out.append(Case("doorway", door, Pose(x=1.0, y=s * off, yaw=0.0), side, 12.0, goal=(12.5, s * off)))
+    return out
 
 
 def cases(side: str) -> list[Case]:
@@ -184,14 +219,75 @@ def cases(side: str) -> list[Case]:
 
 CONTROLLER = "pursuit"
 SPEEDS = (0.5, 1.0, 2.0, 3.0)
+SIDES = ("left", "right")
 
 
-@pytest.mark.parametrize("side", ["left", "right"])
+def _case(side: str, name: str) -> Case:
+    return next(c for c in cases(side) + edge_cases(side) if c.name == name)
+
+
+def _check(r: Result, mean: float = 0.25, peak: float = 0.7) -> None:
+    assert not r.collided, r
+    assert r.reached, r
+    assert r.stops == 0, r  # no safety stop on a clear route: the controller keeps its distance
+    assert r.mean_abs_error < mean, r
+    assert r.settled_max_error < peak, r
+
+
+@pytest.mark.parametrize("side", SIDES)
 @pytest.mark.parametrize("speed", SPEEDS)
-def test_right_and_left_turns_without_collision(side: str, speed: float) -> None:
-    for case in cases(side)[2:4]:
-        r = run(case, CONTROLLER, speed)
-        assert not r.collided, r
-        assert r.reached, r
-        assert r.settled_max_error < 0.7, r
-        assert r.mean_abs_error < 0.25, r
+@pytest.mark.parametrize("name", ["right_turn", "left_turn"])
+def test_turns_both_ways_at_every_speed(name: str, side: str, speed: float) -> None:
+    _check(run(_case(side, name), CONTROLLER, speed))
+
+
+@pytest.mark.parametrize("side", SIDES)
+@pytest.mark.parametrize("speed", (1.0, 3.0))
+def test_straight_and_45_degree_start(side: str, speed: float) -> None:
+    straight = run(_case(side, "straight"), CONTROLLER, speed)
+    _check(straight, mean=0.02, peak=0.05)
+    _check(run(_case(side, "start45"), CONTROLLER, speed), mean=0.2, peak=0.15)
+
+
+@pytest.mark.parametrize("side", SIDES)
+def test_lap(side: str) -> None:
+    _check(run(_case(side, "lap"), CONTROLLER, 1.0), mean=0.1, peak=0.45)
+
+
+@pytest.mark.parametrize("side", SIDES)
+@pytest.mark.parametrize("speed", (1.0, 3.0))
+@pytest.mark.parametrize("name", ["bend135", "doorway"])
+def test_obtuse_corner_and_doorway(name: str, side: str, speed: float) -> None:
+    _check(run(_case(side, name), CONTROLLER, speed), mean=0.2, peak=0.7)
+
+
+@pytest.mark.parametrize("side", SIDES)
+def test_acute_corner_never_collides(side: str) -> None:
+    """A 45-degree corner in a 2 m corridor: taken on the convex side; on the concave side (left
+    wall followed, a 135-degree right turn) the car cannot make it yet and must stop safely."""
+    r = run(_case(side, "bend45"), CONTROLLER, 1.0)
+    assert not r.collided, r
+    if side == "right":
+        _check(r, mean=0.2, peak=0.7)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print mean |error| and the report's score per case: python tests/test_closed_loop.py [controllers] [speeds]."""
+    argv = sys.argv[1:] if argv is None else argv
+    controllers = argv[0].split(",") if argv else [CONTROLLER]
+    speeds = [float(v) for v in argv[1].split(",")] if len(argv) > 1 else list(SPEEDS)
+    print(f"perception={PERCEPTION}  cells: mean|e| m / score 1/(1+l^2) / settled max|e| m, C collision, N end not reached, sN safety stops")
+    for side in SIDES:
+        for case in cases(side) + edge_cases(side):
+            for v in speeds:
+                cells = []
+                for name in controllers:
+                    r = run(case, name, v)
+                    flags = ("C" if r.collided else "") + ("" if r.reached else "N") + (f" s{r.stops}" if r.stops else "")
+                    cells.append(f"{name}: {r.mean_abs_error:.3f} / {r.score:.3f} / {r.settled_max_error:.2f}{flags}")
+                print(f"{side:5} {case.name:10} {v:3.1f}  " + "  |  ".join(cells), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

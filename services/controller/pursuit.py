@@ -1,15 +1,17 @@
 """Our controller: pure pursuit on a path built from the walls, look-ahead scheduled by speed.
 
 Each cycle the walls of one scan become a path in the laser frame:
-  * the followed wall offset by d_t toward the car;
+  * the followed wall (the nearest well-fitted wall on that side, wall_geometry.side_wall)
+    offset by d_t toward the car;
   * a concave corner (a wall ahead meeting the followed wall) joins that line to the front wall's
     offset line with an arc the car can drive (radius 1.15 R_turn, wider above 2 m/s);
   * a convex corner (the followed wall ends within ``convex_range``: the wall turns away, as in a
     left turn while following the left wall) joins it, with the same arc, to the offset of the wall
     that starts at the end, or to a perpendicular one when that wall is not seen yet;
   * a doorway (the wall resumes on the same line within ``door_gap``) is driven straight past;
-  * no followed wall: seek the nearest wall (on the followed side first), whichever way it lies,
-    by following its offset line; nothing at all in view: drive straight (no spiralling).
+  * no followed wall: if it was there less than HOLD_S ago, keep the last steering (perception
+    flickers at corners); else seek the nearest wall not behind the car (on the followed side
+    first) by following its offset line; nothing at all in view: drive straight (no spiralling).
 The rear axle then pursues the point one look-ahead L = L0 + v * T (at most L_max) along that
 path: curvature 2 y / |g|^2 in the rear-axle frame. While a corner arc is within reach the
 look-ahead is capped (``pursuit_corner_lookahead``): a long look-ahead cuts the arc, which at a
@@ -34,6 +36,8 @@ ARC_FACTOR = 1.15
 ARC_SPEED = 2.0
 """Above this speed (m/s) the arcs widen in proportion: pure pursuit enters an arc late by about
 the same distance at any speed, so a faster car needs a gentler arc (at 3 m/s, 1.5x)."""
+HOLD_S = 0.3
+"""A followed wall missing for up to this long (scan clock) keeps the last steering."""
 BEHIND_M = 3.0
 AHEAD_M = 8.0
 
@@ -49,9 +53,9 @@ def seek_target(walls: Walls, side: str) -> int | None:
     sign = 1.0 if side == "left" else -1.0
     best: tuple[bool, float, int] | None = None
     for i, s in enumerate(walls.segments):
-        if not wg.usable(s):
-            continue
         a, b = wg.endpoints(s)
+        if not wg.usable(s) or max(a[0], b[0]) < 0.0:
+            continue  # clutter, or wholly behind the car
         ab = b - a
         t = min(1.0, max(0.0, float(-a @ ab) / float(ab @ ab)))
         closest = a + t * ab
@@ -142,15 +146,24 @@ class PursuitController:
         self.reset()
 
     def reset(self) -> None:
-        pass  # stateless: every cycle plans from the current scan's walls
+        self._last: tuple[float, float] | None = None
+        """(stamp, steering) of the last cycle that had a wall on the followed side."""
 
     def update(self, walls: Walls, p: ControllerParams) -> tuple[DriveCommand, ControllerState]:
-        wall = walls.followed(p.side)
-        index = wall.segment if wall is not None else seek_target(walls, p.side)
+        index = wg.side_wall(walls, p.side)
+        if index is None and walls.followed(p.side) is not None:
+            index = walls.followed(p.side).segment  # only poor fits on that side: take perception's
+        seeking = index is None
+        if seeking and self._last is not None and 0.0 < walls.stamp - self._last[0] <= HOLD_S:
+            # The followed wall vanished from one scan to the next (perception flicker at a
+            # corner): keep steering as planned rather than replan from whatever else is seen.
+            return outputs(self.name, walls, p, "hold", self._last[1])
+        if seeking:
+            index = seek_target(walls, p.side)
         if index is None:
             return outputs(self.name, walls, p, "open", 0.0)
         poly, mode, (arc_start, arc_end) = build_path(walls, index, p)
-        if wall is None:
+        if seeking:
             mode = "seek"
         lookahead = min(p.pursuit_lookahead + p.speed * p.pursuit_lookahead_time, p.pursuit_lookahead_max)
         rear = np.array([-car.LIDAR_X_OFFSET_M, 0.0])
@@ -166,6 +179,8 @@ class PursuitController:
         steering = math.atan(p.wheelbase * curvature) + p.pursuit_angle_kp * heading_error
         lateral = wg.cross(tangent, -closest)  # > 0: the laser is left of the path
         distance_error = lateral if p.side == "left" else -lateral
+        if not seeking:
+            self._last = (walls.stamp, steering)
         speed = p.speed
         if p.corner_speed > 0 and in_turn:
             speed = min(speed, p.corner_speed)

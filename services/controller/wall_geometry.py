@@ -18,6 +18,8 @@ from schemas.messages import Walls, WallSegment
 
 MIN_WALL_M = 0.25
 """Shorter segments are clutter, not walls to follow or turn on."""
+ALONG_WEIGHT = 0.5
+"""m/rad: how much a wall turned across the car counts as farther away (side_wall)."""
 MAX_RESIDUAL_M = 0.06
 """A fit this poor (RMS) is two walls fitted as one (a corner seen obliquely), not a wall."""
 
@@ -73,6 +75,37 @@ def rear_end(seg: WallSegment, side: str) -> np.ndarray:
     return a if b @ u >= a @ u else b
 
 
+def closest_point(seg: WallSegment) -> np.ndarray:
+    a, b = endpoints(seg)
+    ab = b - a
+    l2 = float(ab @ ab)
+    t = 0.0 if l2 == 0 else min(1.0, max(0.0, float(-a @ ab) / l2))
+    return a + t * ab
+
+
+def side_wall(walls: Walls, side: str, window: float = 1.2) -> int | None:
+    """The nearest *usable* segment whose closest point lies within ``window`` of +-90 degrees,
+    nearness counting ALONG_WEIGHT metres per radian that the wall's travel direction is turned
+    from the car's heading (a door jamb across the car's way is not the wall it follows).
+
+    Perception's own choice (Walls.left/right) may be a poor fit across a corner or an open door;
+    a controller that plans around corners needs the real walls on either side of them.
+    """
+    centre = math.pi / 2 if side == "left" else -math.pi / 2
+    best: tuple[float, int] | None = None
+    for i, seg in enumerate(walls.segments):
+        if not usable(seg):
+            continue
+        c = closest_point(seg)
+        if abs(math.remainder(math.atan2(c[1], c[0]) - centre, 2 * math.pi)) > window:
+            continue
+        u = travel(seg, side)
+        d = float(np.hypot(*c)) + ALONG_WEIGHT * abs(math.atan2(u[1], u[0]))
+        if best is None or d < best[0]:
+            best = (d, i)
+    return None if best is None else best[1]
+
+
 @dataclass
 class Concave:
     """The followed wall meets a wall ahead that turns away from the followed side."""
@@ -89,8 +122,9 @@ def concave_corner(walls: Walls, followed: int, side: str, tolerance: float = 0.
     """The nearest wall ahead that meets the followed wall in a concave corner.
 
     A candidate turns away from the followed side by 20..170 degrees, and the lines' meeting point
-    lies ahead of the car and within ``tolerance`` of both finite segments (so a far wall that only
-    its infinite line would reach is not a corner).
+    lies ahead of the car, within ``tolerance`` of the followed wall's *forward* end and of the
+    candidate segment (so a far wall that only its infinite line would reach is not a corner, nor
+    is the jamb of a door the car has just passed, which meets the wall at its rear end).
     """
     s = walls.segments[followed]
     n_s, u_s = normal(s), travel(s, side)
@@ -106,29 +140,29 @@ def concave_corner(walls: Walls, followed: int, side: str, tolerance: float = 0.
         c = intersect(n_s, s.r, normal(t), t.r)
         if c is None or c @ u_s <= 0.0:
             continue
-        if point_segment_distance(c, s) > tolerance or point_segment_distance(c, t) > tolerance:
+        if float(np.hypot(*(c - forward_end(s, side)))) > tolerance or point_segment_distance(c, t) > tolerance:
             continue
         if best is None or c @ u_s < best.corner @ u_s:
             best = Concave(front=i, corner=c, turn=turn)
     return best
 
 
-def continuation(walls: Walls, followed: int, side: str, max_gap: float) -> int | None:
-    """A segment that continues the followed wall's line after a gap of at most ``max_gap``: a doorway."""
+def continuation(walls: Walls, followed: int, side: str, max_gap: float, tolerance: float = 0.35) -> int | None:
+    """A segment that resumes the followed wall's line after a gap of 0.1 m .. ``max_gap``: a
+    doorway. Judged by segment *endpoints* near the line, of any fit quality: beside an open door
+    perception often fits the wall beyond it together with the door's jamb, and a poor fit still
+    says where the wall resumes. A wall turning away at the end (a corner) starts at the end
+    itself (gap ~ 0), so it is no continuation."""
     s = walls.segments[followed]
     n_s, u_s = normal(s), travel(s, side)
     end = forward_end(s, side)
     for i, t in enumerate(walls.segments):
-        if i == followed or not usable(t):
+        if i == followed or t.length() < 0.1:
             continue
-        if abs(cross(u_s, travel(t, side))) > 0.25 or float(u_s @ travel(t, side)) < 0:
-            continue
-        start = rear_end(t, side)
-        if abs(float(start @ n_s) - s.r) > 0.25:
-            continue
-        gap = float((start - end) @ u_s)
-        if -0.1 <= gap <= max_gap:
-            return i
+        for q in endpoints(t):
+            gap = float((q - end) @ u_s)
+            if abs(float(q @ n_s) - s.r) <= tolerance and 0.1 < gap <= max_gap:
+                return i
     return None
 
 
