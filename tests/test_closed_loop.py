@@ -272,12 +272,13 @@ def test_acute_corner_never_collides(side: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Print mean |error| and the report's score per case: python tests/test_closed_loop.py [controllers] [speeds]."""
+    """Print mean |error| and the report's score per case: python tests/test_closed_loop.py [controllers] [speeds] [sides]."""
     argv = sys.argv[1:] if argv is None else argv
     controllers = argv[0].split(",") if argv else [CONTROLLER]
     speeds = [float(v) for v in argv[1].split(",")] if len(argv) > 1 else list(SPEEDS)
+    sides = argv[2].split(",") if len(argv) > 2 else list(SIDES)
     print(f"perception={PERCEPTION}  cells: mean|e| m / score 1/(1+l^2) / settled max|e| m, C collision, N end not reached, sN safety stops")
-    for side in SIDES:
+    for side in sides:
         for case in cases(side) + edge_cases(side):
             for v in speeds:
                 cells = []

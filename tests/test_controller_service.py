@@ -1,0 +1,107 @@
+"""The controller and safety services over real zenoh: per-cycle state, live law switch, stops."""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+from conftest import free_port, wait_for
+from schemas.messages import FollowedWall, LaserScan, Walls, WallSegment
+from schemas.topics import CONTROLLER_STATE, DRIVE_AUTONOMY, DRIVE_SAFETY, SAFETY_STATUS, SCAN, WALLS
+from services.controller.service import build as build_controller
+from services.runtime.client import StackClient
+from services.runtime.zenoh_config import ZenohSettings
+from services.safety.service import build as build_safety
+
+
+class _Served:
+    def __init__(self, build) -> None:
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.node = build(ZenohSettings(connect=[], listen=[self.endpoint]))
+        self.thread = threading.Thread(target=self.node.run, daemon=True)
+        self.thread.start()
+        self.client = StackClient(ZenohSettings(connect=[self.endpoint], listen=["tcp/127.0.0.1:0"]))
+
+    def close(self) -> None:
+        self.client.close()
+        self.node.stop_event.set()
+        self.thread.join(timeout=10)
+
+
+def _walls(seq: int) -> Walls:
+    seg = WallSegment(x0=-1.0, y0=0.8, x1=6.0, y1=0.8, r=0.8, theta=math.pi / 2, n_points=400)
+    return Walls(stamp=seq * 0.025, seq=seq, segments=[seg], left=FollowedWall(side="left", distance=0.8, angle=0.0, segment=0))
+
+
+def test_controller_answers_every_walls_and_switches_law_live() -> None:
+    served = _Served(build_controller)
+    try:
+        c = served.client
+        assert c.wait_alive(["controller"], timeout=20) == []
+        states, drives = c.tap(CONTROLLER_STATE), c.tap(DRIVE_AUTONOMY)
+        send = c.publisher(WALLS)
+        seq = [0]
+
+        def latest(expected: str):
+            seq[0] += 1
+            send(_walls(seq[0]))
+            s = states.latest
+            return s is not None and s.controller == expected
+
+        assert wait_for(lambda: latest("dual_mode"), timeout=20, interval=0.05)
+        s, d = states.latest, drives.latest
+        assert s.mode == "distance" and abs(s.distance_error + 0.2) < 1e-9
+        assert d.steering_angle > 0 and d.source == "autonomy" and d.stamp == s.stamp  # 0.2 m too far: toward the wall
+
+        reply = c.set_params("controller", {"controller": "pursuit", "speed": 2.0})
+        assert reply.ok, reply.reason
+        assert wait_for(lambda: latest("pursuit"), timeout=10, interval=0.05)
+        assert states.latest.mode == "follow" and math.isfinite(states.latest.target_x)
+        assert drives.latest.speed == 2.0
+
+        refused = c.set_params("controller", {"speed": 9.0})
+        assert not refused.ok and "speed" in refused.reason
+        assert c.get_params("controller").values["speed"] == 2.0
+    finally:
+        served.close()
+
+
+def _scan(seq: int, front: float | None) -> LaserScan:
+    n = 1081
+    a = -2.356194490192345 + np.arange(n) * (4.71238898038469 / (n - 1))
+    with np.errstate(divide="ignore"):
+        r = np.where(np.abs(np.sin(a)) > 1e-6, 0.6 / np.abs(np.sin(a)), np.inf)
+        if front is not None:
+            r = np.minimum(r, np.where(np.cos(a) > 1e-6, front / np.maximum(np.cos(a), 1e-6), np.inf))
+    r[r > 10] = np.inf
+    return LaserScan(stamp=seq * 0.025, seq=seq, angle_min=float(a[0]), angle_max=float(a[-1]), angle_increment=float(a[1] - a[0]),
+                     range_min=0.06, range_max=10.0, ranges=r.astype(np.float32))
+
+
+def test_safety_stops_for_a_wall_ahead_and_when_scans_stop() -> None:
+    served = _Served(build_safety)
+    try:
+        c = served.client
+        assert c.wait_alive(["safety"], timeout=20) == []
+        statuses, stops = c.tap(SAFETY_STATUS), c.tap(DRIVE_SAFETY)
+        send = c.publisher(SCAN)
+        seq = [0]
+
+        def status_for(front):
+            seq[0] += 1
+            send(_scan(seq[0], front))
+            s = statuses.latest
+            return s if s is not None and s.seq == seq[0] - 1 else None
+
+        clear = wait_for(lambda: status_for(None), timeout=20, interval=0.03)
+        assert clear and not clear.stop and clear.method == "box+ttc"
+        assert not stops.samples  # nothing at the safety priority while the way is clear
+        blocked = wait_for(lambda: (lambda s: s if s and s.stop else None)(status_for(0.4)), timeout=10, interval=0.03)
+        assert blocked and "box" in blocked.rule and "0.67 m ahead" in blocked.reason
+        assert wait_for(lambda: stops.latest is not None and stops.latest.speed == 0.0, timeout=5)
+        # Scans stop arriving: the watchdog keeps commanding a stop and says why.
+        assert wait_for(lambda: statuses.latest is not None and statuses.latest.rule == "scan_timeout", timeout=10)
+        assert statuses.latest.stop and "no scan" in statuses.latest.reason
+    finally:
+        served.close()
