@@ -5,7 +5,7 @@ for every wall-extraction method.
   Targets: the default method <= 0.3 ms median, every method <= 1 ms median.
 - accuracy: fixed-seed poses in free space on every shipped map, at sigma 0.01 and 0.03 m. The
   truth for a side is the map's own wall: the boundary cells within 0.6 m of the nearest noise-free
-  hit on that side (30-150 deg), fitted by a line; sides where those cells are not straight are not
+  hit on that side (30-150 deg), fitted by a line and moved half a cell to the cells' face; sides where those cells are not straight are not
   scored, nor walls turned more than 45 deg from the heading. Poses are wall-following poses:
   heading along the nearest straight wall (either way) +- N(0, 15 deg). Errors: followed-wall
   distance (mean, p95) and angle (mean, p95), and how often a true side wall was missed. Segments: a segment is a true positive when at least 80 % of points sampled
@@ -54,10 +54,12 @@ UST_BEAMS_PER_RAD = 1080 / math.radians(270.0)
 
 
 def scaled_params(scan: LaserScan, **extra) -> PerceptionParams:
-    """Default parameters with downsample_n scaled to the scan's angular resolution (the same
-    angular spacing as n = 12 on a UST-10LX: a 180-beam scan at 1 deg gets n = 3)."""
-    n = max(1, round(PerceptionParams().downsample_n * (1.0 / abs(scan.angle_increment)) / UST_BEAMS_PER_RAD))
-    return PerceptionParams(downsample_n=n, **extra)
+    """Default parameters with the two beam-count parameters, downsample_n and hough_n, scaled to the
+    scan's angular resolution: the same angular spacing as on a UST-10LX (a 180-beam scan at 1 deg
+    gets downsample_n = 3 for 12, hough_n = 3 for 10)."""
+    ratio = (1.0 / abs(scan.angle_increment)) / UST_BEAMS_PER_RAD
+    d = PerceptionParams()
+    return PerceptionParams(downsample_n=max(1, round(d.downsample_n * ratio)), hough_n=max(2, round(d.hough_n * ratio)), **extra)
 
 
 # --- simulator poses and ground truth -------------------------------------------------------
@@ -148,7 +150,8 @@ class MapTruth:
         angle = fold_direction(math.atan2(direction[1], direction[0]) - yaw)
         if abs(angle) > TRUTH_MAX_ANGLE:
             return None
-        return abs(float(normal @ (np.array([lx, ly]) - c))), angle
+        # The cells' centres lie half a cell behind the wall's face, which is what a beam hits.
+        return abs(float(normal @ (np.array([lx, ly]) - c))) - 0.5 * self.grid.resolution, angle
 
     def segment_on_walls(self, seg, lx: float, ly: float, yaw: float) -> bool:
         n = max(2, int(seg.length() / 0.05) + 1)
@@ -264,7 +267,7 @@ def draw_panel(scan: LaserScan, walls: Walls, size: int, extent: float, title: s
     points, _ = scan_points(scan, extent * 1.5)
     for x, y in points:
         u, v = px(x, y)
-        d.point((u, v), fill=(120, 120, 120))
+        d.rectangle([u, v, u + 1, v + 1], fill=(130, 130, 130))
     for i, s in enumerate(walls.segments):
         width = 4 if (walls.left and walls.left.segment == i) or (walls.right and walls.right.segment == i) else 2
         d.line([px(s.x0, s.y0), px(s.x1, s.y1)], fill=COLOURS[i % len(COLOURS)], width=width)
@@ -284,11 +287,9 @@ def draw_panel(scan: LaserScan, walls: Walls, size: int, extent: float, title: s
 def real_data(data: Path, out: Path | None, max_scans: int | None, panel: int) -> dict:
     result: dict = {"data": str(data), "files": {}, "skipped": []}
     paths = list(recordings.find(data))
-    if data != SHIPPED_DATA:
-        expected = ["aces-corrected.log.gz", "infinite-corridor-corrected.log.gz", "intel-corrected.log.gz"]
-        for name in expected:
-            if not (data / name).exists():
-                result["skipped"].append(f"{name}: not in {data} (GPL CARMEN logs are not shipped)")
+    for name in ("aces-corrected.log.gz", "infinite-corridor-corrected.log.gz", "intel-corrected.log.gz"):
+        if not (data / name).exists():
+            result["skipped"].append(f"{name}: not in {data} (the GPL CARMEN logs are not shipped; they live in {DEFAULT_DATA})")
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     for path in paths:
@@ -392,7 +393,7 @@ def main(argv: list[str] | None = None) -> int:
         out = Path(args.out) if args.out else None
         real = real_data(data, out, args.max_scans, args.panel)
         figures["real"] = real
-        print(f"\nREAL DATA from {real['data']} (downsample_n scaled to each sensor's resolution, max_range 12 m)")
+        print(f"\nREAL DATA from {real['data']} (downsample_n and hough_n scaled to each sensor's resolution, max_range 12 m)")
         for reason in real["skipped"]:
             print(f"  skipped: {reason}")
         print(f"{'stream':<36} {'method':<12} {'scans':>5} {'segs/scan':>9} {'>=1m/scan':>9} {'med len':>7} {'cover':>6} {'resid':>6} {'left':>5} {'right':>5} {'corr':>5} {'width':>5} {'ms':>6}")

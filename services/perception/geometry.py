@@ -234,11 +234,6 @@ def merge_sequential(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, max_res
     return np.asarray(out_lo, dtype=np.int64), np.asarray(out_hi, dtype=np.int64)
 
 
-def keep_runs(lo: np.ndarray, hi: np.ndarray, min_points: int) -> tuple[np.ndarray, np.ndarray]:
-    keep = (hi - lo + 1) >= min_points
-    return lo[keep], hi[keep]
-
-
 def fit_segment(points: np.ndarray) -> WallSegment:
     """Total-least-squares line through ``points`` (ordered), clipped to the first and last point."""
     return to_segments(fit_runs(points, np.array([0]), np.array([len(points) - 1])))[0]

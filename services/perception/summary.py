@@ -64,11 +64,6 @@ def side_indices(f: Fits, window: float) -> tuple[int | None, int | None]:
     return out[0], out[1]
 
 
-def followed_index(f: Fits, side: str, window: float) -> int | None:
-    """The segment ``side_indices`` picks on ``side``."""
-    return side_indices(f, window)[0 if side == "left" else 1]
-
-
 def front_index(f: Fits, width: float) -> int | None:
     """The nearest long, steep segment crossing the strip of the car's width straight ahead."""
     half = width / 2.0
