@@ -55,7 +55,7 @@ def test_foxglove_sees_scans_as_laserscan_and_the_rest_as_json_schema_channels()
     assert (name, enc, menc) == ("foxglove.LaserScan", "jsonschema", "json")
     doc = json.loads(data)
     assert doc["timestamp"] == {"sec": 12, "nsec": 250_000_000}
-    assert doc["ranges"][:2] == [None, None] and doc["ranges"][2] == pytest.approx(float(scan.ranges[2]), rel=1e-6)
+    assert doc["ranges"][:2] == [None, None] and doc["ranges"][2] == pytest.approx(float(scan.ranges[2]), abs=5e-5)  # 0.1 mm
     assert doc["start_angle"] == pytest.approx(scan.angle_min)
     name, enc, menc, data = seen["foxglove/wf/car0/drive/out"]
     assert (name, enc, menc) == ("wallfollow.DriveCommand", "jsonschema", "json") and json.loads(data)["speed"] == 0.5

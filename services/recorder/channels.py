@@ -5,7 +5,8 @@ Raw channels keep the exact wire payload (message encoding ``wallfollow``, schem
 ``wallfollow.<Type>``) so a replay is bit-identical. Mirror channels (topic ``foxglove/<key>``,
 message encoding ``json``) carry the same message as JSON with a JSON schema: scans as
 ``foxglove.LaserScan`` (the 3D panel draws them), everything else as the pydantic model's JSON
-(Raw Messages and Plot panels). JSON has no inf/NaN, so the mirror writes non-finite numbers as null.
+(Raw Messages and Plot panels). JSON has no inf/NaN, so the mirror writes non-finite numbers as null;
+mirrored scan ranges are rounded to 0.1 mm.
 """
 
 from __future__ import annotations
@@ -102,7 +103,8 @@ FOXGLOVE_LASERSCAN_SCHEMA = {
 
 def foxglove_scan(scan: LaserScan) -> dict:
     sec = math.floor(scan.stamp)
-    ranges = np.where(np.isfinite(scan.ranges), scan.ranges, np.nan).astype(float)
+    # 0.1 mm is far below any LiDAR's noise and halves the JSON cost (shorter float reprs).
+    ranges = np.round(np.where(np.isfinite(scan.ranges), scan.ranges, np.nan).astype(float), 4)
     return {
         "timestamp": {"sec": int(sec), "nsec": int((scan.stamp - sec) * 1e9)},
         "frame_id": scan.frame_id,
@@ -110,7 +112,7 @@ def foxglove_scan(scan: LaserScan) -> dict:
         "start_angle": scan.angle_min,
         "end_angle": scan.angle_min + (scan.ranges.size - 1) * scan.angle_increment,
         "ranges": [None if math.isnan(r) else r for r in ranges.tolist()],
-        "intensities": scan.intensities.astype(float).tolist(),
+        "intensities": np.round(scan.intensities.astype(float), 4).tolist(),
     }
 
 
