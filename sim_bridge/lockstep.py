@@ -106,8 +106,8 @@ def run_in_process(scenario: Scenario, max_scans: int | None = None, overrides: 
             arb.offer("autonomy", command, 0.0)
         if "safety" in names:
             status = safety.update(scan, out_speed, safety_p, out_steer)
-            if status.stop:
-                arb.offer("safety", DriveCommand(stamp=scan.stamp, seq=scan.seq, source="safety", speed=0.0), 0.0)
+            if status.stop:  # as services/safety/service.py: stop, keeping the steering last sent out
+                arb.offer("safety", DriveCommand(stamp=scan.stamp, seq=scan.seq, source="safety", speed=0.0, steering_angle=out_steer), 0.0)
         _, answer = arb.select(mp, 0.0)
         answer = answer.model_copy(update={"seq": scan.seq})
         traj.commands.append(answer)

@@ -11,16 +11,21 @@ from sim_bridge.lockstep import run_in_process, run_stack
 SHORT = {
     "name": "short", "map": "generated/l_corner_right", "start": {"x": 5.0, "y": 8.4, "yaw": 0.05},
     "speed": 1.5, "end": {"distance": 4.5, "time_limit": 10.0},
+    "obstacles": [{"kind": "moving", "name": "foot", "start": [8.5, 7.1], "end": [8.5, 8.4], "speed": 1.5,
+                   "at_distance": 0.3, "hold": 0.8}],
     "lidar": {"noise_std": 0.02, "dropout": 0.02}, "seed": 11,
 }
-"""Into the right-hand corner with noise and dropouts: the corner turn, safety and the noise
-generator all take part, so any ordering difference would show."""
+"""Toward the right-hand corner with noise and dropouts; a foot steps into the path, so safety
+stops the car and lets it go again: every input of the mux, the speed that safety reads back from
+drive/out and the noise generator all take part, so any ordering difference would show."""
 
 
 def test_in_process_runs_repeat_exactly_and_follow_the_seed():
     s = parse_scenario(SHORT)
     a, b = run_in_process(s), run_in_process(s)
     assert a.finished and len(a.truths) > 100
+    sources = [c.source for c in a.commands]
+    assert "safety" in sources and sources[-1] == "autonomy"  # stopped for the foot, then drove on
     assert a.same_as(b)
     other = run_in_process(parse_scenario({**SHORT, "seed": 12}))
     assert not a.same_as(other)
