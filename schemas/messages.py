@@ -218,6 +218,8 @@ class GroundTruth(Message):
     end_reason: str = ""
     lockstep_misses: int = 0
     """Lockstep: scans whose answer did not arrive within the timeout."""
+    moving_obstacles: list[tuple[float, float, float]] = Field(default_factory=list)
+    """(x, y, radius) of each moving obstacle now, map frame (static ones are in SimParams.obstacles)."""
 
 
 class ControllerState(Message):

@@ -37,6 +37,11 @@ class ObstacleField:
         self.circles = self._static_circles
         self.update(0.0, 0.0)
 
+    def moving_now(self) -> list[tuple[float, float, float]]:
+        """(x, y, radius) of every moving obstacle at the last ``update``."""
+        k = len(self._static_circles)
+        return [(float(x), float(y), float(r)) for x, y, r in self.circles[k:]]
+
     def __bool__(self) -> bool:
         return bool(self.obstacles)
 

@@ -208,4 +208,5 @@ class Simulator:
             side=self.side, wall_distance=left if self.side == "left" else right,
             distance_travelled=self.travelled, collision_with=self.collision_with,
             finished=self.finished, end_reason=self.end_reason, lockstep_misses=lockstep_misses,
+            moving_obstacles=self.obstacles.moving_now(),
         )

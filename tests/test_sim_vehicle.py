@@ -170,3 +170,4 @@ def test_a_foot_with_hold_steps_back_out():
     assert ys[11] == pytest.approx(5.0)  # t = 3 s: end of the hold
     assert ys[15] == pytest.approx(6.0)  # t = 4 s: half way out
     assert ys[19] == pytest.approx(7.0)  # back where it started
+    assert sim.truth().moving_obstacles == [(9.0, pytest.approx(7.0), 0.06)]
