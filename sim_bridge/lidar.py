@@ -4,10 +4,13 @@ Why this method (chosen by measurement, see ``wallfollow bench sim``): a numba-c
 loop that sphere-traces through open space on the map's Euclidean distance transform and switches
 to exact grid traversal (Amanatides-Woo) near walls. Far from walls a beam jumps by the
 conservative free radius ``d - sqrt(2)`` cells (the distance field is measured between cell
-centres, so the true free radius around any point of the current cell is at least that); within
-two cells of a wall it walks cell boundary by cell boundary. The result is the distance to the
+centres, so the true free radius around any point of the current cell is at least that); where
+that jump would be under half a cell (about two cells from a wall) it walks cell boundary by
+cell boundary. The result is the distance to the
 first blocked cell the beam enters -- the same as the slow exact reference ``cast_rays_exact`` --
-so no beam can graze past a corner. The numpy sphere tracer this replaced took about 1 ms a scan.
+so no beam can graze past a corner. Measured (``wallfollow bench sim``): about 0.12-0.14 ms per
+1081-beam scan (7,000-8,000 scans/s on one core) against 1-1.5 ms for the vectorised numpy
+sphere tracer this replaced, with no error against the exact reference beyond float rounding.
 
 Obstacles (boxes, thin posts, a moving foot) are not rasterised: every beam is intersected
 analytically with their circles and segments, so a 2 cm chair leg on a 5 cm map is still seen.
