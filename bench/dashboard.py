@@ -5,7 +5,8 @@
    of 50 ms.
 2. stack: the control loop's scan -> drive/out latency as seen by a zenoh client (scan N received
    -> drive/out answering scan N received, one clock; autonomy or safety commands), on the simulator stack without the
-   dashboard, then with it and ``--browsers`` headless chromium pages watching (if installed).
+   dashboard, with it but no browser, and with ``--browsers`` headless chromium pages watching (if
+   installed; their software WebGL then shares this machine's cores with the stack).
 """
 
 from __future__ import annotations
@@ -96,7 +97,11 @@ def bench_stack(seconds: float, browsers: int) -> dict:
     from services.runtime.zenoh_config import ZenohSettings
 
     results = {}
-    for label, names in (("without_dashboard", CONTROL), ("with_dashboard", CONTROL + ["dashboard"])):
+    configs = (("without_dashboard", CONTROL, 0), ("dashboard_no_browser", CONTROL + ["dashboard"], 0),
+               ("dashboard_with_browsers", CONTROL + ["dashboard"], browsers))
+    for label, names, wanted in configs:
+        if label == "dashboard_with_browsers" and wanted == 0:
+            continue
         port = _free_port()
         endpoint = f"tcp/127.0.0.1:{_free_port()}"
         overrides = {"dashboard": {"port": port}}
@@ -109,13 +114,13 @@ def bench_stack(seconds: float, browsers: int) -> dict:
             if missing:
                 raise SystemExit(f"services did not come up: {missing}")
             watching = 0
-            if "dashboard" in names and browsers > 0:
+            if wanted > 0:
                 try:
                     from playwright.sync_api import sync_playwright
 
                     pw = sync_playwright().start()
                     browser = pw.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
-                    for _ in range(browsers):
+                    for _ in range(wanted):
                         page = browser.new_page(viewport={"width": 1280, "height": 800})
                         page.goto(f"http://127.0.0.1:{port}")
                         watching += 1

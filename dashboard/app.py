@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import queue
 import threading
 import time
@@ -23,19 +24,19 @@ import numpy as np
 import viser
 import zenoh
 
+from dashboard import geometry as geo
 from dashboard.controls import ParamPanel, control_specs
 from dashboard.scene import COLORS, SceneView, yaw_wxyz
 from dashboard.state import LiveState, Snapshot
-from dashboard import geometry as geo
 from schemas.messages import DriveCommand, ParamReply, ServiceHealth
 from schemas.params import SERVICE_PARAMS, DashboardParams
+from schemas.scenario import ScenarioError, load_scenario
 from schemas.topics import (
     CONTROLLER_STATE, DRIVE_ESTOP, DRIVE_OUT, MUX_STATUS, SAFETY_STATUS, SCAN, TRUTH, WALLS,
     Topic, alive_key, params_key, params_state_key,
 )
 from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
-from schemas.scenario import ScenarioError, load_scenario
 from sim_bridge.occupancy_map import MAPS_DIR, MapError, load_map
 
 TUNED = ("perception", "controller", "safety", "mux", "sim_bridge", "dashboard")
@@ -48,6 +49,8 @@ REFRESH_S = 2.0
 """Services that have not told us their parameters yet are asked again this often."""
 ESTOP_REPEAT = 3
 FOLLOW_HEIGHT_M = 14.0
+NICENESS = 10
+"""The dashboard is an observer: on a shared machine the control-path services get the CPU first."""
 NUDGE_M = 1e-4
 """Reset moves the start pose by this much (far below a map cell) so the bridge rebuilds the sim."""
 
@@ -99,6 +102,10 @@ class Dashboard:
     """Node-like: ``run()`` serves until SIGINT/SIGTERM; ``params``, ``stop_event`` and ``close()``."""
 
     def __init__(self, settings: ZenohSettings, params: DashboardParams | None = None) -> None:
+        try:
+            os.nice(NICENESS)
+        except OSError:
+            pass
         self.node: Node[DashboardParams] = Node("dashboard", settings, params or DashboardParams())
         self.car = self.node.car
         self.state = LiveState()
