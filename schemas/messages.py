@@ -220,6 +220,9 @@ class GroundTruth(Message):
     """Lockstep: scans whose answer did not arrive within the timeout."""
     moving_obstacles: list[tuple[float, float, float]] = Field(default_factory=list)
     """(x, y, radius) of each moving obstacle now, map frame (static ones are in SimParams.obstacles)."""
+    command_source: str = ""
+    """Who gave the command the car drove under since the previous scan: the mux winner
+    ("autonomy", "safety", ...), "timeout" (no command: stopped), "miss" (lockstep), "" before any."""
 
 
 class ControllerState(Message):

@@ -64,6 +64,8 @@ class SimBridge:
         self.waiting: int | None = None
         """Lockstep: seq of the scan whose answer we wait for."""
         self.answer: DriveCommand | None = None
+        self.source = ""
+        """Source of the command the car is executing (published in the ground truth)."""
         self.held = (0.0, 0.0)
         """Lockstep: (speed, steering) of the last answer, kept through a miss."""
         self.busy = False
@@ -86,7 +88,7 @@ class SimBridge:
 
     def publish(self, age: float = 0.0):
         scan = self.sim.scan()
-        truth = self.sim.truth(command_age=min(age, 1e6), lockstep_misses=self.misses)
+        truth = self.sim.truth(command_age=min(age, 1e6), lockstep_misses=self.misses, command_source=self.source)
         self.sent_at[scan.seq] = time.monotonic()
         while len(self.sent_at) > 200:
             self.sent_at.popitem(last=False)
@@ -102,8 +104,10 @@ class SimBridge:
         age = time.monotonic() - self.command_at
         if self.command is None or age > p.command_timeout:
             speed, steering = 0.0, self.sim.state.steering
+            self.source = "timeout" if self.command is not None else ""
         else:
             speed, steering = self.command.speed, self.command.steering_angle
+            self.source = self.command.source
         self.sim.advance(speed, steering, dt)
         self.publish(age)
 
@@ -164,8 +168,10 @@ class SimBridge:
         if self.answer is not None:
             self.answered = True
             self.held = (self.answer.speed, self.answer.steering_angle)
+            self.source = self.answer.source
         else:
             self.misses += 1
+            self.source = "miss"
         self.sim.advance(*self.held, 1.0 / p.lidar_rate)
 
 

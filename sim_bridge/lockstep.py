@@ -72,15 +72,15 @@ def sim_params(scenario: Scenario, extra: dict[str, dict] | None = None) -> SimP
     return SimParams().merged(merged_overrides(scenario, extra)["sim_bridge"])
 
 
-def run_in_process(scenario: Scenario, max_scans: int | None = None, overrides: dict[str, dict] | None = None) -> Trajectory:
-    """The whole control path in this process, one scan at a time (no zenoh). ``overrides``
+def run_in_process(scenario: Scenario, max_scans: int | None = None, extra_overrides: dict[str, dict] | None = None) -> Trajectory:
+    """The whole control path in this process, one scan at a time (no zenoh). ``extra_overrides``
     ({service: {param: value}}) go on top of the scenario's parameters, as ``--set`` would."""
     from services.controller.laws import make_controller
     from services.perception.core import extract_walls
     from services.safety.bounded_box import BoundedBoxSafety
 
-    over = merged_overrides(scenario, overrides)
-    sp = sim_params(scenario, overrides)
+    over = merged_overrides(scenario, extra_overrides)
+    sp = sim_params(scenario, extra_overrides)
     sim = make_simulator(sp)
     pp = PerceptionParams().merged(over.get("perception", {}))
     cp = ControllerParams().merged(over["controller"])
@@ -90,12 +90,13 @@ def run_in_process(scenario: Scenario, max_scans: int | None = None, overrides: 
     safety = BoundedBoxSafety()
     names = {i.name for i in mp.inputs}
     out_speed, out_steer = 0.0, 0.0  # what safety last heard on drive/out
+    source = ""  # who gave the command the car is executing
     traj = Trajectory(scenario.name)
     limit = max_scans if max_scans is not None else int(math.ceil(scenario.end.time_limit * sp.lidar_rate)) + 2
     t0 = time.perf_counter()
     for _ in range(limit):
         scan = sim.scan()
-        truth = sim.truth(command_age=0.0, lockstep_misses=0)
+        truth = sim.truth(command_age=0.0, lockstep_misses=0, command_source=source)
         traj.truths.append(truth)
         if truth.finished:
             break
@@ -111,7 +112,7 @@ def run_in_process(scenario: Scenario, max_scans: int | None = None, overrides: 
         _, answer = arb.select(mp, 0.0)
         answer = answer.model_copy(update={"seq": scan.seq})
         traj.commands.append(answer)
-        out_speed, out_steer = answer.speed, answer.steering_angle
+        out_speed, out_steer, source = answer.speed, answer.steering_angle, answer.source
         sim.advance(answer.speed, answer.steering_angle, 1.0 / sp.lidar_rate)
     traj.wall_seconds = time.perf_counter() - t0
     return traj
@@ -125,7 +126,7 @@ def _free_port() -> int:
 
 def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | None = None,
               log_dir: str | None = None, startup_timeout: float = 60.0, lockstep_timeout: float | None = None,
-              overrides: dict[str, dict] | None = None) -> Trajectory:
+              extra_overrides: dict[str, dict] | None = None) -> Trajectory:
     """The scenario on the real services, each its own process, lockstep over zenoh on ``endpoint``
     (default: a free loopback port). Stops everything it started before returning.
 
@@ -137,7 +138,7 @@ def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | 
     from services.runtime.zenoh_config import ZenohSettings
 
     endpoint = endpoint or f"tcp/127.0.0.1:{_free_port()}"
-    over = merged_overrides(scenario, overrides)
+    over = merged_overrides(scenario, extra_overrides)
     if lockstep_timeout is not None:
         over["sim_bridge"]["lockstep_timeout"] = lockstep_timeout
     launcher = Launcher(names=list(CONTROL_PATH), endpoint=endpoint, overrides=over, quiet=True, log_dir=log_dir)

@@ -198,7 +198,7 @@ class Simulator:
         sin = _SIDE_SIN if side == "left" else -_SIDE_SIN
         return float(np.min(cast_beams(self.grid, lx, ly, self.state.yaw, _SIDE_COS, sin, 20.0)))
 
-    def truth(self, command_age: float = 0.0, lockstep_misses: int = 0) -> GroundTruth:
+    def truth(self, command_age: float = 0.0, lockstep_misses: int = 0, command_source: str = "") -> GroundTruth:
         s = self.state
         left, right = self.side_distance("left"), self.side_distance("right")
         return GroundTruth(
@@ -208,5 +208,5 @@ class Simulator:
             side=self.side, wall_distance=left if self.side == "left" else right,
             distance_travelled=self.travelled, collision_with=self.collision_with,
             finished=self.finished, end_reason=self.end_reason, lockstep_misses=lockstep_misses,
-            moving_obstacles=self.obstacles.moving_now(),
+            moving_obstacles=self.obstacles.moving_now(), command_source=command_source,
         )

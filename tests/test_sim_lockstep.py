@@ -26,6 +26,7 @@ def test_in_process_runs_repeat_exactly_and_follow_the_seed():
     assert a.finished and len(a.truths) > 100
     sources = [c.source for c in a.commands]
     assert "safety" in sources and sources[-1] == "autonomy"  # stopped for the foot, then drove on
+    assert [t.command_source for t in a.truths[1:]] == sources[: len(a.truths) - 1]
     assert a.same_as(b)
     other = run_in_process(parse_scenario({**SHORT, "seed": 12}))
     assert not a.same_as(other)
@@ -37,6 +38,7 @@ def test_cross_process_lockstep_equals_in_process_twice(tmp_path):
     first = run_stack(s, log_dir=str(tmp_path / "run1"), lockstep_timeout=5.0)
     assert first.final.lockstep_misses == 0
     assert first.same_as(ref), _first_difference(first, ref)
+    assert [t.command_source for t in first.truths] == [t.command_source for t in ref.truths]
     second = run_stack(s, log_dir=str(tmp_path / "run2"), lockstep_timeout=5.0)
     assert second.same_as(first), _first_difference(second, first)
 
