@@ -53,5 +53,7 @@ def extract_walls(scan: LaserScan, params: PerceptionParams) -> Walls:
     lo, hi = RUNS[params.method](points, beam_index, params)
     fits = fit_runs(points, lo, hi)
     # Whatever a method's search, a run its line fits worse than this is clutter, not a wall.
-    fits = fits.select(fits.residual <= REJECT_RESIDUAL_FACTOR * params.max_residual)
+    good = fits.residual <= REJECT_RESIDUAL_FACTOR * params.max_residual
+    if not good.all():
+        fits = fits.select(good)
     return describe(scan, params.method, fits, points, beam_index, params)

@@ -172,7 +172,16 @@ def to_segments(fits: Fits) -> list[WallSegment]:
     """Fits as WallSegment messages (built without re-validation: every value is a float from numpy)."""
     cols = zip(fits.x0.tolist(), fits.y0.tolist(), fits.x1.tolist(), fits.y1.tolist(), fits.r.tolist(),
                fits.theta.tolist(), fits.n.tolist(), fits.residual.tolist())
-    return [construct(WallSegment, dict(zip(_SEGMENT_FIELDS, row))) for row in cols]
+    new, cls, fields_set = object.__new__, WallSegment, frozenset(_SEGMENT_FIELDS)
+    out = []
+    for x0, y0, x1, y1, r, theta, n, residual in cols:
+        obj = new(cls)
+        object.__setattr__(obj, "__dict__", {"x0": x0, "y0": y0, "x1": x1, "y1": y1, "r": r, "theta": theta, "n_points": n, "residual": residual})
+        object.__setattr__(obj, "__pydantic_fields_set__", set(fields_set))
+        object.__setattr__(obj, "__pydantic_extra__", None)
+        object.__setattr__(obj, "__pydantic_private__", None)
+        out.append(obj)
+    return out
 
 
 def gap_breaks(points: np.ndarray, beam_index: np.ndarray, max_gap: float, max_beam_gap: int | None = None) -> tuple[np.ndarray, np.ndarray]:
