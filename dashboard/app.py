@@ -49,6 +49,8 @@ REFRESH_S = 2.0
 """Services that have not told us their parameters yet are asked again this often."""
 ESTOP_REPEAT = 3
 FOLLOW_HEIGHT_M = 14.0
+PLACE_CHECK_S = 2.0
+"""A placed car must appear at its new pose within this long, or the page says it did not."""
 NICENESS = 10
 """The dashboard is an observer: on a shared machine the control-path services get the CPU first."""
 NUDGE_M = 1e-4
@@ -116,6 +118,7 @@ class Dashboard:
         self._log_times: dict[str, float] = {}
         self._map_param: str | None = None
         self._dragging = False
+        self._placing: tuple[float, float, float] | None = None
         self._followed: dict[int, tuple] = {}
 
         for name, topic in LATEST.items():
@@ -222,7 +225,7 @@ class Dashboard:
         hit = ground_hit(event.ray_origin, event.ray_direction)
         if hit is None:
             return
-        self._requests.put(("set", "sim_bridge", {"start_x": round(hit[0], 3), "start_y": round(hit[1], 3)}, "sim_bridge"))
+        self._place(hit[0], hit[1], None)
 
     def _request_change(self, service: str, change: dict) -> None:
         self._requests.put(("set", service, change, service))
@@ -254,7 +257,16 @@ class Dashboard:
         if event.phase == "end" and event.client is not None:
             x, y, _ = (float(v) for v in event.target.position)
             yaw = quat_yaw(np.asarray(event.target.wxyz))
-            self._requests.put(("set", "sim_bridge", {"start_x": round(x, 3), "start_y": round(y, 3), "start_yaw": round(yaw, 4)}, "sim_bridge"))
+            self._place(x, y, yaw)
+
+    def _place(self, x: float, y: float, yaw: float | None) -> None:
+        """Ask the bridge to restart the car at (x, y[, yaw]) and watch that it really does: the
+        bridge keeps the old simulation when the pose is inside a wall."""
+        change = {"start_x": round(x, 3), "start_y": round(y, 3)}
+        if yaw is not None:
+            change["start_yaw"] = round(yaw, 4)
+        self._placing = (change["start_x"], change["start_y"], time.monotonic() + PLACE_CHECK_S)
+        self._requests.put(("set", "sim_bridge", change, "sim_bridge"))
 
     # --- the request thread -----------------------------------------------------------------
 
@@ -409,7 +421,21 @@ class Dashboard:
         if err:
             self.estop_md.content = f"**⚠ release refused:** {err}"
 
+    def _check_placement(self, snap: Snapshot) -> None:
+        if self._placing is None:
+            return
+        x, y, deadline = self._placing
+        truth = snap.latest.get("truth")
+        if truth is not None and math.hypot(truth.pose.x - x, truth.pose.y - y) < 0.3:
+            self._placing = None
+            self.sim_md.content = f"car placed at ({x:.2f}, {y:.2f}) on **{self._map_param}**"
+        elif time.monotonic() > deadline:
+            self._placing = None
+            self.sim_md.content = (f"**⚠ the simulator did not restart at ({x:.2f}, {y:.2f})**: inside a wall or off the map? "
+                                   "(the sim_bridge log says why)")
+
     def _update_status(self, snap: Snapshot) -> None:
+        self._check_placement(snap)
         L = snap.latest
         ctrl, mux, safety, truth, out = L.get("controller"), L.get("mux"), L.get("safety"), L.get("truth"), L.get("drive_out")
         lines = []

@@ -6,6 +6,7 @@ Needs ``apt-get install -y chromium`` and ``pip install playwright``; skips with
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import threading
@@ -19,6 +20,7 @@ from schemas.topics import DRIVE_OUT, DRIVE_TELEOP, SCAN, TRUTH
 from services.launcher import Launcher
 from services.runtime.client import StackClient
 from services.runtime.zenoh_config import ZenohSettings
+from sim_bridge.occupancy_map import load_map
 from tests.conftest import free_port
 
 CHROMIUM = "/usr/bin/chromium"
@@ -242,4 +244,25 @@ def test_shift_click_places_the_car(stack, page):
 
     assert wait_for(placed, timeout=10), (client.get_params("sim_bridge").values, expected_x, expected_y)
     assert wait_for(lambda: truth.latest.stamp < 1.0 and abs(truth.latest.pose.x - expected_x) < 0.4, timeout=10), truth.latest
+    page.get_by_text("car placed at").first.wait_for(timeout=10_000)
+
+    # a click into solid wall: the bridge keeps its simulation and the page says so
+    grid = load_map(client.get_params("sim_bridge").values["map"])
+    time.sleep(1.0)
+    car = truth.latest.pose
+    wall = None
+    for r in np.arange(1.0, 8.0, 0.25):
+        for dx, dy in ((r, 0.0), (-r, 0.0), (0.0, r), (0.0, -r)):
+            xs, ys = np.meshgrid(np.linspace(-0.4, 0.4, 9), np.linspace(-0.4, 0.4, 9))
+            if grid.is_blocked(car.x + dx + xs, car.y + dy + ys).all():
+                wall = (dx, dy)
+                break
+        if wall:
+            break
+    assert wall is not None, "no solid wall within 8 m of the car to click on"
+    page.keyboard.down("Shift")
+    page.mouse.click(box["x"] + box["width"] / 2 + wall[0] / metres_per_px, box["y"] + box["height"] / 2 - wall[1] / metres_per_px)
+    page.keyboard.up("Shift")
+    page.get_by_text("the simulator did not restart").first.wait_for(timeout=15_000)
+    assert math.hypot(truth.latest.pose.x - car.x, truth.latest.pose.y - car.y) < 0.3
     assert client.set_params("controller", {"speed": 1.0}).ok
