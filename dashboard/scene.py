@@ -33,6 +33,7 @@ COLORS = {
     "corner": (220, 0, 200),
     "start": (0, 120, 255),
     "obstacle": (140, 80, 20),
+    "moving": (255, 60, 160),
 }
 MAX_MAP_PIXELS = 1600
 """The map image is downsampled so its longest side has at most this many pixels."""
@@ -236,6 +237,16 @@ class SceneView:
             if ctrl is not None and math.isfinite(ctrl.target_x) and math.isfinite(ctrl.target_y):
                 target = tuple(float(v[0]) for v in geo.laser_to_display([ctrl.target_x], [ctrl.target_y], pose))
             self._marker("target", target, COLORS["arc"], 0.06)
+
+            # moving obstacles where they are now (static ones are drawn from the sim parameters)
+            moving = np.zeros((0, 2, 3), dtype=np.float32)
+            if truth is not None and getattr(truth, "moving_obstacles", None):
+                a = np.linspace(0, 2 * math.pi, 17)
+                moving = np.concatenate([
+                    geo.polyline_segments(np.stack([x + max(r, 0.03) * np.cos(a), y + max(r, 0.03) * np.sin(a)], 1), 0.025)
+                    for x, y, r in truth.moving_obstacles
+                ])
+            self._line("moving_obstacles", moving, COLORS["moving"], 0.04)
 
             # trail (map frame only)
             self._polyline("trail", snap.trail if frame == "map" else np.zeros((0, 2)), COLORS["trail"], 0.02, 0.005)

@@ -314,3 +314,28 @@ def test_combined_methods_show_the_parameters_of_each():
         assert shown() == {"method", "ttc_threshold"}
     finally:
         server.stop()
+
+
+def test_scene_draws_moving_obstacles_where_the_truth_says():
+    import viser
+
+    from dashboard.scene import SceneView
+    from tests.conftest import free_port
+
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        view = SceneView(server)
+        state = LiveState()
+        truth = GroundTruth(stamp=1.0, pose=Pose(x=0.0, y=0.0, yaw=0.0))
+        if "moving_obstacles" not in GroundTruth.model_fields:
+            pytest.skip("GroundTruth has no moving_obstacles in this checkout")
+        state.put("truth", truth.model_copy(update={"moving_obstacles": [(2.0, 1.0, 0.06)]}))
+        view.update(state.snapshot())
+        pts = view._lines["moving_obstacles"].points
+        centre = pts[:, :, :2].reshape(-1, 2).mean(axis=0)
+        np.testing.assert_allclose(centre, [2.0, 1.0], atol=0.01)
+        state.put("truth", truth)
+        view.update(state.snapshot())
+        assert not view._lines["moving_obstacles"].visible
+    finally:
+        server.stop()
