@@ -90,7 +90,11 @@ class Case:
     route: float
     """Route length (m): the run lasts route / speed + 6 s at most."""
     goal: tuple[float, float] | None = None
-    """Stop early when the laser gets within 0.8 m of this point."""
+    """Stop early when the laser gets within 0.8 m of this point..."""
+    min_distance: float = 0.0
+    """...after driving at least this far (a lap ends where it started)."""
+    distance: float | None = None
+    """Or end (reached) after driving this far."""
 
 
 @dataclass
@@ -119,7 +123,7 @@ def run(case: Case, controller: str, speed: float, d: float = 0.6, settle: float
     sp, mp = SafetyParams(), MuxParams()
     safety, arbiter = BoundedBoxSafety(), Arbiter()
     dt = 1.0 / sim.lidar.rate_hz
-    errors, settled, stops, speed_now, steer_now, reached = [], [], 0, 0.0, 0.0, False
+    errors, settled, stops, speed_now, steer_now, reached, travelled = [], [], 0, 0.0, 0.0, False, 0.0
     duration = case.route / max(speed, 0.1) + 6.0
     while sim.time < duration and not sim.collided:
         scan = sim.scan()
@@ -138,12 +142,17 @@ def run(case: Case, controller: str, speed: float, d: float = 0.6, settle: float
             errors.append(abs(err))
             if sim.time >= settle:
                 settled.append(abs(err))
+        before = sim.laser_position()
         sim.advance(out.speed, out.steering_angle, dt)
-        if case.goal is not None and math.dist(sim.laser_position(), case.goal) < 0.8:
+        travelled += math.dist(before, sim.laser_position())
+        if case.goal is not None and travelled >= case.min_distance and math.dist(sim.laser_position(), case.goal) < 0.8:
+            reached = True
+            break
+        if case.distance is not None and travelled >= case.distance:
             reached = True
             break
     return Result(
-        case.name, controller, speed, sim.collided, reached or case.goal is None,
+        case.name, controller, speed, sim.collided, reached or (case.goal is None and case.distance is None),
         float(np.mean(errors)) if errors else math.inf, float(max(settled)) if settled else math.inf, stops, sim.time,
     )
 
