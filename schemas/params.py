@@ -69,7 +69,7 @@ class PerceptionParams(Params):
 
 
 class ControllerParams(Params):
-    controller: Literal["lookahead_pid", "dual_mode", "corner_cut", "pursuit"] = P("dual_mode", doc="control law (services/controller)")
+    controller: Literal["lookahead_pid", "dual_mode", "corner_cut", "pursuit"] = P("pursuit", doc="control law (services/controller); pursuit beats the report's laws in closed loop")
     side: Literal["left", "right"] = P("left", doc="wall to follow")
     desired_distance: float = P(0.6, 0.15, 3.0, "m", "target distance from the followed wall")
     speed: float = P(1.0, 0.0, car.MAX_SPEED_MPS, "m/s", "forward speed command")
