@@ -252,6 +252,15 @@ def test_turns_both_ways_at_every_speed(name: str, side: str, speed: float) -> N
 
 @pytest.mark.parametrize("side", SIDES)
 @pytest.mark.parametrize("speed", (1.0, 3.0))
+@pytest.mark.parametrize("name", ["right_turn", "left_turn"])
+def test_turns_with_the_default_perception(name: str, side: str, speed: float) -> None:
+    """The same turns with perception's default method, which loses a concave corner's walls for a
+    few scans: the controller's blind hard turn must carry it through."""
+    _check(run(_case(side, name), CONTROLLER, speed, perception=PerceptionParams().method))
+
+
+@pytest.mark.parametrize("side", SIDES)
+@pytest.mark.parametrize("speed", (1.0, 3.0))
 def test_straight_and_45_degree_start(side: str, speed: float) -> None:
     straight = run(_case(side, "straight"), CONTROLLER, speed)
     _check(straight, mean=0.02, peak=0.05)

@@ -9,6 +9,8 @@ Each cycle the walls of one scan become a path in the laser frame:
     left turn while following the left wall) joins it, with the same arc, to the offset of the wall
     that starts at the end, or to a perpendicular one when that wall is not seen yet;
   * a doorway (the wall resumes on the same line within ``door_gap``) is driven straight past;
+  * no followed wall but a wall nearer ahead than R_turn + d_t: the report's hard turn (it needs
+    only Walls.front_distance, so it survives perception losing a corner's walls);
   * no followed wall: if it was there less than HOLD_S ago, keep the last steering (perception
     flickers at corners); else seek the nearest wall not behind the car (on the followed side
     first) by following its offset line; nothing at all in view: drive straight (no spiralling).
@@ -29,7 +31,7 @@ from schemas import car
 from schemas.messages import ControllerState, DriveCommand, Walls
 from schemas.params import ControllerParams
 from services.controller import wall_geometry as wg
-from services.controller.common import outputs, r_turn
+from services.controller.common import away_sign, outputs, r_turn
 
 ARC_FACTOR = 1.15
 """Path arcs are this much wider than the car's tightest turn, leaving steering in reserve."""
@@ -154,6 +156,10 @@ class PursuitController:
         if index is None and walls.followed(p.side) is not None:
             index = walls.followed(p.side).segment  # only poor fits on that side: take perception's
         seeking = index is None
+        if seeking and walls.front_distance < r_turn(p) + p.desired_distance:
+            # No wall to plan along but one close ahead (perception lost the corner's walls):
+            # the report's hard turn, which needs only the raw front distance.
+            return outputs(self.name, walls, p, "corner", away_sign(p.side) * p.max_steering)
         if seeking and self._last is not None and 0.0 < walls.stamp - self._last[0] <= HOLD_S:
             # The followed wall vanished from one scan to the next (perception flicker at a
             # corner): keep steering as planned rather than replan from whatever else is seen.
