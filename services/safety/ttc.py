@@ -30,7 +30,7 @@ def corridor_ttc(scan: LaserScan, speed: float, steering: float, half_width: flo
     with np.errstate(invalid="ignore"):
         valid = np.isfinite(r) & (r >= scan.range_min) & (r > 0.0)
     out = np.full(r.shape, np.inf)
-    if speed <= 0.0 or not valid.any():
+    if speed <= 1e-6 or not valid.any():  # standing still: nothing is reached
         return out
     a = scan.angles()[valid]
     rv = r[valid]
