@@ -9,6 +9,7 @@ For the choice of method it also times the numpy sphere tracer that was replaced
 (pure Python) reference, and checks the fast caster's error against the reference.
 
     wallfollow bench sim [--poses 500] [--repeat 3] [--exact 5] [--compare 50] [--json PATH]
+                         [--lockstep lap_26m [--stack] [--endpoint tcp/127.0.0.1:PORT]]
 """
 
 from __future__ import annotations
@@ -124,6 +125,29 @@ def bench_step(seed: int, steps: int = 400) -> dict:
     return {"steps": steps, "steps_per_s": steps / sum(times), "median_ms": float(np.median(times)) * 1e3}
 
 
+def bench_lockstep(name: str, stack: bool, endpoint: str | None) -> dict:
+    """Scans per second of whole lockstep runs (simulator + perception + controller + safety + mux)."""
+    from sim_bridge import scenarios
+    from sim_bridge.lockstep import run_in_process, run_stack
+
+    scenario = scenarios.load(name)
+    out = {"scenario": scenario.name}
+    runs = [("in-process", lambda: run_in_process(scenario))]
+    if stack:
+        import tempfile
+
+        logs = tempfile.mkdtemp(prefix="wf-bench-sim-")  # the services' output, off the console
+        runs.append(("cross-process", lambda: run_stack(scenario, endpoint=endpoint, log_dir=logs)))
+    for label, run in runs:
+        traj = run()
+        rate = len(traj.truths) / traj.wall_seconds
+        sim_rate = scenario.overrides()["sim_bridge"]["lidar_rate"]
+        out[label] = {"scans": len(traj.truths), "wall_s": traj.wall_seconds, "scans_per_s": rate, "x_real_time": rate / sim_rate}
+        print(f"lockstep {label} {scenario.name}: {len(traj.truths)} scans in {traj.wall_seconds:.2f} s = {rate:.0f} scans/s "
+              f"({rate / sim_rate:.1f}x real time), misses {traj.final.lockstep_misses}", flush=True)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="wallfollow bench sim", description=__doc__.splitlines()[0])
     ap.add_argument("--poses", type=int, default=500)
@@ -133,6 +157,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--exact", type=int, default=5, help="also compare this many poses with the exact reference")
     ap.add_argument("--compare", type=int, default=50, help="also time the old numpy sphere tracer on this many poses")
     ap.add_argument("--maps", help="comma-separated (default: every shipped map)")
+    ap.add_argument("--lockstep", metavar="SCENARIO", help="also run this scenario in lockstep in one process (e.g. lap_26m)")
+    ap.add_argument("--stack", action="store_true", help="with --lockstep: also across the real service processes")
+    ap.add_argument("--endpoint", help="zenoh endpoint for --stack (default: a free loopback port)")
     ap.add_argument("--json", help="write the figures here")
     args = ap.parse_args(argv)
     names = args.maps.split(",") if args.maps else sorted({p.stem for p in MAPS_DIR.glob("*.y*ml")})
@@ -149,8 +176,9 @@ def main(argv: list[str] | None = None) -> int:
     step = bench_step(args.seed)
     print(f"simulator step (advance 1/40 s + 1081-beam scan + ground truth), building_31 default start: "
           f"{step['steps_per_s']:.0f} steps/s, median {step['median_ms']:.3f} ms", flush=True)
+    lockstep = bench_lockstep(args.lockstep, args.stack, args.endpoint) if args.lockstep else {}
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"benchmark": "sim", "lidar": "ust10lx", "method": "numba sphere tracing + exact cell walk",
-                       "maps": results, "step": step}, f, indent=2)
+                       "maps": results, "step": step, "lockstep": lockstep}, f, indent=2)
     return 0
