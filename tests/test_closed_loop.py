@@ -46,17 +46,24 @@ def corridor_map(name: str, legs: list[tuple[tuple[float, float], tuple[float, f
     ys = lo[1] + (np.arange(rows) + 0.5) * RES
     X, Y = np.meshgrid(xs, ys)
     free = np.zeros((rows, cols), dtype=bool)
-    for k, (a, b) in enumerate(legs):
-        a, b = np.array(a, float), np.array(b, float)
+
+    def frame(leg):
+        a, b = np.array(leg[0], float), np.array(leg[1], float)
         u = (b - a) / np.linalg.norm(b - a)
-        ext0 = ext1 = 0.0
+        return (X - a[0]) * u[0] + (Y - a[1]) * u[1], -(X - a[0]) * u[1] + (Y - a[1]) * u[0], float(np.linalg.norm(b - a))
+
+    strips = [frame(leg) for leg in legs]
+    for k, (along, across, length) in enumerate(strips):
+        inside = np.abs(across) <= width / 2
+        free |= inside & (along >= 0.0) & (along <= length)
+        # The outer corner is filled by extending each leg, but only where the extension also lies
+        # in the neighbouring leg's strip (else an acute bend would cut a notch in the outer wall).
         if k > 0:
-            ext0 = _extension(legs[k - 1], (a, b), width)
+            ext = _extension(legs[k - 1], legs[k], width)
+            free |= inside & (along < 0.0) & (along >= -ext) & (np.abs(strips[k - 1][1]) <= width / 2)
         if k + 1 < len(legs):
-            ext1 = _extension((a, b), legs[k + 1], width)
-        along = (X - a[0]) * u[0] + (Y - a[1]) * u[1]
-        across = -(X - a[0]) * u[1] + (Y - a[1]) * u[0]
-        free |= (along >= -ext0) & (along <= np.linalg.norm(b - a) + ext1) & (np.abs(across) <= width / 2)
+            ext = _extension(legs[k], legs[k + 1], width)
+            free |= inside & (along > length) & (along <= length + ext) & (np.abs(strips[k + 1][1]) <= width / 2)
     return OccupancyMap(name, RES, (float(lo[0]), float(lo[1]), 0.0), ~free)
 
 
@@ -280,13 +287,12 @@ def test_obtuse_corner_and_doorway(name: str, side: str, speed: float) -> None:
 
 
 @pytest.mark.parametrize("side", SIDES)
-def test_acute_corner_never_collides(side: str) -> None:
-    """A 45-degree corner in a 2 m corridor: taken on the convex side; on the concave side (left
-    wall followed, a 135-degree right turn) the car cannot make it yet and must stop safely."""
-    r = run(_case(side, "bend45"), CONTROLLER, 1.0)
-    assert not r.collided, r
-    if side == "right":
-        _check(r, mean=0.2, peak=0.7)
+@pytest.mark.parametrize("speed", (1.0, 3.0))
+def test_acute_corner(side: str, speed: float) -> None:
+    """A 45-degree corner in a 2 m corridor (a 135-degree turn): concave with the left wall
+    followed, convex with the right. The arc cannot stay 0.6 m from the walls through such a turn,
+    hence the wider error bound."""
+    _check(run(_case(side, "bend45"), CONTROLLER, speed), mean=0.2, peak=1.0)
 
 
 def main(argv: list[str] | None = None) -> int:
