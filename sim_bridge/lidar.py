@@ -90,6 +90,10 @@ def march_table(grid: OccupancyMap) -> np.ndarray:
 def _march(table, ox, oy, dx, dy, limit):
     """Cells from grid point (ox, oy) along unit (dx, dy) to the first blocked cell; inf past limit."""
     rows, cols = table.shape
+    step_c = 1 if dx > 0.0 else -1
+    step_r = 1 if dy > 0.0 else -1
+    dtc = 1.0 / abs(dx) if dx != 0.0 else np.inf
+    dtr = 1.0 / abs(dy) if dy != 0.0 else np.inf
     t = 0.0
     while t <= limit:
         px = ox + t * dx
@@ -106,20 +110,40 @@ def _march(table, ox, oy, dx, dy, limit):
         if v != _WALK:
             t += (v - 2) * (1.0 / _STEPS_PER_CELL)
             continue
-        # exact step to the next cell boundary along the beam (Amanatides-Woo)
+        # near a wall: exact cell-by-cell traversal (Amanatides-Woo) with integer cell indices, so
+        # a point on a cell boundary can never stall the march
         if dx > 0.0:
-            tx = (col + 1 - px) / dx
+            tmc = t + (col + 1 - px) / dx
         elif dx < 0.0:
-            tx = (col - px) / dx
+            tmc = t + (col - px) / dx
         else:
-            tx = np.inf
+            tmc = np.inf
         if dy > 0.0:
-            ty = (row + 1 - py) / dy
+            tmr = t + (row + 1 - py) / dy
         elif dy < 0.0:
-            ty = (row - py) / dy
+            tmr = t + (row - py) / dy
         else:
-            ty = np.inf
-        t += min(tx, ty) + 1e-9  # land just inside the next cell, not on the shared boundary
+            tmr = np.inf
+        while True:
+            if tmc < tmr:
+                t = tmc
+                col += step_c
+                tmc += dtc
+            else:
+                t = tmr
+                row += step_r
+                tmr += dtr
+            if t > limit:
+                return np.inf
+            if col < 0 or col >= cols or row < 0 or row >= rows:
+                return t
+            v = table[row, col]
+            if v == _BLOCKED:
+                return t
+            if v != _WALK:
+                # open space again: jump from this cell (its radius holds on its boundary too)
+                t += (v - 2) * (1.0 / _STEPS_PER_CELL)
+                break
     return np.inf
 
 

@@ -75,3 +75,20 @@ def test_box_segments_are_intersected_exactly():
     assert r[0] == pytest.approx(1.0)
     assert r[1] == pytest.approx(math.hypot(1.0, 0.4))
     assert r[2] > 2.0  # misses the segment, hits the room wall
+
+
+def test_starts_on_cell_corners_and_nearly_axis_aligned_beams_match_the_reference():
+    """Points on cell boundaries (common when a map's yaw is pi) and beams a hair off an axis are
+    where a floor-based march can stall or slip; check them against the reference."""
+    rng = np.random.default_rng(5)
+    blocked = rng.random((60, 60)) < 0.08
+    blocked[0, :] = blocked[-1, :] = blocked[:, 0] = blocked[:, -1] = True
+    blocked[28:32, 28:32] = False
+    for origin in [(0.0, 0.0, 0.0), (3.0, 3.0, math.pi), (1.0, -2.0, 0.5)]:
+        grid = OccupancyMap("noise", 0.05, origin, blocked)
+        x, y = (float(v) for v in grid.grid_to_world(30.0, 30.0))  # a cell corner
+        axis = np.array([0.0, math.pi / 2, math.pi, -math.pi / 2]) + origin[2]
+        angles = np.concatenate([axis, axis + 1e-9, axis - 1e-12, rng.uniform(-math.pi, math.pi, 40)])
+        fast = cast_rays(grid, x, y, angles, 10.0)
+        ref = cast_rays_exact(grid, x, y, angles, 10.0)
+        np.testing.assert_allclose(fast, ref, atol=1e-6)
