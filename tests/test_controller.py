@@ -257,3 +257,22 @@ def test_pursuit_corner_speed_limits_the_command_only_in_turns() -> None:
     p = ControllerParams(controller="pursuit", speed=3.0, corner_speed=1.5)
     assert law.update(corner, p)[0].speed == 1.5
     assert law.update(straight, p)[0].speed == 3.0
+
+
+def test_pursuit_holds_its_steering_through_a_brief_wall_dropout() -> None:
+    law = make_controller("pursuit")
+    p = ControllerParams()
+    seen = walls([seg(-1.0, 0.9, 8.0, 0.9)], left=0, stamp=1.0)
+    first = law.update(seen, p)[0].steering_angle
+    assert first > 0
+    held, state = law.update(walls([], stamp=1.1), p)
+    assert state.mode == "hold" and held.steering_angle == first
+    later, state = law.update(walls([], stamp=1.5), p)  # gone for longer than HOLD_S
+    assert state.mode == "open" and later.steering_angle == 0.0
+
+
+def test_pursuit_turns_hard_when_blind_with_a_wall_close_ahead() -> None:
+    blind = walls([], front=1.0)
+    assert steer("pursuit", blind) == (-car.MAX_STEERING_RAD, "corner")
+    assert steer("pursuit", blind, side="right") == (car.MAX_STEERING_RAD, "corner")
+    assert steer("pursuit", walls([], front=R_TURN + 0.7))[1] == "open"
