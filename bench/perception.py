@@ -54,12 +54,12 @@ UST_BEAMS_PER_RAD = 1080 / math.radians(270.0)
 
 
 def scaled_params(scan: LaserScan, **extra) -> PerceptionParams:
-    """Default parameters with the two beam-count parameters, downsample_n and hough_n, scaled to the
-    scan's angular resolution: the same angular spacing as on a UST-10LX (a 180-beam scan at 1 deg
-    gets downsample_n = 3 for 12, hough_n = 3 for 10)."""
+    """Default parameters with downsample_n scaled to the scan's angular resolution: the same angular
+    spacing as n = 12 on a UST-10LX (a 180-beam scan at 1 deg gets n = 3). hough_n is not scaled:
+    with fewer points per average the votes scatter and coverage falls (measured: 17 % instead of
+    46 % on the ACES log with n = 3 instead of 10)."""
     ratio = (1.0 / abs(scan.angle_increment)) / UST_BEAMS_PER_RAD
-    d = PerceptionParams()
-    return PerceptionParams(downsample_n=max(1, round(d.downsample_n * ratio)), hough_n=max(2, round(d.hough_n * ratio)), **extra)
+    return PerceptionParams(downsample_n=max(1, round(PerceptionParams().downsample_n * ratio)), **extra)
 
 
 # --- simulator poses and ground truth -------------------------------------------------------
@@ -393,7 +393,7 @@ def main(argv: list[str] | None = None) -> int:
         out = Path(args.out) if args.out else None
         real = real_data(data, out, args.max_scans, args.panel)
         figures["real"] = real
-        print(f"\nREAL DATA from {real['data']} (downsample_n and hough_n scaled to each sensor's resolution, max_range 12 m)")
+        print(f"\nREAL DATA from {real['data']} (downsample_n scaled to each sensor's resolution, max_range 12 m)")
         for reason in real["skipped"]:
             print(f"  skipped: {reason}")
         print(f"{'stream':<36} {'method':<12} {'scans':>5} {'segs/scan':>9} {'>=1m/scan':>9} {'med len':>7} {'cover':>6} {'resid':>6} {'left':>5} {'right':>5} {'corr':>5} {'width':>5} {'ms':>6}")
