@@ -256,3 +256,20 @@ def cast_rays_exact(grid: OccupancyMap, x: float, y: float, angles: np.ndarray, 
                 t, row, t_max_r = t_max_r, row + step_r, t_max_r + t_delta_r
     out[out > max_range] = np.inf
     return out
+
+
+def warm_up() -> float:
+    """Compile (first time on this machine) or load the cached caster; returns the seconds it took.
+    ``python -m sim_bridge.lidar`` does this, e.g. in an image build, so no service pays for it."""
+    import time
+
+    t = time.perf_counter()
+    grid = OccupancyMap("warm", 0.05, (0.0, 0.0, 0.0), np.pad(np.zeros((8, 8), dtype=bool), 1, constant_values=True))
+    cast_rays(grid, 0.25, 0.25, np.linspace(-1.0, 1.0, 5), 10.0, circles=np.array([[0.4, 0.25, 0.01]]),
+              segments=np.array([[0.1, 0.1, 0.2, 0.2]]))
+    cast_rays(grid, 0.25, 0.25, np.linspace(-1.0, 1.0, 5), 10.0)
+    return time.perf_counter() - t
+
+
+if __name__ == "__main__":
+    print(f"sim_bridge.lidar: ray caster ready in {warm_up():.2f} s (numba cache: {numba.config.CACHE_DIR or 'next to lidar.py'})")
