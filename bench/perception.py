@@ -356,7 +356,7 @@ def real_data(data: Path, out: Path | None, max_scans: int | None, panel: int) -
 
 def main(argv: list[str] | None = None) -> int:
     p = parser(__doc__)
-    p.add_argument("--out", default="bench-out/perception", help="directory for the real-data PNGs (default %(default)s)")
+    p.add_argument("--out", default=".bench/perception", help="directory for the real-data PNGs (default %(default)s)")
     p.add_argument("--data", default=None, help=f"recordings directory (default {DEFAULT_DATA}, else {SHIPPED_DATA})")
     p.add_argument("--poses", type=int, default=25, help="accuracy: poses per map (default %(default)s)")
     p.add_argument("--repeat", type=int, default=20, help="speed: passes over 30 scans per method (default %(default)s)")
