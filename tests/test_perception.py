@@ -9,7 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import perception_scenes as ps
+import test_perception_scenes as ps
 from schemas.codec import decode, encode
 from schemas.messages import LaserScan, Walls, WallSegment
 from schemas.params import ParamError, PerceptionParams

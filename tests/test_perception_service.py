@@ -5,7 +5,7 @@ from __future__ import annotations
 import threading
 import time
 
-import perception_scenes as ps
+import test_perception_scenes as ps
 import pytest
 from conftest import free_port, wait_for
 from schemas.messages import LaserScan

@@ -1,4 +1,4 @@
-"""Synthetic laser scans of known walls, for the perception tests (exact ray/segment intersection)."""
+"""Synthetic laser scans of known walls for the perception tests (exact ray/segment intersection; no tests here)."""
 
 from __future__ import annotations
 
