@@ -42,12 +42,17 @@ def _straight_windows(sums: PrefixSums, length: int, tail: int, r2_min: float, r
     small = np.maximum(half - root, 0.0)
     # 1 - small / big >= r2_min  <=>  small <= (1 - r2_min) * big (no division)
     ok = (small <= (1.0 - r2_min) * (half + root)) & (small <= rms_max * rms_max)
-    phi = 0.5 * np.arctan2(2.0 * b, a - c)
-    nx, ny = -np.sin(phi), np.cos(phi)
-    rc = nx * sx + ny * sy
-    tx, ty, txx, txy, tyy = at_hi - table[:, length - tail : length - tail + count]
-    sq = nx * nx * txx + 2 * nx * ny * txy + ny * ny * tyy - 2 * rc * (nx * tx + ny * ty) + rc * rc * tail
-    return ok & (sq <= tail_max * tail_max * tail)
+    # The tail test (trigonometry and a second table slice) only for windows that passed so far.
+    sel = np.flatnonzero(ok)
+    if sel.size:
+        a, b, c, sx, sy = a[sel], b[sel], c[sel], sx[sel], sy[sel]
+        phi = 0.5 * np.arctan2(2.0 * b, a - c)
+        nx, ny = -np.sin(phi), np.cos(phi)
+        rc = nx * sx + ny * sy
+        tx, ty, txx, txy, tyy = at_hi[:, sel] - table[:, length - tail + sel]
+        sq = nx * nx * txx + 2 * nx * ny * txy + ny * ny * tyy - 2 * rc * (nx * tx + ny * ty) + rc * rc * tail
+        ok[sel] = sq <= tail_max * tail_max * tail
+    return ok
 
 
 def runs(points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -> tuple[np.ndarray, np.ndarray]:
