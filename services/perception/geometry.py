@@ -37,6 +37,8 @@ def scan_points(scan: LaserScan, max_range: float) -> tuple[np.ndarray, np.ndarr
     points = np.empty((index.size, 2), order="F")  # columns contiguous: x and y reductions are fast
     np.multiply(rv, np.cos(angles), out=points[:, 0])
     np.multiply(rv, np.sin(angles), out=points[:, 1])
+    points.flags.writeable = False  # shared read-only by the methods (see prefix_sums)
+    index.flags.writeable = False
     return points, index
 
 
@@ -69,6 +71,23 @@ class PrefixSums:
         n = (hi + 1 - lo).astype(np.float64)
         sx, sy, sxx, sxy, syy = (self.table[:, hi + 1] - self.table[:, lo]) / n
         return n, sx, sy, sxx - sx * sx, sxy - sx * sy, syy - sy * sy
+
+
+_LAST_SUMS: tuple[object, "PrefixSums | None"] = (None, None)
+
+
+def prefix_sums(points: np.ndarray) -> PrefixSums:
+    """PrefixSums of ``points``, shared between a method and the final fit of the same scan. Only
+    read-only arrays (what scan_points returns) are remembered, by identity: they cannot change."""
+    global _LAST_SUMS
+    if points.flags.writeable:
+        return PrefixSums(points)
+    last = _LAST_SUMS  # one read: another thread may replace the pair, never tear it
+    if last[0] is points and last[1] is not None:
+        return last[1]
+    sums = PrefixSums(points)
+    _LAST_SUMS = (points, sums)
+    return sums
 
 
 def eigen(a, b, c):
@@ -136,7 +155,7 @@ def fit_runs(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, sums: PrefixSum
         empty = np.zeros(0)
         return Fits(lo, hi, empty, empty, empty, empty, empty, empty, np.zeros(0, dtype=np.int64), empty)
     if sums is None:
-        sums = PrefixSums(points)
+        sums = prefix_sums(points)
     n, mx, my, a, b, c = sums.moments(lo, hi)
     _, small, phi = eigen(a, b, c)
     dx, dy = np.cos(phi), np.sin(phi)
@@ -212,7 +231,7 @@ def merge_sequential(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, max_res
     if lo.size < 2:
         return lo, hi
     if sums is None:
-        sums = PrefixSums(points)
+        sums = prefix_sums(points)
     t_lo = sums.table[:, lo].T.tolist()
     t_hi = sums.table[:, hi + 1].T.tolist()
     los, his = lo.tolist(), hi.tolist()

@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from schemas.params import PerceptionParams
-from services.perception.geometry import PrefixSums, gap_breaks
+from services.perception.geometry import PrefixSums, prefix_sums, gap_breaks
 
 GROWTH = 2
 """Ratio between successive trial lengths."""
@@ -61,7 +61,7 @@ def runs(points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -
     m = max(3, params.split_min_points)
     if total < m:
         return empty, empty
-    sums = PrefixSums(points)
+    sums = prefix_sums(points)
     gap_lo, gap_hi = gap_breaks(points, beam_index, params.max_gap)
     run_end = np.repeat(gap_hi, gap_hi - gap_lo + 1)
     starts = np.arange(total)

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from schemas.params import PerceptionParams
-from services.perception.geometry import PrefixSums, fit_runs, merge_sequential
+from services.perception.geometry import PrefixSums, prefix_sums, fit_runs, merge_sequential
 
 
 def runs(points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -> tuple[np.ndarray, np.ndarray]:
@@ -36,7 +36,7 @@ def runs(points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -
     lo, hi = lo[keep], hi[keep]
     if lo.size == 0:
         return empty, empty
-    sums = PrefixSums(points)
+    sums = prefix_sums(points)
     fits = fit_runs(points, lo, hi, sums)
     good = fits.residual <= params.max_residual
     # Join touching windows while one line fits them all (short windows' own directions are too
