@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from schemas.params import PerceptionParams
-from services.perception.geometry import PrefixSums, prefix_sums, gap_breaks
+from services.perception.geometry import PrefixSums, gap_breaks, prefix_sums
 
 GROWTH = 2
 """Ratio between successive trial lengths."""

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from schemas.params import PerceptionParams
-from services.perception.geometry import PrefixSums, prefix_sums, fit_runs, merge_sequential
+from services.perception.geometry import fit_runs, merge_sequential, prefix_sums
 
 
 def runs(points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -> tuple[np.ndarray, np.ndarray]:
