@@ -181,14 +181,6 @@ class DashboardParams(Params):
     port: int = P(8080, 1, 65535, doc="web server port (read at start)")
 
 
-SERVICE_PARAMS: dict[str, type[Params]] = {
-    "perception": PerceptionParams,
-    "controller": ControllerParams,
-    "safety": SafetyParams,
-    "mux": MuxParams,
-    "sim_bridge": SimParams,
-    "dashboard": DashboardParams,
-}
 _ROS_NAME = r"^/?[A-Za-z_~][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$"
 
 
@@ -221,5 +213,13 @@ class ReplayParams(Params):
     min_range: float = P(0.0, 0.0, 1.0, "m", "returns below this are error codes: published as NaN (0: the scan's range_min)")
 
 
+SERVICE_PARAMS: dict[str, type[Params]] = {
+    "perception": PerceptionParams,
+    "controller": ControllerParams,
+    "safety": SafetyParams,
+    "mux": MuxParams,
+    "sim_bridge": SimParams,
+    "dashboard": DashboardParams,
     "car_bridge": CarBridgeParams,
     "replay_bridge": ReplayParams,
+}
