@@ -26,12 +26,12 @@ def eval_main(suites: list[str], files: list[str], in_process: bool, out: str | 
     bar = tqdm(runs, unit="scenario", desc=f"eval ({mode})")
     for run in bar:
         bar.set_postfix_str(f"{run.suite}/{run.path.stem}")
-        score, traj = run_one(run, in_process, overrides, alpha, log_dir=str(out_dir / "logs") if out_dir else None)
+        score, traj, stops = run_one(run, in_process, overrides, alpha, log_dir=str(out_dir / "logs") if out_dir else None)
         scores.append(score)
         if out_dir and pictures:
             from evaluation.plot import draw_run
 
-            draw_run(run.scenario, traj, score, out_dir / f"{run.suite}_{run.path.stem}.png")
+            draw_run(run.scenario, traj, score, stops, out_dir / f"{run.suite}_{run.path.stem}.png")
     results = EvalResults(mode=mode, results=scores, wall_time=time.perf_counter() - t0)
     table = results_table(scores)
     print(table)

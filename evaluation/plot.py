@@ -28,7 +28,7 @@ def _error_colour(e: float) -> tuple[int, int, int]:
     return (int(255 * a), int(200 * (1 - a)), 40) if abs(e) > BAND_M else (0, 170, 60)
 
 
-def draw_run(scenario: Scenario, traj: Trajectory, score: ScenarioScore, path: Path) -> Path:
+def draw_run(scenario: Scenario, traj: Trajectory, score: ScenarioScore, stops: np.ndarray, path: Path) -> Path:
     grid = load_map(scenario.map)
     poses = np.array([[t.pose.x, t.pose.y, t.pose.yaw] for t in traj.truths])
     margin = 2.5
@@ -60,8 +60,9 @@ def draw_run(scenario: Scenario, traj: Trajectory, score: ScenarioScore, path: P
     errors = [t.wall_distance - scenario.desired_distance for t in traj.truths]
     for a, b, e in zip(traj.truths, traj.truths[1:], errors):
         draw.line([px(a.pose.x, a.pose.y), px(b.pose.x, b.pose.y)], fill=_error_colour(e), width=3)
-    for prev, t in zip(traj.truths, traj.truths[1:]):
-        if t.command_source == "safety" and prev.command_source != "safety":
+    for i in range(1, len(traj.truths)):
+        if stops[i] and not stops[i - 1]:
+            t = traj.truths[i]
             u, v = px(t.pose.x, t.pose.y)
             draw.rectangle([u - 6, v - 6, u + 6, v + 6], outline=(255, 150, 0), width=3)
     hit = next((t for t in traj.truths if t.collision), None)

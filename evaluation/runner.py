@@ -65,14 +65,13 @@ def mit_errors(scenario: Scenario, truths: list) -> np.ndarray:
     return out
 
 
-def score_run(run: ScenarioRun, traj: Trajectory, wall_time: float, alpha: float, params: dict) -> ScenarioScore:
+def score_run(run: ScenarioRun, traj: Trajectory, wall_time: float, alpha: float, params: dict, stops: np.ndarray) -> ScenarioScore:
     sc = run.scenario
     truths = traj.truths
     errors = np.array([t.wall_distance - sc.desired_distance for t in truths])
     summary = summarize_errors(errors, alpha)
     mit = mit_errors(sc, truths)
     mit = mit[np.isfinite(mit)]
-    stops = np.array([t.command_source == "safety" for t in truths])
     collisions = int(any(t.collision for t in truths))
     final = truths[-1]
     report = None
@@ -99,7 +98,10 @@ def effective_params(scenario: Scenario, extra: dict[str, dict]) -> dict:
     return out
 
 
-def run_one(run: ScenarioRun, in_process: bool, extra: dict[str, dict], alpha: float, log_dir: str | None = None) -> tuple[ScenarioScore, Trajectory]:
+def run_one(run: ScenarioRun, in_process: bool, extra: dict[str, dict], alpha: float,
+            log_dir: str | None = None) -> tuple[ScenarioScore, Trajectory, np.ndarray]:
+    """Run one scenario; return its score, trajectory and, per step, whether safety was stopping
+    (the ground truth names the mux input the car drove under)."""
     scenario = run.scenario
     params = effective_params(scenario, extra)
     t0 = time.perf_counter()
@@ -108,4 +110,5 @@ def run_one(run: ScenarioRun, in_process: bool, extra: dict[str, dict], alpha: f
     else:
         traj = run_stack(scenario, log_dir=log_dir, extra_overrides=extra)
     wall = time.perf_counter() - t0
-    return score_run(run, traj, wall, alpha, params), traj
+    stops = np.array([t.command_source == "safety" for t in traj.truths])
+    return score_run(run, traj, wall, alpha, params, stops), traj, stops

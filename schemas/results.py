@@ -18,6 +18,7 @@ class ScenarioScore(BaseModel):
     max_abs_error: float
     mit_error: float = Field(description="MIT harness: mean | mean|y| of side points with 0<x<1.5 m - desired | (m)")
     reached_end: bool
+    end_reason: str = ""
     sim_time: float = Field(description="simulated seconds until the end condition or the time limit")
     wall_time: float = Field(description="wall-clock seconds the run took")
     collisions: int

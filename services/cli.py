@@ -260,6 +260,19 @@ def main(argv: list[str] | None = None) -> int:
     bench = sub.add_parser("bench", help="run a benchmark: codec, latency, sim, ...")
     bench.add_argument("name")
 
+    ev = sub.add_parser("eval", help="run scenario suites through the stack and score them like the report")
+    ev.add_argument("--suite", action="append", choices=["report", "edge", "noise"], help="suite folder under scenarios/ (repeatable; default report)")
+    ev.add_argument("--scenario", action="append", default=[], help="any scenario YAML file (repeatable)")
+    ev.add_argument("--in-process", action="store_true", help="same cores in this process, no zenoh (same numbers)")
+    ev.add_argument("--out", help="write results.json, results.md and one PNG per scenario here")
+    ev.add_argument("--alpha", type=float, default=1.0, help="score = 1 / (1 + (alpha * l)^2) (default 1)")
+    ev.add_argument("--set", action="append", help="service parameter for every scenario, e.g. controller.controller=dual_mode")
+    ev.add_argument("--no-pictures", action="store_true")
+
+    cmp_ = sub.add_parser("compare", help="two results.json side by side, per scenario: better or worse")
+    cmp_.add_argument("a")
+    cmp_.add_argument("b")
+
     args, rest = parser.parse_known_args(argv)
     if args.command == "bench":
         return cmd_bench(args, rest)
@@ -268,6 +281,14 @@ def main(argv: list[str] | None = None) -> int:
         rest = [r for r in rest if r not in args.assignments]
     if rest:
         parser.error(f"unrecognized arguments: {' '.join(rest)}")
+    if args.command == "eval":
+        from evaluation.cli import eval_main
+
+        return eval_main(args.suite or [], args.scenario, args.in_process, args.out, args.alpha, _parse_sets(args.set), not args.no_pictures)
+    if args.command == "compare":
+        from evaluation.cli import compare_main
+
+        return compare_main(args.a, args.b)
     return {"up": cmd_up, "service": cmd_service, "router": cmd_router, "params": cmd_params, "status": cmd_status,
             "record": cmd_record, "replay": cmd_replay}[args.command](args)
 
