@@ -156,16 +156,18 @@ class Node(Generic[P]):
         with self._wake:
             if not self._has_pending():
                 self._wake.wait(wait)
-            batches = [(inbox, list(inbox.pending)) for inbox in self._inboxes if inbox.pending]
-            for inbox, _ in batches:
+            # Handle samples in the order they arrived, across topics: a service that reads two
+            # inputs (safety: scans and drive/out) sees them as they happened.
+            pending = [(received, i, inbox, payload) for i, inbox in enumerate(self._inboxes) for payload, received in inbox.pending]
+            for inbox in self._inboxes:
                 inbox.pending.clear()
             queries = list(self._queries)
             self._queries.clear()
         for query in queries:
             self._handle_query(query)
-        for inbox, items in batches:
-            for payload, received in items:
-                self._dispatch(inbox, payload, received)
+        pending.sort(key=lambda item: (item[0], item[1]))
+        for received, _, inbox, payload in pending:
+            self._dispatch(inbox, payload, received)
         now = time.monotonic()
         for timer in self._timers:
             if now >= timer.due:
