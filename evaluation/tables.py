@@ -31,9 +31,14 @@ def goals(results: EvalResults) -> list[str]:
     report = [r for r in results.results if r.suite == "report"]
     lines = []
     if report:
+        # A run counts only if it also reached its end without a collision: a car that stops short
+        # scores well on distance error alone.
         low = min(report, key=lambda r: r.score)
-        lines.append(f"every report task >= {GOAL_SCORE}: {'met' if low.score >= GOAL_SCORE else 'NOT met'} (lowest {low.scenario} {low.score:.4f})")
-        beaten = [r for r in report if r.report_score is not None and r.score > r.report_score]
+        failed = [r.scenario for r in report if not r.reached_end or r.collisions]
+        ok = low.score >= GOAL_SCORE and not failed
+        lines.append(f"every report task >= {GOAL_SCORE}, reached, no collision: {'met' if ok else 'NOT met'} (lowest {low.scenario} {low.score:.4f}"
+                     + (f"; not reached or collided: {', '.join(failed)})" if failed else ")"))
+        beaten = [r for r in report if r.report_score is not None and r.score > r.report_score and r.reached_end and not r.collisions]
         known = [r for r in report if r.report_score is not None]
         lines.append(f"above the report's own score: {len(beaten)}/{len(known)} rows")
         wall = sum(r.wall_time for r in report)
