@@ -83,7 +83,7 @@ def build_path(walls: Walls, index: int, p: ControllerParams) -> tuple[np.ndarra
     end = wg.forward_end(s, side)
     wall_ends = float(np.hypot(*end)) < p.convex_range and float(end @ u) > -1.0
     pivot, u_out, mode = None, None, "follow"
-    if corner is not None and (not wall_ends or float(corner.corner @ u) <= float(end @ u) + 0.6):
+    if corner is not None and (not wall_ends or float(corner.corner @ u) <= float(end @ u) + 1.0):
         t = walls.segments[corner.front]
         pivot = wg.intersect(n, s.r - d, wg.normal(t), t.r - d)
         u_out, mode = wg.travel(t, side), "concave"

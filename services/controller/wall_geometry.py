@@ -118,12 +118,12 @@ class Concave:
     """Signed turning angle from the followed wall's travel direction to the front wall's (rad)."""
 
 
-def concave_corner(walls: Walls, followed: int, side: str, tolerance: float = 0.6) -> Concave | None:
+def concave_corner(walls: Walls, followed: int, side: str, tolerance: float = 0.6, end_tolerance: float = 1.0) -> Concave | None:
     """The nearest wall ahead that meets the followed wall in a concave corner.
 
     A candidate turns away from the followed side by 20..170 degrees, and the lines' meeting point
-    lies ahead of the car, within ``tolerance`` of the followed wall's *forward* end and of the
-    candidate segment (so a far wall that only its infinite line would reach is not a corner, nor
+    lies ahead of the car, within ``end_tolerance`` of the followed wall's *forward* end (perception
+    often stops a wall short of an acute corner) and within ``tolerance`` of the candidate segment (so a far wall that only its infinite line would reach is not a corner, nor
     is the jamb of a door the car has just passed, which meets the wall at its rear end).
     """
     s = walls.segments[followed]
@@ -140,8 +140,11 @@ def concave_corner(walls: Walls, followed: int, side: str, tolerance: float = 0.
         c = intersect(n_s, s.r, normal(t), t.r)
         if c is None or c @ u_s <= 0.0:
             continue
-        if float(np.hypot(*(c - forward_end(s, side)))) > tolerance or point_segment_distance(c, t) > tolerance:
+        if float(np.hypot(*(c - forward_end(s, side)))) > end_tolerance or point_segment_distance(c, t) > tolerance:
             continue
+        far = max(endpoints(t), key=lambda q: float(np.hypot(*(q - c))))
+        if float(far @ n_s) > s.r - 0.1:
+            continue  # it runs from the wall line away from the car: a door jamb, not a wall ahead
         if best is None or c @ u_s < best.corner @ u_s:
             best = Concave(front=i, corner=c, turn=turn)
     return best
@@ -156,9 +159,13 @@ def continuation(walls: Walls, followed: int, side: str, max_gap: float, toleran
     s = walls.segments[followed]
     n_s, u_s = normal(s), travel(s, side)
     end = forward_end(s, side)
+    away = -1.0 if side == "left" else 1.0
     for i, t in enumerate(walls.segments):
         if i == followed or t.length() < 0.1:
             continue
+        u_t = travel(t, side)
+        if math.atan2(cross(u_s, u_t), float(u_s @ u_t)) * away > math.radians(20):
+            continue  # a wall turning away ahead is a corner's front wall, not a door's far side
         for q in endpoints(t):
             gap = float((q - end) @ u_s)
             if abs(float(q @ n_s) - s.r) <= tolerance and 0.1 < gap <= max_gap:
