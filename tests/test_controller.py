@@ -276,3 +276,20 @@ def test_pursuit_turns_hard_when_blind_with_a_wall_close_ahead() -> None:
     assert steer("pursuit", blind) == (-car.MAX_STEERING_RAD, "corner")
     assert steer("pursuit", blind, side="right") == (car.MAX_STEERING_RAD, "corner")
     assert steer("pursuit", walls([], front=R_TURN + 0.7))[1] == "open"
+
+
+def test_a_door_jamb_is_no_corner_and_the_door_is_passed() -> None:
+    # Left wall, a 0.9 m door with its far jamb running away from the car into the room beyond.
+    w = walls([seg(-1.0, 0.6, 0.8, 0.6), seg(1.7, 2.0, 1.7, 0.6), seg(1.7, 0.6, 6.0, 0.6)], left=0)
+    assert wg.concave_corner(w, 0, "left") is None
+    assert steer("pursuit", w)[1] == "doorway"
+
+
+def test_an_acute_corner_is_found_beyond_a_wall_cut_short() -> None:
+    # Perception stopped the left wall 0.8 m before the corner of a 45-degree (interior) turn.
+    corner = (3.2, 0.6)
+    w = walls([seg(-1.0, 0.6, 2.4, 0.6), seg(*corner, corner[0] - 5.0, corner[1] - 5.0)], left=0)
+    found = wg.concave_corner(w, 0, "left")
+    assert found is not None and found.corner == pytest.approx(corner)
+    assert math.degrees(found.turn) == pytest.approx(-135.0)
+    assert steer("pursuit", w)[1] == "concave"
