@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -295,9 +296,43 @@ def test_acute_corner(side: str, speed: float) -> None:
     _check(run(_case(side, "bend45"), CONTROLLER, speed), mean=0.2, peak=1.0)
 
 
+def scenario_case(path: str) -> tuple[Case, float, float]:
+    """(case, speed, desired distance) of a scenario file without obstacles (scenarios/*/*.yaml)."""
+    from sim_bridge.occupancy_map import load_map
+    from sim_bridge.scenarios import load
+
+    sc = load(path)
+    goal = (sc.end.reach.x, sc.end.reach.y) if sc.end.reach else None
+    route = max(sc.end.time_limit - 6.0, 1.0) * sc.speed
+    case = Case(sc.name, load_map(sc.map), Pose(x=sc.start.x, y=sc.start.y, yaw=sc.start.yaw), sc.side, route,
+                goal=goal, min_distance=sc.end.min_distance or 0.0, distance=sc.end.distance)
+    return case, sc.speed, sc.desired_distance
+
+
+def scenarios_main(suite: str, controllers: list[str], perception: str) -> int:
+    """python tests/test_closed_loop.py --suite report [controllers] [perception]"""
+    import glob
+
+    print(f"perception={perception}  cells: mean|e| m / score, C collision, N end not reached, sN safety stops")
+    for path in sorted(glob.glob(str(Path(__file__).resolve().parent.parent / "scenarios" / suite / "*.yaml"))):
+        if "obstacles:" in Path(path).read_text():
+            continue  # this harness has no obstacles; sim_bridge.lockstep.run_in_process does
+        case, speed, d = scenario_case(path)
+        cells = []
+        for name in controllers:
+            r = run(case, name, speed, d=d, perception=perception)
+            flags = (" C" if r.collided else "") + ("" if r.reached else " N") + (f" s{r.stops}" if r.stops else "")
+            cells.append(f"{name}: {r.mean_abs_error:.3f} / {r.score:.3f}{flags}")
+        print(f"{case.name:28} v={speed:.2f}  " + "  |  ".join(cells), flush=True)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Print mean |error| and the report's score per case: python tests/test_closed_loop.py [controllers] [speeds] [sides]."""
     argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "--suite":
+        controllers = argv[2].split(",") if len(argv) > 2 else [CONTROLLER]
+        return scenarios_main(argv[1], controllers, argv[3] if len(argv) > 3 else PerceptionParams().method)
     controllers = argv[0].split(",") if argv else [CONTROLLER]
     speeds = [float(v) for v in argv[1].split(",")] if len(argv) > 1 else list(SPEEDS)
     sides = argv[2].split(",") if len(argv) > 2 else list(SIDES)
