@@ -88,7 +88,7 @@ class ControllerParams(Params):
     arc_radius: float = P(0.0, 0.0, 5.0, "m", "corner_cut: arc radius; 0 = the desired distance (report)")
     arc_kp: float = P(1.2, 0.0, 20.0, "rad/m", "corner_cut: proportional gain on the arc error")
     arc_kd: float = P(0.25, 0.0, 5.0, "rad s/m", "corner_cut: derivative gain on the arc error")
-    pursuit_lookahead: float = P(0.6, 0.2, 5.0, "m", "pursuit: look-ahead at standstill")
+    pursuit_lookahead: float = P(0.45, 0.2, 5.0, "m", "pursuit: look-ahead at standstill")
     pursuit_lookahead_time: float = P(0.45, 0.0, 3.0, "s", "pursuit: look-ahead grows by speed x this")
     pursuit_lookahead_max: float = P(2.5, 0.3, 8.0, "m", "pursuit: look-ahead ceiling")
     pursuit_corner_lookahead: float = P(1.0, 0.0, 5.0, "m", "pursuit: look-ahead ceiling while a corner arc is within reach (0 = none); keeps fast turns on the arc")

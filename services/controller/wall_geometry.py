@@ -150,7 +150,7 @@ def concave_corner(walls: Walls, followed: int, side: str, tolerance: float = 0.
     return best
 
 
-def continuation(walls: Walls, followed: int, side: str, max_gap: float, tolerance: float = 0.35) -> int | None:
+def continuation(walls: Walls, followed: int, side: str, max_gap: float, tolerance: float = 0.5) -> int | None:
     """A segment that resumes the followed wall's line after a gap of 0.1 m .. ``max_gap``: a
     doorway. Judged by segment *endpoints* near the line, of any fit quality: beside an open door
     perception often fits the wall beyond it together with the door's jamb, and a poor fit still
@@ -164,8 +164,9 @@ def continuation(walls: Walls, followed: int, side: str, max_gap: float, toleran
         if i == followed or t.length() < 0.1:
             continue
         u_t = travel(t, side)
-        if math.atan2(cross(u_s, u_t), float(u_s @ u_t)) * away > math.radians(20):
-            continue  # a wall turning away ahead is a corner's front wall, not a door's far side
+        inward = min(float(q @ n_s) for q in endpoints(t)) < s.r - 0.1
+        if math.atan2(cross(u_s, u_t), float(u_s @ u_t)) * away > math.radians(20) and inward:
+            continue  # a wall ahead reaching in toward the car is a corner's front wall, not a door
         for q in endpoints(t):
             gap = float((q - end) @ u_s)
             if abs(float(q @ n_s) - s.r) <= tolerance and 0.1 < gap <= max_gap:
