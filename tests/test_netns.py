@@ -153,3 +153,69 @@ def test_car_follows_the_wall_across_three_network_namespaces(hosts, tmp_path):
     assert not result["collision"]
     assert result["max_error"] is not None and result["max_error"] <= 0.15, result
     assert result["travelled"] > 5.0, result
+
+
+CUT_OBSERVER = textwrap.dedent("""
+    import json, subprocess, sys, time
+    from schemas.topics import TRUTH
+    from services.runtime.client import StackClient
+    from services.runtime.zenoh_config import ZenohSettings
+
+    # Runs in the router's namespace, so it still sees the simulator while the stack is cut off.
+    endpoint, link = sys.argv[1], sys.argv[2]
+    client = StackClient(ZenohSettings(mode="client", connect=[endpoint]))
+    tap = client.tap(TRUTH)
+    out = {}
+
+    def wait(pred, timeout):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            hit = pred()
+            if hit is not None:
+                return hit
+            time.sleep(0.01)
+        return None
+
+    out["drove"] = wait(lambda: True if tap.latest is not None and tap.latest.speed > 0.5 else None, 60) is not None
+    cut = time.monotonic()
+    subprocess.run(["ip", "link", "set", link, "down"], check=True)
+    stopped = wait(lambda: next((t for t, m in list(tap.samples) if t > cut and m.speed == 0.0), None), 5)
+    out["stop_after"] = None if stopped is None else stopped - cut
+    time.sleep(3.0)
+    held = [m.speed for t, m in list(tap.samples) if stopped is not None and stopped < t]
+    out["moved_while_cut"] = any(s != 0.0 for s in held)
+    out["samples_while_cut"] = len(held)
+    restored = time.monotonic()
+    subprocess.run(["ip", "link", "set", link, "up"], check=True)
+    resumed = wait(lambda: next((t for t, m in list(tap.samples) if t > restored and m.speed > 0.5), None), 60)
+    out["resume_after"] = None if resumed is None else resumed - restored
+    out["collision"] = any(m.collision for _, m in list(tap.samples))
+    client.close()
+    print(json.dumps(out))
+""")
+
+
+def test_a_cut_link_stops_the_car_and_the_loop_resumes_when_it_returns(hosts, tmp_path):
+    """Cut the veth between the router and the stack's host: the sim bridge hears no mux and stops
+    the car by itself within 2 x its 0.25 s timeout; with the link back, the loop resumes."""
+    procs = Processes(tmp_path)
+    py = sys.executable
+    try:
+        procs.start(hosts["router"], "router", [py, "-m", "services.cli", "router", "--listen", f"tcp/0.0.0.0:{ROUTER_PORT}"])
+        sim_env = {"WF_ZENOH_MODE": "client", "WF_CONNECT": f"tcp/10.77.1.1:{ROUTER_PORT}"}
+        stack_env = {"WF_ZENOH_MODE": "client", "WF_CONNECT": f"tcp/10.77.2.1:{ROUTER_PORT}"}
+        procs.start(hosts["sim"], "sim_bridge", [py, "-m", "services.cli", "service", "sim_bridge"], sim_env)
+        for name in ("perception", "controller", "safety", "mux"):
+            procs.start(hosts["stack"], name, [py, "-m", "services.cli", "service", name], stack_env)
+        observer = subprocess.run(["ip", "netns", "exec", hosts["router"], py, "-c", CUT_OBSERVER, f"tcp/127.0.0.1:{ROUTER_PORT}", f"{TAG}a2"],
+                                  capture_output=True, text=True, timeout=180, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    finally:
+        procs.stop()
+    assert observer.returncode == 0, observer.stderr[-2000:]
+    result = json.loads(observer.stdout.strip().splitlines()[-1])
+    print("cut link:", result)
+    assert result["drove"], result
+    assert result["stop_after"] is not None and result["stop_after"] <= 0.5, result
+    assert result["samples_while_cut"] > 50 and not result["moved_while_cut"], result
+    assert result["resume_after"] is not None, f"the loop did not resume after the link returned: {result}"
+    assert not result["collision"], result
