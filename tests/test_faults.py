@@ -74,3 +74,37 @@ def test_a_slow_perception_skips_stale_scans_and_stays_fresh(stack_factory):
     health = stack.client.health(wait=1.5)["perception"]
     assert health.dropped > 0, "health does not report the skipped scans"
     assert 5.0 <= health.rate_hz <= 45.0
+
+
+def test_with_perception_dead_safety_still_stops_the_car_before_an_obstacle(stack_factory):
+    """No perception, no controller: a blind planner (this test) keeps commanding 1 m/s straight at
+    a brick. Safety reads raw scans, so it stops the car before the brick, with no collision."""
+    from schemas import DriveCommand
+    from schemas.topics import DRIVE_AUTONOMY
+
+    brick_x = 6.0
+    sim = {"map": "generated/straight_corridor", "start_x": 1.5, "start_y": 2.4, "start_yaw": 0.0,
+           "obstacles": [{"kind": "box", "name": "brick", "x": brick_x, "y": 2.4, "yaw": 1.5708, "length": 0.2, "width": 0.1}]}
+    stack = stack_factory(names=["sim_bridge", "safety", "mux"], overrides={"sim_bridge": sim})
+    truth = stack.client.tap(TRUTH)
+    planner = stack.client.publisher(DRIVE_AUTONOMY)
+    deadline = time.monotonic() + 30
+    seq = 0
+    while time.monotonic() < deadline:
+        seq += 1
+        planner(DriveCommand(stamp=seq * 0.025, seq=seq, source="autonomy", speed=1.0, steering_angle=0.0))
+        latest = truth.latest
+        if latest is not None and latest.collision:
+            break
+        # Stopped for a second after having driven: safety holds it.
+        recent = [m for t, m in list(truth.samples) if t > time.monotonic() - 1.0]
+        if latest is not None and latest.pose.x > 2.5 and recent and all(m.speed == 0.0 for m in recent):
+            break
+        time.sleep(0.025)
+    final = truth.latest
+    assert final is not None and final.pose.x > 2.5, "the car never drove toward the brick"
+    assert not final.collision, f"hit {final.collision_with}"
+    assert final.speed == 0.0, "the car was not stopped"
+    front = final.pose.x + 0.325 + 0.1125
+    assert front < brick_x - 0.05, f"stopped with its front at {front:.2f} m, the brick is at {brick_x} m"
+    assert final.command_source == "safety"
