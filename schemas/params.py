@@ -141,6 +141,7 @@ class MuxParams(Params):
     inputs: list[MuxInput] = Field(default_factory=_default_inputs, description="priorities and timeouts (racecar low-level mux)")
     output_rate: float = P(50.0, 5.0, 200.0, "Hz", "drive/out is published at least this often")
     estop_latched: bool = P(False, doc="true while the e-stop is engaged; set false to release")
+    safety_watchdog: float = P(0.25, 0.0, 2.0, "s", "autonomy goes out only while safety's status is younger than this (0: off)")
 
     @model_validator(mode="after")
     def _unique_names(self) -> "MuxParams":

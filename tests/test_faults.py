@@ -108,3 +108,22 @@ def test_with_perception_dead_safety_still_stops_the_car_before_an_obstacle(stac
     front = final.pose.x + 0.325 + 0.1125
     assert front < brick_x - 0.05, f"stopped with its front at {front:.2f} m, the brick is at {brick_x} m"
     assert final.command_source == "safety"
+
+
+def test_sigkill_of_safety_stops_the_car_until_it_is_back(stack_factory):
+    """A car must not drive unprotected: the mux lets autonomy out only while safety's status is
+    fresh (MuxParams.safety_watchdog, 0.25 s), so a dead safety service means zero speed."""
+    stack = stack_factory()
+    truth = stack.client.tap(TRUTH)
+    drive = stack.client.tap(DRIVE_OUT)
+    assert wait_for(lambda: truth.latest is not None and truth.latest.speed > 0.5, timeout=30), "car never drove"
+    old_pid = stack.launcher.pid("safety")
+    os.kill(old_pid, signal.SIGKILL)
+    killed = time.monotonic()
+    stopped = wait_for(lambda: _first_stop_after(truth, killed), timeout=3.0)
+    assert stopped is not None, "the car kept driving without its safety controller"
+    assert stopped - killed <= 2 * 0.25, f"stopped {stopped - killed:.3f} s after safety died"
+    assert wait_for(lambda: any(t > killed and m.source == "no_safety" for t, m in list(drive.samples)), timeout=2)
+    assert wait_for(lambda: stack.launcher.pid("safety") not in (None, old_pid), timeout=10), "not restarted"
+    assert wait_for(lambda: next((m for t, m in list(truth.samples) if t > stopped and m.speed > 0.5), None), timeout=30), \
+        "the loop did not resume after safety restarted"

@@ -10,6 +10,10 @@ live teleop or a latched e-stop), so stale stops held by wall-clock timeouts can
 and nothing is published on the timer. The mux learns the clock from the simulator's initial
 parameters (WF_PARAMS) and follows later changes on the simulator's params_state key. In real
 time nothing changes.
+
+Safety supervision (real time): inputs below safety's priority (autonomy) go out only while
+safety's status is fresher than ``safety_watchdog``; a dead or silent safety service stops the car
+instead of leaving it driving unprotected. Teleop and the e-stop, above safety, are not gated.
 """
 
 import json
@@ -67,6 +71,12 @@ def _initial_lockstep() -> bool:
         return False
 
 
+def _below_safety(p: MuxParams, winner: str) -> bool:
+    """True when ``winner`` ranks below the safety input (so safety must be alive to let it out)."""
+    prio = {i.name: i.priority for i in p.inputs}
+    return winner in prio and "safety" in prio and prio[winner] < prio["safety"]
+
+
 def build(settings: ZenohSettings) -> Node:
     node = Node("mux", settings, MuxParams())
     arbiter = Arbiter()
@@ -77,6 +87,7 @@ def build(settings: ZenohSettings) -> Node:
     gate = LockstepGate()
     human: dict[str, tuple[DriveCommand, float]] = {}
     """Lockstep: the latest estop/teleop commands with their receive times."""
+    safety_heard = {"at": -1e9}
 
     def send(winner: str, command: DriveCommand, live: list[str]) -> None:
         now = time.monotonic()
@@ -89,8 +100,11 @@ def build(settings: ZenohSettings) -> Node:
         if lock["on"]:
             return last["winner"] or "none"  # lockstep: only answers to scans go out
         now = time.monotonic()
-        winner, command = arbiter.select(node.params, now)
-        send(winner, command, arbiter.live(node.params, now))
+        p = node.params
+        winner, command = arbiter.select(p, now)
+        if p.safety_watchdog > 0 and now - safety_heard["at"] > p.safety_watchdog and _below_safety(p, winner):
+            winner, command = "no_safety", DriveCommand(stamp=command.stamp, source="no_safety", speed=0.0)
+        send(winner, command, arbiter.live(p, now))
         return winner
 
     def release(seq: int) -> None:
@@ -132,6 +146,7 @@ def build(settings: ZenohSettings) -> Node:
             publish()
 
     def on_safety_status(status: SafetyStatus) -> None:
+        safety_heard["at"] = time.monotonic()
         if lock["on"] and status.seq > 0:
             gate.note(status.seq, "status", status)
             release(status.seq)
