@@ -12,15 +12,12 @@ resident memory at the start and the end.
 from __future__ import annotations
 
 import math
-import os
 import socket
 import threading
 import time
 
-import numpy as np
-
 from bench._util import parser, percentiles_ms, write_json
-from schemas.codec import decode, encode
+from schemas.codec import encode
 from schemas.messages import DriveCommand, Pose
 from schemas.topics import DRIVE_OUT, SCAN
 from services.launcher import Launcher

@@ -10,7 +10,6 @@ browser sees the same state.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import queue
@@ -33,8 +32,9 @@ from schemas.params import SERVICE_PARAMS, DashboardParams
 from schemas.scenario import ScenarioError, load_scenario
 from schemas.topics import (
     CONTROLLER_STATE, DRIVE_ESTOP, DRIVE_OUT, MUX_STATUS, SAFETY_STATUS, SCAN, TRUTH, WALLS,
-    Topic, alive_key, params_key, params_state_key,
+    Topic, alive_key, params_state_key,
 )
+from services.runtime.client import query_params
 from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
 from sim_bridge.occupancy_map import MAPS_DIR, MapError, load_map
@@ -60,20 +60,6 @@ NUDGE_M = 1e-4
 LEGEND = ("<small>scene: red scan points · green followed wall (light green: desired distance) · blue other side · "
           "orange front wall · grey other walls · yellow safety box (red when it fires) · black car, blue heading · "
           "cyan steering arc · purple trail · magenta corner / wall end</small>")
-
-
-def query_params(session: zenoh.Session, car: str, service: str, change: dict | None, timeout: float = QUERY_TIMEOUT_S) -> ParamReply:
-    """The params protocol (as StackClient): no payload reads, a JSON object asks for a change."""
-    payload = json.dumps(change).encode() if change is not None else None
-    for reply in session.get(params_key(car, service), payload=payload, timeout=timeout):
-        if reply.ok is not None:
-            return ParamReply.model_validate_json(reply.ok.payload.to_bytes())
-        raw = reply.err.payload.to_bytes()
-        try:
-            return ParamReply.model_validate_json(raw)
-        except ValueError:
-            return ParamReply(service=service, ok=False, reason=raw.decode("utf-8", "replace"))
-    return ParamReply(service=service, ok=False, reason=f"no answer from {service} within {timeout} s (is it running?)")
 
 
 def shipped_maps() -> list[str]:
@@ -303,7 +289,7 @@ class Dashboard:
         kind = item[0]
         if kind == "set":
             _, service, change, where = item
-            reply = query_params(self.node.session, self.car, service, change)
+            reply = query_params(self.node.session, self.car, service, change, QUERY_TIMEOUT_S)
             if reply.ok:
                 self.state.set_params(service, reply.values)
                 self.state.set_param_error(where, "")

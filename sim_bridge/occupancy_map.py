@@ -112,8 +112,12 @@ def load_map(name_or_path: str | Path) -> OccupancyMap:
     if len(origin) != 3:
         raise MapError(f"{path}: origin must be [x, y, yaw], got {meta['origin']}")
     negate = int(meta.get("negate", 0))
-    occupied_thresh = float(meta.get("occupied_thresh", 0.65))
     free_thresh = float(meta.get("free_thresh", 0.196))
+    occupied_thresh = float(meta.get("occupied_thresh", 0.65))
+    if not 0.0 <= free_thresh <= occupied_thresh <= 1.0:
+        raise MapError(f"{path}: need 0 <= free_thresh ({free_thresh}) <= occupied_thresh ({occupied_thresh}) <= 1")
+    # Occupied (p > occupied_thresh) and unknown (in between) are both walls here, so only
+    # free_thresh decides which cells are free.
     image_path = (path.parent / meta["image"]).resolve()
     if not image_path.exists():
         raise MapError(f"{path}: image {image_path} does not exist")

@@ -22,6 +22,21 @@ from services.runtime.zenoh_config import ZenohSettings, open_session
 M = TypeVar("M", bound=BaseModel)
 
 
+def query_params(session: zenoh.Session, car: str, service: str, change: dict | None, timeout: float = 2.0) -> ParamReply:
+    """The parameter protocol: no payload reads the values, a JSON object asks for a change; the
+    reply is ok with the values, or not ok with the service's reason (or "no answer")."""
+    payload = json.dumps(change).encode() if change is not None else None
+    for reply in session.get(params_key(car, service), payload=payload, timeout=timeout):
+        if reply.ok is not None:
+            return ParamReply.model_validate_json(reply.ok.payload.to_bytes())
+        raw = reply.err.payload.to_bytes()
+        try:
+            return ParamReply.model_validate_json(raw)
+        except ValueError:
+            return ParamReply(service=service, ok=False, reason=raw.decode("utf-8", "replace"))
+    return ParamReply(service=service, ok=False, reason=f"no answer from {service} within {timeout} s (is it running?)")
+
+
 class Tap:
     """Records every decoded sample of a topic with its receive time (monotonic)."""
 
@@ -91,24 +106,12 @@ class StackClient:
 
     # --- parameters -----------------------------------------------------------------------
 
-    def _query(self, service: str, payload: bytes | None, timeout: float) -> ParamReply:
-        replies = self.session.get(params_key(self.car, service), payload=payload, timeout=timeout)
-        for reply in replies:
-            if reply.ok is not None:
-                return ParamReply.model_validate_json(reply.ok.payload.to_bytes())
-            raw = reply.err.payload.to_bytes()
-            try:
-                return ParamReply.model_validate_json(raw)
-            except ValueError:
-                return ParamReply(service=service, ok=False, reason=raw.decode("utf-8", "replace"))
-        return ParamReply(service=service, ok=False, reason=f"no answer from {service} within {timeout} s (is it running?)")
-
     def get_params(self, service: str, timeout: float = 2.0) -> ParamReply:
-        return self._query(service, None, timeout)
+        return query_params(self.session, self.car, service, None, timeout)
 
     def set_params(self, service: str, change: dict[str, Any], timeout: float = 2.0) -> ParamReply:
         """Ask ``service`` to apply ``change``; the reply says ok with the new values, or why not."""
-        return self._query(service, json.dumps(change).encode(), timeout)
+        return query_params(self.session, self.car, service, change, timeout)
 
     def on_params_state(self, callback: Callable[[ParamReply], None]) -> None:
         """Follow parameter changes of every service (made from anywhere)."""
