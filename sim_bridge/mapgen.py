@@ -131,6 +131,8 @@ SPECS: tuple[MapSpec, ...] = (
             note="east along y = 6.5 (2 m wide), then a 135 deg right turn: the outer walls meet at 45 deg"),
     MapSpec("obtuse_corner", (16.0, 10.0), _turn(-45.0, (0.5, 8.0), 8.0, 9.0, 2.0),
             note="east along y = 8 (2 m wide), then a 45 deg right turn: the outer walls meet at 135 deg"),
+    MapSpec("doorway", (17.0, 8.0), (box(0.5, 1.0, 16.5, 3.0), box(6.0, 3.2, 11.0, 7.0), box(8.0, 2.9, 8.9, 3.3)),
+            note="the straight corridor (walls y = 1 and y = 3) with a 0.9 m doorway at x 8.0..8.9 in its left wall into a room x 6..11, y 3.2..7"),
     MapSpec("loop", (11.2, 8.2), (box(1.0, 1.0, 10.2, 7.2),), (box(2.6, 2.6, 8.6, 5.6),),
             note="1.6 m ring corridor round a 6 x 3 m block; 0.6 m inside the outer wall the path is an 8 x 5 m rectangle (26 m)"),
 )
