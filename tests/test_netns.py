@@ -131,16 +131,22 @@ OBSERVER = textwrap.dedent("""
 """ % DESIRED)
 
 
+def start_topology(procs: Processes, hosts: dict[str, str]) -> None:
+    """The router in its namespace, the sim bridge on one side, the other services on the other."""
+    py = sys.executable
+    procs.start(hosts["router"], "router", [py, "-m", "services.cli", "router", "--listen", f"tcp/0.0.0.0:{ROUTER_PORT}"])
+    sim_env = {"WF_ZENOH_MODE": "client", "WF_CONNECT": f"tcp/10.77.1.1:{ROUTER_PORT}"}
+    stack_env = {"WF_ZENOH_MODE": "client", "WF_CONNECT": f"tcp/10.77.2.1:{ROUTER_PORT}"}
+    procs.start(hosts["sim"], "sim_bridge", [py, "-m", "services.cli", "service", "sim_bridge"], sim_env)
+    for name in ("perception", "controller", "safety", "mux"):
+        procs.start(hosts["stack"], name, [py, "-m", "services.cli", "service", name], stack_env)
+
+
 def test_car_follows_the_wall_across_three_network_namespaces(hosts, tmp_path):
     procs = Processes(tmp_path)
     py = sys.executable
     try:
-        procs.start(hosts["router"], "router", [py, "-m", "services.cli", "router", "--listen", f"tcp/0.0.0.0:{ROUTER_PORT}"])
-        sim_env = {"WF_ZENOH_MODE": "client", "WF_CONNECT": f"tcp/10.77.1.1:{ROUTER_PORT}"}
-        stack_env = {"WF_ZENOH_MODE": "client", "WF_CONNECT": f"tcp/10.77.2.1:{ROUTER_PORT}"}
-        procs.start(hosts["sim"], "sim_bridge", [py, "-m", "services.cli", "service", "sim_bridge"], sim_env)
-        for name in ("perception", "controller", "safety", "mux"):
-            procs.start(hosts["stack"], name, [py, "-m", "services.cli", "service", name], stack_env)
+        start_topology(procs, hosts)
         observer = subprocess.run(["ip", "netns", "exec", hosts["stack"], py, "-c", OBSERVER, f"tcp/10.77.2.1:{ROUTER_PORT}"],
                                   capture_output=True, text=True, timeout=120, env={**os.environ, "PYTHONUNBUFFERED": "1"})
     finally:
@@ -201,12 +207,7 @@ def test_a_cut_link_stops_the_car_and_the_loop_resumes_when_it_returns(hosts, tm
     procs = Processes(tmp_path)
     py = sys.executable
     try:
-        procs.start(hosts["router"], "router", [py, "-m", "services.cli", "router", "--listen", f"tcp/0.0.0.0:{ROUTER_PORT}"])
-        sim_env = {"WF_ZENOH_MODE": "client", "WF_CONNECT": f"tcp/10.77.1.1:{ROUTER_PORT}"}
-        stack_env = {"WF_ZENOH_MODE": "client", "WF_CONNECT": f"tcp/10.77.2.1:{ROUTER_PORT}"}
-        procs.start(hosts["sim"], "sim_bridge", [py, "-m", "services.cli", "service", "sim_bridge"], sim_env)
-        for name in ("perception", "controller", "safety", "mux"):
-            procs.start(hosts["stack"], name, [py, "-m", "services.cli", "service", name], stack_env)
+        start_topology(procs, hosts)
         observer = subprocess.run(["ip", "netns", "exec", hosts["router"], py, "-c", CUT_OBSERVER, f"tcp/127.0.0.1:{ROUTER_PORT}", f"{TAG}a2"],
                                   capture_output=True, text=True, timeout=180, env={**os.environ, "PYTHONUNBUFFERED": "1"})
     finally:
