@@ -129,6 +129,16 @@ def test_stop_is_held_until_clear_for_hold_time() -> None:
     assert not released.stop and released.reason == ""
 
 
+def test_a_clock_that_goes_back_ends_the_hold_but_not_a_real_stop() -> None:
+    p = SafetyParams(hold_time=0.5)
+    core = BoundedBoxSafety()
+    blocked, clear = corridor(0.6, front=0.4), corridor(0.6)
+    assert core.update(scan(blocked, 30.0), 1.0, p).stop
+    assert core.update(scan(clear, 30.2), 0.0, p).stop  # held on the old clock
+    assert not core.update(scan(clear, 0.0), 0.0, p).stop  # the simulator restarted at t = 0
+    assert core.update(scan(blocked, 0.025), 1.0, p).stop  # an obstacle still stops at once
+
+
 def test_bad_parameters_are_refused() -> None:
     with pytest.raises(ParamError, match="method"):
         SafetyParams().merged({"method": "magic"})

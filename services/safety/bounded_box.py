@@ -64,8 +64,14 @@ class BoundedBoxSafety:
     def __init__(self) -> None:
         self._stop_until: float | None = None
         self._reason = ""
+        self._last_stamp = -math.inf
 
     def update(self, scan: LaserScan, speed: float, p: SafetyParams, steering: float = 0.0) -> SafetyStatus:
+        if scan.stamp < self._last_stamp:
+            # The data clock went back (a simulator reset, a replay restart): a hold measured on
+            # the old clock would last until the new one catches up. This scan is judged afresh.
+            self._stop_until = None
+        self._last_stamp = scan.stamp
         length = box_length(p, abs(speed))
         half_width = p.width / 2.0 + p.margin
         share, count = share_in_box(scan, length, half_width)
