@@ -195,16 +195,15 @@ def build(settings: ZenohSettings, params: SimParams | None = None) -> Node:
     set_period(p)
 
     def on_params(old: SimParams, new: SimParams) -> None:
-        set_period(new)
         if any(getattr(new, k) != getattr(old, k) for k in _REBUILD):
-            try:
-                seq = bridge.sim.seq
-                bridge.sim = make_simulator(new)
-                bridge.sim.seq = seq  # scan numbers keep counting up: consumers key on them
-                bridge.misses, bridge.answered, bridge.unanswered = 0, False, None
-                bridge.ready_at = bridge.warmup_since = None
-            except ValueError as exc:  # e.g. a start pose inside a wall: keep the old simulation
-                node.log(f"simulation not restarted: {exc}")
+            # A world that cannot be built (a start pose inside a wall, an unknown map) raises
+            # ValueError: Node refuses the change with that reason and the old simulation runs on.
+            sim = make_simulator(new)
+            sim.seq = bridge.sim.seq  # scan numbers keep counting up: consumers key on them
+            bridge.sim = sim
+            bridge.misses, bridge.answered, bridge.unanswered = 0, False, None
+            bridge.ready_at = bridge.warmup_since = None
+        set_period(new)
 
     node.on_params = on_params
     node.bridge = bridge  # type: ignore[attr-defined]

@@ -68,3 +68,13 @@ def test_parameters_change_live_and_bad_values_are_refused_with_a_reason(stack_f
     assert stack.client.get_params("controller").values["side"] == "right"
     reply = stack.client.set_params("controller", {"no_such_gain": 1})
     assert not reply.ok and "no_such_gain" in reply.reason
+
+
+def test_a_start_pose_inside_a_wall_is_refused_with_the_reason(stack_factory):
+    stack = stack_factory(names=["sim_bridge"])
+    before = stack.client.get_params("sim_bridge").values
+    reply = stack.client.set_params("sim_bridge", {"start_x": -26.0 + 0.025, "start_y": -11.0 + 0.025})  # the map's corner cell
+    assert not reply.ok and "inside" in reply.reason, reply.reason
+    assert stack.client.get_params("sim_bridge").values == before
+    reply = stack.client.set_params("sim_bridge", {"map": "no_such_map"})
+    assert not reply.ok and "no map named" in reply.reason, reply.reason

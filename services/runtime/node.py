@@ -74,7 +74,8 @@ class Node(Generic[P]):
                 params = params.merged(overrides)  # a bad override fails loudly at start
         self.params: P | None = params
         self.on_params: Callable[[P, P], None] | None = None
-        """Called on the service thread after a change was accepted: (old, new)."""
+        """Called on the service thread with (old, new) when a change validates, before it takes
+        effect; raising ParamError or ValueError refuses the change with that reason."""
         self.stop_event = threading.Event()
         self._wake = threading.Condition()
         self._inboxes: list[_Inbox] = []
@@ -140,9 +141,16 @@ class Node(Generic[P]):
         """Apply a change from inside the service (same validation and broadcast as a remote one)."""
         assert self.params is not None
         old, new = self.params, self.params.merged(change)
-        self.params = new
         if self.on_params:
-            self.on_params(old, new)
+            # The service applies the change first: if it cannot (a ValueError, e.g. a start pose
+            # inside a wall), the change is refused with that reason and nothing changes.
+            try:
+                self.on_params(old, new)
+            except ParamError:
+                raise
+            except ValueError as exc:
+                raise ParamError(str(exc)) from None
+        self.params = new
         self._params_state.put(self._param_reply(True).model_dump_json())
         return new
 
