@@ -9,12 +9,11 @@ browser, ``wallfollow params``) arrive on params_state and move the widgets.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-from schemas.params import Params
+from schemas.params import Params, parse_assignment  # noqa: F401  (re-exported for the panel and its tests)
 
 SLIDER_MAX_INT_RANGE = 1000
 """Integer fields with a wider range get a number field instead of a slider."""
@@ -110,19 +109,6 @@ def control_specs(model: type[Params], skip: tuple[str, ...] = (), choices: dict
         ControlSpec(**{**s.__dict__, "only_for": method_scope(s.doc, {k: v for k, v in selectors.items() if k != s.name})})
         for s in specs
     ]
-
-
-def parse_assignment(text: str) -> dict[str, Any]:
-    """``"name = value"`` (value as JSON, else a plain string) -> {name: value}; ValueError says why."""
-    name, sep, value = text.partition("=")
-    name, value = name.strip(), value.strip()
-    if not sep or not name:
-        raise ValueError(f"expected name = value, got {text!r}")
-    try:
-        parsed = json.loads(value)
-    except ValueError:
-        parsed = value
-    return {name: parsed}
 
 
 def same_value(a: Any, b: Any) -> bool:

@@ -8,6 +8,7 @@ the unit in ``unit``).
 
 from __future__ import annotations
 
+import json
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -34,6 +35,20 @@ class Params(BaseModel):
             raise ParamError(
                 "; ".join(f"{'.'.join(map(str, e['loc'])) or 'params'}: {e['msg']}" for e in exc.errors())
             ) from None
+
+
+def parse_assignment(text: str) -> dict[str, Any]:
+    """``"name = value"`` (value as JSON, else a plain string) -> {name: value}; ValueError says why.
+    The one spelling of a parameter change typed by a person (CLI ``params``/``--set``, dashboard)."""
+    name, sep, value = text.partition("=")
+    name, value = name.strip(), value.strip()
+    if not sep or not name:
+        raise ValueError(f"expected name = value, got {text!r}")
+    try:
+        parsed = json.loads(value)
+    except ValueError:
+        parsed = value
+    return {name: parsed}
 
 
 class ParamError(ValueError):

@@ -8,6 +8,7 @@ import json
 import sys
 import time
 
+from schemas.params import parse_assignment
 from services.runtime.zenoh_config import DEFAULT_ENDPOINT, ZenohSettings
 
 
@@ -38,15 +39,14 @@ def _parse_sets(items: list[str]) -> dict[str, dict]:
     """['sim_bridge.start_x=1.5', 'controller.side=right'] -> {'sim_bridge': {'start_x': 1.5}, ...}"""
     out: dict[str, dict] = {}
     for item in items or []:
-        key, sep, value = item.partition("=")
-        service, dot, name = key.partition(".")
-        if not sep or not dot:
-            raise SystemExit(f"--set expects service.param=value, got {item!r}")
         try:
-            parsed = json.loads(value)
+            ((key, value),) = parse_assignment(item).items()
         except ValueError:
-            parsed = value
-        out.setdefault(service, {})[name] = parsed
+            raise SystemExit(f"--set expects service.param=value, got {item!r}") from None
+        service, dot, name = key.partition(".")
+        if not dot or not service or not name:
+            raise SystemExit(f"--set expects service.param=value, got {item!r}")
+        out.setdefault(service, {})[name] = value
     return out
 
 
@@ -136,13 +136,10 @@ def cmd_params(args: argparse.Namespace) -> int:
     with StackClient(_settings(args)) as client:
         change = {}
         for item in args.assignments:
-            key, sep, value = item.partition("=")
-            if not sep:
-                raise SystemExit(f"expected key=value, got {item!r}")
             try:
-                change[key] = json.loads(value)
-            except ValueError:
-                change[key] = value
+                change.update(parse_assignment(item))
+            except ValueError as exc:
+                raise SystemExit(str(exc)) from None
         reply = client.set_params(args.service, change) if change else client.get_params(args.service)
     print(json.dumps(reply.model_dump(), indent=2))
     return 0 if reply.ok else 1
