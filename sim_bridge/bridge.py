@@ -58,7 +58,7 @@ class SimBridge:
         self.command: DriveCommand | None = None
         self.command_at = -1e9
         self.sent_at: collections.OrderedDict[int, float] = collections.OrderedDict()
-        self.latencies: list[float] = []
+        self.latencies: collections.deque[float] = collections.deque(maxlen=100_000)
         """Seconds from publishing scan N to receiving the mux command that answers it."""
         self.misses = 0
         self.waiting: int | None = None
