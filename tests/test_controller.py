@@ -182,7 +182,7 @@ def test_corner_cut_centre_is_rho_plus_d_from_both_walls_for_every_corner_angle(
         phase, error, centre = arc_phase(w, 0, 1, "left", d, rho)
         assert phase == "before" and error == pytest.approx(0.0)
         for s in w.segments:
-            assert s.r - wg.normal(s) @ centre == pytest.approx(rho + d)
+            assert s.r - wg.dot(wg.normal(s), centre) == pytest.approx(rho + d)
 
 
 def test_corner_cut_arc_error_is_distance_to_centre_minus_radius() -> None:
@@ -209,7 +209,8 @@ def test_corner_cut_after_the_arc_follows_the_front_wall() -> None:
 
 def test_pursuit_plans_an_arc_at_a_concave_corner() -> None:
     w = walls([seg(-1.0, 0.6, 2.0, 0.6), seg(2.0, 0.6, 2.0, -4.0)], left=0, front=2.0)
-    poly, mode, (a0, a1) = build_path(w, 0, ControllerParams())
+    path, mode, (a0, a1) = build_path(w, 0, ControllerParams())
+    poly = np.array(path)
     assert mode == "concave" and a0 < a1 < math.inf
     # The path ends on the front wall's offset line x = 1.4, heading -y (a right turn).
     assert poly[-1][0] == pytest.approx(1.4) and poly[-1][1] < -4.0

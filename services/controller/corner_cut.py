@@ -17,13 +17,16 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 
 from schemas.messages import ControllerState, DriveCommand, Walls
 from schemas.params import ControllerParams
 from services.controller import wall_geometry as wg
 from services.controller.common import PID, away_sign, outputs
 from services.controller.dual_mode import DualModeController
+
+
+def _sign(x: float) -> float:
+    return (x > 0.0) - (x < 0.0)
 
 
 def arc_phase(walls: Walls, followed: int, front: int, side: str, d: float, rho: float):
@@ -33,14 +36,14 @@ def arc_phase(walls: Walls, followed: int, front: int, side: str, d: float, rho:
     centre = wg.intersect(n_s, s.r - (rho + d), n_t, t.r - (rho + d))
     if centre is None:
         return None
-    v = -centre  # car (laser origin) relative to the centre
-    total = wg.cross(n_s, n_t)
-    inside = np.sign(wg.cross(n_s, v)) == np.sign(total) and np.sign(wg.cross(v, n_t)) == np.sign(total)
+    v = wg.scale(-1.0, centre)  # car (laser origin) relative to the centre
+    total = _sign(wg.cross(n_s, n_t))
+    inside = _sign(wg.cross(n_s, v)) == total and _sign(wg.cross(v, n_t)) == total
     if inside:
-        return "arc", float(np.hypot(*v)) - rho, centre
+        return "arc", wg.norm(v) - rho, centre
     # Outside: before the arc if the car has not yet passed the tangent point on the followed wall.
-    t1 = centre + rho * n_s
-    if float((-t1) @ wg.travel(s, side)) < 0.0:
+    t1 = wg.along(centre, rho, n_s)
+    if -wg.dot(t1, wg.travel(s, side)) < 0.0:
         return "before", d - s.r, centre
     return "after", d - t.r, centre
 

@@ -23,14 +23,14 @@ kinds at any angle and open space, so there are no mode switches to tune.
 
 from __future__ import annotations
 
+import bisect
 import math
-
-import numpy as np
 
 from schemas import car
 from schemas.messages import ControllerState, DriveCommand, Walls
 from schemas.params import ControllerParams
 from services.controller import wall_geometry as wg
+from services.controller.wall_geometry import Vec
 from services.controller.common import away_sign, outputs, r_turn
 
 ARC_FACTOR = 1.15
@@ -44,9 +44,9 @@ BEHIND_M = 3.0
 AHEAD_M = 8.0
 
 
-def _rotate_toward(u: np.ndarray, side: str) -> np.ndarray:
+def _rotate_toward(u: Vec, side: str) -> Vec:
     """u turned 90 degrees toward the followed side."""
-    return np.array([-u[1], u[0]]) if side == "left" else np.array([u[1], -u[0]])
+    return (-u[1], u[0]) if side == "left" else (u[1], -u[0])
 
 
 def seek_target(walls: Walls, side: str) -> int | None:
@@ -55,35 +55,41 @@ def seek_target(walls: Walls, side: str) -> int | None:
     sign = 1.0 if side == "left" else -1.0
     best: tuple[bool, float, int] | None = None
     for i, s in enumerate(walls.segments):
-        a, b = wg.endpoints(s)
-        if not wg.usable(s) or max(a[0], b[0]) < 0.0:
+        if not wg.usable(s) or max(s.x0, s.x1) < 0.0:
             continue  # clutter, or wholly behind the car
-        ab = b - a
-        t = min(1.0, max(0.0, float(-a @ ab) / float(ab @ ab)))
-        closest = a + t * ab
-        key = (not (sign * closest[1] > 0.0), float(np.hypot(*closest)), i)
+        closest = wg.closest_point(s)
+        key = (not (sign * closest[1] > 0.0), wg.norm(closest), i)
         if best is None or key < best:
             best = key
     return None if best is None else best[2]
 
 
-def build_path(walls: Walls, index: int, p: ControllerParams) -> tuple[np.ndarray, str, tuple[float, float]]:
-    """(polyline (N, 2), mode, (start, end) arc length of the corner arc or (inf, inf))."""
+def cumulative_lengths(poly: list[Vec]) -> list[float]:
+    """Arc length at each vertex of the polyline."""
+    out, total = [0.0], 0.0
+    for (ax, ay), (bx, by) in zip(poly, poly[1:]):
+        total += math.hypot(bx - ax, by - ay)
+        out.append(total)
+    return out
+
+
+def build_path(walls: Walls, index: int, p: ControllerParams) -> tuple[list[Vec], str, tuple[float, float]]:
+    """(polyline of (x, y) vertices, mode, (start, end) arc length of the corner arc or (inf, inf))."""
     side, d = p.side, p.desired_distance
     s = walls.segments[index]
     n, u = wg.normal(s), wg.travel(s, side)
-    foot = (s.r - d) * n
+    foot = wg.scale(s.r - d, n)
     rho = ARC_FACTOR * r_turn(p) * max(1.0, p.speed / ARC_SPEED)
-    start = foot - BEHIND_M * u
+    start = wg.along(foot, -BEHIND_M, u)
     if not wg.usable(s):
         # Two walls fitted as one (a corner seen obliquely): its line is a chamfer across the
         # corner, a fair path on its own; its ends are no corner to plan around.
-        return np.array([start, foot + AHEAD_M * u]), "chamfer", (math.inf, math.inf)
+        return [start, wg.along(foot, AHEAD_M, u)], "chamfer", (math.inf, math.inf)
     corner = wg.concave_corner(walls, index, side)
     end = wg.forward_end(s, side)
-    wall_ends = float(np.hypot(*end)) < p.convex_range and float(end @ u) > -1.0
+    wall_ends = wg.norm(end) < p.convex_range and wg.dot(end, u) > -1.0
     pivot, u_out, mode = None, None, "follow"
-    if corner is not None and (not wall_ends or float(corner.corner @ u) <= float(end @ u) + 1.0):
+    if corner is not None and (not wall_ends or wg.dot(corner.corner, u) <= wg.dot(end, u) + 1.0):
         t = walls.segments[corner.front]
         pivot = wg.intersect(n, s.r - d, wg.normal(t), t.r - d)
         u_out, mode = wg.travel(t, side), "concave"
@@ -92,15 +98,15 @@ def build_path(walls: Walls, index: int, p: ControllerParams) -> tuple[np.ndarra
             mode = "doorway"
         else:
             u_out = _rotate_toward(u, side)
-            pivot = end - d * n + d * u
+            pivot = wg.add(wg.sub(end, wg.scale(d, n)), wg.scale(d, u))
             toward = 1.0 if side == "left" else -1.0
             for i, t in enumerate(walls.segments):
                 if i == index or not wg.usable(t):
                     continue
-                if float(np.hypot(*(wg.rear_end(t, side) - end))) > 0.5:
+                if wg.distance(wg.rear_end(t, side), end) > 0.5:
                     continue
                 u_t = wg.travel(t, side)
-                turn = math.atan2(wg.cross(u, u_t), float(u @ u_t))
+                turn = wg.angle_between(u, u_t)
                 if math.radians(20) < toward * turn < math.radians(170):
                     meet = wg.intersect(n, s.r - d, wg.normal(t), t.r - d)
                     if meet is not None:
@@ -108,37 +114,46 @@ def build_path(walls: Walls, index: int, p: ControllerParams) -> tuple[np.ndarra
                     break
             mode = "convex"
     if pivot is None:
-        poly = np.array([start, foot + AHEAD_M * u])
-        return poly, mode, (math.inf, math.inf)
+        return [start, wg.along(foot, AHEAD_M, u)], mode, (math.inf, math.inf)
     arc = wg.fillet(pivot, u, u_out, rho)
-    poly = np.vstack([start[None, :], arc, (arc[-1] + AHEAD_M * u_out)[None, :]])
-    lengths = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(poly, axis=0).T))])
-    return poly, mode, (float(lengths[1]), float(lengths[-2]))
+    poly = [start, *arc, wg.along(arc[-1], AHEAD_M, u_out)]
+    lengths = cumulative_lengths(poly)
+    return poly, mode, (lengths[1], lengths[-2])
 
 
-def project(poly: np.ndarray, point: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """(arc length, closest point, unit tangent) of the polyline point nearest ``point``."""
-    a, b = poly[:-1], poly[1:]
-    ab = b - a
-    l2 = np.einsum("ij,ij->i", ab, ab)
-    t = np.clip(np.einsum("ij,ij->i", point - a, ab) / np.where(l2 > 0, l2, 1.0), 0.0, 1.0)
-    closest = a + t[:, None] * ab
-    k = int(np.argmin(np.einsum("ij,ij->i", closest - point, closest - point)))
-    seg_len = np.sqrt(l2)
-    s = float(seg_len[:k].sum() + t[k] * seg_len[k])
-    tangent = ab[k] / max(seg_len[k], 1e-12)
-    return s, closest[k], tangent
+def project(poly: list[Vec], point: Vec) -> tuple[float, Vec, Vec]:
+    """(arc length, closest point, unit tangent) of the polyline point nearest ``point``.
+
+    Written out in scalars: a corner arc makes the path some 40 pieces long, and this runs twice
+    per scan."""
+    px, py = point
+    best_d2, best_k, best_t, best_s0 = math.inf, 0, 0.0, 0.0
+    s0 = 0.0
+    for k, ((ax, ay), (bx, by)) in enumerate(zip(poly, poly[1:])):
+        abx, aby = bx - ax, by - ay
+        l2 = abx * abx + aby * aby
+        t = ((px - ax) * abx + (py - ay) * aby) / (l2 if l2 > 0 else 1.0)
+        t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
+        gx, gy = ax + t * abx - px, ay + t * aby - py
+        d2 = gx * gx + gy * gy
+        if d2 < best_d2:
+            best_d2, best_k, best_t, best_s0 = d2, k, t, s0
+        s0 += math.sqrt(l2)
+    a, b = poly[best_k], poly[best_k + 1]
+    ab = wg.sub(b, a)
+    seg_len = math.sqrt(wg.dot(ab, ab))
+    return best_s0 + best_t * seg_len, wg.along(a, best_t, ab), wg.scale(1.0 / max(seg_len, 1e-12), ab)
 
 
-def point_at(poly: np.ndarray, s: float) -> np.ndarray:
+def point_at(poly: list[Vec], s: float) -> Vec:
     """The point at arc length ``s``, extrapolated along the last piece beyond the end."""
-    seg = np.hypot(*np.diff(poly, axis=0).T)
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
-    k = int(np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1))
+    cum = cumulative_lengths(poly)
+    seg = [b - a for a, b in zip(cum, cum[1:])]
+    k = min(max(bisect.bisect_right(cum, s) - 1, 0), len(seg) - 1)
     while seg[k] <= 1e-12 and k > 0:
         k -= 1
-    u = (poly[k + 1] - poly[k]) / max(seg[k], 1e-12)
-    return poly[k] + (s - cum[k]) * u
+    u = wg.scale(1.0 / max(seg[k], 1e-12), wg.sub(poly[k + 1], poly[k]))
+    return wg.along(poly[k], s - cum[k], u)
 
 
 class PursuitController:
@@ -172,18 +187,18 @@ class PursuitController:
         if seeking:
             mode = "seek"
         lookahead = min(p.pursuit_lookahead + p.speed * p.pursuit_lookahead_time, p.pursuit_lookahead_max)
-        rear = np.array([-car.LIDAR_X_OFFSET_M, 0.0])
+        rear = (-car.LIDAR_X_OFFSET_M, 0.0)
         s_rear, _, _ = project(poly, rear)
         in_turn = s_rear + lookahead >= arc_start and s_rear <= arc_end
         if in_turn and p.pursuit_corner_lookahead > 0:
             lookahead = min(lookahead, p.pursuit_corner_lookahead)
         goal = point_at(poly, s_rear + lookahead)
-        g = goal - rear
-        curvature = 2.0 * g[1] / max(float(g @ g), 1e-6)
-        _, closest, tangent = project(poly, np.zeros(2))
+        g = wg.sub(goal, rear)
+        curvature = 2.0 * g[1] / max(wg.dot(g, g), 1e-6)
+        _, closest, tangent = project(poly, (0.0, 0.0))
         heading_error = math.atan2(tangent[1], tangent[0])
         steering = math.atan(p.wheelbase * curvature) + p.pursuit_angle_kp * heading_error
-        lateral = wg.cross(tangent, -closest)  # > 0: the laser is left of the path
+        lateral = -wg.cross(tangent, closest)  # > 0: the laser is left of the path
         distance_error = lateral if p.side == "left" else -lateral
         if not seeking:
             self._last = (walls.stamp, steering)

@@ -5,6 +5,10 @@ points from the car to the wall (r >= 0), so the wall offset by d toward the car
 The *travel direction* of a wall is the direction along it that keeps the wall on the followed
 side; it is defined for any wall, a front wall included, which is what lets one rule handle side
 walls, walls ahead and walls seen at any angle.
+
+Points and directions are plain ``(x, y)`` float tuples: a scan has a handful of walls, and at that
+size Python float arithmetic is several times cheaper than numpy's per-call overhead (this runs
+once per scan on the latency path, scan -> drive).
 """
 
 from __future__ import annotations
@@ -12,9 +16,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 from schemas.messages import Walls, WallSegment
+
+Vec = tuple[float, float]
 
 MIN_WALL_M = 0.25
 """Shorter segments are clutter, not walls to follow or turn on."""
@@ -24,63 +28,104 @@ MAX_RESIDUAL_M = 0.06
 """A fit this poor (RMS) is two walls fitted as one (a corner seen obliquely), not a wall."""
 
 
+# --- 2-D vectors as tuples ---------------------------------------------------------------------
+
+def add(a: Vec, b: Vec) -> Vec:
+    return (a[0] + b[0], a[1] + b[1])
+
+
+def sub(a: Vec, b: Vec) -> Vec:
+    return (a[0] - b[0], a[1] - b[1])
+
+
+def scale(k: float, a: Vec) -> Vec:
+    return (k * a[0], k * a[1])
+
+
+def along(p: Vec, k: float, u: Vec) -> Vec:
+    """p + k u."""
+    return (p[0] + k * u[0], p[1] + k * u[1])
+
+
+def dot(a: Vec, b: Vec) -> float:
+    return a[0] * b[0] + a[1] * b[1]
+
+
+def cross(a: Vec, b: Vec) -> float:
+    return a[0] * b[1] - a[1] * b[0]
+
+
+def norm(a: Vec) -> float:
+    return math.hypot(a[0], a[1])
+
+
+def distance(a: Vec, b: Vec) -> float:
+    return math.hypot(a[0] - b[0], a[1] - b[1])
+
+
+def angle_between(u: Vec, v: Vec) -> float:
+    """Signed angle turning direction u into direction v (rad, counter-clockwise positive)."""
+    return math.atan2(cross(u, v), dot(u, v))
+
+
+# --- walls -------------------------------------------------------------------------------------
+
 def usable(seg: WallSegment) -> bool:
     return seg.length() >= MIN_WALL_M and seg.residual <= MAX_RESIDUAL_M
 
 
-def normal(seg: WallSegment) -> np.ndarray:
-    return np.array([math.cos(seg.theta), math.sin(seg.theta)])
+def normal(seg: WallSegment) -> Vec:
+    return (math.cos(seg.theta), math.sin(seg.theta))
 
 
-def travel(seg: WallSegment, side: str) -> np.ndarray:
+def travel(seg: WallSegment, side: str) -> Vec:
     """Unit direction along the wall with the wall on ``side`` of the car."""
-    n = normal(seg)
-    return np.array([n[1], -n[0]]) if side == "left" else np.array([-n[1], n[0]])
+    c, s = math.cos(seg.theta), math.sin(seg.theta)
+    return (s, -c) if side == "left" else (-s, c)
 
 
-def cross(a: np.ndarray, b: np.ndarray) -> float:
-    return float(a[0] * b[1] - a[1] * b[0])
-
-
-def intersect(n1: np.ndarray, c1: float, n2: np.ndarray, c2: float) -> np.ndarray | None:
+def intersect(n1: Vec, c1: float, n2: Vec, c2: float) -> Vec | None:
     """Point with n1.x = c1 and n2.x = c2, None for (nearly) parallel lines."""
     det = n1[0] * n2[1] - n1[1] * n2[0]
     if abs(det) < 1e-6:
         return None
-    return np.array([(c1 * n2[1] - c2 * n1[1]) / det, (n1[0] * c2 - n2[0] * c1) / det])
+    return ((c1 * n2[1] - c2 * n1[1]) / det, (n1[0] * c2 - n2[0] * c1) / det)
 
 
-def endpoints(seg: WallSegment) -> tuple[np.ndarray, np.ndarray]:
-    return np.array([seg.x0, seg.y0]), np.array([seg.x1, seg.y1])
+def endpoints(seg: WallSegment) -> tuple[Vec, Vec]:
+    return (seg.x0, seg.y0), (seg.x1, seg.y1)
 
 
-def point_segment_distance(p: np.ndarray, seg: WallSegment) -> float:
+def _nearest_on(a: Vec, b: Vec, p: Vec) -> Vec:
+    """The point of segment a-b nearest p."""
+    ab = sub(b, a)
+    l2 = dot(ab, ab)
+    t = 0.0 if l2 == 0 else min(1.0, max(0.0, dot(sub(p, a), ab) / l2))
+    return along(a, t, ab)
+
+
+def point_segment_distance(p: Vec, seg: WallSegment) -> float:
     a, b = endpoints(seg)
-    ab = b - a
-    l2 = float(ab @ ab)
-    t = 0.0 if l2 == 0 else min(1.0, max(0.0, float((p - a) @ ab) / l2))
-    return float(np.hypot(*(a + t * ab - p)))
+    return distance(_nearest_on(a, b, p), p)
 
 
-def forward_end(seg: WallSegment, side: str) -> np.ndarray:
+def forward_end(seg: WallSegment, side: str) -> Vec:
     """The endpoint that lies farther along the travel direction."""
     a, b = endpoints(seg)
     u = travel(seg, side)
-    return b if b @ u >= a @ u else a
+    return b if dot(b, u) >= dot(a, u) else a
 
 
-def rear_end(seg: WallSegment, side: str) -> np.ndarray:
+def rear_end(seg: WallSegment, side: str) -> Vec:
     a, b = endpoints(seg)
     u = travel(seg, side)
-    return a if b @ u >= a @ u else b
+    return a if dot(b, u) >= dot(a, u) else b
 
 
-def closest_point(seg: WallSegment) -> np.ndarray:
+def closest_point(seg: WallSegment) -> Vec:
+    """The point of the segment nearest the laser."""
     a, b = endpoints(seg)
-    ab = b - a
-    l2 = float(ab @ ab)
-    t = 0.0 if l2 == 0 else min(1.0, max(0.0, float(-a @ ab) / l2))
-    return a + t * ab
+    return _nearest_on(a, b, (0.0, 0.0))
 
 
 def side_wall(walls: Walls, side: str, window: float = 1.2) -> int | None:
@@ -100,7 +145,7 @@ def side_wall(walls: Walls, side: str, window: float = 1.2) -> int | None:
         if abs(math.remainder(math.atan2(c[1], c[0]) - centre, 2 * math.pi)) > window:
             continue
         u = travel(seg, side)
-        d = float(np.hypot(*c)) + ALONG_WEIGHT * abs(math.atan2(u[1], u[0]))
+        d = norm(c) + ALONG_WEIGHT * abs(math.atan2(u[1], u[0]))
         if best is None or d < best[0]:
             best = (d, i)
     return None if best is None else best[1]
@@ -112,7 +157,7 @@ class Concave:
 
     front: int
     """Index of the front wall in Walls.segments."""
-    corner: np.ndarray
+    corner: Vec
     """Where the two wall lines meet (laser frame)."""
     turn: float
     """Signed turning angle from the followed wall's travel direction to the front wall's (rad)."""
@@ -128,24 +173,24 @@ def concave_corner(walls: Walls, followed: int, side: str, tolerance: float = 0.
     """
     s = walls.segments[followed]
     n_s, u_s = normal(s), travel(s, side)
+    end_s = forward_end(s, side)
     best: Concave | None = None
     away = -1.0 if side == "left" else 1.0
     for i, t in enumerate(walls.segments):
         if i == followed or not usable(t):
             continue
-        u_t = travel(t, side)
-        turn = math.atan2(cross(u_s, u_t), float(u_s @ u_t))
+        turn = angle_between(u_s, travel(t, side))
         if not (math.radians(20) < turn * away < math.radians(170)):
             continue
         c = intersect(n_s, s.r, normal(t), t.r)
-        if c is None or c @ u_s <= 0.0:
+        if c is None or dot(c, u_s) <= 0.0:
             continue
-        if float(np.hypot(*(c - forward_end(s, side)))) > end_tolerance or point_segment_distance(c, t) > tolerance:
+        if distance(c, end_s) > end_tolerance or point_segment_distance(c, t) > tolerance:
             continue
-        far = max(endpoints(t), key=lambda q: float(np.hypot(*(q - c))))
-        if float(far @ n_s) > s.r - 0.1:
+        far = max(endpoints(t), key=lambda q: distance(q, c))
+        if dot(far, n_s) > s.r - 0.1:
             continue  # it runs from the wall line away from the car: a door jamb, not a wall ahead
-        if best is None or c @ u_s < best.corner @ u_s:
+        if best is None or dot(c, u_s) < dot(best.corner, u_s):
             best = Concave(front=i, corner=c, turn=turn)
     return best
 
@@ -163,27 +208,27 @@ def continuation(walls: Walls, followed: int, side: str, max_gap: float, toleran
     for i, t in enumerate(walls.segments):
         if i == followed or t.length() < 0.1:
             continue
-        u_t = travel(t, side)
-        inward = min(float(q @ n_s) for q in endpoints(t)) < s.r - 0.1
-        if math.atan2(cross(u_s, u_t), float(u_s @ u_t)) * away > math.radians(20) and inward:
+        ends = endpoints(t)
+        inward = min(dot(q, n_s) for q in ends) < s.r - 0.1
+        if angle_between(u_s, travel(t, side)) * away > math.radians(20) and inward:
             continue  # a wall ahead reaching in toward the car is a corner's front wall, not a door
-        for q in endpoints(t):
-            gap = float((q - end) @ u_s)
-            if abs(float(q @ n_s) - s.r) <= tolerance and 0.1 < gap <= max_gap:
+        for q in ends:
+            gap = dot(sub(q, end), u_s)
+            if abs(dot(q, n_s) - s.r) <= tolerance and 0.1 < gap <= max_gap:
                 return i
     return None
 
 
-def fillet(p: np.ndarray, u_in: np.ndarray, u_out: np.ndarray, radius: float, step: float = 0.05) -> np.ndarray:
+def fillet(p: Vec, u_in: Vec, u_out: Vec, radius: float, step: float = 0.05) -> list[Vec]:
     """Points of the arc of ``radius`` tangent to the line into ``p`` along u_in and out along u_out."""
-    turn = math.atan2(cross(u_in, u_out), float(u_in @ u_out))
+    turn = angle_between(u_in, u_out)
     if abs(turn) < 1e-3:
-        return p[None, :]
+        return [p]
     tangent = radius * math.tan(abs(turn) / 2.0)
-    start = p - tangent * u_in
-    left = np.array([-u_in[1], u_in[0]])
-    centre = start + math.copysign(radius, turn) * left
-    a0 = math.atan2(*(start - centre)[::-1])
+    start = along(p, -tangent, u_in)
+    centre = along(start, math.copysign(radius, turn), (-u_in[1], u_in[0]))
+    a0 = math.atan2(start[1] - centre[1], start[0] - centre[0])
     n = max(2, int(abs(turn) * radius / step) + 1)
-    a = a0 + np.linspace(0.0, turn, n)
-    return np.column_stack((centre[0] + radius * np.cos(a), centre[1] + radius * np.sin(a)))
+    step_angle = turn / (n - 1)
+    angles = [a0 + k * step_angle for k in range(n - 1)] + [a0 + turn]
+    return [(centre[0] + radius * math.cos(a), centre[1] + radius * math.sin(a)) for a in angles]
