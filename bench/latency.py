@@ -3,17 +3,23 @@
 The real sim bridge runs inside this process (so it can read its own clock at both ends); perception,
 controller, safety and mux run as separate processes, which is four zenoh hops:
 bridge -> perception -> controller -> mux -> bridge. In the same run a raw zenoh relay of the same
-payload over four relay processes gives the floor, so our own overhead shows as a ratio.
+payload over four relay processes gives the floor, so our own overhead shows as a ratio. Every
+service traces its messages (WF_TRACE_DIR, see Node.trace), so the run also prints where the time
+goes: each hop, each wait for a service's thread, and each service's own work, joined by scan seq.
 Targets on a 2-core machine: p50 <= 1.5 ms, p99 <= 5 ms, zero drops at 40 Hz.
 """
 
 from __future__ import annotations
 
+import json
+import os
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import zenoh
@@ -85,8 +91,48 @@ def measure_relay(endpoint: str, seconds: float, rate: float, payload_size: int)
             p.wait()
 
 
-def measure_stack(endpoint: str, seconds: float) -> tuple[list[float], int, int]:
-    launcher = Launcher(names=SERVICES, endpoint=endpoint, quiet=True)
+STAGES = [
+    "bridge -> perception (put, wire, callback)", "perception: wait for its thread", "perception: decode, walls, publish",
+    "perception -> controller", "controller: wait", "controller: decode, law, publish",
+    "controller -> mux", "mux: wait", "mux: decode, arbitrate, publish",
+    "mux -> bridge", "bridge: wait",
+]
+
+
+def breakdown(trace_dir: Path, bridge_trace: list, answers: list[tuple[int, float]]) -> tuple[int, dict[str, dict[str, float]]]:
+    """(scans joined, per-stage p50/p90 in ms) of the answered scans, joined by seq across the services' traces
+    (Node.trace: topic, seq, arrived, started, done; one CLOCK_MONOTONIC for the whole host)."""
+    def first_by_seq(rows, topic_prefix: str) -> dict[int, tuple[float, float, float]]:
+        out: dict[int, tuple[float, float, float]] = {}
+        for topic, seq, arrived, started, done in rows:
+            if topic.startswith(topic_prefix):
+                out.setdefault(seq, (arrived, started, done))
+        return out
+
+    def load(name: str) -> list:
+        path = trace_dir / f"{name}.json"
+        return json.loads(path.read_text()) if path.exists() else []
+
+    perception = first_by_seq(load("perception"), "scan")
+    controller = first_by_seq(load("controller"), "walls")
+    mux = first_by_seq(load("mux"), "drive/")
+    bridge = first_by_seq(bridge_trace, "drive/out")
+    rows = []
+    for seq, sent in answers:
+        hops = [perception.get(seq), controller.get(seq), mux.get(seq), bridge.get(seq)]
+        if any(h is None for h in hops):
+            continue
+        (pa, ps, pd), (ca, cs, cd), (ma, ms, md), (ba, bs, _) = hops
+        rows.append([pa - sent, ps - pa, pd - ps, ca - pd, cs - ca, cd - cs, ma - cd, ms - ma, md - ms, ba - md, bs - ba])
+    if not rows:
+        return 0, {}
+    a = np.array(rows) * 1e3
+    return len(rows), {stage: {"p50_ms": float(np.median(a[:, i])), "p90_ms": float(np.percentile(a[:, i], 90))} for i, stage in enumerate(STAGES)}
+
+
+def measure_stack(endpoint: str, seconds: float, trace_dir: Path | None = None) -> tuple[list[float], int, int, tuple[int, dict]]:
+    env = {"WF_TRACE_DIR": str(trace_dir)} if trace_dir else {}
+    launcher = Launcher(names=SERVICES, endpoint=endpoint, quiet=True, extra_env=env)
     launcher.start()
     try:
         client = StackClient(ZenohSettings(connect=[endpoint]))
@@ -94,12 +140,15 @@ def measure_stack(endpoint: str, seconds: float) -> tuple[list[float], int, int]
         client.close()
         if missing:
             raise SystemExit(f"services did not start: {missing}")
+        os.environ.update(env)  # the bridge node runs here and traces too
         node = build_sim_bridge(ZenohSettings(connect=[endpoint]), SimParams(lidar_rate=40.0))
+        os.environ.pop("WF_TRACE_DIR", None)
         bridge = node.bridge  # type: ignore[attr-defined]
         warm = time.monotonic() + 3.0
         while time.monotonic() < warm:
             node.spin_once(0.01)
         bridge.latencies.clear()
+        bridge.answers.clear()
         first_seq = bridge.sim.seq + 1
         end = time.monotonic() + seconds
         while time.monotonic() < end:
@@ -110,10 +159,13 @@ def measure_stack(endpoint: str, seconds: float) -> tuple[list[float], int, int]
             node.spin_once(0.01)
         answered = [s for s in range(first_seq, last_seq + 1) if s not in bridge.sent_at]
         published = last_seq - first_seq + 1
+        bridge_trace = list(node.trace or [])
+        node.trace = None  # nothing to write: it is read here
         node.close()
-        return list(bridge.latencies), published, published - len(answered)
     finally:
-        launcher.stop()
+        launcher.stop()  # the services write their traces as they stop
+    stages = breakdown(trace_dir, bridge_trace, list(bridge.answers)) if trace_dir else (0, {})
+    return list(bridge.latencies), published, published - len(answered), stages
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -125,7 +177,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.relay_hop is not None:
         relay_hop(args.endpoint, args.relay_hop)
         return 0
-    stack_lat, published, dropped = measure_stack(f"tcp/127.0.0.1:{_free_port()}", args.seconds)
+    with tempfile.TemporaryDirectory(prefix="wf-trace-") as trace_dir:
+        stack_lat, published, dropped, (traced, stages) = measure_stack(f"tcp/127.0.0.1:{_free_port()}", args.seconds, Path(trace_dir))
     scan_size = len(encode(build_scan_probe()))
     relay_lat, relay_lost = measure_relay(f"tcp/127.0.0.1:{_free_port()}", min(args.seconds, 15.0), 40.0, scan_size)
     ours, raw = percentiles_ms(stack_lat), percentiles_ms(relay_lat)
@@ -136,9 +189,15 @@ def main(argv: list[str] | None = None) -> int:
     ratio = ours["p50_ms"] / raw["p50_ms"] if raw["n"] else float("nan")
     print(f"scans published {published}, unanswered (dropped) {dropped}; relay lost {relay_lost}")
     print(f"overhead ratio (p50 ours / p50 raw): {ratio:.2f}")
+    if stages:
+        print(f"where the time goes (scans answered and traced at every hop: {traced})")
+        print(f"{'stage':<46} {'p50 ms':>8} {'p90 ms':>8}")
+        for stage, v in stages.items():
+            print(f"{stage:<46} {v['p50_ms']:>8.3f} {v['p90_ms']:>8.3f}")
+        print(f"{'sum of stage p50s':<46} {sum(v['p50_ms'] for v in stages.values()):>8.3f}")
     met = ours["p50_ms"] <= 1.5 and ours["p99_ms"] <= 5.0 and dropped == 0
     print(f"targets p50 <= 1.5 ms, p99 <= 5 ms, 0 drops: {'met' if met else 'NOT met'}")
-    write_json(args.json, {"stack": ours, "raw_relay": raw, "published": published, "dropped": dropped, "relay_lost": relay_lost, "ratio_p50": ratio, "targets_met": met})
+    write_json(args.json, {"stack": ours, "raw_relay": raw, "published": published, "dropped": dropped, "relay_lost": relay_lost, "ratio_p50": ratio, "stages": stages, "stages_n": traced, "targets_met": met})
     return 0
 
 

@@ -92,6 +92,11 @@ class Node(Generic[P]):
         self._declared: list[Any] = []
         self._fault_delay = float(os.environ.get(f"WF_FAULT_DELAY_{name.upper()}", "0") or 0)
         """Fault injection for tests and benchmarks: extra seconds spent on every input."""
+        self._trace_dir = os.environ.get("WF_TRACE_DIR") or None
+        self.trace: collections.deque | None = collections.deque(maxlen=100_000) if self._trace_dir else None
+        """With WF_TRACE_DIR set: (topic, seq, arrived, started, done) in monotonic seconds for every
+        handled message, written to <dir>/<name>.json at close (``wallfollow bench latency``'s
+        per-hop breakdown; CLOCK_MONOTONIC is shared by the processes of one host)."""
         self._token = self.session.liveliness().declare_token(alive_key(self.car, name))
         self._health = Publisher(self, health_topic(name))
         if params is not None:
@@ -108,12 +113,13 @@ class Node(Generic[P]):
         self._inboxes.append(inbox)
 
         def on_sample(sample: zenoh.Sample) -> None:
+            arrived = time.monotonic()
             payload = sample.payload.to_bytes()
             with self._wake:
                 if inbox.latest and inbox.pending:
                     inbox.pending.clear()
                     self._dropped += 1
-                inbox.pending.append((payload, time.monotonic()))
+                inbox.pending.append((payload, arrived))
                 self._wake.notify()
 
         self._declared.append(self.session.declare_subscriber(topic.key(self.car), on_sample))
@@ -190,6 +196,7 @@ class Node(Generic[P]):
         return bool(self._queries) or any(inbox.pending for inbox in self._inboxes)
 
     def _dispatch(self, inbox: _Inbox, payload: bytes, received: float) -> None:
+        started = time.monotonic()
         try:
             message = decode(payload, inbox.topic.message)
         except DecodeError as exc:
@@ -204,7 +211,10 @@ class Node(Generic[P]):
             self.reject(f"{inbox.topic.name}: handler failed on this message: {exc!r}")
             return
         self._processed += 1
-        self._latencies.append(time.monotonic() - received)
+        done = time.monotonic()
+        self._latencies.append(done - received)
+        if self.trace is not None:
+            self.trace.append((inbox.topic.name, getattr(message, "seq", -1), received, started, done))
 
     def run(self) -> None:
         """Serve until SIGINT/SIGTERM or ``stop_event``; then close everything."""
@@ -222,12 +232,23 @@ class Node(Generic[P]):
                 signal.signal(sig, lambda *_: self.stop_event.set())
 
     def close(self) -> None:
+        if self.trace is not None and self._trace_dir:
+            self._write_trace()
         self.stop_event.set()
         try:
             self._token.undeclare()
             self.session.close()
         except Exception:
             pass
+
+    def _write_trace(self) -> None:
+        try:
+            path = os.path.join(self._trace_dir, f"{self.name}.json")
+            with open(path, "w") as f:
+                json.dump(list(self.trace), f)
+        except OSError as exc:
+            self.log(f"could not write the trace: {exc}")
+        self.trace = None  # once
 
     # --- parameters -----------------------------------------------------------------------
 
