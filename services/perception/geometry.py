@@ -16,6 +16,25 @@ import numpy as np
 from schemas.messages import LaserScan, WallSegment
 
 
+_LAST_TRIG: tuple[tuple[float, float, int], np.ndarray, np.ndarray] | None = None
+
+
+def beam_trig(angle_min: float, increment: float, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """cos and sin of every beam angle ``angle_min + i * increment``, remembered for the last scan
+    geometry: a sensor's geometry never changes, so a stream of scans computes them once. Each value
+    is the one computing it per scan would give (the same operations on the same numbers)."""
+    global _LAST_TRIG
+    last = _LAST_TRIG  # one read: another thread may replace the triple, never tear it
+    key = (angle_min, increment, size)
+    if last is not None and last[0] == key:
+        return last[1], last[2]
+    angles = angle_min + np.arange(size) * increment
+    cos, sin = np.cos(angles), np.sin(angles)
+    cos.flags.writeable = sin.flags.writeable = False
+    _LAST_TRIG = (key, cos, sin)
+    return cos, sin
+
+
 def scan_points(scan: LaserScan, max_range: float) -> tuple[np.ndarray, np.ndarray]:
     """Valid returns as laser-frame points (N, 2) in beam order, and their beam indices.
 
@@ -29,14 +48,16 @@ def scan_points(scan: LaserScan, max_range: float) -> tuple[np.ndarray, np.ndarr
     if increment < 0:
         r = r[::-1]
         angle_min, increment = angle_min + (r.size - 1) * increment, -increment
-    with np.errstate(invalid="ignore"):
-        ok = np.isfinite(r) & (r > 0.0) & (r >= scan.range_min) & (r <= min(scan.range_max, max_range))
+    # Two comparisons decide it: NaN fails both, -inf and zero fail the lower bound, +inf the
+    # (always finite) upper one, and r >= range_min > 0 implies r > 0.
+    ok = r >= scan.range_min if scan.range_min > 0.0 else r > 0.0
+    ok &= r <= min(scan.range_max, max_range)
     index = np.flatnonzero(ok)
-    angles = angle_min + index * increment
+    cos, sin = beam_trig(angle_min, increment, r.size)
     rv = r[index]
     points = np.empty((index.size, 2), order="F")  # columns contiguous: x and y reductions are fast
-    np.multiply(rv, np.cos(angles), out=points[:, 0])
-    np.multiply(rv, np.sin(angles), out=points[:, 1])
+    np.multiply(rv, cos[index], out=points[:, 0])
+    np.multiply(rv, sin[index], out=points[:, 1])
     points.flags.writeable = False  # shared read-only by the methods (see prefix_sums)
     index.flags.writeable = False
     return points, index

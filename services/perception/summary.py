@@ -132,39 +132,53 @@ WALL_END_LOOKAHEAD = 64
 """Points examined beyond a segment's end to find where its surface really stops."""
 
 
+def follow_surface(points: np.ndarray, beam_index: np.ndarray, end_i: int, step: int, nx: float, ny: float, r: float,
+                   params: PerceptionParams) -> int | None:
+    """Index of the last point, from ``end_i`` on in direction ``step``, that still continues the
+    wall's line (within ``3 * max_residual`` of it, no jump over ``max_gap`` or ``wall_end_beams``
+    beams from the point before); None when the surface goes on for WALL_END_LOOKAHEAD points (the
+    wall continues beyond the segment). Plain floats: the walk usually stops after a few points,
+    so numpy over the whole look-ahead would cost more than it saves."""
+    total = len(points)
+    stop = max(-1, end_i - WALL_END_LOOKAHEAD - 1) if step < 0 else min(total, end_i + WALL_END_LOOKAHEAD + 1)
+    span = slice(stop + 1, end_i + 1) if step < 0 else slice(end_i, stop)
+    xs, ys, beams = points[span, 0].tolist(), points[span, 1].tolist(), beam_index[span].tolist()
+    if step < 0:
+        xs.reverse()
+        ys.reverse()
+        beams.reverse()
+    tol, gap2, max_beams = 3.0 * params.max_residual, params.max_gap**2, params.wall_end_beams
+    for j in range(1, len(xs)):
+        x, y = xs[j], ys[j]
+        dx, dy = x - xs[j - 1], y - ys[j - 1]
+        if abs(x * nx + y * ny - r) > tol or dx * dx + dy * dy > gap2 or abs(beams[j] - beams[j - 1]) > max_beams:
+            return end_i + (j - 1) * step
+    if stop in (-1, total):
+        return end_i + (len(xs) - 1) * step  # the surface runs to the edge of the scan
+    return None
+
+
 def wall_end(f: Fits, k: int, side: str, points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -> WallEnd | None:
     """The forward end of the side wall, when the wall really stops there.
 
     The forward end is the run's first point on the left (beams sweep counter-clockwise) and its last
     point on the right. Methods trim runs (downsampling ends on a sample), so the surface is first
-    followed past the run over points that stay on the wall's line (within ``3 * max_residual``,
-    no jump over ``max_gap``). The wall stops when the next point beyond that is missing (more than
-    ``wall_end_beams`` beams without a return) or lies more than ``max_gap`` away without being
-    nearer (a nearer return is an object hiding the wall, not its end). An end at the range limit or
-    behind the laser is not reported.
+    followed past the run over points that stay on the wall's line (``follow_surface``). The wall
+    stops when the next point beyond that is missing (more than ``wall_end_beams`` beams without a
+    return) or lies more than ``max_gap`` away without being nearer (a nearer return is an object
+    hiding the wall, not its end). An end at the range limit or behind the laser is not reported.
     """
     step = -1 if side == "left" else 1
     end_i = int(f.lo[k]) if side == "left" else int(f.hi[k])
     fx, fy = (float(f.x0[k]), float(f.y0[k])) if side == "left" else (float(f.x1[k]), float(f.y1[k]))
     if fx <= -params.max_gap or math.hypot(fx, fy) >= 0.95 * params.max_range:
         return None  # the forward end is behind the car, or at the range limit (followed on, it only gets farther)
-    nx, ny, r = math.cos(f.theta[k]), math.sin(f.theta[k]), float(f.r[k])
-    stop = max(-1, end_i - WALL_END_LOOKAHEAD - 1) if step < 0 else min(len(points), end_i + WALL_END_LOOKAHEAD + 1)
-    ahead = np.arange(end_i + step, stop, step)
-    if ahead.size:
-        chain = np.concatenate(([end_i], ahead))
-        px, py = points[chain, 0], points[chain, 1]
-        on_line = np.abs(px * nx + py * ny - r) <= 3.0 * params.max_residual
-        bi = beam_index[chain]
-        joined = ((px[1:] - px[:-1]) ** 2 + (py[1:] - py[:-1]) ** 2 <= params.max_gap**2) & (np.abs(bi[1:] - bi[:-1]) <= params.wall_end_beams)
-        follows = on_line[1:] & joined
-        broken = np.flatnonzero(~follows)
-        if broken.size == 0:
-            if stop in (-1, len(points)):
-                broken = np.array([ahead.size])  # the surface runs to the edge of the scan
-            else:
-                return None  # the wall goes on beyond the segment
-        end_i = int(chain[broken[0]])
+    theta = float(f.theta[k])
+    nx, ny, r = math.cos(theta), math.sin(theta), float(f.r[k])
+    end = follow_surface(points, beam_index, end_i, step, nx, ny, r, params)
+    if end is None:
+        return None  # the wall goes on beyond the segment
+    end_i = end
     nxt = end_i + step
     ex, ey = float(points[end_i, 0]), float(points[end_i, 1])
     if ex <= 0.0:
