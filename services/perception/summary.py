@@ -82,23 +82,25 @@ def front_index(f: Fits, width: float) -> int | None:
 
 
 def _intersection(f: Fits, i: int, j: int) -> tuple[float, float] | None:
-    t1, t2 = f.theta[i], f.theta[j]
+    """Where the lines of segments i and j cross (None when they are nearly parallel). Plain floats
+    throughout, so the Corner holds Python floats like a validated message."""
+    t1, t2 = float(f.theta[i]), float(f.theta[j])
     det = math.sin(t2 - t1)
     if abs(det) < math.sin(CORNER_MIN_ANGLE_RAD):
         return None
-    r1, r2 = f.r[i], f.r[j]
+    r1, r2 = float(f.r[i]), float(f.r[j])
     x = (r1 * math.sin(t2) - r2 * math.sin(t1)) / det
     y = (r2 * math.cos(t1) - r1 * math.cos(t2)) / det
     return x, y
 
 
 def _far_end(f: Fits, k: int, x: float, y: float) -> tuple[float, float]:
-    a, b = (f.x0[k], f.y0[k]), (f.x1[k], f.y1[k])
+    a, b = (float(f.x0[k]), float(f.y0[k])), (float(f.x1[k]), float(f.y1[k]))
     return a if math.hypot(a[0] - x, a[1] - y) >= math.hypot(b[0] - x, b[1] - y) else b
 
 
 def _distance_to_segment(f: Fits, k: int, x: float, y: float) -> float:
-    ax, ay, bx, by = f.x0[k], f.y0[k], f.x1[k], f.y1[k]
+    ax, ay, bx, by = float(f.x0[k]), float(f.y0[k]), float(f.x1[k]), float(f.y1[k])
     dx, dy = bx - ax, by - ay
     l2 = dx * dx + dy * dy
     t = 0.0 if l2 == 0 else min(1.0, max(0.0, ((x - ax) * dx + (y - ay) * dy) / l2))
@@ -213,11 +215,14 @@ def corridor_width(walls: Walls, min_length: float = 2.0, max_angle: float = mat
 
 
 def front_distance(points: np.ndarray, width: float) -> float:
-    """Nearest point straight ahead within the car's width (m), inf when the way is open."""
+    """Nearest point straight ahead within the car's width (m), inf when the way is open (the
+    masked minimum with an initial inf: no gather of the points ahead, no separate any())."""
     if points.size == 0:
         return math.inf
-    ahead = (points[:, 0] > 0.0) & (np.abs(points[:, 1]) <= width / 2.0)
-    return float(points[ahead, 0].min()) if ahead.any() else math.inf
+    x = points[:, 0]
+    ahead = np.abs(points[:, 1]) <= width / 2.0
+    ahead &= x > 0.0
+    return float(np.min(x, where=ahead, initial=math.inf))
 
 
 def describe(scan: LaserScan, method: str, fits: Fits, points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -> Walls:
@@ -230,7 +235,8 @@ def describe(scan: LaserScan, method: str, fits: Fits, points: np.ndarray, beam_
         if k is None:
             sides[side] = None
             continue
-        direction = math.atan2(fits.y1[k] - fits.y0[k], fits.x1[k] - fits.x0[k])
+        x0, y0, x1, y1 = float(fits.x0[k]), float(fits.y0[k]), float(fits.x1[k]), float(fits.y1[k])
+        direction = math.atan2(y1 - y0, x1 - x0)
         sides[side] = construct(FollowedWall, {"side": side, "distance": float(fits.r[k]), "angle": fold_direction(direction), "segment": k})
         c = corner(fits, k, front_k, params) if front_k is not None else None
         if c is not None:
