@@ -130,7 +130,7 @@ def breakdown(trace_dir: Path, bridge_trace: list, answers: list[tuple[int, floa
     return len(rows), {stage: {"p50_ms": float(np.median(a[:, i])), "p90_ms": float(np.percentile(a[:, i], 90))} for i, stage in enumerate(STAGES)}
 
 
-def measure_stack(endpoint: str, seconds: float, trace_dir: Path | None = None) -> tuple[list[float], int, int, tuple[int, dict]]:
+def measure_stack(endpoint: str, seconds: float, trace_dir: Path | None = None, rate: float = 40.0) -> tuple[list[float], int, int, tuple[int, dict]]:
     env = {"WF_TRACE_DIR": str(trace_dir)} if trace_dir else {}
     launcher = Launcher(names=SERVICES, endpoint=endpoint, quiet=True, extra_env=env)
     launcher.start()
@@ -141,7 +141,7 @@ def measure_stack(endpoint: str, seconds: float, trace_dir: Path | None = None) 
         if missing:
             raise SystemExit(f"services did not start: {missing}")
         os.environ.update(env)  # the bridge node runs here and traces too
-        node = build_sim_bridge(ZenohSettings(connect=[endpoint]), SimParams(lidar_rate=40.0))
+        node = build_sim_bridge(ZenohSettings(connect=[endpoint]), SimParams(lidar_rate=rate))
         os.environ.pop("WF_TRACE_DIR", None)
         bridge = node.bridge  # type: ignore[attr-defined]
         warm = time.monotonic() + 3.0
@@ -171,6 +171,7 @@ def measure_stack(endpoint: str, seconds: float, trace_dir: Path | None = None) 
 def main(argv: list[str] | None = None) -> int:
     p = parser(__doc__)
     p.add_argument("--seconds", type=float, default=30.0)
+    p.add_argument("--rate", type=float, default=40.0, help="scan rate in Hz (the targets are for 40 Hz)")
     p.add_argument("--relay-hop", type=int, help="internal: run one raw relay hop")
     p.add_argument("--endpoint")
     args = p.parse_args(argv)
@@ -178,11 +179,11 @@ def main(argv: list[str] | None = None) -> int:
         relay_hop(args.endpoint, args.relay_hop)
         return 0
     with tempfile.TemporaryDirectory(prefix="wf-trace-") as trace_dir:
-        stack_lat, published, dropped, (traced, stages) = measure_stack(f"tcp/127.0.0.1:{_free_port()}", args.seconds, Path(trace_dir))
+        stack_lat, published, dropped, (traced, stages) = measure_stack(f"tcp/127.0.0.1:{_free_port()}", args.seconds, Path(trace_dir), args.rate)
     scan_size = len(encode(build_scan_probe()))
-    relay_lat, relay_lost = measure_relay(f"tcp/127.0.0.1:{_free_port()}", min(args.seconds, 15.0), 40.0, scan_size)
+    relay_lat, relay_lost = measure_relay(f"tcp/127.0.0.1:{_free_port()}", min(args.seconds, 15.0), args.rate, scan_size)
     ours, raw = percentiles_ms(stack_lat), percentiles_ms(relay_lat)
-    print(f"scan -> drive applied at the bridge, 4 hops, 40 Hz, {args.seconds:.0f} s")
+    print(f"scan -> drive applied at the bridge, 4 hops, {args.rate:g} Hz, {args.seconds:.0f} s")
     print(f"{'path':<28} {'n':>6} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8}")
     print(f"{'wallfollow stack':<28} {ours['n']:>6} {ours['p50_ms']:>8.3f} {ours['p99_ms']:>8.3f} {ours['max_ms']:>8.3f}")
     print(f"{'raw zenoh relay (' + str(scan_size) + ' B)':<28} {raw['n']:>6} {raw['p50_ms']:>8.3f} {raw['p99_ms']:>8.3f} {raw['max_ms']:>8.3f}")
@@ -195,9 +196,10 @@ def main(argv: list[str] | None = None) -> int:
         for stage, v in stages.items():
             print(f"{stage:<46} {v['p50_ms']:>8.3f} {v['p90_ms']:>8.3f}")
         print(f"{'sum of stage p50s':<46} {sum(v['p50_ms'] for v in stages.values()):>8.3f}")
-    met = ours["p50_ms"] <= 1.5 and ours["p99_ms"] <= 5.0 and dropped == 0
-    print(f"targets p50 <= 1.5 ms, p99 <= 5 ms, 0 drops: {'met' if met else 'NOT met'}")
-    write_json(args.json, {"stack": ours, "raw_relay": raw, "published": published, "dropped": dropped, "relay_lost": relay_lost, "ratio_p50": ratio, "stages": stages, "stages_n": traced, "targets_met": met})
+    met = ours["p50_ms"] <= 1.5 and ours["p99_ms"] <= 5.0 and dropped == 0 and args.rate == 40.0
+    verdict = "met" if met else "NOT met" if args.rate == 40.0 else "not judged (the targets are for 40 Hz)"
+    print(f"targets p50 <= 1.5 ms, p99 <= 5 ms, 0 drops at 40 Hz: {verdict}")
+    write_json(args.json, {"stack": ours, "raw_relay": raw, "published": published, "dropped": dropped, "relay_lost": relay_lost, "ratio_p50": ratio, "stages": stages, "stages_n": traced, "rate_hz": args.rate, "targets_met": met})
     return 0
 
 
