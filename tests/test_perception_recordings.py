@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from schemas.params import PerceptionParams
-from services.perception import recordings
+from services import recordings
 from services.perception.core import RUNS, extract_walls
 from services.perception.summary import corridor_width
 
@@ -36,7 +36,7 @@ def carmen_params(method: str, **extra) -> PerceptionParams:
 
 
 def test_json_scans_read_with_their_conventions() -> None:
-    streams = recordings.read(DATA / "laser_scan_3.json")
+    streams = recordings.read_all(DATA / "laser_scan_3.json")
     assert len(streams) == 1 and len(streams[0].scans) == 1
     scan = streams[0].scans[0]
     assert scan.ranges.size == 541
@@ -48,16 +48,16 @@ def test_json_scans_read_with_their_conventions() -> None:
 
 
 def test_bag_has_three_scan_streams() -> None:
-    streams = recordings.read(DATA / "negative_2.bag")
+    streams = recordings.read_all(DATA / "negative_2.bag")
     counts = {s.name.split("/", 1)[1]: len(s.scans) for s in streams}
     assert counts == {"left_scan": 435, "rear_scan": 435, "right_scan": 434}
     scan = streams[0].scans[0]
     assert scan.ranges.size == 768 and scan.range_min == pytest.approx(0.03) and scan.range_max == pytest.approx(11.0)
     stamps = np.array([s.stamp for s in streams[0].scans])
     assert np.all(np.diff(stamps) > 0) and stamps[0] == pytest.approx(1394219504.57, abs=0.01)
-    # the Hokuyo error codes (below range_min) are in the data and are not valid returns
-    assert (scan.ranges < scan.range_min).mean() > 0.1
-    assert not (scan.valid_mask() & (scan.ranges < scan.range_min)).any()
+    # the Hokuyo error codes (below range_min) are in the data, as NaN (REP 117), and are not valid returns
+    assert np.isnan(scan.ranges).mean() > 0.1
+    assert not (scan.valid_mask() & ~(scan.ranges >= scan.range_min)).any()
 
 
 def test_carmen_reader_handles_the_quirks(tmp_path: Path) -> None:
@@ -70,8 +70,9 @@ def test_carmen_reader_handles_the_quirks(tmp_path: Path) -> None:
     path = tmp_path / "quirks.log.gz"
     with gzip.open(path, "wt") as f:
         f.write(text)
-    (stream,) = recordings.read(path)
-    assert len(stream.scans) == 3
+    (stream,) = recordings.read_all(path)
+    assert len(stream.scans) == 3 and not stream.stamps_ok and "negative" in stream.stamps_reason
+    stream = recordings.restamp_unusable(stream, 1.0)
     assert any("malformed" in n for n in stream.notes) and any("timestamps" in n for n in stream.notes)
     assert [s.stamp for s in stream.scans] == [0.0, 1.0, 2.0]  # the wrapped clock was replaced
     scan = stream.scans[0]
@@ -84,22 +85,22 @@ def test_bad_files_are_refused_with_a_reason(tmp_path: Path) -> None:
     bad_json = tmp_path / "x.json"
     bad_json.write_text('{"ranges": [1, 2], "bearings": [0.0]}')
     with pytest.raises(recordings.RecordingError, match="equal-length"):
-        recordings.read(bad_json)
+        recordings.read_all(bad_json)
     empty_log = tmp_path / "empty.log"
     empty_log.write_text("ODOM 0 0 0\n")
     with pytest.raises(recordings.RecordingError, match="no FLASER"):
-        recordings.read(empty_log)
+        recordings.read_all(empty_log)
     not_a_bag = tmp_path / "junk.bag"
     not_a_bag.write_bytes(b"definitely not a bag")
     with pytest.raises(recordings.RecordingError, match="junk.bag"):
-        recordings.read(not_a_bag)
+        recordings.read_all(not_a_bag)
     with pytest.raises(recordings.RecordingError, match="unknown recording type"):
-        recordings.read(tmp_path / "scan.csv")
+        recordings.read_all(tmp_path / "scan.csv")
 
 
 @pytest.mark.parametrize("method", ALL)
 def test_every_method_on_every_shipped_scan(method: str) -> None:
-    scans = [s for p in recordings.find(DATA) for st in recordings.read(p) for s in st.scans[::40]]
+    scans = [s for p in recordings.find(DATA) for st in recordings.read_all(p) for s in st.scans[::40]]
     assert len(scans) > 30
     total = 0
     for scan in scans:
@@ -128,7 +129,7 @@ def test_long_walls_in_the_json_halls(method: str) -> None:
     """SOURCES.txt: scans 3, 4 and 6 show straight walls 10-20 m long (scan 3 the cleanest)."""
     spans = {}
     for name in ("laser_scan_3.json", "laser_scan_4.json", "laser_scan_6.json"):
-        scan = recordings.read(DATA / name)[0].scans[0]
+        scan = recordings.read_all(DATA / name)[0].scans[0]
         spans[name] = collinear_span(extract_walls(scan, PerceptionParams(method=method, max_range=30.0, downsample_n=6)).segments)
     assert spans["laser_scan_3.json"] >= 10.0, spans
     assert max(spans["laser_scan_4.json"], spans["laser_scan_6.json"]) >= 4.0, spans
@@ -138,7 +139,7 @@ def test_long_walls_in_the_json_halls(method: str) -> None:
 @pytest.mark.parametrize("method", ALL)
 def test_corridor_logs_give_two_long_parallel_walls(method: str, name: str, lo: float, hi: float) -> None:
     """The ACES3 and MIT corridor logs: many scans show two long parallel walls a corridor's width apart."""
-    (stream,) = recordings.read(shared(name))
+    (stream,) = recordings.read_all(shared(name))
     scans = stream.scans[::5]
     widths = [corridor_width(extract_walls(s, carmen_params(method)), min_length=1.5) for s in scans]
     found = np.array([w for w in widths if w is not None])

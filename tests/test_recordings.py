@@ -14,7 +14,7 @@ import pytest
 from schemas.params import ParamError, ReplayParams
 from schemas.topics import DRIVE_AUTONOMY, SAFETY_STATUS, SCAN, WALLS
 from services.replay_bridge.pacing import make_schedule
-from services.replay_bridge.sources import SourceError, clean_ranges, load, read_carmen, stamps_usable
+from services.recordings import RecordingError, clean_ranges, read, read_all, read_carmen, restamp_unusable, stamps_usable
 from tests.conftest import wait_for
 
 _ROOT = Path(__file__).resolve().parents[1]
@@ -31,7 +31,7 @@ needs_data = pytest.mark.skipif(DATA is None, reason="shared/data/real_scans is 
     ("infinite-corridor-corrected.log.gz", 1941, 0.013, "negative"),
 ])
 def test_carmen_logs_180_beams_over_a_half_circle_no_return_codes_as_inf(name, n, no_return_share, reason):
-    rec = load(DATA / name)
+    rec = read(DATA / name)
     assert len(rec.scans) == n
     s = rec.scans[0]
     assert s.ranges.size == 180
@@ -47,7 +47,7 @@ def test_carmen_logs_180_beams_over_a_half_circle_no_return_codes_as_inf(name, n
 
 @needs_data
 def test_ros1_bag_with_topic_remap_and_error_codes_as_nan():
-    rec = load(DATA / "negative_2.bag", topic="/right_scan")
+    rec = read(DATA / "negative_2.bag", topic="/right_scan")
     assert len(rec.scans) == 434 and rec.stamps_ok and rec.topic == "/right_scan"
     s = rec.scans[0]
     assert s.ranges.size == 768 and s.frame_id == "right_laser"
@@ -58,14 +58,14 @@ def test_ros1_bag_with_topic_remap_and_error_codes_as_nan():
     finite = s.ranges[np.isfinite(s.ranges)]
     assert finite.min() >= s.range_min  # error codes (0..0.02 m) no longer look like returns
     assert np.isnan(s.ranges).mean() > 0.1
-    assert load(DATA / "negative_2.bag").topic == "/left_scan"  # default: the first LaserScan topic
-    with pytest.raises(SourceError, match="remap one of: /left_scan, /rear_scan, /right_scan"):
-        load(DATA / "negative_2.bag", topic="/scan")
+    assert read(DATA / "negative_2.bag").topic == "/left_scan"  # default: the first LaserScan topic
+    with pytest.raises(RecordingError, match="remap one of: /left_scan, /rear_scan, /right_scan"):
+        read(DATA / "negative_2.bag", topic="/scan")
 
 
 @needs_data
 def test_json_scan_zero_is_no_return():
-    rec = load(DATA / "laser_scan_1.json")
+    rec = read(DATA / "laser_scan_1.json")
     s = rec.scans[0]
     assert s.ranges.size == 541 and s.angle_increment == pytest.approx(math.radians(0.5), rel=1e-4)
     assert np.isposinf(s.ranges).any() and not rec.stamps_ok
@@ -82,13 +82,40 @@ def test_bad_carmen_lines_are_counted_and_a_log_without_scans_is_refused(tmp_pat
     assert np.isposinf(rec.scans[0].ranges[2])  # 90 m > 40 m: no return
     empty = tmp_path / "empty.log"
     empty.write_text("ODOM 0 0 0 0 0 0 1 h 1\n")
-    with pytest.raises(SourceError, match="no FLASER"):
+    with pytest.raises(RecordingError, match="no FLASER"):
         read_carmen(empty)
-    with pytest.raises(SourceError, match="no such file"):
-        load(tmp_path / "missing.bag")
+    with pytest.raises(RecordingError, match="no such file"):
+        read(tmp_path / "missing.bag")
     (tmp_path / "a.txt").write_text("x")
-    with pytest.raises(SourceError, match="unknown recording type"):
-        load(tmp_path / "a.txt")
+    with pytest.raises(RecordingError, match="unknown recording type"):
+        read(tmp_path / "a.txt")
+
+
+def test_one_topic_or_every_laserscan_topic_of_a_bag():
+    bag = _ROOT / "tests" / "data" / "negative_2.bag"
+    streams = read_all(bag)
+    assert [s.topic for s in streams] == ["/left_scan", "/rear_scan", "/right_scan"]
+    assert [s.name for s in streams] == [f"negative_2.bag{t}" for t in ("/left_scan", "/rear_scan", "/right_scan")]
+    right = read(bag, topic="/right_scan")
+    assert len(right.scans) == len(streams[2].scans) == 434
+    assert np.array_equal(right.scans[10].ranges, streams[2].scans[10].ranges, equal_nan=True)
+    assert right.stamps.tolist() == streams[2].stamps.tolist() and right.poses == []
+
+
+def test_restamp_only_where_the_stamps_cannot_pace_a_replay(tmp_path):
+    path = tmp_path / "x.log"
+    line = "FLASER 3 1.0 2.0 3.0 {x} 0.5 0.1 0 0 0 {t} host {t}\n"
+    path.write_text("".join(line.format(x=i, t=t) for i, t in enumerate([4.29e9, 4.29e9, 4.29e9])))
+    rec = read(path)
+    assert rec.poses == [(0.0, 0.5, 0.1), (1.0, 0.5, 0.1), (2.0, 0.5, 0.1)]  # the corrected pose of each scan
+    assert not rec.stamps_ok and "do not increase" in rec.stamps_reason
+    fixed = restamp_unusable(rec, 20.0)
+    assert fixed.stamps.tolist() == pytest.approx([0.0, 0.05, 0.1]) and fixed.stamps_ok
+    assert rec.stamps.tolist() == [4.29e9] * 3  # the original is left as read
+    assert "20 Hz" in fixed.notes[-1] and fixed.poses == rec.poses
+    path.write_text("".join(line.format(x=i, t=t) for i, t in enumerate([5.0, 5.1, 5.2])))
+    live = read(path)
+    assert live.stamps_ok and restamp_unusable(live, 20.0) is live
 
 
 def test_clean_ranges_and_stamp_checks():
