@@ -192,15 +192,18 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace, rest: list[str]) -> int:
-    try:
-        module = importlib.import_module(f"bench.{args.name}")
-    except ModuleNotFoundError:
-        import pkgutil
+    """Run bench/<name>.py's main with the remaining arguments (so ``--help`` is the benchmark's)."""
+    import pkgutil
 
-        import bench
+    import bench
 
-        known = sorted(m.name for m in pkgutil.iter_modules(bench.__path__) if not m.name.startswith("_"))
+    known = sorted(m.name for m in pkgutil.iter_modules(bench.__path__) if not m.name.startswith("_"))
+    if args.name is None:
+        print(f"usage: wallfollow bench NAME [options]  (NAME --help for its options)\nbenchmarks: {', '.join(known)}")
+        return 0 if {"-h", "--help"} & set(rest) else 2
+    if args.name not in known:
         raise SystemExit(f"unknown benchmark {args.name!r}; known: {', '.join(known)}")
+    module = importlib.import_module(f"bench.{args.name}")
     return int(module.main(rest) or 0)
 
 
@@ -254,8 +257,8 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument("--topics", help="comma-separated topic paths to replay, or 'all' (default: scan,sim/truth)")
     _zenoh_args(rep)
 
-    bench = sub.add_parser("bench", help="run a benchmark: codec, latency, sim, ...")
-    bench.add_argument("name")
+    bench = sub.add_parser("bench", help="run a benchmark: codec, latency, sim, ... (NAME --help for its options)", add_help=False)
+    bench.add_argument("name", nargs="?")
 
     ev = sub.add_parser("eval", help="run scenario suites through the stack and score them like the report")
     ev.add_argument("--suite", action="append", choices=["report", "edge", "noise"], help="suite folder under scenarios/ (repeatable; default report)")
