@@ -181,6 +181,8 @@ def read_carmen(path: str | Path, max_range: float = CARMEN_NO_RETURN_M, min_ran
     notes = [f"{len(scans)} FLASER scans; angles assumed -90..+90 deg; readings > {max_range:g} m are no-return codes (+inf)"]
     if skipped.get("bad FLASER"):
         notes.append(f"{skipped['bad FLASER']} malformed FLASER lines skipped")
+    if not ok:
+        notes.append(f"recorded stamps cannot pace a replay: {reason}")
     return Recording(path.name, scans, f"CARMEN log {path.name}: {len(scans)} scans of {scans[0].ranges.size} beams",
                      ok, reason, poses=poses, skipped=skipped, notes=notes)
 
@@ -240,7 +242,8 @@ def read_bag(path: str | Path, topic: str = "", *, all_topics: bool = False, min
         recordings.append(Recording(
             f"{path.name}{t}", scans[t], f"bag {path.name} {t}: {len(scans[t])} scans of {first.ranges.size} beams", ok, reason,
             topic=t, skipped=skipped[t],
-            notes=[f"{len(scans[t])} scans; readings below range_min {max(min_range, first.range_min):g} m are error codes (NaN)"],
+            notes=[f"{len(scans[t])} scans; readings below range_min {max(min_range, first.range_min):g} m are error codes (NaN)"]
+            + ([] if ok else [f"recorded stamps cannot pace a replay: {reason}"]),
         ))
     return recordings
 
