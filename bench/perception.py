@@ -32,7 +32,7 @@ from scipy.spatial import cKDTree
 from bench._util import parser, percentiles_ms, write_json
 from schemas.messages import LaserScan, Pose, Walls
 from schemas.params import PerceptionParams
-from services.perception import recordings
+from services import recordings
 from services.perception.core import RUNS, extract_walls
 from services.perception.geometry import fold_direction, scan_points
 from services.perception.summary import corridor_width
@@ -294,7 +294,7 @@ def real_data(data: Path, out: Path | None, max_scans: int | None, panel: int) -
         out.mkdir(parents=True, exist_ok=True)
     for path in paths:
         try:
-            streams = recordings.read(path)
+            streams = recordings.read_all(path)
         except recordings.RecordingError as exc:
             result["skipped"].append(str(exc))
             continue

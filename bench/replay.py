@@ -55,10 +55,10 @@ def _free_port() -> int:
 
 def _lockstep(log: Path) -> dict:
     from services.launcher import Launcher
-    from services.replay_bridge.sources import load
+    from services.recordings import read
     from services.runtime.client import StackClient
 
-    rec = load(log)
+    rec = read(log)
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "aces.mcap")
         with open(path, "wb") as f:

@@ -8,8 +8,8 @@ import time
 
 from schemas.params import ReplayParams
 from schemas.topics import SCAN
+from services.recordings import Recording, RecordingError, read
 from services.replay_bridge.pacing import Schedule, make_schedule
-from services.replay_bridge.sources import Recording, SourceError, load
 from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
 
@@ -37,8 +37,8 @@ class ReplayBridge:
             self.node.log("no source: set replay_bridge.source to a .bag, ROS 2 bag, CARMEN .log[.gz] or .json scan")
             return
         try:
-            self.recording = load(p.source, p.topic, max_range=p.max_range, min_range=p.min_range)
-        except SourceError as exc:
+            self.recording = read(p.source, p.topic, max_range=p.max_range, min_range=p.min_range)
+        except RecordingError as exc:
             self.node.reject(str(exc))
             return
         r = self.recording
