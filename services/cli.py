@@ -86,7 +86,8 @@ def cmd_up(args: argparse.Namespace) -> int:
         overrides.setdefault("dashboard", {})["port"] = args.dashboard_port
     if args.dashboard_host:
         overrides.setdefault("dashboard", {})["host"] = args.dashboard_host
-    launcher = Launcher(names=names, endpoint=args.endpoint, router=args.router, car=args.car or "car0", overrides=overrides, log_dir=args.log_dir)
+    launcher = Launcher(names=names, endpoint=args.endpoint, router=args.router, car=args.car or "car0", overrides=overrides,
+                        log_dir=args.log_dir, secure_dir=args.secure)
     if "dashboard" in names:
         host = overrides.get("dashboard", {}).get("host", "127.0.0.1")
         port = overrides.get("dashboard", {}).get("port", 8080)
@@ -213,6 +214,8 @@ def main(argv: list[str] | None = None) -> int:
 
     up = sub.add_parser("up", help="run the whole stack, each service its own process")
     up.add_argument("--router", action="store_true", help="start a zenoh router; services connect as clients")
+    up.add_argument("--secure", metavar="DIR", help="a directory from `python -m services.runtime.security init DIR`: TLS router with "
+                    "logins and the access-control list, each service as its own user (implies --router; SECURITY.md)")
     up.add_argument("--endpoint", default=DEFAULT_ENDPOINT, help="where the stack meets (default %(default)s)")
     up.add_argument("--only", help="comma-separated services to run (default: all)")
     up.add_argument("--no-dashboard", action="store_true")

@@ -17,6 +17,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import zenoh
 
@@ -40,6 +41,19 @@ class Managed:
     log: str | None = None
 
 
+def read_credentials(directory: str) -> dict[str, str]:
+    """{user: password} from <directory>/credentials/<user>.env (WF_ZENOH_USER=, WF_ZENOH_PASSWORD=)."""
+    found: dict[str, str] = {}
+    folder = Path(directory) / "credentials"
+    if not folder.is_dir():
+        raise SystemExit(f"{directory}: no credentials/ folder; create the directory with `python -m services.runtime.security init {directory}`")
+    for env_file in sorted(folder.glob("*.env")):
+        values = dict(line.split("=", 1) for line in env_file.read_text().splitlines() if "=" in line)
+        if values.get("WF_ZENOH_USER") and values.get("WF_ZENOH_PASSWORD"):
+            found[values["WF_ZENOH_USER"]] = values["WF_ZENOH_PASSWORD"]
+    return found
+
+
 def _service_argv(name: str) -> list[str]:
     return [sys.executable, "-m", "services.cli", "service", name]
 
@@ -55,8 +69,17 @@ class Launcher:
     extra_env: dict[str, str] = field(default_factory=dict)
     log_dir: str | None = None
     quiet: bool = False
+    secure_dir: str | None = None
+    """A directory made by ``python -m services.runtime.security init``: run the router with its
+    TLS + login + access-control config and every service as its own zenoh user (SECURITY.md)."""
 
     def __post_init__(self) -> None:
+        if self.secure_dir:
+            self.router = True
+            scheme, _, address = self.endpoint.partition("/")
+            if scheme != "tls":
+                self.endpoint = f"tls/{address}"  # the secure router refuses plain tcp
+            self._credentials = read_credentials(self.secure_dir)
         self.stop_event = threading.Event()
         self.alive: set[str] = set()
         self.managed: list[Managed] = []
@@ -68,6 +91,9 @@ class Launcher:
             print(f"[up] {text}", flush=True)
 
     def service_settings(self) -> ZenohSettings:
+        if self.secure_dir:
+            return ZenohSettings(mode="client", connect=[self.endpoint], car=self.car,
+                                 config_file=os.path.join(self.secure_dir, "client-tls.json5"))
         if self.router:
             return ZenohSettings(mode="client", connect=[self.endpoint], car=self.car)
         return ZenohSettings(mode="peer", connect=[self.endpoint], listen=["tcp/127.0.0.1:0"], car=self.car)
@@ -78,8 +104,12 @@ class Launcher:
             env_base["WF_PARAMS"] = json.dumps(self.overrides)
         if self.router:
             argv = [sys.executable, "-m", "services.cli", "router", "--listen", self.endpoint]
+            if self.secure_dir:
+                argv += ["--zenoh-config", os.path.join(self.secure_dir, "router-secure.json5")]
             self.managed.append(Managed("router", argv, env_base))
-            own = ZenohSettings(mode="client", connect=[self.endpoint], car=self.car)
+            own = self.service_settings()
+            if self.secure_dir:  # the launcher watches liveliness as the cli user
+                own.user, own.password = self._identity("cli")
         else:
             own = ZenohSettings(mode="peer", connect=[], listen=[self.endpoint], car=self.car)
         settings_env = {**env_base, **self.service_settings().to_env()}
@@ -87,13 +117,22 @@ class Launcher:
         for name in self.names:
             if name not in known:
                 raise SystemExit(f"unknown service {name!r}; known: {', '.join(sorted(known))}")
-            self.managed.append(Managed(name, _service_argv(name), settings_env))
+            env = settings_env
+            if self.secure_dir:
+                user, password = self._identity(name)
+                env = {**settings_env, "WF_ZENOH_USER": user, "WF_ZENOH_PASSWORD": password}
+            self.managed.append(Managed(name, _service_argv(name), env))
         for m in self.managed:
             self._spawn(m)
             if m.name == "router":
                 time.sleep(0.3)
         self._session = open_session(own, self.stop_event, log=self.say)
         self._watch = self._session.liveliness().declare_subscriber(alive_key(self.car, "*"), self._on_alive, history=True)
+
+    def _identity(self, user: str) -> tuple[str, str]:
+        if user not in self._credentials:
+            raise SystemExit(f"{self.secure_dir}/credentials has no {user}.env; re-run `python -m services.runtime.security init`")
+        return user, self._credentials[user]
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         name = str(sample.key_expr).rsplit("/", 1)[-1]

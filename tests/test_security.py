@@ -317,3 +317,38 @@ def test_control_path_drives_under_the_acl_with_one_identity_per_service(sec, tm
         finally:
             for proc in procs:
                 _stop(proc)
+
+
+def test_wallfollow_up_secure_runs_every_service_as_its_own_user(sec, tmp_path):
+    """``wallfollow up --secure DIR``'s launcher: the TLS + ACL router and the control path plus the
+    dashboard, each process logged in as itself (a service under another identity could not publish
+    its topics, so the car driving on autonomy with no rejected input proves each got its own)."""
+    from services.launcher import Launcher
+
+    d, _creds = sec
+    names = [*CONTROL_PATH, "dashboard"]
+    launcher = Launcher(names=names, endpoint=f"tcp/127.0.0.1:{_port()}", secure_dir=str(d), quiet=True,
+                        overrides={"dashboard": {"port": _port()}}, log_dir=str(tmp_path / "logs"))
+    assert launcher.router and launcher.endpoint.startswith("tls/")
+    launcher.start()
+    try:
+        users = {m.name: m.env.get("WF_ZENOH_USER") for m in launcher.managed if m.name != "router"}
+        assert users == {name: name for name in names}
+        assert wait_for(lambda: set(names) <= launcher.alive, timeout=60), launcher.alive  # watched as cli
+        with StackClient(_settings(launcher.endpoint, sec, "cli", "client-tls")) as watcher:
+            status, out = watcher.tap(MUX_STATUS), watcher.tap(DRIVE_OUT)
+            assert wait_for(lambda: status.latest is not None and status.latest.winner == "autonomy", timeout=30), status.latest
+            assert wait_for(lambda: out.latest is not None and out.latest.speed > 0.0, timeout=10)
+            for name, health in watcher.health().items():
+                assert health.rejected == 0, (name, health.last_error)
+        with pytest.raises(zenoh.ZError):  # plain tcp to the same port is refused
+            zenoh.open(ZenohSettings(mode="client", connect=[launcher.endpoint.replace("tls/", "tcp/")]).zenoh_config()).close()
+    finally:
+        launcher.stop()
+
+
+def test_wallfollow_up_secure_needs_an_initialised_directory(tmp_path):
+    from services.launcher import Launcher
+
+    with pytest.raises(SystemExit, match="security init"):
+        Launcher(names=["mux"], secure_dir=str(tmp_path))
