@@ -1,0 +1,21 @@
+# Demo on a real map: the MIT Stata basement (stata_basement, MIT racecar simulator), following the
+# left wall at 1.0 m at 0.7 m/s. The car drives east along the bottom corridor to its end (the east
+# edge of the map), turns round there and drives the corridor back westward. In lockstep it runs
+# 150 s / ~105 m clean (no collision, no safety stop); at ~155 s it turns into a recess of the
+# south wall near (-35, -2) and the safety controller holds it, so the run ends at 150 s.
+# No start, side, distance and speed tried (~800 runs on building_31 and both Stata maps) gives a
+# clean lap of a corridor loop: every route meets a pocket or junction (here near (-18, 9),
+# (-47, 33), (-59, 34)) where the follower turns in and is held.
+# `./run.sh --scenario scenarios/demo/demo_stata.yaml`; not part of any evaluation suite (kept out of
+# scenarios/*.yaml, whose files are checked as the report tasks at 0.6 m).
+name: demo_stata
+description: follow the left wall through the Stata basement for 150 s
+map: stata_basement
+start: {x: -18.46, y: -2.06, yaw: -0.013}
+side: left
+desired_distance: 1.0
+speed: 0.7
+end:
+  time_limit: 150.0
+clock: realtime
+seed: 0
