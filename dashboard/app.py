@@ -53,8 +53,6 @@ PLACE_CHECK_S = 2.0
 """A placed car must appear at its new pose within this long, or the page says it did not."""
 NICENESS = 10
 """The dashboard is an observer: on a shared machine the control-path services get the CPU first."""
-NUDGE_M = 1e-4
-"""Reset moves the start pose by this much (far below a map cell) so the bridge rebuilds the sim."""
 
 
 LEGEND = ("<small>scene: red scan points · green followed wall (light green: desired distance) · blue other side · "
@@ -199,7 +197,8 @@ class Dashboard:
                 model = SERVICE_PARAMS[service]
                 choices = {"map": shipped_maps()} if service == "sim_bridge" else {}
                 with tabs.add_tab(service):
-                    skip = ("host", "port") if service == "dashboard" else ()  # read once at start
+                    # host and port are read once at start; the reset counter is the Reset button
+                    skip = {"dashboard": ("host", "port"), "sim_bridge": ("reset",)}.get(service, ())
                     panel = ParamPanel(gui, service, control_specs(model, skip=skip, choices=choices), self._request_change)
                     panel.build(model().model_dump(mode="json"))
                     self.panels[service] = panel
@@ -322,10 +321,8 @@ class Dashboard:
             if sim is None:
                 self.state.set_param_error("sim_bridge", "no simulator parameters known (is sim_bridge running?)")
                 return
-            # The bridge rebuilds the simulator when the start pose changes: move it by 0.1 mm.
-            x = float(sim["start_x"])
-            nudged = x + NUDGE_M if round(x / NUDGE_M) % 2 == 0 else x - NUDGE_M
-            self._handle_request(("set", "sim_bridge", {"start_x": round(nudged, 6)}, "sim_bridge"))
+            # A new value of the reset counter restarts the run from the start pose.
+            self._handle_request(("set", "sim_bridge", {"reset": (int(sim.get("reset", 0)) + 1) % 2**31}, "sim_bridge"))
             self.state.clear_trail()
 
     def _refresh_params(self) -> None:

@@ -189,6 +189,9 @@ class SimParams(Params):
     side: Literal["left", "right"] = P("left", doc="followed wall, for the ground-truth distance")
     obstacles: list[Obstacle] = Field(default_factory=list, description="boxes, posts and moving obstacles (schemas/scenario.py)")
     end: EndCondition | None = Field(None, description="when set, the car is held still once the run has ended")
+    reset: int = P(0, 0, 2**31 - 1, doc="change it (e.g. +1) to restart the run from the start pose: the dashboard's Reset")
+    auto_reset: float = P(0.0, 0.0, 600.0, "s", "restart from the start pose once the car has been held this long (sim time) by "
+                          "safety or by the end of the run; 0 = never (a demo that keeps driving)")
 
 
 class DashboardParams(Params):

@@ -31,7 +31,7 @@ from sim_bridge.simulator import Simulator
 from sim_bridge.vehicle import VehicleLimits
 
 _REBUILD = ("map", "start_x", "start_y", "start_yaw", "noise_std", "seed", "lidar_profile", "dropout", "lidar_rate",
-            "realism", "max_accel", "max_steering_rate", "command_latency", "obstacles", "end", "side")
+            "realism", "max_accel", "max_steering_rate", "command_latency", "obstacles", "end", "side", "reset")
 """Parameters whose change restarts the simulation from the start pose."""
 LOCKSTEP_PEERS = ("perception", "controller", "safety", "mux")
 """Lockstep: the first scan waits until these are alive (at most WARMUP_WAIT_S)."""
@@ -78,6 +78,8 @@ class SimBridge:
         """Lockstep: (scan, truth) last published, re-sent during the warm-up."""
         self.ready_at: float | None = None
         self.warmup_since: float | None = None
+        self.held_since: float | None = None
+        """Sim time since which the car has been held by safety or by the end of the run."""
         node.subscribe(DRIVE_OUT, self.on_drive, latest=False)
 
     def on_drive(self, cmd: DriveCommand) -> None:
@@ -101,6 +103,32 @@ class SimBridge:
         self.unanswered = (scan, truth)
         return scan
 
+    def restart(self, params: SimParams) -> None:
+        """A new run from the start pose (raises ValueError for a world that cannot be built)."""
+        sim = make_simulator(params)
+        sim.seq = self.sim.seq  # scan numbers keep counting up: consumers key on them
+        self.sim = sim
+        self.misses, self.answered, self.unanswered = 0, False, None
+        self.ready_at = self.warmup_since = self.held_since = None
+
+    def auto_reset(self) -> None:
+        """``auto_reset``: restart once the car has stood still, held by safety or by the end of the
+        run, for that many seconds of sim time (never while a person's e-stop holds it)."""
+        p: SimParams = self.node.params
+        if p.auto_reset <= 0:
+            return
+        state, now = self.sim.state, self.sim.time
+        held = abs(state.speed) < 1e-3 and (self.source == "safety" or self.sim.finished)
+        if not held:
+            self.held_since = None
+            return
+        if self.held_since is None:
+            self.held_since = now
+        elif now - self.held_since >= p.auto_reset:
+            why = self.sim.end_reason or "held by safety"
+            self.node.log(f"auto_reset: {why} for {now - self.held_since:.1f} s; restarting from the start pose")
+            self.restart(p)
+
     def tick(self) -> None:
         """Real-time clock: one scan period under the latest command, then publish."""
         p: SimParams = self.node.params
@@ -113,6 +141,7 @@ class SimBridge:
             speed, steering = self.command.speed, self.command.steering_angle
             self.source = self.command.source
         self.sim.advance(speed, steering, dt)
+        self.auto_reset()
         self.publish(age)
 
     def lockstep(self) -> None:
@@ -177,6 +206,7 @@ class SimBridge:
             self.misses += 1
             self.source = "miss"
         self.sim.advance(*self.held, 1.0 / p.lidar_rate)
+        self.auto_reset()
 
 
 def build(settings: ZenohSettings, params: SimParams | None = None) -> Node:
@@ -202,11 +232,7 @@ def build(settings: ZenohSettings, params: SimParams | None = None) -> Node:
         if any(getattr(new, k) != getattr(old, k) for k in _REBUILD):
             # A world that cannot be built (a start pose inside a wall, an unknown map) raises
             # ValueError: Node refuses the change with that reason and the old simulation runs on.
-            sim = make_simulator(new)
-            sim.seq = bridge.sim.seq  # scan numbers keep counting up: consumers key on them
-            bridge.sim = sim
-            bridge.misses, bridge.answered, bridge.unanswered = 0, False, None
-            bridge.ready_at = bridge.warmup_since = None
+            bridge.restart(new)
         set_period(new)
 
     node.on_params = on_params

@@ -215,6 +215,8 @@ viewport={"width": 1200, "height": 800})
             return m is not None and m.stamp < 0.5 and abs(m.pose.x - start["start_x"]) < 0.2 and abs(m.pose.y - start["start_y"]) < 0.2
 
         assert wait_for(back_at_start, timeout=10), truth.latest
+        after = client.get_params("sim_bridge").values
+        assert after["reset"] == start["reset"] + 1 and after["start_x"] == start["start_x"]  # a restart, not a moved start
     finally:
         second.close()
 
