@@ -6,8 +6,9 @@
 # No start, side, distance and speed tried (~800 runs on building_31 and both Stata maps) gives a
 # clean lap of a corridor loop: every route meets a pocket or junction (here near (-18, 9),
 # (-47, 33), (-59, 34)) where the follower turns in and is held.
-# `./run.sh --scenario scenarios/demo/demo_stata.yaml`; not part of any evaluation suite (kept out of
-# scenarios/*.yaml, whose files are checked as the report tasks at 0.6 m).
+# `./run.sh` runs this demo: with auto_reset the car restarts from the start pose 5 s after the run
+# ends (or safety holds it), so it keeps driving until stopped. Not part of any evaluation suite
+# (kept out of scenarios/*.yaml, whose files are checked as the report tasks at 0.6 m).
 name: demo_stata
 description: follow the left wall through the Stata basement for 150 s
 map: stata_basement
@@ -19,3 +20,5 @@ end:
   time_limit: 150.0
 clock: realtime
 seed: 0
+params:
+  sim_bridge: {auto_reset: 5.0}
