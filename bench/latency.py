@@ -148,7 +148,8 @@ def measure_stack(endpoint: str, seconds: float, trace_dir: Path | None = None, 
         while time.monotonic() < warm:
             node.spin_once(0.01)
         bridge.latencies.clear()
-        bridge.answers.clear()
+        if bridge.answers is not None:
+            bridge.answers.clear()
         first_seq = bridge.sim.seq + 1
         end = time.monotonic() + seconds
         while time.monotonic() < end:
@@ -164,7 +165,7 @@ def measure_stack(endpoint: str, seconds: float, trace_dir: Path | None = None, 
         node.close()
     finally:
         launcher.stop()  # the services write their traces as they stop
-    stages = breakdown(trace_dir, bridge_trace, list(bridge.answers)) if trace_dir else (0, {})
+    stages = breakdown(trace_dir, bridge_trace, list(bridge.answers or [])) if trace_dir else (0, {})
     return list(bridge.latencies), published, published - len(answered), stages
 
 

@@ -60,9 +60,9 @@ class SimBridge:
         self.sent_at: collections.OrderedDict[int, float] = collections.OrderedDict()
         self.latencies: collections.deque[float] = collections.deque(maxlen=100_000)
         """Seconds from publishing scan N to receiving the mux command that answers it."""
-        self.answers: collections.deque[tuple[int, float]] = collections.deque(maxlen=100_000)
-        """(seq, monotonic time scan seq was published) of every answered scan, for the per-hop
-        breakdown of ``wallfollow bench latency``."""
+        self.answers: collections.deque[tuple[int, float]] | None = collections.deque(maxlen=100_000) if node.trace is not None else None
+        """Traced nodes only (WF_TRACE_DIR): (seq, monotonic time scan seq was published) of every
+        answered scan, for the per-hop breakdown of ``wallfollow bench latency``."""
         self.misses = 0
         self.waiting: int | None = None
         """Lockstep: seq of the scan whose answer we wait for."""
@@ -88,7 +88,8 @@ class SimBridge:
         sent = self.sent_at.pop(cmd.seq, None)
         if sent is not None and cmd.source != "none":
             self.latencies.append(now - sent)
-            self.answers.append((cmd.seq, sent))
+            if self.answers is not None:
+                self.answers.append((cmd.seq, sent))
         if self.waiting is not None and cmd.seq == self.waiting and self.answer is None:
             self.answer = cmd
 
