@@ -54,12 +54,28 @@ UST_BEAMS_PER_RAD = 1080 / math.radians(270.0)
 
 
 def scaled_params(scan: LaserScan, **extra) -> PerceptionParams:
-    """Default parameters with downsample_n scaled to the scan's angular resolution: the same angular
-    spacing as n = 12 on a UST-10LX (a 180-beam scan at 1 deg gets n = 3). hough_n is not scaled:
-    with fewer points per average the votes scatter and coverage falls (measured: 17 % instead of
-    46 % on the ACES log with n = 3 instead of 10)."""
+    """Default parameters with the point counts that stand for an angle scaled to the scan's angular
+    resolution, relative to the UST-10LX (0.25 deg) they were tuned on:
+
+    - downsample_n: the same angular spacing as n = 12 (a 180-beam scan at 1 deg gets n = 3);
+    - hough_n and hough_min_votes, together: the smoothing window spans the same angle (10 points =
+      2.5 deg -> 3 points at 1 deg) and a peak needs votes from the same angular stretch of wall
+      (8 points = 2 deg -> 2 points at 1 deg), both rounded up so neither is shorter than the report's.
+      Scaling only the window was measured worse (ACES: coverage 17 % instead of 46 %) because a wall
+      seen over the same angle then still had to collect 8 votes from a quarter of the points; with
+      the window unscaled, the voters need 10 points on each side inside one gap-free run, which on
+      1-degree scans (~15 runs of ~11 points per scan) leaves half the points unable to vote, so
+      hough found a side wall in only ~53 % of ACES scans.
+    """
     ratio = (1.0 / abs(scan.angle_increment)) / UST_BEAMS_PER_RAD
-    return PerceptionParams(downsample_n=max(1, round(PerceptionParams().downsample_n * ratio)), **extra)
+    base = PerceptionParams()
+
+    def up(n: int, floor: int) -> int:
+        return max(floor, math.ceil(n * ratio - 1e-6))
+
+    scaled = {"downsample_n": max(1, round(base.downsample_n * ratio)),
+              "hough_n": up(base.hough_n, 1), "hough_min_votes": up(base.hough_min_votes, 2)}
+    return PerceptionParams(**{**scaled, **extra})
 
 
 # --- simulator poses and ground truth -------------------------------------------------------
