@@ -50,32 +50,6 @@ TRUTH_MAX_DISTANCE_M = 3.0
 TRUTH_MAX_ANGLE = math.radians(45.0)
 TP_CELLS = 2.0
 TP_SHARE = 0.8
-UST_BEAMS_PER_RAD = 1080 / math.radians(270.0)
-
-
-def scaled_params(scan: LaserScan, **extra) -> PerceptionParams:
-    """Default parameters with the point counts that stand for an angle scaled to the scan's angular
-    resolution, relative to the UST-10LX (0.25 deg) they were tuned on:
-
-    - downsample_n: the same angular spacing as n = 12 (a 180-beam scan at 1 deg gets n = 3);
-    - hough_n and hough_min_votes, together: the smoothing window spans the same angle (10 points =
-      2.5 deg -> 3 points at 1 deg) and a peak needs votes from the same angular stretch of wall
-      (8 points = 2 deg -> 2 points at 1 deg), both rounded up so neither is shorter than the report's.
-      Scaling only the window was measured worse (ACES: coverage 17 % instead of 46 %) because a wall
-      seen over the same angle then still had to collect 8 votes from a quarter of the points; with
-      the window unscaled, the voters need 10 points on each side inside one gap-free run, which on
-      1-degree scans (~15 runs of ~11 points per scan) leaves half the points unable to vote, so
-      hough found a side wall in only ~53 % of ACES scans.
-    """
-    ratio = (1.0 / abs(scan.angle_increment)) / UST_BEAMS_PER_RAD
-    base = PerceptionParams()
-
-    def up(n: int, floor: int) -> int:
-        return max(floor, math.ceil(n * ratio - 1e-6))
-
-    scaled = {"downsample_n": max(1, round(base.downsample_n * ratio)),
-              "hough_n": up(base.hough_n, 1), "hough_min_votes": up(base.hough_min_votes, 2)}
-    return PerceptionParams(**{**scaled, **extra})
 
 
 # --- simulator poses and ground truth -------------------------------------------------------
@@ -326,7 +300,7 @@ def real_data(data: Path, out: Path | None, max_scans: int | None, panel: int) -
             for method in METHODS:
                 n_segs, lengths, cover, resid, left, right, widths, times = [], [], [], [], 0, 0, [], []
                 for k, scan in enumerate(scans):
-                    p = scaled_params(scan, method=method, max_range=12.0)
+                    p = PerceptionParams(method=method, max_range=12.0)  # point counts scale to the sensor in the core
                     t = time.perf_counter()
                     w = extract_walls(scan, p)
                     times.append(time.perf_counter() - t)
@@ -409,7 +383,7 @@ def main(argv: list[str] | None = None) -> int:
         out = Path(args.out) if args.out else None
         real = real_data(data, out, args.max_scans, args.panel)
         figures["real"] = real
-        print(f"\nREAL DATA from {real['data']} (downsample_n scaled to each sensor's resolution, max_range 12 m)")
+        print(f"\nREAL DATA from {real['data']} (point counts scaled to each sensor's resolution by perception itself, max_range 12 m)")
         for reason in real["skipped"]:
             print(f"  skipped: {reason}")
         print(f"{'stream':<36} {'method':<12} {'scans':>5} {'segs/scan':>9} {'>=1m/scan':>9} {'med len':>7} {'cover':>6} {'resid':>6} {'left':>5} {'right':>5} {'corr':>5} {'width':>5} {'ms':>6}")

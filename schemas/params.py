@@ -57,14 +57,16 @@ class ParamError(ValueError):
 
 class PerceptionParams(Params):
     method: Literal["downsample", "regression", "hough", "recursion", "split_merge", "ransac"] = P("downsample", doc="wall extraction method")
-    downsample_n: int = P(12, 1, 200, "beams", "keep every n-th valid beam (report: downsampling)")
+    scale_to_sensor: bool = P(True, doc="downsample_n, hough_n, hough_min_votes and wall_end_beams are counts at 0.25 deg steps "
+                              "(UST-10LX), scaled to each scan's angular resolution (services/perception/resolution.py)")
+    downsample_n: int = P(12, 1, 200, "beams", "keep every n-th valid beam (report: downsampling; at 0.25 deg, see scale_to_sensor)")
     regression_window: float = P(0.2, 0.02, 1.6, "rad", "regression: width of each angle window fitted by a line")
     max_residual: float = P(0.05, 0.001, 1.0, "m", "regression, recursion, downsample: a wall's line fits its points within this RMS distance")
-    hough_n: int = P(10, 1, 100, "points", "hough: sliding-window average over this many points before voting (report: 10)")
+    hough_n: int = P(10, 1, 100, "points", "hough: sliding-window average over this many points before voting (report: 10; at 0.25 deg)")
     hough_theta_res: float = P(0.035, 0.005, 0.35, "rad", "hough: accumulator cell size in theta")
     hough_r_res: float = P(0.05, 0.005, 1.0, "m", "hough: accumulator cell size in r")
     hough_merge_angle: float = P(0.5236, 0.0, 1.57, "rad", "hough: lines closer than this in theta are one line (report: 30 deg)")
-    hough_min_votes: int = P(8, 2, 2000, "points", "hough: a peak needs this many votes")
+    hough_min_votes: int = P(8, 2, 2000, "points", "hough: a peak needs this many votes (at 0.25 deg)")
     recursion_r2: float = P(0.99, 0.5, 0.99999, "", "recursion: shrink a run until its straightness 1 - l_min/l_max reaches this (report: R^2 0.99)")
     split_distance: float = P(0.05, 0.002, 1.0, "m", "split_merge: split where a point is farther than this from the chord")
     split_min_points: int = P(5, 2, 500, "points", "split_merge / recursion / ransac: fewer points make no wall")
@@ -75,7 +77,7 @@ class PerceptionParams(Params):
     ransac_seed: int = P(0, 0, 2**31 - 1, "", "ransac: seed of the sampler (results repeat for a given scan)")
     corner_join: float = P(0.5, 0.0, 3.0, "m", "a corner needs both walls to reach within this of their intersection")
     corner_tolerance: float = P(0.26, 0.0, 0.78, "rad", "corners within this of 90 deg are 'right'")
-    wall_end_beams: int = P(8, 1, 200, "beams", "a side wall ends when more beams than this beyond its end are missing, or the next return jumps away")
+    wall_end_beams: int = P(8, 1, 200, "beams", "a side wall ends when more beams than this beyond its end are missing, or the next return jumps away (at 0.25 deg)")
     merge_angle: float = P(0.2, 0.0, 1.0, "rad", "merge consecutive pieces whose directions differ less")
     max_gap: float = P(0.6, 0.05, 5.0, "m", "consecutive samples farther apart do not form a wall")
     max_range: float = P(8.0, 0.5, 30.0, "m", "ignore returns beyond this range")

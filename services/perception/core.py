@@ -15,6 +15,7 @@ import numpy as np
 from schemas.messages import LaserScan, Walls, WallSegment
 from schemas.params import PerceptionParams
 from services.perception import downsample, hough, ransac, recursion, regression, split_merge
+from services.perception.resolution import scale
 from services.perception.geometry import fit_runs, scan_points, to_segments
 from services.perception.summary import describe
 
@@ -49,6 +50,7 @@ METHODS: dict[str, Method] = {name: _as_method(find) for name, find in RUNS.item
 
 def extract_walls(scan: LaserScan, params: PerceptionParams) -> Walls:
     """Find wall segments, the side-wall candidates, the front distance, a corner and a wall end."""
+    params = scale(params, scan.angle_increment)
     points, beam_index = scan_points(scan, params.max_range)
     lo, hi = RUNS[params.method](points, beam_index, params)
     fits = fit_runs(points, lo, hi)
