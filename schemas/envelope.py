@@ -1,0 +1,67 @@
+"""How the car stops: one model used by the safety rules, the speed governor, the parameter
+bounds and ``wallfollow bench safety``.
+
+An obstacle that appears just after a scan is seen one scan period later; the stop command then
+needs ``processing`` to leave the stack and ``latency`` to reach the actuators; only then does the
+car brake at ``decel``. Until then it keeps its speed. So from speed v it travels
+
+    d(v) = v * (scan_period + processing + latency) + v^2 / (2 decel) + margin
+
+before it stands still, measured from the front bumper. The safety rules stop the car when
+anything in its driven corridor is nearer than d(v) ahead of the bumper, and the governor keeps
+autonomy's speed at or below the speed whose d(v) fits in what the sensor can see ahead.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from schemas import car
+
+
+@dataclass(frozen=True)
+class StoppingEnvelope:
+    decel: float = car.MAX_DECEL_MPS2
+    """Braking deceleration relied on, m/s^2."""
+    latency: float = car.COMMAND_LATENCY_S
+    """Command leaves the stack -> actuators act, s."""
+    scan_period: float = 1.0 / 40.0
+    """Worst-case age of what the sensor shows, s (one scan period of the UST-10LX)."""
+    processing: float = 0.01
+    """Scan -> stop command out of the mux, s (the stack's p99 with room to spare)."""
+    margin: float = 0.1
+    """Clearance left between the bumper and the obstacle once stopped, m."""
+
+    @property
+    def reaction_time(self) -> float:
+        """Seconds at full speed before braking starts."""
+        return self.scan_period + self.processing + self.latency
+
+    def stopping_distance(self, speed: float) -> float:
+        """Bumper travel from |speed| (m/s) to standstill, plus the margin, m."""
+        v = abs(speed)
+        return v * self.reaction_time + v * v / (2.0 * self.decel) + self.margin
+
+    def reach_needed(self, speed: float) -> float:
+        """Free distance ahead of the LiDAR the car needs to stop from ``speed``, m."""
+        return car.LIDAR_TO_FRONT_M + self.stopping_distance(speed)
+
+    def max_speed(self, reach: float) -> float:
+        """The largest speed (m/s, <= the car's maximum) that stops within ``reach`` metres of free
+        space ahead of the LiDAR: the root of v^2/(2a) + v t + (margin + bumper - reach) = 0."""
+        free = reach - car.LIDAR_TO_FRONT_M - self.margin
+        if not free > 0.0:
+            return 0.0
+        t, a = self.reaction_time, self.decel
+        v = a * (-t + math.sqrt(t * t + 2.0 * free / a))
+        return min(v, car.MAX_SPEED_MPS)
+
+    def ideal_speed(self, reach: float) -> float:
+        """A perfect stop (no delay, no margin) from ``reach``: the bench's yardstick, m/s."""
+        free = reach - car.LIDAR_TO_FRONT_M
+        return min(math.sqrt(2.0 * self.decel * free), car.MAX_SPEED_MPS) if free > 0.0 else 0.0
+
+
+ENVELOPE = StoppingEnvelope()
+"""The car's envelope with its default sensor (UST-10LX at 40 Hz)."""
