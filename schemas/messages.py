@@ -181,6 +181,15 @@ class SafetyStatus(Message):
     ttc_points: int = 0
     """Returns whose time to collision is below the TTC threshold."""
     ttc_threshold: float = 0.0
+    speed_limit: float = 0.0
+    """The speed governor's cap on autonomy, m/s (>= 0): the fastest the car can go and still stop
+    within the free distance the sensor sees ahead (schemas.envelope). The mux enforces it; 0 while
+    the scan is blind or stale."""
+    reach: float = 0.0
+    """Free distance ahead of the LiDAR along the driven corridor, m (what the governor used)."""
+    valid_share: float = 0.0
+    """Share of the beams in the sector the car can reach within its stopping distance that carry a
+    measurement (a return, +inf no return, -inf too close); below the threshold the scan is blind."""
 
 
 class Pose(Message):
