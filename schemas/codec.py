@@ -134,7 +134,7 @@ _CORNER_KINDS = ("acute", "right", "obtuse")
 
 
 def _encode_walls(m: Walls) -> bytes:
-    flags = (m.left is not None) | (m.right is not None) << 1 | (m.corner is not None) << 2 | (m.wall_end is not None) << 3
+    flags = (m.left is not None) | (m.right is not None) << 1 | (m.corner is not None) << 2 | (m.wall_end is not None) << 3 | bool(m.blind) << 4
     parts = [_WALLS.pack(m.stamp, m.seq, m.front_distance, flags), _pack_str(m.frame_id), _pack_str(m.method)]
     for wall in (m.left, m.right):
         if wall is not None:
@@ -155,7 +155,7 @@ def _decode_walls(payload: memoryview, offset: int) -> Walls:
     _check_finite("stamp", stamp)
     if math.isnan(front) or front < 0:
         raise DecodeError(f"front_distance is {front}, must be >= 0 or inf")
-    if flags > 0b1111:
+    if flags > 0b11111:
         raise DecodeError(f"unknown Walls flags {flags:#x}")
     frame_id, offset = _read_str(payload, offset, "frame_id")
     method, offset = _read_str(payload, offset, "method")
@@ -200,6 +200,7 @@ def _decode_walls(payload: memoryview, offset: int) -> Walls:
     return Walls.model_construct(
         stamp=stamp, seq=seq, frame_id=frame_id, method=method, segments=segments,
         left=followed["left"], right=followed["right"], front_distance=front, corner=corner, wall_end=wall_end,
+        blind=bool(flags & 16),
     )
 
 

@@ -65,3 +65,17 @@ class StoppingEnvelope:
 
 ENVELOPE = StoppingEnvelope()
 """The car's envelope with its default sensor (UST-10LX at 40 Hz)."""
+
+
+SMALLEST_OBSTACLE_M = 0.02
+"""The thinnest obstacle the stack promises to stop for: a 2 cm chair leg."""
+
+
+def detection_range(angle_increment: float, points: int, width: float = SMALLEST_OBSTACLE_M) -> float:
+    """Range (m) within which an obstacle ``width`` across is hit by at least ``points`` beams of a
+    LiDAR with this angular step: k beams are sure to hit it while k * step * range <= width. Beyond
+    it a stop rule that needs ``points`` returns may not see the obstacle at all."""
+    step = abs(angle_increment)
+    if step <= 0.0:
+        return 0.0
+    return width / (max(points, 1) * step)

@@ -141,6 +141,9 @@ class Walls(Message):
     """Distance to the nearest wall point straight ahead within the car's width (m, inf if none)."""
     corner: Corner | None = None
     wall_end: WallEnd | None = None
+    blind: bool = False
+    """The scan these walls came from is blind: too few beams ahead carry a measurement
+    (services/scan_health.py), so no wall here can be trusted and the controller stops commanding."""
 
     def followed(self, side: Side) -> FollowedWall | None:
         return self.left if side == "left" else self.right

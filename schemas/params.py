@@ -120,21 +120,28 @@ class ControllerParams(Params):
 
 
 class SafetyParams(Params):
-    rule: Literal["turn", "friction"] = P("turn", doc="box length: R_turn - c, or v^2 / (2 mu g)")
-    width: float = P(car.CAR_WIDTH_M, 0.05, 2.0, "m", "box width: the car's width (report: 0.28)")
+    """Every accepted value can still stop the car: the rules never look nearer than the stopping
+    envelope (schemas/envelope.py) and the bounds below refuse the values that would switch a rule
+    off (a box narrower than the car, a share or point count no obstacle reaches, a blind rule that
+    accepts a mostly unmeasured sector)."""
+
+    rule: Literal["turn", "friction"] = P("turn", doc="box length: R_turn - c, or v^2 / (2 mu g); never shorter than the stopping envelope")
+    width: float = P(car.CAR_WIDTH_M, car.CAR_WIDTH_M, 2.0, "m", "box and corridor width: at least the car's width (report: 0.28)")
     margin: float = P(0.0, 0.0, 0.5, "m", "added on each side of the box")
     c: float = P(0.25, 0.0, 1.0, "m", "turn rule: s = R_turn - c (report: 0.25)")
     mu: float = P(0.2, 0.05, 1.5, "", "friction rule: coefficient of friction (report: 0.2)")
-    min_length: float = P(0.15, 0.0, 3.0, "m", "the box is never shorter than this")
-    threshold: float = P(0.025, 0.001, 1.0, "", "stop when this share of the scan's beams lies in the box (report: 2.5%)")
-    box_min_points: int = P(4, 0, 1081, "beams", "box: this many returns in the box are a stop whatever their share (thin posts; 0 = share rule only)")
+    min_length: float = P(0.15, 0.0, 3.0, "m", "the box is never shorter than this (nor than the envelope's reach at standstill)")
+    threshold: float = P(0.025, 0.001, 0.1, "", "stop when this share of the scan's beams lies in the box (report: 2.5%)")
+    box_min_points: int = P(4, 1, 20, "beams", "box: this many returns in the box are a stop whatever their share (thin posts; at 0.25 deg, scaled to the sensor)")
     hold_time: float = P(0.5, 0.0, 10.0, "s", "a stop is held until the box has been clear this long")
-    scan_timeout: float = P(0.25, 0.05, 2.0, "s", "no scan for this long (wall clock): stop")
-    wheelbase: float = P(car.WHEELBASE_M, 0.1, 1.0, "m", "for R_turn")
-    max_steering: float = P(car.MAX_STEERING_RAD, 0.05, 0.6, "rad", "for R_turn")
-    method: Literal["box", "ttc", "box+ttc"] = P("box+ttc", doc="the report's bounded box, time to collision along the driven arc, or both (either stops)")
-    ttc_threshold: float = P(0.5, 0.05, 5.0, "s", "ttc: stop when a return in the swept corridor is nearer than this in time")
-    ttc_min_points: int = P(3, 1, 200, "beams", "ttc: this many returns below the threshold make a stop (a 2 cm post at 0.5 m is ~9)")
+    scan_timeout: float = P(0.25, 0.05, 0.5, "s", "no fresh scan (advancing stamp) for this long (wall clock): stop")
+    wheelbase: float = P(car.WHEELBASE_M, 0.1, 1.0, "m", "for the turn rule's R_turn")
+    max_steering: float = P(car.MAX_STEERING_RAD, 0.05, 0.6, "rad", "for the turn rule's R_turn")
+    method: Literal["box", "ttc", "box+ttc"] = P("box+ttc", doc="the report's bounded box, the stopping distance along the driven arc (ttc), or both (either stops)")
+    ttc_threshold: float = P(0.5, 0.05, 5.0, "s", "ttc: also stop when a return in the swept corridor is nearer than this in time")
+    ttc_min_points: int = P(2, 1, 10, "beams", "ttc: this many returns within the stopping distance make a stop (a 2 cm post is hit by >= 2 beams within 2.3 m; at 0.25 deg, scaled to the sensor)")
+    min_valid_share: float = P(0.5, 0.5, 1.0, "", "blind: stop when fewer of the beams in the sector the car can reach carry a measurement "
+                               "(NaN, 0 and out-of-range readings do not; +inf and -inf do)")
 
 
 class MuxInput(BaseModel):

@@ -75,9 +75,9 @@ def sim_params(scenario: Scenario, extra: dict[str, dict] | None = None) -> SimP
 def run_in_process(scenario: Scenario, max_scans: int | None = None, extra_overrides: dict[str, dict] | None = None) -> Trajectory:
     """The whole control path in this process, one scan at a time (no zenoh). ``extra_overrides``
     ({service: {param: value}}) go on top of the scenario's parameters, as ``--set`` would."""
-    from services.controller.laws import make_controller
+    from services.controller.autonomy import Autonomy
     from services.perception.core import extract_walls
-    from services.safety.bounded_box import BoundedBoxSafety
+    from services.safety.core import SafetyCore
 
     over = merged_overrides(scenario, extra_overrides)
     sp = sim_params(scenario, extra_overrides)
@@ -86,8 +86,8 @@ def run_in_process(scenario: Scenario, max_scans: int | None = None, extra_overr
     cp = ControllerParams().merged(over["controller"])
     safety_p = SafetyParams().merged(over.get("safety", {}))
     mp = MuxParams().merged(over.get("mux", {}))
-    law = make_controller(cp.controller)
-    safety = BoundedBoxSafety()
+    law = Autonomy(cp)
+    safety = SafetyCore()
     names = {i.name for i in mp.inputs}
     out_speed, out_steer = 0.0, 0.0  # what safety last heard on drive/out
     source = ""  # who gave the command the car is executing
@@ -101,14 +101,17 @@ def run_in_process(scenario: Scenario, max_scans: int | None = None, extra_overr
         if truth.finished:
             break
         arb = Arbiter()
+        status = safety.update(scan, out_speed, safety_p, out_steer) if "safety" in names else None
         if "autonomy" in names:
             walls = extract_walls(scan, pp)
             command, _ = law.update(walls, cp)
+            if status is not None and command.speed > status.speed_limit:  # the governor, as the mux applies it
+                command = command.model_copy(update={"speed": status.speed_limit})
             arb.offer("autonomy", command, 0.0)
-        if "safety" in names:
-            status = safety.update(scan, out_speed, safety_p, out_steer)
-            if status.stop:  # as services/safety/service.py: stop, keeping the steering last sent out
-                arb.offer("safety", DriveCommand(stamp=scan.stamp, seq=scan.seq, source="safety", speed=0.0, steering_angle=out_steer), 0.0)
+        if status is not None:
+            stop = safety.stop_command(status)  # as services/safety/service.py
+            if stop is not None:
+                arb.offer("safety", stop, 0.0)
         _, answer = arb.select(mp, 0.0)
         answer = answer.model_copy(update={"seq": scan.seq})
         traj.commands.append(answer)

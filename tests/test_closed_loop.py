@@ -19,10 +19,10 @@ import pytest
 
 from schemas.messages import DriveCommand, Pose
 from schemas.params import ControllerParams, MuxParams, PerceptionParams, SafetyParams
-from services.controller.laws import make_controller
+from services.controller.autonomy import Autonomy
 from services.mux.arbiter import Arbiter
 from services.perception.core import extract_walls
-from services.safety.bounded_box import BoundedBoxSafety
+from services.safety.core import SafetyCore
 from sim_bridge.occupancy_map import OccupancyMap
 from sim_bridge.simulator import Simulator
 from sim_bridge.vehicle import VehicleLimits
@@ -125,11 +125,11 @@ class Result:
 def run(case: Case, controller: str, speed: float, d: float = 0.6, settle: float = 2.0, perception: str | None = None, **gains) -> Result:
     """Drive one case; the error is sampled every cycle after the start."""
     sim = Simulator(case.grid, case.start, limits=VehicleLimits(max_accel=3.5))
-    law = make_controller(controller)
+    law = Autonomy(ControllerParams(controller=controller))
     cp = ControllerParams(controller=controller, side=case.side, desired_distance=d, speed=speed, **gains)
     pp = PerceptionParams(method=perception or PERCEPTION)
     sp, mp = SafetyParams(), MuxParams()
-    safety, arbiter = BoundedBoxSafety(), Arbiter()
+    safety, arbiter = SafetyCore(), Arbiter()
     dt = 1.0 / sim.lidar.rate_hz
     errors, settled, stops, speed_now, steer_now, reached, travelled = [], [], 0, 0.0, 0.0, False, 0.0
     duration = case.route / max(speed, 0.1) + 6.0
@@ -137,11 +137,13 @@ def run(case: Case, controller: str, speed: float, d: float = 0.6, settle: float
         scan = sim.scan()
         walls = extract_walls(scan, pp)
         command, _ = law.update(walls, cp)
-        arbiter.offer("autonomy", command, scan.stamp)
         status = safety.update(scan, speed_now, sp, steer_now)
-        if status.stop:
+        if command.speed > status.speed_limit:  # the governor, as the mux applies it
+            command = command.model_copy(update={"speed": status.speed_limit})
+        arbiter.offer("autonomy", command, scan.stamp)
+        stop = safety.stop_command(status)
+        if stop is not None:
             stops += 1
-            stop = DriveCommand(stamp=scan.stamp, seq=scan.seq, source="safety", speed=0.0, steering_angle=steer_now)
             arbiter.offer("safety", stop, scan.stamp)
         _, out = arbiter.select(mp, scan.stamp)
         speed_now, steer_now = out.speed, out.steering_angle

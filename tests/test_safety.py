@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 
 from schemas.messages import LaserScan
 from schemas.params import ParamError, SafetyParams
-from services.safety.bounded_box import BoundedBoxSafety, box_length, share_in_box
+from services.safety.bounded_box import box_length, share_in_box
+from services.safety.core import SafetyCore as BoundedBoxSafety
 from services.safety.ttc import corridor_ttc
 
 BEAMS = 1081
@@ -76,8 +77,8 @@ def test_chair_leg_is_below_the_share_threshold_but_stops() -> None:
     p = SafetyParams()
     share, count = share_in_box(scan(r), box_length(p, 1.0), 0.14)
     assert 0 < share < p.threshold  # the report's rule alone would drive into it
-    share_only = SafetyParams(method="box", box_min_points=0)
-    assert not BoundedBoxSafety().update(scan(r), 1.0, share_only).stop
+    with pytest.raises(ValueError, match="box_min_points"):  # the share rule alone is refused
+        SafetyParams(method="box", box_min_points=0)
     status = BoundedBoxSafety().update(scan(r), 1.0, p)
     assert status.stop and "box" in status.rule and "ttc" in status.rule
     assert BoundedBoxSafety().update(scan(r), 1.0, SafetyParams(method="ttc")).stop
@@ -107,13 +108,15 @@ def test_ttc_follows_the_steered_arc() -> None:
     assert ttc.min() == pytest.approx(0.4, abs=0.03)
 
 
-def test_invalid_readings_are_ignored() -> None:
+def test_sparse_invalid_readings_are_not_obstacles_but_minus_inf_is() -> None:
     r = corridor(0.6)
-    r[500:580] = np.nan  # REP 117: errors, no-return and too-close readings are not obstacles
-    r[580:600] = -np.inf
-    r[480:500] = 0.0
+    r[500:520] = np.nan  # REP 117: a few errors and zeros among real returns are not obstacles
+    r[560:570] = 0.0
     assert not BoundedBoxSafety().update(scan(r), 2.0, SafetyParams()).stop
-    assert np.isinf(corridor_ttc(scan(r), 2.0, 0.0, 0.14)[480:600]).all()
+    assert np.isinf(corridor_ttc(scan(r), 2.0, 0.0, 0.14)[500:570]).all()
+    r[600] = -np.inf  # too close to measure: an obstacle at range_min
+    status = BoundedBoxSafety().update(scan(r), 2.0, SafetyParams())
+    assert status.stop and "too_close" in status.rule and status.speed_limit == 0.0
 
 
 def test_stop_is_held_until_clear_for_hold_time() -> None:
@@ -129,14 +132,17 @@ def test_stop_is_held_until_clear_for_hold_time() -> None:
     assert not released.stop and released.reason == ""
 
 
-def test_a_clock_that_goes_back_ends_the_hold_but_not_a_real_stop() -> None:
+def test_a_clock_that_goes_back_is_one_stale_stop_on_the_new_clock() -> None:
     p = SafetyParams(hold_time=0.5)
     core = BoundedBoxSafety()
     blocked, clear = corridor(0.6, front=0.4), corridor(0.6)
     assert core.update(scan(blocked, 30.0), 1.0, p).stop
     assert core.update(scan(clear, 30.2), 0.0, p).stop  # held on the old clock
-    assert not core.update(scan(clear, 0.0), 0.0, p).stop  # the simulator restarted at t = 0
-    assert core.update(scan(blocked, 0.025), 1.0, p).stop  # an obstacle still stops at once
+    back = core.update(scan(clear, 0.0), 0.0, p)  # the clock restarted at t = 0 (a simulator reset)
+    assert back.stop and "stale" in back.rule and "went back" in back.reason
+    assert core.update(scan(clear, 0.3), 0.0, p).stop  # held 0.5 s on the new clock, not until t = 30.7
+    assert not core.update(scan(clear, 0.55), 0.0, p).stop
+    assert core.update(scan(blocked, 0.575), 1.0, p).stop  # an obstacle still stops at once
 
 
 def test_bad_parameters_are_refused() -> None:

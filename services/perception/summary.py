@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from schemas.messages import Corner, FollowedWall, LaserScan, WallEnd, Walls
+from services.scan_health import forward_blind
 from schemas.params import PerceptionParams
 from services.perception.geometry import Fits, construct, fold_direction, to_segments
 
@@ -250,4 +251,5 @@ def describe(scan: LaserScan, method: str, fits: Fits, points: np.ndarray, beam_
         "left": sides["left"], "right": sides["right"], "front_distance": front_distance(points, params.front_width),
         "corner": min(corners, key=lambda t: t[0])[1] if corners else None,
         "wall_end": min(ends, key=lambda t: t[0])[1] if ends else None,
+        "blind": forward_blind(scan),
     })

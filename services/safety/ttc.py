@@ -1,17 +1,15 @@
-"""Time-to-collision per beam, along the arc the car is driving.
+"""Distance and time to collision per beam, along the arc the car is driving.
 
-The instantaneous TTC of a return at range r and bearing theta is r / max(v cos theta, 0): how soon
-the car reaches it at the current speed. Taken over *all* beams it stops the car for the side walls
-it is merely passing (a wall 0.6 m aside has TTC 1.2 / v at 45 degrees: 0.4 s at 3 m/s), so only
-returns inside the corridor the car sweeps count: |lateral offset| <= half width, on the straight
-line ahead, or on the circular arc of the commanded steering. Along the arc the distance is the
-arc length, so TTC = arc length / v; on a straight it is exactly r cos theta / v, the classic rule
-restricted to the corridor. The safety core checks both the straight and the steered corridor and
-stops only when neither is clear (services.safety.bounded_box), so a corner the car is turning out
-of, or a brief steer toward the wall beside it, is not a stop.
+Only returns inside the corridor the car sweeps count: |lateral offset| <= half width, on the
+straight line ahead, or on the circular arc of the steering. Along the arc the distance is the arc
+length travelled by the LiDAR; on a straight it is exactly r cos(theta). Taken over *all* beams, the
+classic TTC r / (v cos theta) would stop the car for the side walls it is merely passing (a wall
+0.6 m aside has TTC 1.2 / v at 45 degrees: 0.4 s at 3 m/s). The safety core checks the straight and
+the steered corridor and stops only when neither is clear (services.safety.core), so a corner the
+car is turning out of, or a brief steer toward the wall beside it, is not a stop.
 
-A stop needs at least ``min_points`` such returns: a 2 cm chair leg 0.5 m ahead is about 9 beams of
-the UST-10LX (well under the box rule's 2.5% of 1081), while a single noisy return is not a stop.
+REP 117: a -inf beam (too close to measure) is an obstacle at range_min; NaN, 0 and +inf are not
+returns (the blind rule judges how many beams carry no measurement).
 """
 
 from __future__ import annotations
@@ -24,16 +22,19 @@ from schemas import car
 from schemas.messages import LaserScan
 
 
-def corridor_ttc(scan: LaserScan, speed: float, steering: float, half_width: float, wheelbase: float = car.WHEELBASE_M) -> np.ndarray:
-    """TTC (s) of every beam; +inf for invalid beams, beams outside the swept corridor, or v <= 0."""
+def corridor_distance(scan: LaserScan, steering: float, half_width: float, wheelbase: float = car.WHEELBASE_M) -> np.ndarray:
+    """Distance (m) the LiDAR travels along the arc of ``steering`` before reaching each beam's
+    return; +inf for beams that are not returns or lie outside the swept corridor."""
     r = np.asarray(scan.ranges, dtype=np.float64)
     with np.errstate(invalid="ignore"):
-        valid = np.isfinite(r) & (r >= scan.range_min) & (r > 0.0)
+        valid = np.isfinite(r) & (r >= scan.range_min) & (r <= scan.range_max) & (r > 0.0)
+        close = np.isneginf(r)
     out = np.full(r.shape, np.inf)
-    if speed <= 1e-6 or not valid.any():  # standing still: nothing is reached
+    use = valid | close
+    if not use.any():
         return out
-    a = scan.angles()[valid]
-    rv = r[valid]
+    a = scan.angles()[use]
+    rv = np.where(close[use], max(scan.range_min, 0.0), r[use])
     x, y = rv * np.cos(a), rv * np.sin(a)
     kappa = math.tan(steering) / wheelbase  # rear-axle curvature, CCW positive
     if abs(kappa) < 1e-3:
@@ -53,5 +54,13 @@ def corridor_ttc(scan: LaserScan, speed: float, steering: float, half_width: flo
         swept = np.mod(sign * (angle - start), 2.0 * math.pi)  # angle travelled to reach the point
         inside = (np.abs(rho - laser_r) <= half_width) & (swept < math.pi)
         dist = np.where(inside, swept * laser_r, np.inf)
-    out[valid] = dist / speed
+    out[use] = dist
     return out
+
+
+def corridor_ttc(scan: LaserScan, speed: float, steering: float, half_width: float, wheelbase: float = car.WHEELBASE_M) -> np.ndarray:
+    """TTC (s) of every beam: corridor distance / speed; +inf where there is no return in the
+    corridor, or when the car stands still (v <= 0: nothing is reached)."""
+    if speed <= 1e-6:
+        return np.full(np.asarray(scan.ranges).shape, np.inf)
+    return corridor_distance(scan, steering, half_width, wheelbase) / speed
