@@ -30,8 +30,9 @@ class StoppingEnvelope:
     """Worst-case age of what the sensor shows, s (one scan period of the UST-10LX)."""
     processing: float = 0.01
     """Scan -> stop command out of the mux, s (the stack's p99 with room to spare)."""
-    margin: float = 0.1
-    """Clearance left between the bumper and the obstacle once stopped, m."""
+    margin: float = 0.05
+    """Clearance left between the bumper and the obstacle once stopped, m (covers range noise of a
+    few centimetres: the UST-10LX is +-40 mm)."""
 
     @property
     def reaction_time(self) -> float:

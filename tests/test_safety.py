@@ -51,9 +51,21 @@ def test_corridor_side_walls_never_stop_at_any_speed() -> None:
     for method in ("box", "ttc", "box+ttc"):
         p = SafetyParams(method=method)
         for v in (0.0, 0.5, 1.0, 2.0, 3.0, 4.0):
-            for steer in (-0.34, 0.0, 0.34):
+            for steer in (-0.03, 0.0, 0.03):
                 status = BoundedBoxSafety().update(scan(corridor(0.6)), v, p, steer)
                 assert not status.stop, (method, v, steer, status.reason)
+
+
+def test_full_lock_into_a_side_wall_is_a_stop_once_no_reachable_arc_clears_it() -> None:
+    """The arcs the wheels can reach within the reaction time are what the car can drive: safety
+    does not count on the law to straighten out. A wall 0.35 m to the right, full lock right: at
+    0.5 m/s it is beyond the stopping distance; at 2 m/s no reachable arc clears it in time."""
+    r = np.where(np.sin(ANGLES) < -1e-9, 0.35 / np.maximum(-np.sin(ANGLES), 1e-9), np.inf)
+    r[r > 10.0] = np.inf
+    p = SafetyParams(method="ttc")
+    assert not BoundedBoxSafety().update(scan(r), 0.5, p, -0.34).stop
+    status = BoundedBoxSafety().update(scan(r), 2.0, p, -0.34)
+    assert status.stop and "ttc" in status.rule
 
 
 def test_wall_ahead_inside_the_box_stops_with_a_reason() -> None:
@@ -93,9 +105,9 @@ def test_ttc_looks_farther_ahead_at_speed() -> None:
 
 
 def test_ttc_follows_the_steered_arc() -> None:
-    r = scan(with_post(corridor(2.0), 1.0, 0.0, 0.02))
+    r = scan(with_post(corridor(2.0), 0.6, 0.0, 0.05))  # a 10 cm post 0.6 m ahead
     p = SafetyParams(method="ttc")
-    assert BoundedBoxSafety().update(r, 3.0, p, 0.0).stop
+    assert BoundedBoxSafety().update(r, 3.0, p, 0.0).stop  # no arc within reach clears it in time
     assert not BoundedBoxSafety().update(r, 3.0, p, 0.34).stop  # turning out of its way
     # A post on the arc itself is reached along the arc: TTC = arc length / v.
     kappa = math.tan(0.34) / 0.325

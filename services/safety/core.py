@@ -12,20 +12,23 @@ of scan time):
   stopping distance carry a measurement (services.scan_health), or no beam points there.
 - **box** (the report's rule, services.safety.bounded_box): never shorter than the envelope's
   reach at standstill, and, when it is the only rule, than the reach at the current speed.
-- **ttc**: at least ``ttc_min_points`` returns in both the straight and the steered corridor are
-  nearer than the envelope's reach at the current speed (or than speed x ``ttc_threshold``).
+- **ttc**: on every arc the wheels can reach within the reaction time (the current steering
+  +- the steering rate x reaction time), at least ``ttc_min_points`` returns of its corridor are
+  nearer than the envelope's reach at the current speed plus one scan of travel (or than speed x
+  ``ttc_threshold``). While one reachable arc is clear the stop can wait a scan; the law is not
+  counted on to take it, but the stop will.
 
 The **governor** (``speed_limit``) is the fastest the car may go and still stop within the reach
-it sees ahead: the free corridor distance, no farther than the range within which a 2 cm obstacle
+it sees ahead on the arc it is on (no swerve counted on): the free corridor distance, no farther than the range within which a 2 cm obstacle
 is hit by enough beams to fire a rule (schemas.envelope.detection_range), no farther than
 range_max; 0 on a blind, stale or too-close scan.
 
-The **stop's steering** is the arc, among straight, the current steering and both full locks, with
-the most free distance ahead (straight on ties): the car travels its stopping distance on the arc
-its wheels are on, so the freest arc stops it farthest from what it stops for. Keeping the steering
-of a turn into a wall brakes into the wall; snapping straight in a turn out of a corner aims at
-the wall ahead; the freest arc avoids both. A blind or stale scan shows nothing new, so its stop
-keeps the arc chosen on the last scan that could be judged.
+The **stop's steering** is the freest of those reachable arcs (the current one unless another is
+clearly freer): the car travels its stopping distance on the arc its wheels are on, so keeping the
+steering of a turn into a wall would brake into the wall, and snapping straight in a turn out of a
+corner would aim at the wall ahead; the freest reachable arc avoids both, and the wheels get there
+within the reaction time. A blind or stale scan shows nothing new, so its stop keeps the arc chosen
+on the last scan that could be judged.
 
 Point counts (``box_min_points``, ``ttc_min_points``) are given at the UST-10LX's 0.25 degree step
 and scaled to each scan's step (at least 1), like perception's (services/perception/resolution.py).
@@ -34,6 +37,7 @@ and scaled to each scan's step (at least 1), like perception's (services/percept
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -74,6 +78,8 @@ class SafetyCore:
         self._last_key: tuple[int, float] | None = None
         self._last_status: SafetyStatus | None = None
         self._geometry: tuple[int, float, float] | None = None
+        self._interval: float | None = None
+        """Seconds between the last two fresh scans: the envelope's scan period."""
         self.stop_steering = 0.0
         """Steering of the stop command (rad): the freest arc of the last judged scan."""
 
@@ -85,6 +91,8 @@ class SafetyCore:
         reasons: list[str] = []
         rules: list[str] = []
         judged = True  # False when the scan cannot show anything new (stale, geometry change)
+        if self._last_key is not None and scan.stamp > self._last_key[1]:
+            self._interval = min(scan.stamp - self._last_key[1], 0.2)
         if self._last_key is not None and scan.stamp <= self._last_key[1]:
             went = "went back" if scan.stamp < self._last_key[1] else "did not advance"
             reasons.append(f"stale: scan stamp {scan.stamp:.3f} s {went} (last {self._last_key[1]:.3f} s)")
@@ -101,7 +109,7 @@ class SafetyCore:
             judged = False
         self._geometry = geometry
 
-        env, v = self.envelope, abs(speed)
+        env, v = self._envelope_for(scan), abs(speed)
         need = env.reach_needed(v)
         half_width = p.width / 2.0 + p.margin
         classes = classify(scan)
@@ -127,13 +135,22 @@ class SafetyCore:
             rules.append("box")
 
         k_ttc = scaled_points(p.ttc_min_points, scan.angle_increment)
-        straight = corridor_distance(scan, 0.0, half_width)
-        steered = corridor_distance(scan, steering, half_width) if abs(steering) > 1e-3 else straight
-        limit = max(need, v * p.ttc_threshold)
-        # The less alarming of the two ways out: a stop needs both to be blocked.
-        free = max(_kth(straight, k_ttc), _kth(steered, k_ttc))
-        ttc_points = min(int((straight <= limit).sum()), int((steered <= limit).sum()))
-        ttc_min = max(float(straight.min(initial=math.inf)), float(steered.min(initial=math.inf))) / v if v > 1e-6 else math.inf
+        # The arcs the wheels can reach within the reaction time. While one of them stays clear for
+        # the stopping distance plus one more scan of travel, a stop can still wait a scan (and will
+        # take that arc); once none does, it cannot.
+        swing = car.MAX_STEERING_RATE_RADPS * env.reaction_time
+        arcs = {min(max(steering + d, -car.MAX_STEERING_RAD), car.MAX_STEERING_RAD) for d in (-swing, 0.0, swing)}
+        if abs(steering) <= swing:
+            arcs.add(0.0)  # straight ahead is within reach
+        arcs = sorted(arcs)
+        paths = {arc: corridor_distance(scan, arc, half_width) for arc in arcs}
+        limit = max(need + v * env.scan_period, v * p.ttc_threshold)
+        free_by_arc = {arc: _kth(path, k_ttc) for arc, path in paths.items()}
+        current = min(arcs, key=lambda arc: abs(arc - steering))
+        free = free_by_arc[current]  # the governor: stoppable on the arc the car is on, no swerve counted on
+        ttc_points = min(int((path <= limit).sum()) for path in paths.values())
+        nearest = max(float(path.min(initial=math.inf)) for path in paths.values())
+        ttc_min = nearest / v if v > 1e-6 else math.inf
         ttc_fires = p.method in ("ttc", "box+ttc") and ttc_points >= k_ttc
         if ttc_fires:
             reasons.append(f"{ttc_points} returns within {limit:.2f} m along the path (stopping needs {need:.2f} m at {v:.2f} m/s)")
@@ -146,7 +163,9 @@ class SafetyCore:
 
         if judged and not blind:
             if ttc_fires or box_fires or n_close:
-                self.stop_steering = self._freest_arc(scan, steering, half_width, k_ttc)
+                # The freest reachable arc, the current one unless another is clearly freer.
+                best = max(arcs, key=lambda arc: (min(free_by_arc[arc], scan.range_max) + (0.05 if arc == current else 0.0), -abs(arc)))
+                self.stop_steering = best
             else:
                 self.stop_steering = steering  # its arc is clear: a stop on a later blind scan keeps it
 
@@ -167,14 +186,15 @@ class SafetyCore:
         self._last_status = status
         return status
 
-    def _freest_arc(self, scan: LaserScan, steering: float, half_width: float, k: int) -> float:
-        best, best_free = 0.0, -1.0
-        for candidate in (0.0, steering, car.MAX_STEERING_RAD, -car.MAX_STEERING_RAD):
-            free = _kth(corridor_distance(scan, candidate, half_width), k)
-            free = min(free, scan.range_max)
-            if free > best_free + 0.05:  # a clear gain to leave straight (or an earlier candidate)
-                best, best_free = candidate, free
-        return best
+    def _envelope_for(self, scan: LaserScan) -> StoppingEnvelope:
+        """The envelope with this sensor's scan period: the larger of what the scan says
+        (``scan_time``) and the measured interval, the default until one is known."""
+        period = self.envelope.scan_period if self._interval is None else self._interval
+        if 0.0 < scan.scan_time <= 0.2:
+            period = max(period, scan.scan_time) if self._interval is not None else scan.scan_time
+        if period == self.envelope.scan_period:
+            return self.envelope
+        return replace(self.envelope, scan_period=period)
 
     def stop_command(self, status: SafetyStatus) -> DriveCommand | None:
         """Zero speed on the freest arc while ``status`` stops the car; None otherwise."""
