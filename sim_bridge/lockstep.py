@@ -30,6 +30,11 @@ from services.mux.arbiter import Arbiter
 from sim_bridge.bridge import make_simulator
 
 CONTROL_PATH = ["sim_bridge", "perception", "controller", "safety", "mux"]
+LOCKSTEP_TIMEOUT = 5.0
+"""The one wall-clock wait (s) for each scan's answer when the services run as processes: the
+tests, ``wallfollow eval`` and the benchmarks all use it (SimParams' 0.5 s default is for the live
+stack). Long, so that a loaded machine gives slow answers, not misses: a miss here means a service
+hung or died, and the evaluation fails the run."""
 
 
 @dataclass
@@ -40,6 +45,8 @@ class Trajectory:
     """In-process runs only: the mux answer to each scan."""
     wall_seconds: float = 0.0
     """Wall clock of the run (for run_stack: from the second scan on, i.e. without the warm-up)."""
+    restarts: dict[str, int] = field(default_factory=dict)
+    """run_stack only: services that died during the run and were restarted, and how often."""
 
     def array(self) -> np.ndarray:
         """(n, 7): stamp, x, y, yaw, speed, steering, followed-wall distance."""
@@ -118,6 +125,15 @@ def run_in_process(scenario: Scenario, max_scans: int | None = None, extra_overr
     return traj
 
 
+class StackRunError(RuntimeError):
+    """run_stack could not finish the scenario (services not up, timeout, lost ground truth);
+    ``trajectory`` holds the ground truth that did arrive, in order, up to the first gap."""
+
+    def __init__(self, message: str, trajectory: Trajectory) -> None:
+        super().__init__(message)
+        self.trajectory = trajectory
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -126,14 +142,17 @@ def _free_port() -> int:
 
 def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | None = None,
               log_dir: str | None = None, startup_timeout: float = 60.0, lockstep_timeout: float | None = None,
-              extra_overrides: dict[str, dict] | None = None) -> Trajectory:
+              extra_overrides: dict[str, dict] | None = None, record_path: str | None = None) -> Trajectory:
     """The scenario on the real services, each its own process, lockstep over zenoh on ``endpoint``
     (default: a free loopback port). Stops everything it started before returning.
 
-    ``lockstep_timeout`` (s, default SimParams') bounds the wait for each answer; a longer one
-    keeps a heavily loaded machine from turning slow answers into misses."""
+    ``lockstep_timeout`` (s) bounds the wait for each answer: default ``LOCKSTEP_TIMEOUT``, unless
+    ``extra_overrides`` sets ``sim_bridge.lockstep_timeout``. ``record_path``: also record every
+    topic of the run into this MCAP file (services/recorder). Raises ``StackRunError``, carrying the
+    ground truth received so far, when the run cannot be finished."""
     from schemas.topics import TRUTH
     from services.launcher import Launcher
+    from services.recorder.record import record
     from services.runtime.client import StackClient
     from services.runtime.zenoh_config import ZenohSettings
 
@@ -141,6 +160,8 @@ def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | 
     over = merged_overrides(scenario, extra_overrides)
     if lockstep_timeout is not None:
         over["sim_bridge"]["lockstep_timeout"] = lockstep_timeout
+    else:
+        over["sim_bridge"].setdefault("lockstep_timeout", LOCKSTEP_TIMEOUT)
     launcher = Launcher(names=list(CONTROL_PATH), endpoint=endpoint, overrides=over, quiet=True, log_dir=log_dir)
     truths: dict[int, GroundTruth] = {}
     done = threading.Event()
@@ -153,31 +174,65 @@ def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | 
         if t.finished:
             done.set()
 
+    def settings() -> ZenohSettings:
+        return ZenohSettings(mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"])
+
     traj = Trajectory(scenario.name)
     client = None
+    recorder: threading.Thread | None = None
+    stop_recording = threading.Event()
+    recorder_errors: list[BaseException] = []
+    failure = ""
     try:
         launcher.start()
-        client = StackClient(ZenohSettings(mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"]))
+        client = StackClient(settings())
         client.tap(TRUTH, on_truth)
+        if record_path is not None:
+            recording = threading.Event()
+
+            def _record() -> None:
+                try:
+                    record(settings(), record_path, stop=stop_recording, on_start=recording.set)
+                except BaseException as exc:  # reported after the run
+                    recorder_errors.append(exc)
+                    recording.set()
+
+            recorder = threading.Thread(target=_record, name="eval-recorder", daemon=True)
+            recorder.start()
+            recording.wait(30.0)  # subscribed before the first scan can leave (the warm-up waits for the peers)
         missing = client.wait_alive(CONTROL_PATH, timeout=startup_timeout)
         if missing:
-            raise RuntimeError(f"services did not come up: {missing} (logs: {log_dir or 'pass log_dir'})")
-        t0 = time.perf_counter()
-        budget = timeout if timeout is not None else startup_timeout + 20.0 * scenario.end.time_limit
-        while not done.wait(0.1):
-            launcher.reconcile()
-            if time.perf_counter() - t0 > budget:
-                raise TimeoutError(f"{scenario.name}: not finished after {budget:.0f} s of wall clock ({len(truths)} scans)")
-        traj.wall_seconds = time.perf_counter() - arrivals.get(2, t0)
+            failure = f"services did not come up: {missing} (logs: {log_dir or 'pass log_dir'})"
+        else:
+            t0 = time.perf_counter()
+            budget = timeout if timeout is not None else startup_timeout + 20.0 * scenario.end.time_limit
+            while not done.wait(0.1):
+                launcher.reconcile()
+                if time.perf_counter() - t0 > budget:
+                    failure = f"timeout: not finished after {budget:.0f} s of wall clock ({len(truths)} scans)"
+                    break
+            traj.wall_seconds = time.perf_counter() - arrivals.get(2, t0)
+        launcher.reconcile()  # count a death in the last moments too
     finally:
+        traj.restarts = {m.name: m.restarts + (m.process is not None and m.process.poll() is not None)
+                         for m in launcher.managed if m.restarts or (m.process is not None and m.process.poll() is not None)}
         launcher.stop()
         if client is not None:
             client.close()
-    last = min(s for s, t in truths.items() if t.finished)
-    traj.truths = [truths[s] for s in sorted(truths) if s <= last]
+        if recorder is not None:
+            stop_recording.set()
+            recorder.join(30.0)
+    ended = [s for s, t in truths.items() if t.finished]
+    last = min(ended) if ended else max(truths, default=0)
     gaps = sorted(set(range(1, last + 1)) - set(truths))
-    if gaps:
-        raise RuntimeError(f"{scenario.name}: ground truth of scans {gaps[:10]} never arrived; the trajectory is incomplete")
+    upto = gaps[0] - 1 if gaps else last
+    traj.truths = [truths[s] for s in sorted(truths) if s <= upto]
+    if not failure and gaps:
+        failure = f"ground truth of scans {gaps[:10]} never arrived; the trajectory is incomplete"
+    if not failure and recorder_errors:
+        failure = f"recording {record_path} failed: {recorder_errors[0]!r}"
+    if failure:
+        raise StackRunError(f"{scenario.name}: {failure}", traj)
     return traj
 
 

@@ -45,11 +45,11 @@ is for the node to dispatch pending samples in arrival order; see the simulator'
 def test_cross_process_lockstep_equals_in_process_twice(tmp_path):
     s = parse_scenario(CROSS)
     ref = run_in_process(s)
-    first = run_stack(s, log_dir=str(tmp_path / "run1"), lockstep_timeout=5.0)
+    first = run_stack(s, log_dir=str(tmp_path / "run1"))  # LOCKSTEP_TIMEOUT, as the evaluation
     assert first.final.lockstep_misses == 0
     assert first.same_as(ref), _first_difference(first, ref)
     assert [t.command_source for t in first.truths] == [t.command_source for t in ref.truths]
-    second = run_stack(s, log_dir=str(tmp_path / "run2"), lockstep_timeout=5.0)
+    second = run_stack(s, log_dir=str(tmp_path / "run2"))  # LOCKSTEP_TIMEOUT, as the evaluation
     assert second.same_as(first), _first_difference(second, first)
 
 
