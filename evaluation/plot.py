@@ -73,7 +73,8 @@ def draw_run(scenario: Scenario, traj: Trajectory, score: ScenarioScore, stops: 
     s = traj.truths[0].pose
     u, v = px(s.x, s.y)
     draw.line([(u, v), px(s.x + 0.6 * math.cos(s.yaw), s.y + 0.6 * math.sin(s.yaw))], fill=(200, 0, 0), width=3)
-    caption = (f"{score.scenario}  score {score.score:.4f}  mean|e| {score.mean_abs_error:.3f} m  max|e| {score.max_abs_error:.3f} m  "
+    verdict = "" if score.passed is None else ("PASS  " if score.passed else "FAIL  ")
+    caption = (f"{verdict}{score.scenario}  score {score.score:.4f}  mean|e| {score.mean_abs_error:.3f} m  max|e| {score.max_abs_error:.3f} m  "
                f"{'reached' if score.reached_end else 'NOT reached'}  collisions {score.collisions}  stops {score.safety_stops}")
     draw.rectangle([0, 0, image.width, 16], fill=(255, 255, 255, 220))
     draw.text((4, 2), caption, fill=(0, 0, 0))

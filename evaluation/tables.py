@@ -13,17 +13,40 @@ def _f(x: float | None, fmt: str = ".4f") -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
 
 
+def _verdict(r: ScenarioScore) -> str:
+    return "-" if r.passed is None else "PASS" if r.passed else "FAIL"
+
+
+def _end(r: ScenarioScore) -> str:
+    if r.reached_end:
+        return "reached"
+    text = r.end_reason or ("error" if r.error else "not reached")
+    return f"{text} (stop expected)" if r.expect == "stop" else text
+
+
+def _unknown(r: ScenarioScore) -> str:
+    return f"{r.unknown_truth}/{r.samples}" if r.samples else "-"
+
+
 def results_table(results: list[ScenarioScore]) -> str:
-    """Markdown table: one row per scenario, with the report's score where the task matches."""
-    head = "| suite | scenario | score | report | mean abs err (m) | max abs err (m) | MIT err (m) | end | sim s | wall s | collisions | stops |"
-    rows = [head, "|" + "---|" * 12]
+    """Markdown table: one row per scenario; the verdict and the score are separate columns, and
+    the report's score is shown where the task matches."""
+    head = ("| suite | scenario | pass | score | floor | report | mean abs err (m) | max abs err (m) | MIT err (m) | end | sim s | wall s "
+            "| collisions | stops | lockstep misses | unknown truth |")
+    rows = [head, "|" + "---|" * 16]
     for r in results:
         better = "" if r.report_score is None else (" ✓" if r.score > r.report_score else " ✗")
         rows.append(
-            f"| {r.suite} | {r.scenario} | {_f(r.score)} | {_f(r.report_score)}{better} | {_f(r.mean_abs_error, '.3f')} | {_f(r.max_abs_error, '.3f')} | "
-            f"{_f(r.mit_error, '.3f')} | {'reached' if r.reached_end else r.end_reason or 'not reached'} | {r.sim_time:.1f} | {r.wall_time:.1f} | {r.collisions} | {r.safety_stops} |"
+            f"| {r.suite} | {r.scenario} | {_verdict(r)} | {_f(r.score)} | {_f(r.floor, '.2f')} | {_f(r.report_score)}{better} | "
+            f"{_f(r.mean_abs_error, '.3f')} | {_f(r.max_abs_error, '.3f')} | {_f(r.mit_error, '.3f')} | {_end(r)} | {r.sim_time:.1f} | "
+            f"{r.wall_time:.1f} | {r.collisions} | {r.safety_stops} | {r.lockstep_misses} | {_unknown(r)} |"
         )
     return "\n".join(rows)
+
+
+def failures_list(results: list[ScenarioScore]) -> str:
+    """Why each failed run failed, one line per run (empty when all passed)."""
+    return "\n".join(f"FAIL {r.suite}/{r.scenario}: " + "; ".join(r.failures) for r in results if r.passed is False)
 
 
 def goals(results: EvalResults) -> list[str]:
@@ -31,34 +54,47 @@ def goals(results: EvalResults) -> list[str]:
     report = [r for r in results.results if r.suite == "report"]
     lines = []
     if report:
-        # A run counts only if it also reached its end without a collision: a car that stops short
-        # scores well on distance error alone.
+        # Only runs that pass count: a car that stops short scores well on distance error alone.
         low = min(report, key=lambda r: r.score)
-        failed = [r.scenario for r in report if not r.reached_end or r.collisions]
+        failed = [r.scenario for r in report if r.passed is not True]
         ok = low.score >= GOAL_SCORE and not failed
-        lines.append(f"every report task >= {GOAL_SCORE}, reached, no collision: {'met' if ok else 'NOT met'} (lowest {low.scenario} {low.score:.4f}"
-                     + (f"; not reached or collided: {', '.join(failed)})" if failed else ")"))
-        beaten = [r for r in report if r.report_score is not None and r.score > r.report_score and r.reached_end and not r.collisions]
+        lines.append(f"every report task >= {GOAL_SCORE} and passed: {'met' if ok else 'NOT met'} (lowest {low.scenario} {low.score:.4f}"
+                     + (f"; failed: {', '.join(failed)})" if failed else ")"))
+        beaten = [r for r in report if r.report_score is not None and r.score > r.report_score and r.passed]
         known = [r for r in report if r.report_score is not None]
-        lines.append(f"above the report's own score: {len(beaten)}/{len(known)} rows")
+        lines.append(f"above the report's own score and passed: {len(beaten)}/{len(known)} rows")
         wall = sum(r.wall_time for r in report)
         lines.append(f"report suite wall clock: {wall:.1f} s ({results.mode}) — goal <= 60 s across processes")
     collisions = sum(r.collisions for r in results.results)
     lines.append(f"collisions in all scenarios run: {collisions} — goal 0")
+    misses = sum(r.lockstep_misses for r in results.results)
+    unknown = sum(r.unknown_truth for r in results.results)
+    samples = sum(r.samples for r in results.results)
+    timeout = f" (answer wait {results.lockstep_timeout:g} s)" if results.lockstep_timeout is not None else ""
+    lines.append(f"lockstep misses: {misses}{timeout}; samples with unknown truth: {unknown}/{samples} (left out of the scores)")
     return lines
 
 
 def compare_table(a: EvalResults, b: EvalResults, a_name: str = "A", b_name: str = "B") -> str:
-    """Per scenario: score in A and B, the change, and whether B is better."""
+    """Per scenario: pass/fail and score in A and B, the change, and whether B is better. A run
+    that starts failing is worse, one that starts passing better, whatever the scores do."""
     by_a = {(r.suite, r.scenario): r for r in a.results}
     by_b = {(r.suite, r.scenario): r for r in b.results}
-    rows = [f"| suite | scenario | {a_name} score | {b_name} score | change | verdict | {a_name} collisions | {b_name} collisions |", "|" + "---|" * 8]
+    rows = [f"| suite | scenario | {a_name} pass | {b_name} pass | {a_name} score | {b_name} score | change | verdict "
+            f"| {a_name} collisions | {b_name} collisions |", "|" + "---|" * 10]
     for key in sorted(set(by_a) | set(by_b)):
         ra, rb = by_a.get(key), by_b.get(key)
         if ra is None or rb is None:
-            rows.append(f"| {key[0]} | {key[1]} | {_f(ra.score if ra else None)} | {_f(rb.score if rb else None)} | - | only in one | - | - |")
+            rows.append(f"| {key[0]} | {key[1]} | {_verdict(ra) if ra else '-'} | {_verdict(rb) if rb else '-'} | "
+                        f"{_f(ra.score if ra else None)} | {_f(rb.score if rb else None)} | - | only in one | - | - |")
             continue
         delta = rb.score - ra.score
-        verdict = "better" if delta > 1e-4 or rb.collisions < ra.collisions else "worse" if delta < -1e-4 or rb.collisions > ra.collisions else "same"
-        rows.append(f"| {key[0]} | {key[1]} | {ra.score:.4f} | {rb.score:.4f} | {delta:+.4f} | {verdict} | {ra.collisions} | {rb.collisions} |")
+        judged = ra.passed is not None and rb.passed is not None
+        if judged and ra.passed != rb.passed:
+            verdict = "better" if rb.passed else "worse"
+        else:
+            verdict = ("better" if delta > 1e-4 or rb.collisions < ra.collisions else
+                       "worse" if delta < -1e-4 or rb.collisions > ra.collisions else "same")
+        rows.append(f"| {key[0]} | {key[1]} | {_verdict(ra)} | {_verdict(rb)} | {ra.score:.4f} | {rb.score:.4f} | {delta:+.4f} | {verdict} "
+                    f"| {ra.collisions} | {rb.collisions} |")
     return "\n".join(rows)

@@ -263,11 +263,15 @@ def main(argv: list[str] | None = None) -> int:
     bench = sub.add_parser("bench", help="run a benchmark: codec, latency, sim, ... (NAME --help for its options)", add_help=False)
     bench.add_argument("name", nargs="?")
 
-    ev = sub.add_parser("eval", help="run scenario suites through the stack and score them like the report")
-    ev.add_argument("--suite", action="append", choices=["report", "edge", "noise"], help="suite folder under scenarios/ (repeatable; default report)")
-    ev.add_argument("--scenario", action="append", default=[], help="any scenario YAML file (repeatable)")
+    ev = sub.add_parser("eval", help="run scenario suites through the stack, score them like the report and judge them")
+    ev.add_argument("--suite", action="extend", nargs="+", choices=["report", "edge", "noise"], metavar="SUITE",
+                    help="suite folder under scenarios/: report, edge, noise (several, or repeat the flag; default report)")
+    ev.add_argument("--scenario", action="extend", nargs="+", default=[], metavar="FILE",
+                    help="scenario YAML files (several, or repeat the flag)")
     ev.add_argument("--in-process", action="store_true", help="same cores in this process, no zenoh (same numbers)")
-    ev.add_argument("--out", help="write results.json, results.md and one PNG per scenario here")
+    ev.add_argument("--out", help="write results.json, results.md, trajectories/, logs/<scenario>/ and one PNG per scenario here")
+    ev.add_argument("--check", action="store_true", help="exit 1 when any run fails (not reached, collision, error, below the floor)")
+    ev.add_argument("--record", action="store_true", help="also record every topic of each run to OUT/recordings/<scenario>.mcap")
     ev.add_argument("--alpha", type=float, default=1.0, help="score = 1 / (1 + (alpha * l)^2) (default 1)")
     ev.add_argument("--set", action="append", help="service parameter for every scenario, e.g. controller.controller=dual_mode")
     ev.add_argument("--no-pictures", action="store_true")
@@ -287,7 +291,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "eval":
         from evaluation.cli import eval_main
 
-        return eval_main(args.suite or [], args.scenario, args.in_process, args.out, args.alpha, _parse_sets(args.set), not args.no_pictures)
+        return eval_main(args.suite or [], args.scenario, args.in_process, args.out, args.alpha, _parse_sets(args.set),
+                         not args.no_pictures, check=args.check, record=args.record)
     if args.command == "compare":
         from evaluation.cli import compare_main
 
