@@ -2,25 +2,44 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 from tqdm import tqdm
 
-from evaluation.runner import SUITES, collect, run_one, save_trajectory
+from evaluation.runner import SUITES, ScenarioRun, collect, run_one, save_trajectory
 from evaluation.tables import compare_table, failures_list, goals, results_table
 from schemas.results import FORMAT, EvalResults
 from sim_bridge.lockstep import LOCKSTEP_TIMEOUT
 
 
+def _recorded_scans(path: Path) -> int:
+    from services.recorder.mcap_file import summary
+
+    with open(path, "rb") as f:
+        return sum(n for key, n in summary(f).items() if key.startswith("wf/") and key.endswith("/scan"))
+
+
+def _in_process_job(run: ScenarioRun, overrides: dict[str, dict], alpha: float):
+    """One in-process run in a worker process (--jobs): the cores hold the GIL, threads would not help."""
+    return run_one(run, True, overrides, alpha)
+
+
 def eval_main(suites: list[str], files: list[str], in_process: bool, out: str | None, alpha: float,
-              overrides: dict[str, dict], pictures: bool = True, check: bool = False, record: bool = False) -> int:
+              overrides: dict[str, dict], pictures: bool = True, check: bool = False, record: bool = False,
+              jobs: int = 1) -> int:
     """Run, score and judge; with ``check``, 1 when any run failed. ``out`` gets results.json,
     results.md, trajectories/<run>.csv, logs/<run>/<service>.log (across processes), a PNG per
-    run and, with ``record``, recordings/<run>.mcap."""
+    run and, with ``record``, recordings/<run>.mcap. ``jobs`` runs that many scenarios at once:
+    across processes each its own stack on its own port and car namespace; in-process each in its
+    own worker process. Results keep the order of the runs."""
     runs = collect(suites or ([] if files else ["report"]), files)
     if not runs:
         raise SystemExit("no scenarios to run")
+    if jobs < 1:
+        raise SystemExit(f"--jobs must be at least 1, got {jobs}")
     if record and in_process:
         raise SystemExit("--record records the topics between the service processes; in-process there are none (drop --in-process)")
     if record and not out:
@@ -30,31 +49,70 @@ def eval_main(suites: list[str], files: list[str], in_process: bool, out: str | 
         out_dir.mkdir(parents=True, exist_ok=True)
     mode = "in-process" if in_process else "processes"
     lockstep_timeout = float(overrides.get("sim_bridge", {}).get("lockstep_timeout", LOCKSTEP_TIMEOUT))
-    scores = []
-    t0 = time.perf_counter()
-    bar = tqdm(runs, unit="scenario", desc=f"eval ({mode})")
-    for run in bar:
-        bar.set_postfix_str(f"{run.suite}/{run.path.stem}")
+
+    def paths(run: ScenarioRun) -> tuple[Path | None, Path | None]:
         log_dir = out_dir / "logs" / run.key if out_dir and not in_process else None
         record_path = out_dir / "recordings" / f"{run.key}.mcap" if record and out_dir else None
         if record_path:
             record_path.parent.mkdir(parents=True, exist_ok=True)
-        score, traj, stops = run_one(run, in_process, overrides, alpha, log_dir=str(log_dir) if log_dir else None,
-                                     record_path=str(record_path) if record_path else None, lockstep_timeout=lockstep_timeout)
+        return log_dir, record_path
+
+    def start(pool, i: int, run: ScenarioRun):
+        if in_process:
+            return pool.submit(_in_process_job, run, overrides, alpha) if pool else None
+        log_dir, record_path = paths(run)
+        args = (run, False, overrides, alpha)
+        kw = dict(log_dir=str(log_dir) if log_dir else None, record_path=str(record_path) if record_path else None,
+                  lockstep_timeout=lockstep_timeout, car="car0" if jobs == 1 else f"car{i}")
+        return pool.submit(run_one, *args, **kw) if pool else (args, kw)
+
+    def finish(run: ScenarioRun, score, traj, stops):
+        log_dir, record_path = paths(run)
         if out_dir:
             files = {"trajectory": str(save_trajectory(traj, out_dir / "trajectories" / f"{run.key}.csv").relative_to(out_dir))}
             if log_dir and log_dir.is_dir():
                 files["logs"] = str(log_dir.relative_to(out_dir))
             if record_path and record_path.exists():
                 files["recording"] = str(record_path.relative_to(out_dir))
+                files["recorded_scans"] = _recorded_scans(record_path)
+                if files["recorded_scans"] < len(traj.truths):
+                    tqdm.write(f"{run.key}: the recording holds {files['recorded_scans']} of {len(traj.truths)} scans "
+                               "(zenoh dropped some on the way to the recorder)")
             score = score.model_copy(update=files)
             if pictures and traj.truths:
                 from evaluation.plot import draw_run
 
                 draw_run(run.scenario, traj, score, stops, out_dir / f"{run.suite}_{run.path.stem}.png")
-        scores.append(score)
+        return score
+
+    scores: list = [None] * len(runs)
+    t0 = time.perf_counter()
+    bar = tqdm(total=len(runs), unit="scenario", desc=f"eval ({mode}{f', {jobs} jobs' if jobs > 1 else ''})")
+    if jobs == 1:
+        for i, run in enumerate(runs):
+            bar.set_postfix_str(f"{run.suite}/{run.path.stem}")
+            if in_process:
+                result = run_one(run, True, overrides, alpha)
+            else:
+                args, kw = start(None, i, run)
+                result = run_one(*args, **kw)
+            scores[i] = finish(run, *result)
+            bar.update()
+    else:
+        if in_process:
+            pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+        else:
+            pool = ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="eval")
+        with pool:
+            futures = {start(pool, i, run): i for i, run in enumerate(runs)}
+            for future in as_completed(futures):
+                i = futures[future]
+                scores[i] = finish(runs[i], *future.result())
+                bar.set_postfix_str(f"{runs[i].suite}/{runs[i].path.stem}")
+                bar.update()
+    bar.close()
     results = EvalResults(format=FORMAT, mode=mode, results=scores, wall_time=time.perf_counter() - t0,
-                          lockstep_timeout=None if in_process else lockstep_timeout)
+                          lockstep_timeout=None if in_process else lockstep_timeout, jobs=jobs)
     table = results_table(scores)
     print(table)
     why = failures_list(scores)

@@ -63,8 +63,12 @@ def goals(results: EvalResults) -> list[str]:
         beaten = [r for r in report if r.report_score is not None and r.score > r.report_score and r.passed]
         known = [r for r in report if r.report_score is not None]
         lines.append(f"above the report's own score and passed: {len(beaten)}/{len(known)} rows")
-        wall = sum(r.wall_time for r in report)
-        lines.append(f"report suite wall clock: {wall:.1f} s ({results.mode}) — goal <= 60 s across processes")
+        if len(report) == len(results.results):  # only the report suite ran: the evaluation's own clock
+            wall = f"{results.wall_time:.1f} s"
+        else:
+            wall = f"{sum(r.wall_time for r in report):.1f} s summed over its runs"
+        jobs = f", {results.jobs} jobs" if results.jobs > 1 else ""
+        lines.append(f"report suite wall clock: {wall} ({results.mode}{jobs}) — goal <= 20 s across processes")
     collisions = sum(r.collisions for r in results.results)
     lines.append(f"collisions in all scenarios run: {collisions} — goal 0")
     misses = sum(r.lockstep_misses for r in results.results)

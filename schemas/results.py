@@ -49,6 +49,8 @@ class ScenarioScore(BaseModel):
     trajectory: str = Field("", description="path of the saved trajectory, relative to results.json")
     logs: str = Field("", description="folder of the per-service logs, relative to results.json")
     recording: str = Field("", description="MCAP of the topics (--record), relative to results.json")
+    recorded_scans: int | None = Field(None, description="--record: scans in the MCAP; fewer than ``samples`` when zenoh "
+                                       "dropped some on the way to the recorder (the run itself is lockstep, the recording is not)")
 
 
 class EvalResults(BaseModel):

@@ -272,6 +272,8 @@ def main(argv: list[str] | None = None) -> int:
     ev.add_argument("--out", help="write results.json, results.md, trajectories/, logs/<scenario>/ and one PNG per scenario here")
     ev.add_argument("--check", action="store_true", help="exit 1 when any run fails (not reached, collision, error, below the floor)")
     ev.add_argument("--record", action="store_true", help="also record every topic of each run to OUT/recordings/<scenario>.mcap")
+    ev.add_argument("--jobs", "-j", type=int, default=1, metavar="N",
+                    help="run N scenarios at once (across processes: one stack each, own port and car namespace)")
     ev.add_argument("--alpha", type=float, default=1.0, help="score = 1 / (1 + (alpha * l)^2) (default 1)")
     ev.add_argument("--set", action="append", help="service parameter for every scenario, e.g. controller.controller=dual_mode")
     ev.add_argument("--no-pictures", action="store_true")
@@ -292,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
         from evaluation.cli import eval_main
 
         return eval_main(args.suite or [], args.scenario, args.in_process, args.out, args.alpha, _parse_sets(args.set),
-                         not args.no_pictures, check=args.check, record=args.record)
+                         not args.no_pictures, check=args.check, record=args.record, jobs=args.jobs)
     if args.command == "compare":
         from evaluation.cli import compare_main
 

@@ -142,14 +142,15 @@ def _free_port() -> int:
 
 def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | None = None,
               log_dir: str | None = None, startup_timeout: float = 60.0, lockstep_timeout: float | None = None,
-              extra_overrides: dict[str, dict] | None = None, record_path: str | None = None) -> Trajectory:
+              extra_overrides: dict[str, dict] | None = None, record_path: str | None = None, car: str = "car0") -> Trajectory:
     """The scenario on the real services, each its own process, lockstep over zenoh on ``endpoint``
     (default: a free loopback port). Stops everything it started before returning.
 
     ``lockstep_timeout`` (s) bounds the wait for each answer: default ``LOCKSTEP_TIMEOUT``, unless
     ``extra_overrides`` sets ``sim_bridge.lockstep_timeout``. ``record_path``: also record every
-    topic of the run into this MCAP file (services/recorder). Raises ``StackRunError``, carrying the
-    ground truth received so far, when the run cannot be finished."""
+    topic of the run into this MCAP file (services/recorder). ``car``: the stack's namespace, so
+    that stacks on other ports can run at the same time without sharing a key. Raises
+    ``StackRunError``, carrying the ground truth received so far, when the run cannot be finished."""
     from schemas.topics import TRUTH
     from services.launcher import Launcher
     from services.recorder.record import record
@@ -162,7 +163,7 @@ def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | 
         over["sim_bridge"]["lockstep_timeout"] = lockstep_timeout
     else:
         over["sim_bridge"].setdefault("lockstep_timeout", LOCKSTEP_TIMEOUT)
-    launcher = Launcher(names=list(CONTROL_PATH), endpoint=endpoint, overrides=over, quiet=True, log_dir=log_dir)
+    launcher = Launcher(names=list(CONTROL_PATH), endpoint=endpoint, overrides=over, quiet=True, log_dir=log_dir, car=car)
     truths: dict[int, GroundTruth] = {}
     done = threading.Event()
 
@@ -175,7 +176,7 @@ def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | 
             done.set()
 
     def settings() -> ZenohSettings:
-        return ZenohSettings(mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"])
+        return ZenohSettings(mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"], car=car)
 
     traj = Trajectory(scenario.name)
     client = None

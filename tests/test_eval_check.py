@@ -63,24 +63,30 @@ def test_check_fails_on_a_collision_and_on_a_run_held_by_safety_in_process(tmp_p
     assert not (out / "logs").exists()  # in-process: no services, no service logs
 
 
-def test_check_across_processes_with_logs_recordings_and_the_one_lockstep_timeout(tmp_path):
+def test_check_across_processes_two_at_once_with_logs_recordings_and_the_one_lockstep_timeout(tmp_path):
+    """--jobs 2: both stacks at the same time, each on its own port and car namespace."""
     from services.recorder.mcap_file import summary
 
     good, crash = _write(tmp_path / "mine", "short_straight"), _write(tmp_path / "mine", "foot_into_car")
     out = tmp_path / "out"
-    assert main(["eval", "--check", "--record", "--no-pictures", "--scenario", good, crash, "--out", str(out)]) == 1
+    assert main(["eval", "--check", "--record", "--no-pictures", "--jobs", "2", "--scenario", good, crash, "--out", str(out)]) == 1
     results = EvalResults.model_validate_json((out / "results.json").read_text())
-    assert results.mode == "processes" and results.lockstep_timeout == LOCKSTEP_TIMEOUT
+    assert results.mode == "processes" and results.lockstep_timeout == LOCKSTEP_TIMEOUT and results.jobs == 2
     ok, hit = results.results
     assert ok.passed and ok.lockstep_misses == 0 and ok.restarts == {}
     assert not hit.passed and hit.collisions == 1 and hit.failures[0] == "collision with foot"
-    for r in (ok, hit):
+    for car, r in enumerate((ok, hit)):
         assert r.logs == f"logs/{r.scenario}"
         logs = {p.stem: p.read_text() for p in (out / r.logs).glob("*.log")}
         assert set(logs) == set(CONTROL_PATH) and all(f"[{name}]" in text for name, text in logs.items())
         with open(out / r.recording, "rb") as f:
             counts = summary(f)
-        assert counts["wf/car0/sim/truth"] >= r.samples and counts["wf/car0/scan"] >= r.samples and counts["wf/car0/drive/out"] > 0
+        # Every topic of the control path, from this run's stack only. The recorder is not in lockstep:
+        # under load zenoh may drop a scan on its way there, and results.json says how many arrived.
+        topics = {k.split("/", 2)[2] for k in counts if k.startswith(f"wf/car{car}/")}
+        assert {"scan", "walls", "drive/autonomy", "safety/status", "drive/out", "sim/truth"} <= topics
+        assert not any(k.startswith(f"wf/car{1 - car}/") for k in counts)
+        assert r.recorded_scans == counts[f"wf/car{car}/scan"] and counts[f"wf/car{car}/sim/truth"] > r.samples / 2
     assert np.array_equal(load_trajectory(out / ok.trajectory), run_in_process(load_scenario(good)).array(), equal_nan=True)
 
 
