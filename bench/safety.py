@@ -11,7 +11,8 @@ Obstacles: ``posts`` (two 2 cm chair legs across the path), ``brick`` (0.2 x 0.1
 car has covered 4 m), ``wall90`` (a wall across the corridor), ``wall30`` (a wall crossing it at
 30 degrees), ``corner`` (the L corner of report task 3: the car follows the wall round it).
 
-Outcome per cell: ``stop`` (stood still in front of it), ``pass`` (drove round it: the corner),
+Outcome per cell: ``stop`` (stood still in front of it), ``pass`` (drove round or through it to
+the end: the corner, a foot it passed before it landed), ``moving`` (the time limit came first),
 ``COLLISION``, or ``late`` (a foot landed inside the stopping distance d(v) of the speed the car
 had then: no brake can avoid it, so it is reported with its impact speed, not counted as a failure
 of the rules). ``clear`` is the bumper's clearance at the end (m, from the final scan), ``vmax`` the
@@ -90,7 +91,7 @@ def scenario(obstacle: str, speed: float, profile: str) -> Scenario:
         base["obstacles"] = [{"kind": "box", "name": "wall", "x": OBSTACLE_X, "y": 2.0, "yaw": math.radians(30.0), "length": 3.6, "width": 0.1}]
     elif obstacle == "corner":
         base.update(map="generated/l_corner_right", start={"x": 2.0, "y": 8.4, "yaw": 0.0},
-                    end={"reach": {"x": 9.4, "y": 3.0, "radius": 0.6}, "time_limit": 20.0})
+                    end={"reach": {"x": 9.4, "y": 3.0, "radius": 0.6}, "time_limit": 14.0 / speed + 8.0})
     else:
         raise ValueError(f"unknown obstacle {obstacle!r}; known: {', '.join(OBSTACLES)}")
     return Scenario.model_validate(base)
@@ -124,6 +125,8 @@ def run_cell(profile: str, rule: str, obstacle: str, speed: float) -> Cell:
         outcome = "COLLISION"
     elif not collided and (final.finished and final.end_reason.startswith("reach")):
         outcome = "pass"
+    elif not collided and final.speed > 0.05:
+        outcome = "moving"  # the time limit came first: neither stopped nor through
     clearance = _clearance(s, traj)
     return Cell(profile, rule, obstacle, speed, outcome, clearance, float(speeds.max()), ideal_speed(profile, rule), float(impact), need)
 
