@@ -1,6 +1,15 @@
 """A client of a running stack: parameters, liveliness, health and typed topic taps.
 
-Used by the CLI (``wallfollow params``/``status``), the dashboard, tests and benchmarks.
+Used by the CLI (``wallfollow params``/``status``/``record``/``replay``), the dashboard, tests and
+benchmarks.
+
+Asking a service is two steps. First, is it there: its liveliness token (``alive/<service>``). A
+zenoh *client* session asks its router (or the stack's rendezvous peer), which holds every token,
+so the answer is definitive at once; a *peer* session learns the other peers by gossip after it
+opens, so it waits for the token up to ``DISCOVERY_S`` after opening before calling a service not
+running. Second, the query itself, retried within a bounded total: a fresh session's first query
+can find no route yet (zenoh then ends it at once, with no reply), and a busy service answers late.
+Each outcome says which it was: answered, refused, not running, or alive but no answer (slow).
 """
 
 from __future__ import annotations
@@ -9,6 +18,7 @@ import collections
 import json
 import threading
 import time
+from dataclasses import dataclass
 from typing import Any, Callable, TypeVar
 
 import zenoh
@@ -21,20 +31,80 @@ from services.runtime.zenoh_config import ZenohSettings, open_session
 
 M = TypeVar("M", bound=BaseModel)
 
+QUERY_TOTAL_S = 5.0
+"""Longest a parameter query to a live service is tried (all attempts together)."""
+DISCOVERY_S = 0.8
+"""A peer session takes a service whose token has not reached it this long after opening as not
+running (gossip connects a fresh peer to the stack's peers in ~10-150 ms on one host)."""
+RETRY_S = 0.05
+"""Pause before re-sending a query that zenoh ended at once for want of a route."""
 
-def query_params(session: zenoh.Session, car: str, service: str, change: dict | None, timeout: float = 2.0) -> ParamReply:
+OK, REFUSED, NOT_RUNNING, NO_ANSWER = "ok", "refused", "not running", "no answer"
+
+
+@dataclass
+class ParamAnswer:
+    """A parameter query's reply and how it ended: ``OK``, ``REFUSED`` (the service gave its
+    reason), ``NOT_RUNNING`` (no liveliness token) or ``NO_ANSWER`` (alive, but no reply in time)."""
+
+    reply: ParamReply
+    outcome: str
+    seconds: float = 0.0
+    attempts: int = 0
+
+
+def ask_params(session: zenoh.Session, car: str, service: str, change: dict | None, timeout: float = QUERY_TOTAL_S,
+               alive: Callable[[], bool] | None = None) -> ParamAnswer:
     """The parameter protocol: no payload reads the values, a JSON object asks for a change; the
-    reply is ok with the values, or not ok with the service's reason (or "no answer")."""
+    reply is ok with the values, or not ok with the service's reason.
+
+    ``alive()`` (e.g. "its liveliness token is held") is asked before every attempt: false ends
+    the call at once as not running. ``timeout`` bounds all attempts together."""
     payload = json.dumps(change).encode() if change is not None else None
-    for reply in session.get(params_key(car, service), payload=payload, timeout=timeout):
-        if reply.ok is not None:
-            return ParamReply.model_validate_json(reply.ok.payload.to_bytes())
-        raw = reply.err.payload.to_bytes()
-        try:
-            return ParamReply.model_validate_json(raw)
-        except ValueError:
-            return ParamReply(service=service, ok=False, reason=raw.decode("utf-8", "replace"))
-    return ParamReply(service=service, ok=False, reason=f"no answer from {service} within {timeout} s (is it running?)")
+    key = params_key(car, service)
+    start = time.monotonic()
+    deadline = start + timeout
+    attempts = 0
+    timed_out = False
+
+    def done(reply: ParamReply, outcome: str) -> ParamAnswer:
+        return ParamAnswer(reply, outcome, time.monotonic() - start, attempts)
+
+    while True:
+        if alive is not None and not alive():
+            return done(ParamReply(service=service, ok=False, reason=(
+                f"no answer from {service}: it is not running (no liveliness token {alive_key(car, service)})")), NOT_RUNNING)
+        left = deadline - time.monotonic()
+        if left <= 0:
+            break
+        attempts += 1
+        for reply in session.get(key, payload=payload, timeout=left):
+            if reply.ok is not None:
+                return done(ParamReply.model_validate_json(reply.ok.payload.to_bytes()), OK)
+            raw = reply.err.payload.to_bytes()
+            if raw == b"Timeout":  # zenoh's own error when the query's time is up
+                timed_out = True
+                continue
+            try:
+                return done(ParamReply.model_validate_json(raw), REFUSED)
+            except ValueError:
+                return done(ParamReply(service=service, ok=False, reason=raw.decode("utf-8", "replace")), REFUSED)
+        if timed_out or time.monotonic() >= deadline:
+            break
+        time.sleep(min(RETRY_S, max(0.0, deadline - time.monotonic())))  # no route yet: ask again
+    why = ("it is alive but slow (busy or overloaded)" if timed_out
+           else f"it is alive but its parameters could not be reached ({attempts} tries)") if alive is not None else "is it running?"
+    return done(ParamReply(service=service, ok=False, reason=f"no answer from {service} within {timeout:g} s: {why}"), NO_ANSWER)
+
+
+def query_params(session: zenoh.Session, car: str, service: str, change: dict | None, timeout: float = QUERY_TOTAL_S,
+                 alive: Callable[[], bool] | None = None) -> ParamReply:
+    """``ask_params``' reply alone."""
+    return ask_params(session, car, service, change, timeout, alive).reply
+
+
+class StackUnreachable(RuntimeError):
+    """Nothing answered on the endpoints a client session must connect to."""
 
 
 class Tap:
@@ -53,14 +123,41 @@ class Tap:
         return [m for _, m in list(self.samples)]
 
 
+def _open(settings: ZenohSettings, open_timeout: float | None) -> zenoh.Session:
+    """``open_session``, but a client gives up after ``open_timeout`` s with a plain message."""
+    if open_timeout is None or settings.mode != "client":
+        return open_session(settings)
+    deadline = time.monotonic() + open_timeout
+    delay = 0.1
+    while True:
+        try:
+            return zenoh.open(settings.zenoh_config())
+        except zenoh.ZError as exc:
+            if time.monotonic() + delay > deadline:
+                raise StackUnreachable(f"nothing answers on {', '.join(settings.connect)} (is `wallfollow up` or a router "
+                                       f"running there?): {str(exc).split(' at ')[0]}") from None
+            time.sleep(delay)
+            delay = min(0.5, delay * 2)
+
+
 class StackClient:
-    def __init__(self, settings: ZenohSettings | None = None) -> None:
+    """``open_timeout`` (client mode): give up opening after that many seconds with
+    ``StackUnreachable`` instead of waiting for the router (``None``: wait)."""
+
+    def __init__(self, settings: ZenohSettings | None = None, open_timeout: float | None = None) -> None:
         self.settings = settings or ZenohSettings.from_env()
         if self.settings.mode == "peer":
             self.settings.listen = self.settings.listen or ["tcp/127.0.0.1:0"]
         self.car = self.settings.car
-        self.session = open_session(self.settings)
+        self.session = _open(self.settings, open_timeout)
+        self._opened = time.monotonic()
         self._declared: list = []
+        self._tokens: set[str] = set()
+        self._tokens_changed = threading.Condition()
+        if self.settings.mode != "client":
+            # A peer hears tokens as gossip connects it to each service. (A client asks its router
+            # instead: a liveliness get right after declaring this subscriber comes back empty.)
+            self._declared.append(self.session.liveliness().declare_subscriber(alive_key(self.car, "*"), self._on_token, history=True))
 
     def __enter__(self) -> "StackClient":
         return self
@@ -106,12 +203,17 @@ class StackClient:
 
     # --- parameters -----------------------------------------------------------------------
 
-    def get_params(self, service: str, timeout: float = 2.0) -> ParamReply:
-        return query_params(self.session, self.car, service, None, timeout)
+    def ask(self, service: str, change: dict[str, Any] | None = None, timeout: float = QUERY_TOTAL_S) -> ParamAnswer:
+        """Read (``change`` None) or change ``service``'s parameters; the answer says how it
+        ended (answered, refused, not running, alive but slow). ``timeout`` bounds the whole call."""
+        return ask_params(self.session, self.car, service, change, timeout, alive=lambda: self.is_alive(service))
 
-    def set_params(self, service: str, change: dict[str, Any], timeout: float = 2.0) -> ParamReply:
+    def get_params(self, service: str, timeout: float = QUERY_TOTAL_S) -> ParamReply:
+        return self.ask(service, None, timeout).reply
+
+    def set_params(self, service: str, change: dict[str, Any], timeout: float = QUERY_TOTAL_S) -> ParamReply:
         """Ask ``service`` to apply ``change``; the reply says ok with the new values, or why not."""
-        return query_params(self.session, self.car, service, change, timeout)
+        return self.ask(service, change, timeout).reply
 
     def on_params_state(self, callback: Callable[[ParamReply], None]) -> None:
         """Follow parameter changes of every service (made from anywhere)."""
@@ -126,12 +228,40 @@ class StackClient:
 
     # --- liveliness and health ------------------------------------------------------------
 
-    def alive(self, timeout: float = 1.0) -> list[str]:
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        with self._tokens_changed:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._tokens.add(name)
+            else:
+                self._tokens.discard(name)
+            self._tokens_changed.notify_all()
+
+    def _liveliness_get(self, name: str, timeout: float = 1.0) -> list[str]:
         names = []
-        for reply in self.session.liveliness().get(alive_key(self.car, "*"), timeout=timeout):
+        for reply in self.session.liveliness().get(alive_key(self.car, name), timeout=timeout):
             if reply.ok is not None:
                 names.append(str(reply.ok.key_expr).rsplit("/", 1)[-1])
-        return sorted(set(names))
+        return names
+
+    def is_alive(self, service: str) -> bool:
+        """Whether ``service`` holds its liveliness token. A client session asks its router (definitive
+        at once); a peer session waits for the token until ``DISCOVERY_S`` after it opened."""
+        with self._tokens_changed:
+            if service in self._tokens:
+                return True
+        if self.settings.mode == "client":
+            return service in self._liveliness_get(service)
+        with self._tokens_changed:
+            return self._tokens_changed.wait_for(lambda: service in self._tokens, timeout=max(0.0, self._opened + DISCOVERY_S - time.monotonic()))
+
+    def alive(self, timeout: float = 1.0) -> list[str]:
+        """Every service holding a liveliness token (a peer session first lets discovery finish)."""
+        if self.settings.mode != "client":
+            time.sleep(max(0.0, self._opened + DISCOVERY_S - time.monotonic()))
+        with self._tokens_changed:
+            held = set(self._tokens)
+        return sorted(held | set(self._liveliness_get("*", timeout)))
 
     def wait_alive(self, names: list[str], timeout: float = 30.0) -> list[str]:
         """Block until all ``names`` hold liveliness tokens; return those still missing."""
@@ -144,8 +274,10 @@ class StackClient:
             time.sleep(0.2)
         return missing
 
-    def health(self, wait: float = 1.5) -> dict[str, ServiceHealth]:
+    def health(self, wait: float = 1.5, until: Callable[[dict[str, ServiceHealth]], bool] | None = None) -> dict[str, ServiceHealth]:
+        """The newest health of every service heard within ``wait`` s (sooner once ``until(seen)``)."""
         seen: dict[str, ServiceHealth] = {}
+        heard = threading.Event()
 
         def on_sample(sample: zenoh.Sample) -> None:
             try:
@@ -153,8 +285,14 @@ class StackClient:
             except DecodeError:
                 return
             seen[h.service] = h
+            heard.set()
 
         sub = self.session.declare_subscriber(health_key(self.car, "*"), on_sample)
-        time.sleep(wait)
+        deadline = time.monotonic() + wait
+        while time.monotonic() < deadline:
+            heard.wait(max(0.0, deadline - time.monotonic()))
+            heard.clear()
+            if until is not None and until(dict(seen)):
+                break
         sub.undeclare()
         return dict(seen)
