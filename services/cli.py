@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import sys
 import time
 
@@ -20,8 +21,10 @@ def _zenoh_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--car", help="car namespace: keys live under wf/<car>/ (default car0)")
 
 
-def _settings(args: argparse.Namespace) -> ZenohSettings:
+def _settings(args: argparse.Namespace, default_mode: str = "peer") -> ZenohSettings:
     s = ZenohSettings.from_env()
+    if not os.environ.get("WF_ZENOH_MODE"):
+        s.mode = default_mode
     if args.mode:
         s.mode = args.mode
     if args.connect:
@@ -131,28 +134,53 @@ def cmd_router(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_params(args: argparse.Namespace) -> int:
-    from services.runtime.client import StackClient
+OBSERVER_MODE = "client"
+"""``params``, ``status``, ``record`` and ``replay`` join as zenoh clients of the stack's rendezvous
+(the launcher's peer, or the router): it already knows every service, so the first query is
+routed and "not running" is known at once. A fresh *peer* session only reaches a service once
+gossip has connected the two (measured: 6 of 20 first queries answered; see services/runtime/client.py)."""
+OPEN_TIMEOUT_S = 1.0
+"""How long the CLI tries to reach the stack's endpoint before saying nothing answers there."""
+EXIT_REFUSED, EXIT_NOT_RUNNING, EXIT_NO_ANSWER, EXIT_UNREACHABLE = 1, 3, 4, 5
+"""``wallfollow params`` exit codes (0: answered): the service refused the change; it is not running;
+it is alive but did not answer within the bound; nothing answers on the endpoint."""
 
-    with StackClient(_settings(args)) as client:
-        change = {}
-        for item in args.assignments:
-            try:
-                change.update(parse_assignment(item))
-            except ValueError as exc:
-                raise SystemExit(str(exc)) from None
-        reply = client.set_params(args.service, change) if change else client.get_params(args.service)
-    print(json.dumps(reply.model_dump(), indent=2))
-    return 0 if reply.ok else 1
+
+def _observer(args: argparse.Namespace, open_timeout: float | None = OPEN_TIMEOUT_S):
+    """A StackClient for the CLI's observing commands, or SystemExit saying nothing answers."""
+    from services.runtime.client import StackClient, StackUnreachable
+
+    try:
+        return StackClient(_settings(args, OBSERVER_MODE), open_timeout=open_timeout)
+    except StackUnreachable as exc:
+        print(f"wallfollow {args.command}: {exc}", file=sys.stderr)
+        raise SystemExit(EXIT_UNREACHABLE) from None
+
+
+def cmd_params(args: argparse.Namespace) -> int:
+    from services.runtime import client as rt
+
+    change = {}
+    for item in args.assignments:
+        try:
+            change.update(parse_assignment(item))
+        except ValueError as exc:
+            raise SystemExit(str(exc)) from None
+    with _observer(args) as client:
+        answer = client.ask(args.service, change or None, timeout=args.timeout)
+    print(json.dumps(answer.reply.model_dump(), indent=2))
+    if answer.outcome == rt.OK:
+        return 0
+    print(f"wallfollow params: {answer.reply.reason or answer.outcome}", file=sys.stderr)
+    return {rt.REFUSED: EXIT_REFUSED, rt.NOT_RUNNING: EXIT_NOT_RUNNING}.get(answer.outcome, EXIT_NO_ANSWER)
 
 
 def cmd_status(args: argparse.Namespace) -> int:
-    from services.runtime.client import StackClient
-
-    with StackClient(_settings(args)) as client:
+    with _observer(args) as client:
         time.sleep(args.wait)
         alive = client.alive()
-        health = client.health(wait=1.5)
+        # Health comes at 1 Hz: listen until every live service has spoken (or the bound).
+        health = client.health(wait=2.5, until=lambda seen: set(alive) <= set(seen))
     print(f"{'service':<12} {'alive':<6} {'rate Hz':>8} {'p50 ms':>8} {'max ms':>8} {'rejected':>9} {'dropped':>8}")
     for name in sorted(set(alive) | set(health)):
         h = health.get(name)
@@ -160,20 +188,30 @@ def cmd_status(args: argparse.Namespace) -> int:
             print(f"{name:<12} {str(name in alive):<6} {h.rate_hz:8.1f} {h.latency_ms_p50:8.2f} {h.latency_ms_max:8.2f} {h.rejected:9d} {h.dropped:8d}")
         else:
             print(f"{name:<12} {str(name in alive):<6}")
+    if not alive:
+        print(f"wallfollow status: no service of car {client.car} is alive", file=sys.stderr)
+        return EXIT_NOT_RUNNING
     return 0
 
 
 def cmd_record(args: argparse.Namespace) -> int:
     from services.recorder.record import record
 
-    print(f"[record] recording wf/{_settings(args).car}/** into {args.file} (Ctrl-C stops)", flush=True)
+    settings = _settings(args, OBSERVER_MODE)
+    with _observer(args) as client:  # say what there is to record before starting
+        alive = client.alive()
+    if alive:
+        print(f"[record] alive: {', '.join(alive)}", flush=True)
+    else:
+        print(f"[record] no service of car {settings.car} is alive yet: recording whatever comes", file=sys.stderr, flush=True)
+    print(f"[record] recording wf/{settings.car}/** into {args.file} (Ctrl-C stops)", flush=True)
     import signal
     import threading
 
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    stats = record(_settings(args), args.file, duration=args.duration, json_mirror=not args.no_json, stop=stop)
+    stats = record(settings, args.file, duration=args.duration, json_mirror=not args.no_json, stop=stop)
     for key, n in sorted(stats.counts.items()):
         print(f"  {key:<40} {n:8d}")
     print(f"[record] {stats.total} samples in {stats.seconds:.1f} s -> {args.file}", flush=True)
@@ -184,7 +222,17 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from services.recorder.replay import SOURCES, replay
 
     topics = None if args.topics == "all" else (set(args.topics.split(",")) if args.topics else set(SOURCES))
-    stats = replay(_settings(args), args.file, speed=0.0 if args.fast else args.speed, topics=topics, answer_timeout=args.answer_timeout)
+    # Scans need someone to take them: perception or safety; --fast waits for the controller's or safety's answer.
+    needed = ["controller", "safety"] if args.fast else (["perception", "safety"] if topics is not None and "scan" in topics else [])
+    if needed:
+        with _observer(args) as client:
+            alive = client.alive()
+        if not set(needed) & set(alive):
+            print(f"wallfollow replay: neither {' nor '.join(needed)} is running for car {client.car} "
+                  f"(alive: {', '.join(alive) or 'none'}); start the stack first", file=sys.stderr)
+            return EXIT_NOT_RUNNING
+    stats = replay(_settings(args, OBSERVER_MODE), args.file, speed=0.0 if args.fast else args.speed, topics=topics,
+                   answer_timeout=args.answer_timeout)
     for name, n in sorted(stats.published.items()):
         print(f"  {name:<30} {n:8d}")
     extra = f", {stats.answered} scans answered, {stats.unanswered} timed out" if args.fast else ""
@@ -237,13 +285,16 @@ def main(argv: list[str] | None = None) -> int:
     router.add_argument("--listen", action="append")
     router.add_argument("--zenoh-config")
 
-    params = sub.add_parser("params", help="show or change a running service's parameters")
+    params = sub.add_parser("params", help="show or change a running service's parameters",
+                            epilog="exit status: 0 answered, 1 refused (the reason is printed), 3 not running, 4 alive but no "
+                                   "answer in time (slow), 5 nothing answers on the endpoint")
     params.add_argument("service")
     params.add_argument("assignments", nargs="*", help="key=value (JSON values)")
+    params.add_argument("--timeout", type=float, default=5.0, help="longest wait for a live service's answer, all retries together (s)")
     _zenoh_args(params)
 
     status = sub.add_parser("status", help="which services are alive, with their health")
-    status.add_argument("--wait", type=float, default=0.5)
+    status.add_argument("--wait", type=float, default=0.0, help="extra seconds before asking who is alive")
     _zenoh_args(status)
 
     rec = sub.add_parser("record", help="record every wf/<car>/** topic of a running stack into an MCAP file")
