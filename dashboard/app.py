@@ -34,7 +34,7 @@ from schemas.topics import (
     CONTROLLER_STATE, DRIVE_ESTOP, DRIVE_OUT, MUX_STATUS, SAFETY_STATUS, SCAN, TRUTH, WALLS,
     Topic, alive_key, params_state_key,
 )
-from services.runtime.client import query_params
+from services.runtime.client import QUERY_TOTAL_S, query_params
 from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
 from sim_bridge.occupancy_map import MAPS_DIR, MapError, load_map
@@ -44,7 +44,11 @@ TUNED = ("perception", "controller", "safety", "mux", "sim_bridge", "dashboard")
 LATEST = {"scan": SCAN, "walls": WALLS, "safety": SAFETY_STATUS, "controller": CONTROLLER_STATE,
           "mux": MUX_STATUS, "truth": TRUTH, "drive_out": DRIVE_OUT}
 HEALTH_ALL = Topic("health/*", ServiceHealth, 1.0, "queue")
-QUERY_TIMEOUT_S = 2.0
+QUERY_TIMEOUT_S = QUERY_TOTAL_S
+"""A change is asked of a service holding its liveliness token (else it fails at once, saying it is
+not running) and retried within this bound, so a loaded machine's slow answer still lands."""
+REFRESH_TIMEOUT_S = 1.0
+"""A refresh is asked again REFRESH_S later, so each try may be short."""
 REFRESH_S = 2.0
 """Services that have not told us their parameters yet are asked again this often."""
 ESTOP_REPEAT = 3
@@ -288,7 +292,7 @@ class Dashboard:
         kind = item[0]
         if kind == "set":
             _, service, change, where = item
-            reply = query_params(self.node.session, self.car, service, change, QUERY_TIMEOUT_S)
+            reply = query_params(self.node.session, self.car, service, change, QUERY_TIMEOUT_S, alive=lambda: self._is_alive(service))
             if reply.ok:
                 self.state.set_params(service, reply.values)
                 self.state.set_param_error(where, "")
@@ -325,12 +329,15 @@ class Dashboard:
             self._handle_request(("set", "sim_bridge", {"reset": (int(sim.get("reset", 0)) + 1) % 2**31}, "sim_bridge"))
             self.state.clear_trail()
 
+    def _is_alive(self, service: str) -> bool:
+        return service in self.state.snapshot().alive
+
     def _refresh_params(self) -> None:
         alive = self.state.snapshot().alive
         with self._need_lock:
             wanted = [s for s in TUNED if s in self._need_params and s in alive]
         for service in wanted:
-            reply = query_params(self.node.session, self.car, service, None, timeout=1.0)
+            reply = query_params(self.node.session, self.car, service, None, REFRESH_TIMEOUT_S, alive=lambda: self._is_alive(service))
             if reply.ok:
                 self.state.set_params(service, reply.values)
                 with self._need_lock:
