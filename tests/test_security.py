@@ -308,7 +308,7 @@ def test_control_path_drives_under_the_acl_with_one_identity_per_service(sec, tm
                 return subprocess.run([sys.executable, "-m", "services.cli", "params", "controller", *assignment], env=env(user),
                                       capture_output=True, text=True, timeout=60)
 
-            assert params("perception", "desired_distance=0.8").returncode == 1
+            assert params("perception", "desired_distance=0.8").returncode == 4  # no answer: the ACL drops its query
             as_cli = params("cli", "desired_distance=0.7")
             assert as_cli.returncode == 0, as_cli.stderr
             assert json.loads(as_cli.stdout)["values"]["desired_distance"] == 0.7

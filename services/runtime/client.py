@@ -37,7 +37,10 @@ DISCOVERY_S = 0.8
 """A peer session takes a service whose token has not reached it this long after opening as not
 running (gossip connects a fresh peer to the stack's peers in ~10-150 ms on one host)."""
 RETRY_S = 0.05
-"""Pause before re-sending a query that zenoh ended at once for want of a route."""
+"""First pause before re-sending a query that zenoh ended at once for want of a route (doubling)."""
+ROUTE_S = 1.0
+"""How long such queries are re-sent to a service that holds its token: its queryable follows the
+token within milliseconds, so past this the query is not being taken (e.g. access control)."""
 
 OK, REFUSED, NOT_RUNNING, NO_ANSWER = "ok", "refused", "not running", "no answer"
 
@@ -66,6 +69,8 @@ def ask_params(session: zenoh.Session, car: str, service: str, change: dict | No
     deadline = start + timeout
     attempts = 0
     timed_out = False
+    unrouted_since: float | None = None
+    pause = RETRY_S
 
     def done(reply: ParamReply, outcome: str) -> ParamAnswer:
         return ParamAnswer(reply, outcome, time.monotonic() - start, attempts)
@@ -89,12 +94,22 @@ def ask_params(session: zenoh.Session, car: str, service: str, change: dict | No
                 return done(ParamReply.model_validate_json(raw), REFUSED)
             except ValueError:
                 return done(ParamReply(service=service, ok=False, reason=raw.decode("utf-8", "replace")), REFUSED)
-        if timed_out or time.monotonic() >= deadline:
+        now = time.monotonic()
+        if timed_out or now >= deadline:
             break
-        time.sleep(min(RETRY_S, max(0.0, deadline - time.monotonic())))  # no route yet: ask again
-    why = ("it is alive but slow (busy or overloaded)" if timed_out
-           else f"it is alive but its parameters could not be reached ({attempts} tries)") if alive is not None else "is it running?"
-    return done(ParamReply(service=service, ok=False, reason=f"no answer from {service} within {timeout:g} s: {why}"), NO_ANSWER)
+        unrouted_since = unrouted_since if unrouted_since is not None else now  # ended at once: no route (yet)
+        if now - unrouted_since >= ROUTE_S:
+            break
+        time.sleep(min(pause, max(0.0, deadline - now)))
+        pause = min(0.25, pause * 2)
+    if timed_out:
+        why = f"within {timeout:g} s: " + ("it is alive but slow (busy or overloaded)" if alive is not None else "is it running?")
+    elif alive is None:
+        why = f"(no route to its parameters in {attempts} tries: is it running?)"
+    else:
+        why = (f"in {attempts} tries over {time.monotonic() - start:.1f} s: it holds its liveliness token but no queryable "
+               "took the query (not declared yet, or refused by access control)")
+    return done(ParamReply(service=service, ok=False, reason=f"no answer from {service} {why}"), NO_ANSWER)
 
 
 def query_params(session: zenoh.Session, car: str, service: str, change: dict | None, timeout: float = QUERY_TOTAL_S,
