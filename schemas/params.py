@@ -9,7 +9,7 @@ the unit in ``unit``).
 from __future__ import annotations
 
 import json
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -137,11 +137,19 @@ class SafetyParams(Params):
     ttc_min_points: int = P(3, 1, 200, "beams", "ttc: this many returns below the threshold make a stop (a 2 cm post at 0.5 m is ~9)")
 
 
+MUX_TIMEOUT_MIN_S = 0.05
+"""Shortest input timeout and safety watchdog the mux accepts, s: two scans of a 40 Hz LiDAR (a
+shorter one turns ordinary jitter into stops)."""
+MUX_TIMEOUT_MAX_S = 0.5
+"""Longest input timeout and safety watchdog the mux accepts, s: a dead input or a dead safety
+service is noticed within this (at 4 m/s the car covers 2 m in it)."""
+
+
 class MuxInput(BaseModel):
     model_config = ConfigDict(extra="forbid")
     name: Literal["estop", "teleop", "safety", "autonomy"]
     priority: int = Field(ge=0, le=1000)
-    timeout: float = Field(gt=0.0, le=10.0, description="seconds without a command: the input is dead")
+    timeout: float = Field(ge=MUX_TIMEOUT_MIN_S, le=MUX_TIMEOUT_MAX_S, description="seconds without a command: the input is dead")
     latched: bool = Field(False, description="a command latches the input until released (e-stop)")
 
 
@@ -154,21 +162,60 @@ def _default_inputs() -> list[MuxInput]:
     ]
 
 
+START_TIME_SETTING = "start-time setting: pass --set at start"
+"""The reason a running mux gives when asked to change one of ``MuxParams.START_TIME`` (SECURITY.md)."""
+
+
 class MuxParams(Params):
-    inputs: list[MuxInput] = Field(default_factory=_default_inputs, description="priorities and timeouts (racecar low-level mux)")
+    """The mux's settings. Safety-critical invariants are checked on every value, at start and live
+    (a change that breaks one is refused with the reason and nothing changes): the e-stop is listed,
+    latched and the highest priority; safety is listed and outranks autonomy; every timeout and the
+    safety watchdog lie in [MUX_TIMEOUT_MIN_S, MUX_TIMEOUT_MAX_S]. ``inputs`` and
+    ``safety_watchdog`` are start-time settings (``START_TIME``): a running mux refuses to change
+    them, so no parameter call can rewire the arbitration under a driving car."""
+
+    START_TIME: ClassVar[tuple[str, ...]] = ("inputs", "safety_watchdog")
+
+    inputs: list[MuxInput] = Field(default_factory=_default_inputs, description="priorities and timeouts (racecar low-level mux); "
+                                   "start-time setting: e-stop latched and highest, safety above autonomy")
     output_rate: float = P(50.0, 5.0, 200.0, "Hz", "drive/out is published at least this often")
     estop_latched: bool = P(False, doc="true while the e-stop is engaged; set false to release")
-    safety_watchdog: float = P(0.25, 0.0, 2.0, "s", "autonomy goes out only while safety's status is younger than this (0: off)")
+    safety_watchdog: float = P(0.25, MUX_TIMEOUT_MIN_S, MUX_TIMEOUT_MAX_S, "s",
+                               "autonomy goes out only while safety's status is younger than this (start-time setting)")
 
     @model_validator(mode="after")
-    def _unique_names(self) -> "MuxParams":
+    def _invariants(self) -> "MuxParams":
         names = [i.name for i in self.inputs]
+        if not names:
+            raise ValueError("inputs is empty: the mux would ignore every input; list at least estop and safety")
         if len(set(names)) != len(names):
             raise ValueError(f"input names must be unique, got {names}")
         priorities = [i.priority for i in self.inputs]
         if len(set(priorities)) != len(priorities):
             raise ValueError(f"input priorities must be distinct (a tie has no winner), got {priorities}")
+        spec = {i.name: i for i in self.inputs}
+        estop = spec.get("estop")
+        if estop is None:
+            raise ValueError(f"inputs must list the e-stop (estop), got {names}")
+        if not estop.latched:
+            raise ValueError("the e-stop input must be latched (latched: true): an e-stop holds until released")
+        if estop.priority != max(priorities):
+            raise ValueError(f"the e-stop must have the highest priority, got estop {estop.priority} < {max(priorities)}")
+        safety = spec.get("safety")
+        if safety is None:
+            raise ValueError(f"inputs must list safety, got {names}")
+        autonomy = spec.get("autonomy")
+        if autonomy is not None and safety.priority <= autonomy.priority:
+            raise ValueError(f"safety must outrank autonomy, got safety {safety.priority} <= autonomy {autonomy.priority}")
         return self
+
+    @classmethod
+    def live_change_refusal(cls, old: "MuxParams", new: "MuxParams") -> str | None:
+        """Why a running mux refuses to go from ``old`` to ``new`` (None: it may)."""
+        changed = [name for name in cls.START_TIME if getattr(old, name) != getattr(new, name)]
+        if changed:
+            return f"{', '.join(changed)}: {START_TIME_SETTING} (e.g. --set mux.{changed[0]}=...)"
+        return None
 
 
 class SimParams(Params):

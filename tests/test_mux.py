@@ -63,19 +63,22 @@ def test_estop_wins_with_zero_speed_and_the_latch_holds_after_it_goes_quiet() ->
 
 
 def test_declarative_inputs_are_validated() -> None:
+    estop = {"name": "estop", "priority": 100, "timeout": 0.2, "latched": True}
     with pytest.raises(ParamError, match="unique"):
-        MuxParams().merged({"inputs": [{"name": "teleop", "priority": 1, "timeout": 0.2}, {"name": "teleop", "priority": 2, "timeout": 0.2}]})
+        MuxParams().merged({"inputs": [estop, {"name": "safety", "priority": 1, "timeout": 0.2}, {"name": "safety", "priority": 2, "timeout": 0.2}]})
     with pytest.raises(ParamError, match="distinct"):
-        MuxParams().merged({"inputs": [{"name": "teleop", "priority": 1, "timeout": 0.2}, {"name": "safety", "priority": 1, "timeout": 0.2}]})
+        MuxParams().merged({"inputs": [estop, {"name": "teleop", "priority": 1, "timeout": 0.2}, {"name": "safety", "priority": 1, "timeout": 0.2}]})
     with pytest.raises(ParamError, match="timeout"):
-        MuxParams().merged({"inputs": [{"name": "teleop", "priority": 1, "timeout": 0.0}]})
-    custom = MuxParams().merged({"inputs": [{"name": "autonomy", "priority": 9, "timeout": 1.0}, {"name": "safety", "priority": 1, "timeout": 0.2}]})
+        MuxParams().merged({"inputs": [estop, {"name": "safety", "priority": 1, "timeout": 0.0}]})
+    # safety above teleop here (the default puts teleop above safety), teleop not configured at all
+    custom = MuxParams().merged({"inputs": [estop, {"name": "autonomy", "priority": 1, "timeout": 0.5}, {"name": "safety", "priority": 9, "timeout": 0.2}]})
     a = Arbiter()
     a.offer("safety", cmd("safety", 0.0), 0.0)
     a.offer("autonomy", cmd("autonomy", 1.0), 0.0)
-    assert a.select(custom, 0.5)[0] == "autonomy"  # priorities come from the config
-    a.offer("teleop", cmd("teleop", 1.0), 0.5)
-    assert a.select(custom, 0.6)[0] == "autonomy"  # an input not configured never wins
+    assert a.select(custom, 0.1)[0] == "safety"
+    assert a.select(custom, 0.3)[0] == "autonomy"  # timeouts come from the config: safety's 0.2 s passed, autonomy's 0.5 s not
+    a.offer("teleop", cmd("teleop", 1.0), 0.3)
+    assert a.select(custom, 0.35)[0] == "autonomy"  # an input not configured never wins
 
 
 offers = st.lists(
@@ -87,7 +90,10 @@ offers = st.lists(
 @given(events=offers, now=st.floats(0.0, 2.5), timeouts=st.lists(st.floats(0.01, 1.0), min_size=3, max_size=3),
        order=st.permutations([1, 5, 10]))
 def test_never_forwards_a_lower_priority_over_a_live_higher_one(events, now, timeouts, order) -> None:
-    p = MuxParams(inputs=[MuxInput(name=n, priority=pr, timeout=t) for n, pr, t in zip(NAMES[1:], order, timeouts)])
+    # The arbiter ranks any configuration; MuxParams' invariants (e-stop first, safety above
+    # autonomy, timeouts 0.05-0.5 s) are tested in test_mux_limits.py, so bypass them here.
+    p = MuxParams.model_construct(inputs=[MuxInput.model_construct(name=n, priority=pr, timeout=t, latched=False)
+                                          for n, pr, t in zip(NAMES[1:], order, timeouts)], estop_latched=False)
     a = Arbiter()
     latest: dict[str, tuple[float, float]] = {}
     for name, received, speed in sorted(events, key=lambda e: e[1]):
