@@ -273,6 +273,11 @@ class ServiceHealth(Message):
     dropped: int = 0
     """Inputs overwritten by a newer one before being processed (latest-wins skipping)."""
     last_error: str = ""
+    clamped: int = 0
+    """Drive commands the car's limits changed before they went out (mux, car bridge:
+    services/mux/limits.py); 0 for services that send none."""
+    governed: int = 0
+    """Autonomy commands whose speed the speed governor capped (mux)."""
 
 
 class ParamReply(Message):

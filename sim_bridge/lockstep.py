@@ -27,6 +27,7 @@ from schemas.messages import DriveCommand, GroundTruth
 from schemas.params import ControllerParams, MuxParams, PerceptionParams, SafetyParams, SimParams
 from schemas.scenario import Scenario
 from services.mux.arbiter import Arbiter
+from services.mux.limits import Limiter, govern, speed_cap
 from sim_bridge.bridge import make_simulator
 
 CONTROL_PATH = ["sim_bridge", "perception", "controller", "safety", "mux"]
@@ -91,6 +92,7 @@ def run_in_process(scenario: Scenario, max_scans: int | None = None, extra_overr
     names = {i.name for i in mp.inputs}
     out_speed, out_steer = 0.0, 0.0  # what safety last heard on drive/out
     source = ""  # who gave the command the car is executing
+    limiter = Limiter()  # the mux's last hop, on the data clock as in services/mux/service.py
     traj = Trajectory(scenario.name)
     limit = max_scans if max_scans is not None else int(math.ceil(scenario.end.time_limit * sp.lidar_rate)) + 2
     t0 = time.perf_counter()
@@ -101,6 +103,7 @@ def run_in_process(scenario: Scenario, max_scans: int | None = None, extra_overr
         if truth.finished:
             break
         arb = Arbiter()
+        status = None
         if "autonomy" in names:
             walls = extract_walls(scan, pp)
             command, _ = law.update(walls, cp)
@@ -109,8 +112,11 @@ def run_in_process(scenario: Scenario, max_scans: int | None = None, extra_overr
             status = safety.update(scan, out_speed, safety_p, out_steer)
             if status.stop:  # as services/safety/service.py: stop, keeping the steering last sent out
                 arb.offer("safety", DriveCommand(stamp=scan.stamp, seq=scan.seq, source="safety", speed=0.0, steering_angle=out_steer), 0.0)
-        _, answer = arb.select(mp, 0.0)
+        winner, answer = arb.select(mp, 0.0)
         answer = answer.model_copy(update={"seq": scan.seq})
+        if winner == "autonomy":
+            answer = govern(answer, speed_cap(status))
+        answer = limiter.apply(answer, scan.stamp)
         traj.commands.append(answer)
         out_speed, out_steer, source = answer.speed, answer.steering_angle, answer.source
         sim.advance(answer.speed, answer.steering_angle, 1.0 / sp.lidar_rate)
