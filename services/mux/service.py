@@ -14,6 +14,18 @@ time nothing changes.
 Safety supervision (real time): inputs below safety's priority (autonomy) go out only while
 safety's status is fresher than ``safety_watchdog``; a dead or silent safety service stops the car
 instead of leaving it driving unprotected. Teleop and the e-stop, above safety, are not gated.
+
+Last hop (both clocks): autonomy's speed is capped by the speed governor (``SafetyStatus.speed_limit``
+of the status in force: the latest in real time, the scan's own in lockstep), then every command
+that goes out is held within the car's limits (services/mux/limits.py) relative to the previous
+output, on the monotonic clock in real time and on the data clock in lockstep (so lockstep stays
+deterministic). Health counts both (``ServiceHealth.clamped``, ``governed``).
+
+The e-stop latch (services/mux/latch.py) is written to a state file before it takes effect; a mux
+that starts reads it and starts latched. The latch is released only through the ``estop_latched``
+parameter, and only while no e-stop source is still asserting (an e-stop command younger than the
+e-stop input's timeout): the source stops asserting first, then releases. ``inputs`` and
+``safety_watchdog`` are start-time settings: a running mux refuses to change them.
 """
 
 import json
@@ -23,9 +35,11 @@ import time
 import zenoh
 
 from schemas.messages import DriveCommand, MuxStatus, SafetyStatus
-from schemas.params import MuxParams
+from schemas.params import MuxParams, ParamError
 from schemas.topics import DRIVE_INPUTS, DRIVE_OUT, MUX_STATUS, SAFETY_STATUS, params_state_key
 from services.mux.arbiter import Arbiter
+from services.mux.latch import LatchFile, latch_path
+from services.mux.limits import Limiter, govern, speed_cap
 from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
 
@@ -87,14 +101,50 @@ def build(settings: ZenohSettings) -> Node:
     gate = LockstepGate()
     human: dict[str, tuple[DriveCommand, float]] = {}
     """Lockstep: the latest estop/teleop commands with their receive times."""
-    safety_heard = {"at": -1e9}
+    safety_heard: dict = {"at": -1e9, "status": None}
+    limiter = Limiter()
+    counts = {"governed": 0}
+    latch = LatchFile(latch_path(settings))
 
-    def send(winner: str, command: DriveCommand, live: list[str]) -> None:
+    def persist(latched: bool, why: str) -> None:
+        try:
+            latch.save(latched, why)
+        except OSError as exc:  # the latch still holds in memory; health says the file is not kept
+            node._last_error = f"e-stop latch file {latch.path} not written: {exc!r}"
+            node.log(node._last_error)
+
+    latched, why = latch.load()
+    node.log(why)
+    if latched and not node.params.estop_latched:
+        node.params = node.params.merged({"estop_latched": True})
+        node.log("started latched: the e-stop was engaged when the mux last ran; zero speed until released")
+    if node.params.estop_latched:
+        persist(True, "latched at start")
+
+    base_health = node.health
+
+    def health():
+        return base_health().model_copy(update={"clamped": limiter.clamped, "governed": counts["governed"]})
+
+    node.health = health  # type: ignore[method-assign]
+
+    def governed(p: MuxParams, winner: str, command: DriveCommand, status: SafetyStatus | None) -> DriveCommand:
+        if not _below_safety(p, winner):
+            return command
+        out = govern(command, speed_cap(status))
+        if out is not command:
+            counts["governed"] += 1
+        return out
+
+    def send(winner: str, command: DriveCommand, live: list[str], clock: float) -> DriveCommand:
+        """Clamp to the car's limits, publish; returns what went out."""
         now = time.monotonic()
+        command = limiter.apply(command, clock)
         drive_out.put(command)
         if winner != last["winner"] or now - last["status_at"] > 0.1:
             status_out.put(MuxStatus(stamp=command.stamp, winner=winner, live=live, estop_latched=node.params.estop_latched))
             last.update(winner=winner, status_at=now)
+        return command
 
     def publish() -> str:
         if lock["on"]:
@@ -102,9 +152,10 @@ def build(settings: ZenohSettings) -> Node:
         now = time.monotonic()
         p = node.params
         winner, command = arbiter.select(p, now)
-        if p.safety_watchdog > 0 and now - safety_heard["at"] > p.safety_watchdog and _below_safety(p, winner):
+        if now - safety_heard["at"] > p.safety_watchdog and _below_safety(p, winner):
             winner, command = "no_safety", DriveCommand(stamp=command.stamp, source="no_safety", speed=0.0)
-        send(winner, command, arbiter.live(p, now))
+        command = governed(p, winner, command, safety_heard["status"])
+        send(winner, command, arbiter.live(p, now), now)
         return winner
 
     def release(seq: int) -> None:
@@ -124,17 +175,18 @@ def build(settings: ZenohSettings) -> Node:
         if "safety" in got and got.get("status") is not None and got["status"].stop:
             scan_arbiter.offer("safety", got["safety"], now)
         winner, command = scan_arbiter.select(node.params, now)
-        gate.answer = command.model_copy(update={"seq": seq})
-        send(winner, gate.answer, scan_arbiter.live(node.params, now))
+        command = governed(node.params, winner, command.model_copy(update={"seq": seq}), got.get("status"))
+        clock = next((m.stamp for m in (got.get("status"), got.get("autonomy"), got.get("safety")) if m is not None), command.stamp)
+        gate.answer = send(winner, command, scan_arbiter.live(node.params, now), clock)
 
     def on_input(name: str, command: DriveCommand) -> None:
         spec = next((i for i in node.params.inputs if i.name == name), None)
         if spec is None:
             return  # input not configured
+        arbiter.offer(name, command, time.monotonic())
         if spec.latched and not node.params.estop_latched:
             node.set_params({"estop_latched": True})
             node.log(f"{name} latched: output held at zero speed until released")
-        arbiter.offer(name, command, time.monotonic())
         if lock["on"]:
             if name in PER_SCAN_INPUTS and command.seq > 0:
                 gate.note(command.seq, name, command)
@@ -147,6 +199,7 @@ def build(settings: ZenohSettings) -> Node:
 
     def on_safety_status(status: SafetyStatus) -> None:
         safety_heard["at"] = time.monotonic()
+        safety_heard["status"] = status
         if lock["on"] and status.seq > 0:
             gate.note(status.seq, "status", status)
             release(status.seq)
@@ -166,8 +219,22 @@ def build(settings: ZenohSettings) -> Node:
     timer = node.every(1.0 / node.params.output_rate, publish)
 
     def on_params(old: MuxParams, new: MuxParams) -> None:
+        refusal = MuxParams.live_change_refusal(old, new)
+        if refusal:
+            raise ParamError(refusal)
+        if old.estop_latched and not new.estop_latched:
+            now = time.monotonic()
+            asserting = [n for n in arbiter.live(old, now) if any(i.name == n and i.latched for i in old.inputs)]
+            if asserting:
+                raise ParamError(f"estop_latched: the e-stop is still being asserted ({', '.join(asserting)} spoke within its timeout): "
+                                 "stop it where it was pressed, then release")
+            persist(False, "released through the parameters")
+        elif new.estop_latched and not old.estop_latched:
+            persist(True, "latched")
         timer.period = 1.0 / new.output_rate
 
     node.on_params = on_params
     node.lockstep = lock  # type: ignore[attr-defined]
+    node.limiter = limiter  # type: ignore[attr-defined]
+    node.latch = latch  # type: ignore[attr-defined]
     return node
