@@ -330,3 +330,86 @@ def test_car_on_the_stacks_own_network_needs_no_second_session():
         node.stop_event.set()
         thread.join(timeout=5)
         car.close()
+
+
+# --- the last check before the car ------------------------------------------------------------
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from schemas import car as car_facts  # noqa: E402
+from services.car_bridge.gate import BRIDGE_JITTER_S, ROS_STAMP_END_S, OutputGuard  # noqa: E402
+
+_any = st.one_of(st.floats(-1e300, 1e300), st.floats(-10.0, 10.0), st.sampled_from([0.0, 25.0, -50.0, 4.0, -0.34]))
+_stamps = st.one_of(st.floats(-1e300, 1e300), st.floats(0.0, 3e9), st.sampled_from([2.0**31, 2.0**31 - 1, 2.0**31 - 0.4, -1.0, 0.0]))
+
+
+def _within(out: DriveCommand) -> None:
+    assert abs(out.speed) <= car_facts.MAX_SPEED_MPS and abs(out.steering_angle) <= car_facts.MAX_STEERING_RAD
+    assert 0.0 <= out.stamp < ROS_STAMP_END_S
+    msg = ros_msgs.drive_to_cdr(out)  # the message the car gets: it encodes, and decodes finite and within limits
+    back = ros_msgs.drive_from_cdr(msg)
+    assert abs(back.speed) <= car_facts.MAX_SPEED_MPS + 1e-6 and abs(back.steering_angle) <= car_facts.MAX_STEERING_RAD + 1e-6
+    assert abs(back.acceleration) <= car_facts.MAX_ACCEL_MPS2 + 1e-6 and back.jerk == 0.0
+    assert abs(back.steering_angle_velocity) <= car_facts.MAX_STEERING_RATE_RADPS + 1e-6
+
+
+@settings(max_examples=300, deadline=None)
+@given(steps=st.lists(st.tuples(_any, _any, _any, _stamps, st.floats(0.0, 0.2), st.booleans()), min_size=1, max_size=30))
+def test_any_command_reaches_the_car_within_its_limits_with_a_stamp_ros_can_hold(steps):
+    """Whatever drive/out says (values, stamps) and whether the mux is live or silent, what the
+    car gets is within its limits, moves no faster than the car (plus the bridge's jitter slack)
+    and carries a stamp an int32 second can hold."""
+    guard, gate, now = OutputGuard(), DriveGate(), 10.0
+    prev_speed = prev_steer = 0.0
+    for speed, steering, accel, stamp, dt, silent in steps:
+        gate.offer(DriveCommand(stamp=stamp, speed=speed, steering_angle=steering, acceleration=accel, jerk=accel,
+                                steering_angle_velocity=accel), now)
+        span = dt + BRIDGE_JITTER_S
+        now += dt + (1.0 if silent else 0.0)
+        out = guard.apply(gate.output(now), now)
+        _within(out)
+        span = (1.0 if silent else 0.0) + span
+        base = abs(prev_speed) if prev_speed * out.speed > 0 else 0.0
+        assert abs(out.speed) <= base + car_facts.MAX_ACCEL_MPS2 * span + 1e-9
+        assert abs(out.steering_angle - prev_steer) <= car_facts.MAX_STEERING_RATE_RADPS * span + 1e-9
+        if silent:
+            assert out.speed == 0.0  # the mux went quiet: zero at once
+        prev_speed, prev_steer = out.speed, out.steering_angle
+    assert gate.last_stamp < ROS_STAMP_END_S
+
+
+def test_a_stamp_past_2_to_the_31_does_not_break_the_zero_speed_messages():
+    gate, guard = DriveGate(), OutputGuard()
+    gate.offer(DriveCommand(stamp=100.0, speed=0.5), 0.0)
+    guard.apply(gate.output(0.0), 0.0)
+    gate.offer(DriveCommand(stamp=2.0**31 + 5, speed=25.0, steering_angle=-50.0), 0.1)
+    out = guard.apply(gate.output(0.1), 0.1)
+    # from standstill: 3.5 m/s^2 over 0.02 s of slack, then over 0.1 s + 0.02 s; steering to its limit
+    assert out.stamp == 100.0 and out.speed == pytest.approx(car_facts.MAX_ACCEL_MPS2 * (0.02 + 0.12))
+    assert out.steering_angle == -car_facts.MAX_STEERING_RAD
+    zero = guard.apply(gate.output(1.0), 1.0)  # the mux went silent
+    assert zero.speed == 0.0 and zero.stamp == 100.0
+    ros_msgs.drive_to_cdr(zero)  # used to raise struct.error for good once such a stamp was seen
+    assert guard.clamped == 2
+
+
+def test_the_bridge_clamps_an_absurd_command_and_keeps_feeding_the_car(bridge_with_car):
+    car, node, client = bridge_with_car("ros2dds")
+    drive = client.publisher(DRIVE_OUT)
+
+    def absurd():
+        drive(DriveCommand(stamp=2.0**31 + 0.5, speed=25.0, steering_angle=-50.0, acceleration=1e9, steering_angle_velocity=-1e9))
+        return any(c.speed == pytest.approx(car_facts.MAX_SPEED_MPS) for c, _ in car.received)
+
+    assert wait_for(absurd, 15, interval=0.02), f"the car never got the clamped command; bad: {car.bad[:3]}"
+    assert not car.bad
+    got = [c for c, _ in car.received]
+    assert all(abs(c.speed) <= car_facts.MAX_SPEED_MPS + 1e-6 and abs(c.steering_angle) <= car_facts.MAX_STEERING_RAD + 1e-6 for c in got)
+    assert all(0.0 <= c.stamp < 2.0**31 for c in got)
+    assert any(c.steering_angle == pytest.approx(-car_facts.MAX_STEERING_RAD) for c in got)
+    # the mux goes silent: zero speed still reaches the car (the int32 stamp overflow broke this for good)
+    n = len(car.received)
+    assert wait_for(lambda: len(car.received) > n + 2 and car.received[-1][0].speed == 0.0, 10)
+    assert not car.bad
+    assert node.health().clamped > 0

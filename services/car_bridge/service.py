@@ -2,7 +2,9 @@
 
 Car LaserScan -> our SCAN; our DRIVE_OUT -> the car's AckermannDriveStamped input, at least
 ``drive_rate`` times a second, zero speed when the mux has been silent for ``command_timeout``, and
-a last zero-speed message when the service stops.
+a last zero-speed message when the service stops. Every message to the car goes through
+``OutputGuard`` (gate.py): the car's limits again and a stamp ROS can represent; health counts the
+changed ones (``ServiceHealth.clamped``).
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import time
 from schemas.messages import DriveCommand, LaserScan
 from schemas.params import CarBridgeParams
 from schemas.topics import DRIVE_OUT, SCAN
-from services.car_bridge.gate import DriveGate
+from services.car_bridge.gate import DriveGate, OutputGuard
 from services.car_bridge.link import CarLink, open_link
 from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
@@ -25,6 +27,7 @@ class CarBridge:
         self.node = node
         p: CarBridgeParams = node.params
         self.gate = DriveGate(timeout=p.command_timeout, rate=p.drive_rate)
+        self.guard = OutputGuard()
         self.scan_out = node.publisher(SCAN)
         self.link: CarLink | None = None
         self.relink(p)
@@ -40,15 +43,18 @@ class CarBridge:
         self.gate.saw_stamp(scan.stamp)
         self.scan_out.put(scan)
 
+    def send(self, cmd: DriveCommand, now: float) -> None:
+        self.link.send(self.guard.apply(cmd, now))
+
     def on_drive(self, cmd: DriveCommand) -> None:
         now = time.monotonic()
         self.gate.offer(cmd, now)
-        self.link.send(self.gate.output(now))
+        self.send(self.gate.output(now), now)
 
     def tick(self) -> None:
         now = time.monotonic()
         if self.gate.due(now) or not self.gate.live(now):
-            self.link.send(self.gate.output(now))
+            self.send(self.gate.output(now), now)
 
     def discovery(self) -> None:
         self.link.poll()
@@ -57,7 +63,7 @@ class CarBridge:
         if self.link is None:
             return
         try:
-            self.link.send(DriveCommand(stamp=self.gate.last_stamp, source="car_bridge_stop", speed=0.0))
+            self.send(DriveCommand(stamp=self.gate.last_stamp, source="car_bridge_stop", speed=0.0), time.monotonic())
         except Exception:
             pass
         self.link.close()
@@ -67,6 +73,8 @@ class CarBridge:
 def build(settings: ZenohSettings, params: CarBridgeParams | None = None) -> Node:
     node = Node("car_bridge", settings, params or CarBridgeParams())
     bridge = CarBridge(node)
+    base_health = node.health
+    node.health = lambda: base_health().model_copy(update={"clamped": bridge.guard.clamped})  # type: ignore[method-assign]
     node.subscribe(DRIVE_OUT, bridge.on_drive)
     timer = node.every(1.0 / node.params.drive_rate, bridge.tick)
     node.every(0.5, bridge.discovery)
