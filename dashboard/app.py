@@ -3,8 +3,13 @@
 It is an observer off the control path. Zenoh callbacks and the node thread only store the newest
 sample of each topic (latest wins); a render thread draws a snapshot at ``rate`` Hz; a request
 thread sends parameter changes (the services' params queryables decide and give the reason when
-they refuse) and the e-stop. So a slow browser or a slow answer never slows the control loop, and
-no zenoh call is made from inside a zenoh callback. Scene and widgets are server-wide: every
+they refuse). The e-stop has its own path: the click (or the space bar) publishes on drive/estop
+from the click's own callback, not through the request queue, and an e-stop thread re-asserts it at
+``ESTOP_REASSERT_HZ`` until this dashboard's Release, so a mux that restarted without its latch
+file, or a click lost while the router was down, is latched again within 0.1 s. Release stops
+re-asserting, then asks the mux (which refuses while any e-stop source still asserts). So a slow
+browser or a slow answer never slows the control loop or the e-stop, and no zenoh call is made
+from inside a zenoh callback. Scene and widgets are server-wide: every
 browser sees the same state.
 """
 
@@ -47,7 +52,25 @@ HEALTH_ALL = Topic("health/*", ServiceHealth, 1.0, "queue")
 QUERY_TIMEOUT_S = 2.0
 REFRESH_S = 2.0
 """Services that have not told us their parameters yet are asked again this often."""
-ESTOP_REPEAT = 3
+ESTOP_REASSERT_HZ = 10.0
+"""While this dashboard's e-stop is pressed it is sent again this often (the mux's e-stop input
+times out after 0.2 s; the latch itself holds without it)."""
+RELEASE_TRIES_S = 3.0
+"""Release retries this long while the mux still hears the e-stop (our last re-assert in flight)."""
+ESTOP_KEY_HTML = (
+    # viser has no keyboard API; its Html component renders with innerHTML, where an image's
+    # onerror handler runs once. Space (outside text fields) clicks E-STOP; its default action is
+    # suppressed so a focused button (Release!) is never pressed by the space bar.
+    '<img src="data:image/gif;base64,x" alt="" style="display:none" onerror="'
+    "if(!window.__wfEstopKey){window.__wfEstopKey=1;"
+    "const h=function(e){if(e.code!=='Space'&&e.key!==' ')return;const t=e.target;"
+    "if(t&&(t.isContentEditable||/^(INPUT|TEXTAREA|SELECT)$/.test(t.tagName)))return;"
+    "e.preventDefault();e.stopPropagation();if(e.type!=='keydown'||e.repeat)return;"
+    "const b=Array.from(document.querySelectorAll('button')).find(function(b){return b.textContent.trim()==='E-STOP';});"
+    "if(b)b.click();};"
+    "window.addEventListener('keydown',h,true);window.addEventListener('keyup',h,true);}"
+    '"><small>space bar: E-STOP (outside text fields)</small>'
+)
 FOLLOW_HEIGHT_M = 14.0
 PLACE_CHECK_S = 2.0
 """A placed car must appear at its new pose within this long, or the page says it did not."""
@@ -109,6 +132,9 @@ class Dashboard:
             self.node.subscribe(topic, lambda m, name=name: self.state.put(name, m))
         self.node.subscribe(HEALTH_ALL, self.state.put_health, latest=False)
         self._estop_out = self.node.publisher(DRIVE_ESTOP)
+        self._estop_pressed = threading.Event()
+        """Set by this dashboard's E-STOP, cleared by its Release: while set, re-asserted."""
+        self._estop_lock = threading.Lock()
         session = self.node.session
         self._subs = [
             session.liveliness().declare_subscriber(alive_key(self.car, "*"), self._on_alive, history=True),
@@ -125,6 +151,7 @@ class Dashboard:
         self._threads = [
             threading.Thread(target=self._render_loop, name="dashboard-render", daemon=True),
             threading.Thread(target=self._request_loop, name="dashboard-requests", daemon=True),
+            threading.Thread(target=self._estop_loop, name="dashboard-estop", daemon=True),
         ]
 
     @property
@@ -154,11 +181,13 @@ class Dashboard:
     def _build_gui(self) -> None:
         gui = self.server.gui
         gui.configure_theme(control_width="large", dark_mode=False, show_share_button=False)
-        self.estop_button = gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP, hint="zero speed at the mux's top priority, latched until released")
+        self.estop_button = gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP,
+                                           hint="zero speed at the mux's top priority, latched until released (space bar)")
         self.release_button = gui.add_button("Release e-stop", color="green")
         self.estop_md = gui.add_markdown("")
-        self.estop_button.on_click(lambda _: self._requests.put(("estop",)))
-        self.release_button.on_click(lambda _: self._requests.put(("set", "mux", {"estop_latched": False}, "estop")))
+        gui.add_html(ESTOP_KEY_HTML)
+        self.estop_button.on_click(lambda _: self.press_estop())
+        self.release_button.on_click(lambda _: self.release_estop())
 
         self.view = gui.add_dropdown("View", options=["follow car", "whole map"], initial_value="follow car",
                                      hint="follow car: the camera tracks the car (zoom with the wheel); whole map: fixed top-down view")
@@ -253,6 +282,36 @@ class Dashboard:
         self._placing = (change["start_x"], change["start_y"], time.monotonic() + PLACE_CHECK_S)
         self._requests.put(("set", "sim_bridge", change, "sim_bridge"))
 
+    # --- the e-stop -------------------------------------------------------------------------
+
+    def _send_estop(self) -> None:
+        stamp = max((getattr(m, "stamp", 0.0) for m in (self.state.get("scan"), self.state.get("drive_out")) if m is not None), default=0.0)
+        with self._estop_lock:  # one zenoh put at a time from the click and the e-stop thread
+            self._estop_out.put(DriveCommand(stamp=stamp, seq=0, source="dashboard", speed=0.0, steering_angle=0.0))
+
+    def press_estop(self) -> None:
+        """E-STOP (button or space bar): published from the caller's thread at once, then
+        re-asserted by the e-stop thread until ``release_estop``."""
+        self._estop_pressed.set()
+        self._send_estop()
+        self.state.set_param_error("estop", "")
+        with self._need_lock:
+            self._need_params.add("mux")
+
+    def release_estop(self) -> None:
+        """Stop re-asserting, then ask the mux to release (through the request thread)."""
+        self._estop_pressed.clear()
+        self._requests.put(("release",))
+
+    def _estop_loop(self) -> None:
+        period = 1.0 / ESTOP_REASSERT_HZ
+        while not self.stop_event.wait(period):
+            if self._estop_pressed.is_set():
+                try:
+                    self._send_estop()
+                except Exception as exc:  # keep re-asserting; the log says what went wrong
+                    self._log_once("estop", f"e-stop re-assert failed: {exc!r}")
+
     # --- the request thread -----------------------------------------------------------------
 
     def _request_loop(self) -> None:
@@ -296,14 +355,21 @@ class Dashboard:
                 self.state.set_param_error(where, reply.reason or "refused")
                 if reply.values:
                     self.state.set_params(service, reply.values)
-        elif kind == "estop":
-            stamp = max((getattr(m, "stamp", 0.0) for m in (self.state.get("scan"), self.state.get("drive_out")) if m is not None), default=0.0)
-            for _ in range(ESTOP_REPEAT):
-                self._estop_out.put(DriveCommand(stamp=stamp, seq=0, source="dashboard", speed=0.0, steering_angle=0.0))
-                time.sleep(0.02)
-            self.state.set_param_error("estop", "")
-            with self._need_lock:
-                self._need_params.add("mux")
+        elif kind == "release":
+            deadline = time.monotonic() + RELEASE_TRIES_S
+            while True:
+                reply = query_params(self.node.session, self.car, "mux", {"estop_latched": False}, QUERY_TIMEOUT_S)
+                if reply.ok or "still being asserted" not in (reply.reason or "") or time.monotonic() > deadline \
+                        or self._estop_pressed.is_set():
+                    break
+                time.sleep(0.1)  # our last re-assert is still within the mux's e-stop timeout
+            if reply.ok:
+                self.state.set_params("mux", reply.values)
+                self.state.set_param_error("estop", "")
+            else:
+                self.state.set_param_error("estop", reply.reason or "refused")
+                if reply.values:
+                    self.state.set_params("mux", reply.values)
         elif kind == "scenario":
             try:
                 scenario = load_scenario(item[1].strip())
