@@ -36,7 +36,10 @@ class Feeder:
             for topic, message in self._make(seq):
                 if topic.name not in self._pubs:
                     self._pubs[topic.name] = self._client.publisher(topic)
-                self._pubs[topic.name](message)
+                try:
+                    self._pubs[topic.name](message)
+                except Exception:  # the router is down: the message is lost, keep going
+                    pass
 
     def stop(self) -> None:
         self._stop.set()
@@ -194,3 +197,36 @@ def test_an_unreadable_latch_file_starts_the_mux_latched(stack_factory, tmp_path
     new_pid = stack.launcher.pid("mux")
     assert wait_for(lambda: (h := stack.client.health(wait=1.0).get("mux")) is not None and h.pid == new_pid, timeout=20)
     assert stack.client.get_params("mux").values["estop_latched"] is True
+
+
+def test_a_latched_estop_survives_a_router_restart(stack_factory, tmp_path):
+    stack = stack_factory(names=["mux"], router=True, extra_env={"WF_STATE_DIR": str(tmp_path / "state")})
+    out = stack.client.tap(DRIVE_OUT)
+
+    def make(seq):
+        stamp = seq * 0.02
+        return [(SAFETY_STATUS, SafetyStatus(stamp=stamp, seq=seq, stop=False)),
+                (DRIVE_AUTONOMY, DriveCommand(stamp=stamp, seq=seq, source="controller", speed=1.0))]
+
+    feeder = Feeder(stack.client, make)
+    try:
+        assert wait_for(lambda: any(m.source == "autonomy" and m.speed == 1.0 for m in after(out, 0.0)), timeout=20), "autonomy never drove"
+        estop = stack.client.publisher(DRIVE_ESTOP)
+        for _ in range(3):
+            estop(DriveCommand(stamp=0.0, source="test", speed=0.0))
+        assert wait_for(lambda: stack.client.get_params("mux").values.get("estop_latched"), timeout=10)
+        router = stack.launcher.pid("router")
+        os.kill(router, signal.SIGKILL)
+        assert wait_for(lambda: stack.launcher.pid("router") not in (None, router), timeout=15), "the router was not restarted"
+        back = time.monotonic()
+        assert wait_for(lambda: len(after(out, back)) >= 10, timeout=30), "drive/out never came back after the router restart"
+        mark = time.monotonic()
+        time.sleep(1.5)
+        held = after(out, mark)
+        assert held and all(m.speed == 0.0 and m.source == "estop" for m in held), [(m.source, m.speed) for m in held if m.speed][:5]
+        assert stack.client.get_params("mux").values["estop_latched"] is True
+        assert stack.client.set_params("mux", {"estop_latched": False}).ok
+        released = time.monotonic()
+        assert wait_for(lambda: any(m.source == "autonomy" and m.speed == 1.0 for m in after(out, released)), timeout=10)
+    finally:
+        feeder.stop()
