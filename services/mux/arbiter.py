@@ -3,8 +3,9 @@
 The freshest command of the highest-priority live input wins; an input is live while its last
 command is younger than its timeout (receive time, monotonic clock: liveness is about the link).
 With no live input the output is zero speed. A latched input (e-stop) wins with zero speed from its
-first command until it is released. Commands are forwarded unchanged (a safety stop keeps the
-steering it was sent with) except for ``source``, which names the winner.
+first command until it is released. The arbiter forwards the winner's command unchanged (a
+safety stop keeps the steering it was sent with) except for ``source``, which names the winner; the
+service then caps autonomy at the governor's speed and clamps to the car's limits (limits.py).
 """
 
 from __future__ import annotations
