@@ -125,7 +125,7 @@ def test_a_latched_estop_survives_a_mux_sigkill_and_holds_until_released(mux_sta
 
     def make(seq):
         stamp = seq * 0.02
-        return [(SAFETY_STATUS, SafetyStatus(stamp=stamp, seq=seq, stop=False)),
+        return [(SAFETY_STATUS, SafetyStatus(stamp=stamp, seq=seq, stop=False, speed_limit=4.0)),
                 (DRIVE_AUTONOMY, DriveCommand(stamp=stamp, seq=seq, source="controller", speed=1.0))]
 
     feeder = Feeder(stack.client, make)
@@ -205,7 +205,7 @@ def test_a_latched_estop_survives_a_router_restart(stack_factory, tmp_path):
 
     def make(seq):
         stamp = seq * 0.02
-        return [(SAFETY_STATUS, SafetyStatus(stamp=stamp, seq=seq, stop=False)),
+        return [(SAFETY_STATUS, SafetyStatus(stamp=stamp, seq=seq, stop=False, speed_limit=4.0)),
                 (DRIVE_AUTONOMY, DriveCommand(stamp=stamp, seq=seq, source="controller", speed=1.0))]
 
     feeder = Feeder(stack.client, make)
@@ -230,3 +230,35 @@ def test_a_latched_estop_survives_a_router_restart(stack_factory, tmp_path):
         assert wait_for(lambda: any(m.source == "autonomy" and m.speed == 1.0 for m in after(out, released)), timeout=10)
     finally:
         feeder.stop()
+
+
+def test_each_decision_goes_out_once_and_is_repeated_only_as_a_keep_alive(mux_stack):
+    """Autonomy speaks every 20 ms (50 Hz, the output rate): every command goes out at once, and
+    the 50 Hz timer adds a repeat only where nothing new came within its period, so far fewer
+    copies go out than the two-per-command (timer + input) the mux used to send. With the inputs
+    silent, the last decision is repeated at the output rate as a keep-alive."""
+    stack, _ = mux_stack
+    out = stack.client.tap(DRIVE_OUT)
+
+    def make(seq):
+        stamp = seq * 0.02
+        return [(SAFETY_STATUS, SafetyStatus(stamp=stamp, seq=seq, stop=False, speed_limit=4.0)),
+                (DRIVE_AUTONOMY, DriveCommand(stamp=stamp, seq=seq, source="controller", speed=1.0))]
+
+    feeder = Feeder(stack.client, make)
+    try:
+        assert wait_for(lambda: any(m.source == "autonomy" for m in out.messages()), timeout=15), "autonomy never went out"
+        t0 = time.monotonic()
+        time.sleep(3.0)
+    finally:
+        feeder.stop()
+    sent = [m for m in after(out, t0) if m.source == "autonomy"]
+    seqs = [m.seq for m in sent]
+    distinct = len(set(seqs))
+    assert distinct >= 20, f"only {distinct} commands in 3 s"
+    repeats = len(seqs) - distinct
+    assert repeats <= distinct // 2, f"{repeats} repeats for {distinct} commands: the timer re-sends decisions that just went out"
+    quiet = time.monotonic()
+    time.sleep(0.15)  # autonomy times out after 0.2 s; until then its last command is repeated
+    kept = [m for m in after(out, quiet) if m.seq == seqs[-1]]
+    assert kept, "the last decision was not repeated as a keep-alive while the inputs were silent"

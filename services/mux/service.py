@@ -78,6 +78,11 @@ class LockstepGate:
         return got
 
 
+def _same(command: DriveCommand, sent: DriveCommand | None) -> bool:
+    """The same decision as what went out (the limiter may have changed speed or steering)."""
+    return sent is not None and command.seq == sent.seq and command.stamp == sent.stamp and command.source == sent.source
+
+
 def _initial_lockstep() -> bool:
     try:
         return json.loads(os.environ.get("WF_PARAMS") or "{}").get("sim_bridge", {}).get("clock") == "lockstep"
@@ -96,7 +101,8 @@ def build(settings: ZenohSettings) -> Node:
     arbiter = Arbiter()
     drive_out = node.publisher(DRIVE_OUT)
     status_out = node.publisher(MUX_STATUS)
-    last = {"winner": None, "status_at": 0.0}
+    last = {"winner": None, "status_at": 0.0, "sent_at": -1e9, "sent": None}
+    """What went out last and when (monotonic): the timer repeats it only as a keep-alive."""
     lock = {"on": _initial_lockstep()}
     gate = LockstepGate()
     human: dict[str, tuple[DriveCommand, float]] = {}
@@ -141,12 +147,16 @@ def build(settings: ZenohSettings) -> Node:
         now = time.monotonic()
         command = limiter.apply(command, clock)
         drive_out.put(command)
+        last.update(sent_at=now, sent=command)
         if winner != last["winner"] or now - last["status_at"] > 0.1:
             status_out.put(MuxStatus(stamp=command.stamp, winner=winner, live=live, estop_latched=node.params.estop_latched))
             last.update(winner=winner, status_at=now)
         return command
 
-    def publish() -> str:
+    def publish(keep_alive: bool = False) -> str:
+        """Arbitrate and send. From the timer (``keep_alive``) a decision already sent goes out
+        again only once a period has passed without anything sent: one message per decision,
+        repeated at ``output_rate`` only while nothing new comes."""
         if lock["on"]:
             return last["winner"] or "none"  # lockstep: only answers to scans go out
         now = time.monotonic()
@@ -155,6 +165,8 @@ def build(settings: ZenohSettings) -> Node:
         if now - safety_heard["at"] > p.safety_watchdog and _below_safety(p, winner):
             winner, command = "no_safety", DriveCommand(stamp=command.stamp, source="no_safety", speed=0.0)
         command = governed(p, winner, command, safety_heard["status"])
+        if keep_alive and winner == last["winner"] and now - last["sent_at"] < 0.9 / p.output_rate and _same(command, last["sent"]):
+            return winner
         send(winner, command, arbiter.live(p, now), now)
         return winner
 
@@ -216,7 +228,7 @@ def build(settings: ZenohSettings) -> Node:
             pass
 
     node._declared.append(node.session.declare_subscriber(params_state_key(node.car, "sim_bridge"), on_sim_params))
-    timer = node.every(1.0 / node.params.output_rate, publish)
+    timer = node.every(1.0 / node.params.output_rate, lambda: publish(keep_alive=True))
 
     def on_params(old: MuxParams, new: MuxParams) -> None:
         refusal = MuxParams.live_change_refusal(old, new)
