@@ -130,7 +130,10 @@ def test_every_scalar_parameter_of_every_service_gets_a_control_with_its_bounds(
             s = specs[name]
             if s.kind == "slider":
                 assert (s.minimum, s.maximum) == (prop["minimum"], prop["maximum"])
-                assert 0 < s.step <= (s.maximum - s.minimum) / 50
+                if s.integer:
+                    assert s.step == 1  # a count moves by one (safety's point counts span 1-20)
+                else:
+                    assert 0 < s.step <= (s.maximum - s.minimum) / 50
     c = {s.name: s for s in control_specs(ControllerParams)}
     assert c["distance_kp"].kind == "slider" and c["distance_kp"].label == "distance_kp [rad/m]"
     assert c["side"].kind == "dropdown" and c["side"].options == ("left", "right")
