@@ -209,6 +209,12 @@ class DashboardParams(Params):
     port: int = P(8080, 1, 65535, doc="web server port (read at start)")
 
 
+class FoxgloveParams(Params):
+    host: str = P("127.0.0.1", doc="address the Foxglove WebSocket server binds (read at start; 0.0.0.0 exposes it)")
+    port: int = P(8765, 0, 65535, doc="Foxglove WebSocket port (read at start; 0: any free port)")
+    scan_rate: float = P(40.0, 1.0, 100.0, "Hz", "at most this many scans a second go to Foxglove (the rest are skipped)")
+
+
 _ROS_NAME = r"^/?[A-Za-z_~][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$"
 
 
@@ -248,6 +254,7 @@ SERVICE_PARAMS: dict[str, type[Params]] = {
     "mux": MuxParams,
     "sim_bridge": SimParams,
     "dashboard": DashboardParams,
+    "foxglove": FoxgloveParams,
     "car_bridge": CarBridgeParams,
     "replay_bridge": ReplayParams,
 }

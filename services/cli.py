@@ -79,6 +79,8 @@ def cmd_up(args: argparse.Namespace) -> int:
         names = args.only.split(",")
     if args.no_dashboard and "dashboard" in names:
         names.remove("dashboard")
+    if getattr(args, "foxglove", False) and "foxglove" not in names:
+        names.append("foxglove")
     overrides = _parse_sets(args.set)
     if getattr(args, "scenario", None):
         overrides = _scenario_overrides(args.scenario, overrides)
@@ -92,6 +94,10 @@ def cmd_up(args: argparse.Namespace) -> int:
         host = overrides.get("dashboard", {}).get("host", "127.0.0.1")
         port = overrides.get("dashboard", {}).get("port", 8080)
         print(f"[up] dashboard: http://{host}:{port}", flush=True)
+    if "foxglove" in names:
+        fox = overrides.get("foxglove", {})
+        print(f"[up] foxglove: ws://{fox.get('host', '127.0.0.1')}:{fox.get('port', 8765)} (Foxglove: Open connection, "
+              "Foxglove WebSocket; layout docs/foxglove_layout.json)", flush=True)
     launcher.run()
     return 0
 
@@ -219,6 +225,7 @@ def main(argv: list[str] | None = None) -> int:
     up.add_argument("--endpoint", default=DEFAULT_ENDPOINT, help="where the stack meets (default %(default)s)")
     up.add_argument("--only", help="comma-separated services to run (default: all)")
     up.add_argument("--no-dashboard", action="store_true")
+    up.add_argument("--foxglove", action="store_true", help="also run the Foxglove WebSocket server (ws://127.0.0.1:8765; --set foxglove.port=N)")
     up.add_argument("--dashboard-port", type=int)
     up.add_argument("--dashboard-host", help="address the dashboard binds (default 127.0.0.1)")
     up.add_argument("--set", action="append", help="initial parameter, service.name=value (repeatable)")

@@ -28,6 +28,7 @@ SERVICES: tuple[ServiceSpec, ...] = (
     ServiceSpec("safety", "services.safety.service"),
     ServiceSpec("mux", "services.mux.service"),
     ServiceSpec("dashboard", "dashboard.app", on_control_path=False),
+    ServiceSpec("foxglove", "services.foxglove.service", on_control_path=False, default=False),  # wallfollow up --foxglove
     ServiceSpec("car_bridge", "services.car_bridge.service", default=False),
     ServiceSpec("replay_bridge", "services.replay_bridge.service", default=False),
 )

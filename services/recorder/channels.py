@@ -5,22 +5,22 @@ Raw channels keep the exact wire payload (message encoding ``wallfollow``, schem
 ``wallfollow.<Type>``) so a replay is bit-identical. Mirror channels (topic ``foxglove/<key>``,
 message encoding ``json``) carry the same message as JSON with a JSON schema: scans as
 ``foxglove.LaserScan`` (the 3D panel draws them), everything else as the pydantic model's JSON
-(Raw Messages and Plot panels). JSON has no inf/NaN, so the mirror writes non-finite numbers as null;
-mirrored scan ranges are rounded to 0.1 mm.
+(Raw Messages and Plot panels), plus the derived scene, frames, map and log: the conversions are
+services/foxglove/convert.py's, the same as the live ``foxglove`` service's. JSON has no inf/NaN, so
+the mirror writes non-finite numbers as null; mirrored scan ranges are rounded to 0.1 mm.
 """
 
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 
-import numpy as np
 from pydantic import BaseModel
 
-from schemas.codec import SCHEMA_VERSION, decode
-from schemas.messages import LaserScan, ParamReply, ServiceHealth
+from schemas.codec import SCHEMA_VERSION
+from schemas.messages import ParamReply, ServiceHealth
 from schemas.topics import ROOT, TOPICS
+from services.foxglove import convert
 
 RAW_ENCODING = "wallfollow"
 SCHEMA_ENCODING = "wallfollow-wire"
@@ -73,67 +73,15 @@ def raw_schema_text(channel: Channel) -> bytes:
     return json.dumps(doc).encode()
 
 
-def _finite_or_none(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _finite_or_none(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_finite_or_none(v) for v in value]
-    return value
-
-
-FOXGLOVE_LASERSCAN_SCHEMA = {
-    "title": "foxglove.LaserScan",
-    "type": "object",
-    "properties": {
-        "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}},
-        "frame_id": {"type": "string"},
-        "pose": {"type": "object", "properties": {
-            "position": {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}},
-            "orientation": {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}},
-        }},
-        "start_angle": {"type": "number"},
-        "end_angle": {"type": "number"},
-        "ranges": {"type": "array", "items": {"type": ["number", "null"]}},
-        "intensities": {"type": "array", "items": {"type": "number"}},
-    },
-}
-
-
-def foxglove_scan(scan: LaserScan) -> dict:
-    sec = math.floor(scan.stamp)
-    # 0.1 mm is far below any LiDAR's noise and halves the JSON cost (shorter float reprs).
-    ranges = np.round(np.where(np.isfinite(scan.ranges), scan.ranges, np.nan).astype(float), 4)
-    return {
-        "timestamp": {"sec": int(sec), "nsec": int((scan.stamp - sec) * 1e9)},
-        "frame_id": scan.frame_id,
-        "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
-        "start_angle": scan.angle_min,
-        "end_angle": scan.angle_min + (scan.ranges.size - 1) * scan.angle_increment,
-        "ranges": [None if math.isnan(r) else r for r in ranges.tolist()],
-        "intensities": np.round(scan.intensities.astype(float), 4).tolist(),
-    }
-
-
 def mirror(channel: Channel) -> tuple[str, bytes] | None:
     """(schema name, JSON schema) of the channel's JSON mirror, or None if it has none."""
     if channel.message is None:
         return None
-    if channel.message is LaserScan:
-        return "foxglove.LaserScan", json.dumps(FOXGLOVE_LASERSCAN_SCHEMA).encode()
-    return f"wallfollow.{channel.message.__name__}", json.dumps(channel.message.model_json_schema()).encode()
+    name = convert.schema_name(channel.message)
+    return name, convert.schema_for(name, channel.message)
 
 
 def mirror_payload(channel: Channel, payload: bytes) -> bytes:
     """The JSON mirror of one raw payload (raises DecodeError/ValueError on a bad payload)."""
-    if channel.wire_json:
-        message = channel.message.model_validate_json(payload)
-    else:
-        message = decode(payload, channel.message)
-    if isinstance(message, LaserScan):
-        doc = foxglove_scan(message)
-    else:
-        doc = _finite_or_none(message.model_dump(mode="python"))
-        doc = json.loads(json.dumps(doc, default=lambda o: o.tolist() if isinstance(o, np.ndarray) else str(o)))
-    return json.dumps(doc, allow_nan=False).encode()
+    view = convert.View(JSON_MIRROR_PREFIX)
+    return view.convert_payload(channel.name, channel.message, payload, channel.wire_json)[0].data()
