@@ -224,6 +224,7 @@ def test_a_foxglove_client_watches_tunes_and_stops_the_live_stack(stack_factory)
         every = _values(fox.request_parameters("getParameters", "all", parameterNames=[]))
         assert every["controller.desired_distance"] == pytest.approx(0.6)
         assert every["mux.estop_latched"] is False and "safety.rule" in every and "perception.method" in every
+        assert [i["name"] for i in every["mux.inputs"]][:1] == ["estop"] and every["foxglove.port"] == port
 
         # A change goes through the controller's validated path.
         got = _values(fox.request_parameters("setParameters", "set1", parameters=[{"name": "controller.desired_distance", "value": 0.75}]))
@@ -265,5 +266,7 @@ def test_a_foxglove_client_watches_tunes_and_stops_the_live_stack(stack_factory)
         fox.ws.send(struct.pack("<BI", CLIENT_MESSAGE_DATA, 1) + b"{}")
         assert wait_for(lambda: stack.client.get_params("mux").values["estop_latched"], 5)
         assert wait_for(lambda: drive_out.latest.speed == 0.0, 5)
+        health = stack.client.health()["foxglove"]
+        assert health.rejected == 0, health.last_error  # every topic of the stack converted
     finally:
         fox.close()

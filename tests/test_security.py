@@ -145,7 +145,7 @@ def test_every_registered_service_has_an_identity_and_only_mux_writes_drive_out(
             if "ingress" in rule["flows"] and "query" in rule["messages"]:
                 setters.add(user)
     assert writers == {"mux"}
-    assert setters == {"dashboard", "cli"}
+    assert setters == {"dashboard", "foxglove", "cli"}  # foxglove: the Parameters panel and the release of its e-stop (issue 20)
 
 
 def test_init_keeps_secrets_private_and_never_replaces_a_users_file(sec):

@@ -64,11 +64,12 @@ ROLES: dict[str, Role] = {r.name: r for r in (
     Role("safety", (DRIVE_SAFETY, SAFETY_STATUS)),
     Role("mux", (DRIVE_OUT, MUX_STATUS)),
     Role("dashboard", (DRIVE_ESTOP, DRIVE_TELEOP), sets_params=True),
+    Role("foxglove", (DRIVE_ESTOP,), sets_params=True),  # Foxglove's e-stop and Parameters panel, the dashboard's rules
     Role("cli", node=False, sets_params=True),
     Role("launcher", node=False),
 )}
-"""User name = service name. Only ``mux`` may write drive/out; only ``dashboard`` and ``cli`` may
-query ``params/*`` (a query with a JSON payload is how a parameter is changed)."""
+"""User name = service name. Only ``mux`` may write drive/out; only ``dashboard``, ``foxglove`` and
+``cli`` may query ``params/*`` (a query with a JSON payload is how a parameter is changed)."""
 
 
 # --- the access-control list ----------------------------------------------------------------
@@ -129,7 +130,7 @@ CONFIGS: dict[str, str] = {
     "client-auth": "Client of router-auth or router-acl: credentials from WF_ZENOH_USER / WF_ZENOH_PASSWORD.",
     "router-tls": "Router: TLS only (tcp refused); clients check the router's certificate against the CA.",
     "client-tls": "Client of router-tls or router-secure: TLS only, trusts only the CA; credentials from the environment when the router asks.",
-    "router-acl": "Router: user/password login plus the access-control list (only mux writes drive/out, only dashboard and cli set parameters).",
+    "router-acl": "Router: user/password login plus the access-control list (only mux writes drive/out, only dashboard, foxglove and cli set parameters).",
     "router-secure": "Router: TLS + user/password + access-control list. The configuration to deploy.",
 }
 
