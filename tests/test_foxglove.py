@@ -15,9 +15,11 @@ import base64
 import json
 import math
 import queue
+import re
 import struct
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -209,6 +211,17 @@ def test_a_foxglove_client_watches_tunes_and_stops_the_live_stack(stack_factory)
             assert (ch["schemaName"], ch["encoding"], ch.get("schemaEncoding")) == (schema_name, "json", "jsonschema"), ch
             assert json.loads(ch["schema"])["title"] == schema_name
         assert "speed" in json.loads(fox.channels[p + "drive/out"]["schema"])["properties"]
+        assert "estop" in fox.services
+
+        # The shipped layout shows what the server advertises: its topics, plotted fields and service.
+        layout = json.loads((Path(__file__).resolve().parents[1] / "docs" / "foxglove_layout.json").read_text())
+        panels = layout["configById"]
+        assert set(panels["3D!scene"]["topics"]) <= set(fox.channels) and panels["RosOut!log"]["topicToRender"] in fox.channels
+        assert panels["CallService!estop"]["serviceName"] in fox.services
+        for plot in (v for k, v in panels.items() if k.startswith("Plot!")):
+            for path in plot["paths"]:
+                topic, field = re.fullmatch(r'"([^"]+)"\.(\w+)', path["value"]).groups()
+                assert field in json.loads(fox.channels[topic]["schema"])["properties"], path
 
         # Scans at the scan rate: consecutive scans, not every n-th one.
         scans = fox.subscribe(p + "scan")
