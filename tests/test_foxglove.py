@@ -91,6 +91,44 @@ def test_the_map_grid_has_one_byte_per_cell_in_rows_from_the_bottom():
     assert data[1] == 100 and sum(data) == 100 and grid["pose"]["position"]["x"] == 1.0
 
 
+def test_a_recording_carries_the_same_foxglove_view_as_the_live_service():
+    import io
+
+    from mcap.reader import make_reader
+
+    from schemas.codec import encode
+    from services.recorder.mcap_file import RecordingWriter
+
+    samples = [("controller/state", ControllerState(stamp=1.0, desired_distance=0.5)), ("walls", _walls()),
+               ("sim/truth", GroundTruth(stamp=1.0, pose=Pose(x=1.0, y=2.0, yaw=0.5))),
+               ("drive/out", DriveCommand(stamp=1.0, speed=1.0, steering_angle=0.1))]
+    buf = io.BytesIO()
+    writer = RecordingWriter(buf)
+    for i, (name, message) in enumerate(samples):
+        writer.add(f"wf/car3/{name}", encode(message), i + 1)
+    writer.finish()
+    buf.seek(0)
+    recorded = {c.topic: (s.name, m.data) for s, c, m in make_reader(buf).iter_messages() if c.message_encoding == "json"}
+    live = convert.View("foxglove/wf/car3/")
+    expected = [out for name, message in samples for out in live.convert(name, message)]
+    assert {o.topic for o in expected} == set(recorded)
+    for out in expected:
+        assert recorded[out.topic] == (out.schema_name, out.data())
+
+
+def test_up_runs_the_foxglove_service_only_when_asked(monkeypatch, capsys):
+    from services import cli, launcher
+    from services.registry import BY_NAME
+
+    assert BY_NAME["foxglove"].on_control_path is False and BY_NAME["foxglove"].default is False
+    started = []
+    monkeypatch.setattr(launcher.Launcher, "run", lambda self: started.append(list(self.names)))
+    assert cli.main(["up", "--no-dashboard", "--endpoint", "tcp/127.0.0.1:17851"]) == 0
+    assert cli.main(["up", "--no-dashboard", "--foxglove", "--endpoint", "tcp/127.0.0.1:17851"]) == 0
+    assert "foxglove" not in started[0] and started[1] == started[0] + ["foxglove"]
+    assert "ws://127.0.0.1:8765" in capsys.readouterr().out
+
+
 # --- a Foxglove WebSocket client from the protocol spec -------------------------------------------
 
 class FoxgloveClient:

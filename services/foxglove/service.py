@@ -108,6 +108,8 @@ class FoxgloveBridge:
         self._last_scan = 0.0
         self._estop_channels: set[tuple[int, int]] = set()
         self._fox_channels: dict[str, foxglove.Channel] = {}
+        self._chan_lock = threading.Lock()
+        self._map_wanted: str | None = None
         self._estop_out = self.node.publisher(DRIVE_ESTOP)
         self._estop_stamp = 0.0
 
@@ -166,6 +168,9 @@ class FoxgloveBridge:
                     reply = query_params(self.node.session, self.car, service, None, QUERY_TIMEOUT_S)
                     if reply.ok:
                         self._set_values(service, reply.values)
+            wanted = self._map_wanted
+            if wanted is not None and wanted != self._map_name:
+                self._load_map(wanted)
             if self._map_doc is not None and self._map_resend and now >= self._map_resend:
                 self._map_resend = 0.0
                 self._emit(convert.Out(self.prefix + convert.MAP, "foxglove.Grid", self._map_doc))
@@ -192,11 +197,13 @@ class FoxgloveBridge:
                 self._set_values(reply.service, reply.values)
 
     def _emit(self, out: convert.Out, message: type | None = None) -> None:
-        chan = self._fox_channels.get(out.topic)
-        if chan is None:
-            schema = Schema(name=out.schema_name, encoding=convert.JSONSCHEMA, data=convert.schema_for(out.schema_name, message))
-            chan = foxglove.Channel(out.topic, schema=schema, message_encoding=convert.JSON, context=self.context)
-            self._fox_channels[out.topic] = chan
+        """Log on the topic's channel (advertised the first time; called from the worker and the SDK's threads)."""
+        with self._chan_lock:
+            chan = self._fox_channels.get(out.topic)
+            if chan is None:
+                schema = Schema(name=out.schema_name, encoding=convert.JSONSCHEMA, data=convert.schema_for(out.schema_name, message))
+                chan = foxglove.Channel(out.topic, schema=schema, message_encoding=convert.JSON, context=self.context)
+                self._fox_channels[out.topic] = chan
         chan.log(out.data(), log_time=time.time_ns())
 
     def _set_values(self, service: str, values: dict) -> None:
@@ -210,7 +217,8 @@ class FoxgloveBridge:
         if changed:
             self.server.publish_parameter_values(changed)
         if service == "sim_bridge" and values.get("map") and values["map"] != self._map_name:
-            self._load_map(values["map"])
+            self._map_wanted = values["map"]  # loaded on the worker thread, never in the SDK's
+            self._wake.set()
 
     def _load_map(self, name: str) -> None:
         from sim_bridge.occupancy_map import MapError, load_map
