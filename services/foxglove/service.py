@@ -179,9 +179,9 @@ class FoxgloveBridge:
         ch = channels.classify(key)
         if ch.message is None:
             return
-        if ch.name == "scan":
+        if ch.name == "scan":  # the heaviest conversion (~1 ms for 1081 beams): only when watched, at most scan_rate
             now = time.monotonic()
-            if now - self._last_scan < 0.8 / self.params.scan_rate:
+            if now - self._last_scan < 0.8 / self.params.scan_rate or self._unwatched(ch.name, convert.TF):
                 return
             self._last_scan = now
         try:
@@ -195,6 +195,12 @@ class FoxgloveBridge:
             reply = ParamReply.model_validate_json(payload)
             if reply.ok:
                 self._set_values(reply.service, reply.values)
+
+    def _unwatched(self, *names: str) -> bool:
+        """True when every one of these topics is advertised and no client subscribes to it."""
+        with self._chan_lock:
+            chans = [self._fox_channels.get(self.prefix + n) for n in names]
+        return all(c is not None and not c.has_sinks() for c in chans)
 
     def _emit(self, out: convert.Out, message: type | None = None) -> None:
         """Log on the topic's channel (advertised the first time; called from the worker and the SDK's threads)."""
