@@ -22,7 +22,7 @@ from __future__ import annotations
 import base64
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -433,7 +433,6 @@ class View:
     desired: float = 0.6
     drive: DriveCommand | None = None
     pose: tuple[float, float, float] | None = None
-    _health_errors: dict[str, str] = field(default_factory=dict)
 
     def topic(self, name: str) -> str:
         return self.prefix + name

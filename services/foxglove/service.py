@@ -73,7 +73,7 @@ def to_parameter(name: str, value: Any) -> Parameter:
 
 def from_parameter(value: Any, current: Any) -> Any:
     """A value from the panel: where ours is not a string and a string came back (the panel edits
-    JSON text), parse it; whole floats stay floats."""
+    JSON text), parse it; the service's model validates the rest."""
     if isinstance(value, str) and not isinstance(current, str):
         try:
             return json.loads(value)
