@@ -321,3 +321,42 @@ def test_a_foxglove_client_watches_tunes_and_stops_the_live_stack(stack_factory)
         assert health.rejected == 0, health.last_error  # every topic of the stack converted
     finally:
         fox.close()
+
+
+def test_under_the_acl_foxglove_has_the_dashboards_rights(tmp_path):
+    """``wallfollow up --secure`` with --foxglove: the service logs in as ``foxglove`` and still sees
+    the stack, sets parameters, latches the e-stop and releases it through the parameter path."""
+    from services.launcher import Launcher
+    from services.runtime import security
+    from services.runtime.client import StackClient
+    from services.runtime.zenoh_config import ZenohSettings
+
+    creds = security.init(tmp_path / "sec")
+    names = [*CONTROL_PATH, "foxglove"]
+    port = free_port()
+    launcher = Launcher(names=names, endpoint=f"tcp/127.0.0.1:{free_port()}", secure_dir=str(tmp_path / "sec"), quiet=True,
+                        overrides={"foxglove": {"port": port}}, log_dir=str(tmp_path / "logs"))
+    launcher.start()
+    fox = None
+    try:
+        assert {m.name: m.env.get("WF_ZENOH_USER") for m in launcher.managed}["foxglove"] == "foxglove"
+        assert wait_for(lambda: set(names) <= launcher.alive, timeout=60), launcher.alive
+        cli = StackClient(ZenohSettings(mode="client", connect=[launcher.endpoint], config_file=str(tmp_path / "sec" / "client-tls.json5"),
+                                        user="cli", password=creds["cli"]))
+        fox = FoxgloveClient(f"ws://127.0.0.1:{port}")
+        p = "foxglove/wf/car0/"
+        assert wait_for(lambda: p + "scan" in fox.channels and "estop" in fox.services, 30), sorted(fox.channels)
+        scans = fox.subscribe(p + "scan")
+        assert wait_for(lambda: len(fox.received(scans)) >= 5, 20)
+        got = _values(fox.request_parameters("setParameters", "s", parameters=[{"name": "controller.desired_distance", "value": 0.7}]))
+        assert got["controller.desired_distance"] == pytest.approx(0.7)
+        assert cli.get_params("controller").values["desired_distance"] == pytest.approx(0.7)
+        fox.call_service("estop", b"{}", call_id=1)
+        assert wait_for(lambda: cli.get_params("mux").values.get("estop_latched") is True, 10)
+        got = _values(fox.request_parameters("setParameters", "r", parameters=[{"name": "mux.estop_latched", "value": False}]))
+        assert got["mux.estop_latched"] is False and cli.get_params("mux").values["estop_latched"] is False
+        cli.close()
+    finally:
+        if fox is not None:
+            fox.close()
+        launcher.stop()
