@@ -97,6 +97,9 @@ def cmd_up(args: argparse.Namespace) -> int:
 
 
 def cmd_service(args: argparse.Namespace) -> int:
+    from services.runtime.supervision import die_with_launcher
+
+    die_with_launcher()  # first: a service never outlives the `wallfollow up` that started it
     from services.registry import build
 
     if args.set:
@@ -108,6 +111,9 @@ def cmd_service(args: argparse.Namespace) -> int:
         os.environ["WF_PARAMS"] = json.dumps(merged)
     node = build(args.name, _settings(args))
     node.run()
+    from services.runtime.supervision import exit_if_orphaned
+
+    exit_if_orphaned()
     return 0
 
 
@@ -117,6 +123,9 @@ def cmd_router(args: argparse.Namespace) -> int:
 
     import zenoh
 
+    from services.runtime.supervision import die_with_launcher, exit_if_orphaned, on_stop_signal
+
+    die_with_launcher()
     config = zenoh.Config.from_file(args.zenoh_config) if args.zenoh_config else zenoh.Config()
     config.insert_json5("mode", '"router"')
     config.insert_json5("scouting/multicast/enabled", "false")
@@ -124,10 +133,11 @@ def cmd_router(args: argparse.Namespace) -> int:
     session = zenoh.open(config)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+        signal.signal(sig, lambda *_: (stop.set(), on_stop_signal()))
     print(f"[router] listening on {', '.join(args.listen or [DEFAULT_ENDPOINT])}", flush=True)
     stop.wait()
     session.close()
+    exit_if_orphaned()
     return 0
 
 
@@ -286,8 +296,14 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unrecognized arguments: {' '.join(rest)}")
     if args.command == "eval":
         from evaluation.cli import eval_main
+        from services.launcher import Interrupted, raise_on_stop_signals
 
-        return eval_main(args.suite or [], args.scenario, args.in_process, args.out, args.alpha, _parse_sets(args.set), not args.no_pictures)
+        raise_on_stop_signals()  # SIGINT/SIGTERM/SIGHUP: the running scenario's services are stopped on the way out
+        try:
+            return eval_main(args.suite or [], args.scenario, args.in_process, args.out, args.alpha, _parse_sets(args.set), not args.no_pictures)
+        except Interrupted as stop:
+            print(f"[eval] stopped by {stop}; the running scenario's services are stopped", file=sys.stderr, flush=True)
+            return 128 + stop.signum
     if args.command == "compare":
         from evaluation.cli import compare_main
 

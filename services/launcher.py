@@ -1,7 +1,13 @@
 """``wallfollow up``: run every service of the registry as its own OS process and keep them running.
 
 It reconciles what runs against the declarative list: a process that dies is restarted (with a
-growing back-off if it keeps dying); Ctrl-C stops them all with SIGINT, then SIGKILL after 5 s.
+growing back-off if it keeps dying), and so is one that is alive but stalled (its health or its
+outputs stopped while its inputs flow; ``ServiceSpec``); SIGINT, SIGTERM or SIGHUP stop them all
+with SIGINT, then SIGKILL after 5 s. However the launcher itself dies, its services follow
+(``services/runtime/supervision.py``: a parent-death signal and a watch of the launcher's
+liveliness token). It refuses to start a second set of services for a car whose services are
+already alive on the stack's endpoint.
+
 In the default topology the launcher's own zenoh peer listens on the stack endpoint and the
 services, peers too, meet there; with ``router=True`` a zenoh router process listens there instead
 and every service is its client.
@@ -12,6 +18,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -21,11 +28,47 @@ from pathlib import Path
 
 import zenoh
 
-from schemas.topics import alive_key
-from services.registry import SERVICES
+from schemas.codec import DecodeError, decode
+from schemas.messages import ServiceHealth
+from schemas.topics import ROOT, TOPICS, alive_key, health_key
+from services.registry import BY_NAME, SERVICES, ServiceSpec
 from services.runtime.zenoh_config import ZenohSettings, open_session
 
 STOP_GRACE_S = 5.0
+INPUT_FRESH_S = 0.5
+"""An input "flows" while its last valid sample is younger than this."""
+MIN_INPUTS_UNANSWERED = 5
+"""Output stall: at least this many valid samples of every input arrived since the last output."""
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+"""``up`` and ``eval`` stop cleanly on each of these."""
+
+
+def launcher_key(car: str, ident: str = "*") -> str:
+    """Liveliness token of a running launcher (ident: <host>-<pid>)."""
+    return f"{ROOT}/{car}/launcher/{ident}"
+
+
+class Interrupted(KeyboardInterrupt):
+    """Raised in the main thread by a stop signal (``raise_on_stop_signals``)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def raise_on_stop_signals() -> None:
+    """SIGINT, SIGTERM and SIGHUP raise ``Interrupted`` in the main thread, once: the ``finally``
+    blocks that stop services run, and a second signal does not interrupt them."""
+    fired = threading.Event()
+
+    def handler(signum: int, _frame: object) -> None:
+        if fired.is_set():
+            return
+        fired.set()
+        raise Interrupted(signum)
+
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, handler)
 
 
 @dataclass
@@ -39,6 +82,41 @@ class Managed:
     backoff: float = 0.5
     next_start: float = 0.0
     log: str | None = None
+    spec: ServiceSpec | None = None
+    # Stall watch, reset at every start (monotonic seconds):
+    healthy_at: float | None = None
+    """Last health from this process (None until its first)."""
+    ready_at: float | None = None
+    """Its first health: outputs are expected from then on."""
+    output_at: float = 0.0
+    input_at: dict[str, float] = field(default_factory=dict)
+    unanswered: dict[str, int] = field(default_factory=dict)
+    """Valid samples per input since the last output."""
+
+    def reset_watch(self) -> None:
+        self.healthy_at = self.ready_at = None
+        self.output_at = 0.0
+        self.input_at, self.unanswered = {}, {}
+
+    def stalled(self, now: float, others_beat_at: float | None) -> str | None:
+        """Why this live process counts as stalled, or None. ``others_beat_at``: the latest health
+        from any other process we run (None if there is none): when they all went silent together
+        the network (a router restart) is the likelier cause, and nobody is killed for it."""
+        spec = self.spec
+        if spec is None or self.healthy_at is None:
+            return None  # not started yet (or not a registry service): only its exit counts
+        network_ok = others_beat_at is None or now - others_beat_at < 2.0
+        if now - self.healthy_at > spec.health_timeout and network_ok:
+            return f"no health for {now - self.healthy_at:.1f} s (limit {spec.health_timeout:.1f} s)"
+        if spec.inputs and spec.outputs:
+            since = max(self.output_at, self.ready_at or self.healthy_at)
+            flowing = all(now - self.input_at.get(t, -1e9) < INPUT_FRESH_S and self.unanswered.get(t, 0) >= MIN_INPUTS_UNANSWERED
+                          for t in spec.inputs)
+            if flowing and now - since > spec.output_timeout:
+                counts = ", ".join(f"{self.unanswered.get(t, 0)} {t}" for t in spec.inputs)
+                return (f"no {' or '.join(spec.outputs)} for {now - since:.1f} s (limit {spec.output_timeout:.1f} s) "
+                        f"while its inputs flow ({counts} since)")
+        return None
 
 
 def read_credentials(directory: str) -> dict[str, str]:
@@ -85,6 +163,15 @@ class Launcher:
         self.managed: list[Managed] = []
         self._session: zenoh.Session | None = None
         self._lock = threading.Lock()
+        self.ident = f"{socket.gethostname()}-{os.getpid()}"
+        self.key = launcher_key(self.car, self.ident)
+        self._ours: set[int] = set()
+        """Every pid this launcher ever started (a late health of a replaced process is not foreign)."""
+        self.foreign: dict[str, tuple[int, str]] = {}
+        """Services of our car alive on the network that we did not start: name -> (pid, host)."""
+        self.stalls: list[tuple[str, int, str]] = []
+        """(service, pid, reason) of every process killed as stalled."""
+        self._declared: list = []
 
     def say(self, text: str) -> None:
         if not self.quiet:
@@ -99,7 +186,11 @@ class Launcher:
         return ZenohSettings(mode="peer", connect=[self.endpoint], listen=["tcp/127.0.0.1:0"], car=self.car)
 
     def start(self) -> None:
-        env_base = {**os.environ, **self.extra_env, "PYTHONUNBUFFERED": "1"}
+        """Refuse if the car already has services on the endpoint; then the router (if any), our own
+        session and liveliness token, and every service."""
+        self.refuse_if_taken()
+        env_base = {**os.environ, **self.extra_env, "PYTHONUNBUFFERED": "1",
+                    "WF_LAUNCHER_PID": str(os.getpid()), "WF_LAUNCHER_KEY": self.key}
         if self.overrides:
             env_base["WF_PARAMS"] = json.dumps(self.overrides)
         if self.router:
@@ -121,13 +212,97 @@ class Launcher:
             if self.secure_dir:
                 user, password = self._identity(name)
                 env = {**settings_env, "WF_ZENOH_USER": user, "WF_ZENOH_PASSWORD": password}
-            self.managed.append(Managed(name, _service_argv(name), env))
+            self.managed.append(Managed(name, _service_argv(name), env, spec=BY_NAME[name]))
         for m in self.managed:
-            self._spawn(m)
             if m.name == "router":
+                self._spawn(m)
                 time.sleep(0.3)
         self._session = open_session(own, self.stop_event, log=self.say)
-        self._watch = self._session.liveliness().declare_subscriber(alive_key(self.car, "*"), self._on_alive, history=True)
+        live = self._session.liveliness()
+        self._declared.append(live.declare_token(self.key))  # services stop when it is gone
+        self._watch = live.declare_subscriber(alive_key(self.car, "*"), self._on_alive, history=True)
+        self._declared.append(self._session.declare_subscriber(health_key(self.car, "*"), self._on_health))
+        self._watch_topics()
+        for m in self.managed:
+            if m.name != "router":
+                self._spawn(m)
+
+    def refuse_if_taken(self, timeout: float = 1.0) -> None:
+        """SystemExit naming who is alive if services (or a launcher) of our car answer on our endpoint.
+
+        A zenoh client of the endpoint: it fails at once when nothing listens there; otherwise it
+        sees the liveliness tokens of everyone meeting there (peers or a router's clients)."""
+        probe = ZenohSettings(mode="client", connect=[self.endpoint], car=self.car,
+                              config_file=os.path.join(self.secure_dir, "client-tls.json5") if self.secure_dir else None)
+        if self.secure_dir:
+            probe.user, probe.password = self._identity("cli")
+        try:
+            session = zenoh.open(probe.zenoh_config())
+        except zenoh.ZError:
+            return  # nothing listens on the endpoint: nobody is there
+        try:
+            found: list[str] = []
+            for pattern in (alive_key(self.car, "*"), launcher_key(self.car, "*")):
+                for reply in session.liveliness().get(pattern, timeout=timeout):
+                    if reply.ok is not None:
+                        kind, _, who = str(reply.ok.key_expr).split("/", 2)[2].partition("/")
+                        found.append(who if kind == "alive" else f"a launcher ({who.rsplit('-', 1)[0]} pid {who.rsplit('-', 1)[-1]})")
+        finally:
+            session.close()
+        if found:
+            raise SystemExit(f"car {self.car!r} already has services alive on {self.endpoint}: {', '.join(sorted(set(found)))}; "
+                             f"stop them first (or use another --car / --endpoint)")
+
+    def _watch_topics(self) -> None:
+        """Count valid samples of every input and output topic of the services we run (stall watch)."""
+        by_path = {t.name: t for t in TOPICS}
+        roles: dict[str, list[tuple[Managed, str]]] = {}
+        for m in self.managed:
+            if m.spec is None or not (m.spec.inputs and m.spec.outputs):
+                continue
+            for path in m.spec.inputs:
+                roles.setdefault(path, []).append((m, "in"))
+            for path in m.spec.outputs:
+                roles.setdefault(path, []).append((m, "out"))
+        for path, users in roles.items():
+            topic = by_path[path]
+
+            def on_sample(sample: zenoh.Sample, topic=topic, users=users) -> None:
+                try:
+                    decode(sample.payload.to_bytes(), topic.message)
+                except DecodeError:
+                    return  # garbage is no input to answer (and no output)
+                now = time.monotonic()
+                with self._lock:
+                    for m, role in users:
+                        if role == "out":
+                            m.output_at = now
+                            m.unanswered = {}
+                        else:
+                            m.input_at[topic.name] = now
+                            m.unanswered[topic.name] = m.unanswered.get(topic.name, 0) + 1
+
+            self._declared.append(self._session.declare_subscriber(topic.key(self.car), on_sample))
+
+    def _on_health(self, sample: zenoh.Sample) -> None:
+        try:
+            h = decode(sample.payload.to_bytes(), ServiceHealth)
+        except DecodeError:
+            return
+        now = time.monotonic()
+        with self._lock:
+            for m in self.managed:
+                if m.name == h.service and m.process is not None and m.process.pid == h.pid and h.host == socket.gethostname():
+                    m.healthy_at = now
+                    if m.ready_at is None:
+                        m.ready_at = now
+                    return
+            if h.pid in self._ours and h.host == socket.gethostname():
+                return  # a late beat of a process we replaced
+            if h.service not in self.foreign:
+                self.foreign[h.service] = (h.pid, h.host)
+                self.say(f"WARNING: {h.service} pid {h.pid} on {h.host} is alive for car {self.car} and was not started by this "
+                         f"launcher: two stacks for one car")
 
     def _identity(self, user: str) -> tuple[str, str]:
         if user not in self._credentials:
@@ -149,17 +324,31 @@ class Launcher:
             os.makedirs(self.log_dir, exist_ok=True)
             m.log = os.path.join(self.log_dir, f"{m.name}.log")
             out = open(m.log, "ab")
-        m.process = subprocess.Popen(m.argv, env=m.env, stdout=out, stderr=subprocess.STDOUT if out else None, start_new_session=True)
+        with self._lock:
+            m.process = subprocess.Popen(m.argv, env=m.env, stdout=out, stderr=subprocess.STDOUT if out else None, start_new_session=True)
+            self._ours.add(m.process.pid)
+            m.reset_watch()
         if out:
             out.close()
         m.started = time.monotonic()
         self.say(f"started {m.name} (pid {m.process.pid})")
 
     def reconcile(self) -> None:
-        """Restart what died, with back-off for a process that dies young."""
+        """Restart what died or stalled, with back-off for a process that dies young."""
         now = time.monotonic()
         for m in self.managed:
             if m.process is None or m.process.poll() is None:
+                if m.process is not None:
+                    with self._lock:
+                        beats = [o.healthy_at for o in self.managed if o is not m and o.spec is not None and o.healthy_at is not None]
+                        why = m.stalled(now, max(beats) if beats else None)
+                    if why is not None:
+                        self.say(f"{m.name} (pid {m.process.pid}) stalled: {why}; killing it to restart")
+                        self.stalls.append((m.name, m.process.pid, why))
+                        m.process.kill()  # SIGKILL: a stalled (or SIGSTOPped) process cannot be asked
+                        m.process.wait()
+                        m.next_start = now + m.backoff
+                        continue
                 if m.process is not None and now - m.started > 30:
                     m.backoff = 0.5
                 continue
@@ -179,10 +368,10 @@ class Launcher:
         return None
 
     def run(self) -> None:
-        """Start, reconcile until SIGINT/SIGTERM, then stop everything."""
+        """Start, reconcile until SIGINT/SIGTERM/SIGHUP, then stop everything."""
         if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                signal.signal(sig, lambda *_: self.stop_event.set())
+            for sig in STOP_SIGNALS:
+                signal.signal(sig, lambda signum, _f: (self.say(f"{signal.Signals(signum).name}: stopping"), self.stop_event.set()))
         self.start()
         try:
             while not self.stop_event.wait(0.2):
@@ -207,6 +396,9 @@ class Launcher:
                 p.wait()
         if self._session is not None:
             try:
+                for d in self._declared:
+                    d.undeclare()
+                self._declared = []
                 self._session.close()
             except Exception:
                 pass

@@ -1,7 +1,10 @@
 """The declarative list of services: what ``wallfollow up`` runs and ``wallfollow service`` starts.
 
 Like openpilot's process_config: one entry per process, and the launcher reconciles what runs
-against this list.
+against this list: it restarts a process that exited, and one that is alive but stalled -- its
+health (1 Hz from every Node) silent for ``health_timeout``, or, for a service with ``inputs``, no
+sample on any of its ``outputs`` for ``output_timeout`` while valid samples of every input kept
+arriving.
 """
 
 from __future__ import annotations
@@ -19,14 +22,24 @@ class ServiceSpec:
     """False for observers (the dashboard): the car keeps driving safely without them."""
     default: bool = True
     """Started by a plain ``wallfollow up``; the other bridges replace sim_bridge on request."""
+    inputs: tuple[str, ...] = ()
+    """Topics (paths under wf/<car>/) whose valid samples the service answers."""
+    outputs: tuple[str, ...] = ()
+    """Topics it publishes in answer: while every input flows, some output must follow."""
+    health_timeout: float = 5.0
+    """Health is published at 1 Hz: silent this long while the process lives = stalled."""
+    output_timeout: float = 2.0
+    """No output for this long while inputs kept arriving (the last one within 0.5 s) = stalled."""
 
 
 SERVICES: tuple[ServiceSpec, ...] = (
-    ServiceSpec("sim_bridge", "sim_bridge.bridge"),
-    ServiceSpec("perception", "services.perception.service"),
-    ServiceSpec("controller", "services.controller.service"),
-    ServiceSpec("safety", "services.safety.service"),
-    ServiceSpec("mux", "services.mux.service"),
+    # health_timeout 20 s: a cold numba cache compiles the ray caster on the first scan (8 s measured
+    # on the loaded 2-core machine), on the service thread, after the first health beat.
+    ServiceSpec("sim_bridge", "sim_bridge.bridge", health_timeout=20.0),
+    ServiceSpec("perception", "services.perception.service", inputs=("scan",), outputs=("walls",)),
+    ServiceSpec("controller", "services.controller.service", inputs=("walls",), outputs=("drive/autonomy", "controller/state")),
+    ServiceSpec("safety", "services.safety.service", inputs=("scan",), outputs=("safety/status", "drive/safety")),
+    ServiceSpec("mux", "services.mux.service", inputs=("safety/status", "drive/autonomy"), outputs=("drive/out",)),
     ServiceSpec("dashboard", "dashboard.app", on_control_path=False),
     ServiceSpec("car_bridge", "services.car_bridge.service", default=False),
     ServiceSpec("replay_bridge", "services.replay_bridge.service", default=False),

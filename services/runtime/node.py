@@ -28,6 +28,7 @@ from schemas.codec import DecodeError, decode, encode
 from schemas.messages import ParamReply, ServiceHealth
 from schemas.params import ParamError, Params
 from schemas.topics import Topic, alive_key, health_topic, params_key, params_state_key
+from services.runtime import supervision
 from services.runtime.zenoh_config import ZenohSettings, open_session
 
 M = TypeVar("M", bound=BaseModel)
@@ -53,13 +54,16 @@ class _Timer:
 class Publisher(Generic[M]):
     """Typed publisher: encodes with the wire codec."""
 
-    def __init__(self, node: "Node", topic: Topic) -> None:
+    def __init__(self, node: "Node", topic: Topic, mute_at: float | None = None) -> None:
         self.topic = topic
         self._pub = node.session.declare_publisher(
             topic.key(node.car), congestion_control=zenoh.CongestionControl.DROP, express=True
         )
+        self._mute_at = node._mute_at if mute_at is None else mute_at
 
     def put(self, message: M) -> None:
+        if self._mute_at != float("inf") and time.monotonic() >= self._mute_at:
+            return  # fault injection (WF_FAULT_MUTE_<NAME>): alive, healthy, and silent
         self._pub.put(encode(message))
 
 
@@ -92,13 +96,20 @@ class Node(Generic[P]):
         self._declared: list[Any] = []
         self._fault_delay = float(os.environ.get(f"WF_FAULT_DELAY_{name.upper()}", "0") or 0)
         """Fault injection for tests and benchmarks: extra seconds spent on every input."""
+        mute = os.environ.get(f"WF_FAULT_MUTE_{name.upper()}", "")
+        self._mute_at = self._started + float(mute) if mute else float("inf")
+        """Fault injection (stall tests): this many seconds after start, every publisher but health
+        drops what it is given, as a service whose outputs stopped while it still beats."""
         self._trace_dir = os.environ.get("WF_TRACE_DIR") or None
         self.trace: collections.deque | None = collections.deque(maxlen=100_000) if self._trace_dir else None
         """With WF_TRACE_DIR set: (topic, seq, arrived, started, done) in monotonic seconds for every
         handled message, written to <dir>/<name>.json at close (``wallfollow bench latency``'s
         per-hop breakdown; CLOCK_MONOTONIC is shared by the processes of one host)."""
         self._token = self.session.liveliness().declare_token(alive_key(self.car, name))
-        self._health = Publisher(self, health_topic(name))
+        watch = supervision.watch_launcher(self.session, self.stop_event, self.log)  # stop when our launcher is gone
+        if watch is not None:
+            self._declared.append(watch)
+        self._health = Publisher(self, health_topic(name), mute_at=float("inf"))
         if params is not None:
             self._declared.append(self.session.declare_queryable(params_key(self.car, name), self._on_query))
             self._params_state = self.session.declare_publisher(params_state_key(self.car, name))
@@ -229,7 +240,11 @@ class Node(Generic[P]):
     def install_signal_handlers(self) -> None:
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
-                signal.signal(sig, lambda *_: self.stop_event.set())
+                signal.signal(sig, self._on_stop_signal)
+
+    def _on_stop_signal(self, *_: object) -> None:
+        self.stop_event.set()
+        supervision.on_stop_signal(self.log)  # SIGTERM from the launcher's death: end within ORPHAN_EXIT_S
 
     def close(self) -> None:
         if self.trace is not None and self._trace_dir:

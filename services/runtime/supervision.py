@@ -1,0 +1,141 @@
+"""A service started by ``wallfollow up`` never outlives its launcher.
+
+Two mechanisms, both keyed by what the launcher puts in the environment of every process it starts:
+
+- ``WF_LAUNCHER_PID``: the child asks Linux for a parent-death signal (``prctl(PR_SET_PDEATHSIG,
+  SIGTERM)``), so however the launcher dies -- SIGKILL included -- the kernel sends the service
+  SIGTERM, and the service stops cleanly (a bridge driving a car sends zero speed on its way out).
+  If the launcher already died before the child got there, the child exits at once.
+- ``WF_LAUNCHER_KEY``: the launcher's zenoh liveliness token. A service watches it and stops when
+  the token has been gone for ``WF_LAUNCHER_GRACE`` seconds (default 3) -- unless the launcher is
+  its own parent and still alive (then the token went away with the network, e.g. a router
+  restart, and the parent-death signal already covers the launcher's death). This is what stops a
+  service that is not the launcher's child (another host, a container) when its launcher dies.
+
+A service stopping because its launcher is gone is also given a hard deadline
+(``ORPHAN_EXIT_S``): whatever its shutdown is doing then, the process ends, so no service
+outlives its launcher by more than that.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import sys
+import threading
+from typing import Any, Callable
+
+PR_SET_PDEATHSIG = 1
+ORPHAN_EXIT_S = 1.5
+"""A service whose launcher is gone ends within this many seconds, cleanly or not."""
+DEFAULT_GRACE_S = 3.0
+"""How long the launcher's liveliness token may be missing before a non-child service stops."""
+
+_launcher_pid: int | None = None
+_launcher_key: str | None = None
+_deadline_armed = threading.Lock()
+_orphaned = threading.Event()
+"""Set when this process stops because its launcher is gone."""
+
+
+def die_with_launcher() -> None:
+    """Call first thing in a process the launcher started: SIGTERM on the launcher's death.
+
+    Reads (and removes, so processes this one starts do not inherit them) WF_LAUNCHER_PID and
+    WF_LAUNCHER_KEY. No-op outside Linux or when not started by a launcher."""
+    global _launcher_pid, _launcher_key
+    pid = os.environ.pop("WF_LAUNCHER_PID", "")
+    _launcher_key = os.environ.pop("WF_LAUNCHER_KEY", "") or None
+    if not pid:
+        return
+    _launcher_pid = int(pid)
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) != 0:
+            print(f"[supervision] prctl(PR_SET_PDEATHSIG) failed: errno {ctypes.get_errno()}", flush=True)
+    if os.getppid() != _launcher_pid:
+        # The launcher died between starting us and the prctl above: we are already an orphan.
+        print(f"[supervision] launcher (pid {_launcher_pid}) is gone before this service started; exiting", flush=True)
+        os._exit(0)
+
+
+def launcher_is_parent() -> bool:
+    """True while the launcher that started this process is still its parent (i.e. alive)."""
+    return _launcher_pid is not None and os.getppid() == _launcher_pid
+
+
+def launcher_gone() -> bool:
+    """True when this process was started by a launcher that is no longer its parent."""
+    return _launcher_pid is not None and os.getppid() != _launcher_pid
+
+
+def arm_orphan_deadline(log: Callable[[str], None] = print) -> None:
+    """End this process in ORPHAN_EXIT_S seconds whatever its shutdown is doing (once)."""
+    _orphaned.set()
+    if not _deadline_armed.acquire(blocking=False):
+        return
+
+    def hard_exit() -> None:
+        log(f"launcher gone: still not stopped after {ORPHAN_EXIT_S} s; exiting now")
+        os._exit(1)
+
+    timer = threading.Timer(ORPHAN_EXIT_S, hard_exit)
+    timer.daemon = True
+    timer.start()
+
+
+def on_stop_signal(log: Callable[[str], None] = print) -> None:
+    """From a SIGTERM/SIGINT handler: if the launcher is gone, this stop must not linger."""
+    if launcher_gone():
+        log(f"launcher (pid {_launcher_pid}) is gone: stopping")
+        arm_orphan_deadline(log)
+
+
+def exit_if_orphaned() -> None:
+    """After a clean stop: an orphan leaves at once, skipping interpreter teardown (which, with
+    zenoh's runtime and numba loaded, can take seconds and stalls the ORPHAN_EXIT_S timer)."""
+    if _orphaned.is_set() or launcher_gone():
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
+
+
+def watch_launcher(session: Any, stop: threading.Event, log: Callable[[str], None] = print) -> Any | None:
+    """Stop (``stop.set()``) when the launcher's liveliness token has been gone for the grace time.
+
+    Returns the liveliness subscriber (keep it; undeclare it on close) or None without a key."""
+    if not _launcher_key:
+        return None
+    import zenoh
+
+    grace = float(os.environ.get("WF_LAUNCHER_GRACE", "") or DEFAULT_GRACE_S)
+    state = {"timer": None}
+    lock = threading.Lock()
+
+    def expire() -> None:
+        with lock:
+            state["timer"] = None
+        if launcher_is_parent():
+            log(f"launcher token {_launcher_key} gone for {grace:.1f} s but the launcher (our parent) lives: network trouble, staying")
+            return
+        log(f"launcher token {_launcher_key} gone for {grace:.1f} s: the launcher is dead or unreachable; stopping")
+        stop.set()
+        arm_orphan_deadline(log)
+
+    def on_sample(sample: "zenoh.Sample") -> None:
+        with lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                if state["timer"] is not None:
+                    state["timer"].cancel()
+                    state["timer"] = None
+            elif state["timer"] is None:
+                state["timer"] = threading.Timer(grace, expire)
+                state["timer"].daemon = True
+                state["timer"].start()
+
+    with lock:  # gone until its token is seen (history=True delivers it at once if it is up)
+        state["timer"] = threading.Timer(grace, expire)
+        state["timer"].daemon = True
+        state["timer"].start()
+    return session.liveliness().declare_subscriber(_launcher_key, on_sample, history=True)
