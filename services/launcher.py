@@ -372,8 +372,8 @@ class Launcher:
         if threading.current_thread() is threading.main_thread():
             for sig in STOP_SIGNALS:
                 signal.signal(sig, lambda signum, _f: (self.say(f"{signal.Signals(signum).name}: stopping"), self.stop_event.set()))
-        self.start()
         try:
+            self.start()
             while not self.stop_event.wait(0.2):
                 self.reconcile()
         finally:
