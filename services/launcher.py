@@ -38,9 +38,16 @@ STOP_GRACE_S = 5.0
 INPUT_FRESH_S = 0.5
 """An input "flows" while its last valid sample is younger than this."""
 MIN_INPUTS_UNANSWERED = 5
-"""Output stall: at least this many valid samples of every input arrived since the last output."""
+INPUT_SHARE = 0.25
+"""Output stall: since the last output, at least max(MIN_INPUTS_UNANSWERED, INPUT_SHARE x the
+topic's rate x the time) valid samples of every input arrived. The launcher's own view is lossy
+(publishers drop to a congested subscriber): a trickle of inputs says more about a starved
+launcher than about the service, and kills nothing."""
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 """``up`` and ``eval`` stop cleanly on each of these."""
+
+
+_RATES = {t.name: t.rate_hz for t in TOPICS}
 
 
 def launcher_key(car: str, ident: str = "*") -> str:
@@ -110,7 +117,8 @@ class Managed:
             return f"no health for {now - self.healthy_at:.1f} s (limit {spec.health_timeout:.1f} s)"
         if spec.inputs and spec.outputs:
             since = max(self.output_at, self.ready_at or self.healthy_at)
-            flowing = all(now - self.input_at.get(t, -1e9) < INPUT_FRESH_S and self.unanswered.get(t, 0) >= MIN_INPUTS_UNANSWERED
+            flowing = all(now - self.input_at.get(t, -1e9) < INPUT_FRESH_S
+                          and self.unanswered.get(t, 0) >= max(MIN_INPUTS_UNANSWERED, INPUT_SHARE * _RATES[t] * (now - since))
                           for t in spec.inputs)
             if flowing and now - since > spec.output_timeout:
                 counts = ", ".join(f"{self.unanswered.get(t, 0)} {t}" for t in spec.inputs)
