@@ -196,6 +196,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--png", help="draw the map, the trajectory and the obstacles here")
     args = ap.parse_args(argv)
     s = scenarios.load(args.scenario)
+    if args.stack:
+        from services.launcher import raise_on_stop_signals
+
+        raise_on_stop_signals()  # SIGTERM/SIGHUP as Ctrl-C: run_stack's finally stops the services
     traj = run_stack(s, endpoint=args.endpoint) if args.stack else run_in_process(s)
     a = traj.array()
     err = np.abs(a[:, 6] - s.desired_distance)
