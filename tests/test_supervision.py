@@ -167,6 +167,26 @@ def test_sigkill_of_up_stops_the_car_within_half_a_second_and_leaves_no_process(
         finish(proc)
 
 
+def test_sigkill_of_up_with_a_router_leaves_no_process(tmp_path):
+    """--router: the router process, too, dies with its launcher."""
+    name, endpoint = "sup_kill_router", f"tcp/127.0.0.1:{free_port()}"
+    names = ["perception", "controller", "safety", "mux"]
+    proc = up(name, endpoint, names, tmp_path / "up.log", "--router")
+    client = StackClient(ZenohSettings(mode="client", connect=[endpoint], car=name))
+    try:
+        assert not client.wait_alive(names, timeout=90), (tmp_path / "up.log").read_text()[-3000:]
+        procs = descendants(proc.pid)
+        assert services_of(procs) == sorted(names) and len(procs) == len(names) + 1  # + the router
+        killed = time.monotonic()
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        time.sleep(max(0.0, killed + 2.0 - time.monotonic()))
+        assert survivors(procs) == [], "processes outlived the SIGKILLed launcher by 2 s"
+    finally:
+        client.close()
+        finish(proc)
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
 def test_sigterm_and_sighup_stop_up_like_ctrl_c(tmp_path, sig):
     name, endpoint = f"sup_{sig.name.lower()}", f"tcp/127.0.0.1:{free_port()}"
