@@ -38,7 +38,7 @@ STOP_GRACE_S = 5.0
 INPUT_FRESH_S = 0.5
 """An input "flows" while its last valid sample is younger than this."""
 MIN_INPUTS_UNANSWERED = 5
-INPUT_SHARE = 0.25
+INPUT_SHARE = 0.1
 """Output stall: since the last output, at least max(MIN_INPUTS_UNANSWERED, INPUT_SHARE x the
 topic's rate x the time) valid samples of every input arrived. The launcher's own view is lossy
 (publishers drop to a congested subscriber): a trickle of inputs says more about a starved
@@ -104,6 +104,12 @@ class Managed:
         self.healthy_at = self.ready_at = None
         self.output_at = 0.0
         self.input_at, self.unanswered = {}, {}
+
+    def watch_state(self, now: float) -> str:
+        """The stall watch's view, for messages: seconds since the last health, output and inputs."""
+        ago = lambda t: "never" if t is None else f"{now - t:.2f} s ago"  # noqa: E731
+        inputs = ", ".join(f"{t} {ago(self.input_at.get(t))} ({self.unanswered.get(t, 0)} unanswered)" for t in (self.spec.inputs if self.spec else ()))
+        return f"{self.name}: health {ago(self.healthy_at)}, output {ago(self.output_at or None)}; inputs: {inputs or '-'}"
 
     def stalled(self, now: float, others_beat_at: float | None) -> str | None:
         """Why this live process counts as stalled, or None. ``others_beat_at``: the latest health

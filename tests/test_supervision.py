@@ -310,7 +310,7 @@ def test_a_sigstopped_service_is_restarted_once_its_health_has_been_silent_for_i
     os.kill(old, signal.SIGSTOP)
     # Its last beat came at most 1 s (+ scheduling) before the SIGSTOP; the launcher checks every 0.1 s.
     killed = _killed_at(old, timeout + 1.0)
-    assert killed is not None, f"controller not killed {timeout + 1.0} s after SIGSTOP; stalls: {stack.launcher.stalls}"
+    assert killed is not None, f"controller not killed {timeout + 1.0} s after SIGSTOP; {_managed(stack, 'controller').watch_state(time.monotonic())}"
     assert killed - stopped >= timeout - 1.5, (killed - stopped, stack.launcher.stalls)
     assert [(n, p) for n, p, _ in stack.launcher.stalls] == [("controller", old)]
     assert "no health" in stack.launcher.stalls[0][2]
@@ -330,7 +330,7 @@ def test_a_sigstopped_controller_in_a_driving_loop_is_restarted_and_the_car_driv
     limit = BY_NAME["controller"].output_timeout
     os.kill(old, signal.SIGSTOP)
     killed = _killed_at(old, limit + 5.0)
-    assert killed is not None, f"controller not killed; stalls: {stack.launcher.stalls}"
+    assert killed is not None, f"controller not killed; {_managed(stack, 'controller').watch_state(time.monotonic())}"
     last = answers.samples[-1][0]
     assert limit - 0.3 <= killed - last <= limit + 1.0, (killed - last, stack.launcher.stalls)
     assert [(n, p) for n, p, _ in stack.launcher.stalls] == [("controller", old)]
@@ -349,7 +349,7 @@ def test_a_service_that_beats_but_stops_answering_its_inputs_is_restarted(stack_
     limit = BY_NAME["perception"].output_timeout
     assert wait_for(lambda: walls.latest is not None, 60)
     killed = _killed_at(old, 60)
-    assert killed is not None, f"perception was never killed; stalls: {stack.launcher.stalls}"
+    assert killed is not None, f"perception was never killed; {_managed(stack, 'perception').watch_state(time.monotonic())}"
     last_walls = walls.samples[-1][0]
     # The launcher counts from the last walls it saw (about when ours arrived): limit, checked every 0.1 s.
     assert limit - 0.3 <= killed - last_walls <= limit + 1.0, (killed - last_walls, stack.launcher.stalls)

@@ -24,11 +24,14 @@ import os
 import signal
 import sys
 import threading
+import time
 from typing import Any, Callable
 
 PR_SET_PDEATHSIG = 1
 ORPHAN_EXIT_S = 1.5
 """A service whose launcher is gone ends within this many seconds, cleanly or not."""
+PARENT_POLL_S = 0.1
+"""How often a launcher's child checks that its parent is still the launcher (backs up the signal)."""
 DEFAULT_GRACE_S = 3.0
 """How long the launcher's liveliness token may be missing before a non-child service stops."""
 
@@ -58,6 +61,15 @@ def die_with_launcher() -> None:
         # The launcher died between starting us and the prctl above: we are already an orphan.
         print(f"[supervision] launcher (pid {_launcher_pid}) is gone before this service started; exiting", flush=True)
         os._exit(0)
+    # Backup for the signal: a Python handler runs only when the main thread gets to it, so a
+    # thread also notices the new parent and arms the deadline.
+    threading.Thread(target=_watch_parent, name="launcher-watch", daemon=True).start()
+
+
+def _watch_parent() -> None:
+    while os.getppid() == _launcher_pid:
+        time.sleep(PARENT_POLL_S)
+    arm_orphan_deadline(lambda text: print(f"[supervision] {text}", flush=True))
 
 
 def launcher_is_parent() -> bool:
