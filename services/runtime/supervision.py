@@ -122,22 +122,25 @@ def watch_launcher(session: Any, stop: threading.Event, log: Callable[[str], Non
     import zenoh
 
     grace = float(os.environ.get("WF_LAUNCHER_GRACE", "") or DEFAULT_GRACE_S)
-    state = {"timer": None}
+    state = {"timer": None, "seen": False}
     lock = threading.Lock()
 
     def expire() -> None:
         with lock:
             state["timer"] = None
+            what = "gone" if state["seen"] else "not seen"
         if launcher_is_parent():
-            log(f"launcher token {_launcher_key} gone for {grace:.1f} s but the launcher (our parent) lives: network trouble, staying")
+            log(f"launcher token {_launcher_key} {what} for {grace:.1f} s but the launcher (our parent) lives"
+                f"{': network trouble' if state['seen'] else ' (an ACL may not let it declare one)'}; staying")
             return
-        log(f"launcher token {_launcher_key} gone for {grace:.1f} s: the launcher is dead or unreachable; stopping")
+        log(f"launcher token {_launcher_key} {what} for {grace:.1f} s: the launcher is dead or unreachable; stopping")
         stop.set()
         arm_orphan_deadline(log)
 
     def on_sample(sample: "zenoh.Sample") -> None:
         with lock:
             if sample.kind == zenoh.SampleKind.PUT:
+                state["seen"] = True
                 if state["timer"] is not None:
                     state["timer"].cancel()
                     state["timer"] = None
