@@ -159,6 +159,9 @@ def test_sigkill_of_up_stops_the_car_within_half_a_second_and_leaves_no_process(
         late_out = [(round(t - killed, 3), m.speed, m.source) for t, m in out.samples if t > killed + 0.5 and m.speed != 0.0]
         assert late_car == [] and late_out == [], f"non-zero drive 0.5 s after the kill: car {late_car[:5]}, drive/out {late_out[:5]}"
         assert car.timed and car.timed[-1][1].speed == 0.0, "the car bridge did not send zero speed on its way out"
+        moving = [t - killed for t, c in car.timed if t > killed and c.speed != 0.0]
+        print(f"after the SIGKILL: last non-zero command at the car {max(moving, default=0.0):.3f} s, "
+              f"the bridge's zero at {car.timed[-1][0] - killed:.3f} s")
         log = (tmp_path / "up.log").read_text()
         assert "stalled" not in log, log
     finally:
