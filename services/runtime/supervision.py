@@ -70,6 +70,7 @@ def _watch_parent() -> None:
     while os.getppid() == _launcher_pid:
         time.sleep(PARENT_POLL_S)
     arm_orphan_deadline(lambda text: print(f"[supervision] {text}", flush=True))
+    os.kill(os.getpid(), signal.SIGTERM)  # the clean stop, in case the parent-death signal never came
 
 
 def launcher_is_parent() -> bool:
