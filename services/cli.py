@@ -93,6 +93,10 @@ def cmd_up(args: argparse.Namespace) -> int:
         port = overrides.get("dashboard", {}).get("port", 8080)
         print(f"[up] dashboard: http://{host}:{port}", flush=True)
     launcher.run()
+    if any(m.process is not None for m in launcher.managed):
+        from services.runtime.supervision import exit_now
+
+        exit_now()  # every service is stopped and the session closed: skip the slow interpreter teardown
     return 0
 
 
@@ -111,9 +115,9 @@ def cmd_service(args: argparse.Namespace) -> int:
         os.environ["WF_PARAMS"] = json.dumps(merged)
     node = build(args.name, _settings(args))
     node.run()
-    from services.runtime.supervision import exit_if_orphaned
+    from services.runtime.supervision import exit_now
 
-    exit_if_orphaned()
+    exit_now()  # the node closed what it opened; teardown with zenoh loaded can take seconds
     return 0
 
 

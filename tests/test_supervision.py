@@ -193,8 +193,8 @@ def test_sigkill_of_up_with_a_router_leaves_no_process(tmp_path):
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
 def test_sigterm_and_sighup_stop_up_like_ctrl_c(tmp_path, sig):
     name, endpoint = f"sup_{sig.name.lower()}", f"tcp/127.0.0.1:{free_port()}"
-    names = ["perception", "controller", "safety", "mux"]
-    proc = up(name, endpoint, names, tmp_path / "up.log")
+    names = ["perception", "controller", "safety", "mux", "dashboard"]
+    proc = up(name, endpoint, names, tmp_path / "up.log", "--dashboard-port", str(free_port()))
     client = client_for(name, endpoint)
     try:
         assert not client.wait_alive(names, timeout=90), (tmp_path / "up.log").read_text()[-3000:]

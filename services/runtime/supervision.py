@@ -105,6 +105,15 @@ def on_stop_signal(log: Callable[[str], None] = print) -> None:
         arm_orphan_deadline(log)
 
 
+def exit_now(code: int = 0) -> None:
+    """End the process after a clean stop, skipping interpreter teardown (with zenoh's runtime and
+    numba loaded it took 2-3 s on the loaded development machine, during which `up` looked hung
+    and the launcher's 5 s SIGKILL deadline ran out)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 def exit_if_orphaned() -> None:
     """After a clean stop: an orphan leaves at once, skipping interpreter teardown (which, with
     zenoh's runtime and numba loaded, can take seconds and stalls the ORPHAN_EXIT_S timer)."""
