@@ -127,7 +127,7 @@ def cmd_router(args: argparse.Namespace) -> int:
 
     import zenoh
 
-    from services.runtime.supervision import die_with_launcher, exit_if_orphaned, on_stop_signal
+    from services.runtime.supervision import die_with_launcher, exit_if_orphaned, on_signals, on_stop_signal
 
     die_with_launcher()
     config = zenoh.Config.from_file(args.zenoh_config) if args.zenoh_config else zenoh.Config()
@@ -136,8 +136,7 @@ def cmd_router(args: argparse.Namespace) -> int:
     config.insert_json5("listen/endpoints", json.dumps(args.listen or [DEFAULT_ENDPOINT]))
     session = zenoh.open(config)
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: (stop.set(), on_stop_signal()))
+    on_signals((signal.SIGINT, signal.SIGTERM), lambda _sig: (on_stop_signal(), stop.set()))
     print(f"[router] listening on {', '.join(args.listen or [DEFAULT_ENDPOINT])}", flush=True)
     stop.wait()
     session.close()

@@ -32,6 +32,7 @@ from schemas.codec import DecodeError, decode
 from schemas.messages import ServiceHealth
 from schemas.topics import ROOT, TOPICS, alive_key, health_key
 from services.registry import BY_NAME, SERVICES, ServiceSpec
+from services.runtime.supervision import on_signals
 from services.runtime.zenoh_config import ZenohSettings, open_session
 
 STOP_GRACE_S = 5.0
@@ -66,12 +67,12 @@ class Interrupted(KeyboardInterrupt):
 def raise_on_stop_signals() -> None:
     """SIGINT, SIGTERM and SIGHUP raise ``Interrupted`` in the main thread, once: the ``finally``
     blocks that stop services run, and a second signal does not interrupt them."""
-    fired = threading.Event()
+    fired = [False]  # a plain flag: a handler must take no lock (a second signal would deadlock on it)
 
     def handler(signum: int, _frame: object) -> None:
-        if fired.is_set():
+        if fired[0]:
             return
-        fired.set()
+        fired[0] = True
         raise Interrupted(signum)
 
     for sig in STOP_SIGNALS:
@@ -383,13 +384,15 @@ class Launcher:
 
     def run(self) -> None:
         """Start, reconcile until SIGINT/SIGTERM/SIGHUP, then stop everything."""
-        if threading.current_thread() is threading.main_thread():
-            for sig in STOP_SIGNALS:
-                signal.signal(sig, lambda signum, _f: (self.say(f"{signal.Signals(signum).name}: stopping"), self.stop_event.set()))
+        signalled: list[int] = []
+        if threading.current_thread() is threading.main_thread():  # on a thread of its own, not in a handler
+            on_signals(STOP_SIGNALS, lambda signum: (signalled.append(signum), self.stop_event.set()))
         try:
             self.start()
-            while not self.stop_event.wait(0.2):
+            while not signalled and not self.stop_event.wait(0.2):
                 self.reconcile()
+            if signalled:
+                self.say(f"{signal.Signals(signalled[0]).name}: stopping")
         finally:
             self.stop()
 

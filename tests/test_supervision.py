@@ -360,3 +360,29 @@ def test_a_service_that_beats_but_stops_answering_its_inputs_is_restarted(stack_
     assert (name, pid) == ("perception", old) and "no walls" in why and "scan" in why
     assert all(n == "perception" for n, _, _ in stack.launcher.stalls), stack.launcher.stalls
     assert wait_for(lambda: (p := stack.launcher.pid("perception")) not in (None, old) and p, 20), "no new perception process"
+
+
+def test_a_burst_of_stop_signals_does_not_deadlock_a_service(tmp_path):
+    """A second SIGTERM used to interrupt the first one's handler inside Event.set() and wait
+    forever on the lock it held (found as a safety process left running after a launcher's SIGKILL)."""
+    name, endpoint = "sup_burst", f"tcp/127.0.0.1:{free_port()}"
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "WF_CAR": name, "WF_ZENOH_MODE": "peer", "WF_CONNECT": "", "WF_LISTEN": endpoint}
+    log = open(tmp_path / "mux.log", "wb")
+    mux = subprocess.Popen([sys.executable, "-m", "services.cli", "service", "mux"], cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
+    client = client_for(name, endpoint)
+    try:
+        assert not client.wait_alive(["mux"], timeout=60), (tmp_path / "mux.log").read_text()
+        for _ in range(200):
+            if mux.poll() is not None:
+                break
+            try:
+                mux.send_signal(signal.SIGTERM)
+            except ProcessLookupError:
+                break
+            time.sleep(0.0005)
+        assert mux.wait(timeout=STOP_GRACE_S) == 0, (tmp_path / "mux.log").read_text()
+    finally:
+        client.close()
+        if mux.poll() is None:
+            mux.kill()
+            mux.wait()

@@ -239,10 +239,9 @@ class Node(Generic[P]):
 
     def install_signal_handlers(self) -> None:
         if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                signal.signal(sig, self._on_stop_signal)
+            supervision.on_signals((signal.SIGINT, signal.SIGTERM), self._on_stop_signal)  # on a thread, not in a handler
 
-    def _on_stop_signal(self, *_: object) -> None:
+    def _on_stop_signal(self, _signum: int) -> None:
         self.stop_event.set()
         supervision.on_stop_signal(self.log)  # SIGTERM from the launcher's death: end within ORPHAN_EXIT_S
 

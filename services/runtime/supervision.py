@@ -98,8 +98,32 @@ def arm_orphan_deadline(log: Callable[[str], None] = print) -> None:
     timer.start()
 
 
+def on_signals(signals: tuple[int, ...], callback: Callable[[int], None]) -> None:
+    """Call ``callback(signum)`` on a thread of its own for each of ``signals`` (main thread only).
+
+    Not from a Python signal handler: a handler runs on the main thread between two bytecodes,
+    possibly while that thread holds the very lock the callback needs (Event.set() interrupted by
+    a second signal deadlocked a service this way: SIGTERM from the parent-death signal, then
+    another). CPython writes every caught signal's number to the wakeup fd at C level; the thread
+    reads it there."""
+    wanted = {int(s) for s in signals}
+    read_fd, write_fd = os.pipe()
+    os.set_blocking(write_fd, False)
+    signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
+    for sig in signals:
+        signal.signal(sig, lambda *_: None)  # caught (so the wakeup fd hears it), nothing else here
+
+    def pump() -> None:
+        while True:
+            for signum in os.read(read_fd, 64):
+                if signum in wanted:
+                    callback(signum)
+
+    threading.Thread(target=pump, name="signals", daemon=True).start()
+
+
 def on_stop_signal(log: Callable[[str], None] = print) -> None:
-    """From a SIGTERM/SIGINT handler: if the launcher is gone, this stop must not linger."""
+    """On a SIGTERM/SIGINT (not inside its handler): if the launcher is gone, this stop must not linger."""
     if launcher_gone():
         log(f"launcher (pid {_launcher_pid}) is gone: stopping")
         arm_orphan_deadline(log)
