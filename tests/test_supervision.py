@@ -364,7 +364,8 @@ def test_a_service_that_beats_but_stops_answering_its_inputs_is_restarted(stack_
 
 def test_a_burst_of_stop_signals_does_not_deadlock_a_service(tmp_path):
     """A second SIGTERM used to interrupt the first one's handler inside Event.set() and wait
-    forever on the lock it held (found as a safety process left running after a launcher's SIGKILL)."""
+    forever on the lock it held (found as a safety process left running after a launcher's SIGKILL).
+    Two seconds of SIGTERMs as fast as they go hung the old handler in 1 of 3 runs."""
     name, endpoint = "sup_burst", f"tcp/127.0.0.1:{free_port()}"
     env = {**os.environ, "PYTHONPATH": str(ROOT), "WF_CAR": name, "WF_ZENOH_MODE": "peer", "WF_CONNECT": "", "WF_LISTEN": endpoint}
     log = open(tmp_path / "mux.log", "wb")
@@ -372,14 +373,12 @@ def test_a_burst_of_stop_signals_does_not_deadlock_a_service(tmp_path):
     client = client_for(name, endpoint)
     try:
         assert not client.wait_alive(["mux"], timeout=60), (tmp_path / "mux.log").read_text()
-        for _ in range(200):
-            if mux.poll() is not None:
-                break
+        deadline = time.monotonic() + 2.0
+        while mux.poll() is None and time.monotonic() < deadline:
             try:
-                mux.send_signal(signal.SIGTERM)
+                os.kill(mux.pid, signal.SIGTERM)
             except ProcessLookupError:
                 break
-            time.sleep(0.0005)
         assert mux.wait(timeout=STOP_GRACE_S) == 0, (tmp_path / "mux.log").read_text()
     finally:
         client.close()
