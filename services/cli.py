@@ -102,10 +102,17 @@ def cmd_up(args: argparse.Namespace) -> int:
         print(f"[up] foxglove: ws://{fox.get('host', '127.0.0.1')}:{fox.get('port', 8765)} (Foxglove: Open connection, "
               "Foxglove WebSocket; layout docs/foxglove_layout.json)", flush=True)
     launcher.run()
+    if any(m.process is not None for m in launcher.managed):
+        from services.runtime.supervision import exit_now
+
+        exit_now()  # every service is stopped and the session closed: skip the slow interpreter teardown
     return 0
 
 
 def cmd_service(args: argparse.Namespace) -> int:
+    from services.runtime.supervision import die_with_launcher
+
+    die_with_launcher()  # first: a service never outlives the `wallfollow up` that started it
     from services.registry import build
 
     if args.set:
@@ -117,6 +124,9 @@ def cmd_service(args: argparse.Namespace) -> int:
         os.environ["WF_PARAMS"] = json.dumps(merged)
     node = build(args.name, _settings(args))
     node.run()
+    from services.runtime.supervision import exit_now
+
+    exit_now()  # the node closed what it opened; teardown with zenoh loaded can take seconds
     return 0
 
 
@@ -126,17 +136,20 @@ def cmd_router(args: argparse.Namespace) -> int:
 
     import zenoh
 
+    from services.runtime.supervision import die_with_launcher, exit_if_orphaned, on_signals, on_stop_signal
+
+    die_with_launcher()
     config = zenoh.Config.from_file(args.zenoh_config) if args.zenoh_config else zenoh.Config()
     config.insert_json5("mode", '"router"')
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("listen/endpoints", json.dumps(args.listen or [DEFAULT_ENDPOINT]))
     session = zenoh.open(config)
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    on_signals((signal.SIGINT, signal.SIGTERM), lambda _sig: (on_stop_signal(), stop.set()))
     print(f"[router] listening on {', '.join(args.listen or [DEFAULT_ENDPOINT])}", flush=True)
     stop.wait()
     session.close()
+    exit_if_orphaned()
     return 0
 
 
@@ -350,9 +363,15 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unrecognized arguments: {' '.join(rest)}")
     if args.command == "eval":
         from evaluation.cli import eval_main
+        from services.launcher import Interrupted, raise_on_stop_signals
 
-        return eval_main(args.suite or [], args.scenario, args.in_process, args.out, args.alpha, _parse_sets(args.set),
-                         not args.no_pictures, check=args.check, record=args.record, jobs=args.jobs)
+        raise_on_stop_signals()  # SIGINT/SIGTERM/SIGHUP: the running scenario's services are stopped on the way out
+        try:
+            return eval_main(args.suite or [], args.scenario, args.in_process, args.out, args.alpha, _parse_sets(args.set),
+                             not args.no_pictures, check=args.check, record=args.record, jobs=args.jobs)
+        except Interrupted as stop:
+            print(f"[eval] stopped by {stop}; the running scenario's services are stopped", file=sys.stderr, flush=True)
+            return 128 + stop.signum
     if args.command == "compare":
         from evaluation.cli import compare_main
 
