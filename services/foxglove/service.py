@@ -48,6 +48,8 @@ REFRESH_S = 2.0
 """Services that have not told us their parameters yet are asked again this often."""
 ESTOP_REPEAT = 3
 ESTOP_SERVICE = "estop"
+RELEASE_TRIES_S = 1.0
+"""A release is retried this long while the mux still hears this service's own e-stop burst."""
 ESTOP_TOPIC = "estop"
 """Client-publish topic (under the prefix) that latches the e-stop."""
 
@@ -268,6 +270,11 @@ class FoxgloveBridge:
                 continue
             value = from_parameter(param.get_value(), current)
             reply = query_params(self.node.session, self.car, service, {name: value}, QUERY_TIMEOUT_S)
+            deadline = time.monotonic() + RELEASE_TRIES_S
+            while (service, name, value) == ("mux", "estop_latched", False) and not reply.ok \
+                    and "still being asserted" in (reply.reason or "") and time.monotonic() < deadline:
+                time.sleep(0.1)  # our own e-stop burst is still within the mux's e-stop timeout
+                reply = query_params(self.node.session, self.car, service, {name: value}, QUERY_TIMEOUT_S)
             if reply.ok:
                 self._set_values(service, reply.values)
                 self._say(convert.LOG_INFO, f"{param.name} = {json.dumps(reply.values.get(name))} (set from Foxglove)")
