@@ -119,6 +119,25 @@ class ControllerParams(Params):
     walls_timeout: float = P(0.25, 0.05, 2.0, "s", "no walls for this long (on the scan clock): stop commanding")
 
 
+LAW_PARAMS: dict[str, tuple[str, ...]] = {
+    "lookahead_pid": ("pid_kp", "pid_ki", "pid_kd", "lookahead_k", "integral_limit"),
+    "dual_mode": ("mode_threshold", "distance_kp", "distance_kd", "distance_ki", "angle_kp", "angle_kd", "angle_ki",
+                  "integral_limit", "corner_turn"),
+    "corner_cut": ("arc_radius", "arc_kp", "arc_kd", "mode_threshold", "distance_kp", "distance_kd", "distance_ki",
+                   "angle_kp", "angle_kd", "angle_ki", "integral_limit"),
+    "pursuit": ("pursuit_lookahead", "pursuit_lookahead_time", "pursuit_lookahead_max", "pursuit_corner_lookahead",
+                "pursuit_angle_kp", "door_gap", "convex_range", "corner_speed"),
+}
+"""The ControllerParams fields each control law (``ControllerParams.controller``) reads besides the
+ones every law shares (``LAW_SHARED``): its gains and shape, what ``wallfollow tune --law`` searches.
+corner_cut drives its straights with dual_mode's gains (its corners are always its own arcs, so not
+dual_mode's ``corner_turn``). tests/test_tune.py checks this against the attributes each law's module reads."""
+
+LAW_SHARED: tuple[str, ...] = ("controller", "side", "desired_distance", "speed", "max_steering", "wheelbase", "walls_timeout")
+"""ControllerParams fields that are the task (side, distance, speed), the car (max_steering,
+wheelbase) or the law's choice and its watchdog, not a law's tuning."""
+
+
 class SafetyParams(Params):
     """Every accepted value can still stop the car: the rules never look nearer than the stopping
     envelope (schemas/envelope.py) and the bounds below refuse the values that would switch a rule

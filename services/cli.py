@@ -208,6 +208,46 @@ def cmd_bench(args: argparse.Namespace, rest: list[str]) -> int:
     return int(module.main(rest) or 0)
 
 
+def _tune_args(p: argparse.ArgumentParser) -> None:
+    from evaluation.tune_cli import SAMPLERS
+
+    p.add_argument("--suite", action="extend", nargs="+", default=[], metavar="SUITE",
+                   help="suite folders under scenarios/ to tune on (any name, e.g. report, real; default report)")
+    p.add_argument("--scenario", action="extend", nargs="+", default=[], metavar="FILE", help="scenario YAML files to tune on")
+    p.add_argument("--param", action="append", default=[], metavar="SERVICE.NAME",
+                   help="search this parameter over its bounds in schemas/params.py (repeatable)")
+    p.add_argument("--law", help="search this control law's parameters (schemas/params.py LAW_PARAMS) with the law fixed")
+    p.add_argument("--space", metavar="FILE", help="YAML/JSON {service.param: [low, high] | {low, high, log} | {choices: [...]}}")
+    p.add_argument("--trials", type=int, default=40, help="trials in the study in all (a resumed study runs the rest; default 40)")
+    p.add_argument("--jobs", "-j", type=int, default=1, metavar="N", help="N worker processes, each its own run or stack")
+    p.add_argument("--in-process", action="store_true", help="each trial's runs in the worker process (no zenoh; same numbers)")
+    p.add_argument("--sampler", choices=SAMPLERS, default="tpe", help="Optuna sampler: TPE (default) or CMA-ES")
+    p.add_argument("--seed", type=int, help="sampler seed (worker i uses seed + i)")
+    p.add_argument("--storage", help="Optuna storage URL, e.g. postgresql://user:pw@host/db (default sqlite OUT/study.db)")
+    p.add_argument("--study", default="tune", help="study name (default %(default)s)")
+    p.add_argument("--join", metavar="STUDY", help="run workers on STUDY in --storage, started elsewhere (its space comes from there)")
+    p.add_argument("--out", default="out/tune", help="results folder (default %(default)s)")
+    p.add_argument("--holdout-suite", action="extend", nargs="+", default=[], metavar="SUITE",
+                   help="also report defaults vs tuned on these suites (not seen by the optimiser)")
+    p.add_argument("--no-eval", action="store_true", help="skip the closing evaluations of the defaults and the best")
+    p.add_argument("--alpha", type=float, default=1.0, help="score = 1 / (1 + (alpha * l)^2) (default 1)")
+    p.add_argument("--set", action="append", help="parameter for every run, e.g. controller.speed=2")
+    p.add_argument("--apply", metavar="BEST", help="push a preset file (or an out folder's best_preset.json) to a running stack")
+    _zenoh_args(p)
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    from evaluation import tune_cli
+
+    if args.apply:
+        return tune_cli.apply_main(args.apply, _settings(args))
+    if args.join:
+        return tune_cli.join_main(args.join, args.storage, args.out, args.jobs)
+    return tune_cli.tune_main(args.suite, args.scenario, args.param, args.law, args.space, args.trials, args.jobs, args.in_process,
+                              args.sampler, args.storage, args.study, args.out, _parse_sets(args.set), alpha=args.alpha,
+                              seed=args.seed, holdout=args.holdout_suite, final_eval=not args.no_eval)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="wallfollow", description="Distributed wall following over zenoh")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -278,6 +318,9 @@ def main(argv: list[str] | None = None) -> int:
     ev.add_argument("--set", action="append", help="service parameter for every scenario, e.g. controller.controller=dual_mode")
     ev.add_argument("--no-pictures", action="store_true")
 
+    tune = sub.add_parser("tune", help="search parameters with Optuna over lockstep runs (one machine or many); --apply a preset live")
+    _tune_args(tune)
+
     cmp_ = sub.add_parser("compare", help="two results.json side by side, per scenario: better or worse")
     cmp_.add_argument("a")
     cmp_.add_argument("b")
@@ -295,6 +338,8 @@ def main(argv: list[str] | None = None) -> int:
 
         return eval_main(args.suite or [], args.scenario, args.in_process, args.out, args.alpha, _parse_sets(args.set),
                          not args.no_pictures, check=args.check, record=args.record, jobs=args.jobs)
+    if args.command == "tune":
+        return cmd_tune(args)
     if args.command == "compare":
         from evaluation.cli import compare_main
 
