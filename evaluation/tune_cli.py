@@ -15,7 +15,6 @@ runs, with ``compare.md`` between them) and, with ``--holdout-suite S``, ``holdo
 
 from __future__ import annotations
 
-import io
 import json
 import math
 import multiprocessing
@@ -26,7 +25,6 @@ import sys
 import threading
 import time
 import warnings
-from contextlib import redirect_stdout
 from pathlib import Path
 
 from tqdm import tqdm
@@ -416,6 +414,10 @@ def apply_main(path: str, settings) -> int:
     except core.SpaceError as exc:
         raise SystemExit(f"tune --apply: {exc}") from None
     with StackClient(settings) as client:
+        missing = client.wait_alive(list(p), timeout=10.0)  # a fresh session first has to find the services
+        if missing:
+            print(f"refused: {', '.join(missing)} not running on wf/{client.car}/ (no liveliness token within 10 s); nothing applied")
+            return 1
         result = core.apply_preset(client.set_params, p)
     for item in result.applied:
         print(f"applied {item}")
@@ -425,10 +427,3 @@ def apply_main(path: str, settings) -> int:
     print(f"[tune] applied {len(result.applied)} parameters from {path}")
     return 0
 
-
-def capture(fn, *a, **kw) -> tuple[int, str]:
-    """Run ``fn`` with its stdout captured (benchmarks)."""
-    buf = io.StringIO()
-    with redirect_stdout(buf):
-        rc = fn(*a, **kw)
-    return rc, buf.getvalue()

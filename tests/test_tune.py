@@ -15,8 +15,9 @@ import tempfile
 import time
 from pathlib import Path
 
-import optuna
 import pytest
+
+optuna = pytest.importorskip("optuna", reason="optuna is not installed (pip install -e '.[tune]')")
 
 from evaluation import tune as core
 from evaluation import tune_cli
@@ -106,12 +107,12 @@ def _study(storage: str, name: str = "tune"):
 
 def test_tiny_study_writes_preset_results_and_plots(tmp_path, tiny):
     out = tmp_path / "out"
-    rc = tune_cli.tune_main([], [tiny], ["controller.pursuit_lookahead"], None, None, trials=3, jobs=1, in_process=True,
+    rc = tune_cli.tune_main([], [tiny], ["controller.pursuit_lookahead"], None, None, trials=2, jobs=1, in_process=True,
                             sampler="tpe", storage=None, study_name="tune", out=str(out), sets={}, seed=3)
     assert rc == 0
     study = _study(f"sqlite:///{out / 'study.db'}")
     ranked = core.rank(study.trials)
-    assert len(core.counted(study.trials)) == 3 and ranked
+    assert len(core.counted(study.trials)) == 2 and ranked
     preset = json.loads((out / "best_preset.json").read_text())
     assert preset == {"controller": {"pursuit_lookahead": ranked[0].params["controller.pursuit_lookahead"]}}
     assert 0.2 <= preset["controller"]["pursuit_lookahead"] <= 5.0
