@@ -207,6 +207,18 @@ def suggest(trial: Any, dims: list[Dim]) -> dict[str, Any]:
     return out
 
 
+def defaults_point(dims: list[Dim], base: dict[str, dict]) -> dict[str, Any]:
+    """The values the runs have without tuning (the models' defaults under ``base``, e.g. the --set
+    values and the law), for every dimension whose range holds its default: the study's first trial,
+    so the best trial is never worse than the defaults on the tuned runs."""
+    out = {}
+    for d in dims:
+        value = getattr(SERVICE_PARAMS[d.service]().merged(base.get(d.service, {})), d.name)
+        if (d.kind == "categorical" and value in d.choices) or (d.kind != "categorical" and d.low <= value <= d.high):
+            out[d.key] = value
+    return out
+
+
 def to_overrides(values: dict[str, Any], *layers: dict[str, dict]) -> dict[str, dict]:
     """``layers`` ({service: {param: value}}) merged in order, then the flat {service.param: value}."""
     out: dict[str, dict] = {}

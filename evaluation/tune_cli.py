@@ -31,6 +31,7 @@ from tqdm import tqdm
 
 from evaluation import tune as core
 from evaluation.runner import SCENARIOS_DIR, collect, run_one
+from schemas.params import ParamError
 from sim_bridge.lockstep import LOCKSTEP_TIMEOUT
 
 REPO = SCENARIOS_DIR.parent
@@ -256,6 +257,13 @@ def tune_main(suites: list[str], files: list[str], params: list[str], law: str |
                          "resume it with the same arguments, or start another with --study NAME")
     study.set_user_attr("config", cfg)
     requeued = _requeue_interrupted(study) if old is not None else 0
+    if old is None:
+        try:
+            base = core.defaults_point(dims, core.to_overrides({}, sets, fixed))
+        except ParamError:  # a --set the model refuses: the runs will say so
+            base = {}
+        if base:
+            study.enqueue_trial(base, user_attrs={"defaults": True})
     done = len(core.counted(study.get_trials(deepcopy=False)))
     print(f"[tune] study {study_name!r} in {storage or url}: {done} of {trials} trials done"
           + (f", {requeued} interrupted trial(s) to run again" if requeued else "")
@@ -359,7 +367,7 @@ def finish(study, out_dir: Path, holdout: list[str], final_eval: bool, jobs: int
         md += ["Every run also had: " + " ".join(core.set_lines(cfg["sets"])), ""]
     md += ["## Best trials", "", "| rank | trial | mean score | mean sim s | parameters |", "|---|---|---|---|---|"]
     for i, t in enumerate(ranked[:10], 1):
-        md.append(f"| {i} | {t.number} | {t.value:.4f} | {t.user_attrs.get('mean_time', math.nan):.2f} | {_fmt_params(t.params)} |")
+        md.append(f"| {i} | {t.number}{' (defaults)' if t.user_attrs.get('defaults') else ''} | {t.value:.4f} | {t.user_attrs.get('mean_time', math.nan):.2f} | {_fmt_params(t.params)} |")
     if not ranked:
         md.append("| - | - | - | - | no trial passed every run |")
     if failed:
@@ -392,11 +400,13 @@ def finish(study, out_dir: Path, holdout: list[str], final_eval: bool, jobs: int
                 table = compare_table(load_results(str(folder / "defaults" / "results.json")),
                                       load_results(str(folder / "best" / "results.json")), "defaults", "best")
                 (folder / "compare.md").write_text(table + "\n")
+                print(f"[tune] wallfollow compare {folder / 'defaults' / 'results.json'} {folder / 'best' / 'results.json'}:\n{table}")
                 md += ["", f"## defaults vs best: {label}", "", table]
             closing = ["| suite | law | defaults | tuned |", "|---|---|---|---|", *rows]
             md += ["", "## Closing note: defaults vs tuned", "", *closing, "",
                    "The holdout suites were not seen by the optimiser; a gain there is the honest one."]
             print("\n".join(closing))
+            (out_dir / "closing.md").write_text("\n".join(rows) + "\n")  # the rows, for the per-law summary of several laws
     else:
         print("[tune] no trial passed every run: no preset written (results.md says why each failed)")
         rc = 1
@@ -427,3 +437,22 @@ def apply_main(path: str, settings) -> int:
     print(f"[tune] applied {len(result.applied)} parameters from {path}")
     return 0
 
+
+
+def tune_laws(laws: list[str], study_name: str, out: str, **kw) -> int:
+    """One study per law (``STUDY-LAW`` in ``OUT/LAW/``), then ``OUT/results.md``: defaults vs tuned
+    on every suite, per law. Stops at the first law that was interrupted."""
+    rows, worst = [], 0
+    for law in laws:
+        print(f"[tune] law {law}: study {study_name}-{law}, outputs in {Path(out) / law}", flush=True)
+        rc = tune_main(law=law, study_name=f"{study_name}-{law}", out=str(Path(out) / law), **kw)
+        if rc == 130:
+            return rc
+        worst = max(worst, rc)
+        closing = Path(out) / law / "closing.md"
+        rows += closing.read_text().splitlines() if closing.exists() else [f"| - | {law} | no trial passed every run | - |"]
+    table = ["| suite | law | defaults | tuned |", "|---|---|---|---|", *rows]
+    Path(out, "results.md").write_text("# wallfollow tune: defaults vs tuned, per law\n\n" + "\n".join(table) + "\n\n"
+                                       + "\n".join(f"- {law}: [{law}/results.md]({law}/results.md)" for law in laws) + "\n")
+    print("\n".join(table))
+    return worst

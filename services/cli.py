@@ -216,7 +216,8 @@ def _tune_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", action="extend", nargs="+", default=[], metavar="FILE", help="scenario YAML files to tune on")
     p.add_argument("--param", action="append", default=[], metavar="SERVICE.NAME",
                    help="search this parameter over its bounds in schemas/params.py (repeatable)")
-    p.add_argument("--law", help="search this control law's parameters (schemas/params.py LAW_PARAMS) with the law fixed")
+    p.add_argument("--law", nargs="+", metavar="LAW", help="search this control law's parameters (schemas/params.py LAW_PARAMS) "
+                   "with the law fixed; several: one study each (STUDY-LAW in OUT/LAW/) and a per-law OUT/results.md")
     p.add_argument("--space", metavar="FILE", help="YAML/JSON {service.param: [low, high] | {low, high, log} | {choices: [...]}}")
     p.add_argument("--trials", type=int, default=40, help="trials in the study in all (a resumed study runs the rest; default 40)")
     p.add_argument("--jobs", "-j", type=int, default=1, metavar="N", help="N worker processes, each its own run or stack")
@@ -243,9 +244,12 @@ def cmd_tune(args: argparse.Namespace) -> int:
         return tune_cli.apply_main(args.apply, _settings(args))
     if args.join:
         return tune_cli.join_main(args.join, args.storage, args.out, args.jobs)
-    return tune_cli.tune_main(args.suite, args.scenario, args.param, args.law, args.space, args.trials, args.jobs, args.in_process,
-                              args.sampler, args.storage, args.study, args.out, _parse_sets(args.set), alpha=args.alpha,
-                              seed=args.seed, holdout=args.holdout_suite, final_eval=not args.no_eval)
+    kw = dict(suites=args.suite, files=args.scenario, params=args.param, space=args.space, trials=args.trials, jobs=args.jobs,
+              in_process=args.in_process, sampler=args.sampler, storage=args.storage, sets=_parse_sets(args.set), alpha=args.alpha,
+              seed=args.seed, holdout=args.holdout_suite, final_eval=not args.no_eval)
+    if args.law and len(args.law) > 1:
+        return tune_cli.tune_laws(args.law, args.study, args.out, **kw)
+    return tune_cli.tune_main(law=args.law[0] if args.law else None, study_name=args.study, out=args.out, **kw)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -113,13 +113,16 @@ def test_tiny_study_writes_preset_results_and_plots(tmp_path, tiny):
     study = _study(f"sqlite:///{out / 'study.db'}")
     ranked = core.rank(study.trials)
     assert len(core.counted(study.trials)) == 2 and ranked
+    first = study.trials[0]  # the defaults come first, so the best is never worse than them
+    assert first.user_attrs.get("defaults") and first.params == {"controller.pursuit_lookahead": ControllerParams().pursuit_lookahead}
+    assert ranked[0].value >= first.value
     preset = json.loads((out / "best_preset.json").read_text())
     assert preset == {"controller": {"pursuit_lookahead": ranked[0].params["controller.pursuit_lookahead"]}}
     assert 0.2 <= preset["controller"]["pursuit_lookahead"] <= 5.0
     lines = (out / "best_set.txt").read_text().split()
     assert _parse_sets([x for x in lines if x != "--set"]) == preset
     md = (out / "results.md").read_text()
-    assert "## Best trials" in md and f"| 1 | {ranked[0].number} | {ranked[0].value:.4f}" in md and "Closing note" in md
+    assert "## Best trials" in md and f"| 1 | {ranked[0].number}" in md and f"{ranked[0].value:.4f} |" in md and "Closing note" in md
     for png in ("optimization_history.png", "param_importances.png"):
         data = (out / png).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000, png
