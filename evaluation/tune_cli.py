@@ -118,12 +118,14 @@ def run_worker(url: str, study_name: str, index: int) -> int:
     worker_id = f"{socket.gethostname()}:{os.getpid()}"
     car = f"tune{os.getpid()}"
     stopping = threading.Event()
+    previous = {}
     if threading.current_thread() is threading.main_thread():
         def on_sigint(*_):
+            if stopping.is_set():  # a second Ctrl-C (or the parent's forwarded one) must not cut the clean-up short
+                return
             stopping.set()
             raise KeyboardInterrupt
-        signal.signal(signal.SIGINT, on_sigint)
-        signal.signal(signal.SIGTERM, on_sigint)
+        previous = {sig: signal.signal(sig, on_sigint) for sig in (signal.SIGINT, signal.SIGTERM)}
     bar = tqdm(desc=f"worker {index}", unit="trial", position=index, leave=True, dynamic_ncols=True)
     ran = 0
 
@@ -164,6 +166,8 @@ def run_worker(url: str, study_name: str, index: int) -> int:
             study.optimize(objective, catch=(TrialFailed,), callbacks=[after], gc_after_trial=False)
     finally:
         bar.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return ran
 
 
@@ -283,6 +287,7 @@ def join_main(study_name: str, storage: str | None, out: str, jobs: int, wait: f
     optuna.logging.set_verbosity(optuna.logging.ERROR)
     url = storage_url(storage, Path(out))
     deadline = time.monotonic() + wait
+    waiting = False
     while True:
         try:
             study = optuna.load_study(study_name=study_name, storage=open_storage(url))
@@ -292,6 +297,9 @@ def join_main(study_name: str, storage: str | None, out: str, jobs: int, wait: f
             pass
         if time.monotonic() > deadline:
             raise SystemExit(f"tune --join: no study {study_name!r} in {storage or url} after {wait:g} s")
+        if not waiting:
+            print(f"[tune] waiting up to {wait:g} s for study {study_name!r} in {storage or url}", flush=True)
+            waiting = True
         time.sleep(0.5)
     print(f"[tune] joining study {study_name!r} ({_best_text(study)})", flush=True)
     if not _run_workers(url, study_name, jobs):

@@ -156,7 +156,7 @@ def _cli(*args: str, **kw) -> subprocess.Popen:
 
 def test_ctrl_c_stops_cleanly_and_the_study_resumes(tmp_path, tiny):
     out = tmp_path / "out"
-    args = ["--scenario", tiny, "--param", "controller.pursuit_lookahead", "--trials", "8", "--in-process", "--no-eval",
+    args = ["--scenario", tiny, "--param", "controller.pursuit_lookahead", "--trials", "5", "--in-process", "--no-eval",
             "--out", str(out), "--seed", "5"]
     proc = _cli(*args, start_new_session=True)
     storage = f"sqlite:///{out / 'study.db'}"
@@ -164,12 +164,13 @@ def test_ctrl_c_stops_cleanly_and_the_study_resumes(tmp_path, tiny):
     done = 0
     while time.monotonic() < deadline and proc.poll() is None:
         try:
-            done = len(core.counted(_study(storage).trials))
-        except (KeyError, Exception):
-            done = 0
-        if done >= 1:
-            break
-        time.sleep(0.3)
+            trials = _study(storage).trials
+        except Exception:  # the study is not there yet
+            trials = []
+        done = len(core.counted(trials))
+        if done >= 1 and any(t.state == optuna.trial.TrialState.RUNNING for t in trials):
+            break  # stop it in the middle of a trial
+        time.sleep(0.1)
     assert done >= 1, "no trial finished within 60 s"
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C in a terminal reaches the whole group
     text, _ = proc.communicate(timeout=60)
@@ -177,14 +178,14 @@ def test_ctrl_c_stops_cleanly_and_the_study_resumes(tmp_path, tiny):
     assert "The same command resumes study 'tune'" in text
     before = _study(storage).trials
     first = [(t.number, t.params) for t in core.counted(before)]
-    assert 1 <= len(first) < 8
+    assert 1 <= len(first) < 5
     cut = core.interrupted(before)
-    rc = tune_cli.tune_main([], [tiny], ["controller.pursuit_lookahead"], None, None, trials=8, jobs=1, in_process=True,
+    rc = tune_cli.tune_main([], [tiny], ["controller.pursuit_lookahead"], None, None, trials=5, jobs=1, in_process=True,
                             sampler="tpe", storage=None, study_name="tune", out=str(out), sets={}, seed=5, final_eval=False)
     assert rc == 0
     after = _study(storage).trials
     kept = [(t.number, t.params) for t in core.counted(after)]
-    assert len(kept) == 8 and kept[:len(first)] == first  # the same study, continued to its target
+    assert len(kept) == 5 and kept[:len(first)] == first  # the same study, continued to its target
     for t in cut:  # a trial cut short by Ctrl-C is run again
         assert t.params in [p for _, p in kept], t.number
 
@@ -251,23 +252,39 @@ def postgres():
 
 
 def test_two_workers_on_one_study_in_postgresql(postgres, tmp_path, tiny):
+    import threading
+
     tune_cli.open_storage(tune_cli.storage_url(postgres, tmp_path))  # the tables, before two processes race to create them
     joiner = _cli("--join", "pg", "--storage", postgres, "--out", str(tmp_path / "joiner"))
-    owner = _cli("--scenario", tiny, "--param", "controller.pursuit_lookahead", "--trials", "4", "--in-process", "--no-eval",
-                 "--storage", postgres, "--study", "pg", "--out", str(tmp_path / "owner"), "--seed", "1")
+    lines: list[str] = []
+    waiting = threading.Event()
+
+    def read() -> None:
+        for line in joiner.stdout:
+            lines.append(line)
+            if "waiting up to" in line:
+                waiting.set()
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
     try:
-        text_owner, _ = owner.communicate(timeout=150)
-        text_joiner, _ = joiner.communicate(timeout=60)
+        assert waiting.wait(90), "".join(lines)
+        # this test process is the other worker: it creates the study the joiner is waiting for
+        rc = tune_cli.tune_main([], [tiny], ["controller.pursuit_lookahead"], None, None, trials=4, jobs=1, in_process=True,
+                                sampler="tpe", storage=postgres, study_name="pg", out=str(tmp_path / "owner"), sets={}, seed=1,
+                                final_eval=False)
+        joiner.wait(timeout=60)
+        reader.join(5)
     finally:
-        for p in (owner, joiner):
-            if p.poll() is None:
-                p.kill()
-                p.wait()
-    assert owner.returncode == 0, text_owner
-    assert joiner.returncode == 0, text_joiner
+        if joiner.poll() is None:
+            joiner.kill()
+            joiner.wait()
+    assert rc == 0
+    assert joiner.returncode == 0, "".join(lines)
     study = _study(postgres, "pg")
     done = core.counted(study.trials)
     assert len(done) >= 4 and all(t.state == optuna.trial.TrialState.COMPLETE for t in done)
     workers = {t.user_attrs["worker"] for t in done}
     assert len(workers) == 2, workers  # both processes ran trials of the one study
+    assert f":{joiner.pid}" in " ".join(workers)
     assert (tmp_path / "owner" / "best_preset.json").exists() and not (tmp_path / "owner" / "study.db").exists()
