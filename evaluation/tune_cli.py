@@ -103,14 +103,18 @@ def _best_text(study) -> str:
     return f"{done}/{study.user_attrs['config']['trials']} done, best " + (f"{ranked[0].value:.4f} (#{ranked[0].number})" if ranked else "-")
 
 
-def run_worker(url: str, study_name: str, index: int) -> int:
+def run_worker(url: str, study_name: str, index: int, out: str = "out/tune") -> int:
     """Run trials of the study until it has its ``--trials``; return how many this worker ran.
-    Each trial evaluates every run in this process (``in_process``) or on its own lockstep stack."""
+    Each trial evaluates every run in this process (``in_process``) or on its own lockstep stack,
+    whose services write their output to ``OUT/logs/<host>-<pid>/<run>/`` (the latest trial's)."""
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.ERROR)
     storage = open_storage(url)
     study = optuna.load_study(study_name=study_name, storage=storage)
+    with warnings.catch_warnings():  # a trial of a worker that was killed is failed (and retried) before we count
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        optuna.storages.fail_stale_trials(study)
     cfg = study.user_attrs["config"]
     study.sampler = make_sampler(cfg["sampler"], cfg.get("seed"), index)
     dims = core.dims_from_json(cfg["dims"])
@@ -136,7 +140,9 @@ def run_worker(url: str, study_name: str, index: int) -> int:
         scores = []
         for run in runs:
             bar.set_postfix_str(f"#{trial.number} {run.key} | {_best_text(study)}")
-            score, _, _ = run_one(run, cfg["in_process"], overrides, cfg["alpha"], lockstep_timeout=cfg["lockstep_timeout"], car=car)
+            log_dir = None if cfg["in_process"] else str(Path(out) / "logs" / worker_id.replace(":", "-") / run.key)
+            score, _, _ = run_one(run, cfg["in_process"], overrides, cfg["alpha"], log_dir=log_dir,
+                                  lockstep_timeout=cfg["lockstep_timeout"], car=car)
             if stopping.is_set():  # a run cut short by Ctrl-C is not the parameters' fault
                 raise KeyboardInterrupt
             scores.append(score)
@@ -171,9 +177,9 @@ def run_worker(url: str, study_name: str, index: int) -> int:
     return ran
 
 
-def _worker_entry(url: str, study_name: str, index: int) -> None:
+def _worker_entry(url: str, study_name: str, index: int, out: str) -> None:
     try:
-        run_worker(url, study_name, index)
+        run_worker(url, study_name, index, out)
     except KeyboardInterrupt:
         sys.exit(130)
 
@@ -194,16 +200,16 @@ def _requeue_interrupted(study) -> int:
     return n
 
 
-def _run_workers(url: str, study_name: str, jobs: int) -> bool:
+def _run_workers(url: str, study_name: str, jobs: int, out: str) -> bool:
     """``jobs`` workers on the study (this process for one); False when stopped by Ctrl-C."""
     if jobs == 1:
         try:
-            run_worker(url, study_name, 0)
+            run_worker(url, study_name, 0, out)
             return True
         except KeyboardInterrupt:
             return False
     ctx = multiprocessing.get_context("spawn")
-    procs = [ctx.Process(target=_worker_entry, args=(url, study_name, i), name=f"tune-worker-{i}") for i in range(jobs)]
+    procs = [ctx.Process(target=_worker_entry, args=(url, study_name, i, out), name=f"tune-worker-{i}") for i in range(jobs)]
     for p in procs:
         p.start()
     interrupted = False
@@ -273,7 +279,7 @@ def tune_main(suites: list[str], files: list[str], params: list[str], law: str |
           + (f", {requeued} interrupted trial(s) to run again" if requeued else "")
           + f"; {sampler}, {jobs} worker(s), {'in-process' if in_process else 'lockstep stacks'}; space: "
           + ", ".join(d.describe() for d in dims) + (f"; fixed {fixed}" if fixed else ""), flush=True)
-    if not _run_workers(url, study_name, jobs):
+    if not _run_workers(url, study_name, jobs, str(out_dir)):
         done = len(core.counted(study.get_trials(deepcopy=False)))
         print(f"\n[tune] stopped: {done} of {trials} trials done. The same command resumes study {study_name!r}.", flush=True)
         return 130
@@ -302,7 +308,7 @@ def join_main(study_name: str, storage: str | None, out: str, jobs: int, wait: f
             waiting = True
         time.sleep(0.5)
     print(f"[tune] joining study {study_name!r} ({_best_text(study)})", flush=True)
-    if not _run_workers(url, study_name, jobs):
+    if not _run_workers(url, study_name, jobs, out):
         print(f"\n[tune] stopped; run the same command to join again ({_best_text(study)})", flush=True)
         return 130
     print(f"[tune] study {study_name!r}: {_best_text(study)}", flush=True)
@@ -326,9 +332,11 @@ def _plots(study, out_dir: Path) -> list[str]:
     notes = []
     for name, draw in (("optimization_history", ovm.plot_optimization_history), ("param_importances", ovm.plot_param_importances)):
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
                 ax = draw(study)
+            notes += [f"{name}.png: {w.message}" for w in caught if issubclass(w.category, UserWarning)
+                      and not issubclass(w.category, optuna.exceptions.ExperimentalWarning) and "legend" not in str(w.message)]
             fig = ax.figure if hasattr(ax, "figure") else ax.flat[0].figure
             fig.set_size_inches(8, 5)
             fig.tight_layout()
