@@ -105,10 +105,16 @@ def _study(storage: str, name: str = "tune"):
     return optuna.load_study(study_name=name, storage=tune_cli.open_storage(tune_cli.storage_url(storage, Path("."))))
 
 
-def test_tiny_study_writes_preset_results_and_plots(tmp_path, tiny):
+def test_tiny_study_writes_preset_results_and_plots(tmp_path, tiny, monkeypatch):
+    import evaluation.runner
+
+    suites = tmp_path / "suites"  # a holdout suite of one run (the suites are the folders of scenarios/)
+    (suites / "hold").mkdir(parents=True)
+    (suites / "hold" / "tiny_hold.yaml").write_text(TINY.replace("name: tiny_straight", "name: tiny_hold").replace("distance: 1.0", "distance: 1.5"))
+    monkeypatch.setattr(evaluation.runner, "SCENARIOS_DIR", suites)
     out = tmp_path / "out"
     rc = tune_cli.tune_main([], [tiny], ["controller.pursuit_lookahead"], None, None, trials=2, jobs=1, in_process=True,
-                            sampler="tpe", storage=None, study_name="tune", out=str(out), sets={}, seed=3)
+                            sampler="tpe", storage=None, study_name="tune", out=str(out), sets={}, seed=3, holdout=["hold"])
     assert rc == 0
     study = _study(f"sqlite:///{out / 'study.db'}")
     ranked = core.rank(study.trials)
@@ -130,6 +136,12 @@ def test_tiny_study_writes_preset_results_and_plots(tmp_path, tiny):
     assert best["results"][0]["params"]["controller"]["pursuit_lookahead"] == preset["controller"]["pursuit_lookahead"]
     assert abs(best["results"][0]["score"] - ranked[0].value) < 1e-12  # the best trial's runs again: deterministic
     assert list((out / "best").glob("*.png")) and (out / "compare.md").read_text().startswith("| suite |")
+    hold = json.loads((out / "holdout_hold" / "best" / "results.json").read_text())["results"]
+    assert [r["scenario"] for r in hold] == ["tiny_hold"] and hold[0]["params"]["controller"]["pursuit_lookahead"] == preset["controller"]["pursuit_lookahead"]
+    note = md[md.index("## Closing note"):]
+    assert "tiny_straight.yaml (tuned on) | pursuit |" in note and "| hold (holdout) | pursuit |" in note
+    (row,) = [line for line in note.splitlines() if line.startswith("| hold (holdout)")]
+    assert row.endswith(f"1/1 passed, mean {hold[0]['score']:.4f} |")
 
 
 def test_a_failing_trial_is_recorded_with_why(tmp_path, tiny):
