@@ -201,7 +201,8 @@ def _requeue_interrupted(study) -> int:
 
 
 def _run_workers(url: str, study_name: str, jobs: int, out: str) -> bool:
-    """``jobs`` workers on the study (this process for one); False when stopped by Ctrl-C."""
+    """``jobs`` workers on the study (this process for one); False when stopped by Ctrl-C. A worker
+    that crashed is a SystemExit with its exit code (the study keeps what it did)."""
     if jobs == 1:
         try:
             run_worker(url, study_name, 0, out)
@@ -226,7 +227,13 @@ def _run_workers(url: str, study_name: str, jobs: int, out: str) -> bool:
             if p.is_alive():
                 p.terminate()
                 p.join(5)
-    return not interrupted and all(p.exitcode == 0 for p in procs)
+    if interrupted or any(p.exitcode == 130 for p in procs):
+        return False
+    crashed = [f"{p.name} (exit code {p.exitcode})" for p in procs if p.exitcode != 0]
+    if crashed:
+        raise SystemExit(f"tune: {', '.join(crashed)} failed (its traceback is above); the study keeps its trials, "
+                         "the same command resumes it")
+    return True
 
 
 def _config(args_cfg: dict) -> dict:
@@ -294,9 +301,10 @@ def join_main(study_name: str, storage: str | None, out: str, jobs: int, wait: f
     url = storage_url(storage, Path(out))
     deadline = time.monotonic() + wait
     waiting = False
+    storage_ = open_storage(url)
     while True:
         try:
-            study = optuna.load_study(study_name=study_name, storage=open_storage(url))
+            study = optuna.load_study(study_name=study_name, storage=storage_)
             if "config" in study.user_attrs:
                 break
         except KeyError:

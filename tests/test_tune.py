@@ -168,11 +168,11 @@ def _cli(*args: str, **kw) -> subprocess.Popen:
 
 def test_ctrl_c_stops_cleanly_and_the_study_resumes(tmp_path, tiny):
     out = tmp_path / "out"
-    args = ["--scenario", tiny, "--param", "controller.pursuit_lookahead", "--trials", "5", "--in-process", "--no-eval",
+    args = ["--scenario", tiny, "--param", "controller.pursuit_lookahead", "--trials", "5", "--jobs", "2", "--in-process", "--no-eval",
             "--out", str(out), "--seed", "5"]
     proc = _cli(*args, start_new_session=True)
     storage = f"sqlite:///{out / 'study.db'}"
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 180  # two spawned workers start slowly on a loaded machine
     done = 0
     while time.monotonic() < deadline and proc.poll() is None:
         try:
@@ -183,9 +183,10 @@ def test_ctrl_c_stops_cleanly_and_the_study_resumes(tmp_path, tiny):
         if done >= 1 and any(t.state == optuna.trial.TrialState.RUNNING for t in trials):
             break  # stop it in the middle of a trial
         time.sleep(0.1)
-    assert done >= 1, "no trial finished within 60 s"
+    assert done >= 1, "no trial finished within 180 s"
+    assert proc.poll() is None, "the study ended before it could be interrupted"
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C in a terminal reaches the whole group
-    text, _ = proc.communicate(timeout=60)
+    text, _ = proc.communicate(timeout=120)
     assert proc.returncode == 130, text
     assert "The same command resumes study 'tune'" in text
     before = _study(storage).trials
