@@ -389,11 +389,22 @@ def finish(study, out_dir: Path, holdout: list[str], final_eval: bool, jobs: int
           f"Passing trials are ranked by mean score (to {core.TIE_DIGITS} decimals), then mean simulated time.", ""]
     if cfg["sets"]:
         md += ["Every run also had: " + " ".join(core.set_lines(cfg["sets"])), ""]
-    md += ["## Best trials", "", "| rank | trial | mean score | mean sim s | parameters |", "|---|---|---|---|---|"]
+    per_suite = sorted({k.split("/")[0] for t in ranked for k in t.user_attrs.get("scores", {})})
+
+    def suite_mean(t, suite: str) -> str:
+        v = [x for k, x in t.user_attrs.get("scores", {}).items() if k.split("/")[0] == suite]
+        return f"{sum(v) / len(v):.4f}" if v else "-"
+
+    md += ["## Best trials", "", "| rank | trial | mean score | " + "".join(f"{s} | " for s in per_suite) + "mean sim s | parameters |",
+           "|---|---|---|" + "---|" * len(per_suite) + "---|---|"]
     for i, t in enumerate(ranked[:10], 1):
-        md.append(f"| {i} | {t.number}{' (defaults)' if t.user_attrs.get('defaults') else ''} | {t.value:.4f} | {t.user_attrs.get('mean_time', math.nan):.2f} | {_fmt_params(t.params)} |")
+        md.append(f"| {i} | {t.number}{' (defaults)' if t.user_attrs.get('defaults') else ''} | {t.value:.4f} | "
+                  + "".join(f"{suite_mean(t, s)} | " for s in per_suite)
+                  + f"{t.user_attrs.get('mean_time', math.nan):.2f} | {_fmt_params(t.params)} |")
     if not ranked:
         md.append("| - | - | - | - | no trial passed every run |")
+    elif per_suite:
+        md += ["", "The suite columns are the mean score of the trial's runs in that suite (a file outside a suite is in its folder's)."]
     if failed:
         md += ["", "## Failed trials", ""]
         md += [f"- trial {t.number} ({_fmt_params(t.params)}): {'; '.join(t.user_attrs['failures'])}" for t in failed[:20]]

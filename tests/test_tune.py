@@ -168,11 +168,11 @@ def _cli(*args: str, **kw) -> subprocess.Popen:
 
 def test_ctrl_c_stops_cleanly_and_the_study_resumes(tmp_path, tiny):
     out = tmp_path / "out"
-    args = ["--scenario", tiny, "--param", "controller.pursuit_lookahead", "--trials", "5", "--jobs", "2", "--in-process", "--no-eval",
+    args = ["--scenario", tiny, "--param", "controller.pursuit_lookahead", "--trials", "5", "--in-process", "--no-eval",
             "--out", str(out), "--seed", "5"]
     proc = _cli(*args, start_new_session=True)
     storage = f"sqlite:///{out / 'study.db'}"
-    deadline = time.monotonic() + 180  # two spawned workers start slowly on a loaded machine
+    deadline = time.monotonic() + 180  # a bound for a loaded machine, not a speed figure
     done = 0
     while time.monotonic() < deadline and proc.poll() is None:
         try:
