@@ -101,6 +101,21 @@ def test_space_from_the_models_bounds(tmp_path):
         core.load_space(space)
 
 
+def test_trials_rank_by_mean_score_then_time():
+    def trial(value, time_s, state=optuna.trial.TrialState.COMPLETE, **attrs):
+        return optuna.trial.create_trial(value=value if state == optuna.trial.TrialState.COMPLETE else None, state=state,
+                                         user_attrs={"mean_time": time_s, **attrs})
+
+    slow, fast, worse = trial(0.99994, 5.0), trial(0.99996, 4.0), trial(0.9990, 1.0)
+    failed = trial(None, 1.0, optuna.trial.TrialState.FAIL, failures=["x: collision"])
+    cut = trial(None, 1.0, optuna.trial.TrialState.FAIL)
+    for i, t in enumerate((slow, fast, worse, failed, cut)):
+        t.number = i
+    assert core.rank([slow, fast, worse, failed, cut]) == [fast, slow, worse]  # equal to 4 decimals: the faster first
+    assert core.rank([trial(0.9999, 9.0), trial(0.9990, 1.0)])[0].value == 0.9999  # a better score beats any time
+    assert core.counted([slow, failed, cut]) == [slow, failed] and core.interrupted([slow, failed, cut]) == [cut]
+
+
 def _study(storage: str, name: str = "tune"):
     return optuna.load_study(study_name=name, storage=tune_cli.open_storage(tune_cli.storage_url(storage, Path("."))))
 
