@@ -41,6 +41,15 @@ if [ "$had_digest" != "$digest" ] || { [ "$want" = test ] && [ "$had_extra" != t
   rm -f .venv/.installed .venv/.installed\[test\]  # the stamps of earlier versions of this script
   echo "$digest $extra" > "$stamp"
 fi
+if [ "$want" = test ] && ! ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+    echo "installing postgresql for the distributed tune test (apt-get)"
+    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql >/dev/null) \
+      || echo "postgresql could not be installed: the PostgreSQL tune test will be skipped" >&2
+  else
+    echo "postgresql not found and not root: the PostgreSQL tune test will be skipped" >&2
+  fi
+fi
 if [ "$want" = test ] && ! command -v chromium >/dev/null 2>&1; then
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
     echo "installing chromium for the browser tests (apt-get)"
