@@ -121,14 +121,17 @@ class LidarSpec(_Strict):
 
 
 class VehicleSpec(_Strict):
-    """Optional realism, on by default in scenarios (evaluation) and off in the plain live stack."""
+    """The car's actuators, from ``schemas.car`` unless given; on in every scenario (``realism:
+    false`` gives the ideal car whose speed and steering jump to the command)."""
 
     realism: bool = True
-    max_accel: Positive = 3.5
-    """m/s^2."""
-    max_steering_rate: Positive = 3.2
+    max_accel: Positive = car.MAX_ACCEL_MPS2
+    """m/s^2 while |speed| grows."""
+    max_decel: Positive = car.MAX_DECEL_MPS2
+    """m/s^2 while |speed| shrinks (braking)."""
+    max_steering_rate: Positive = car.MAX_STEERING_RATE_RADPS
     """rad/s (f1tenth_gym's sv_max)."""
-    command_latency: Annotated[float, Field(ge=0.0, le=0.5)] = 0.02
+    command_latency: Annotated[float, Field(ge=0.0, le=0.5)] = car.COMMAND_LATENCY_S
     """s from the command reaching the simulator to the car acting on it."""
 
 
@@ -157,7 +160,7 @@ class Scenario(_Strict):
         sim = {
             "map": self.map, "start_x": self.start.x, "start_y": self.start.y, "start_yaw": self.start.yaw,
             "clock": self.clock, "lidar_profile": self.lidar.profile, "dropout": self.lidar.dropout,
-            "realism": self.vehicle.realism, "max_accel": self.vehicle.max_accel,
+            "realism": self.vehicle.realism, "max_accel": self.vehicle.max_accel, "max_decel": self.vehicle.max_decel,
             "max_steering_rate": self.vehicle.max_steering_rate, "command_latency": self.vehicle.command_latency,
             "side": self.side, "seed": self.seed,
             "obstacles": [o.model_dump() for o in self.obstacles], "end": self.end.model_dump(),

@@ -6,6 +6,10 @@ Collision footprint: a box ``schemas.car.CAR_LENGTH_M`` = 0.55 m long (wheelbase
 0.2 m wide. It is tested against the map at half-cell spacing over its whole area and against
 obstacles exactly; the motion is cut into sub-steps of at most ``MAX_SUBSTEP_M`` so a fast car
 cannot jump over a thin post. A collision stops the car at its last free pose and is reported.
+
+Commands are clipped to the car's limits when they arrive (``vehicle.clip_command``), before
+anything is sized from them: the number of sub-steps follows the speed the car can reach, at most
+``max_speed * dt / MAX_SUBSTEP_M`` a step (10 at 4 m/s and 40 Hz), whatever was commanded.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from schemas.scenario import EndCondition, Obstacle
 from sim_bridge.lidar import LidarProfile, PROFILES, cast_beams
 from sim_bridge.obstacles import ObstacleField
 from sim_bridge.occupancy_map import OccupancyMap
-from sim_bridge.vehicle import VehicleLimits, VehicleState, step
+from sim_bridge.vehicle import VehicleLimits, VehicleState, clip_command, step
 
 FOOTPRINT_LENGTH_M = car.CAR_LENGTH_M
 FOOTPRINT_REAR_M = car.CAR_REAR_OVERHANG_M
@@ -42,7 +46,7 @@ class Simulator:
         limits: VehicleLimits = VehicleLimits(),
         seed: int = 0,
         obstacles: list[Obstacle] = (),
-        command_latency: float = 0.0,
+        command_latency: float = car.COMMAND_LATENCY_S,
         side: str = "left",
         end: EndCondition | None = None,
     ) -> None:
@@ -118,6 +122,7 @@ class Simulator:
         condition is met the car is held still.
         """
         t_end = self.time + dt
+        speed, steering = clip_command(speed, steering, self.limits)
         self._pending.append((self.time + self.command_latency, speed, steering))
         while self.time < t_end - 1e-12:
             while self._pending and self._pending[0][0] <= self.time + 1e-12:
@@ -136,8 +141,10 @@ class Simulator:
             self.state.speed = 0.0
             self.obstacles.update(self.time, self.travelled)
             return
-        # sub-steps: short enough for the collision check and for the rate limits to act smoothly
-        reach = max(abs(self.state.speed), abs(speed)) * dt
+        # sub-steps: short enough for the collision check and for the rate limits to act smoothly,
+        # sized from speeds the car can have (the command is clipped in advance())
+        speed, steering = clip_command(speed, steering, self.limits)
+        reach = min(max(abs(self.state.speed), abs(speed)), self.limits.max_speed) * dt
         n = max(1, int(math.ceil(reach / MAX_SUBSTEP_M)))
         h = dt / n
         for i in range(n):

@@ -46,10 +46,13 @@ def test_a_car_held_by_safety_restarts_after_auto_reset_seconds(make_bridge):
     start = (bridge.sim.state.x, bridge.sim.state.y)
     drive(bridge, "autonomy", 1.0, 1.0)
     assert abs(bridge.sim.state.x - start[0]) + abs(bridge.sim.state.y - start[1]) > 0.5
-    times = drive(bridge, "safety", 0.0, 1.0)
+    v0, p = bridge.sim.state.speed, bridge.node.params
+    times = drive(bridge, "safety", 0.0, 1.2)
     restarted = [i for i in range(1, len(times)) if times[i] < times[i - 1]]
     assert len(restarted) == 1, times
-    assert 0.45 <= times[restarted[0] - 1] - 1.0 <= 0.6  # held ~0.5 s of sim time, then a new run
+    # The hold counts from standstill: latency, then braking from v0, then 0.5 s held, then a new run.
+    held_from = p.command_latency + v0 / p.max_decel
+    assert 0.5 <= times[restarted[0] - 1] - 1.0 - held_from <= 0.5 + 2 / 40
     assert abs(bridge.sim.state.x - start[0]) < 0.05 and abs(bridge.sim.state.y - start[1]) < 0.05
 
 

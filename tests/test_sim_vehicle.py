@@ -11,7 +11,7 @@ from schemas.scenario import Box, EndCondition, Goal, Moving, Post
 from sim_bridge.lidar import PROFILES
 from sim_bridge.occupancy_map import OccupancyMap, load_map
 from sim_bridge.simulator import Simulator
-from sim_bridge.vehicle import VehicleLimits, VehicleState, step
+from sim_bridge.vehicle import IDEAL, VehicleLimits, VehicleState, step
 
 
 def open_room(size=20.0, res=0.05) -> OccupancyMap:
@@ -26,7 +26,7 @@ def test_constant_steering_follows_the_closed_form_arc(steer):
     v, T, L = 1.5, 2.0, car.WHEELBASE_M
     s = VehicleState(0.0, 0.0, 0.0, speed=v, steering=steer)
     for _ in range(80):
-        s = step(s, v, steer, T / 80, VehicleLimits())
+        s = step(s, v, steer, T / 80, IDEAL)
     R = L / math.tan(steer)
     yaw = v * T / R
     assert s.x == pytest.approx(R * math.sin(yaw), abs=1e-9)
@@ -35,7 +35,7 @@ def test_constant_steering_follows_the_closed_form_arc(steer):
 
 
 def test_straight_line_and_limits_are_clipped():
-    s = step(VehicleState(1.0, 2.0, math.pi / 2), 10.0, 1.0, 0.5, VehicleLimits())
+    s = step(VehicleState(1.0, 2.0, math.pi / 2), 10.0, 1.0, 0.5, IDEAL)
     assert s.speed == car.MAX_SPEED_MPS and s.steering == car.MAX_STEERING_RAD
 
 
@@ -52,7 +52,7 @@ def test_acceleration_and_steering_rate_limits():
 
 
 def test_command_latency_delays_the_car():
-    sim = Simulator(open_room(), Pose(x=5.0, y=5.0, yaw=0.0), command_latency=0.1)
+    sim = Simulator(open_room(), Pose(x=5.0, y=5.0, yaw=0.0), limits=IDEAL, command_latency=0.1)
     sim.advance(1.0, 0.0, 0.05)
     assert sim.state.x == 5.0  # the command has not reached the wheels yet
     sim.advance(1.0, 0.0, 0.1)
@@ -103,7 +103,7 @@ def test_box_blocks_beams_and_the_car():
 
 def test_moving_foot_enters_the_path_at_a_distance():
     foot = Moving(name="foot", start=(9.0, 7.0), end=(9.0, 5.0), speed=1.0, at_distance=1.0, radius=0.06)
-    sim = Simulator(open_room(), Pose(x=5.0, y=5.0, yaw=0.0), obstacles=[foot])
+    sim = Simulator(open_room(), Pose(x=5.0, y=5.0, yaw=0.0), obstacles=[foot], limits=IDEAL, command_latency=0.0)
     ahead = lambda: float(sim.scan().ranges[540])
     assert ahead() > 10.0 or not np.isfinite(ahead())  # the path is clear: the foot waits off to the side
     sim.advance(1.0, 0.0, 0.9)
@@ -171,3 +171,77 @@ def test_a_foot_with_hold_steps_back_out():
     assert ys[15] == pytest.approx(6.0)  # t = 4 s: half way out
     assert ys[19] == pytest.approx(7.0)  # back where it started
     assert sim.truth().moving_obstacles == [(9.0, pytest.approx(7.0), 0.06)]
+
+
+def test_the_default_car_is_the_car_of_schemas_car():
+    lim = VehicleLimits()
+    assert (lim.max_accel, lim.max_decel, lim.max_steering_rate) == (car.MAX_ACCEL_MPS2, car.MAX_DECEL_MPS2, car.MAX_STEERING_RATE_RADPS)
+    sim = Simulator(open_room(), Pose(x=5.0, y=5.0, yaw=0.0))
+    assert sim.limits == lim and sim.command_latency == car.COMMAND_LATENCY_S
+    from schemas.params import SimParams
+    from sim_bridge.bridge import make_simulator
+    live = make_simulator(SimParams())
+    assert live.limits == lim and live.command_latency == car.COMMAND_LATENCY_S
+
+
+@pytest.mark.parametrize("accel, decel", [(3.5, 3.5), (2.0, 5.0), (6.0, 1.5)])
+@pytest.mark.parametrize("v0", [0.5, 1.0, 2.0, 4.0])
+def test_braking_takes_v_over_decel_and_v_squared_over_2_decel(accel, decel, v0):
+    lim = VehicleLimits(max_accel=accel, max_decel=decel)
+    s, t, h = VehicleState(0.0, 0.0, 0.0, speed=v0), 0.0, 0.001
+    while s.speed > 0.0:
+        s = step(s, 0.0, 0.0, h, lim)
+        t += h
+    assert s.speed == 0.0
+    assert t == pytest.approx(v0 / decel, abs=1.5 * h)  # to the sub-step, float sums aside
+    assert s.x == pytest.approx(v0 * v0 / (2 * decel), abs=v0 * h)
+    # and speeding up back to v0 takes v0 / accel
+    t = 0.0
+    while s.speed < v0:
+        s = step(s, v0, 0.0, h, lim)
+        t += h
+    assert t == pytest.approx(v0 / accel, abs=1.5 * h)
+
+
+def test_a_reversal_brakes_to_zero_then_accelerates():
+    lim = VehicleLimits(max_accel=1.0, max_decel=4.0)
+    s = step(VehicleState(0.0, 0.0, 0.0, speed=1.0), -4.0, 0.0, 0.5, lim)
+    # 0.25 s braking 1 -> 0 at 4 m/s^2, then 0.25 s at 1 m/s^2 backwards
+    assert s.speed == pytest.approx(-0.25)
+
+
+def test_simulator_stops_after_latency_plus_braking():
+    v0 = 2.0
+    sim = Simulator(open_room(), Pose(x=3.0, y=5.0, yaw=0.0), limits=VehicleLimits(max_decel=5.0), command_latency=0.02)
+    while sim.state.speed < v0:
+        sim.advance(v0, 0.0, 0.025)
+    x0, t0 = sim.state.x, sim.time
+    while sim.state.speed > 0.0:
+        sim.advance(0.0, 0.0, 0.001)
+    assert sim.time - t0 == pytest.approx(0.02 + v0 / 5.0, abs=0.0015)
+    assert sim.state.x - x0 == pytest.approx(v0 * 0.02 + v0 * v0 / (2 * 5.0), abs=0.005)
+
+
+class CountingSimulator(Simulator):
+    """The real simulator, counting its collision checks (one per sub-step)."""
+
+    checks = 0
+
+    def footprint_hit(self, s):
+        self.checks += 1
+        return super().footprint_hit(s)
+
+
+@pytest.mark.parametrize("speed, steering", [(1e308, 0.0), (-1e308, 1e308), (1e5, -1e5), (float("nan"), float("inf"))])
+def test_an_absurd_command_costs_what_the_top_speed_costs(speed, steering):
+    """Sub-steps follow the clipped speed: a command of 1e308 m/s costs the same as 4 m/s."""
+    def checks(v, s):
+        sim = CountingSimulator(open_room(), Pose(x=5.0, y=10.0, yaw=0.0), limits=IDEAL)
+        sim.advance(v, s, 0.025)
+        sim.advance(v, s, 0.025)
+        return sim.checks, sim
+    top, _ = checks(math.copysign(car.MAX_SPEED_MPS, speed) if speed == speed else 0.0, 0.0)
+    absurd, sim = checks(speed, steering)
+    assert absurd <= top
+    assert abs(sim.state.speed) <= car.MAX_SPEED_MPS and abs(sim.state.steering) <= car.MAX_STEERING_RAD
+    assert math.isfinite(sim.state.x) and math.isfinite(sim.state.y)
