@@ -29,6 +29,10 @@ from schemas.messages import (
     WallEnd,
     Walls,
     WallSegment,
+    drive_problem,
+    ranges_problem,
+    scan_problem,
+    stamp_problem,
 )
 
 SCHEMA_VERSION = 1
@@ -95,13 +99,9 @@ def _encode_scan(m: LaserScan) -> bytes:
 def _decode_scan(payload: memoryview, offset: int) -> LaserScan:
     (stamp, seq, a_min, a_max, a_inc, t_inc, scan_time, r_min, r_max, n, n_int) = _unpack(_SCAN, payload, offset, "LaserScan header")
     offset += _SCAN.size
-    _check_finite("stamp", stamp)
-    _check_finite("angle_min/angle_max/angle_increment", a_min, a_max, a_inc)
-    _check_finite("time_increment/scan_time/range_min/range_max", t_inc, scan_time, r_min, r_max)
-    if a_inc == 0.0:
-        raise DecodeError("angle_increment is 0")
-    if r_min < 0.0 or r_max <= 0.0:
-        raise DecodeError(f"range limits [{r_min}, {r_max}] are invalid")
+    problem = stamp_problem(stamp) or scan_problem(n, a_min, a_max, a_inc, r_min, r_max, t_inc, scan_time)
+    if problem:
+        raise DecodeError(problem)
     if n > MAX_BEAMS or n_int > MAX_BEAMS:
         raise DecodeError(f"{n} ranges / {n_int} intensities exceed the limit of {MAX_BEAMS}")
     if n_int not in (0, n):
@@ -115,6 +115,9 @@ def _decode_scan(payload: memoryview, offset: int) -> LaserScan:
     intensities = np.frombuffer(payload, dtype="<f4", count=n_int, offset=offset + 4 * n).astype(np.float32)
     if np.isnan(intensities).any():
         raise DecodeError("intensities contain NaN")
+    problem = ranges_problem(ranges)
+    if problem:
+        raise DecodeError(problem)
     # Ranges may hold +inf / -inf / NaN: REP 117 invalid readings are data, not errors.
     return LaserScan.model_construct(
         stamp=stamp, frame_id=frame_id, seq=seq, angle_min=a_min, angle_max=a_max,
@@ -215,7 +218,9 @@ def _encode_drive(m: DriveCommand) -> bytes:
 def _decode_drive(payload: memoryview, offset: int) -> DriveCommand:
     stamp, seq, speed, steer, accel, jerk, sav = _unpack(_DRIVE, payload, offset, "DriveCommand")
     offset += _DRIVE.size
-    _check_finite("stamp/speed/steering_angle/acceleration/jerk/steering_angle_velocity", stamp, speed, steer, accel, jerk, sav)
+    problem = stamp_problem(stamp) or drive_problem(speed, steer, accel, jerk, sav)
+    if problem:
+        raise DecodeError(problem)
     source, offset = _read_str(payload, offset, "source")
     if offset != len(payload):
         raise DecodeError(f"{len(payload) - offset} trailing bytes after DriveCommand")

@@ -11,7 +11,7 @@ import math
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, PlainValidator, field_validator
+from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, PlainValidator, model_validator
 
 Side = Literal["left", "right"]
 
@@ -31,6 +31,110 @@ Float32Vector = Annotated[
 """A 1-D float32 numpy array; JSON-serialised as a list (only off the hot path)."""
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+
+
+# --- physical bounds ------------------------------------------------------------------------
+# What a real sensor or a real drive command can carry, generously: values beyond these are not
+# physics but corruption or attack. Checked by the validators below and by the wire codec (which
+# builds messages without validation), so every message a service accepts is inside them and no
+# core's cost can grow with a value's magnitude. These are not the car's limits (schemas/car.py):
+# a command beyond the car's limits but physical passes, and the mux clamps it and counts it.
+
+MAX_STAMP_S = 2.0**31
+"""|stamp| below this: ROS 2 carries seconds as int32 (2^31 s is the year 2038)."""
+MAX_SCAN_ANGLE_RAD = 2.0 * math.pi + 1e-5
+"""|angle_min|, |angle_max| and the field of view (n - 1) * |angle_increment| at most one turn
+(float32 rounding of 2 pi allowed)."""
+MIN_ANGLE_INCREMENT_RAD = 1e-4
+"""|angle_increment| at least 0.0057 deg: ten times finer than any 2D LiDAR made (UST-10LX 0.25 deg,
+SICK LMS4000 0.083 deg); with the field of view this bounds a scan at 62,832 beams."""
+ANGLE_MISMATCH_BEAMS = 2.0
+"""angle_max must lie within this many increments of angle_min + (n - 1) * angle_increment
+(drivers differ by one beam in how they count the last one)."""
+MAX_RANGE_M = 1e4
+"""range_max and every finite reading at most 10 km (2D LiDARs reach 0.1-300 m); REP 117's
+non-finite codes (+inf, -inf, NaN) stay allowed."""
+MAX_SCAN_TIME_S = 10.0
+"""scan_time in [0, 10] s and |time_increment| at most 1 s (LiDARs turn at 5-50 Hz)."""
+MAX_DRIVE_SPEED_MPS = 100.0
+"""|speed| of a drive command: no ground vehicle of this class goes faster (the car: 4 m/s)."""
+MAX_DRIVE_STEERING_RAD = math.pi / 2
+"""|steering_angle|: front wheels across the car (the car: 0.34 rad)."""
+MAX_DRIVE_ACCEL_MPS2 = 100.0
+"""|acceleration| (10 g)."""
+MAX_DRIVE_JERK_MPS3 = 1e4
+MAX_DRIVE_STEERING_RATE_RADPS = 100.0
+"""|steering_angle_velocity|."""
+
+
+def stamp_problem(stamp: float) -> str:
+    """'' when ``stamp`` is a usable time, else what is wrong with it."""
+    if not math.isfinite(stamp):
+        return f"stamp is {stamp}, must be finite"
+    if abs(stamp) >= MAX_STAMP_S:
+        return f"stamp is {stamp} s, beyond +-2^31 s"
+    return ""
+
+
+def scan_problem(n: int, angle_min: float, angle_max: float, angle_increment: float, range_min: float,
+                 range_max: float, time_increment: float = 0.0, scan_time: float = 0.0) -> str:
+    """'' when a scan of ``n`` beams with this geometry is physical, else what is wrong with it."""
+    for name, v in (("angle_min", angle_min), ("angle_max", angle_max), ("angle_increment", angle_increment),
+                    ("range_min", range_min), ("range_max", range_max), ("time_increment", time_increment),
+                    ("scan_time", scan_time)):
+        if not math.isfinite(v):
+            return f"{name} is {v}, must be finite"
+    if angle_increment == 0.0:
+        return "angle_increment is 0"
+    if abs(angle_increment) < MIN_ANGLE_INCREMENT_RAD:
+        return f"angle_increment is {angle_increment!r} rad, below the physical {MIN_ANGLE_INCREMENT_RAD} rad"
+    for name, v in (("angle_min", angle_min), ("angle_max", angle_max)):
+        if abs(v) > MAX_SCAN_ANGLE_RAD:
+            return f"{name} is {v} rad, beyond +-2 pi"
+    if n > 1 and (n - 1) * abs(angle_increment) > MAX_SCAN_ANGLE_RAD:
+        return f"{n} beams of {angle_increment} rad span {(n - 1) * abs(angle_increment):.4g} rad, more than one turn"
+    if n > 0:
+        last = angle_min + (n - 1) * angle_increment
+        if abs(last - angle_max) > ANGLE_MISMATCH_BEAMS * abs(angle_increment) + 1e-6:
+            return (f"angle_max {angle_max} does not match angle_min + (n - 1) * angle_increment = {last:.6g} "
+                    f"for {n} beams")
+    if range_min < 0.0 or range_max <= range_min:
+        return f"range limits [{range_min}, {range_max}] are invalid (need 0 <= range_min < range_max)"
+    if range_max > MAX_RANGE_M:
+        return f"range_max is {range_max} m, beyond the physical {MAX_RANGE_M:g} m"
+    if not 0.0 <= scan_time <= MAX_SCAN_TIME_S:
+        return f"scan_time is {scan_time} s, outside [0, {MAX_SCAN_TIME_S:g}] s"
+    if abs(time_increment) > 1.0:
+        return f"time_increment is {time_increment} s, beyond +-1 s"
+    return ""
+
+
+def ranges_problem(ranges: np.ndarray) -> str:
+    """'' when every finite reading is at most ``MAX_RANGE_M`` in magnitude, else the first that is not."""
+    if ranges.size == 0:
+        return ""
+    with np.errstate(invalid="ignore"):
+        big = np.abs(ranges) > MAX_RANGE_M
+    big &= np.isfinite(ranges)
+    if big.any():
+        i = int(np.argmax(big))
+        return f"ranges[{i}] is {float(ranges[i])!r} m: a finite reading beyond {MAX_RANGE_M:g} m is not physical ({int(big.sum())} such)"
+    return ""
+
+
+def drive_problem(speed: float, steering_angle: float, acceleration: float = 0.0, jerk: float = 0.0,
+                  steering_angle_velocity: float = 0.0) -> str:
+    """'' when a drive command's values are physical (not necessarily within the car's limits)."""
+    for name, v, bound, unit in (("speed", speed, MAX_DRIVE_SPEED_MPS, "m/s"),
+                                 ("steering_angle", steering_angle, MAX_DRIVE_STEERING_RAD, "rad"),
+                                 ("acceleration", acceleration, MAX_DRIVE_ACCEL_MPS2, "m/s^2"),
+                                 ("jerk", jerk, MAX_DRIVE_JERK_MPS3, "m/s^3"),
+                                 ("steering_angle_velocity", steering_angle_velocity, MAX_DRIVE_STEERING_RATE_RADPS, "rad/s")):
+        if not math.isfinite(v):
+            return f"{name} is {v}, must be finite"
+        if abs(v) > bound:
+            return f"{name} is {v!r} {unit}, beyond the physical +-{bound:.4g} {unit}"
+    return ""
 
 
 class Message(BaseModel):
@@ -58,12 +162,16 @@ class LaserScan(Message):
     ranges: Float32Vector
     intensities: Float32Vector = Field(default_factory=lambda: np.zeros(0, dtype=np.float32))
 
-    @field_validator("angle_increment")
-    @classmethod
-    def _nonzero_increment(cls, value: float) -> float:
-        if value == 0.0:
-            raise ValueError("angle_increment must be non-zero")
-        return value
+    @model_validator(mode="after")
+    def _physical(self) -> "LaserScan":
+        problem = (stamp_problem(self.stamp) or scan_problem(
+            self.ranges.size, self.angle_min, self.angle_max, self.angle_increment, self.range_min, self.range_max,
+            self.time_increment, self.scan_time) or ranges_problem(self.ranges))
+        if not problem and self.intensities.size not in (0, self.ranges.size):
+            problem = f"intensities has {self.intensities.size} values for {self.ranges.size} ranges"
+        if problem:
+            raise ValueError(problem)
+        return self
 
     def angles(self) -> np.ndarray:
         """Beam angles in radians (float64), exactly angle_min + i * angle_increment."""
@@ -161,6 +269,14 @@ class DriveCommand(Message):
     acceleration: FiniteFloat = 0.0
     jerk: FiniteFloat = 0.0
     steering_angle_velocity: FiniteFloat = 0.0
+
+    @model_validator(mode="after")
+    def _physical(self) -> "DriveCommand":
+        problem = stamp_problem(self.stamp) or drive_problem(
+            self.speed, self.steering_angle, self.acceleration, self.jerk, self.steering_angle_velocity)
+        if problem:
+            raise ValueError(problem)
+        return self
 
 
 class SafetyStatus(Message):

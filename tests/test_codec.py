@@ -134,3 +134,98 @@ def test_truncations_of_valid_payloads_are_refused(n, data):
     cut = data.draw(st.integers(min_value=0, max_value=len(raw) - 1))
     with pytest.raises(DecodeError):
         decode(raw[:cut], LaserScan)
+
+
+# --- physical bounds (schemas.messages): what the codec accepts is what physics allows --------
+
+from schemas import messages as msg  # noqa: E402
+from schemas.codec import _SCAN, MAGIC  # noqa: E402
+
+
+def raw_scan(n=11, stamp=1.0, a_min=-0.5, a_max=None, a_inc=0.1, t_inc=0.0, scan_time=0.025, r_min=0.06, r_max=10.0,
+             ranges=None) -> bytes:
+    """A scan payload packed field by field, bypassing the model's validation (as a peer could)."""
+    ranges = np.full(n, 2.0, dtype="<f4") if ranges is None else np.asarray(ranges, dtype="<f4")
+    a_max = a_min + (ranges.size - 1) * a_inc if a_max is None else a_max
+    head = _SCAN.pack(stamp, 1, a_min, a_max, a_inc, t_inc, scan_time, r_min, r_max, ranges.size, 0)
+    return struct.pack("<2sBB", MAGIC, SCHEMA_VERSION, 1) + head + struct.pack("<H", 5) + b"laser" + ranges.tobytes()
+
+
+def raw_drive(stamp=1.0, speed=0.0, steer=0.0, accel=0.0, jerk=0.0, sav=0.0) -> bytes:
+    return (struct.pack("<2sBB", MAGIC, SCHEMA_VERSION, 3) + struct.pack("<dQddddd", stamp, 1, speed, steer, accel, jerk, sav)
+            + struct.pack("<H", 0))
+
+
+@pytest.mark.parametrize("fields, words", [
+    (dict(a_inc=5e-324), "angle_increment is 5e-324 rad, below the physical"),
+    (dict(a_inc=-5e-5), "angle_increment is -5e-05 rad, below the physical"),
+    (dict(a_min=1e308), "angle_min is 1e.308 rad, beyond"),
+    (dict(a_min=-7.0), "angle_min is -7.0 rad, beyond"),
+    (dict(a_min=0.0, a_max=7.0, a_inc=0.7), "angle_max is 7.0 rad, beyond"),
+    (dict(n=1081, a_min=-6.0, a_max=6.0, a_inc=0.01), "1081 beams of 0.01 rad span 10.8 rad, more than one turn"),
+    (dict(a_max=2.0), "angle_max 2.0 does not match angle_min"),
+    (dict(r_min=5.0, r_max=1.0), r"range limits \[5.0, 1.0\] are invalid"),
+    (dict(r_max=1e5), "range_max is 100000.0 m, beyond the physical"),
+    (dict(r_max=float("inf")), "range_max is inf, must be finite"),
+    (dict(scan_time=-1.0), "scan_time is -1.0 s"),
+    (dict(t_inc=5.0), "time_increment is 5.0 s"),
+    (dict(stamp=2.0**31), "stamp is 2147483648.0 s, beyond"),
+    (dict(ranges=[1.0, 2.0, 3e38, -1e5, 4.0]), r"ranges\[2\] is 3.* m: a finite reading beyond 10000 m is not physical \(2 such\)"),
+])
+def test_a_scan_beyond_physics_is_refused_naming_the_field(fields, words):
+    with pytest.raises(DecodeError, match=words):
+        decode(raw_scan(**fields), LaserScan)
+
+
+def test_the_model_refuses_what_the_codec_refuses():
+    with pytest.raises(ValueError, match="below the physical"):
+        make_scan(11, angle_increment=5e-324, angle_max=-2.356194)
+    with pytest.raises(ValueError, match="not physical"):
+        make_scan(5, angle_increment=0.1, angle_min=0.0, angle_max=0.4, ranges=np.array([1, 2, 3, 1e30, 5], np.float32))
+    with pytest.raises(ValueError, match="does not match"):
+        make_scan(100, angle_max=0.0)
+
+
+@pytest.mark.parametrize("fields", [
+    dict(),  # an ordinary scan
+    dict(n=0),  # empty (safety decides what that means)
+    dict(n=1, a_min=0.3, a_max=0.3),
+    dict(a_inc=-0.1, a_min=0.5),  # clockwise
+    dict(a_inc=msg.MIN_ANGLE_INCREMENT_RAD, a_min=0.0),  # the finest allowed
+    dict(n=360, a_min=0.0, a_inc=2 * math.pi / 359),  # a full turn, last beam on the first
+    dict(n=360, a_min=-math.pi, a_max=math.pi, a_inc=2 * math.pi / 360),  # a driver counting n for n - 1 steps
+    dict(r_min=0.0, r_max=msg.MAX_RANGE_M, ranges=[0.0, -1.0, 1e4, -1e4, np.nan, np.inf, -np.inf, 9999.0]),
+    dict(stamp=1.7e9),  # a Unix-time sensor clock
+])
+def test_odd_but_physical_scans_pass(fields):
+    scan = decode(raw_scan(**fields), LaserScan)
+    LaserScan(**{k: getattr(scan, k) for k in LaserScan.model_fields})  # and the model agrees
+
+
+@pytest.mark.parametrize("fields, words", [
+    (dict(speed=1e308), "speed is 1e.308 m/s, beyond the physical"),
+    (dict(speed=-101.0), "speed is -101.0 m/s"),
+    (dict(steer=-50.0), "steering_angle is -50.0 rad"),
+    (dict(steer=1.6), "steering_angle is 1.6 rad"),
+    (dict(accel=1e3), "acceleration is 1000.0"),
+    (dict(jerk=1e9), "jerk is 1000000000.0"),
+    (dict(sav=1e4), "steering_angle_velocity is 10000.0"),
+    (dict(stamp=-2.0**31), "stamp is -2147483648.0 s"),
+])
+def test_a_drive_command_beyond_physics_is_refused_naming_the_field(fields, words):
+    with pytest.raises(DecodeError, match=words):
+        decode(raw_drive(**fields), DriveCommand)
+    model = {"speed": "speed", "steer": "steering_angle", "accel": "acceleration", "jerk": "jerk",
+             "sav": "steering_angle_velocity", "stamp": "stamp"}
+    kw = {"stamp": 1.0, **{model[k]: v for k, v in fields.items()}}
+    with pytest.raises(ValueError, match=words):
+        DriveCommand(**kw)
+
+
+def test_commands_beyond_the_cars_limits_but_physical_pass_for_the_mux_to_clamp():
+    """25 m/s and 1.2 rad are far beyond the car (4 m/s, 0.34 rad) but physical: they must reach
+    the mux, which clamps them and counts the clamp."""
+    for speed, steer in ((25.0, 1.2), (-100.0, -math.pi / 2), (msg.MAX_DRIVE_SPEED_MPS, msg.MAX_DRIVE_STEERING_RAD)):
+        back = decode(raw_drive(speed=speed, steer=steer), DriveCommand)
+        assert (back.speed, back.steering_angle) == (speed, steer)
+        assert DriveCommand(stamp=1.0, speed=speed, steering_angle=steer) == back.model_copy(update={"seq": 0})

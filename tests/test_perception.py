@@ -217,9 +217,11 @@ float_ranges = st.one_of(
 
 @st.composite
 def any_scan(draw) -> LaserScan:
-    n = draw(st.integers(min_value=1, max_value=1200))
+    # any geometry within the physical bounds (schemas.messages): at most one turn, within +-2 pi
     increment = draw(st.floats(min_value=1e-4, max_value=0.1)) * draw(st.sampled_from([1.0, -1.0]))
-    angle_min = draw(st.floats(min_value=-math.pi, max_value=math.pi))
+    n = draw(st.integers(min_value=1, max_value=min(1200, int(2 * math.pi / abs(increment)) + 1)))
+    span = (n - 1) * increment
+    angle_min = draw(st.floats(min_value=max(-2 * math.pi, -2 * math.pi - span), max_value=min(2 * math.pi, 2 * math.pi - span)))
     kind = draw(st.sampled_from(["random", "walls", "constant"]))
     if kind == "random":
         ranges = np.array(draw(st.lists(float_ranges, min_size=n, max_size=n)), dtype=np.float32)

@@ -52,8 +52,10 @@ def scan_points(scan: LaserScan, max_range: float) -> tuple[np.ndarray, np.ndarr
     # (always finite) upper one, and r >= range_min > 0 implies r > 0.
     ok = r >= scan.range_min if scan.range_min > 0.0 else r > 0.0
     ok &= r <= min(scan.range_max, max_range)
-    index = np.flatnonzero(ok)
     cos, sin = beam_trig(angle_min, increment, r.size)
+    if not (math.isfinite(angle_min) and math.isfinite(angle_min + r.size * increment)):
+        ok &= np.isfinite(cos)  # angles beyond float range (a scan built without validation)
+    index = np.flatnonzero(ok)
     rv = r[index]
     points = np.empty((index.size, 2), order="F")  # columns contiguous: x and y reductions are fast
     np.multiply(rv, cos[index], out=points[:, 0])

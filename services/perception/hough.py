@@ -53,6 +53,11 @@ def runs(points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -
     theta = np.where(r < 0, theta + math.pi, theta)
     theta = np.remainder(theta + math.pi, 2 * math.pi) - math.pi
     r = np.abs(r)
+    finite = np.isfinite(r) & np.isfinite(theta)
+    if not finite.all():  # only from non-finite points, which validated scans never give
+        i, theta, r = i[finite], theta[finite], r[finite]
+        if i.size == 0:
+            return empty, empty
 
     n_theta = int(math.ceil(2 * math.pi / params.hough_theta_res))
     ti = np.minimum(((theta + math.pi) / params.hough_theta_res).astype(np.int64), n_theta - 1)

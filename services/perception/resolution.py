@@ -9,13 +9,16 @@ simulator's 100-beam LiDAR, one in 32 degrees, and the car never finishes a lap)
 ``scale_to_sensor`` (the default) they are scaled by 0.25 deg / the scan's increment: ``downsample_n``
 rounded, the others rounded up so none covers less angle than its value does at 0.25 degrees
 (measured on the ACES log, 1 degree: hough finds a side wall in 95 % of scans instead of 53 %).
-A 0.25 degree scan keeps the values as they are.
+A 0.25 degree scan keeps the values as they are. The increment is taken within the physical
+bounds of ``schemas.messages`` (|increment| from ``MIN_ANGLE_INCREMENT_RAD`` to 2 pi) whatever the
+scan says, so a count is at most about 44 times its value and never overflows.
 """
 
 from __future__ import annotations
 
 import math
 
+from schemas.messages import MIN_ANGLE_INCREMENT_RAD
 from schemas.params import PerceptionParams
 
 REFERENCE_INCREMENT_RAD = math.radians(270.0) / 1080
@@ -31,9 +34,9 @@ def scale(params: PerceptionParams, angle_increment: float) -> PerceptionParams:
     when nothing changes: scaling off, or a 0.25 degree scan). The last result is remembered, since a
     sensor's increment and the parameters change rarely and this runs for every scan."""
     global _last
-    if not params.scale_to_sensor or angle_increment == 0.0:
+    if not params.scale_to_sensor or angle_increment == 0.0 or not math.isfinite(angle_increment):
         return params
-    ratio = REFERENCE_INCREMENT_RAD / abs(angle_increment)
+    ratio = REFERENCE_INCREMENT_RAD / min(max(abs(angle_increment), MIN_ANGLE_INCREMENT_RAD), 2.0 * math.pi)
     if abs(ratio - 1.0) < 1e-3:
         return params
     last = _last
