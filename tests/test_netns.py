@@ -185,8 +185,11 @@ CUT_OBSERVER = textwrap.dedent("""
     out["drove"] = wait(lambda: True if tap.latest is not None and tap.latest.speed > 0.5 else None, 60) is not None
     cut = time.monotonic()
     subprocess.run(["ip", "link", "set", link, "down"], check=True)
-    stopped = wait(lambda: next((t for t, m in list(tap.samples) if t > cut and m.speed == 0.0), None), 5)
-    out["stop_after"] = None if stopped is None else stopped - cut
+    from tests.stopping import measure_stop
+    stop = wait(lambda: measure_stop(tap, cut, {"timeout"}), 5)
+    stopped = None if stop is None else stop.stopped_at
+    out["stop_after"] = None if stop is None else stop.decided_at - cut
+    out["braking"] = None if stop is None else {"speed": stop.speed, "time": stop.time, "distance": stop.distance}
     time.sleep(3.0)
     held = [m.speed for t, m in list(tap.samples) if stopped is not None and stopped < t]
     out["moved_while_cut"] = any(s != 0.0 for s in held)
@@ -201,9 +204,17 @@ CUT_OBSERVER = textwrap.dedent("""
 """)
 
 
+RESUME_AFTER_LINK_S = 2.0
+"""The loop drives again within this of the link's return (zenoh's TCP links survive a short cut;
+measured 0.04 s)."""
+
+
 def test_a_cut_link_stops_the_car_and_the_loop_resumes_when_it_returns(hosts, tmp_path):
     """Cut the veth between the router and the stack's host: the sim bridge hears no mux and stops
-    the car by itself within 2 x its 0.25 s timeout; with the link back, the loop resumes."""
+    the car by itself within 2 x its 0.25 s timeout and the car brakes as modelled (tests/stopping.py);
+    with the link back, the loop resumes."""
+    from tests.stopping import Stop
+
     procs = Processes(tmp_path)
     py = sys.executable
     try:
@@ -216,7 +227,10 @@ def test_a_cut_link_stops_the_car_and_the_loop_resumes_when_it_returns(hosts, tm
     result = json.loads(observer.stdout.strip().splitlines()[-1])
     print("cut link:", result)
     assert result["drove"], result
+    # the bridge's own stop reaches the car within 2 x 0.25 s, then the car brakes as modelled
     assert result["stop_after"] is not None and result["stop_after"] <= 0.5, result
+    Stop(decided_at=0.0, stopped_at=0.0, source="timeout", **result["braking"]).check()
     assert result["samples_while_cut"] > 50 and not result["moved_while_cut"], result
-    assert result["resume_after"] is not None, f"the loop did not resume after the link returned: {result}"
+    assert result["resume_after"] is not None and result["resume_after"] <= RESUME_AFTER_LINK_S, \
+        f"the loop did not resume within {RESUME_AFTER_LINK_S} s of the link's return: {result}"
     assert not result["collision"], result

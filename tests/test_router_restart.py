@@ -1,8 +1,10 @@
 """The router topology survives a router restart: the car stops while the router is gone (the
-bridge hears no mux), services reconnect by themselves, and the loop resumes."""
+bridge hears no mux and stops it by itself, then it brakes as modelled: tests/stopping.py),
+services reconnect by themselves, and the loop resumes."""
 
 from __future__ import annotations
 
+import collections
 import os
 import signal
 import threading
@@ -12,6 +14,28 @@ from schemas.params import SimParams
 from services.runtime.zenoh_config import ZenohSettings
 from sim_bridge.bridge import build as build_sim_bridge
 from tests.conftest import wait_for
+from tests.stopping import measure_stop
+
+STOP_AFTER_S = 0.6
+"""The bridge's own stop reaches the car within this of the router's death (its 0.25 s timeout,
+after the last command that got through, plus scheduling)."""
+ROUTER_RESTART_S = 1.0
+"""The launcher restarts the router within this (back-off 0.5 s)."""
+RESUME_S = 8.0
+"""The loop drives again within this of the router's restart: every client reconnects by itself
+(zenoh's reconnect back-off) and the stack answers scans again; measured 2.7 s."""
+
+
+class RecordingPublisher:
+    """The bridge's real ground-truth publisher, also keeping what it published (the router is
+    down for part of the test, so nothing outside this process could hear it)."""
+
+    def __init__(self, pub) -> None:
+        self.pub, self.samples = pub, collections.deque(maxlen=100_000)
+
+    def put(self, message) -> None:
+        self.samples.append((time.monotonic(), message))
+        self.pub.put(message)
 
 
 def test_router_restart_stops_then_resumes(stack_factory):
@@ -29,18 +53,26 @@ def test_router_restart_stops_then_resumes(stack_factory):
     thread = threading.Thread(target=spin, daemon=True)
     thread.start()
     try:
-        assert wait_for(lambda: bridge.sim.state.speed > 0.5, timeout=30), "car never drove"
+        truth = bridge.truth_out = RecordingPublisher(bridge.truth_out)
+        assert wait_for(lambda: bridge.sim.state.speed > 0.9, timeout=30), "car never drove"
         router_pid = stack.launcher.pid("router")
         os.kill(router_pid, signal.SIGKILL)
         killed = time.monotonic()
-        assert wait_for(lambda: bridge.sim.state.speed == 0.0, timeout=2.0), "car kept driving without a router"
-        assert time.monotonic() - killed <= 0.5 + 0.1
+        braked = wait_for(lambda: measure_stop(truth, killed, {"timeout"}), timeout=2.0)
+        assert braked is not None, "car kept driving without a router"
+        assert braked.decided_at - killed <= STOP_AFTER_S, f"the bridge stopped the car {braked.decided_at - killed:.3f} s after the router died"
+        braked.check()
         # Still stopped while the router is down (the launcher restarts it after its back-off).
-        while stack.launcher.pid("router") in (None, router_pid) and time.monotonic() - killed < 10:
-            assert bridge.sim.state.speed == 0.0, "car moved while the router was down"
+        while stack.launcher.pid("router") in (None, router_pid) and time.monotonic() - killed < ROUTER_RESTART_S:
+            if time.monotonic() > braked.stopped_at:
+                assert bridge.sim.state.speed == 0.0, "car moved while the router was down"
             time.sleep(0.02)
-        assert stack.launcher.pid("router") not in (None, router_pid), "router was not restarted"
-        assert wait_for(lambda: bridge.sim.state.speed > 0.5, timeout=40), "loop did not resume after the router restart"
+        restarted = time.monotonic()
+        assert stack.launcher.pid("router") not in (None, router_pid), f"router was not restarted within {ROUTER_RESTART_S} s"
+        assert wait_for(lambda: bridge.sim.state.speed > 0.5, timeout=RESUME_S), \
+            f"loop did not resume within {RESUME_S} s of the router's restart"
+        print(f"router: stop at the car {braked.decided_at - killed:.3f} s, braked {braked.time:.3f} s over {braked.distance:.3f} m, "
+              f"resumed {time.monotonic() - restarted:.2f} s after the restart")
         assert not bridge.sim.collided
     finally:
         stop.set()

@@ -50,12 +50,18 @@ def test_killing_the_controller_commands_zero_speed_within_half_a_second(stack_f
     )
     assert stopped is not None, "no zero-speed command after the controller died"
     assert stopped - killed <= 0.5, f"zero speed only after {stopped - killed:.3f} s"
-    # Every command after the stop is zero until the controller is back: never a stale command.
-    after = [m for t, m in list(drive.samples) if stopped <= t <= stopped + 0.3]
-    assert after and all(m.speed == 0.0 for m in after)
-    # The launcher restarts it and the loop resumes.
-    assert wait_for(lambda: stack.launcher.pid("controller") not in (None, pid), timeout=10)
-    assert wait_for(lambda: drive.latest is not None and drive.latest.speed > 0.5 and drive.latest.source == "autonomy", timeout=30)
+    # The launcher restarts it (back-off 0.5 s) and the loop resumes.
+    restarted = wait_for(lambda: time.monotonic() if stack.launcher.pid("controller") not in (None, pid) else None, timeout=1.0)
+    assert restarted is not None and restarted - killed <= 1.0, "the controller was not restarted within 1 s"
+    assert wait_for(lambda: drive.latest is not None and drive.latest.speed > 0.5 and drive.latest.source == "autonomy", timeout=8.0), \
+        "the loop did not resume within 8 s of the restart"
+    # Every command from the stop until the restarted controller drives is zero: never a stale
+    # command, and nothing non-zero before the new process exists.
+    moving = [(t, m) for t, m in list(drive.samples) if t >= stopped and m.speed != 0.0]
+    first = moving[0]
+    assert first[0] > restarted and first[1].source == "autonomy", (first[0] - restarted, first[1])
+    zeros = [m for t, m in list(drive.samples) if stopped <= t < first[0]]
+    assert len(zeros) >= 50 * (first[0] - stopped) * 0.5, f"only {len(zeros)} commands while the controller was away"
 
 
 def test_parameters_change_live_and_bad_values_are_refused_with_a_reason(stack_factory):
