@@ -174,6 +174,8 @@ class StandInCar:
         self.session = _router(self.port)
         self.backend = backend
         self.received: list[tuple[DriveCommand, bytes | None]] = []
+        self.arrivals: list[float] = []
+        """time.monotonic() at which each of ``received`` arrived."""
         self.bad: list[str] = []
         self.seq = 0
         self.gid = bytes(range(100, 116))
@@ -199,6 +201,7 @@ class StandInCar:
         except ValueError as exc:
             self.bad.append(str(exc))
             return
+        self.arrivals.append(time.monotonic())
         self.received.append((cmd, att))
 
     def publish_scan(self, stamp: float) -> None:
@@ -269,8 +272,11 @@ def test_stand_in_car_gets_drive_messages_and_we_get_its_scans(bridge_with_car, 
         assert 1 <= got.seq <= car.seq  # rmw_zenoh's sequence number travels in the attachment
 
     # Drive: our mux output reaches the car as AckermannDriveStamped, with the attachment on rmw_zenoh.
+    last_sent = [0.0]
+
     def commanded():
         drive(DriveCommand(stamp=got.stamp, seq=got.seq, source="autonomy", speed=1.3, steering_angle=0.12))
+        last_sent[0] = time.monotonic()
         return any(abs(c.speed - 1.3) < 1e-6 for c, _ in car.received)
 
     assert wait_for(commanded, 10, interval=0.02), f"car got {len(car.received)} drive messages, bad: {car.bad[:3]}"
@@ -283,10 +289,19 @@ def test_stand_in_car_gets_drive_messages_and_we_get_its_scans(bridge_with_car, 
     else:
         assert att is None
 
-    # The mux goes silent: the bridge keeps the car fed and then sends zero speed by itself.
-    n = len(car.received)
-    assert wait_for(lambda: len(car.received) > n + 2 and car.received[-1][0].speed == 0.0, 10), \
-        [c.speed for c, _ in car.received[n:]][:20]
+    # The mux goes silent: the bridge keeps the car fed (above 5 Hz) and sends zero speed by itself
+    # once the mux has been quiet for its command_timeout (0.25 s), at its next drive tick.
+    quiet = last_sent[0]
+    n = next((i for i, t in enumerate(car.arrivals) if t > quiet), len(car.arrivals))
+    timeout, period = node.params.command_timeout, 1.0 / node.params.drive_rate
+    time.sleep(timeout + 1.0)
+    got = list(zip(car.arrivals[n:], (c.speed for c, _ in car.received[n:])))
+    first_zero = next((t for t, v in got if v == 0.0), None)
+    assert first_zero is not None, [v for _, v in got][:20]
+    assert timeout <= first_zero - quiet <= timeout + period + 0.1, f"zero speed {first_zero - quiet:.3f} s after the mux went quiet"
+    assert all(abs(v - 1.3) < 1e-6 for t, v in got if t < first_zero) and all(v == 0.0 for t, v in got if t >= first_zero)
+    gaps = np.diff([quiet] + [t for t, _ in got])
+    assert gaps.max() < 1 / 5, f"the car went {gaps.max():.3f} s without a drive message"
     assert not car.bad
 
 
@@ -297,7 +312,10 @@ def test_bridge_sends_zero_speed_when_it_stops(bridge_with_car):
     for _ in range(5):
         drive(DriveCommand(stamp=1.0, speed=2.0))
     node.stop_event.set()
-    assert wait_for(lambda: car.received and car.received[-1][0].speed == 0.0, 10)
+    stopped = time.monotonic()
+    assert wait_for(lambda: car.received and car.received[-1][0].speed == 0.0, 1.0), "no zero speed within 1 s of the stop"
+    zero_at = next(t for t, (c, _) in zip(car.arrivals, car.received) if t >= stopped and c.speed == 0.0)
+    assert zero_at - stopped <= 1.0
 
 
 def test_car_on_the_stacks_own_network_needs_no_second_session():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 
 import numpy as np
 from conftest import free_port, wait_for
@@ -86,11 +87,12 @@ def test_safety_stops_for_a_wall_ahead_and_when_scans_stop() -> None:
         assert c.wait_alive(["safety"], timeout=20) == []
         statuses, stops = c.tap(SAFETY_STATUS), c.tap(DRIVE_SAFETY)
         send = c.publisher(SCAN)
-        seq = [0]
+        seq, sent = [0], [0.0]
 
         def status_for(front):
             seq[0] += 1
             send(_scan(seq[0], front))
+            sent[0] = time.monotonic()
             s = statuses.latest
             return s if s is not None and s.seq == seq[0] - 1 else None
 
@@ -100,8 +102,13 @@ def test_safety_stops_for_a_wall_ahead_and_when_scans_stop() -> None:
         blocked = wait_for(lambda: (lambda s: s if s and s.stop else None)(status_for(0.4)), timeout=10, interval=0.03)
         assert blocked and "box" in blocked.rule and "0.67 m ahead" in blocked.reason
         assert wait_for(lambda: stops.latest is not None and stops.latest.speed == 0.0, timeout=5)
-        # Scans stop arriving: the watchdog keeps commanding a stop and says why.
-        assert wait_for(lambda: statuses.latest is not None and statuses.latest.rule == "scan_timeout", timeout=10)
+        # Scans stop arriving: 0.25 s after the last one (scan_timeout; the watchdog looks every
+        # 0.05 s) safety commands a stop and says why, and keeps doing so.
+        timeout = 0.25
+        first = wait_for(lambda: next((t for t, m in list(statuses.samples) if m.rule == "scan_timeout"), None), timeout=timeout + 0.5)
+        assert first is not None, "no scan_timeout stop"
+        assert timeout <= first - sent[0] <= timeout + 0.05 + 0.1, f"scan_timeout stop {first - sent[0]:.3f} s after the last scan"
         assert statuses.latest.stop and "no scan" in statuses.latest.reason
+        assert wait_for(lambda: sum(m.rule == "scan_timeout" for _, m in list(statuses.samples)) >= 3, timeout=0.5)
     finally:
         served.close()
