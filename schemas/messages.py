@@ -40,8 +40,10 @@ FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 # core's cost can grow with a value's magnitude. These are not the car's limits (schemas/car.py):
 # a command beyond the car's limits but physical passes, and the mux clamps it and counts it.
 
-MAX_STAMP_S = 2.0**31
-"""|stamp| below this: ROS 2 carries seconds as int32 (2^31 s is the year 2038)."""
+MAX_STAMP_S = 1e10
+"""|stamp| below this (the year 2286): above every sensor clock and recording (ROS 1's uint32
+seconds wrap at 4.29e9, and real CARMEN logs carry that wrap), and where float64 still resolves 2 us,
+so stamp differences stay meaningful. (A ROS 2 car takes int32 seconds: the car bridge converts.)"""
 MAX_SCAN_ANGLE_RAD = 2.0 * math.pi + 1e-5
 """|angle_min|, |angle_max| and the field of view (n - 1) * |angle_increment| at most one turn
 (float32 rounding of 2 pi allowed)."""
@@ -72,7 +74,7 @@ def stamp_problem(stamp: float) -> str:
     if not math.isfinite(stamp):
         return f"stamp is {stamp}, must be finite"
     if abs(stamp) >= MAX_STAMP_S:
-        return f"stamp is {stamp} s, beyond +-2^31 s"
+        return f"stamp is {stamp} s, beyond +-{MAX_STAMP_S:g} s"
     return ""
 
 

@@ -169,7 +169,7 @@ def raw_drive(stamp=1.0, speed=0.0, steer=0.0, accel=0.0, jerk=0.0, sav=0.0) -> 
     (dict(r_max=float("inf")), "range_max is inf, must be finite"),
     (dict(scan_time=-1.0), "scan_time is -1.0 s"),
     (dict(t_inc=5.0), "time_increment is 5.0 s"),
-    (dict(stamp=2.0**31), "stamp is 2147483648.0 s, beyond"),
+    (dict(stamp=1e11), "stamp is 100000000000.0 s, beyond"),
     (dict(ranges=[1.0, 2.0, 3e38, -1e5, 4.0]), r"ranges\[2\] is 3.* m: a finite reading beyond 10000 m is not physical \(2 such\)"),
 ])
 def test_a_scan_beyond_physics_is_refused_naming_the_field(fields, words):
@@ -196,6 +196,7 @@ def test_the_model_refuses_what_the_codec_refuses():
     dict(n=360, a_min=-math.pi, a_max=math.pi, a_inc=2 * math.pi / 360),  # a driver counting n for n - 1 steps
     dict(r_min=0.0, r_max=msg.MAX_RANGE_M, ranges=[0.0, -1.0, 1e4, -1e4, np.nan, np.inf, -np.inf, 9999.0]),
     dict(stamp=1.7e9),  # a Unix-time sensor clock
+    dict(stamp=4294967295.0),  # a ROS 1 uint32 wrap, as real CARMEN logs carry
 ])
 def test_odd_but_physical_scans_pass(fields):
     scan = decode(raw_scan(**fields), LaserScan)
@@ -210,7 +211,7 @@ def test_odd_but_physical_scans_pass(fields):
     (dict(accel=1e3), "acceleration is 1000.0"),
     (dict(jerk=1e9), "jerk is 1000000000.0"),
     (dict(sav=1e4), "steering_angle_velocity is 10000.0"),
-    (dict(stamp=-2.0**31), "stamp is -2147483648.0 s"),
+    (dict(stamp=-1e300), "stamp is -1e.300 s"),
 ])
 def test_a_drive_command_beyond_physics_is_refused_naming_the_field(fields, words):
     with pytest.raises(DecodeError, match=words):

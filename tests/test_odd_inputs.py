@@ -60,7 +60,7 @@ def odd_payloads(draw) -> bytes:
                 ranges = np.where(np.sin(ang) > 0.05, 1.0 / np.sin(ang), np.inf).astype(np.float32)
         for i, v in draw(st.lists(st.tuples(st.integers(0, n - 1), st.sampled_from(ODD_READINGS)), max_size=40)):
             ranges[i] = v
-    stamp = draw(st.sampled_from([0.0, 1e-300, 12.5, 1.7e9, 2.0**31 - 1.0, -1.0]))
+    stamp = draw(st.sampled_from([0.0, 1e-300, 12.5, 1.7e9, 2.0**32 - 1.0, msg.MAX_STAMP_S * 0.999, -1.0]))
     scan_time = draw(st.sampled_from([0.0, 0.025, msg.MAX_SCAN_TIME_S]))
     t_inc = draw(st.sampled_from([0.0, 1.7e-5, -1.7e-5, 1.0]))
     return pack_scan(stamp, a_min, a_max, inc, t_inc, scan_time, r_min, r_max, ranges)
