@@ -155,7 +155,9 @@ def _encode_walls(m: Walls) -> bytes:
 def _decode_walls(payload: memoryview, offset: int) -> Walls:
     stamp, seq, front, flags = _unpack(_WALLS, payload, offset, "Walls header")
     offset += _WALLS.size
-    _check_finite("stamp", stamp)
+    problem = stamp_problem(stamp)  # the controller stamps its command with it
+    if problem:
+        raise DecodeError(problem)
     if math.isnan(front) or front < 0:
         raise DecodeError(f"front_distance is {front}, must be >= 0 or inf")
     if flags > 0b1111:

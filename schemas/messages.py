@@ -252,6 +252,13 @@ class Walls(Message):
     corner: Corner | None = None
     wall_end: WallEnd | None = None
 
+    @model_validator(mode="after")
+    def _stamp(self) -> "Walls":
+        problem = stamp_problem(self.stamp)
+        if problem:
+            raise ValueError(problem)
+        return self
+
     def followed(self, side: Side) -> FollowedWall | None:
         return self.left if side == "left" else self.right
 

@@ -230,3 +230,14 @@ def test_commands_beyond_the_cars_limits_but_physical_pass_for_the_mux_to_clamp(
         back = decode(raw_drive(speed=speed, steer=steer), DriveCommand)
         assert (back.speed, back.steering_angle) == (speed, steer)
         assert DriveCommand(stamp=1.0, speed=speed, steering_angle=steer) == back.model_copy(update={"seq": 0})
+
+
+def test_walls_stamps_are_bounded_like_the_scans_they_come_from():
+    """The controller stamps its command with the walls' stamp: a walls message the codec accepts
+    must give a command the codec accepts."""
+    raw = bytearray(encode(Walls(stamp=3.0, seq=1)))
+    struct.pack_into("<d", raw, 4, 1e300)
+    with pytest.raises(DecodeError, match="stamp is 1e.300 s, beyond"):
+        decode(bytes(raw), Walls)
+    with pytest.raises(ValueError, match="beyond"):
+        Walls(stamp=-1e300)
