@@ -30,8 +30,9 @@ class StoppingEnvelope:
     """Worst-case age of what the sensor shows, s (one scan period of the UST-10LX)."""
     processing: float = 0.01
     """Scan -> stop command out of the mux, s (the stack's p99 with room to spare)."""
-    margin: float = 0.1
-    """Clearance left between the bumper and the obstacle once stopped, m."""
+    margin: float = 0.05
+    """Clearance left between the bumper and the obstacle once stopped, m (covers range noise of a
+    few centimetres: the UST-10LX is +-40 mm)."""
 
     @property
     def reaction_time(self) -> float:
@@ -65,3 +66,17 @@ class StoppingEnvelope:
 
 ENVELOPE = StoppingEnvelope()
 """The car's envelope with its default sensor (UST-10LX at 40 Hz)."""
+
+
+SMALLEST_OBSTACLE_M = 0.02
+"""The thinnest obstacle the stack promises to stop for: a 2 cm chair leg."""
+
+
+def detection_range(angle_increment: float, points: int, width: float = SMALLEST_OBSTACLE_M) -> float:
+    """Range (m) within which an obstacle ``width`` across is hit by at least ``points`` beams of a
+    LiDAR with this angular step: k beams are sure to hit it while k * step * range <= width. Beyond
+    it a stop rule that needs ``points`` returns may not see the obstacle at all."""
+    step = abs(angle_increment)
+    if step <= 0.0:
+        return 0.0
+    return width / (max(points, 1) * step)
