@@ -30,9 +30,10 @@ STOP_SOURCE = {"perception": {"none"}, "controller": {"none"}, "mux": {"timeout"
 """Who stops the car: the mux with no live input ('none'), or the bridge itself ('timeout')."""
 RESTART_S = 1.0
 """The launcher restarts a dead service within this (back-off 0.5 s, reconciled every 0.1 s)."""
-RESUME_S = 8.0
+RESUME_S = 12.0
 """The car drives again within this of the kill (the restarted process imports numpy, numba and
-zenoh, loads its caches and meets its peers; measured 4.5 s on the loaded 2-core machine)."""
+zenoh, loads its caches and meets its peers; measured 3.8-8.5 s on the 2-core machine at load
+averages of 7-14)."""
 
 
 @pytest.mark.parametrize("victim", ["perception", "controller", "mux"])

@@ -22,7 +22,7 @@ from schemas.codec import _SCAN, MAGIC, SCHEMA_VERSION, DecodeError, decode, enc
 from schemas.messages import LaserScan, SafetyStatus, Walls
 from schemas.params import PerceptionParams, SafetyParams
 from services.perception.core import RUNS, extract_walls
-from services.safety.bounded_box import BoundedBoxSafety
+from services.safety.core import SafetyCore
 
 TWO_PI = 2 * math.pi
 ODD_READINGS = [math.nan, math.inf, -math.inf, 0.0, -0.0, 1e-45, -1.0, 1e-3, 0.06, 0.5, 2.0, 29.99, 30.0, 30.01,
@@ -85,7 +85,7 @@ def test_every_scan_the_codec_accepts_goes_through_every_core(payload, speed, st
         walls = extract_walls(scan, PerceptionParams(method=name))
         assert isinstance(walls, Walls)
         decode(encode(walls), Walls)  # and what comes out is itself valid on the wire
-    status = BoundedBoxSafety().update(scan, speed, SafetyParams(method=method, rule=rule), steering)
+    status = SafetyCore().update(scan, speed, SafetyParams(method=method, rule=rule), steering)
     assert isinstance(status, SafetyStatus)
     decode(encode(status), SafetyStatus)
 
