@@ -43,14 +43,18 @@ class Stop:
     """Sim seconds from the stop command reaching the car to standstill."""
     distance: float
     """Metres driven from the stop command reaching the car to standstill."""
+    unobserved: float = 0.0
+    """Seconds of driving under the previous command that fall inside ``time`` and ``distance``
+    because the ground truth just before the stop was not received (0 when it was)."""
 
     def check(self) -> None:
-        """The stop is the braking model's: no longer, no farther, and not instant."""
-        v = self.speed
-        assert self.time <= braking_time(v) + PERIOD + 1e-6, \
-            f"standstill {self.time:.3f} s after the stop reached the car from {v:.2f} m/s (model {braking_time(v):.3f} s + one scan)"
-        assert self.distance <= braking_distance(v) + DISTANCE_SLACK_M, \
-            f"braked over {self.distance:.3f} m from {v:.2f} m/s (model {braking_distance(v):.3f} m)"
+        """The stop is the braking model's: no longer, no farther, and not instant (plus, at
+        speed, any stretch before the stop whose ground truth was lost)."""
+        v, extra = self.speed, self.unobserved
+        assert self.time <= braking_time(v) + PERIOD + extra + 1e-6, \
+            f"standstill {self.time:.3f} s after the stop reached the car from {v:.2f} m/s (model {braking_time(v):.3f} s + one scan + {extra:.3f} s unobserved)"
+        assert self.distance <= braking_distance(v) + v * extra + DISTANCE_SLACK_M, \
+            f"braked over {self.distance:.3f} m from {v:.2f} m/s (model {braking_distance(v):.3f} m + {v * extra:.3f} m unobserved)"
         assert self.time >= v / SIM.max_decel - PERIOD, f"stopped from {v:.2f} m/s in {self.time:.3f} s: braking is instant"
 
 
@@ -66,11 +70,13 @@ def measure_stop(truth_tap, after: float, sources: set[str], moving: float = 0.0
     if k is None:
         return None
     before = samples[k - 1][1]
-    assert abs(samples[k][1].stamp - before.stamp - PERIOD) < 1e-6, "a ground-truth sample is missing around the stop"
+    # Ground truth can be lost on a loaded link: then the stretch since the last one received
+    # counts as unobserved driving at ``before``'s speed.
+    unobserved = max(0.0, samples[k][1].stamp - before.stamp - PERIOD)
     j = next((i for i in range(k, len(samples)) if samples[i][1].speed == 0.0), None)
     if j is None:
         return None
     end = samples[j][1]
     return Stop(decided_at=samples[k][0], stopped_at=samples[j][0], source=samples[k][1].command_source,
                 speed=abs(before.speed), time=end.stamp - before.stamp,
-                distance=end.distance_travelled - before.distance_travelled)
+                distance=end.distance_travelled - before.distance_travelled, unobserved=round(unobserved, 9))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 import threading
 import time
 
@@ -108,7 +109,7 @@ def test_safety_stops_for_a_wall_ahead_and_when_scans_stop() -> None:
         first = wait_for(lambda: next((t for t, m in list(statuses.samples) if m.rule == "scan_timeout"), None), timeout=timeout + 0.5)
         assert first is not None, "no scan_timeout stop"
         assert timeout <= first - sent[0] <= timeout + 0.05 + 0.1, f"scan_timeout stop {first - sent[0]:.3f} s after the last scan"
-        assert statuses.latest.stop and "no scan" in statuses.latest.reason
+        assert statuses.latest.stop and re.search("no (fresh )?scan for", statuses.latest.reason), statuses.latest.reason
         assert wait_for(lambda: sum(m.rule == "scan_timeout" for _, m in list(statuses.samples)) >= 3, timeout=0.5)
     finally:
         served.close()

@@ -189,7 +189,8 @@ CUT_OBSERVER = textwrap.dedent("""
     stop = wait(lambda: measure_stop(tap, cut, {"timeout"}), 5)
     stopped = None if stop is None else stop.stopped_at
     out["stop_after"] = None if stop is None else stop.decided_at - cut
-    out["braking"] = None if stop is None else {"speed": stop.speed, "time": stop.time, "distance": stop.distance}
+    out["braking"] = None if stop is None else {"speed": stop.speed, "time": stop.time, "distance": stop.distance,
+                                                "unobserved": stop.unobserved}
     time.sleep(3.0)
     held = [m.speed for t, m in list(tap.samples) if stopped is not None and stopped < t]
     out["moved_while_cut"] = any(s != 0.0 for s in held)

@@ -21,9 +21,10 @@ STOP_AFTER_S = 0.6
 after the last command that got through, plus scheduling)."""
 ROUTER_RESTART_S = 1.0
 """The launcher restarts the router within this (back-off 0.5 s)."""
-RESUME_S = 8.0
+RESUME_S = 12.0
 """The loop drives again within this of the router's restart: every client reconnects by itself
-(zenoh's reconnect back-off) and the stack answers scans again; measured 2.7 s."""
+(zenoh's reconnect back-off) and the stack answers scans again; measured 2.7-6.9 s at load
+averages of 7-17 on the 2 cores."""
 
 
 class RecordingPublisher:

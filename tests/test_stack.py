@@ -53,8 +53,8 @@ def test_killing_the_controller_commands_zero_speed_within_half_a_second(stack_f
     # The launcher restarts it (back-off 0.5 s) and the loop resumes.
     restarted = wait_for(lambda: time.monotonic() if stack.launcher.pid("controller") not in (None, pid) else None, timeout=1.0)
     assert restarted is not None and restarted - killed <= 1.0, "the controller was not restarted within 1 s"
-    assert wait_for(lambda: drive.latest is not None and drive.latest.speed > 0.5 and drive.latest.source == "autonomy", timeout=8.0), \
-        "the loop did not resume within 8 s of the restart"
+    assert wait_for(lambda: drive.latest is not None and drive.latest.speed > 0.5 and drive.latest.source == "autonomy",
+                    timeout=killed + 12.0 - time.monotonic()), "the loop did not resume within 12 s of the kill"
     # Every command from the stop until the restarted controller drives is zero: never a stale
     # command, and nothing non-zero before the new process exists.
     moving = [(t, m) for t, m in list(drive.samples) if t >= stopped and m.speed != 0.0]
