@@ -22,6 +22,7 @@ from schemas.params import ControllerParams, MuxParams, PerceptionParams, Safety
 from services.controller.autonomy import Autonomy
 from services.mux.arbiter import Arbiter
 from services.perception.core import extract_walls
+from services.mux.limits import govern, speed_cap
 from services.safety.core import SafetyCore
 from sim_bridge.occupancy_map import OccupancyMap
 from sim_bridge.simulator import Simulator
@@ -138,9 +139,7 @@ def run(case: Case, controller: str, speed: float, d: float = 0.6, settle: float
         walls = extract_walls(scan, pp)
         command, _ = law.update(walls, cp)
         status = safety.update(scan, speed_now, sp, steer_now)
-        if command.speed > status.speed_limit:  # the governor, as the mux applies it
-            command = command.model_copy(update={"speed": status.speed_limit})
-        arbiter.offer("autonomy", command, scan.stamp)
+        arbiter.offer("autonomy", govern(command, speed_cap(status)), scan.stamp)  # the governor, as the mux applies it
         stop = safety.stop_command(status)
         if stop is not None:
             stops += 1
