@@ -381,8 +381,9 @@ def test_any_command_reaches_the_car_within_its_limits_with_a_stamp_ros_can_hold
     guard, gate, now = OutputGuard(), DriveGate(), 10.0
     prev_speed = prev_steer = 0.0
     for speed, steering, accel, stamp, dt, silent in steps:
-        gate.offer(DriveCommand(stamp=stamp, speed=speed, steering_angle=steering, acceleration=accel, jerk=accel,
-                                steering_angle_velocity=accel), now)
+        # beyond physics too (the codec refuses those, schemas/messages.py): built without validation
+        gate.offer(DriveCommand.model_construct(stamp=stamp, seq=0, source="", speed=speed, steering_angle=steering, acceleration=accel,
+                                                jerk=accel, steering_angle_velocity=accel), now)
         span = dt + BRIDGE_JITTER_S
         now += dt + (1.0 if silent else 0.0)
         out = guard.apply(gate.output(now), now)
@@ -401,7 +402,7 @@ def test_a_stamp_past_2_to_the_31_does_not_break_the_zero_speed_messages():
     gate, guard = DriveGate(), OutputGuard()
     gate.offer(DriveCommand(stamp=100.0, speed=0.5), 0.0)
     guard.apply(gate.output(0.0), 0.0)
-    gate.offer(DriveCommand(stamp=2.0**31 + 5, speed=25.0, steering_angle=-50.0), 0.1)
+    gate.offer(DriveCommand(stamp=2.0**31 + 5, speed=25.0, steering_angle=-1.5), 0.1)
     out = guard.apply(gate.output(0.1), 0.1)
     # from standstill: 3.5 m/s^2 over 0.02 s of slack, then over 0.1 s + 0.02 s; steering to its limit
     assert out.stamp == 100.0 and out.speed == pytest.approx(car_facts.MAX_ACCEL_MPS2 * (0.02 + 0.12))
@@ -417,7 +418,8 @@ def test_the_bridge_clamps_an_absurd_command_and_keeps_feeding_the_car(bridge_wi
     drive = client.publisher(DRIVE_OUT)
 
     def absurd():
-        drive(DriveCommand(stamp=2.0**31 + 0.5, speed=25.0, steering_angle=-50.0, acceleration=1e9, steering_angle_velocity=-1e9))
+        # beyond the car, within physics (the codec refuses -50 rad or 1e9 m/s^2: tests/test_codec.py)
+        drive(DriveCommand(stamp=2.0**31 + 0.5, speed=25.0, steering_angle=-1.5, acceleration=90.0, steering_angle_velocity=-90.0))
         return any(c.speed == pytest.approx(car_facts.MAX_SPEED_MPS) for c, _ in car.received)
 
     assert wait_for(absurd, 15, interval=0.02), f"the car never got the clamped command; bad: {car.bad[:3]}"

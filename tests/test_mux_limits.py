@@ -146,7 +146,10 @@ value = st.one_of(big, st.floats(-10.0, 10.0), st.sampled_from([0.0, -0.0, 4.0, 
 
 
 def drive(speed: float, steering: float, stamp: float = 1.0, **kw) -> DriveCommand:
-    return DriveCommand(stamp=stamp, seq=1, source="x", speed=speed, steering_angle=steering, **kw)
+    """Any values, even beyond physics (which the codec refuses, schemas/messages.py): the limiter
+    must hold whatever reaches it, so it is built without validation."""
+    fields = {"acceleration": 0.0, "jerk": 0.0, "steering_angle_velocity": 0.0, **kw}
+    return DriveCommand.model_construct(stamp=stamp, seq=1, source="x", speed=speed, steering_angle=steering, **fields)
 
 
 def within_limits(out: DriveCommand) -> None:
