@@ -59,9 +59,11 @@ def mux_stack(stack_factory, tmp_path):
 def test_the_mux_clamps_every_command_it_forwards_and_counts_it(mux_stack):
     stack, _ = mux_stack
     out = stack.client.tap(DRIVE_OUT)
+    # far beyond the car in every field, within physics (the codec refuses -50 rad or 1e9 m/s^2:
+    # tests/test_codec.py)
     feeder = Feeder(stack.client, lambda seq: [(DRIVE_TELEOP, DriveCommand(stamp=seq * 0.02, seq=seq, source="t", speed=25.0,
-                                                                          steering_angle=-50.0, acceleration=1e9, jerk=-1e300,
-                                                                          steering_angle_velocity=7e5))])
+                                                                          steering_angle=-1.5, acceleration=90.0, jerk=-9e3,
+                                                                          steering_angle_velocity=90.0))])
     try:
         t0 = time.monotonic()
         # 4 m/s is reached after MAX_SPEED / MAX_ACCEL = 1.14 s of speeding up
