@@ -109,6 +109,7 @@ def build(settings: ZenohSettings) -> Node:
     """Lockstep: the latest estop/teleop commands with their receive times."""
     safety_heard: dict = {"at": -1e9, "status": None}
     limiter = Limiter()
+    limiter_clock = {"lockstep": lock["on"]}
     counts = {"governed": 0}
     latch = LatchFile(latch_path(settings))
 
@@ -143,8 +144,13 @@ def build(settings: ZenohSettings) -> Node:
         return out
 
     def send(winner: str, command: DriveCommand, live: list[str], clock: float) -> DriveCommand:
-        """Clamp to the car's limits, publish; returns what went out."""
+        """Clamp to the car's limits, publish; returns what went out. ``clock``: monotonic seconds
+        in real time, the data clock in lockstep; when the mux switches between them the next
+        output may not speed up at all (its time since the previous output is unknown)."""
         now = time.monotonic()
+        if limiter_clock["lockstep"] != lock["on"]:
+            limiter_clock["lockstep"] = lock["on"]
+            limiter.clock = None
         command = limiter.apply(command, clock)
         drive_out.put(command)
         last.update(sent_at=now, sent=command)
