@@ -60,7 +60,7 @@ def stack(tmp_path_factory):
         if missing:
             pytest.fail(f"services did not come up: {missing}; logs in {logs}")
         driver.start()
-        yield {"url": f"http://127.0.0.1:{port}", "client": client, "launcher": launcher, "out": client.tap(DRIVE_OUT)}
+        yield {"url": f"http://127.0.0.1:{port}", "client": client, "launcher": launcher, "out": client.tap(DRIVE_OUT), "state": state}
     finally:
         stop_teleop.set()
         client.close()
@@ -180,4 +180,26 @@ def test_a_dashboard_sigkill_and_restart_keeps_the_latch(stack, browser):
     all_zero_from_estop(stack, 1.5)
     assert latched(stack)
     release(stack, page)  # the new dashboard does not re-assert the old one's press: its Release works
+    page.close()
+
+
+def test_a_mux_that_lost_its_latch_file_is_latched_again_by_the_dashboard(stack, browser):
+    """The dashboard re-asserts its pressed E-STOP at 10 Hz: a mux restarted without its state
+    file (another host, a wiped disk) is latched again, and Release still releases it."""
+    page = open_page(browser, stack)
+    assert wait_for(lambda: driving(stack), timeout=15)
+    page.get_by_role("button", name="E-STOP", exact=True).click()
+    assert wait_for(lambda: latched(stack), timeout=10)
+    launcher = stack["launcher"]
+    old = launcher.pid("mux")
+    os.kill(old, signal.SIGSTOP)  # no latch file may be written any more, then none is left
+    for f in stack["state"].glob("mux-estop-*.json"):
+        f.unlink()
+    os.kill(old, signal.SIGKILL)
+    assert wait_for(lambda: launcher.pid("mux") not in (None, old), timeout=15), "the mux was not restarted"
+    new_pid = launcher.pid("mux")
+    assert wait_for(lambda: (h := stack["client"].health(wait=1.0).get("mux")) is not None and h.pid == new_pid, timeout=20)
+    assert wait_for(lambda: latched(stack), timeout=10), "the restarted mux was not latched again"
+    all_zero_from_estop(stack, 1.0)
+    release(stack, page)
     page.close()
