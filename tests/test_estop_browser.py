@@ -76,11 +76,30 @@ def browser(stack):
         b.close()
 
 
-def open_page(browser, stack):
+@pytest.fixture
+def page(browser, stack):
+    """A fresh page per test, closed after it."""
     page = browser.new_page(viewport={"width": 1400, "height": 900})
     page.goto(stack["url"])
-    page.get_by_text("Mux winner").first.wait_for(timeout=30_000)
-    return page
+    ready(page)
+    yield page
+    page.close()
+
+
+def ready(page) -> None:
+    page.get_by_text("Mux winner").first.wait_for(timeout=120_000)  # a dashboard at nice 10 on a loaded machine is slow to serve
+    # no 3D rendering: the page's clicks and keys go out on time on a loaded machine
+    page.add_style_tag(content="canvas { display: none !important; }")
+
+
+def serving(url: str) -> bool:
+    import urllib.request
+
+    try:
+        with urllib.request.urlopen(url, timeout=2) as r:
+            return r.status == 200
+    except OSError:
+        return False
 
 
 def latched(stack) -> bool:
@@ -122,14 +141,12 @@ CLICK_RESETS_THEN_ESTOP = """async (n) => {
 }"""
 
 
-def test_estop_click_zeros_drive_out_while_parameter_calls_wait(stack, browser):
+def test_estop_click_zeros_drive_out_while_parameter_calls_wait(stack, page):
     """The simulator hangs (SIGSTOP: its parameter queryable stays declared, so every call to it
     waits the dashboard's full QUERY_TIMEOUT_S until zenoh's 10 s lease drops the link). Five Reset
     clicks queue five such calls, served one after the other from the first click on: the queue is
     busy for 5 x QUERY_TIMEOUT_S. E-STOP clicked right after must latch the mux and zero drive/out
     while those calls still wait, i.e. before the queue could have served four of them."""
-    page = open_page(browser, stack)
-    page.add_style_tag(content="canvas { display: none !important; }")  # no 3D rendering: the clicks go out on time
     assert wait_for(lambda: driving(stack), timeout=15), "teleop never reached drive/out"
     assert stack["client"].get_params("sim_bridge").ok  # the dashboard knows the simulator: each Reset sends a call
     sim = stack["launcher"].pid("sim_bridge")
@@ -145,11 +162,9 @@ def test_estop_click_zeros_drive_out_while_parameter_calls_wait(stack, browser):
         os.kill(sim, signal.SIGCONT)
     page.get_by_text("E-STOP LATCHED").first.wait_for(timeout=15_000)
     release(stack, page)
-    page.close()
 
 
-def test_the_space_bar_presses_estop_and_never_release(stack, browser):
-    page = open_page(browser, stack)
+def test_the_space_bar_presses_estop_and_never_release(stack, page):
     assert wait_for(lambda: driving(stack), timeout=15)
     page.locator("body").click(position={"x": 5, "y": 5})
     page.keyboard.press("Space")
@@ -161,32 +176,11 @@ def test_the_space_bar_presses_estop_and_never_release(stack, browser):
     all_zero_from_estop(stack, 1.0)
     assert latched(stack), "the space bar released the e-stop"
     release(stack, page)
-    page.close()
 
 
-def test_a_dashboard_sigkill_and_restart_keeps_the_latch(stack, browser):
-    page = open_page(browser, stack)
-    assert wait_for(lambda: driving(stack), timeout=15)
-    page.get_by_role("button", name="E-STOP", exact=True).click()
-    assert wait_for(lambda: latched(stack), timeout=10)
-    page.close()
-    launcher = stack["launcher"]
-    old = launcher.pid("dashboard")
-    os.kill(old, signal.SIGKILL)
-    assert wait_for(lambda: launcher.pid("dashboard") not in (None, old), timeout=15), "the dashboard was not restarted"
-    assert wait_for(lambda: "dashboard" in stack["client"].alive(), timeout=30), "the restarted dashboard never came up"
-    page = open_page(browser, stack)  # the restarted dashboard's page
-    page.get_by_text("E-STOP LATCHED").first.wait_for(timeout=15_000)
-    all_zero_from_estop(stack, 1.5)
-    assert latched(stack)
-    release(stack, page)  # the new dashboard does not re-assert the old one's press: its Release works
-    page.close()
-
-
-def test_a_mux_that_lost_its_latch_file_is_latched_again_by_the_dashboard(stack, browser):
+def test_a_mux_that_lost_its_latch_file_is_latched_again_by_the_dashboard(stack, page):
     """The dashboard re-asserts its pressed E-STOP at 10 Hz: a mux restarted without its state
     file (another host, a wiped disk) is latched again, and Release still releases it."""
-    page = open_page(browser, stack)
     assert wait_for(lambda: driving(stack), timeout=15)
     page.get_by_role("button", name="E-STOP", exact=True).click()
     assert wait_for(lambda: latched(stack), timeout=10)
@@ -202,4 +196,24 @@ def test_a_mux_that_lost_its_latch_file_is_latched_again_by_the_dashboard(stack,
     assert wait_for(lambda: latched(stack), timeout=10), "the restarted mux was not latched again"
     all_zero_from_estop(stack, 1.0)
     release(stack, page)
+
+
+def test_a_dashboard_sigkill_and_restart_keeps_the_latch(stack, page, browser):
+    assert wait_for(lambda: driving(stack), timeout=15)
+    page.get_by_role("button", name="E-STOP", exact=True).click()
+    assert wait_for(lambda: latched(stack), timeout=10)
+    page.close()  # the fixture's page belongs to the killed dashboard
+    launcher = stack["launcher"]
+    old = launcher.pid("dashboard")
+    os.kill(old, signal.SIGKILL)
+    assert wait_for(lambda: launcher.pid("dashboard") not in (None, old), timeout=15), "the dashboard was not restarted"
+    assert wait_for(lambda: "dashboard" in stack["client"].alive(), timeout=30), "the restarted dashboard never came up"
+    assert wait_for(lambda: serving(stack["url"]), timeout=30), "the restarted dashboard does not serve its page"
+    page = browser.new_page(viewport={"width": 1400, "height": 900})  # the restarted dashboard's page
+    page.goto(stack["url"])
+    ready(page)
+    page.get_by_text("E-STOP LATCHED").first.wait_for(timeout=15_000)
+    all_zero_from_estop(stack, 1.5)
+    assert latched(stack)
+    release(stack, page)  # the new dashboard does not re-assert the old one's press: its Release works
     page.close()
