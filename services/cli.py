@@ -91,8 +91,9 @@ def cmd_up(args: argparse.Namespace) -> int:
         overrides.setdefault("dashboard", {})["port"] = args.dashboard_port
     if args.dashboard_host:
         overrides.setdefault("dashboard", {})["host"] = args.dashboard_host
+    compose = [n for n in (getattr(args, "compose", None) or "").split(",") if n]
     launcher = Launcher(names=names, endpoint=args.endpoint, router=args.router, car=args.car or "car0", overrides=overrides,
-                        log_dir=args.log_dir, secure_dir=args.secure)
+                        log_dir=args.log_dir, secure_dir=args.secure, compose=compose, compose_session=getattr(args, "compose_session", "shared"))
     if "dashboard" in names:
         host = overrides.get("dashboard", {}).get("host", "127.0.0.1")
         port = overrides.get("dashboard", {}).get("port", 8080)
@@ -122,9 +123,15 @@ def cmd_service(args: argparse.Namespace) -> int:
         for svc, values in _parse_sets(args.set).items():
             merged.setdefault(svc, {}).update(values)
         os.environ["WF_PARAMS"] = json.dumps(merged)
+    from services.runtime.supervision import exit_now
+
+    if "," in args.name:  # composed: several services as Nodes of this one process
+        from services.runtime import compose
+
+        code = compose.run([n for n in args.name.split(",") if n], _settings(args))
+        exit_now(code)
     node = build(args.name, _settings(args))
     node.run()
-    from services.runtime.supervision import exit_now
 
     exit_now()  # the node closed what it opened; teardown with zenoh loaded can take seconds
     return 0
@@ -285,6 +292,10 @@ def main(argv: list[str] | None = None) -> int:
                     "logins and the access-control list, each service as its own user (implies --router; SECURITY.md)")
     up.add_argument("--endpoint", default=DEFAULT_ENDPOINT, help="where the stack meets (default %(default)s)")
     up.add_argument("--only", help="comma-separated services to run (default: all)")
+    up.add_argument("--compose", metavar="A,B,...", help="run these services in one process, each its own Node and thread on the same "
+                    "topics (like a ROS 2 component container); supervised as one process")
+    up.add_argument("--compose-session", choices=["shared", "own"], default="shared",
+                    help="--compose: the nodes share one zenoh session (in-process delivery, default) or open one each")
     up.add_argument("--no-dashboard", action="store_true")
     up.add_argument("--foxglove", action="store_true", help="also run the Foxglove WebSocket server (ws://127.0.0.1:8765; --set foxglove.port=N)")
     up.add_argument("--dashboard-port", type=int)
@@ -297,7 +308,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="what feeds scans and takes drive/out: the simulator, a real ROS 2 car (car_bridge), or a recording (replay_bridge)")
 
     svc = sub.add_parser("service", help="run one service (e.g. on another machine)")
-    svc.add_argument("name")
+    svc.add_argument("name", help="a service, or several comma-separated to compose them in this process (WF_COMPOSE_SESSION=shared|own)")
     svc.add_argument("--set", action="append", help="initial parameter, service.name=value")
     _zenoh_args(svc)
 

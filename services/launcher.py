@@ -165,6 +165,11 @@ class Launcher:
     secure_dir: str | None = None
     """A directory made by ``python -m services.runtime.security init``: run the router with its
     TLS + login + access-control config and every service as its own zenoh user (SECURITY.md)."""
+    compose: list[str] = field(default_factory=list)
+    """Services (all of them in ``names``) run together in one process, each its own Node and
+    thread (services/runtime/compose.py); the process is supervised as one unit."""
+    compose_session: str = "shared"
+    """``compose``: "shared" (one zenoh session, in-process delivery) or "own" (one per node)."""
 
     def __post_init__(self) -> None:
         if self.secure_dir:
@@ -176,6 +181,19 @@ class Launcher:
         self.stop_event = threading.Event()
         self.alive: set[str] = set()
         self.managed: list[Managed] = []
+        """One entry per service (the members of a composed process share its Popen)."""
+        self.units: list[list[Managed]] = []
+        """One entry per process: the services it runs (one, or the composed group)."""
+        if self.compose:
+            if self.secure_dir:
+                raise SystemExit("--compose runs several services under one zenoh identity: not with --secure (one login per service)")
+            if len(self.compose) < 2:
+                raise SystemExit("--compose needs at least two services")
+            missing = [n for n in self.compose if n not in self.names]
+            if missing:
+                raise SystemExit(f"--compose: {', '.join(missing)} not among the services to run ({', '.join(self.names)})")
+            if len(set(self.compose)) != len(self.compose):
+                raise SystemExit("--compose: a service named twice")
         self._session: zenoh.Session | None = None
         self._lock = threading.Lock()
         self.ident = f"{socket.gethostname()}-{os.getpid()}"
@@ -213,6 +231,7 @@ class Launcher:
             if self.secure_dir:
                 argv += ["--zenoh-config", os.path.join(self.secure_dir, "router-secure.json5")]
             self.managed.append(Managed("router", argv, env_base))
+            self.units.append([self.managed[-1]])
             own = self.service_settings()
             if self.secure_dir:  # the launcher watches liveliness as the cli user
                 own.user, own.password = self._identity("cli")
@@ -228,9 +247,17 @@ class Launcher:
                 user, password = self._identity(name)
                 env = {**settings_env, "WF_ZENOH_USER": user, "WF_ZENOH_PASSWORD": password}
             self.managed.append(Managed(name, _service_argv(name), env, spec=BY_NAME[name]))
-        for m in self.managed:
-            if m.name == "router":
-                self._spawn(m)
+            if name not in self.compose:
+                self.units.append([self.managed[-1]])
+        if self.compose:
+            group = [next(m for m in self.managed if m.name == n) for n in self.compose]
+            argv = _service_argv(",".join(self.compose))
+            for m in group:
+                m.argv, m.env = argv, {**m.env, "WF_COMPOSE_SESSION": self.compose_session}
+            self.units.append(group)
+        for unit in self.units:
+            if unit[0].name == "router":
+                self._spawn(unit)
                 time.sleep(0.3)
         self._session = open_session(own, self.stop_event, log=self.say)
         live = self._session.liveliness()
@@ -238,9 +265,9 @@ class Launcher:
         self._watch = live.declare_subscriber(alive_key(self.car, "*"), self._on_alive, history=True)
         self._declared.append(self._session.declare_subscriber(health_key(self.car, "*"), self._on_health))
         self._watch_topics()
-        for m in self.managed:
-            if m.name != "router":
-                self._spawn(m)
+        for unit in self.units:
+            if unit[0].name != "router":
+                self._spawn(unit)
 
     def refuse_if_taken(self, timeout: float = 1.0) -> None:
         """SystemExit naming who is alive if services (or a launcher) of our car answer on our endpoint.
@@ -333,33 +360,50 @@ class Launcher:
                 self.alive.discard(name)
         self.say(f"{'alive' if sample.kind == zenoh.SampleKind.PUT else 'gone '}: {name}  (alive: {', '.join(sorted(self.alive)) or '-'})")
 
-    def _spawn(self, m: Managed) -> None:
+    @staticmethod
+    def unit_name(unit: list[Managed]) -> str:
+        return "+".join(m.name for m in unit)
+
+    def _spawn(self, unit: list[Managed]) -> None:
+        m, name = unit[0], self.unit_name(unit)
         out = None
         if self.log_dir:
             os.makedirs(self.log_dir, exist_ok=True)
-            m.log = os.path.join(self.log_dir, f"{m.name}.log")
+            m.log = os.path.join(self.log_dir, f"{name}.log")
             out = open(m.log, "ab")
         with self._lock:
-            m.process = subprocess.Popen(m.argv, env=m.env, stdout=out, stderr=subprocess.STDOUT if out else None, start_new_session=True)
-            self._ours.add(m.process.pid)
-            m.reset_watch()
+            process = subprocess.Popen(m.argv, env=m.env, stdout=out, stderr=subprocess.STDOUT if out else None, start_new_session=True)
+            self._ours.add(process.pid)
+            for member in unit:
+                member.process, member.log = process, m.log
+                member.reset_watch()
         if out:
             out.close()
-        m.started = time.monotonic()
-        self.say(f"started {m.name} (pid {m.process.pid})")
+        for member in unit:
+            member.started = time.monotonic()
+        self.say(f"started {name} (pid {process.pid})")
 
     def reconcile(self) -> None:
-        """Restart what died or stalled, with back-off for a process that dies young."""
+        """Restart what died or stalled, with back-off for a process that dies young. A composed
+        process is one unit: any member's stall kills it, and it restarts with all its members."""
         now = time.monotonic()
-        for m in self.managed:
+        for unit in self.units:
+            m, name = unit[0], self.unit_name(unit)
             if m.process is None or m.process.poll() is None:
                 if m.process is not None:
+                    why = None
                     with self._lock:
-                        beats = [o.healthy_at for o in self.managed if o is not m and o.spec is not None and o.healthy_at is not None]
-                        why = m.stalled(now, max(beats) if beats else None)
+                        members = {id(x) for x in unit}
+                        beats = [o.healthy_at for o in self.managed if id(o) not in members and o.spec is not None and o.healthy_at is not None]
+                        for member in unit:
+                            why = member.stalled(now, max(beats) if beats else None)
+                            if why is not None:
+                                stalled = member
+                                break
                     if why is not None:
-                        self.say(f"{m.name} (pid {m.process.pid}) stalled: {why}; killing it to restart")
-                        self.stalls.append((m.name, m.process.pid, why))
+                        who = stalled.name if len(unit) == 1 else f"{stalled.name} (composed in {name})"
+                        self.say(f"{who} (pid {m.process.pid}) stalled: {why}; killing it to restart")
+                        self.stalls.append((stalled.name, m.process.pid, why))
                         m.process.kill()  # SIGKILL: a stalled (or SIGSTOPped) process cannot be asked
                         m.process.wait()
                         m.next_start = now + m.backoff
@@ -368,13 +412,14 @@ class Launcher:
                     m.backoff = 0.5
                 continue
             if m.next_start == 0.0:
-                self.say(f"{m.name} exited with code {m.process.returncode}; restarting in {m.backoff:.1f} s")
+                self.say(f"{name} exited with code {m.process.returncode}; restarting in {m.backoff:.1f} s")
                 m.next_start = now + m.backoff
             elif now >= m.next_start:
-                m.restarts += 1
+                for member in unit:
+                    member.restarts += 1
                 m.backoff = min(m.backoff * 2, 10.0)
                 m.next_start = 0.0
-                self._spawn(m)
+                self._spawn(unit)
 
     def pid(self, name: str) -> int | None:
         for m in self.managed:
@@ -398,7 +443,7 @@ class Launcher:
 
     def stop(self) -> None:
         self.stop_event.set()
-        procs = [m.process for m in reversed(self.managed) if m.process is not None and m.process.poll() is None]
+        procs = [u[0].process for u in reversed(self.units) if u[0].process is not None and u[0].process.poll() is None]
         for p in procs:
             try:
                 p.send_signal(signal.SIGINT)

@@ -67,6 +67,37 @@ class Publisher(Generic[M]):
         self._pub.put(encode(message))
 
 
+class SharedSession:
+    """One zenoh session for every Node of a composed process (``wallfollow up --compose``, shared
+    mode): messages between its nodes are delivered inside the process, not over a socket. Each
+    node acquires it; the last release closes it."""
+
+    def __init__(self, settings: ZenohSettings) -> None:
+        self.settings = settings
+        self.session: zenoh.Session | None = None
+        self.users = 0
+        self.lock = threading.Lock()
+
+    def acquire(self, stop: threading.Event, log: Callable[[str], None]) -> zenoh.Session:
+        with self.lock:
+            if self.session is None:
+                self.session = open_session(self.settings, stop, log=log)
+            self.users += 1
+            return self.session
+
+    def release(self) -> None:
+        with self.lock:
+            self.users -= 1
+            if self.users == 0 and self.session is not None:
+                self.session.close()
+                self.session = None
+
+
+shared_session: SharedSession | None = None
+"""Set by services.runtime.compose before it builds the nodes of a composed process that share
+one session; None (the default) gives every Node its own session."""
+
+
 class Node(Generic[P]):
     def __init__(self, name: str, settings: ZenohSettings, params: P | None = None) -> None:
         self.name = name
@@ -92,7 +123,13 @@ class Node(Generic[P]):
         self._last_error = ""
         self._latencies: collections.deque = collections.deque(maxlen=400)
         self._arrivals: collections.deque = collections.deque(maxlen=101)
-        self.session = open_session(settings, self.stop_event, log=self.log)
+        self._shared = shared_session
+        if self._shared is not None:
+            self.session = self._shared.acquire(self.stop_event, self.log)
+        else:
+            self.session = open_session(settings, self.stop_event, log=self.log)
+        self.current_received = 0.0
+        """While a handler runs: when its message arrived (monotonic, in the zenoh callback)."""
         self._declared: list[Any] = []
         self._fault_delay = float(os.environ.get(f"WF_FAULT_DELAY_{name.upper()}", "0") or 0)
         """Fault injection for tests and benchmarks: extra seconds spent on every input."""
@@ -216,6 +253,7 @@ class Node(Generic[P]):
         self._arrivals.append(received)
         if self._fault_delay:
             time.sleep(self._fault_delay)
+        self.current_received = received
         try:
             inbox.handler(message)
         except Exception as exc:
@@ -251,7 +289,14 @@ class Node(Generic[P]):
         self.stop_event.set()
         try:
             self._token.undeclare()
-            self.session.close()
+            if self._shared is not None:
+                for d in self._declared:
+                    d.undeclare()  # the session lives on for the other nodes of the process
+                self._declared = []
+                shared, self._shared = self._shared, None
+                shared.release()
+            else:
+                self.session.close()
         except Exception:
             pass
 
