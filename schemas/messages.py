@@ -281,6 +281,11 @@ class ServiceHealth(Message):
     services/mux/limits.py); 0 for services that send none."""
     governed: int = 0
     """Autonomy commands whose speed the speed governor capped (mux)."""
+    inputs: dict[str, int] = {}
+    """Valid samples handled so far per subscribed topic path (e.g. {"scan": 1234})."""
+    outputs: dict[str, int] = {}
+    """Samples sent so far per published topic path (health excluded). The launcher's stall watch
+    learns from these that scans flow without subscribing to scans itself."""
 
 
 class ParamReply(Message):

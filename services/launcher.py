@@ -29,7 +29,7 @@ from pathlib import Path
 import zenoh
 
 from schemas.codec import DecodeError, decode
-from schemas.messages import ServiceHealth
+from schemas.messages import LaserScan, ServiceHealth
 from schemas.topics import ROOT, TOPICS, alive_key, health_key
 from services.registry import BY_NAME, SERVICES, ServiceSpec
 from services.runtime.supervision import on_signals
@@ -44,6 +44,8 @@ INPUT_SHARE = 0.1
 topic's rate x the time) valid samples of every input arrived. The launcher's own view is lossy
 (publishers drop to a congested subscriber): a trickle of inputs says more about a starved
 launcher than about the service, and kills nothing."""
+HEALTH_PERIOD_S = 1.0
+"""Every Node's health period: inputs learned from health are as fresh as the last beat."""
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 """``up`` and ``eval`` stop cleanly on each of these."""
 
@@ -100,11 +102,16 @@ class Managed:
     input_at: dict[str, float] = field(default_factory=dict)
     unanswered: dict[str, int] = field(default_factory=dict)
     """Valid samples per input since the last output."""
+    counted: dict[str, dict[tuple[str, int], int]] = field(default_factory=dict)
+    """Inputs learned from health (scans): samples since the last output per reporter (service,
+    pid); ``unanswered`` holds the largest."""
+    fresh_s: dict[str, float] = field(default_factory=dict)
+    """Per input: how recent its last sample must be to "flow" (default INPUT_FRESH_S)."""
 
     def reset_watch(self) -> None:
         self.healthy_at = self.ready_at = None
         self.output_at = 0.0
-        self.input_at, self.unanswered = {}, {}
+        self.input_at, self.unanswered, self.counted = {}, {}, {}
 
     def watch_state(self, now: float) -> str:
         """The stall watch's view, for messages: seconds since the last health, output and inputs."""
@@ -124,7 +131,7 @@ class Managed:
             return f"no health for {now - self.healthy_at:.1f} s (limit {spec.health_timeout:.1f} s)"
         if spec.inputs and spec.outputs:
             since = max(self.output_at, self.ready_at or self.healthy_at)
-            flowing = all(now - self.input_at.get(t, -1e9) < INPUT_FRESH_S
+            flowing = all(now - self.input_at.get(t, -1e9) < self.fresh_s.get(t, INPUT_FRESH_S)
                           and self.unanswered.get(t, 0) >= max(MIN_INPUTS_UNANSWERED, INPUT_SHARE * _RATES[t] * (now - since))
                           for t in spec.inputs)
             if flowing and now - since > spec.output_timeout:
@@ -205,6 +212,10 @@ class Launcher:
         self.stalls: list[tuple[str, int, str]] = []
         """(service, pid, reason) of every process killed as stalled."""
         self._declared: list = []
+        self._via_health: dict[str, list[Managed]] = {}
+        """Inputs learned from health instead of a subscription (scans): topic -> its consumers."""
+        self._reported: dict[tuple[str, str, int], int] = {}
+        """(topic, service, pid) -> the count in that process's last health."""
 
     def say(self, text: str) -> None:
         if not self.quiet:
@@ -296,7 +307,13 @@ class Launcher:
                              f"stop them first (or use another --car / --endpoint)")
 
     def _watch_topics(self) -> None:
-        """Count valid samples of every input and output topic of the services we run (stall watch)."""
+        """Count valid samples of every input and output topic of the services we run (stall watch).
+
+        Scans are not subscribed to: a subscriber of ours would be one more receiver of every scan
+        on the control path (the bridge sends each one to every subscriber: 4.4 KB more on the wire
+        at 40 Hz, and a decode here). Their flow is learned instead from the health of whoever
+        handles or sends them (``ServiceHealth.inputs`` / ``outputs``, 1 Hz): the consumers (the
+        stalled service itself, or the other consumer when it is the stalled one) and the bridge."""
         by_path = {t.name: t for t in TOPICS}
         roles: dict[str, list[tuple[Managed, str]]] = {}
         for m in self.managed:
@@ -306,8 +323,14 @@ class Launcher:
                 roles.setdefault(path, []).append((m, "in"))
             for path in m.spec.outputs:
                 roles.setdefault(path, []).append((m, "out"))
+        via_health: dict[str, list[Managed]] = {}
         for path, users in roles.items():
             topic = by_path[path]
+            if topic.message is LaserScan and all(role == "in" for _, role in users):
+                via_health[path] = [m for m, _ in users]
+                for m, _ in users:
+                    m.fresh_s[path] = INPUT_FRESH_S + HEALTH_PERIOD_S
+                continue
 
             def on_sample(sample: zenoh.Sample, topic=topic, users=users) -> None:
                 try:
@@ -319,12 +342,32 @@ class Launcher:
                     for m, role in users:
                         if role == "out":
                             m.output_at = now
-                            m.unanswered = {}
+                            m.unanswered, m.counted = {}, {}
                         else:
                             m.input_at[topic.name] = now
                             m.unanswered[topic.name] = m.unanswered.get(topic.name, 0) + 1
 
             self._declared.append(self._session.declare_subscriber(topic.key(self.car), on_sample))
+        with self._lock:
+            self._via_health = via_health
+
+    def _count_from_health(self, h: ServiceHealth, now: float) -> None:
+        """Scans handled or sent since the reporter's previous beat count as inputs of their consumers
+        (under self._lock)."""
+        for path, consumers in self._via_health.items():
+            count = h.inputs.get(path, h.outputs.get(path))
+            if count is None:
+                continue
+            key = (path, h.service, h.pid)
+            prev = self._reported.get(key)
+            self._reported[key] = count
+            if prev is None or count <= prev:
+                continue
+            for m in consumers:
+                per = m.counted.setdefault(path, {})
+                per[(h.service, h.pid)] = per.get((h.service, h.pid), 0) + count - prev
+                m.unanswered[path] = max(per.values())
+                m.input_at[path] = now
 
     def _on_health(self, sample: zenoh.Sample) -> None:
         try:
@@ -333,6 +376,7 @@ class Launcher:
             return
         now = time.monotonic()
         with self._lock:
+            self._count_from_health(h, now)
             for m in self.managed:
                 if m.name == h.service and m.process is not None and m.process.pid == h.pid and h.host == socket.gethostname():
                     m.healthy_at = now

@@ -60,11 +60,14 @@ class Publisher(Generic[M]):
             topic.key(node.car), congestion_control=zenoh.CongestionControl.DROP, express=True
         )
         self._mute_at = node._mute_at if mute_at is None else mute_at
+        self._counts = node._output_counts if mute_at is None else None  # health counts what went out (not itself)
 
     def put(self, message: M) -> None:
         if self._mute_at != float("inf") and time.monotonic() >= self._mute_at:
             return  # fault injection (WF_FAULT_MUTE_<NAME>): alive, healthy, and silent
         self._pub.put(encode(message))
+        if self._counts is not None:
+            self._counts[self.topic.name] = self._counts.get(self.topic.name, 0) + 1
 
 
 class SharedSession:
@@ -123,6 +126,9 @@ class Node(Generic[P]):
         self._last_error = ""
         self._latencies: collections.deque = collections.deque(maxlen=400)
         self._arrivals: collections.deque = collections.deque(maxlen=101)
+        self._input_counts: dict[str, int] = {}
+        self._output_counts: dict[str, int] = {}
+        """Valid inputs handled and outputs sent, per topic path (in health: the stall watch)."""
         self._shared = shared_session
         if self._shared is not None:
             self.session = self._shared.acquire(self.stop_event, self.log)
@@ -251,6 +257,8 @@ class Node(Generic[P]):
             self.reject(f"{inbox.topic.name}: {exc}")
             return
         self._arrivals.append(received)
+        name = inbox.topic.name
+        self._input_counts[name] = self._input_counts.get(name, 0) + 1
         if self._fault_delay:
             time.sleep(self._fault_delay)
         self.current_received = received
@@ -358,7 +366,7 @@ class Node(Generic[P]):
             service=self.name, pid=os.getpid(), host=socket.gethostname(), wall_time=time.time(),
             uptime=time.monotonic() - self._started, rate_hz=rate, latency_ms_p50=float(np.median(lat)),
             latency_ms_max=float(lat.max()), processed=self._processed, rejected=self._rejected,
-            dropped=self._dropped, last_error=self._last_error,
+            dropped=self._dropped, last_error=self._last_error, inputs=dict(self._input_counts), outputs=dict(self._output_counts),
         )
 
     def _publish_health(self) -> None:
