@@ -143,6 +143,10 @@ class Node(Generic[P]):
         self._mute_at = self._started + float(mute) if mute else float("inf")
         """Fault injection (stall tests): this many seconds after start, every publisher but health
         drops what it is given, as a service whose outputs stopped while it still beats."""
+        self._keep_warm = float(os.environ.get("WF_KEEP_WARM_MS", "0") or 0) / 1e3
+        """Experiment (issue 19, unmeasured): with WF_KEEP_WARM_MS=N the service thread never sleeps
+        longer than N ms between inputs (it polls), so code and scheduler state may stay warm across the
+        idle gap between scans, at a CPU cost. Off by default; measure it on a quiet machine."""
         self._trace_dir = os.environ.get("WF_TRACE_DIR") or None
         self.trace: collections.deque | None = collections.deque(maxlen=100_000) if self._trace_dir else None
         """With WF_TRACE_DIR set: (topic, seq, arrived, started, done) in monotonic seconds for every
@@ -221,6 +225,8 @@ class Node(Generic[P]):
         now = time.monotonic()
         next_due = min((t.due for t in self._timers), default=now + timeout)
         wait = max(0.0, min(timeout, next_due - now))
+        if self._keep_warm:
+            wait = min(wait, self._keep_warm)
         with self._wake:
             if not self._has_pending():
                 self._wake.wait(wait)
