@@ -32,6 +32,10 @@ scan seq.
 from its start to the first autonomy drive command on drive/out, and for each service (or the
 composed process) time from its SIGKILL to its first output after the launcher restarted it.
 
+``WF_KEEP_WARM_MS=N`` in the environment switches on the services' polling wait (Node: the thread
+never sleeps longer than N ms), one of the issue's candidates, so it can be measured against the
+same floor; the JSON says whether it was on.
+
 Timing figures need a quiet machine: on a loaded one they measure the load.
 """
 
@@ -223,7 +227,9 @@ STAGES = [
 
 def breakdown(trace_dir: Path, bridge_trace: list, answers: list[tuple[int, float]]) -> tuple[int, dict[str, dict[str, float]]]:
     """(scans joined, per-stage p50/p90 in ms) of the answered scans, joined by seq across the services' traces
-    (Node.trace: topic, seq, arrived, started, done; one CLOCK_MONOTONIC for the whole host)."""
+    (Node.trace: topic, seq, arrived, started, done; one CLOCK_MONOTONIC for the whole host).
+    Composed with a shared session, a hop between two composed nodes can be negative: the
+    receiver's callback runs inside the sender's put, before the sender's handler is done."""
     def first_by_seq(rows, topic: str) -> dict[int, tuple[float, float, float]]:
         out: dict[int, tuple[float, float, float]] = {}
         for name, seq, arrived, started, done in rows:
@@ -261,7 +267,8 @@ class Bridge:
         self.record: Record | None = None
         self.scans: list = []
         """A few scans the bridge published (walls sizes are measured on them)."""
-        self.drive_size = 0
+        self.drive_sizes: dict[str, int] = {}
+        """Encoded size of the first drive/out per source (the floor uses autonomy's)."""
         publish = self.bridge.scan_out.put
 
         def tapped_put(scan) -> None:
@@ -284,8 +291,8 @@ class Bridge:
                 rec.arrived[cmd.seq] = self.node.current_received
                 rec.applied[cmd.seq] = time.monotonic()
                 rec.sources[cmd.source] = rec.sources.get(cmd.source, 0) + 1
-            if not self.drive_size and cmd.source != "none":
-                self.drive_size = len(encode(cmd))
+            if cmd.source != "none" and cmd.source not in self.drive_sizes:
+                self.drive_sizes[cmd.source] = len(encode(cmd))
             handle(cmd)
 
         inbox.handler = tapped_drive
@@ -309,7 +316,8 @@ class Bridge:
 
         scan_size = len(encode(self.scans[0]))
         walls = [len(encode(extract_walls(s, PerceptionParams()))) for s in self.scans]
-        return [scan_size, int(np.median(walls)), self.drive_size, self.drive_size]
+        drive = self.drive_sizes.get("autonomy") or next(iter(self.drive_sizes.values()))
+        return [scan_size, int(np.median(walls)), drive, drive]
 
 
 def measure(endpoint: str, car: str, rates: list[float], seconds: float, segment: float, late_ms: float | None,
@@ -339,9 +347,9 @@ def measure(endpoint: str, car: str, rates: list[float], seconds: float, segment
         os.environ.pop("WF_TRACE_DIR", None)
         node = bridge.node
         bridge.spin_for(3.0)  # warm-up: routes, numba's first scan, the services' first answers
-        if not bridge.drive_size:
+        if "autonomy" not in bridge.drive_sizes:
             bridge.spin_for(10.0)
-        if not bridge.drive_size:
+        if not bridge.drive_sizes:
             raise SystemExit("the stack never answered a scan during the warm-up")
         sizes = bridge.sizes()
         floor = Floor(node.session, endpoint, car, sizes)
@@ -582,6 +590,7 @@ def main(argv: list[str] | None = None) -> int:
         figures["compose"] = compose
         figures["compose_session"] = args.compose_session if compose else None
         figures["seconds_per_path"], figures["segment_s"] = args.seconds, args.segment
+        figures["keep_warm_ms"] = os.environ.get("WF_KEEP_WARM_MS", "")  # the services inherit it (Node)
         if not args.no_cold_start:
             figures["cold_start"] = cold_start(compose, args.compose_session, [n for n in args.restart.split(",") if n], Path(trace_dir))
     _print(figures)
