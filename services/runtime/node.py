@@ -60,11 +60,45 @@ class Publisher(Generic[M]):
             topic.key(node.car), congestion_control=zenoh.CongestionControl.DROP, express=True
         )
         self._mute_at = node._mute_at if mute_at is None else mute_at
+        self._counts = node._output_counts if mute_at is None else None  # health counts what went out (not itself)
 
     def put(self, message: M) -> None:
         if self._mute_at != float("inf") and time.monotonic() >= self._mute_at:
             return  # fault injection (WF_FAULT_MUTE_<NAME>): alive, healthy, and silent
         self._pub.put(encode(message))
+        if self._counts is not None:
+            self._counts[self.topic.name] = self._counts.get(self.topic.name, 0) + 1
+
+
+class SharedSession:
+    """One zenoh session for every Node of a composed process (``wallfollow up --compose``, shared
+    mode): messages between its nodes are delivered inside the process, not over a socket. Each
+    node acquires it; the last release closes it."""
+
+    def __init__(self, settings: ZenohSettings) -> None:
+        self.settings = settings
+        self.session: zenoh.Session | None = None
+        self.users = 0
+        self.lock = threading.Lock()
+
+    def acquire(self, stop: threading.Event, log: Callable[[str], None]) -> zenoh.Session:
+        with self.lock:
+            if self.session is None:
+                self.session = open_session(self.settings, stop, log=log)
+            self.users += 1
+            return self.session
+
+    def release(self) -> None:
+        with self.lock:
+            self.users -= 1
+            if self.users == 0 and self.session is not None:
+                self.session.close()
+                self.session = None
+
+
+shared_session: SharedSession | None = None
+"""Set by services.runtime.compose before it builds the nodes of a composed process that share
+one session; None (the default) gives every Node its own session."""
 
 
 class Node(Generic[P]):
@@ -92,7 +126,16 @@ class Node(Generic[P]):
         self._last_error = ""
         self._latencies: collections.deque = collections.deque(maxlen=400)
         self._arrivals: collections.deque = collections.deque(maxlen=101)
-        self.session = open_session(settings, self.stop_event, log=self.log)
+        self._input_counts: dict[str, int] = {}
+        self._output_counts: dict[str, int] = {}
+        """Valid inputs handled and outputs sent, per topic path (in health: the stall watch)."""
+        self._shared = shared_session
+        if self._shared is not None:
+            self.session = self._shared.acquire(self.stop_event, self.log)
+        else:
+            self.session = open_session(settings, self.stop_event, log=self.log)
+        self.current_received = 0.0
+        """While a handler runs: when its message arrived (monotonic, in the zenoh callback)."""
         self._declared: list[Any] = []
         self._fault_delay = float(os.environ.get(f"WF_FAULT_DELAY_{name.upper()}", "0") or 0)
         """Fault injection for tests and benchmarks: extra seconds spent on every input."""
@@ -100,6 +143,10 @@ class Node(Generic[P]):
         self._mute_at = self._started + float(mute) if mute else float("inf")
         """Fault injection (stall tests): this many seconds after start, every publisher but health
         drops what it is given, as a service whose outputs stopped while it still beats."""
+        self._keep_warm = float(os.environ.get("WF_KEEP_WARM_MS", "0") or 0) / 1e3
+        """Experiment (issue 19, unmeasured): with WF_KEEP_WARM_MS=N the service thread never sleeps
+        longer than N ms between inputs (it polls), so code and scheduler state may stay warm across the
+        idle gap between scans, at a CPU cost. Off by default; measure it on a quiet machine."""
         self._trace_dir = os.environ.get("WF_TRACE_DIR") or None
         self.trace: collections.deque | None = collections.deque(maxlen=100_000) if self._trace_dir else None
         """With WF_TRACE_DIR set: (topic, seq, arrived, started, done) in monotonic seconds for every
@@ -178,6 +225,8 @@ class Node(Generic[P]):
         now = time.monotonic()
         next_due = min((t.due for t in self._timers), default=now + timeout)
         wait = max(0.0, min(timeout, next_due - now))
+        if self._keep_warm:
+            wait = min(wait, self._keep_warm)
         with self._wake:
             if not self._has_pending():
                 self._wake.wait(wait)
@@ -214,8 +263,11 @@ class Node(Generic[P]):
             self.reject(f"{inbox.topic.name}: {exc}")
             return
         self._arrivals.append(received)
+        name = inbox.topic.name
+        self._input_counts[name] = self._input_counts.get(name, 0) + 1
         if self._fault_delay:
             time.sleep(self._fault_delay)
+        self.current_received = received
         try:
             inbox.handler(message)
         except Exception as exc:
@@ -251,7 +303,14 @@ class Node(Generic[P]):
         self.stop_event.set()
         try:
             self._token.undeclare()
-            self.session.close()
+            if self._shared is not None:
+                for d in self._declared:
+                    d.undeclare()  # the session lives on for the other nodes of the process
+                self._declared = []
+                shared, self._shared = self._shared, None
+                shared.release()
+            else:
+                self.session.close()
         except Exception:
             pass
 
@@ -313,7 +372,7 @@ class Node(Generic[P]):
             service=self.name, pid=os.getpid(), host=socket.gethostname(), wall_time=time.time(),
             uptime=time.monotonic() - self._started, rate_hz=rate, latency_ms_p50=float(np.median(lat)),
             latency_ms_max=float(lat.max()), processed=self._processed, rejected=self._rejected,
-            dropped=self._dropped, last_error=self._last_error,
+            dropped=self._dropped, last_error=self._last_error, inputs=dict(self._input_counts), outputs=dict(self._output_counts),
         )
 
     def _publish_health(self) -> None:
