@@ -54,6 +54,20 @@ def read_credentials(directory: str) -> dict[str, str]:
     return found
 
 
+def is_loopback(endpoint: str) -> bool:
+    """``tcp/127.0.0.1:7447``, ``tls/localhost:7447``, ``tcp/[::1]:0`` -> True."""
+    import ipaddress
+
+    address = endpoint.partition("/")[2]
+    host = address.rsplit(":", 1)[0].strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
 def _service_argv(name: str) -> list[str]:
     return [sys.executable, "-m", "services.cli", "service", name]
 
@@ -72,8 +86,14 @@ class Launcher:
     secure_dir: str | None = None
     """A directory made by ``python -m services.runtime.security init``: run the router with its
     TLS + login + access-control config and every service as its own zenoh user (SECURITY.md)."""
+    expose: bool = False
+    """Allow a stack endpoint off loopback. Without it the open topology (no login, no ACL) and
+    the secured one both refuse to listen anywhere but loopback."""
 
     def __post_init__(self) -> None:
+        if not self.expose and not is_loopback(self.endpoint):
+            raise SystemExit(f"{self.endpoint} is not a loopback address: the stack listens on loopback only unless "
+                             "--expose says otherwise (and without --secure anyone who reaches it can drive the car)")
         if self.secure_dir:
             self.router = True
             scheme, _, address = self.endpoint.partition("/")
@@ -98,8 +118,22 @@ class Launcher:
             return ZenohSettings(mode="client", connect=[self.endpoint], car=self.car)
         return ZenohSettings(mode="peer", connect=[self.endpoint], listen=["tcp/127.0.0.1:0"], car=self.car)
 
+    def password_file(self, user: str) -> str:
+        self._identity(user)
+        return os.path.join(self.secure_dir, "credentials", f"{user}.env")
+
     def start(self) -> None:
-        env_base = {**os.environ, **self.extra_env, "PYTHONUNBUFFERED": "1"}
+        # No password travels in a child's environment (/proc/<pid>/environ): each service gets
+        # the path of its own 0600 credentials file instead (WF_ZENOH_PASSWORD_FILE).
+        env_base = {k: v for k, v in {**os.environ, **self.extra_env}.items() if k != "WF_ZENOH_PASSWORD"}
+        env_base["PYTHONUNBUFFERED"] = "1"
+        if self.secure_dir:
+            self.say(f"secured topology: TLS router on {self.endpoint} with logins and the access-control list; "
+                     f"every service logs in as itself ({self.secure_dir}/credentials)")
+        else:
+            where = "loopback only" if is_loopback(self.endpoint) else "NOT loopback (--expose)"
+            self.say(f"open topology: no login, no access control; the stack listens on {self.endpoint} ({where}); "
+                     "any local process can drive the car -- use --secure DIR for anything else (SECURITY.md)")
         if self.overrides:
             env_base["WF_PARAMS"] = json.dumps(self.overrides)
         if self.router:
@@ -119,8 +153,7 @@ class Launcher:
                 raise SystemExit(f"unknown service {name!r}; known: {', '.join(sorted(known))}")
             env = settings_env
             if self.secure_dir:
-                user, password = self._identity(name)
-                env = {**settings_env, "WF_ZENOH_USER": user, "WF_ZENOH_PASSWORD": password}
+                env = {**settings_env, "WF_ZENOH_USER": name, "WF_ZENOH_PASSWORD_FILE": self.password_file(name)}
             self.managed.append(Managed(name, _service_argv(name), env))
         for m in self.managed:
             self._spawn(m)

@@ -23,9 +23,11 @@ import pytest
 import zenoh
 
 from schemas.codec import encode
-from schemas.messages import DriveCommand, MuxStatus
+from schemas.messages import DriveCommand, MuxStatus, SafetyStatus
 from schemas.params import DashboardParams
-from schemas.topics import DRIVE_AUTONOMY, DRIVE_OUT, MUX_STATUS, params_key
+from schemas.topics import (
+    DRIVE_AUTONOMY, DRIVE_ESTOP, DRIVE_OUT, DRIVE_TELEOP, MUX_STATUS, SAFETY_STATUS, health_topic, params_key, params_state_key,
+)
 from services.mux.service import build as build_mux
 from services.registry import SERVICES
 from services.runtime import security
@@ -103,6 +105,24 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait()
 
 
+def _process_env(d, endpoint: str, user: str, **extra) -> dict[str, str]:
+    """A service process's environment as `up --secure` gives it: the password by file, never in the environment."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("WF_")}
+    return {**env, "PYTHONUNBUFFERED": "1", "WF_ZENOH_MODE": "client", "WF_CONNECT": endpoint,
+            "WF_ZENOH_CONFIG": str(d / "client-tls.json5"), "WF_ZENOH_USER": user,
+            "WF_ZENOH_PASSWORD_FILE": str(d / "credentials" / f"{user}.env"), **extra}
+
+
+@contextlib.contextmanager
+def _service_process(name: str, env: dict, log_path):
+    with open(log_path, "wb") as log:
+        proc = subprocess.Popen([sys.executable, "-m", "services.cli", "service", name], env=env, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        yield proc
+    finally:
+        _stop(proc)
+
+
 @contextlib.contextmanager
 def _running(node):
     """A real service Node spinning in a thread of this process."""
@@ -132,20 +152,27 @@ def test_shipped_configs_are_what_the_generator_renders_and_zenoh_accepts_them()
     assert acl["enabled"] is True and acl["default_permission"] == "deny"
 
 
-def test_every_registered_service_has_an_identity_and_only_mux_writes_drive_out():
+def test_every_registered_service_has_an_identity_and_least_privilege_holds_in_the_list():
     assert {s.name for s in SERVICES} <= set(security.ROLES), "a service without an ACL role cannot publish anything"
+    assert {"viewer", "operator", "cli"} <= set(security.ROLES)
     acl = security.acl_config()
     rules = {r["id"]: r for r in acl["rules"]}
-    writers, setters = set(), set()
+    writers: dict[str, set[str]] = {}
+    setters = set()
     for policy in acl["policies"]:
         (user,) = policy["subjects"]
         for rule in (rules[i] for i in policy["rules"]):
-            if "ingress" in rule["flows"] and "put" in rule["messages"] and DRIVE_OUT.key("*") in rule["key_exprs"]:
-                writers.add(user)
+            if "ingress" in rule["flows"] and "put" in rule["messages"]:
+                for key in rule["key_exprs"]:
+                    writers.setdefault(key, set()).add(user)
             if "ingress" in rule["flows"] and "query" in rule["messages"]:
                 setters.add(user)
-    assert writers == {"mux"}
-    assert setters == {"dashboard", "cli"}
+    assert writers[DRIVE_OUT.key("*")] == {"mux"}
+    assert writers[DRIVE_TELEOP.key("*")] == {"operator"}, "only the operator identity may teleop (not the dashboard)"
+    assert writers[DRIVE_ESTOP.key("*")] == set(security.ROLES), "every identity may press the e-stop"
+    assert setters == {"dashboard", "operator", "cli"}, "parameters and e-stop release: the operator's rights only"
+    assert writers[SAFETY_STATUS.key("*")] == {"safety"}
+    assert writers[params_state_key("*", "sim_bridge")] == {"sim_bridge"}
 
 
 def test_init_keeps_secrets_private_and_never_replaces_a_users_file(sec):
@@ -286,8 +313,7 @@ def test_control_path_drives_under_the_acl_with_one_identity_per_service(sec, tm
     endpoint = f"tls/127.0.0.1:{_port()}"
 
     def env(user: str) -> dict[str, str]:
-        return {**os.environ, "PYTHONUNBUFFERED": "1", "WF_ZENOH_MODE": "client", "WF_CONNECT": endpoint,
-                "WF_ZENOH_CONFIG": str(d / "client-tls.json5"), "WF_ZENOH_USER": user, "WF_ZENOH_PASSWORD": creds[user]}
+        return _process_env(d, endpoint, user)
 
     procs: list[subprocess.Popen] = []
     with _router_process(d / "router-secure.json5", endpoint, tmp_path / "router.log"):
@@ -352,3 +378,126 @@ def test_wallfollow_up_secure_needs_an_initialised_directory(tmp_path):
 
     with pytest.raises(SystemExit, match="security init"):
         Launcher(names=["mux"], secure_dir=str(tmp_path))
+
+
+# --- least privilege: who may drive, teleop, press and release the e-stop, set parameters ----
+
+ALLOWED = {
+    # identity:  (drive/out, drive/teleop, drive/estop press, parameter change, e-stop release)
+    "viewer":     (False, False, True, False, False),
+    "controller": (False, False, True, False, False),
+    "dashboard":  (False, False, True, True, True),
+    "operator":   (False, True, True, True, True),
+    "cli":        (False, False, True, True, True),
+    "mux":        (True, False, True, False, False),
+}
+"""SECURITY.md's table of what each identity may do under router-secure."""
+
+
+def test_each_identity_may_do_exactly_what_the_table_allows(sec, tmp_path):
+    """A router process and the mux as its own process, both as themselves; then an unauthenticated
+    client, a wrong password, the viewer, a service identity, the dashboard, the operator, the CLI
+    and the mux each try drive/out, drive/teleop, an e-stop press, a parameter change and the
+    e-stop release. A cli watcher sees what reached subscribers; the mux's own answer says what changed."""
+    d, creds = sec
+    endpoint = f"tls/127.0.0.1:{_port()}"
+    for user, password in [(None, None), ("operator", "not-the-password"), ("nobody", creds["operator"])]:
+        with pytest.raises(zenoh.ZError):  # no session at all: nothing it could publish or ask
+            zenoh.open(ZenohSettings(mode="client", connect=[endpoint], config_file=str(d / "client-tls.json5"),
+                                     user=user, password=password).zenoh_config()).close()
+    with _router_process(d / "router-secure.json5", endpoint, tmp_path / "router.log"), \
+            _service_process("mux", _process_env(d, endpoint, "mux", WF_STATE_DIR=str(tmp_path / "state")), tmp_path / "mux.log"), \
+            StackClient(_settings(endpoint, sec, "cli", "client-tls")) as watcher:
+        assert watcher.wait_alive(["mux"], timeout=30) == [], open(tmp_path / "mux.log").read()
+        for user, password in [(None, None), ("operator", "not-the-password")]:
+            with pytest.raises(zenoh.ZError):
+                zenoh.open(ZenohSettings(mode="client", connect=[endpoint], config_file=str(d / "client-tls.json5"),
+                                         user=user, password=password).zenoh_config()).close()
+        taps = {t.name: watcher.tap(t) for t in (DRIVE_OUT, DRIVE_TELEOP, DRIVE_ESTOP)}
+        assert wait_for(lambda: taps["drive/out"].messages(), timeout=10), "the mux's drive/out never arrived"
+        rate = 50.0
+        for user, (out_ok, teleop_ok, estop_ok, params_ok, release_ok) in ALLOWED.items():
+            with StackClient(_settings(endpoint, sec, user, "client-tls")) as me:
+                assert wait_for(lambda: "mux" in me.alive(), timeout=10), f"{user} never saw the mux"
+                tag = {name: f"{user}:{name}" for name in taps}
+                sends = {name: me.publisher(topic) for name, topic in
+                         (("drive/out", DRIVE_OUT), ("drive/teleop", DRIVE_TELEOP), ("drive/estop", DRIVE_ESTOP))}
+                for name, ok in (("drive/out", out_ok), ("drive/teleop", teleop_ok), ("drive/estop", estop_ok)):
+                    reached = wait_for(lambda: sends[name](DriveCommand(stamp=1.0, source=tag[name], speed=0.0)) or tag[name] in _sources(taps[name]),
+                                       timeout=3 if not ok else 10, interval=0.05)
+                    assert reached == ok, f"{user} {'could not' if ok else 'could'} publish {name}"
+                # The press latched the mux (every identity may press) ...
+                assert wait_for(lambda: watcher.get_params("mux").values["estop_latched"] is True, timeout=5), f"{user}'s press did not latch"
+                time.sleep(0.5)  # ... and the press is no longer asserted (e-stop timeout 0.2 s)
+                rate += 1.0
+                changed = me.set_params("mux", {"output_rate": rate}, timeout=1.5)
+                assert changed.ok == params_ok, (user, changed.reason)
+                assert watcher.get_params("mux").values["output_rate"] == (rate if params_ok else rate - 1.0)
+                if not params_ok:
+                    rate -= 1.0
+                released = me.set_params("mux", {"estop_latched": False}, timeout=1.5)
+                assert released.ok == release_ok, (user, released.reason)
+                assert watcher.get_params("mux").values["estop_latched"] is (not release_ok)
+                if not release_ok:
+                    assert not released.ok and "no answer" in released.reason
+                    assert watcher.set_params("mux", {"estop_latched": False}).ok  # cli releases for the next identity
+
+
+def test_secured_mux_takes_safety_state_only_from_its_owners(sec, tmp_path):
+    """Under the list a fake safety/status or a fake params_state/sim_bridge from another identity
+    never reaches the mux: with autonomy commanding and no safety service, the mux keeps stopping
+    the car ("no_safety") and keeps its real-time clock. The same messages sent as ``safety`` and
+    ``sim_bridge`` are taken (so the refusal is the identity's, not the message's), and a malformed
+    params_state from the simulator's identity is rejected and counted in the mux's health."""
+    d, _ = sec
+    endpoint = f"tls/127.0.0.1:{_port()}"
+    with _router_process(d / "router-secure.json5", endpoint, tmp_path / "router.log"), \
+            _service_process("mux", _process_env(d, endpoint, "mux", WF_STATE_DIR=str(tmp_path / "state")), tmp_path / "mux.log"), \
+            StackClient(_settings(endpoint, sec, "cli", "client-tls")) as watcher, \
+            StackClient(_settings(endpoint, sec, "controller", "client-tls")) as ctl:
+        assert watcher.wait_alive(["mux"], timeout=30) == [], open(tmp_path / "mux.log").read()
+        status, out = watcher.tap(MUX_STATUS), watcher.tap(DRIVE_OUT)
+        mux_health = watcher.tap(health_topic("mux"))
+        stop = threading.Event()
+        faker = {"as": ctl}
+        fake_status = SafetyStatus(stamp=1.0, stop=False, speed_limit=5.0, reason="fake: all clear")
+
+        def drive() -> None:  # the controller's legitimate autonomy plus a forged safety status
+            send_cmd, i = ctl.publisher(DRIVE_AUTONOMY), 0
+            while not stop.is_set():
+                i += 1
+                send_cmd(DriveCommand(stamp=i * 0.025, source="autonomy", speed=1.0))
+                faker["as"].publisher(SAFETY_STATUS)(fake_status.model_copy(update={"stamp": i * 0.025}))
+                time.sleep(0.025)
+
+        thread = threading.Thread(target=drive, daemon=True)
+        thread.start()
+        try:
+            assert wait_for(lambda: status.latest is not None, timeout=10)
+            time.sleep(1.0)
+            recent = status.messages()[-5:]
+            assert recent and all(m.winner == "no_safety" for m in recent), [m.winner for m in recent]
+            assert all(m.speed == 0.0 for m in out.messages()[-10:])
+            # A forged simulator clock from the controller: the mux keeps publishing in real time.
+            fake_clock = json.dumps({"service": "sim_bridge", "ok": True, "values": {"clock": "lockstep"}})
+            ctl.session.put(params_state_key("car0", "sim_bridge"), fake_clock)
+            n = len(out.messages())
+            time.sleep(0.5)
+            assert len(out.messages()) > n + 10, "a forged params_state/sim_bridge switched the mux to lockstep"
+            with StackClient(_settings(endpoint, sec, "safety", "client-tls")) as safety:
+                faker["as"] = safety
+                assert wait_for(lambda: status.latest is not None and status.latest.winner == "autonomy", timeout=10), status.latest
+                faker["as"] = ctl
+            with StackClient(_settings(endpoint, sec, "sim_bridge", "client-tls")) as sim:
+                before = mux_health.latest.rejected if mux_health.latest else 0
+                sim.session.put(params_state_key("car0", "sim_bridge"), b"\x00not json")
+                assert wait_for(lambda: mux_health.latest is not None and mux_health.latest.rejected > before, timeout=5), \
+                    "garbage on params_state/sim_bridge was not counted"
+                sim.session.put(params_state_key("car0", "sim_bridge"), fake_clock)
+                time.sleep(0.5)
+                n = len(out.messages())
+                time.sleep(0.5)
+                assert len(out.messages()) <= n + 2, "the simulator's own clock change was not taken"
+        finally:
+            stop.set()
+            thread.join(timeout=5)

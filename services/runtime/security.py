@@ -33,6 +33,9 @@ from schemas.topics import (
 
 REPO = Path(__file__).resolve().parents[2]
 SHIP_DIR = REPO / "deploy" / "zenoh"
+"""Where ``ship`` writes by default in a source checkout. Nothing is *read* from the source tree:
+every config is rendered from this module, so ``wallfollow security init|acl|ship`` works from an
+installed wheel (``pip install 'wallfollow[deploy]'`` brings ``cryptography`` for the certificates)."""
 DEFAULT_DIR = "/etc/wallfollow/zenoh"
 """Where the shipped configs expect the users file and TLS material (``init`` renders any other)."""
 DEFAULT_PORT = 7447
@@ -47,12 +50,17 @@ ALL_MESSAGES = (
 @dataclass(frozen=True)
 class Role:
     """One zenoh user: the topics it publishes, whether it runs a Node (health, liveliness,
-    parameter queryable under its own name) and whether it may change parameters."""
+    parameter queryable under its own name) and whether it may change parameters.
+
+    Every role may also *press* the e-stop (put on ``drive/estop``); releasing it is a parameter
+    change of the mux (``estop_latched=false``), so only roles with ``sets_params`` can."""
 
     name: str
     publishes: tuple[Topic, ...] = ()
     node: bool = True
     sets_params: bool = False
+    human: bool = False
+    """A person's identity rather than a service's (``viewer``, ``operator``, ``cli``)."""
 
 
 ROLES: dict[str, Role] = {r.name: r for r in (
@@ -63,12 +71,21 @@ ROLES: dict[str, Role] = {r.name: r for r in (
     Role("controller", (DRIVE_AUTONOMY, CONTROLLER_STATE)),
     Role("safety", (DRIVE_SAFETY, SAFETY_STATUS)),
     Role("mux", (DRIVE_OUT, MUX_STATUS)),
-    Role("dashboard", (DRIVE_ESTOP, DRIVE_TELEOP), sets_params=True),
-    Role("cli", node=False, sets_params=True),
+    # The dashboard process serves every browser through one zenoh session, so it holds the
+    # operator's parameter rights itself and decides per browser (its login, dashboard/auth.py)
+    # who may use them. It never publishes teleop: the page has no teleop control.
+    Role("dashboard", sets_params=True),
+    Role("viewer", node=False, human=True),
+    Role("operator", (DRIVE_TELEOP,), node=False, sets_params=True, human=True),
+    Role("cli", node=False, sets_params=True, human=True),
     Role("launcher", node=False),
 )}
-"""User name = service name. Only ``mux`` may write drive/out; only ``dashboard`` and ``cli`` may
-query ``params/*`` (a query with a JSON payload is how a parameter is changed)."""
+"""User name = service name, plus the people: ``viewer`` (reads, presses the e-stop),
+``operator`` (also teleop, parameters, e-stop release) and ``cli`` (parameters and release, as
+``wallfollow params``). Only ``mux`` may write drive/out; only ``operator`` may write
+drive/teleop; only ``dashboard``, ``operator`` and ``cli`` may query ``params/*`` (a query with a
+JSON payload is how a parameter is changed, and how the mux's e-stop latch is released); every
+identity may press the e-stop."""
 
 
 # --- the access-control list ----------------------------------------------------------------
@@ -88,10 +105,11 @@ def acl_config(car: str = "*", roles: dict[str, Role] = ROLES) -> dict:
         _rule("deliver", ALL_MESSAGES, [everything], flows=("egress",)),
         _rule("read", ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"], [everything]),
         _rule("set_params", ["query"], [params_key(car, "**")]),
+        _rule("estop_press", ["put"], [DRIVE_ESTOP.key(car)]),
     ]
     subjects, policies = [], []
     for role in roles.values():
-        own = ["read"]
+        own = ["read", "estop_press"]
         puts = [t.key(car) for t in role.publishes]
         if role.node:
             puts += [health_key(car, role.name), params_state_key(car, role.name)]
@@ -126,10 +144,10 @@ class Paths:
 
 CONFIGS: dict[str, str] = {
     "router-auth": "Router: every client must log in with a user/password from the users file (plain tcp).",
-    "client-auth": "Client of router-auth or router-acl: credentials from WF_ZENOH_USER / WF_ZENOH_PASSWORD.",
+    "client-auth": "Client of router-auth or router-acl: credentials from WF_ZENOH_USER / WF_ZENOH_PASSWORD_FILE.",
     "router-tls": "Router: TLS only (tcp refused); clients check the router's certificate against the CA.",
     "client-tls": "Client of router-tls or router-secure: TLS only, trusts only the CA; credentials from the environment when the router asks.",
-    "router-acl": "Router: user/password login plus the access-control list (only mux writes drive/out, only dashboard and cli set parameters).",
+    "router-acl": "Router: user/password login plus the access-control list (only mux writes drive/out, only operator writes teleop, only dashboard, operator and cli set parameters).",
     "router-secure": "Router: TLS + user/password + access-control list. The configuration to deploy.",
 }
 
@@ -202,14 +220,14 @@ def make_certificates(directory: str | os.PathLike, hosts=("localhost", "127.0.0
     """A throwaway CA and a router certificate for ``hosts`` (names and IPs) in DIR/tls/.
 
     For tests and a first deployment; a real fleet should use its own CA. Needs the
-    ``cryptography`` package (in the ``test`` extra)."""
+    ``cryptography`` package (the ``deploy`` extra: ``pip install 'wallfollow[deploy]'``)."""
     try:
         from cryptography import x509
         from cryptography.hazmat.primitives import hashes, serialization
         from cryptography.hazmat.primitives.asymmetric import ec
         from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
     except ImportError as exc:  # pragma: no cover - depends on the install
-        raise SystemExit("making certificates needs the cryptography package: pip install 'cryptography>=42,<51'") from exc
+        raise SystemExit("making certificates needs the cryptography package: pip install 'wallfollow[deploy]'") from exc
 
     paths = Paths.under(directory)
     now = datetime.datetime.now(datetime.timezone.utc)
@@ -281,8 +299,12 @@ def ship(directory: Path = SHIP_DIR) -> list[Path]:
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m services.runtime.security", description=__doc__.split("\n\n")[0])
+def _in_checkout() -> bool:
+    return (REPO / "pyproject.toml").is_file() and (REPO / "services" / "runtime" / "security.py").is_file()
+
+
+def main(argv: list[str] | None = None, prog: str = "python -m services.runtime.security") -> int:
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p_init = sub.add_parser("init", help="users file, per-user .env files, a throwaway CA + router certificate and every config, in DIR")
     p_init.add_argument("dir")
@@ -291,11 +313,17 @@ def main(argv: list[str] | None = None) -> int:
     p_init.add_argument("--car", default="*", help="confine the ACL to this car's keys (default: every car)")
     p_init.add_argument("--san", action="append", default=[], help="extra host name or IP for the router certificate")
     p_init.add_argument("--force", action="store_true", help="replace an existing users file, keys and configs")
-    sub.add_parser("ship", help="rewrite deploy/zenoh/ from this module")
+    p_init.add_argument("--keep-existing", action="store_true",
+                        help="a directory that already has a users file is left as it is, exit 0 (first-start init, e.g. compose)")
+    p_ship = sub.add_parser("ship", help="write the shipped configs (paths under /etc/wallfollow/zenoh): to deploy/zenoh/ in a checkout, or --out DIR")
+    p_ship.add_argument("--out", help="directory to write them to (required outside a source checkout)")
     p_acl = sub.add_parser("acl", help="print the access_control section as JSON")
     p_acl.add_argument("--car", default="*")
     args = parser.parse_args(argv)
     if args.command == "init":
+        if args.keep_existing and (Path(args.dir) / "users.txt").exists():
+            print(f"{args.dir}: users.txt exists; keeping the existing credentials, certificates and configs")
+            return 0
         try:
             creds = init(args.dir, host=args.host, port=args.port, car=args.car, hosts=("localhost", "127.0.0.1", *args.san), force=args.force)
         except FileExistsError as exc:
@@ -303,8 +331,11 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         print(f"wrote {args.dir}: users.txt ({len(creds)} users), credentials/<user>.env, tls/, {', '.join(n + '.json5' for n in CONFIGS)}")
     elif args.command == "ship":
-        for path in ship():
-            print(path.relative_to(REPO))
+        if args.out is None and not _in_checkout():
+            print("error: not in a source checkout; say where with --out DIR", file=sys.stderr)
+            return 2
+        for path in ship(Path(args.out) if args.out else SHIP_DIR):
+            print(path)
     else:
         print(json.dumps(acl_config(args.car), indent=2))
     return 0

@@ -30,11 +30,14 @@ class ZenohSettings:
     user: str | None = None
     """zenoh user/password authentication (the router's dictionary file lists the users); see SECURITY.md."""
     password: str | None = None
+    password_file: str | None = None
+    """A file holding the password (0600, read at session open); passed to child processes
+    instead of the password itself, so no secret shows in ``/proc/<pid>/environ``."""
 
     @classmethod
     def from_env(cls) -> "ZenohSettings":
         """WF_ZENOH_MODE, WF_CONNECT (comma separated), WF_LISTEN, WF_ZENOH_CONFIG, WF_CAR,
-        WF_ZENOH_USER and WF_ZENOH_PASSWORD."""
+        WF_ZENOH_USER and WF_ZENOH_PASSWORD_FILE (or, discouraged, WF_ZENOH_PASSWORD)."""
         s = cls()
         s.mode = os.environ.get("WF_ZENOH_MODE", s.mode)
         if os.environ.get("WF_CONNECT"):
@@ -45,6 +48,7 @@ class ZenohSettings:
         s.car = os.environ.get("WF_CAR", s.car)
         s.user = os.environ.get("WF_ZENOH_USER") or None
         s.password = os.environ.get("WF_ZENOH_PASSWORD") or None
+        s.password_file = os.environ.get("WF_ZENOH_PASSWORD_FILE") or None
         return s
 
     def to_env(self) -> dict[str, str]:
@@ -53,9 +57,17 @@ class ZenohSettings:
             env["WF_ZENOH_CONFIG"] = self.config_file
         if self.user:
             env["WF_ZENOH_USER"] = self.user
-        if self.password:
-            env["WF_ZENOH_PASSWORD"] = self.password
+        if self.password_file:
+            env["WF_ZENOH_PASSWORD_FILE"] = self.password_file
+        elif self.password:
+            raise ValueError("a password is not passed through the environment (/proc/<pid>/environ); give a password_file")
         return env
+
+    def resolved_password(self) -> str | None:
+        """The password: given directly, or read from ``password_file``."""
+        if self.password or not self.password_file:
+            return self.password
+        return read_password_file(self.password_file)
 
     def zenoh_config(self) -> zenoh.Config:
         if self.config_file:
@@ -67,12 +79,76 @@ class ZenohSettings:
         config.insert_json5("connect/endpoints", json.dumps(self.connect))
         if self.mode != "client":
             config.insert_json5("listen/endpoints", json.dumps(self.listen))
-        if self.user or self.password:
-            if not (self.user and self.password):
-                raise ValueError("zenoh authentication needs both a user and a password (WF_ZENOH_USER, WF_ZENOH_PASSWORD)")
+        password = self.resolved_password()
+        if self.user or password:
+            if not (self.user and password):
+                raise ValueError("zenoh authentication needs both a user and a password (WF_ZENOH_USER, WF_ZENOH_PASSWORD_FILE)")
             config.insert_json5("transport/auth/usrpwd/user", json.dumps(self.user))
-            config.insert_json5("transport/auth/usrpwd/password", json.dumps(self.password))
+            config.insert_json5("transport/auth/usrpwd/password", json.dumps(password))
         return config
+
+
+def read_password_file(path: str | os.PathLike) -> str:
+    """The password in ``path``: either the whole file (stripped) or the ``WF_ZENOH_PASSWORD=`` line
+    of a ``credentials/<user>.env`` file from ``security init``. Refused when group or others may
+    read it (as ssh does with private keys)."""
+    st = os.stat(path)
+    if st.st_mode & 0o077:
+        raise ValueError(f"{path}: a password file must not be readable by group or others (chmod 600; mode is {st.st_mode & 0o777:o})")
+    text = Path(path).read_text()
+    for line in text.splitlines():
+        if line.startswith("WF_ZENOH_PASSWORD="):
+            return line.split("=", 1)[1].strip()
+    password = text.strip()
+    if not password or "\n" in password:
+        raise ValueError(f"{path}: expected one password (or a WF_ZENOH_PASSWORD= line)")
+    return password
+
+
+def _proc_listeners() -> dict[int, str]:
+    """{socket inode: 'tcp/ADDR:PORT'} for every listening TCP socket of this host's network namespace."""
+    import ipaddress
+
+    out: dict[int, str] = {}
+    for table, v6 in (("/proc/net/tcp", False), ("/proc/net/tcp6", True)):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            fields = line.split()
+            if len(fields) < 10 or fields[3] != "0A":  # 0A: LISTEN
+                continue
+            addr_hex, port_hex = fields[1].split(":")
+            raw = bytes.fromhex(addr_hex)
+            # /proc/net/tcp prints each 32-bit word in host (little-endian) order
+            raw = b"".join(raw[i:i + 4][::-1] for i in range(0, len(raw), 4))
+            ip = ipaddress.ip_address(raw)
+            host = f"[{ip}]" if v6 else str(ip)
+            out[int(fields[9])] = f"tcp/{host}:{int(port_hex, 16)}"
+    return out
+
+
+def listening_endpoints(pid: int | str = "self") -> list[str]:
+    """The TCP endpoints process ``pid`` listens on, from /proc (its socket file descriptors matched
+    against /proc/net/tcp{,6}): what it really binds, zenoh's and any other listener (the dashboard's
+    web server). Empty where /proc is not readable."""
+    listeners = _proc_listeners()
+    found: set[str] = set()
+    try:
+        fds = os.listdir(f"/proc/{pid}/fd")
+    except OSError:
+        return []
+    for fd in fds:
+        try:
+            target = os.readlink(f"/proc/{pid}/fd/{fd}")
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            inode = int(target[8:-1])
+            if inode in listeners:
+                found.add(listeners[inode])
+    return sorted(found)
 
 
 def open_session(settings: ZenohSettings, stop: "threading.Event | None" = None, log=print) -> zenoh.Session:
