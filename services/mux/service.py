@@ -32,16 +32,18 @@ import json
 import os
 import time
 
-import zenoh
-
-from schemas.messages import DriveCommand, MuxStatus, SafetyStatus
-from schemas.params import MuxParams, ParamError
-from schemas.topics import DRIVE_INPUTS, DRIVE_OUT, MUX_STATUS, SAFETY_STATUS, params_state_key
+from schemas.messages import DriveCommand, MuxStatus, ParamReply, SafetyStatus
+from schemas.params import MuxParams, ParamError, SimParams
+from schemas.topics import DRIVE_INPUTS, DRIVE_OUT, MUX_STATUS, SAFETY_STATUS, Topic
 from services.mux.arbiter import Arbiter
 from services.mux.latch import LatchFile, latch_path
 from services.mux.limits import Limiter, govern, speed_cap
 from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
+
+SIM_PARAMS_STATE = Topic("params_state/sim_bridge", ParamReply, 0.0, "queue")
+"""``params_state/sim_bridge``: the simulator's parameters after each change (its clock)."""
+SIM_CLOCKS = tuple(SimParams.model_fields["clock"].annotation.__args__)
 
 PER_SCAN_INPUTS = ("autonomy", "safety")
 """Inputs that answer every scan (safety through its SafetyStatus); lockstep waits for these."""
@@ -208,14 +210,16 @@ def build(settings: ZenohSettings) -> Node:
         node.subscribe(topic, lambda cmd, name=name: on_input(name, cmd))
     node.subscribe(SAFETY_STATUS, on_safety_status)
 
-    def on_sim_params(sample: zenoh.Sample) -> None:
-        # zenoh thread: only flip a flag
-        try:
-            lock["on"] = json.loads(sample.payload.to_bytes()).get("values", {}).get("clock") == "lockstep"
-        except (ValueError, AttributeError):
-            pass
+    def on_sim_params(reply: ParamReply) -> None:
+        clock = reply.values.get("clock")
+        if reply.service != "sim_bridge" or clock not in SIM_CLOCKS:
+            raise ValueError(f"not the simulator's parameters (service {reply.service!r}, clock {clock!r})")
+        lock["on"] = clock == "lockstep"
 
-    node._declared.append(node.session.declare_subscriber(params_state_key(node.car, "sim_bridge"), on_sim_params))
+    # The simulator's clock decides how the mux runs: read through the node like every input, so a
+    # malformed or foreign payload is refused and counted in health (under the ACL only the
+    # sim_bridge identity may publish this key at all).
+    node.subscribe(SIM_PARAMS_STATE, on_sim_params, decoder=ParamReply.model_validate_json)
     timer = node.every(1.0 / node.params.output_rate, publish)
 
     def on_params(old: MuxParams, new: MuxParams) -> None:

@@ -28,7 +28,7 @@ from schemas.codec import DecodeError, decode, encode
 from schemas.messages import ParamReply, ServiceHealth
 from schemas.params import ParamError, Params
 from schemas.topics import Topic, alive_key, health_topic, params_key, params_state_key
-from services.runtime.zenoh_config import ZenohSettings, open_session
+from services.runtime.zenoh_config import ZenohSettings, listening_endpoints, open_session
 
 M = TypeVar("M", bound=BaseModel)
 P = TypeVar("P", bound=Params)
@@ -41,6 +41,7 @@ class _Inbox:
     handler: Callable[[Any], None]
     latest: bool
     pending: collections.deque = field(default_factory=collections.deque)
+    decoder: Callable[[bytes], Any] | None = None
 
 
 @dataclass
@@ -106,10 +107,13 @@ class Node(Generic[P]):
 
     # --- declarations ---------------------------------------------------------------------
 
-    def subscribe(self, topic: Topic, handler: Callable[[M], None], latest: bool | None = None) -> None:
+    def subscribe(self, topic: Topic, handler: Callable[[M], None], latest: bool | None = None,
+                  decoder: Callable[[bytes], Any] | None = None) -> None:
         """Call ``handler(message)`` on the service thread. State topics keep only the newest
-        sample (older unprocessed ones count as dropped); event topics queue every sample."""
-        inbox = _Inbox(topic, handler, topic.delivery == "latest" if latest is None else latest)
+        sample (older unprocessed ones count as dropped); event topics queue every sample.
+        ``decoder`` replaces the wire codec (e.g. the JSON of ``params_state``); a payload it
+        refuses (ValueError) is rejected and counted like a malformed message."""
+        inbox = _Inbox(topic, handler, topic.delivery == "latest" if latest is None else latest, decoder=decoder)
         self._inboxes.append(inbox)
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -198,8 +202,8 @@ class Node(Generic[P]):
     def _dispatch(self, inbox: _Inbox, payload: bytes, received: float) -> None:
         started = time.monotonic()
         try:
-            message = decode(payload, inbox.topic.message)
-        except DecodeError as exc:
+            message = inbox.decoder(payload) if inbox.decoder else decode(payload, inbox.topic.message)
+        except (DecodeError, ValueError) as exc:
             self.reject(f"{inbox.topic.name}: {exc}")
             return
         self._arrivals.append(received)
@@ -299,7 +303,7 @@ class Node(Generic[P]):
             service=self.name, pid=os.getpid(), host=socket.gethostname(), wall_time=time.time(),
             uptime=time.monotonic() - self._started, rate_hz=rate, latency_ms_p50=float(np.median(lat)),
             latency_ms_max=float(lat.max()), processed=self._processed, rejected=self._rejected,
-            dropped=self._dropped, last_error=self._last_error,
+            dropped=self._dropped, last_error=self._last_error, listening=listening_endpoints(),
         )
 
     def _publish_health(self) -> None:
