@@ -281,6 +281,9 @@ class ServiceHealth(Message):
     services/mux/limits.py); 0 for services that send none."""
     governed: int = 0
     """Autonomy commands whose speed the speed governor capped (mux)."""
+    listening: list[str] = Field(default_factory=list)
+    """TCP endpoints this process listens on (zenoh's and any other, e.g. the dashboard's web
+    server), read from the process's own sockets: ``wallfollow status`` shows them."""
 
 
 class ParamReply(Message):

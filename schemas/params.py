@@ -265,6 +265,8 @@ class CarBridgeParams(Params):
     backend: Literal["rmw_zenoh", "ros2dds"] = P("rmw_zenoh", doc="how the car speaks zenoh")
     car_connect: list[str] = Field(default_factory=list, description="the car's zenoh router, e.g. tcp/192.168.0.10:7447; empty: the stack's own session")
     car_mode: Literal["client", "peer"] = P("client", doc="zenoh mode towards the car's router")
+    car_listen: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:0"],
+                                  description="car_mode=peer: where that session listens (loopback unless set, e.g. tcp/0.0.0.0:0 for the car to connect back)")
     domain_id: int = P(0, 0, 232, doc="ROS_DOMAIN_ID (rmw_zenoh keys start with it)")
     ros_distro: Literal["jazzy", "humble"] = P("jazzy", doc="rmw_zenoh: type hash used until the car's own key is discovered (humble: TypeHashNotSupported)")
     namespace: str = P("", doc="ros2dds: the bridge's namespace prefix of every key")

@@ -90,7 +90,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     if args.dashboard_host:
         overrides.setdefault("dashboard", {})["host"] = args.dashboard_host
     launcher = Launcher(names=names, endpoint=args.endpoint, router=args.router, car=args.car or "car0", overrides=overrides,
-                        log_dir=args.log_dir, secure_dir=args.secure)
+                        log_dir=args.log_dir, secure_dir=args.secure, expose=args.expose)
     if "dashboard" in names:
         host = overrides.get("dashboard", {}).get("host", "127.0.0.1")
         port = overrides.get("dashboard", {}).get("port", 8080)
@@ -181,11 +181,12 @@ def cmd_status(args: argparse.Namespace) -> int:
         alive = client.alive()
         # Health comes at 1 Hz: listen until every live service has spoken (or the bound).
         health = client.health(wait=2.5, until=lambda seen: set(alive) <= set(seen))
-    print(f"{'service':<12} {'alive':<6} {'rate Hz':>8} {'p50 ms':>8} {'max ms':>8} {'rejected':>9} {'dropped':>8}")
+    print(f"{'service':<12} {'alive':<6} {'rate Hz':>8} {'p50 ms':>8} {'max ms':>8} {'rejected':>9} {'dropped':>8}  listening")
     for name in sorted(set(alive) | set(health)):
         h = health.get(name)
         if h:
-            print(f"{name:<12} {str(name in alive):<6} {h.rate_hz:8.1f} {h.latency_ms_p50:8.2f} {h.latency_ms_max:8.2f} {h.rejected:9d} {h.dropped:8d}")
+            print(f"{name:<12} {str(name in alive):<6} {h.rate_hz:8.1f} {h.latency_ms_p50:8.2f} {h.latency_ms_max:8.2f} {h.rejected:9d} {h.dropped:8d}"
+                  f"  {' '.join(h.listening) or '-'}")
         else:
             print(f"{name:<12} {str(name in alive):<6}")
     if not alive:
@@ -219,7 +220,7 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from services.recorder.replay import SOURCES, replay
+    from services.recorder.replay import SOURCES, ReplayRefused, replay
 
     topics = None if args.topics == "all" else (set(args.topics.split(",")) if args.topics else set(SOURCES))
     # Scans need someone to take them: perception or safety; --fast waits for the controller's or safety's answer.
@@ -231,8 +232,12 @@ def cmd_replay(args: argparse.Namespace) -> int:
             print(f"wallfollow replay: neither {' nor '.join(needed)} is running for car {client.car} "
                   f"(alive: {', '.join(alive) or 'none'}); start the stack first", file=sys.stderr)
             return EXIT_NOT_RUNNING
-    stats = replay(_settings(args, OBSERVER_MODE), args.file, speed=0.0 if args.fast else args.speed, topics=topics,
-                   answer_timeout=args.answer_timeout)
+    try:
+        stats = replay(_settings(args, OBSERVER_MODE), args.file, speed=0.0 if args.fast else args.speed, topics=topics,
+                       answer_timeout=args.answer_timeout, allow_drive=args.allow_drive)
+    except ReplayRefused as exc:
+        print(f"wallfollow replay: refused: {exc}", file=sys.stderr)
+        return EXIT_REFUSED
     for name, n in sorted(stats.published.items()):
         print(f"  {name:<30} {n:8d}")
     extra = f", {stats.answered} scans answered, {stats.unanswered} timed out" if args.fast else ""
@@ -264,7 +269,8 @@ def main(argv: list[str] | None = None) -> int:
     up.add_argument("--router", action="store_true", help="start a zenoh router; services connect as clients")
     up.add_argument("--secure", metavar="DIR", help="a directory from `python -m services.runtime.security init DIR`: TLS router with "
                     "logins and the access-control list, each service as its own user (implies --router; SECURITY.md)")
-    up.add_argument("--endpoint", default=DEFAULT_ENDPOINT, help="where the stack meets (default %(default)s)")
+    up.add_argument("--endpoint", default=DEFAULT_ENDPOINT, help="where the stack meets (default %(default)s; loopback unless --expose)")
+    up.add_argument("--expose", action="store_true", help="allow an --endpoint off loopback (without --secure: no login, anyone reaching it drives the car)")
     up.add_argument("--only", help="comma-separated services to run (default: all)")
     up.add_argument("--no-dashboard", action="store_true")
     up.add_argument("--dashboard-port", type=int)
@@ -309,6 +315,8 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument("--fast", action="store_true", help="as fast as the services go: each scan waits for its answer")
     rep.add_argument("--answer-timeout", type=float, default=0.5, help="--fast: longest wait for a scan's answer (s)")
     rep.add_argument("--topics", help="comma-separated topic paths to replay, or 'all' (default: scan,sim/truth)")
+    rep.add_argument("--allow-drive", action="store_true",
+                     help="replay recorded drive commands (drive/*) too; still refused while a real car bridge is alive")
     _zenoh_args(rep)
 
     bench = sub.add_parser("bench", help="run a benchmark: codec, latency, sim, ... (NAME --help for its options)", add_help=False)
@@ -333,6 +341,14 @@ def main(argv: list[str] | None = None) -> int:
     cmp_.add_argument("a")
     cmp_.add_argument("b")
 
+    sub.add_parser("security", add_help=False,
+                   help="deployment credentials and configs: init DIR | acl | ship (needs the deploy extra for init; SECURITY.md)")
+
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["security"]:
+        from services.runtime.security import main as security_main
+
+        return security_main(argv[1:], prog="wallfollow security")
     args, rest = parser.parse_known_args(argv)
     if args.command == "bench":
         return cmd_bench(args, rest)

@@ -35,7 +35,7 @@ class CarLink:
         self.log = log
         self.own_session = bool(p.car_connect)
         if self.own_session:
-            settings = ZenohSettings(mode=p.car_mode, connect=list(p.car_connect), listen=["tcp/0.0.0.0:0"])
+            settings = ZenohSettings(mode=p.car_mode, connect=list(p.car_connect), listen=list(p.car_listen))
             self.session = open_session(settings, stop, log=log)
         else:
             self.session = stack_session

@@ -26,6 +26,17 @@ from services.runtime.client import StackClient
 from services.runtime.zenoh_config import ZenohSettings
 
 SOURCES = frozenset({SCAN.name, TRUTH.name})
+REAL_CAR_BRIDGES = ("car_bridge",)
+"""Services that drive a real car: while one is alive, no recording's drive commands are replayed."""
+
+
+class ReplayRefused(RuntimeError):
+    """Replaying these topics into this stack is not allowed (drive topics; a real car)."""
+
+
+def drive_topic(path: str) -> bool:
+    """A recorded topic that commands the car (drive/out, drive/teleop, drive/estop, ...)."""
+    return path == "drive" or path.startswith("drive/")
 BLOCK = zenoh.CongestionControl.BLOCK
 """A replay must deliver every sample: zenoh's default (drop after ~1 ms of a full queue) loses
 bursts when the CPU is busy."""
@@ -45,7 +56,13 @@ def remap(key: str, car: str) -> str:
 
 
 def replay(settings: ZenohSettings, path: str, speed: float = 1.0, topics: set[str] | None = SOURCES,
-           answer_timeout: float = 0.5, stop: threading.Event | None = None, match_timeout: float = 2.0) -> ReplayStats:
+           answer_timeout: float = 0.5, stop: threading.Event | None = None, match_timeout: float = 2.0,
+           allow_drive: bool = False) -> ReplayStats:
+    """Publish a recording's samples of ``topics`` (None: every recorded topic) into the stack.
+
+    Drive commands in the recording (any ``drive/*`` topic among those replayed) are refused with
+    ``ReplayRefused`` unless ``allow_drive``, and refused even then while a real car's bridge holds
+    its liveliness token: a replayed ``drive/out`` would move the car."""
     if speed < 0:
         raise ValueError(f"speed must be >= 0 (0: as fast as the services go), got {speed}")
     stop = stop or threading.Event()
@@ -71,10 +88,18 @@ def replay(settings: ZenohSettings, path: str, speed: float = 1.0, topics: set[s
         # Declare every publisher first and give routing a moment to match the services'
         # subscribers, so the first samples are not published into the void.
         f.seek(0)
-        for key in summary(f):
-            split = channels.split_key(key)
-            if split is not None and (topics is None or split[1] in topics):
-                pubs[remap(key, client.car)] = client.session.declare_publisher(remap(key, client.car), express=True, congestion_control=BLOCK)
+        chosen = [key for key in summary(f) if (split := channels.split_key(key)) is not None and (topics is None or split[1] in topics)]
+        drives = sorted({channels.split_key(key)[1] for key in chosen if drive_topic(channels.split_key(key)[1])})
+        if drives:
+            if not allow_drive:
+                raise ReplayRefused(f"the recording has drive commands ({', '.join(drives)}): replaying them into a live stack "
+                                    "moves the car; pass --allow-drive to do it anyway, or leave them out with --topics")
+            cars = sorted(set(REAL_CAR_BRIDGES) & set(client.alive()))
+            if cars:
+                raise ReplayRefused(f"a real car is connected ({', '.join(cars)} is alive for car {client.car}): "
+                                    f"drive commands ({', '.join(drives)}) are never replayed into it")
+        for key in chosen:
+            pubs[remap(key, client.car)] = client.session.declare_publisher(remap(key, client.car), express=True, congestion_control=BLOCK)
         f.seek(0)
         deadline = time.monotonic() + match_timeout
         while pubs and time.monotonic() < deadline and not all(p.matching_status.matching for p in pubs.values()):
