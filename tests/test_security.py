@@ -501,3 +501,136 @@ def test_secured_mux_takes_safety_state_only_from_its_owners(sec, tmp_path):
         finally:
             stop.set()
             thread.join(timeout=5)
+
+
+# --- no unintended listeners, no secret in an environment ------------------------------------
+
+
+def _children(pid: int) -> list[int]:
+    """Every descendant of ``pid`` (from /proc/<n>/stat's parent field)."""
+    parents: dict[int, int] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = open(f"/proc/{entry}/stat").read()
+            except OSError:
+                continue
+            parents[int(entry)] = int(stat.rsplit(")", 1)[1].split()[1])
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        kids = [c for c, pp in parents.items() if pp == p]
+        out += kids
+        todo += kids
+    return out
+
+
+def _listening_sockets(pids: list[int]) -> list[tuple[int, str, int]]:
+    """(pid, local address, port) of every listening TCP socket the processes hold, parsed from
+    /proc/net/tcp{,6} and each process's fd table (independently of services/runtime)."""
+    listen: dict[int, tuple[str, int]] = {}
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for line in open(table).read().splitlines()[1:]:
+            f = line.split()
+            if f[3] == "0A":
+                addr, port = f[1].split(":")
+                listen[int(f[9])] = (addr, int(port, 16))
+    found = []
+    for pid in pids:
+        try:
+            fds = os.listdir(f"/proc/{pid}/fd")
+        except OSError:
+            continue
+        for fd in fds:
+            try:
+                target = os.readlink(f"/proc/{pid}/fd/{fd}")
+            except OSError:
+                continue
+            if target.startswith("socket:[") and int(target[8:-1]) in listen:
+                found.append((pid, *listen[int(target[8:-1])]))
+    return found
+
+
+LOOPBACK_HEX = {"0100007F", "00000000000000000000000001000000"}
+"""127.0.0.1 and ::1 as /proc/net/tcp{,6} print them."""
+
+
+@contextlib.contextmanager
+def _wallfollow_up(args: list[str], log_path, env=None):
+    env = {k: v for k, v in (env or os.environ).items() if not k.startswith("WF_ZENOH")}
+    with open(log_path, "wb") as log:
+        proc = subprocess.Popen([sys.executable, "-m", "services.cli", "up", *args], stdout=log, stderr=subprocess.STDOUT, env=env)
+    try:
+        yield proc
+    finally:
+        _stop(proc)
+        time.sleep(0.5)
+
+
+@pytest.mark.parametrize("secure", [False, True], ids=["open", "secure"])
+def test_wallfollow_up_listens_on_loopback_only_and_status_says_where(sec, tmp_path, secure):
+    """`wallfollow up` (default, and --secure): every listening socket of the launcher and of every
+    process it started is on 127.0.0.1 (none on 0.0.0.0 or ::); each service's health names what
+    it listens on (the dashboard its web port); with --secure no service's /proc/<pid>/environ holds
+    a password, and the launcher says which topology it runs."""
+    d, creds = sec
+    port, dash_port, car = _port(), _port(), f"listen{int(secure)}"
+    args = ["--endpoint", f"tcp/127.0.0.1:{port}", "--dashboard-port", str(dash_port), "--car", car,
+            "--log-dir", str(tmp_path / "logs")] + (["--secure", str(d)] if secure else [])
+    env = {**os.environ, "WF_STATE_DIR": str(tmp_path / "state")}
+    names = ["sim_bridge", "perception", "controller", "safety", "mux", "dashboard"]
+    endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{port}"
+    settings = _settings(endpoint, sec, "cli", "client-tls") if secure else ZenohSettings(mode="client", connect=[endpoint])
+    settings.car = car
+    with _wallfollow_up(args, tmp_path / "up.log", env) as up:
+        with StackClient(settings, open_timeout=30) as watcher:
+            assert watcher.wait_alive(names, timeout=90) == [], open(tmp_path / "up.log").read()[-3000:]
+            health = watcher.health(wait=20, until=lambda seen: set(names) <= set(seen) and f"tcp/127.0.0.1:{dash_port}" in seen["dashboard"].listening)
+        assert f"tcp/127.0.0.1:{dash_port}" in health["dashboard"].listening, health["dashboard"].listening
+        for name in names:
+            assert all(e.startswith(("tcp/127.0.0.1:", "tls/127.0.0.1:")) for e in health[name].listening), (name, health[name].listening)
+            if not secure:  # peers listen for each other on loopback
+                assert health[name].listening, name
+        pids = [up.pid, *_children(up.pid)]
+        assert len(pids) >= len(names) + 1, pids
+        sockets = _listening_sockets(pids)
+        assert ("0100007F", port) in {(a, p) for _, a, p in sockets}, sockets  # the stack endpoint itself is seen
+        assert all(addr in LOOPBACK_HEX for _, addr, _ in sockets), [s for s in sockets if s[1] not in LOOPBACK_HEX]
+        status = subprocess.run([sys.executable, "-m", "services.cli", "status", "--car", car, "--connect", endpoint, "--mode", "client",
+                                 *(["--zenoh-config", str(d / "client-tls.json5")] if secure else [])],
+                                env={**env, **({"WF_ZENOH_USER": "cli", "WF_ZENOH_PASSWORD_FILE": str(d / "credentials" / "cli.env")} if secure else {})},
+                                capture_output=True, text=True, timeout=60)
+        assert status.returncode == 0, status.stderr
+        row = next(line for line in status.stdout.splitlines() if line.startswith("dashboard"))
+        assert f"tcp/127.0.0.1:{dash_port}" in row, status.stdout
+        if secure:
+            for pid in pids:
+                environ = open(f"/proc/{pid}/environ", "rb").read()
+                assert b"WF_ZENOH_PASSWORD=" not in environ, pid
+                for password in creds.values():
+                    assert password.encode() not in environ, f"a password is in /proc/{pid}/environ"
+    log = open(tmp_path / "up.log").read()
+    assert ("secured topology" if secure else "open topology: no login, no access control") in log
+    assert "loopback only" in log or secure
+
+
+def test_open_topology_refuses_an_endpoint_off_loopback_without_expose():
+    from services.launcher import Launcher
+
+    with pytest.raises(SystemExit, match="--expose"):
+        Launcher(names=["mux"], endpoint="tcp/0.0.0.0:7447")
+    assert Launcher(names=["mux"], endpoint="tcp/0.0.0.0:7447", expose=True).endpoint == "tcp/0.0.0.0:7447"
+
+
+def test_a_password_file_must_be_private(tmp_path):
+    from services.runtime.zenoh_config import read_password_file
+
+    path = tmp_path / "pw"
+    path.write_text("WF_ZENOH_USER=cli\nWF_ZENOH_PASSWORD=s3cret\n")
+    path.chmod(0o644)
+    with pytest.raises(ValueError, match="chmod 600"):
+        ZenohSettings(mode="client", user="cli", password_file=str(path)).zenoh_config()
+    path.chmod(0o600)
+    assert read_password_file(path) == "s3cret"
+    with pytest.raises(ValueError, match="password_file"):
+        ZenohSettings(user="cli", password="s3cret").to_env()
