@@ -132,3 +132,39 @@ def test_replay_at_recorded_speed_publishes_everything_asked(stack_factory, tmp_
     assert [s.seq for s in scans.messages()] == list(range(20))
     with pytest.raises(ValueError, match="speed"):
         replay(settings, path, speed=-1)
+
+
+def test_replaying_drive_commands_needs_a_flag_and_never_reaches_a_real_car(tmp_path, stack_factory):
+    """A recording with drive/out: `wallfollow replay --topics all` refuses (exit 1) and publishes
+    nothing; --allow-drive replays it into the simulated stack; with the real car's bridge alive it
+    is refused even with the flag. Scans alone still replay with the car bridge alive."""
+    import subprocess
+    import sys
+
+    from schemas.topics import DRIVE_OUT
+    from services.recorder.replay import ReplayRefused
+
+    path = str(tmp_path / "drive.mcap")
+    with open(path, "wb") as f:
+        w = RecordingWriter(f)
+        for i in range(10):
+            w.add("wf/car0/scan", encode(make_scan(100, seq=i + 1, stamp=i * 0.025)), i * 25_000_000)
+            w.add("wf/car0/drive/out", encode(DriveCommand(stamp=i * 0.025, seq=i + 1, speed=2.0, source="recorded")), i * 25_000_000 + 1)
+        w.finish()
+    stack = stack_factory(names=["perception"])
+    out = stack.client.tap(DRIVE_OUT)
+    settings = ZenohSettings(mode="client", connect=[stack.endpoint])
+    cli = subprocess.run([sys.executable, "-m", "services.cli", "replay", path, "--topics", "all", "--connect", stack.endpoint, "--speed", "5"],
+                         capture_output=True, text=True, timeout=60)
+    assert cli.returncode == 1 and "--allow-drive" in cli.stderr, (cli.returncode, cli.stderr)
+    with pytest.raises(ReplayRefused, match="--allow-drive"):
+        replay(settings, path, speed=5.0, topics={"drive/out"})
+    assert out.messages() == []
+    assert replay(settings, path, speed=5.0, topics=None, allow_drive=True).published == {"scan": 10, "drive/out": 10}
+    assert wait_for(lambda: len(out.messages()) == 10, 5)
+
+    car = stack_factory(names=["car_bridge"])  # the real car bridge (its own stack endpoint: same car name)
+    car_settings = ZenohSettings(mode="client", connect=[car.endpoint])
+    with pytest.raises(ReplayRefused, match="car_bridge is alive"):
+        replay(car_settings, path, speed=5.0, topics=None, allow_drive=True)
+    assert replay(car_settings, path, speed=5.0, topics={"scan"}).published == {"scan": 10}
