@@ -123,12 +123,16 @@ def cmd_router(args: argparse.Namespace) -> int:
     config = zenoh.Config.from_file(args.zenoh_config) if args.zenoh_config else zenoh.Config()
     config.insert_json5("mode", '"router"')
     config.insert_json5("scouting/multicast/enabled", "false")
-    config.insert_json5("listen/endpoints", json.dumps(args.listen or [DEFAULT_ENDPOINT]))
+    # --listen wins; else the config file's endpoints (as zenohd -c); else loopback.
+    # (zenoh's own default, when a file names none, is a per-mode table on [::]: never used.)
+    in_file = json.loads(config.get_json("listen/endpoints") or "[]") if args.zenoh_config else []
+    listen = args.listen or (in_file if isinstance(in_file, list) else []) or [DEFAULT_ENDPOINT]
+    config.insert_json5("listen/endpoints", json.dumps(listen))
     session = zenoh.open(config)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    print(f"[router] listening on {', '.join(args.listen or [DEFAULT_ENDPOINT])}", flush=True)
+    print(f"[router] listening on {', '.join(listen)}", flush=True)
     stop.wait()
     session.close()
     return 0
