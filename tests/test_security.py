@@ -634,3 +634,17 @@ def test_a_password_file_must_be_private(tmp_path):
     assert read_password_file(path) == "s3cret"
     with pytest.raises(ValueError, match="password_file"):
         ZenohSettings(user="cli", password="s3cret").to_env()
+
+
+def test_every_test_security_md_names_exists():
+    """SECURITY.md proves each guarantee by naming a test: each named test must be there."""
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    named = set(re.findall(r"\b(test_[a-z0-9_]+)(?:\[[a-z]+\])?`", (root / "SECURITY.md").read_text()))
+    defined = set()
+    for path in (root / "tests").glob("test_*.py"):
+        defined |= set(re.findall(r"^def (test_[a-z0-9_]+)\(", path.read_text(), re.M))
+    assert len(named) >= 10, named
+    assert named <= defined, f"SECURITY.md names tests that do not exist: {sorted(named - defined)}"
