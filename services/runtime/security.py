@@ -75,6 +75,8 @@ ROLES: dict[str, Role] = {r.name: r for r in (
     # operator's parameter rights itself and decides per browser (its login, dashboard/auth.py)
     # who may use them. It never publishes teleop: the page has no teleop control.
     Role("dashboard", sets_params=True),
+    # Foxglove's WebSocket server: its e-stop and Parameters panel, with the dashboard's rights.
+    Role("foxglove", sets_params=True),
     Role("viewer", node=False, human=True),
     Role("operator", (DRIVE_TELEOP,), node=False, sets_params=True, human=True),
     Role("cli", node=False, sets_params=True, human=True),
@@ -83,7 +85,7 @@ ROLES: dict[str, Role] = {r.name: r for r in (
 """User name = service name, plus the people: ``viewer`` (reads, presses the e-stop),
 ``operator`` (also teleop, parameters, e-stop release) and ``cli`` (parameters and release, as
 ``wallfollow params``). Only ``mux`` may write drive/out; only ``operator`` may write
-drive/teleop; only ``dashboard``, ``operator`` and ``cli`` may query ``params/*`` (a query with a
+drive/teleop; only ``dashboard``, ``foxglove``, ``operator`` and ``cli`` may query ``params/*`` (a query with a
 JSON payload is how a parameter is changed, and how the mux's e-stop latch is released); every
 identity may press the e-stop."""
 
@@ -147,7 +149,7 @@ CONFIGS: dict[str, str] = {
     "client-auth": "Client of router-auth or router-acl: credentials from WF_ZENOH_USER / WF_ZENOH_PASSWORD_FILE.",
     "router-tls": "Router: TLS only (tcp refused); clients check the router's certificate against the CA.",
     "client-tls": "Client of router-tls or router-secure: TLS only, trusts only the CA; credentials from the environment when the router asks.",
-    "router-acl": "Router: user/password login plus the access-control list (only mux writes drive/out, only operator writes teleop, only dashboard, operator and cli set parameters).",
+    "router-acl": "Router: user/password login plus the access-control list (only mux writes drive/out, only operator writes teleop, only dashboard, foxglove, operator and cli set parameters).",
     "router-secure": "Router: TLS + user/password + access-control list. The configuration to deploy.",
 }
 
