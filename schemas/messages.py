@@ -411,6 +411,9 @@ class ServiceHealth(Message):
     outputs: dict[str, int] = {}
     """Samples sent so far per published topic path (health excluded). The launcher's stall watch
     learns from these that scans flow without subscribing to scans itself."""
+    listening: list[str] = Field(default_factory=list)
+    """TCP endpoints this process listens on (zenoh's and any other, e.g. the dashboard's web
+    server), read from the process's own sockets: ``wallfollow status`` shows them."""
 
 
 class ParamReply(Message):

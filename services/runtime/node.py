@@ -29,7 +29,7 @@ from schemas.messages import ParamReply, ServiceHealth
 from schemas.params import ParamError, Params
 from schemas.topics import Topic, alive_key, health_topic, params_key, params_state_key
 from services.runtime import supervision
-from services.runtime.zenoh_config import ZenohSettings, open_session
+from services.runtime.zenoh_config import ZenohSettings, listening_endpoints, open_session
 
 M = TypeVar("M", bound=BaseModel)
 P = TypeVar("P", bound=Params)
@@ -42,6 +42,7 @@ class _Inbox:
     handler: Callable[[Any], None]
     latest: bool
     pending: collections.deque = field(default_factory=collections.deque)
+    decoder: Callable[[bytes], Any] | None = None
 
 
 @dataclass
@@ -164,10 +165,13 @@ class Node(Generic[P]):
 
     # --- declarations ---------------------------------------------------------------------
 
-    def subscribe(self, topic: Topic, handler: Callable[[M], None], latest: bool | None = None) -> None:
+    def subscribe(self, topic: Topic, handler: Callable[[M], None], latest: bool | None = None,
+                  decoder: Callable[[bytes], Any] | None = None) -> None:
         """Call ``handler(message)`` on the service thread. State topics keep only the newest
-        sample (older unprocessed ones count as dropped); event topics queue every sample."""
-        inbox = _Inbox(topic, handler, topic.delivery == "latest" if latest is None else latest)
+        sample (older unprocessed ones count as dropped); event topics queue every sample.
+        ``decoder`` replaces the wire codec (e.g. the JSON of ``params_state``); a payload it
+        refuses (ValueError) is rejected and counted like a malformed message."""
+        inbox = _Inbox(topic, handler, topic.delivery == "latest" if latest is None else latest, decoder=decoder)
         self._inboxes.append(inbox)
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -258,8 +262,8 @@ class Node(Generic[P]):
     def _dispatch(self, inbox: _Inbox, payload: bytes, received: float) -> None:
         started = time.monotonic()
         try:
-            message = decode(payload, inbox.topic.message)
-        except DecodeError as exc:
+            message = inbox.decoder(payload) if inbox.decoder else decode(payload, inbox.topic.message)
+        except (DecodeError, ValueError) as exc:
             self.reject(f"{inbox.topic.name}: {exc}")
             return
         self._arrivals.append(received)
@@ -373,6 +377,7 @@ class Node(Generic[P]):
             uptime=time.monotonic() - self._started, rate_hz=rate, latency_ms_p50=float(np.median(lat)),
             latency_ms_max=float(lat.max()), processed=self._processed, rejected=self._rejected,
             dropped=self._dropped, last_error=self._last_error, inputs=dict(self._input_counts), outputs=dict(self._output_counts),
+            listening=listening_endpoints(),
         )
 
     def _publish_health(self) -> None:
