@@ -35,3 +35,27 @@ LIDAR_TO_FRONT_M = CAR_LENGTH_M - CAR_REAR_OVERHANG_M - LIDAR_X_OFFSET_M
 def turning_radius(wheelbase: float = WHEELBASE_M, max_steering: float = MAX_STEERING_RAD) -> float:
     """R_turn = wheelbase / tan(max steering): the tightest circle the rear axle can drive (report eq. 4)."""
     return wheelbase / math.tan(max_steering)
+
+
+# --- vehicle profiles ------------------------------------------------------------------------
+# ``racecar`` is the car above (the default; kinematic only: no tyre data). ``f1tenth`` is the
+# F1TENTH car as published with f1tenth_gym (its default vehicle parameters, after Althoff's
+# CommonRoad single-track model): mass, yaw inertia, CG position and height, tyre cornering
+# coefficients and friction, and its actuator limits (v_switch: above it the motor's
+# acceleration limit falls as a_max * v_switch / v).
+VEHICLE_PROFILES: dict[str, dict[str, float]] = {
+    "racecar": {
+        "wheelbase": WHEELBASE_M, "max_steering": MAX_STEERING_RAD, "max_steering_rate": MAX_STEERING_RATE_RADPS,
+        "max_speed": MAX_SPEED_MPS, "max_reverse": MAX_SPEED_MPS, "max_accel": MAX_ACCEL_MPS2, "max_decel": MAX_DECEL_MPS2,
+    },
+    "f1tenth": {
+        "wheelbase": 0.15875 + 0.17145, "max_steering": 0.4189, "max_steering_rate": 3.2,
+        "max_speed": 20.0, "max_reverse": 5.0, "max_accel": 9.51, "max_decel": 9.51,
+        "mu": 1.0489, "C_Sf": 4.718, "C_Sr": 5.4562, "lf": 0.15875, "lr": 0.17145, "h": 0.074,
+        "m": 3.74, "I": 0.04712, "v_switch": 7.319,
+    },
+}
+"""Per profile: wheelbase (m), |steering| (rad) and its rate (rad/s), forward and reverse speed
+limits (m/s), motor and brake limits (m/s^2); with tyre data (``mu`` ...) the profile can run the
+single-track dynamic model."""
+TYRE_KEYS = ("mu", "C_Sf", "C_Sr", "lf", "lr", "h", "m", "I", "v_switch")

@@ -259,6 +259,10 @@ class SimParams(Params):
     dropout: float = P(0.0, 0.0, 0.5, "", "probability that a beam returns nothing (+inf)")
     realism: bool = P(True, doc="the car's actuators (schemas/car.py): finite acceleration and braking, steering rate, command "
                       "latency; off = an ideal car whose speed and steering jump to the command")
+    vehicle_model: Literal["kinematic", "single_track"] = P("kinematic", doc="realism: the kinematic bicycle, or the single-track "
+                                                             "dynamic model with tyre slip (needs vehicle_profile f1tenth)")
+    vehicle_profile: Literal["racecar", "f1tenth"] = P("racecar", doc="wheelbase, steering and speed limits and tyre data "
+                                                        "(schemas/car.py VEHICLE_PROFILES); max_accel etc. below still apply")
     max_accel: float = P(car.MAX_ACCEL_MPS2, 0.1, 50.0, "m/s^2", "realism: |speed| grows at most this fast")
     max_decel: float = P(car.MAX_DECEL_MPS2, 0.1, 50.0, "m/s^2", "realism: braking, |speed| shrinks at most this fast")
     max_steering_rate: float = P(car.MAX_STEERING_RATE_RADPS, 0.1, 50.0, "rad/s", "realism: steering angle changes at most this fast")
@@ -269,6 +273,12 @@ class SimParams(Params):
     reset: int = P(0, 0, 2**31 - 1, doc="change it (e.g. +1) to restart the run from the start pose: the dashboard's Reset")
     auto_reset: float = P(0.0, 0.0, 600.0, "s", "restart from the start pose once the car has been held this long (sim time) by "
                           "safety or by the end of the run; 0 = never (a demo that keeps driving)")
+
+    @model_validator(mode="after")
+    def _model_needs_tyres(self) -> "SimParams":
+        if self.vehicle_model == "single_track" and not all(k in car.VEHICLE_PROFILES[self.vehicle_profile] for k in car.TYRE_KEYS):
+            raise ValueError(f"vehicle_model single_track needs a profile with tyre data (f1tenth), got {self.vehicle_profile}")
+        return self
 
 
 class DashboardParams(Params):

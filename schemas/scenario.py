@@ -121,18 +121,33 @@ class LidarSpec(_Strict):
 
 
 class VehicleSpec(_Strict):
-    """The car's actuators, from ``schemas.car`` unless given; on in every scenario (``realism:
-    false`` gives the ideal car whose speed and steering jump to the command)."""
+    """The car: its model, its profile (``schemas.car.VEHICLE_PROFILES``) and its actuators, from
+    the profile unless given; on in every scenario (``realism: false`` gives the ideal kinematic
+    car whose speed and steering jump to the command)."""
 
     realism: bool = True
-    max_accel: Positive = car.MAX_ACCEL_MPS2
-    """m/s^2 while |speed| grows."""
-    max_decel: Positive = car.MAX_DECEL_MPS2
-    """m/s^2 while |speed| shrinks (braking)."""
-    max_steering_rate: Positive = car.MAX_STEERING_RATE_RADPS
-    """rad/s (f1tenth_gym's sv_max)."""
+    model: Literal["kinematic", "single_track"] = "kinematic"
+    """``kinematic`` bicycle (the default) or the ``single_track`` dynamic model with tyre slip
+    (needs a profile with tyre data: ``f1tenth``)."""
+    profile: Literal["racecar", "f1tenth"] = "racecar"
+    max_accel: Positive | None = None
+    """m/s^2 while |speed| grows (None: the profile's)."""
+    max_decel: Positive | None = None
+    """m/s^2 while |speed| shrinks (braking; None: the profile's)."""
+    max_steering_rate: Positive | None = None
+    """rad/s (f1tenth_gym's sv_max; None: the profile's)."""
     command_latency: Annotated[float, Field(ge=0.0, le=0.5)] = car.COMMAND_LATENCY_S
     """s from the command reaching the simulator to the car acting on it."""
+
+    @model_validator(mode="after")
+    def _resolve(self) -> "VehicleSpec":
+        prof = car.VEHICLE_PROFILES[self.profile]
+        if self.model == "single_track" and not all(k in prof for k in car.TYRE_KEYS):
+            raise ValueError(f"model single_track needs a profile with tyre data (f1tenth), got {self.profile}")
+        for name in ("max_accel", "max_decel", "max_steering_rate"):
+            if getattr(self, name) is None:
+                setattr(self, name, prof[name])
+        return self
 
 
 class Scenario(_Strict):
@@ -160,7 +175,8 @@ class Scenario(_Strict):
         sim = {
             "map": self.map, "start_x": self.start.x, "start_y": self.start.y, "start_yaw": self.start.yaw,
             "clock": self.clock, "lidar_profile": self.lidar.profile, "dropout": self.lidar.dropout,
-            "realism": self.vehicle.realism, "max_accel": self.vehicle.max_accel, "max_decel": self.vehicle.max_decel,
+            "realism": self.vehicle.realism, "vehicle_model": self.vehicle.model, "vehicle_profile": self.vehicle.profile,
+            "max_accel": self.vehicle.max_accel, "max_decel": self.vehicle.max_decel,
             "max_steering_rate": self.vehicle.max_steering_rate, "command_latency": self.vehicle.command_latency,
             "side": self.side, "seed": self.seed,
             "obstacles": [o.model_dump() for o in self.obstacles], "end": self.end.model_dump(),

@@ -28,10 +28,10 @@ from services.runtime.zenoh_config import ZenohSettings
 from sim_bridge.lidar import PROFILES
 from sim_bridge.occupancy_map import load_map
 from sim_bridge.simulator import Simulator
-from sim_bridge.vehicle import IDEAL, VehicleLimits
+from sim_bridge.vehicle import IDEAL, limits_for
 
 _REBUILD = ("map", "start_x", "start_y", "start_yaw", "noise_std", "seed", "lidar_profile", "dropout", "lidar_rate",
-            "realism", "max_accel", "max_decel", "max_steering_rate", "command_latency", "obstacles", "end", "side", "reset")
+            "realism", "vehicle_model", "vehicle_profile", "max_accel", "max_decel", "max_steering_rate", "command_latency", "obstacles", "end", "side", "reset")
 """Parameters whose change restarts the simulation from the start pose."""
 LOCKSTEP_PEERS = ("perception", "controller", "safety", "mux")
 """Lockstep: the first scan waits until these are alive (at most WARMUP_WAIT_S)."""
@@ -42,7 +42,8 @@ WARMUP_GRACE_S = 0.5
 
 def make_simulator(p: SimParams) -> Simulator:
     lidar = replace(PROFILES[p.lidar_profile], rate_hz=p.lidar_rate, noise_std=p.noise_std, dropout=p.dropout)
-    limits = VehicleLimits(max_accel=p.max_accel, max_decel=p.max_decel, max_steering_rate=p.max_steering_rate) if p.realism else IDEAL
+    limits = limits_for(p.vehicle_profile, p.vehicle_model, max_accel=p.max_accel, max_decel=p.max_decel,
+                        max_steering_rate=p.max_steering_rate) if p.realism else IDEAL
     return Simulator(
         load_map(p.map), Pose(x=p.start_x, y=p.start_y, yaw=p.start_yaw), lidar, limits, seed=p.seed,
         obstacles=p.obstacles, command_latency=p.command_latency if p.realism else 0.0, side=p.side, end=p.end,

@@ -138,7 +138,7 @@ class Simulator:
         if dt <= 0:
             return
         if self.collided or self.finished:
-            self.state.speed = 0.0
+            self.state.speed = self.state.yaw_rate = self.state.slip = 0.0
             self.obstacles.update(self.time, self.travelled)
             return
         # sub-steps: short enough for the collision check and for the rate limits to act smoothly,
@@ -153,7 +153,7 @@ class Simulator:
             hit = self.footprint_hit(nxt)
             if hit:
                 self.collided, self.collision_with = True, hit
-                self.state.speed = 0.0
+                self.state.speed = self.state.yaw_rate = self.state.slip = 0.0
                 return
             self.travelled += abs(nxt.speed) * h  # step() moves along the arc at the new speed
             self.state = nxt
@@ -193,7 +193,7 @@ class Simulator:
             self.end_reason = reason
             self.finished = e is not None  # without an end condition a collision is reported, not an end
             if self.finished:
-                self.state.speed = 0.0
+                self.state.speed = self.state.yaw_rate = self.state.slip = 0.0
 
     # --- ground truth ---------------------------------------------------------------------
 

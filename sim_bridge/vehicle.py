@@ -1,4 +1,14 @@
-"""Kinematic bicycle about the rear axle, integrated exactly along circular arcs.
+"""Vehicle models: the kinematic bicycle about the rear axle, integrated exactly along circular
+arcs (the default), and the single-track dynamic model with tyre slip (``model="single_track"``).
+
+The single-track model is the one F1TENTH's gym uses (Althoff et al., CommonRoad vehicle models,
+"single track"): linear tyres whose cornering force is mu * C_S * (axle load) * slip angle, the
+axle loads shifting with longitudinal acceleration (CG height h), states CG position, steering
+angle, CG speed, yaw, yaw rate and side-slip angle at the CG. Below ``KINEMATIC_BELOW_MPS`` it
+is the kinematic single track (slip and yaw rate follow the steering algebraically), as that
+model does, so standing still and starting off are well posed. It is integrated with RK4 at a
+fixed step of at most ``ST_STEP_S`` whatever ``dt`` is asked for. ``VehicleState`` x, y stay the
+rear axle for both models (the LiDAR, the footprint and the ground truth are placed from it).
 
 The actuators are those of ``schemas.car`` by default: speed and steering clipped to the car's
 limits, speed changing at most ``max_accel`` when its magnitude grows and ``max_decel`` when it
@@ -20,7 +30,35 @@ class VehicleState:
     y: float
     yaw: float
     speed: float = 0.0
+    """m/s: the rear axle's for the kinematic model, the CG's for the single-track model."""
     steering: float = 0.0
+    yaw_rate: float = 0.0
+    """rad/s (single-track model; 0 for the kinematic one)."""
+    slip: float = 0.0
+    """Side-slip angle at the CG, rad (single-track model; 0 for the kinematic one)."""
+
+
+@dataclass(frozen=True)
+class Tyres:
+    """Single-track parameters (SI): friction, front/rear cornering coefficients (1/rad), CG to
+    front/rear axle, CG height, mass, yaw inertia, and the speed above which the motor's
+    acceleration limit falls as max_accel * v_switch / v."""
+
+    mu: float
+    C_Sf: float
+    C_Sr: float
+    lf: float
+    lr: float
+    h: float
+    m: float
+    I: float
+    v_switch: float
+
+    def understeer_gradient(self) -> float:
+        """K (rad per m/s^2 of lateral acceleration): steady state delta = l / R + K * a_y, i.e.
+        yaw rate = v * delta / (l + K v^2) for small angles (m lr / (l C_f) - m lf / (l C_r) with
+        axle cornering stiffness C_f = mu C_Sf m g lr / l, C_r = mu C_Sr m g lf / l)."""
+        return (1.0 / self.C_Sf - 1.0 / self.C_Sr) / (self.mu * G)
 
 
 @dataclass(frozen=True)
@@ -34,6 +72,40 @@ class VehicleLimits:
     """m/s^2 while |speed| shrinks (braking); a reversal brakes to 0 first, then accelerates."""
     max_steering_rate: float = car.MAX_STEERING_RATE_RADPS
     """rad/s."""
+    max_reverse: float | None = None
+    """|speed| limit backwards, m/s (None: max_speed)."""
+    model: str = "kinematic"
+    """``kinematic`` or ``single_track`` (needs ``tyres``)."""
+    tyres: Tyres | None = None
+
+
+G = 9.81
+KINEMATIC_BELOW_MPS = 0.5
+"""The single-track model is kinematic below this CG speed (and backwards), as f1tenth_gym's is."""
+ST_STEP_S = 0.001
+"""Largest RK4 step of the single-track model, s: its fastest mode at 0.5 m/s (about -230 1/s for
+the f1tenth car) times this step is well inside RK4's stability region."""
+MODELS = ("kinematic", "single_track")
+
+
+def limits_for(profile: str = "racecar", model: str = "kinematic", **override: float) -> VehicleLimits:
+    """The limits of a ``schemas.car.VEHICLE_PROFILES`` profile; ``override`` replaces any of
+    max_accel, max_decel, max_steering_rate, ... (None values are ignored)."""
+    if profile not in car.VEHICLE_PROFILES:
+        raise ValueError(f"unknown vehicle profile {profile!r}; known: {', '.join(car.VEHICLE_PROFILES)}")
+    if model not in MODELS:
+        raise ValueError(f"unknown vehicle model {model!r}; known: {', '.join(MODELS)}")
+    p = dict(car.VEHICLE_PROFILES[profile])
+    p.update({k: v for k, v in override.items() if v is not None})
+    tyres = Tyres(**{k: p[k] for k in car.TYRE_KEYS}) if all(k in p for k in car.TYRE_KEYS) else None
+    if model == "single_track" and tyres is None:
+        raise ValueError(f"the single_track model needs tyre data; profile {profile!r} has none (use profile f1tenth)")
+    if tyres is not None and abs(tyres.lf + tyres.lr - p["wheelbase"]) > 1e-9:
+        raise ValueError(f"profile {profile!r}: lf + lr must equal the wheelbase")
+    return VehicleLimits(wheelbase=p["wheelbase"], max_steering=p["max_steering"], max_speed=p["max_speed"],
+                         max_accel=p["max_accel"], max_decel=p["max_decel"], max_steering_rate=p["max_steering_rate"],
+                         max_reverse=p["max_reverse"] if p["max_reverse"] != p["max_speed"] else None,
+                         model=model, tyres=tyres)
 
 
 IDEAL = VehicleLimits(max_accel=math.inf, max_decel=math.inf, max_steering_rate=math.inf)
@@ -46,7 +118,8 @@ def wrap_angle(a: float) -> float:
 
 def clip_command(speed_cmd: float, steering_cmd: float, limits: VehicleLimits) -> tuple[float, float]:
     """The command the actuators can follow: clipped to the limits; NaN counts as 0."""
-    speed = min(max(speed_cmd, -limits.max_speed), limits.max_speed) if speed_cmd == speed_cmd else 0.0
+    back = limits.max_speed if limits.max_reverse is None else limits.max_reverse
+    speed = min(max(speed_cmd, -back), limits.max_speed) if speed_cmd == speed_cmd else 0.0
     steer = min(max(steering_cmd, -limits.max_steering), limits.max_steering) if steering_cmd == steering_cmd else 0.0
     return speed, steer
 
@@ -73,6 +146,8 @@ def approach_speed(v: float, target: float, dt: float, limits: VehicleLimits) ->
 def step(state: VehicleState, speed_cmd: float, steering_cmd: float, dt: float, limits: VehicleLimits) -> VehicleState:
     """Advance ``dt`` seconds: the speed and steering move toward the (clipped) commands within
     the rate limits, then the rear axle follows the arc of radius wheelbase / tan(steering)."""
+    if limits.model == "single_track":
+        return step_single_track(state, speed_cmd, steering_cmd, dt, limits)
     target_speed, target_steer = clip_command(speed_cmd, steering_cmd, limits)
     speed = approach_speed(state.speed, target_speed, dt, limits)
     ds = limits.max_steering_rate * dt
@@ -88,3 +163,92 @@ def step(state: VehicleState, speed_cmd: float, steering_cmd: float, dt: float, 
         x = state.x + (math.sin(yaw) - math.sin(state.yaw)) / curvature
         y = state.y - (math.cos(yaw) - math.cos(state.yaw)) / curvature
     return VehicleState(x=x, y=y, yaw=wrap_angle(yaw), speed=speed, steering=steering)
+
+
+def _accel_limit(v: float, a: float, t: Tyres, limits: VehicleLimits) -> float:
+    """The motor cannot deliver max_accel above v_switch (wheel spin / power): it falls as
+    max_accel * v_switch / v there (CommonRoad's acceleration constraint), on |speed| growing."""
+    if a * v > 0.0 and abs(v) > t.v_switch:
+        cap = limits.max_accel * t.v_switch / abs(v)
+        return max(-cap, min(cap, a))
+    return a
+
+
+def _kinematic_slip(steering: float, t: Tyres) -> float:
+    return math.atan(math.tan(steering) * t.lr / (t.lf + t.lr))
+
+
+def _st_rates(X: float, Y: float, v: float, yaw: float, r: float, beta: float, delta: float, a: float,
+              t: Tyres) -> tuple[float, float, float, float]:
+    """d/dt of (X, Y, yaw rate, slip) of the dynamic single track at CG speed v > 0, with steering
+    delta and longitudinal acceleration a held over the step. Tyre forces: front
+    mu C_Sf (m g lr / l - m a h / l) alpha_f, rear mu C_Sr (m g lf / l + m a h / l) alpha_r,
+    alpha_f = delta - beta - lf r / v, alpha_r = -beta + lr r / v."""
+    l = t.lf + t.lr
+    load_f = G * t.lr - a * t.h  # axle load / (m / l)
+    load_r = G * t.lf + a * t.h
+    kf = t.mu * t.C_Sf * load_f  # front force = m / l * kf * alpha_f
+    kr = t.mu * t.C_Sr * load_r
+    alpha_f = delta - beta - t.lf * r / v
+    alpha_r = -beta + t.lr * r / v
+    ff = t.m / l * kf * alpha_f
+    fr = t.m / l * kr * alpha_r
+    r_dot = (t.lf * ff - t.lr * fr) / t.I
+    beta_dot = (ff + fr) / (t.m * v) - r
+    return v * math.cos(yaw + beta), v * math.sin(yaw + beta), r_dot, beta_dot
+
+
+def step_single_track(state: VehicleState, speed_cmd: float, steering_cmd: float, dt: float,
+                      limits: VehicleLimits) -> VehicleState:
+    """Advance the single-track model ``dt`` seconds under the (clipped) command: per fixed step
+    the actuators move speed and steering toward it within the motor, brake and steering-rate
+    limits (as the kinematic model's do), giving the acceleration and steering rate held over the
+    step; then RK4 on the dynamic model, or the kinematic single track below
+    ``KINEMATIC_BELOW_MPS``."""
+    t = limits.tyres
+    if t is None:
+        raise ValueError("the single_track model needs tyre data (VehicleLimits.tyres)")
+    l = t.lf + t.lr
+    target_v, target_d = clip_command(speed_cmd, steering_cmd, limits)
+    n = max(1, int(math.ceil(dt / ST_STEP_S - 1e-9)))
+    h = dt / n
+    v, delta, yaw, r, beta = state.speed, state.steering, state.yaw, state.yaw_rate, state.slip
+    X = state.x + t.lr * math.cos(yaw)
+    Y = state.y + t.lr * math.sin(yaw)
+    ds = limits.max_steering_rate * h
+    for _ in range(n):
+        v_next = approach_speed(v, target_v, h, limits)
+        a = _accel_limit(v, (v_next - v) / h, t, limits)
+        d_next = min(max(target_d, delta - ds), delta + ds)
+        sv = (d_next - delta) / h
+        if v < KINEMATIC_BELOW_MPS:
+            # kinematic single track about the CG: slip from the steering, yaw rate v cos(beta) tan(delta) / l
+            def f(vv: float, yy: float, dd: float) -> tuple[float, float, float]:
+                b = _kinematic_slip(dd, t)
+                return vv * math.cos(yy + b), vv * math.sin(yy + b), vv * math.cos(b) * math.tan(dd) / l
+            k1 = f(v, yaw, delta)
+            k2 = f(v + a * h / 2, yaw + h / 2 * k1[2], delta + sv * h / 2)
+            k3 = f(v + a * h / 2, yaw + h / 2 * k2[2], delta + sv * h / 2)
+            k4 = f(v + a * h, yaw + h * k3[2], delta + sv * h)
+            X += h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+            Y += h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+            yaw += h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+            v, delta = v + a * h, d_next
+            beta = _kinematic_slip(delta, t)
+            r = v * math.cos(beta) * math.tan(delta) / l
+        else:
+            def g(i: float, s: tuple[float, float, float, float, float]) -> tuple[float, ...]:
+                xx, yy, yw, rr, bb = s
+                dX, dY, dr, db = _st_rates(xx, yy, v + a * i, yw, rr, bb, delta + sv * i, a, t)
+                return dX, dY, rr, dr, db
+            s0 = (X, Y, yaw, r, beta)
+            k1 = g(0.0, s0)
+            k2 = g(h / 2, tuple(s0[j] + h / 2 * k1[j] for j in range(5)))
+            k3 = g(h / 2, tuple(s0[j] + h / 2 * k2[j] for j in range(5)))
+            k4 = g(h, tuple(s0[j] + h * k3[j] for j in range(5)))
+            X, Y, yaw, r, beta = (s0[j] + h / 6 * (k1[j] + 2 * k2[j] + 2 * k3[j] + k4[j]) for j in range(5))
+            v, delta = v + a * h, d_next
+        if v == target_v or abs(v - target_v) < 1e-12:
+            v = target_v
+    return VehicleState(x=X - t.lr * math.cos(yaw), y=Y - t.lr * math.sin(yaw), yaw=wrap_angle(yaw), speed=v,
+                        steering=delta, yaw_rate=r, slip=beta)
