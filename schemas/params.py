@@ -14,7 +14,7 @@ from typing import Any, ClassVar, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from schemas import car
-from schemas.scenario import EndCondition, Obstacle
+from schemas.scenario import EndCondition, LidarFault, Obstacle
 
 
 def P(default: Any, lo: float | None = None, hi: float | None = None, unit: str = "", doc: str = "") -> Any:
@@ -257,6 +257,11 @@ class SimParams(Params):
     seed: int = P(0, 0, 2**31 - 1)
     lidar_profile: Literal["ust10lx", "mit_sim"] = P("ust10lx", doc="beams, field of view and range limits (sim_bridge/lidar.py)")
     dropout: float = P(0.0, 0.0, 0.5, "", "probability that a beam returns nothing (+inf)")
+    motion_distortion: bool = P(False, doc="beam i taken at stamp + i * time_increment from where the car is then (a scan taken while moving)")
+    datasheet_noise: bool = P(False, doc="range noise from the profile's datasheet accuracy (ust10lx +-40 mm) instead of noise_std")
+    burst_rate: float = P(0.0, 0.0, 20.0, "1/scan", "mean dropout bursts per scan (runs of NaN beams)")
+    burst_length: float = P(8.0, 1.0, 500.0, "beams", "mean beams per dropout burst")
+    lidar_faults: list[LidarFault] = Field(default_factory=list, description="frozen / blind sensor faults (schemas/scenario.py LidarFault)")
     realism: bool = P(True, doc="the car's actuators (schemas/car.py): finite acceleration and braking, steering rate, command "
                       "latency; off = an ideal car whose speed and steering jump to the command")
     vehicle_model: Literal["kinematic", "single_track"] = P("kinematic", doc="realism: the kinematic bicycle, or the single-track "

@@ -113,11 +113,32 @@ class EndCondition(_Strict):
     time_limit: Positive = 60.0
 
 
+class LidarFault(_Strict):
+    """A sensor fault from sim time ``at`` for ``duration`` s: ``frozen`` re-sends the last scan
+    (same stamp, same ranges; only the seq counts on), ``blind`` returns every beam invalid (NaN)."""
+
+    kind: Literal["frozen", "blind"]
+    at: Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+    duration: Positive
+
+
 class LidarSpec(_Strict):
     profile: Literal["ust10lx", "mit_sim"] = "ust10lx"
     noise_std: Annotated[float, Field(ge=0.0, le=0.5)] | None = None
     """Gaussian range noise (m); None keeps the profile's own (0 for ust10lx, 0.01 for mit_sim)."""
     dropout: Annotated[float, Field(ge=0.0, le=0.5)] = 0.0
+    """Probability that a beam returns nothing (+inf)."""
+    motion_distortion: bool = False
+    """Beam i is taken at stamp + i * time_increment from where the car is then (the spinning
+    mirror's time_increment: angle_increment / (2 pi rate)); off: every beam from the stamp's pose."""
+    datasheet_noise: bool = False
+    """Range noise from the profile's datasheet accuracy class (UST-10LX +-40 mm: sigma 20 mm,
+    clipped to +-40 mm) instead of ``noise_std``."""
+    burst_rate: Annotated[float, Field(ge=0.0, le=20.0)] = 0.0
+    """Mean dropout bursts per scan (runs of NaN beams)."""
+    burst_length: Annotated[float, Field(ge=1.0, le=500.0)] = 8.0
+    """Mean beams per burst."""
+    faults: list[LidarFault] = Field(default_factory=list)
 
 
 class VehicleSpec(_Strict):
@@ -175,6 +196,9 @@ class Scenario(_Strict):
         sim = {
             "map": self.map, "start_x": self.start.x, "start_y": self.start.y, "start_yaw": self.start.yaw,
             "clock": self.clock, "lidar_profile": self.lidar.profile, "dropout": self.lidar.dropout,
+            "motion_distortion": self.lidar.motion_distortion, "datasheet_noise": self.lidar.datasheet_noise,
+            "burst_rate": self.lidar.burst_rate, "burst_length": self.lidar.burst_length,
+            "lidar_faults": [f.model_dump() for f in self.lidar.faults],
             "realism": self.vehicle.realism, "vehicle_model": self.vehicle.model, "vehicle_profile": self.vehicle.profile,
             "max_accel": self.vehicle.max_accel, "max_decel": self.vehicle.max_decel,
             "max_steering_rate": self.vehicle.max_steering_rate, "command_latency": self.vehicle.command_latency,

@@ -30,7 +30,8 @@ from sim_bridge.occupancy_map import load_map
 from sim_bridge.simulator import Simulator
 from sim_bridge.vehicle import IDEAL, limits_for
 
-_REBUILD = ("map", "start_x", "start_y", "start_yaw", "noise_std", "seed", "lidar_profile", "dropout", "lidar_rate",
+_REBUILD = ("map", "start_x", "start_y", "start_yaw", "noise_std", "seed", "lidar_profile", "dropout", "lidar_rate", "motion_distortion", "datasheet_noise",
+            "burst_rate", "burst_length", "lidar_faults",
             "realism", "vehicle_model", "vehicle_profile", "max_accel", "max_decel", "max_steering_rate", "command_latency", "obstacles", "end", "side", "reset")
 """Parameters whose change restarts the simulation from the start pose."""
 LOCKSTEP_PEERS = ("perception", "controller", "safety", "mux")
@@ -41,7 +42,11 @@ WARMUP_GRACE_S = 0.5
 
 
 def make_simulator(p: SimParams) -> Simulator:
-    lidar = replace(PROFILES[p.lidar_profile], rate_hz=p.lidar_rate, noise_std=p.noise_std, dropout=p.dropout)
+    lidar = replace(PROFILES[p.lidar_profile], rate_hz=p.lidar_rate, noise_std=p.noise_std, dropout=p.dropout,
+                    datasheet_noise=p.datasheet_noise, burst_rate=p.burst_rate, burst_length=p.burst_length,
+                    faults=tuple((f.kind, f.at, f.duration) for f in p.lidar_faults))
+    if p.motion_distortion:
+        lidar = replace(lidar, time_increment=lidar.spin_time_increment())
     limits = limits_for(p.vehicle_profile, p.vehicle_model, max_accel=p.max_accel, max_decel=p.max_decel,
                         max_steering_rate=p.max_steering_rate) if p.realism else IDEAL
     return Simulator(

@@ -41,6 +41,25 @@ class LidarProfile:
     noise_std: float = 0.0
     dropout: float = 0.0
     """Probability that a beam returns nothing (+inf)."""
+    accuracy: float = 0.0
+    """Datasheet range accuracy class, +- m (UST-10LX: 0.04); used by ``datasheet_noise``."""
+    datasheet_noise: bool = False
+    """Range noise from the datasheet instead of ``noise_std``: Gaussian with sigma accuracy / 2
+    (95 % within the accuracy class), clipped to +- accuracy."""
+    time_increment: float = 0.0
+    """s between beams; > 0 gives per-beam motion distortion (beam i is taken at stamp + i * this,
+    from where the car is then). ``spin_time_increment()`` is the spinning mirror's value."""
+    burst_rate: float = 0.0
+    """Mean number of dropout bursts per scan (Poisson); each a run of NaN beams."""
+    burst_length: float = 8.0
+    """Mean beams per burst (geometric, at least 1)."""
+    faults: tuple = ()
+    """(kind, at, duration) sensor faults: ``frozen`` re-sends the last scan (same stamp and
+    ranges) from sim time ``at`` for ``duration`` s; ``blind`` makes every beam invalid (NaN)."""
+
+    def spin_time_increment(self) -> float:
+        """Beam-to-beam time of a mirror turning once per scan: angle_increment / (2 pi rate)."""
+        return self.angle_increment / (2.0 * math.pi * self.rate_hz)
 
     @property
     def angle_min(self) -> float:
@@ -56,10 +75,11 @@ class LidarProfile:
 
 
 PROFILES = {
-    "ust10lx": LidarProfile("ust10lx", beams=1081, fov=math.radians(270.0), rate_hz=40.0, range_min=0.06, range_max=10.0),
+    "ust10lx": LidarProfile("ust10lx", beams=1081, fov=math.radians(270.0), rate_hz=40.0, range_min=0.06, range_max=10.0, accuracy=0.04),
     "mit_sim": LidarProfile("mit_sim", beams=100, fov=4.71, rate_hz=50.0, range_min=0.0, range_max=10.0, noise_std=0.01),
 }
-"""``ust10lx``: Hokuyo UST-10LX datasheet (0.25 deg steps). ``mit_sim``: the MIT racecar simulator."""
+"""``ust10lx``: Hokuyo UST-10LX datasheet (0.25 deg steps, accuracy +-40 mm). ``mit_sim``: the MIT
+racecar simulator (no datasheet: its accuracy is its own sigma 0.01 m)."""
 
 
 _STEPS_PER_CELL = 4
@@ -189,6 +209,14 @@ def _cast(table, ox, oy, yaw, cos_a, sin_a, limit, circles, segments, wx, wy, ma
         out[i] = r
 
 
+@numba.njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
+def _cast_each(table, oxs, oys, yaws, cos_a, sin_a, limit, circles, segments, wxs, wys, map_yaw, res, out):
+    """Beam i from its own origin (oxs[i], oys[i]) and heading yaws[i]: a scan taken while moving."""
+    for i in range(cos_a.size):
+        _cast(table, oxs[i], oys[i], yaws[i], cos_a[i:i + 1], sin_a[i:i + 1], limit, circles, segments,
+              wxs[i], wys[i], map_yaw, res, out[i:i + 1])
+
+
 _NO_CIRCLES = np.zeros((0, 3))
 _NO_SEGMENTS = np.zeros((0, 4))
 
@@ -221,6 +249,25 @@ def cast_beams(
         _NO_CIRCLES if circles is None else np.ascontiguousarray(circles, dtype=np.float64),
         _NO_SEGMENTS if segments is None else np.ascontiguousarray(segments, dtype=np.float64),
         float(x), float(y), grid.origin[2], grid.resolution, out,
+    )
+    out[out > max_range] = np.inf
+    return out
+
+
+def cast_beams_moving(
+    grid: OccupancyMap, xs: np.ndarray, ys: np.ndarray, yaws: np.ndarray, cos_a: np.ndarray, sin_a: np.ndarray,
+    max_range: float, circles: np.ndarray | None = None, segments: np.ndarray | None = None,
+) -> np.ndarray:
+    """``cast_beams`` with one laser pose per beam (map-frame x, y, yaw arrays)."""
+    xs, ys, yaws = (np.ascontiguousarray(a, dtype=np.float64) for a in (xs, ys, yaws))
+    gx, gy = grid.world_to_grid(xs, ys)
+    out = np.empty(cos_a.shape, dtype=np.float64)
+    _cast_each(
+        march_table(grid), np.ascontiguousarray(gx, dtype=np.float64), np.ascontiguousarray(gy, dtype=np.float64),
+        yaws - grid.origin[2], cos_a, sin_a, max_range / grid.resolution,
+        _NO_CIRCLES if circles is None else np.ascontiguousarray(circles, dtype=np.float64),
+        _NO_SEGMENTS if segments is None else np.ascontiguousarray(segments, dtype=np.float64),
+        xs, ys, grid.origin[2], grid.resolution, out,
     )
     out[out > max_range] = np.inf
     return out

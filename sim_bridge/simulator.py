@@ -22,7 +22,7 @@ import numpy as np
 from schemas import car
 from schemas.messages import GroundTruth, LaserScan, Pose
 from schemas.scenario import EndCondition, Obstacle
-from sim_bridge.lidar import LidarProfile, PROFILES, cast_beams
+from sim_bridge.lidar import LidarProfile, PROFILES, cast_beams, cast_beams_moving
 from sim_bridge.obstacles import ObstacleField
 from sim_bridge.occupancy_map import OccupancyMap
 from sim_bridge.vehicle import VehicleLimits, VehicleState, clip_command, step
@@ -81,6 +81,7 @@ class Simulator:
         self.obstacles = ObstacleField(self.obstacle_specs)
         self._pending: collections.deque[tuple[float, float, float]] = collections.deque()
         self._active = (0.0, self.state.steering)
+        self._last_scan: LaserScan | None = None
         if self.footprint_hit(self.state):
             raise ValueError(f"start pose ({start.x:.2f}, {start.y:.2f}, {start.yaw:.2f}) puts the car inside {self.footprint_hit(self.state)}")
 
@@ -90,27 +91,80 @@ class Simulator:
         s = self.state
         return s.x + car.LIDAR_X_OFFSET_M * math.cos(s.yaw), s.y + car.LIDAR_X_OFFSET_M * math.sin(s.yaw)
 
+    def _body_twist(self) -> tuple[float, float, float]:
+        """The rear axle's velocity in the car frame (forward, left) and the yaw rate, now."""
+        st, lim = self.state, self.limits
+        if lim.model == "single_track" and lim.tyres is not None:
+            v, b, r = st.speed, st.slip, st.yaw_rate
+            return v * math.cos(b), v * math.sin(b) - lim.tyres.lr * r, r
+        return st.speed, 0.0, st.speed * math.tan(st.steering) / lim.wheelbase
+
+    def beam_poses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Laser x, y, yaw for each beam of a scan started now: beam i at now + i * time_increment,
+        the car moving meanwhile with its present velocity and yaw rate (constant twist, exact arcs)."""
+        p, st = self.lidar, self.state
+        t = np.arange(p.beams, dtype=np.float64) * p.time_increment
+        vx, vy, w = self._body_twist()
+        if abs(w) < 1e-12:
+            bx, by = vx * t, vy * t
+        else:
+            sw, cw = np.sin(w * t), np.cos(w * t)
+            bx = (vx * sw - vy * (1.0 - cw)) / w
+            by = (vx * (1.0 - cw) + vy * sw) / w
+        c, sn = math.cos(st.yaw), math.sin(st.yaw)
+        yaw = st.yaw + w * t
+        x = st.x + c * bx - sn * by + car.LIDAR_X_OFFSET_M * np.cos(yaw)
+        y = st.y + sn * bx + c * by + car.LIDAR_X_OFFSET_M * np.sin(yaw)
+        return x, y, yaw
+
+    def active_fault(self) -> str:
+        """``frozen``, ``blind`` or '' at the present sim time."""
+        for kind, at, duration in self.lidar.faults:
+            if at - 1e-9 <= self.time < at + duration - 1e-9:
+                return kind
+        return ""
+
     def scan(self) -> LaserScan:
         """A scan at the current pose, stamped with the simulation time (the next seq)."""
-        lx, ly = self.laser_position()
         p = self.lidar
+        fault = self.active_fault()
+        if fault == "frozen" and self._last_scan is not None:
+            self.seq += 1  # the transport still counts; the stamp and the ranges are the stale ones
+            return self._last_scan.model_copy(update={"seq": self.seq})
         ob = self.obstacles
-        ranges = cast_beams(self.grid, lx, ly, self.state.yaw, self._cos, self._sin, p.range_max,
-                            ob.circles if len(ob.circles) else None, ob.segments if len(ob.segments) else None)
-        if p.noise_std > 0:
+        circles = ob.circles if len(ob.circles) else None
+        segments = ob.segments if len(ob.segments) else None
+        if p.time_increment > 0:
+            xs, ys, yaws = self.beam_poses()
+            ranges = cast_beams_moving(self.grid, xs, ys, yaws, self._cos, self._sin, p.range_max, circles, segments)
+        else:
+            lx, ly = self.laser_position()
+            ranges = cast_beams(self.grid, lx, ly, self.state.yaw, self._cos, self._sin, p.range_max, circles, segments)
+        if p.datasheet_noise and p.accuracy > 0:
+            finite = np.isfinite(ranges)
+            ranges[finite] += np.clip(self.rng.normal(0.0, p.accuracy / 2, int(finite.sum())), -p.accuracy, p.accuracy)
+        elif p.noise_std > 0:
             finite = np.isfinite(ranges)
             ranges[finite] += self.rng.normal(0.0, p.noise_std, int(finite.sum()))
         if p.dropout > 0:
             ranges[self.rng.random(ranges.size) < p.dropout] = np.inf
         ranges[ranges < p.range_min] = -np.inf  # REP 117: closer than the sensor can measure
         ranges[ranges > p.range_max] = np.inf
+        if p.burst_rate > 0:
+            for _ in range(int(self.rng.poisson(p.burst_rate))):
+                start = int(self.rng.integers(p.beams))
+                ranges[start:start + int(self.rng.geometric(1.0 / max(1.0, p.burst_length)))] = np.nan
+        if fault == "blind":
+            ranges[:] = np.nan  # REP 117: NaN, an invalid measurement
         self.seq += 1
-        return LaserScan(
+        out = LaserScan(
             stamp=self.time, seq=self.seq, frame_id="laser", angle_min=p.angle_min,
             angle_max=p.angle_min + (p.beams - 1) * p.angle_increment, angle_increment=p.angle_increment,
-            time_increment=0.0, scan_time=1.0 / p.rate_hz, range_min=p.range_min, range_max=p.range_max,
+            time_increment=p.time_increment, scan_time=1.0 / p.rate_hz, range_min=p.range_min, range_max=p.range_max,
             ranges=ranges.astype(np.float32),
         )
+        self._last_scan = out
+        return out
 
     # --- motion ---------------------------------------------------------------------------
 
