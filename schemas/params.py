@@ -261,6 +261,8 @@ class SimParams(Params):
     datasheet_noise: bool = P(False, doc="range noise from the profile's datasheet accuracy (ust10lx +-40 mm) instead of noise_std")
     burst_rate: float = P(0.0, 0.0, 20.0, "1/scan", "mean dropout bursts per scan (runs of NaN beams)")
     burst_length: float = P(8.0, 1.0, 500.0, "beams", "mean beams per dropout burst")
+    lidar_outside: Literal["map", "wall", "no_return"] = P("map", doc="what the LiDAR sees in unknown and off-map cells: the "
+                                                             "map's own setting (sim_bridge/occupancy_map.py), a wall, or no return")
     lidar_faults: list[LidarFault] = Field(default_factory=list, description="frozen / blind sensor faults (schemas/scenario.py LidarFault)")
     realism: bool = P(True, doc="the car's actuators (schemas/car.py): finite acceleration and braking, steering rate, command "
                       "latency; off = an ideal car whose speed and steering jump to the command")

@@ -139,6 +139,9 @@ class LidarSpec(_Strict):
     burst_length: Annotated[float, Field(ge=1.0, le=500.0)] = 8.0
     """Mean beams per burst."""
     faults: list[LidarFault] = Field(default_factory=list)
+    outside: Literal["map", "wall", "no_return"] = "map"
+    """What the LiDAR sees in unknown and off-map cells: the map's setting
+    (``sim_bridge.occupancy_map.LIDAR_OUTSIDE_DEFAULTS`` or its YAML's ``lidar_outside``), a wall, or no return."""
 
 
 class VehicleSpec(_Strict):
@@ -198,7 +201,7 @@ class Scenario(_Strict):
             "clock": self.clock, "lidar_profile": self.lidar.profile, "dropout": self.lidar.dropout,
             "motion_distortion": self.lidar.motion_distortion, "datasheet_noise": self.lidar.datasheet_noise,
             "burst_rate": self.lidar.burst_rate, "burst_length": self.lidar.burst_length,
-            "lidar_faults": [f.model_dump() for f in self.lidar.faults],
+            "lidar_faults": [f.model_dump() for f in self.lidar.faults], "lidar_outside": self.lidar.outside,
             "realism": self.vehicle.realism, "vehicle_model": self.vehicle.model, "vehicle_profile": self.vehicle.profile,
             "max_accel": self.vehicle.max_accel, "max_decel": self.vehicle.max_decel,
             "max_steering_rate": self.vehicle.max_steering_rate, "command_latency": self.vehicle.command_latency,

@@ -31,7 +31,7 @@ from sim_bridge.simulator import Simulator
 from sim_bridge.vehicle import IDEAL, limits_for
 
 _REBUILD = ("map", "start_x", "start_y", "start_yaw", "noise_std", "seed", "lidar_profile", "dropout", "lidar_rate", "motion_distortion", "datasheet_noise",
-            "burst_rate", "burst_length", "lidar_faults",
+            "burst_rate", "burst_length", "lidar_faults", "lidar_outside",
             "realism", "vehicle_model", "vehicle_profile", "max_accel", "max_decel", "max_steering_rate", "command_latency", "obstacles", "end", "side", "reset")
 """Parameters whose change restarts the simulation from the start pose."""
 LOCKSTEP_PEERS = ("perception", "controller", "safety", "mux")
@@ -49,8 +49,11 @@ def make_simulator(p: SimParams) -> Simulator:
         lidar = replace(lidar, time_increment=lidar.spin_time_increment())
     limits = limits_for(p.vehicle_profile, p.vehicle_model, max_accel=p.max_accel, max_decel=p.max_decel,
                         max_steering_rate=p.max_steering_rate) if p.realism else IDEAL
+    grid = load_map(p.map)
+    if p.lidar_outside != "map":
+        grid.lidar_outside = p.lidar_outside
     return Simulator(
-        load_map(p.map), Pose(x=p.start_x, y=p.start_y, yaw=p.start_yaw), lidar, limits, seed=p.seed,
+        grid, Pose(x=p.start_x, y=p.start_y, yaw=p.start_yaw), lidar, limits, seed=p.seed,
         obstacles=p.obstacles, command_latency=p.command_latency if p.realism else 0.0, side=p.side, end=p.end,
     )
 

@@ -107,8 +107,11 @@ def march_table(grid: OccupancyMap) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
-def _march(table, ox, oy, dx, dy, limit):
-    """Cells from grid point (ox, oy) along unit (dx, dy) to the first blocked cell; inf past limit."""
+def _march(table, ox, oy, dx, dy, limit, unknown, wall_outside):
+    """Cells from grid point (ox, oy) along unit (dx, dy) to the first blocked cell; inf past limit.
+    Off the map is a wall with ``wall_outside``, else no return (inf); so is a blocked cell marked
+    in ``unknown`` (a (rows, cols) bool array, or (0, 0) when every blocked cell is a wall)."""
+    check_unknown = unknown.shape[0] > 0
     rows, cols = table.shape
     step_c = 1 if dx > 0.0 else -1
     step_r = 1 if dy > 0.0 else -1
@@ -119,14 +122,14 @@ def _march(table, ox, oy, dx, dy, limit):
         px = ox + t * dx
         py = oy + t * dy
         if px < 0.0 or py < 0.0:
-            return t  # off the map counts as a wall
+            return t if wall_outside else np.inf  # off the map
         col = int(px)
         row = int(py)
         if col >= cols or row >= rows:
-            return t
+            return t if wall_outside else np.inf
         v = table[row, col]
         if v == _BLOCKED:
-            return t
+            return np.inf if check_unknown and unknown[row, col] else t
         if v != _WALK:
             t += (v - 2) * (1.0 / _STEPS_PER_CELL)
             continue
@@ -156,10 +159,10 @@ def _march(table, ox, oy, dx, dy, limit):
             if t > limit:
                 return np.inf
             if col < 0 or col >= cols or row < 0 or row >= rows:
-                return t
+                return t if wall_outside else np.inf
             v = table[row, col]
             if v == _BLOCKED:
-                return t
+                return np.inf if check_unknown and unknown[row, col] else t
             if v != _WALK:
                 # open space again: jump from this cell (its radius holds on its boundary too)
                 t += (v - 2) * (1.0 / _STEPS_PER_CELL)
@@ -168,7 +171,7 @@ def _march(table, ox, oy, dx, dy, limit):
 
 
 @numba.njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
-def _cast(table, ox, oy, yaw, cos_a, sin_a, limit, circles, segments, wx, wy, map_yaw, res, out):
+def _cast(table, ox, oy, yaw, cos_a, sin_a, limit, circles, segments, wx, wy, map_yaw, res, out, unknown, wall_outside):
     """All beams (beam i at grid heading yaw + a_i): grid march, then the analytic obstacle hits
     in the map frame (metres)."""
     cy, sy = math.cos(yaw), math.sin(yaw)
@@ -176,7 +179,7 @@ def _cast(table, ox, oy, yaw, cos_a, sin_a, limit, circles, segments, wx, wy, ma
     for i in range(cos_a.size):
         dx = cy * cos_a[i] - sy * sin_a[i]
         dy = sy * cos_a[i] + cy * sin_a[i]
-        r = _march(table, ox, oy, dx, dy, limit) * res
+        r = _march(table, ox, oy, dx, dy, limit, unknown, wall_outside) * res
         # map-frame direction of this beam
         ux = cw * cos_a[i] - sw * sin_a[i]
         uy = sw * cos_a[i] + cw * sin_a[i]
@@ -210,11 +213,21 @@ def _cast(table, ox, oy, yaw, cos_a, sin_a, limit, circles, segments, wx, wy, ma
 
 
 @numba.njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
-def _cast_each(table, oxs, oys, yaws, cos_a, sin_a, limit, circles, segments, wxs, wys, map_yaw, res, out):
+def _cast_each(table, oxs, oys, yaws, cos_a, sin_a, limit, circles, segments, wxs, wys, map_yaw, res, out, unknown, wall_outside):
     """Beam i from its own origin (oxs[i], oys[i]) and heading yaws[i]: a scan taken while moving."""
     for i in range(cos_a.size):
         _cast(table, oxs[i], oys[i], yaws[i], cos_a[i:i + 1], sin_a[i:i + 1], limit, circles, segments,
-              wxs[i], wys[i], map_yaw, res, out[i:i + 1])
+              wxs[i], wys[i], map_yaw, res, out[i:i + 1], unknown, wall_outside)
+
+
+_NO_UNKNOWN = np.zeros((0, 0), dtype=np.bool_)
+
+
+def _outside(grid: OccupancyMap) -> tuple[np.ndarray, bool]:
+    """(unknown mask or (0, 0), off-map is a wall) for the map's ``lidar_outside``."""
+    if getattr(grid, "lidar_outside", "wall") == "wall":
+        return _NO_UNKNOWN, True
+    return (_NO_UNKNOWN if grid.unknown is None else grid.unknown), False
 
 
 _NO_CIRCLES = np.zeros((0, 3))
@@ -248,7 +261,7 @@ def cast_beams(
         max_range / grid.resolution,
         _NO_CIRCLES if circles is None else np.ascontiguousarray(circles, dtype=np.float64),
         _NO_SEGMENTS if segments is None else np.ascontiguousarray(segments, dtype=np.float64),
-        float(x), float(y), grid.origin[2], grid.resolution, out,
+        float(x), float(y), grid.origin[2], grid.resolution, out, *_outside(grid),
     )
     out[out > max_range] = np.inf
     return out
@@ -267,7 +280,7 @@ def cast_beams_moving(
         yaws - grid.origin[2], cos_a, sin_a, max_range / grid.resolution,
         _NO_CIRCLES if circles is None else np.ascontiguousarray(circles, dtype=np.float64),
         _NO_SEGMENTS if segments is None else np.ascontiguousarray(segments, dtype=np.float64),
-        xs, ys, grid.origin[2], grid.resolution, out,
+        xs, ys, grid.origin[2], grid.resolution, out, *_outside(grid),
     )
     out[out > max_range] = np.inf
     return out
@@ -295,7 +308,9 @@ def cast_rays_exact(grid: OccupancyMap, x: float, y: float, angles: np.ndarray, 
         t = 0.0
         while t <= limit:
             if not (0 <= col < cols and 0 <= row < rows) or grid.blocked[row, col]:
-                out[i] = t * grid.resolution
+                inside = 0 <= col < cols and 0 <= row < rows
+                unseen = grid.lidar_outside == "no_return" and (not inside or (grid.unknown is not None and grid.unknown[row, col]))
+                out[i] = math.inf if unseen else t * grid.resolution
                 break
             if t_max_c < t_max_r:
                 t, col, t_max_c = t_max_c, col + step_c, t_max_c + t_delta_c

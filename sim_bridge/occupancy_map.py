@@ -18,6 +18,13 @@ from PIL import Image
 from scipy.ndimage import distance_transform_edt
 
 MAPS_DIR = Path(__file__).resolve().parent / "maps"
+LIDAR_OUTSIDE = ("wall", "no_return")
+LIDAR_OUTSIDE_DEFAULTS = {"building_31": "wall", "stata_basement": "wall", "basement_hallways_5cm": "wall"}
+"""Shipped maps without a ``lidar_outside`` key. The MIT maps' outlines are open (19.7 % of beams
+from random free poses on building_31 end at the image edge), so ``no_return`` is the realistic
+choice there, but it changes the report suite's and the demo's scans: they keep ``wall`` (the
+MIT simulator's behaviour) until their golden numbers are re-baselined; pick ``no_return`` per run
+with SimParams ``lidar_outside`` or a scenario's ``lidar.outside``. Any other map: ``wall``."""
 
 
 class MapError(ValueError):
@@ -33,6 +40,12 @@ class OccupancyMap:
     """Map-frame pose (x, y, yaw) of the lower-left corner of cell (row=height-1, col=0)."""
     blocked: np.ndarray
     """bool (rows, cols), row 0 at the *bottom* (max row index = top of the image); True = wall or unknown."""
+    unknown: np.ndarray | None = None
+    """bool (rows, cols) like ``blocked``: the unknown cells (neither free nor occupied); None: none."""
+    lidar_outside: str = "wall"
+    """What the LiDAR sees in unknown and off-map cells: ``wall`` (a return there, as the MIT racecar
+    simulator does) or ``no_return`` (+inf: an open outline is open). The footprint treats them as
+    walls either way. From the map YAML's ``lidar_outside`` key, else ``LIDAR_OUTSIDE_DEFAULTS``."""
     distance: np.ndarray = field(init=False, repr=False)
     """float32 (rows, cols): distance in cells from each cell centre to the nearest blocked cell centre,
     where the cells just outside the map count as blocked (off the map is a wall)."""
@@ -126,9 +139,15 @@ def load_map(name_or_path: str | Path) -> OccupancyMap:
     occupancy = pixels / 255.0 if negate else (255.0 - pixels) / 255.0
     free = occupancy < free_thresh
     blocked_top_down = ~free  # occupied and unknown are both walls
+    unknown_top_down = ~free & ~(occupancy > occupied_thresh)
+    name = _map_name(path)
+    outside = meta.get("lidar_outside", LIDAR_OUTSIDE_DEFAULTS.get(name, "wall"))
+    if outside not in LIDAR_OUTSIDE:
+        raise MapError(f"{path}: lidar_outside must be one of {', '.join(LIDAR_OUTSIDE)}, got {outside!r}")
     return OccupancyMap(
-        name=_map_name(path), resolution=resolution, origin=(origin[0], origin[1], origin[2]),
+        name=name, resolution=resolution, origin=(origin[0], origin[1], origin[2]),
         blocked=np.ascontiguousarray(blocked_top_down[::-1]),
+        unknown=np.ascontiguousarray(unknown_top_down[::-1]) if unknown_top_down.any() else None, lidar_outside=outside,
     )
 
 
