@@ -28,10 +28,11 @@ from services.runtime.zenoh_config import ZenohSettings
 from sim_bridge.lidar import PROFILES
 from sim_bridge.occupancy_map import load_map
 from sim_bridge.simulator import Simulator
-from sim_bridge.vehicle import IDEAL, VehicleLimits
+from sim_bridge.vehicle import IDEAL, limits_for
 
-_REBUILD = ("map", "start_x", "start_y", "start_yaw", "noise_std", "seed", "lidar_profile", "dropout", "lidar_rate",
-            "realism", "max_accel", "max_decel", "max_steering_rate", "command_latency", "obstacles", "end", "side", "reset")
+_REBUILD = ("map", "start_x", "start_y", "start_yaw", "noise_std", "seed", "lidar_profile", "dropout", "lidar_rate", "motion_distortion", "datasheet_noise",
+            "burst_rate", "burst_length", "lidar_faults", "lidar_outside",
+            "realism", "vehicle_model", "vehicle_profile", "max_accel", "max_decel", "max_steering_rate", "command_latency", "obstacles", "end", "side", "reset")
 """Parameters whose change restarts the simulation from the start pose."""
 LOCKSTEP_PEERS = ("perception", "controller", "safety", "mux")
 """Lockstep: the first scan waits until these are alive (at most WARMUP_WAIT_S)."""
@@ -41,10 +42,18 @@ WARMUP_GRACE_S = 0.5
 
 
 def make_simulator(p: SimParams) -> Simulator:
-    lidar = replace(PROFILES[p.lidar_profile], rate_hz=p.lidar_rate, noise_std=p.noise_std, dropout=p.dropout)
-    limits = VehicleLimits(max_accel=p.max_accel, max_decel=p.max_decel, max_steering_rate=p.max_steering_rate) if p.realism else IDEAL
+    lidar = replace(PROFILES[p.lidar_profile], rate_hz=p.lidar_rate, noise_std=p.noise_std, dropout=p.dropout,
+                    datasheet_noise=p.datasheet_noise, burst_rate=p.burst_rate, burst_length=p.burst_length,
+                    faults=tuple((f.kind, f.at, f.duration) for f in p.lidar_faults))
+    if p.motion_distortion:
+        lidar = replace(lidar, time_increment=lidar.spin_time_increment())
+    limits = limits_for(p.vehicle_profile, p.vehicle_model, max_accel=p.max_accel, max_decel=p.max_decel,
+                        max_steering_rate=p.max_steering_rate) if p.realism else IDEAL
+    grid = load_map(p.map)
+    if p.lidar_outside != "map":
+        grid.lidar_outside = p.lidar_outside
     return Simulator(
-        load_map(p.map), Pose(x=p.start_x, y=p.start_y, yaw=p.start_yaw), lidar, limits, seed=p.seed,
+        grid, Pose(x=p.start_x, y=p.start_y, yaw=p.start_yaw), lidar, limits, seed=p.seed,
         obstacles=p.obstacles, command_latency=p.command_latency if p.realism else 0.0, side=p.side, end=p.end,
     )
 

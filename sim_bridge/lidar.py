@@ -41,6 +41,25 @@ class LidarProfile:
     noise_std: float = 0.0
     dropout: float = 0.0
     """Probability that a beam returns nothing (+inf)."""
+    accuracy: float = 0.0
+    """Datasheet range accuracy class, +- m (UST-10LX: 0.04); used by ``datasheet_noise``."""
+    datasheet_noise: bool = False
+    """Range noise from the datasheet instead of ``noise_std``: Gaussian with sigma accuracy / 2
+    (95 % within the accuracy class), clipped to +- accuracy."""
+    time_increment: float = 0.0
+    """s between beams; > 0 gives per-beam motion distortion (beam i is taken at stamp + i * this,
+    from where the car is then). ``spin_time_increment()`` is the spinning mirror's value."""
+    burst_rate: float = 0.0
+    """Mean number of dropout bursts per scan (Poisson); each a run of NaN beams."""
+    burst_length: float = 8.0
+    """Mean beams per burst (geometric, at least 1)."""
+    faults: tuple = ()
+    """(kind, at, duration) sensor faults: ``frozen`` re-sends the last scan (same stamp and
+    ranges) from sim time ``at`` for ``duration`` s; ``blind`` makes every beam invalid (NaN)."""
+
+    def spin_time_increment(self) -> float:
+        """Beam-to-beam time of a mirror turning once per scan: angle_increment / (2 pi rate)."""
+        return self.angle_increment / (2.0 * math.pi * self.rate_hz)
 
     @property
     def angle_min(self) -> float:
@@ -56,10 +75,11 @@ class LidarProfile:
 
 
 PROFILES = {
-    "ust10lx": LidarProfile("ust10lx", beams=1081, fov=math.radians(270.0), rate_hz=40.0, range_min=0.06, range_max=10.0),
+    "ust10lx": LidarProfile("ust10lx", beams=1081, fov=math.radians(270.0), rate_hz=40.0, range_min=0.06, range_max=10.0, accuracy=0.04),
     "mit_sim": LidarProfile("mit_sim", beams=100, fov=4.71, rate_hz=50.0, range_min=0.0, range_max=10.0, noise_std=0.01),
 }
-"""``ust10lx``: Hokuyo UST-10LX datasheet (0.25 deg steps). ``mit_sim``: the MIT racecar simulator."""
+"""``ust10lx``: Hokuyo UST-10LX datasheet (0.25 deg steps, accuracy +-40 mm). ``mit_sim``: the MIT
+racecar simulator (no datasheet: its accuracy is its own sigma 0.01 m)."""
 
 
 _STEPS_PER_CELL = 4
@@ -87,8 +107,11 @@ def march_table(grid: OccupancyMap) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
-def _march(table, ox, oy, dx, dy, limit):
-    """Cells from grid point (ox, oy) along unit (dx, dy) to the first blocked cell; inf past limit."""
+def _march(table, ox, oy, dx, dy, limit, unknown, wall_outside):
+    """Cells from grid point (ox, oy) along unit (dx, dy) to the first blocked cell; inf past limit.
+    Off the map is a wall with ``wall_outside``, else no return (inf); so is a blocked cell marked
+    in ``unknown`` (a (rows, cols) bool array, or (0, 0) when every blocked cell is a wall)."""
+    check_unknown = unknown.shape[0] > 0
     rows, cols = table.shape
     step_c = 1 if dx > 0.0 else -1
     step_r = 1 if dy > 0.0 else -1
@@ -99,14 +122,14 @@ def _march(table, ox, oy, dx, dy, limit):
         px = ox + t * dx
         py = oy + t * dy
         if px < 0.0 or py < 0.0:
-            return t  # off the map counts as a wall
+            return t if wall_outside else np.inf  # off the map
         col = int(px)
         row = int(py)
         if col >= cols or row >= rows:
-            return t
+            return t if wall_outside else np.inf
         v = table[row, col]
         if v == _BLOCKED:
-            return t
+            return np.inf if check_unknown and unknown[row, col] else t
         if v != _WALK:
             t += (v - 2) * (1.0 / _STEPS_PER_CELL)
             continue
@@ -136,10 +159,10 @@ def _march(table, ox, oy, dx, dy, limit):
             if t > limit:
                 return np.inf
             if col < 0 or col >= cols or row < 0 or row >= rows:
-                return t
+                return t if wall_outside else np.inf
             v = table[row, col]
             if v == _BLOCKED:
-                return t
+                return np.inf if check_unknown and unknown[row, col] else t
             if v != _WALK:
                 # open space again: jump from this cell (its radius holds on its boundary too)
                 t += (v - 2) * (1.0 / _STEPS_PER_CELL)
@@ -148,7 +171,7 @@ def _march(table, ox, oy, dx, dy, limit):
 
 
 @numba.njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
-def _cast(table, ox, oy, yaw, cos_a, sin_a, limit, circles, segments, wx, wy, map_yaw, res, out):
+def _cast(table, ox, oy, yaw, cos_a, sin_a, limit, circles, segments, wx, wy, map_yaw, res, out, unknown, wall_outside):
     """All beams (beam i at grid heading yaw + a_i): grid march, then the analytic obstacle hits
     in the map frame (metres)."""
     cy, sy = math.cos(yaw), math.sin(yaw)
@@ -156,7 +179,7 @@ def _cast(table, ox, oy, yaw, cos_a, sin_a, limit, circles, segments, wx, wy, ma
     for i in range(cos_a.size):
         dx = cy * cos_a[i] - sy * sin_a[i]
         dy = sy * cos_a[i] + cy * sin_a[i]
-        r = _march(table, ox, oy, dx, dy, limit) * res
+        r = _march(table, ox, oy, dx, dy, limit, unknown, wall_outside) * res
         # map-frame direction of this beam
         ux = cw * cos_a[i] - sw * sin_a[i]
         uy = sw * cos_a[i] + cw * sin_a[i]
@@ -187,6 +210,24 @@ def _cast(table, ox, oy, yaw, cos_a, sin_a, limit, circles, segments, wx, wy, ma
             if hit >= 0.0 and 0.0 <= s <= 1.0 and hit < r:
                 r = hit
         out[i] = r
+
+
+@numba.njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
+def _cast_each(table, oxs, oys, yaws, cos_a, sin_a, limit, circles, segments, wxs, wys, map_yaw, res, out, unknown, wall_outside):
+    """Beam i from its own origin (oxs[i], oys[i]) and heading yaws[i]: a scan taken while moving."""
+    for i in range(cos_a.size):
+        _cast(table, oxs[i], oys[i], yaws[i], cos_a[i:i + 1], sin_a[i:i + 1], limit, circles, segments,
+              wxs[i], wys[i], map_yaw, res, out[i:i + 1], unknown, wall_outside)
+
+
+_NO_UNKNOWN = np.zeros((0, 0), dtype=np.bool_)
+
+
+def _outside(grid: OccupancyMap) -> tuple[np.ndarray, bool]:
+    """(unknown mask or (0, 0), off-map is a wall) for the map's ``lidar_outside``."""
+    if getattr(grid, "lidar_outside", "wall") == "wall":
+        return _NO_UNKNOWN, True
+    return (_NO_UNKNOWN if grid.unknown is None else grid.unknown), False
 
 
 _NO_CIRCLES = np.zeros((0, 3))
@@ -220,7 +261,26 @@ def cast_beams(
         max_range / grid.resolution,
         _NO_CIRCLES if circles is None else np.ascontiguousarray(circles, dtype=np.float64),
         _NO_SEGMENTS if segments is None else np.ascontiguousarray(segments, dtype=np.float64),
-        float(x), float(y), grid.origin[2], grid.resolution, out,
+        float(x), float(y), grid.origin[2], grid.resolution, out, *_outside(grid),
+    )
+    out[out > max_range] = np.inf
+    return out
+
+
+def cast_beams_moving(
+    grid: OccupancyMap, xs: np.ndarray, ys: np.ndarray, yaws: np.ndarray, cos_a: np.ndarray, sin_a: np.ndarray,
+    max_range: float, circles: np.ndarray | None = None, segments: np.ndarray | None = None,
+) -> np.ndarray:
+    """``cast_beams`` with one laser pose per beam (map-frame x, y, yaw arrays)."""
+    xs, ys, yaws = (np.ascontiguousarray(a, dtype=np.float64) for a in (xs, ys, yaws))
+    gx, gy = grid.world_to_grid(xs, ys)
+    out = np.empty(cos_a.shape, dtype=np.float64)
+    _cast_each(
+        march_table(grid), np.ascontiguousarray(gx, dtype=np.float64), np.ascontiguousarray(gy, dtype=np.float64),
+        yaws - grid.origin[2], cos_a, sin_a, max_range / grid.resolution,
+        _NO_CIRCLES if circles is None else np.ascontiguousarray(circles, dtype=np.float64),
+        _NO_SEGMENTS if segments is None else np.ascontiguousarray(segments, dtype=np.float64),
+        xs, ys, grid.origin[2], grid.resolution, out, *_outside(grid),
     )
     out[out > max_range] = np.inf
     return out
@@ -248,7 +308,9 @@ def cast_rays_exact(grid: OccupancyMap, x: float, y: float, angles: np.ndarray, 
         t = 0.0
         while t <= limit:
             if not (0 <= col < cols and 0 <= row < rows) or grid.blocked[row, col]:
-                out[i] = t * grid.resolution
+                inside = 0 <= col < cols and 0 <= row < rows
+                unseen = grid.lidar_outside == "no_return" and (not inside or (grid.unknown is not None and grid.unknown[row, col]))
+                out[i] = math.inf if unseen else t * grid.resolution
                 break
             if t_max_c < t_max_r:
                 t, col, t_max_c = t_max_c, col + step_c, t_max_c + t_delta_c
