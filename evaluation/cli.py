@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
@@ -10,7 +11,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from evaluation.runner import SUITES, ScenarioRun, collect, run_one, save_trajectory
-from evaluation.tables import compare_table, failures_list, goals, results_table
+from evaluation.tables import compare_table, failures_list, goals, laws_table, results_table
 from schemas.results import FORMAT, EvalResults
 from sim_bridge.lockstep import LOCKSTEP_TIMEOUT
 
@@ -27,17 +28,44 @@ def _in_process_job(run: ScenarioRun, overrides: dict[str, dict], alpha: float):
     return run_one(run, True, overrides, alpha)
 
 
+def with_laws(runs: list[ScenarioRun], overrides: dict[str, dict], laws: list[str]) -> tuple[list[ScenarioRun], list[dict[str, dict]]]:
+    """Every run once per law, law by law, in the same harness: the law goes in as
+    ``controller.controller`` on top of ``overrides`` (so it beats a ``--set`` of the same key and
+    the scenario's own), and each run's key gets the law as a prefix (``pursuit/doorway``) so
+    trajectories, logs and pictures of different laws do not overwrite each other."""
+    from services.controller.laws import CONTROLLERS
+
+    unknown = [law for law in laws if law not in CONTROLLERS]
+    if unknown or not laws:
+        raise SystemExit(f"--laws: unknown law(s) {unknown or laws}; known: {', '.join(CONTROLLERS)}")
+    if len(set(laws)) != len(laws):
+        raise SystemExit(f"--laws names a law twice: {laws}")
+    out_runs, out_over = [], []
+    for law in laws:
+        over = {k: dict(v) for k, v in overrides.items()}
+        over.setdefault("controller", {})["controller"] = law
+        for run in runs:
+            out_runs.append(dataclasses.replace(run, key=f"{law}/{run.key}"))
+            out_over.append(over)
+    return out_runs, out_over
+
+
 def eval_main(suites: list[str], files: list[str], in_process: bool, out: str | None, alpha: float,
               overrides: dict[str, dict], pictures: bool = True, check: bool = False, record: bool = False,
-              jobs: int = 1) -> int:
+              jobs: int = 1, laws: list[str] | None = None) -> int:
     """Run, score and judge; with ``check``, 1 when any run failed. ``out`` gets results.json,
     results.md, trajectories/<run>.csv, logs/<run>/<service>.log (across processes), a PNG per
     run and, with ``record``, recordings/<run>.mcap. ``jobs`` runs that many scenarios at once:
     across processes each its own stack on its own port and car namespace; in-process each in its
-    own worker process. Results keep the order of the runs."""
+    own worker process. Results keep the order of the runs. ``laws``: every run once per control
+    law (``with_laws``), and the table gets one column per law."""
     runs = collect(suites or ([] if files else ["report"]), files)
     if not runs:
         raise SystemExit("no scenarios to run")
+    if laws:
+        runs, run_overrides = with_laws(runs, overrides, laws)
+    else:
+        run_overrides = [overrides] * len(runs)
     if jobs < 1:
         raise SystemExit(f"--jobs must be at least 1, got {jobs}")
     if record and in_process:
@@ -59,9 +87,9 @@ def eval_main(suites: list[str], files: list[str], in_process: bool, out: str | 
 
     def start(pool, i: int, run: ScenarioRun):
         if in_process:
-            return pool.submit(_in_process_job, run, overrides, alpha) if pool else None
+            return pool.submit(_in_process_job, run, run_overrides[i], alpha) if pool else None
         log_dir, record_path = paths(run)
-        args = (run, False, overrides, alpha)
+        args = (run, False, run_overrides[i], alpha)
         kw = dict(log_dir=str(log_dir) if log_dir else None, record_path=str(record_path) if record_path else None,
                   lockstep_timeout=lockstep_timeout, car="car0" if jobs == 1 else f"car{i}")
         return pool.submit(run_one, *args, **kw) if pool else (args, kw)
@@ -82,7 +110,8 @@ def eval_main(suites: list[str], files: list[str], in_process: bool, out: str | 
             if pictures and traj.truths:
                 from evaluation.plot import draw_run
 
-                draw_run(run.scenario, traj, score, stops, out_dir / f"{run.suite}_{run.path.stem}.png")
+                prefix = f"{run.key.split('/')[0]}_" if laws else ""
+                draw_run(run.scenario, traj, score, stops, out_dir / f"{prefix}{run.suite}_{run.path.stem}.png")
         return score
 
     scores: list = [None] * len(runs)
@@ -92,7 +121,7 @@ def eval_main(suites: list[str], files: list[str], in_process: bool, out: str | 
         for i, run in enumerate(runs):
             bar.set_postfix_str(f"{run.suite}/{run.path.stem}")
             if in_process:
-                result = run_one(run, True, overrides, alpha)
+                result = run_one(run, True, run_overrides[i], alpha)
             else:
                 args, kw = start(None, i, run)
                 result = run_one(*args, **kw)
@@ -112,10 +141,10 @@ def eval_main(suites: list[str], files: list[str], in_process: bool, out: str | 
                 bar.update()
     bar.close()
     results = EvalResults(format=FORMAT, mode=mode, results=scores, wall_time=time.perf_counter() - t0,
-                          lockstep_timeout=None if in_process else lockstep_timeout, jobs=jobs)
-    table = results_table(scores)
+                          lockstep_timeout=None if in_process else lockstep_timeout, jobs=jobs, laws=list(laws or []))
+    table = laws_table(scores, list(laws)) if laws else results_table(scores)
     print(table)
-    why = failures_list(scores)
+    why = failures_list(scores, laws=bool(laws))
     if why:
         print(why)
     for line in goals(results):

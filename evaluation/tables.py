@@ -44,9 +44,40 @@ def results_table(results: list[ScenarioScore]) -> str:
     return "\n".join(rows)
 
 
-def failures_list(results: list[ScenarioScore]) -> str:
+def _cell(r: ScenarioScore | None) -> str:
+    if r is None:
+        return "-"
+    why = ""
+    if r.passed is False:
+        why = " collision" if r.collisions else " not reached" if not r.reached_end else ""
+    return f"{_verdict(r)} {_f(r.score)}{why}"
+
+
+def laws_table(results: list[ScenarioScore], laws: list[str]) -> str:
+    """Markdown table for ``eval --laws``: one row per scenario, one column per law (verdict and
+    score; a failure says whether it collided or never reached its end), then per law the runs
+    passed, the mean score, the lowest score, runs reaching their end and collisions."""
+    by = {(r.controller, r.suite, r.scenario): r for r in results}
+    order = list(dict.fromkeys((r.suite, r.scenario) for r in results))
+    rows = ["| suite | scenario | " + " | ".join(laws) + " |", "|" + "---|" * (2 + len(laws))]
+    for suite, name in order:
+        rows.append(f"| {suite} | {name} | " + " | ".join(_cell(by.get((law, suite, name))) for law in laws) + " |")
+
+    def per_law(f) -> str:
+        return " | ".join(f([r for r in results if r.controller == law]) for law in laws)
+
+    rows.append("| **all** | passed | " + per_law(lambda rs: f"{sum(r.passed is True for r in rs)}/{len(rs)}") + " |")
+    rows.append("| **all** | reached end | " + per_law(lambda rs: f"{sum(r.reached_end for r in rs)}/{len(rs)}") + " |")
+    rows.append("| **all** | collisions | " + per_law(lambda rs: str(sum(r.collisions for r in rs))) + " |")
+    rows.append("| **all** | mean score | " + per_law(lambda rs: _f(sum(r.score for r in rs) / len(rs)) if rs else "-") + " |")
+    rows.append("| **all** | lowest score | " + per_law(lambda rs: _f(min(r.score for r in rs)) if rs else "-") + " |")
+    return "\n".join(rows)
+
+
+def failures_list(results: list[ScenarioScore], laws: bool = False) -> str:
     """Why each failed run failed, one line per run (empty when all passed)."""
-    return "\n".join(f"FAIL {r.suite}/{r.scenario}: " + "; ".join(r.failures) for r in results if r.passed is False)
+    return "\n".join(f"FAIL {r.suite}/{r.scenario}" + (f" ({r.controller})" if laws else "") + ": " + "; ".join(r.failures)
+                     for r in results if r.passed is False)
 
 
 def goals(results: EvalResults) -> list[str]:

@@ -62,6 +62,8 @@ class EvalResults(BaseModel):
     wall_time: float
     lockstep_timeout: float | None = Field(None, description="across processes: the wall-clock wait for each scan's answer (s)")
     jobs: int = 1
+    laws: list[str] = Field(default_factory=list, description="--laws: every run once per control law, in this order; "
+                            "each result's ``controller`` says which (empty: one law, the scenarios' own)")
 
     @property
     def failed(self) -> list[ScenarioScore]:

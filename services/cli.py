@@ -266,6 +266,8 @@ def main(argv: list[str] | None = None) -> int:
     ev = sub.add_parser("eval", help="run scenario suites through the stack, score them like the report and judge them")
     ev.add_argument("--suite", action="extend", nargs="+", choices=["report", "edge", "noise"], metavar="SUITE",
                     help="suite folder under scenarios/: report, edge, noise (several, or repeat the flag; default report)")
+    ev.add_argument("--laws", type=lambda s: [x.strip() for x in s.split(",") if x.strip()], metavar="LAW,LAW",
+                    help="run every scenario once per control law (e.g. pursuit,dual_mode,lookahead_pid,corner_cut); one column per law")
     ev.add_argument("--scenario", action="extend", nargs="+", default=[], metavar="FILE",
                     help="scenario YAML files (several, or repeat the flag)")
     ev.add_argument("--in-process", action="store_true", help="same cores in this process, no zenoh (same numbers)")
@@ -294,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
         from evaluation.cli import eval_main
 
         return eval_main(args.suite or [], args.scenario, args.in_process, args.out, args.alpha, _parse_sets(args.set),
-                         not args.no_pictures, check=args.check, record=args.record, jobs=args.jobs)
+                         not args.no_pictures, check=args.check, record=args.record, jobs=args.jobs, laws=args.laws)
     if args.command == "compare":
         from evaluation.cli import compare_main
 

@@ -254,3 +254,23 @@ def test_format_1_results_still_load_and_compare(tmp_path):
     (tmp_path / "new" / "results.json").write_text(json.dumps(future))
     with pytest.raises(SystemExit, match="newer"):
         load_results(str(tmp_path / "new" / "results.json"))
+
+
+def test_eval_laws_runs_every_scenario_with_every_law_one_column_each(tmp_path):
+    """``eval --laws a,b``: each scenario once per law in the same harness; results.json says which
+    law drove each run, results.md has one column per law; an unknown law is refused."""
+    from evaluation.cli import eval_main, load_results
+
+    path = str(SCENARIOS_DIR / "report" / "t1_straight_5m_2mph.yaml")
+    assert eval_main([], [path], True, str(tmp_path), 1.0, {"controller": {"controller": "corner_cut"}},
+                     pictures=False, laws=["pursuit", "dual_mode"]) == 0
+    res = load_results(str(tmp_path / "results.json"))
+    assert res.laws == ["pursuit", "dual_mode"]
+    assert [r.controller for r in res.results] == ["pursuit", "dual_mode"]  # --laws beats a --set of the law
+    assert res.results[0].params["controller"]["controller"] == "pursuit"
+    assert (tmp_path / res.results[0].trajectory).exists() and res.results[0].trajectory != res.results[1].trajectory
+    md = (tmp_path / "results.md").read_text()
+    assert "| suite | scenario | pursuit | dual_mode |" in md
+    assert "| report | t1_straight_5m_2mph | PASS" in md
+    with pytest.raises(SystemExit, match="unknown law"):
+        eval_main([], [path], True, None, 1.0, {}, pictures=False, laws=["pursuit", "nope"])
