@@ -33,7 +33,7 @@ from sim_bridge.lockstep import LOCKSTEP_TIMEOUT, StackRunError, Trajectory, run
 from sim_bridge.occupancy_map import load_map
 
 SCENARIOS_DIR = Path(__file__).resolve().parent.parent / "scenarios"
-SUITES = ("report", "edge", "noise")
+SUITES = ("report", "edge", "noise", "real")
 _REPORT_NAME = re.compile(r"t(?P<task>[1-5])_.*_(?P<mph>[12])mph$")
 
 
