@@ -27,7 +27,9 @@ from schemas.messages import (
     SafetyStatus,
     ServiceHealth,
     WallEnd,
+    SceneEvent,
     Walls,
+    WallScene,
     WallSegment,
 )
 
@@ -131,10 +133,31 @@ _CORNER = struct.Struct("<dddB")
 _POINT = struct.Struct("<dd")
 _SEGMENT_FIELDS = ("x0", "y0", "x1", "y1", "r", "theta", "n_points", "residual")
 _CORNER_KINDS = ("acute", "right", "obtuse")
+_SCENE = struct.Struct("<iB")
+"""A side's WallScene (flags bit 5 left, bit 6 right): segment index, then bit 0 corner, bit 1 end present."""
+_EVENT = struct.Struct("<BddiIddB")
+"""A SceneEvent: kind, x, y, other, scans, travelled, confidence, confirmed."""
+_EVENT_KINDS = ("concave", "convex", "doorway")
+
+
+def _pack_event(e: SceneEvent) -> bytes:
+    return _EVENT.pack(_EVENT_KINDS.index(e.kind), e.x, e.y, e.other, e.scans, e.travelled, e.confidence, bool(e.confirmed))
+
+
+def _unpack_event(payload: memoryview, offset: int, what: str) -> tuple[SceneEvent, int]:
+    kind, x, y, other, scans, travelled, confidence, confirmed = _unpack(_EVENT, payload, offset, what)
+    _check_finite(what, x, y, travelled, confidence)
+    if kind >= len(_EVENT_KINDS):
+        raise DecodeError(f"{what}: kind {kind} is unknown")
+    if confirmed > 1:
+        raise DecodeError(f"{what}: confirmed is {confirmed}, must be 0 or 1")
+    return SceneEvent.model_construct(kind=_EVENT_KINDS[kind], x=x, y=y, other=other, scans=scans, travelled=travelled,
+                                      confidence=confidence, confirmed=bool(confirmed)), offset + _EVENT.size
 
 
 def _encode_walls(m: Walls) -> bytes:
-    flags = (m.left is not None) | (m.right is not None) << 1 | (m.corner is not None) << 2 | (m.wall_end is not None) << 3 | bool(m.blind) << 4
+    flags = ((m.left is not None) | (m.right is not None) << 1 | (m.corner is not None) << 2 | (m.wall_end is not None) << 3
+             | bool(m.blind) << 4 | (m.scene_left is not None) << 5 | (m.scene_right is not None) << 6)
     parts = [_WALLS.pack(m.stamp, m.seq, m.front_distance, flags), _pack_str(m.frame_id), _pack_str(m.method)]
     for wall in (m.left, m.right):
         if wall is not None:
@@ -143,6 +166,10 @@ def _encode_walls(m: Walls) -> bytes:
         parts.append(_CORNER.pack(m.corner.x, m.corner.y, m.corner.angle, _CORNER_KINDS.index(m.corner.kind)))
     if m.wall_end is not None:
         parts.append(_POINT.pack(m.wall_end.x, m.wall_end.y))
+    for scene in (m.scene_left, m.scene_right):  # after the old fields: older decoders' layout is unchanged up to here
+        if scene is not None:
+            parts.append(_SCENE.pack(scene.segment, (scene.corner is not None) | (scene.end is not None) << 1))
+            parts += [_pack_event(e) for e in (scene.corner, scene.end) if e is not None]
     seg = np.array([[getattr(s, f) for f in _SEGMENT_FIELDS] for s in m.segments], dtype="<f8").reshape(-1, 8)
     parts.append(struct.pack("<I", len(m.segments)))
     parts.append(seg.tobytes())
@@ -155,7 +182,7 @@ def _decode_walls(payload: memoryview, offset: int) -> Walls:
     _check_finite("stamp", stamp)
     if math.isnan(front) or front < 0:
         raise DecodeError(f"front_distance is {front}, must be >= 0 or inf")
-    if flags > 0b11111:
+    if flags > 0b1111111:
         raise DecodeError(f"unknown Walls flags {flags:#x}")
     frame_id, offset = _read_str(payload, offset, "frame_id")
     method, offset = _read_str(payload, offset, "method")
@@ -179,6 +206,19 @@ def _decode_walls(payload: memoryview, offset: int) -> Walls:
         offset += _POINT.size
         _check_finite("wall_end", x, y)
         wall_end = WallEnd.model_construct(x=x, y=y)
+    scenes: dict[str, WallScene | None] = {"left": None, "right": None}
+    for bit, side in ((32, "left"), (64, "right")):
+        if flags & bit:
+            segment, present = _unpack(_SCENE, payload, offset, f"{side} scene")
+            offset += _SCENE.size
+            if present > 3:
+                raise DecodeError(f"{side} scene: unknown presence bits {present:#x}")
+            corner_e = end_e = None
+            if present & 1:
+                corner_e, offset = _unpack_event(payload, offset, f"{side} scene corner")
+            if present & 2:
+                end_e, offset = _unpack_event(payload, offset, f"{side} scene end")
+            scenes[side] = WallScene.model_construct(side=side, segment=segment, corner=corner_e, end=end_e)
     (n,) = _unpack(struct.Struct("<I"), payload, offset, "segment count")
     offset += 4
     if n > MAX_SEGMENTS:
@@ -197,10 +237,17 @@ def _decode_walls(payload: memoryview, offset: int) -> Walls:
         wall = followed[side]
         if wall is not None and not 0 <= wall.segment < n:
             raise DecodeError(f"{side} wall names segment {wall.segment}, there are {n}")
+        scene = scenes[side]
+        if scene is not None:
+            if not 0 <= scene.segment < n:
+                raise DecodeError(f"{side} scene names segment {scene.segment}, there are {n}")
+            for e in (scene.corner, scene.end):
+                if e is not None and not -1 <= e.other < n:
+                    raise DecodeError(f"{side} scene event names segment {e.other}, there are {n}")
     return Walls.model_construct(
         stamp=stamp, seq=seq, frame_id=frame_id, method=method, segments=segments,
         left=followed["left"], right=followed["right"], front_distance=front, corner=corner, wall_end=wall_end,
-        blind=bool(flags & 16),
+        blind=bool(flags & 16), scene_left=scenes["left"], scene_right=scenes["right"],
     )
 
 

@@ -126,6 +126,43 @@ class WallEnd(Message):
     y: float
 
 
+class SceneEvent(Message):
+    """Something on one side that changes the path (services/perception/scene.py): a concave corner
+    (a wall ahead meets the followed wall), a convex corner (the followed wall ends and turns away)
+    or a doorway (it ends and resumes on the same line). Controllers act only on ``confirmed``
+    events: seen over ``scans`` scans or while the car closed ``travelled`` metres on it."""
+
+    kind: Literal["concave", "convex", "doorway"]
+    x: float
+    y: float
+    """The corner point (concave: where the two wall lines meet) or the wall's end (laser frame, m)."""
+    other: int = -1
+    """Index into Walls.segments of the wall the path turns onto (concave: the front wall; convex:
+    the wall starting at the end, when seen; doorway: the wall beyond the door); -1 when none."""
+    scans: int = 1
+    """Consecutive scans this event has been seen (a scan or two missing does not restart it)."""
+    travelled: float = 0.0
+    """How far the car has closed on it since first seen (m; from the event's own range, so it
+    needs no odometry and grows with the car's speed)."""
+    confidence: float = 0.0
+    """max(scans / scene_persist_scans, travelled / scene_persist_distance), at most 1."""
+    confirmed: bool = False
+    """confidence reached 1: persisted long enough to be acted on."""
+
+
+class WallScene(Message):
+    """One side's wall scene: the wall a follower on that side follows and what is ahead on it."""
+
+    side: Side
+    segment: int
+    """Index into Walls.segments of the wall to follow on this side (the nearest well-fitted one,
+    a wall turned across the car counting as farther)."""
+    corner: SceneEvent | None = None
+    """A concave corner ahead on this side."""
+    end: SceneEvent | None = None
+    """The followed wall's end ahead (convex corner or doorway)."""
+
+
 class Walls(Message):
     """Perception output for one scan, in the laser frame."""
 
@@ -144,9 +181,16 @@ class Walls(Message):
     blind: bool = False
     """The scan these walls came from is blind: too few beams ahead carry a measurement
     (services/scan_health.py), so no wall here can be trusted and the controller stops commanding."""
+    scene_left: WallScene | None = None
+    scene_right: WallScene | None = None
+    """The wall scene per side (services/perception/scene.py): what every control law decides on.
+    None: no usable wall on that side (or walls from before the scene existed)."""
 
     def followed(self, side: Side) -> FollowedWall | None:
         return self.left if side == "left" else self.right
+
+    def scene(self, side: Side) -> WallScene | None:
+        return self.scene_left if side == "left" else self.scene_right
 
 
 class DriveCommand(Message):

@@ -83,6 +83,11 @@ class PerceptionParams(Params):
     max_range: float = P(8.0, 0.5, 30.0, "m", "ignore returns beyond this range")
     front_width: float = P(car.CAR_WIDTH_M, 0.05, 2.0, "m", "corridor width in which the front wall is measured")
     side_window: float = P(1.2, 0.1, 1.57, "rad", "half-width of the angular window around +-90 deg that selects the side wall")
+    door_gap: float = P(1.2, 0.0, 5.0, "m", "scene: a gap in the followed wall up to this wide is a doorway (driven past), wider is the wall's end")
+    scene_persist_scans: int = P(4, 1, 20, "scans", "scene: a corner, wall end or doorway is acted on once seen this many scans running ...")
+    scene_persist_distance: float = P(0.25, 0.0, 2.0, "m", "scene: ... or once the car has closed this far on it (at speed, fewer scans; 0 = scans only)")
+    scene_coast_scans: int = P(2, 0, 10, "scans", "scene: an event missing for up to this many scans keeps its count (one dropped scan restarts nothing)")
+    scene_hold_scans: int = P(12, 0, 80, "scans", "scene: a confirmed event missing for up to this many scans is held (moving with the car), not dropped")
 
 
 class ControllerParams(Params):
@@ -110,7 +115,6 @@ class ControllerParams(Params):
     pursuit_lookahead_max: float = P(2.5, 0.3, 8.0, "m", "pursuit: look-ahead ceiling")
     pursuit_corner_lookahead: float = P(1.0, 0.0, 5.0, "m", "pursuit: look-ahead ceiling while a corner arc is within reach (0 = none); keeps fast turns on the arc")
     pursuit_angle_kp: float = P(0.0, 0.0, 5.0, "rad/rad", "pursuit: extra steering on the heading error to the path")
-    door_gap: float = P(1.2, 0.0, 5.0, "m", "pursuit: a gap in the followed wall up to this wide is a doorway, driven past")
     convex_range: float = P(3.0, 0.5, 10.0, "m", "pursuit: a followed-wall end nearer than this is a convex corner to turn around")
     corner_speed: float = P(0.0, 0.0, car.MAX_SPEED_MPS, "m/s", "pursuit: speed limit while turning (0 = no limit)")
     max_steering: float = P(car.MAX_STEERING_RAD, 0.05, 0.6, "rad", "steering limit")

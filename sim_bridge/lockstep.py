@@ -84,6 +84,7 @@ def run_in_process(scenario: Scenario, max_scans: int | None = None, extra_overr
     ({service: {param: value}}) go on top of the scenario's parameters, as ``--set`` would."""
     from services.controller.autonomy import Autonomy
     from services.perception.core import extract_walls
+    from services.perception.scene import SceneTracker
     from services.safety.core import SafetyCore
 
     over = merged_overrides(scenario, extra_overrides)
@@ -94,6 +95,7 @@ def run_in_process(scenario: Scenario, max_scans: int | None = None, extra_overr
     safety_p = SafetyParams().merged(over.get("safety", {}))
     mp = MuxParams().merged(over.get("mux", {}))
     law = Autonomy(cp)
+    tracker = SceneTracker()
     safety = SafetyCore()
     names = {i.name for i in mp.inputs}
     out_speed, out_steer = 0.0, 0.0  # what safety last heard on drive/out
@@ -110,7 +112,7 @@ def run_in_process(scenario: Scenario, max_scans: int | None = None, extra_overr
         arb = Arbiter()
         status = safety.update(scan, out_speed, safety_p, out_steer) if "safety" in names else None
         if "autonomy" in names:
-            walls = extract_walls(scan, pp)
+            walls = extract_walls(scan, pp, tracker)
             command, _ = law.update(walls, cp)
             if status is not None and command.speed > status.speed_limit:  # the governor, as the mux applies it
                 command = command.model_copy(update={"speed": status.speed_limit})

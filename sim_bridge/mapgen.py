@@ -133,6 +133,13 @@ SPECS: tuple[MapSpec, ...] = (
             note="east along y = 8 (2 m wide), then a 45 deg right turn: the outer walls meet at 135 deg"),
     MapSpec("doorway", (17.0, 8.0), (box(0.5, 1.0, 16.5, 3.0), box(6.0, 3.2, 11.0, 7.0), box(8.0, 2.9, 8.9, 3.3)),
             note="the straight corridor (walls y = 1 and y = 3) with a 0.9 m doorway at x 8.0..8.9 in its left wall into a room x 6..11, y 3.2..7"),
+    MapSpec("ragged_wall", (17.0, 5.0), (box(0.5, 1.0, 16.5, 3.4), box(5.0, 3.3, 7.0, 3.6)), (box(10.0, 3.2, 12.0, 3.5),),
+            note="2.4 m corridor (walls y = 1 and y = 3.4) whose left wall jogs 0.2 m out (recess x 5..7 to y = 3.6) and 0.2 m in (x 10..12 to y = 3.2)"),
+    MapSpec("pillars_wall", (17.0, 5.0), (box(0.5, 1.0, 16.5, 3.4),),
+            tuple(box(x, 3.1, x + 0.3, 3.5) for x in (5.0, 8.5, 12.0)),
+            note="2.4 m corridor (walls y = 1 and y = 3.4) with 0.3 x 0.3 m pillars standing 0.3 m out of the left wall at x = 5, 8.5, 12"),
+    MapSpec("open_door", (17.0, 8.0), (box(0.5, 1.0, 16.5, 3.4), box(6.0, 3.6, 10.0, 7.0), box(7.0, 3.3, 7.9, 3.7)), (box(7.85, 3.6, 7.92, 4.5),),
+            note="2.4 m corridor (walls y = 1 and y = 3.4), a 0.9 m door x 7..7.9 in its left wall, open: its leaf stands into the room x 6..10, y 3.6..7"),
     MapSpec("loop", (11.2, 8.2), (box(1.0, 1.0, 10.2, 7.2),), (box(2.6, 2.6, 8.6, 5.6),),
             note="1.6 m ring corridor round a 6 x 3 m block; 0.6 m inside the outer wall the path is an 8 x 5 m rectangle (26 m)"),
 )

@@ -22,6 +22,7 @@ from schemas.params import ControllerParams, MuxParams, PerceptionParams, Safety
 from services.controller.autonomy import Autonomy
 from services.mux.arbiter import Arbiter
 from services.perception.core import extract_walls
+from services.perception.scene import SceneTracker
 from services.safety.core import SafetyCore
 from sim_bridge.occupancy_map import OccupancyMap
 from sim_bridge.simulator import Simulator
@@ -129,13 +130,13 @@ def run(case: Case, controller: str, speed: float, d: float = 0.6, settle: float
     cp = ControllerParams(controller=controller, side=case.side, desired_distance=d, speed=speed, **gains)
     pp = PerceptionParams(method=perception or PERCEPTION)
     sp, mp = SafetyParams(), MuxParams()
-    safety, arbiter = SafetyCore(), Arbiter()
+    safety, arbiter, tracker = SafetyCore(), Arbiter(), SceneTracker()
     dt = 1.0 / sim.lidar.rate_hz
     errors, settled, stops, speed_now, steer_now, reached, travelled = [], [], 0, 0.0, 0.0, False, 0.0
     duration = case.route / max(speed, 0.1) + 6.0
     while sim.time < duration and not sim.collided:
         scan = sim.scan()
-        walls = extract_walls(scan, pp)
+        walls = extract_walls(scan, pp, tracker)
         command, _ = law.update(walls, cp)
         status = safety.update(scan, speed_now, sp, steer_now)
         if command.speed > status.speed_limit:  # the governor, as the mux applies it

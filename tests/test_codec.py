@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from schemas import (
-    ControllerState, DecodeError, DriveCommand, FollowedWall, GroundTruth, LaserScan, MuxStatus,
+    ControllerState, Corner, DecodeError, DriveCommand, FollowedWall, GroundTruth, LaserScan, MuxStatus,
     ParamReply, Pose, SafetyStatus, ServiceHealth, Walls, WallSegment, decode, encode,
 )
 from schemas.codec import SCHEMA_VERSION
@@ -134,3 +134,41 @@ def test_truncations_of_valid_payloads_are_refused(n, data):
     cut = data.draw(st.integers(min_value=0, max_value=len(raw) - 1))
     with pytest.raises(DecodeError):
         decode(raw[:cut], LaserScan)
+
+
+def _scene_walls(**extra) -> Walls:
+    from schemas.messages import SceneEvent, WallScene
+
+    segs = [WallSegment(x0=-1, y0=0.6, x1=3, y1=0.6, r=0.6, theta=math.pi / 2, n_points=80, residual=0.01),
+            WallSegment(x0=3, y0=0.6, x1=3, y1=3.0, r=3.0, theta=0.0, n_points=40, residual=0.02)]
+    left = WallScene(side="left", segment=0, corner=SceneEvent(kind="concave", x=3.0, y=0.6, other=1, scans=5, travelled=0.3,
+                                                                confidence=1.0, confirmed=True),
+                     end=SceneEvent(kind="doorway", x=2.5, y=0.6, other=-1, scans=2, travelled=0.05, confidence=0.5))
+    right = WallScene(side="right", segment=1, end=SceneEvent(kind="convex", x=1.0, y=-1.0, scans=1))
+    return Walls(stamp=3.0, seq=9, method="downsample", segments=segs, scene_left=left, scene_right=right, blind=True, **extra)
+
+
+def test_walls_scene_round_trips_and_old_payloads_still_decode():
+    walls = _scene_walls(left=FollowedWall(side="left", distance=0.6, angle=0.0, segment=0))
+    back = decode(encode(walls), Walls)
+    assert back.model_dump() == walls.model_dump()
+    assert back.scene_left.corner.confirmed and not back.scene_left.end.confirmed and back.blind
+    # a payload written before the scene existed (flags <= 0b11111, nothing after wall_end) decodes, without a scene
+    old = Walls(stamp=1.0, seq=2, segments=walls.segments, left=walls.left, corner=Corner(x=3.0, y=0.6, angle=1.57, kind="right"))
+    raw = encode(old)
+    assert raw[4 + 24] <= 0b11111  # the flags byte after the magic/version/kind header and stamp, seq, front
+    assert decode(raw, Walls).model_dump() == old.model_dump() and decode(raw, Walls).scene_left is None
+
+
+def test_walls_scene_naming_a_missing_segment_or_kind_is_refused():
+    from schemas.codec import DecodeError
+
+    walls = _scene_walls()
+    bad = walls.model_copy(update={"scene_right": walls.scene_right.model_copy(update={"segment": 7})})
+    with pytest.raises(DecodeError, match="right scene names segment 7"):
+        decode(encode(bad), Walls)
+    raw = bytearray(encode(walls))
+    i = raw.index(bytes([0]) + struct.pack("<d", 3.0))  # the left corner event: kind 0 then x = 3.0
+    raw[i] = 9
+    with pytest.raises(DecodeError, match="kind 9 is unknown"):
+        decode(bytes(raw), Walls)

@@ -12,7 +12,9 @@ from hypothesis import strategies as st
 from schemas import car
 from schemas.messages import FollowedWall, Walls, WallSegment
 from schemas.params import ControllerParams, ParamError
-from services.controller import wall_geometry as wg
+from services.perception import scene as wg
+from services.perception.scene import scene_of
+from schemas.params import PerceptionParams
 from services.controller.common import PID
 from services.controller.corner_cut import arc_phase
 from services.controller.laws import CONTROLLERS, make_controller
@@ -209,7 +211,7 @@ def test_corner_cut_after_the_arc_follows_the_front_wall() -> None:
 
 def test_pursuit_plans_an_arc_at_a_concave_corner() -> None:
     w = walls([seg(-1.0, 0.6, 2.0, 0.6), seg(2.0, 0.6, 2.0, -4.0)], left=0, front=2.0)
-    path, mode, (a0, a1) = build_path(w, 0, ControllerParams())
+    path, mode, (a0, a1) = build_path(w, scene_of(w, "left"), ControllerParams())
     poly = np.array(path)
     assert mode == "concave" and a0 < a1 < math.inf
     # The path ends on the front wall's offset line x = 1.4, heading -y (a right turn).
@@ -224,7 +226,7 @@ def test_pursuit_turns_toward_the_wall_at_a_convex_corner() -> None:
     w = walls([seg(-1.0, 0.6, 0.3, 0.6)], left=0)  # the left wall ends just ahead: a left turn
     s, mode = steer("pursuit", w)
     assert mode == "convex" and s > 0.1
-    poly, _, _ = build_path(w, 0, ControllerParams())
+    poly, _, _ = build_path(w, scene_of(w, "left"), ControllerParams())
     assert poly[-1][1] > 2.0  # heading +y after the turn
 
 
@@ -232,7 +234,8 @@ def test_pursuit_drives_straight_past_a_doorway() -> None:
     w = walls([seg(-1.0, 0.6, 0.8, 0.6), seg(1.7, 0.6, 6.0, 0.6)], left=0)  # 0.9 m door
     s, mode = steer("pursuit", w)
     assert mode == "doorway" and s == pytest.approx(0.0, abs=1e-6)
-    assert steer("pursuit", w, door_gap=0.5)[1] == "convex"  # a wider gap is a corner
+    # a wider gap is a corner: perception's scene decides, pursuit turns round it
+    assert scene_of(w, "left", PerceptionParams(door_gap=0.5)).end.kind == "convex"
 
 
 def test_pursuit_seeks_a_wall_and_goes_straight_in_open_space() -> None:

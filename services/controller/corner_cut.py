@@ -20,7 +20,8 @@ import math
 
 from schemas.messages import ControllerState, DriveCommand, Walls
 from schemas.params import ControllerParams
-from services.controller import wall_geometry as wg
+from services import wall_geometry as wg
+from services.perception.scene import scene_of
 from services.controller.common import PID, away_sign, outputs
 from services.controller.dual_mode import DualModeController
 
@@ -59,10 +60,12 @@ class CornerCutController:
         self.arc_pid = PID()
 
     def update(self, walls: Walls, p: ControllerParams) -> tuple[DriveCommand, ControllerState]:
-        wall = walls.followed(p.side)
-        corner = None if wall is None else wg.concave_corner(walls, wall.segment, p.side)
+        scene = scene_of(walls, p.side)  # perception's corner, acted on once confirmed
+        corner = None if scene is None or scene.corner is None or not scene.corner.confirmed else scene.corner
         rho = p.arc_radius if p.arc_radius > 0 else p.desired_distance
-        phase = None if corner is None else arc_phase(walls, wall.segment, corner.front, p.side, p.desired_distance, rho)
+        phase = None
+        if corner is not None and 0 <= corner.other < len(walls.segments):
+            phase = arc_phase(walls, scene.segment, corner.other, p.side, p.desired_distance, rho)
         if phase is None or phase[0] == "before":
             self.arc_pid.reset()
             no_turn = p.model_copy(update={"corner_turn": False})

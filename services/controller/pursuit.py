@@ -1,18 +1,20 @@
 """Our controller: pure pursuit on a path built from the walls, look-ahead scheduled by speed.
 
-Each cycle the walls of one scan become a path in the laser frame:
-  * the followed wall (the nearest well-fitted wall on that side, wall_geometry.side_wall)
-    offset by d_t toward the car;
+Each cycle the walls of one scan become a path in the laser frame. What the path bends round is
+perception's wall scene (``Walls.scene_left/right``, services/perception/scene.py), and only its
+*confirmed* events (persisted over scans or distance): pursuit does not find corners itself.
+  * the followed wall (the scene's segment on that side) offset by d_t toward the car;
   * a concave corner (a wall ahead meeting the followed wall) joins that line to the front wall's
     offset line with an arc the car can drive (radius 1.15 R_turn, wider above 2 m/s);
-  * a convex corner (the followed wall ends within ``convex_range``: the wall turns away, as in a
+  * a convex corner (the scene's wall end, within ``convex_range``: the wall turns away, as in a
     left turn while following the left wall) joins it, with the same arc, to the offset of the wall
     that starts at the end, or to a perpendicular one when that wall is not seen yet;
-  * a doorway (the wall resumes on the same line within ``door_gap``) is driven straight past;
-  * no followed wall but a wall nearer ahead than R_turn + d_t: the report's hard turn (it needs
-    only Walls.front_distance, so it survives perception losing a corner's walls);
+  * a doorway (the scene's end of kind doorway) is driven straight past;
   * no followed wall: if it was there less than HOLD_S ago, keep the last steering (perception
-    flickers at corners); else seek the nearest wall not behind the car (on the followed side
+    flickers at corners; a wall missing for one scan never gives full lock);
+  * no followed wall for longer, but a wall nearer ahead than R_turn + d_t: the report's hard
+    turn (it needs only Walls.front_distance, so it survives perception losing a corner's walls);
+  * else seek the nearest wall not behind the car (on the followed side
     first) by following its offset line; nothing at all in view: drive straight (no spiralling).
 The rear axle then pursues the point one look-ahead L = L0 + v * T (at most L_max) along that
 path: curvature 2 y / |g|^2 in the rear-axle frame. While a corner arc is within reach the
@@ -27,10 +29,11 @@ import bisect
 import math
 
 from schemas import car
-from schemas.messages import ControllerState, DriveCommand, Walls
+from schemas.messages import ControllerState, DriveCommand, Walls, WallScene
 from schemas.params import ControllerParams
-from services.controller import wall_geometry as wg
-from services.controller.wall_geometry import Vec
+from services import wall_geometry as wg
+from services.perception.scene import scene_of
+from services.wall_geometry import Vec
 from services.controller.common import away_sign, outputs, r_turn
 
 ARC_FACTOR = 1.15
@@ -73,10 +76,11 @@ def cumulative_lengths(poly: list[Vec]) -> list[float]:
     return out
 
 
-def build_path(walls: Walls, index: int, p: ControllerParams) -> tuple[list[Vec], str, tuple[float, float]]:
-    """(polyline of (x, y) vertices, mode, (start, end) arc length of the corner arc or (inf, inf))."""
+def build_path(walls: Walls, scene: WallScene, p: ControllerParams) -> tuple[list[Vec], str, tuple[float, float]]:
+    """(polyline of (x, y) vertices, mode, (start, end) arc length of the corner arc or (inf, inf)).
+    The corner and the wall end are perception's (``scene``), acted on only once confirmed."""
     side, d = p.side, p.desired_distance
-    s = walls.segments[index]
+    s = walls.segments[scene.segment]
     n, u = wg.normal(s), wg.travel(s, side)
     foot = wg.scale(s.r - d, n)
     rho = ARC_FACTOR * r_turn(p) * max(1.0, p.speed / ARC_SPEED)
@@ -85,34 +89,26 @@ def build_path(walls: Walls, index: int, p: ControllerParams) -> tuple[list[Vec]
         # Two walls fitted as one (a corner seen obliquely): its line is a chamfer across the
         # corner, a fair path on its own; its ends are no corner to plan around.
         return [start, wg.along(foot, AHEAD_M, u)], "chamfer", (math.inf, math.inf)
-    corner = wg.concave_corner(walls, index, side)
-    end = wg.forward_end(s, side)
-    wall_ends = wg.norm(end) < p.convex_range and wg.dot(end, u) > -1.0
+    corner = scene.corner if scene.corner is not None and scene.corner.confirmed else None
+    end_event = scene.end if scene.end is not None and scene.end.confirmed else None
+    end = (end_event.x, end_event.y) if end_event is not None else (math.inf, math.inf)
+    wall_ends = end_event is not None and wg.norm(end) < p.convex_range
     pivot, u_out, mode = None, None, "follow"
-    if corner is not None and (not wall_ends or wg.dot(corner.corner, u) <= wg.dot(end, u) + 1.0):
-        t = walls.segments[corner.front]
+    if corner is not None and 0 <= corner.other < len(walls.segments) and (not wall_ends or wg.dot((corner.x, corner.y), u) <= wg.dot(end, u) + 1.0):
+        t = walls.segments[corner.other]
         pivot = wg.intersect(n, s.r - d, wg.normal(t), t.r - d)
         u_out, mode = wg.travel(t, side), "concave"
+    elif wall_ends and end_event.kind == "doorway":
+        mode = "doorway"
     elif wall_ends:
-        if wg.continuation(walls, index, side, p.door_gap) is not None:
-            mode = "doorway"
-        else:
-            u_out = _rotate_toward(u, side)
-            pivot = wg.add(wg.sub(end, wg.scale(d, n)), wg.scale(d, u))
-            toward = 1.0 if side == "left" else -1.0
-            for i, t in enumerate(walls.segments):
-                if i == index or not wg.usable(t):
-                    continue
-                if wg.distance(wg.rear_end(t, side), end) > 0.5:
-                    continue
-                u_t = wg.travel(t, side)
-                turn = wg.angle_between(u, u_t)
-                if math.radians(20) < toward * turn < math.radians(170):
-                    meet = wg.intersect(n, s.r - d, wg.normal(t), t.r - d)
-                    if meet is not None:
-                        pivot, u_out = meet, u_t
-                    break
-            mode = "convex"
+        u_out = _rotate_toward(u, side)
+        pivot = wg.add(wg.sub(end, wg.scale(d, n)), wg.scale(d, u))
+        if 0 <= end_event.other < len(walls.segments):
+            t = walls.segments[end_event.other]
+            meet = wg.intersect(n, s.r - d, wg.normal(t), t.r - d)
+            if meet is not None:
+                pivot, u_out = meet, wg.travel(t, side)
+        mode = "convex"
     if pivot is None:
         return [start, wg.along(foot, AHEAD_M, u)], mode, (math.inf, math.inf)
     arc = wg.fillet(pivot, u, u_out, rho)
@@ -167,23 +163,24 @@ class PursuitController:
         """(stamp, steering) of the last cycle that had a wall on the followed side."""
 
     def update(self, walls: Walls, p: ControllerParams) -> tuple[DriveCommand, ControllerState]:
-        index = wg.side_wall(walls, p.side)
-        if index is None and walls.followed(p.side) is not None:
-            index = walls.followed(p.side).segment  # only poor fits on that side: take perception's
-        seeking = index is None
-        if seeking and walls.front_distance < r_turn(p) + p.desired_distance:
-            # No wall to plan along but one close ahead (perception lost the corner's walls):
-            # the report's hard turn, which needs only the raw front distance.
-            return outputs(self.name, walls, p, "corner", away_sign(p.side) * p.max_steering)
+        scene = scene_of(walls, p.side)
+        seeking = scene is None
         if seeking and self._last is not None and 0.0 < walls.stamp - self._last[0] <= HOLD_S:
             # The followed wall vanished from one scan to the next (perception flicker at a
-            # corner): keep steering as planned rather than replan from whatever else is seen.
+            # corner, a glass pane, a step): keep steering as planned rather than replan from
+            # whatever else is seen, and never swing to full lock on one missing scan.
             return outputs(self.name, walls, p, "hold", self._last[1])
+        if seeking and walls.front_distance < r_turn(p) + p.desired_distance:
+            # No wall to plan along for longer than HOLD_S but one close ahead (perception lost
+            # the corner's walls): the report's hard turn, which needs only the front distance.
+            return outputs(self.name, walls, p, "corner", away_sign(p.side) * p.max_steering)
         if seeking:
             index = seek_target(walls, p.side)
-        if index is None:
+            if index is not None:
+                scene = WallScene.model_construct(side=p.side, segment=index, corner=None, end=None)
+        if scene is None:
             return outputs(self.name, walls, p, "open", 0.0)
-        poly, mode, (arc_start, arc_end) = build_path(walls, index, p)
+        poly, mode, (arc_start, arc_end) = build_path(walls, scene, p)
         if seeking:
             mode = "seek"
         lookahead = min(p.pursuit_lookahead + p.speed * p.pursuit_lookahead_time, p.pursuit_lookahead_max)

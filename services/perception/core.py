@@ -17,7 +17,8 @@ from schemas.params import PerceptionParams
 from services.perception import downsample, hough, ransac, recursion, regression, split_merge
 from services.perception.resolution import scale
 from services.perception.geometry import fit_runs, scan_points, to_segments
-from services.perception.summary import describe
+from services.perception.scene import SceneTracker, side_wall
+from services.perception.summary import describe, wall_end
 
 Runs = Callable[[np.ndarray, np.ndarray, PerceptionParams], tuple[np.ndarray, np.ndarray]]
 Method = Callable[[np.ndarray, np.ndarray, PerceptionParams], list[WallSegment]]
@@ -48,8 +49,11 @@ def _as_method(find: Runs) -> Method:
 METHODS: dict[str, Method] = {name: _as_method(find) for name, find in RUNS.items()}
 
 
-def extract_walls(scan: LaserScan, params: PerceptionParams) -> Walls:
-    """Find wall segments, the side-wall candidates, the front distance, a corner and a wall end."""
+def extract_walls(scan: LaserScan, params: PerceptionParams, tracker: SceneTracker | None = None) -> Walls:
+    """Find wall segments, the side-wall candidates, the front distance, a corner, a wall end and
+    the wall scene per side (scene.py). ``tracker`` carries the scene's persistence from scan to
+    scan: a stream of scans (the service, the in-process run) passes the same one every time;
+    without it every event is new (seen one scan, unconfirmed)."""
     params = scale(params, scan.angle_increment)
     points, beam_index = scan_points(scan, params.max_range)
     lo, hi = RUNS[params.method](points, beam_index, params)
@@ -58,4 +62,11 @@ def extract_walls(scan: LaserScan, params: PerceptionParams) -> Walls:
     good = fits.residual <= REJECT_RESIDUAL_FACTOR * params.max_residual
     if not good.all():
         fits = fits.select(good)
-    return describe(scan, params.method, fits, points, beam_index, params)
+    walls = describe(scan, params.method, fits, points, beam_index, params)
+    raw_ends = {}
+    for side in ("left", "right"):
+        k = side_wall(walls, side, params.side_window)
+        if k is None and walls.followed(side) is not None:
+            k = walls.followed(side).segment
+        raw_ends[side] = None if k is None else wall_end(fits, k, side, points, beam_index, params)
+    return (tracker if tracker is not None else SceneTracker()).update(walls, params, raw_ends)

@@ -14,7 +14,6 @@ once per scan on the latency path, scan -> drive).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 from schemas.messages import Walls, WallSegment
 
@@ -126,97 +125,6 @@ def closest_point(seg: WallSegment) -> Vec:
     """The point of the segment nearest the laser."""
     a, b = endpoints(seg)
     return _nearest_on(a, b, (0.0, 0.0))
-
-
-def side_wall(walls: Walls, side: str, window: float = 1.2) -> int | None:
-    """The nearest *usable* segment whose closest point lies within ``window`` of +-90 degrees,
-    nearness counting ALONG_WEIGHT metres per radian that the wall's travel direction is turned
-    from the car's heading (a door jamb across the car's way is not the wall it follows).
-
-    Perception's own choice (Walls.left/right) may be a poor fit across a corner or an open door;
-    a controller that plans around corners needs the real walls on either side of them.
-    """
-    centre = math.pi / 2 if side == "left" else -math.pi / 2
-    best: tuple[float, int] | None = None
-    for i, seg in enumerate(walls.segments):
-        if not usable(seg):
-            continue
-        c = closest_point(seg)
-        if abs(math.remainder(math.atan2(c[1], c[0]) - centre, 2 * math.pi)) > window:
-            continue
-        u = travel(seg, side)
-        d = norm(c) + ALONG_WEIGHT * abs(math.atan2(u[1], u[0]))
-        if best is None or d < best[0]:
-            best = (d, i)
-    return None if best is None else best[1]
-
-
-@dataclass
-class Concave:
-    """The followed wall meets a wall ahead that turns away from the followed side."""
-
-    front: int
-    """Index of the front wall in Walls.segments."""
-    corner: Vec
-    """Where the two wall lines meet (laser frame)."""
-    turn: float
-    """Signed turning angle from the followed wall's travel direction to the front wall's (rad)."""
-
-
-def concave_corner(walls: Walls, followed: int, side: str, tolerance: float = 0.6, end_tolerance: float = 1.0) -> Concave | None:
-    """The nearest wall ahead that meets the followed wall in a concave corner.
-
-    A candidate turns away from the followed side by 20..170 degrees, and the lines' meeting point
-    lies ahead of the car, within ``end_tolerance`` of the followed wall's *forward* end (perception
-    often stops a wall short of an acute corner) and within ``tolerance`` of the candidate segment (so a far wall that only its infinite line would reach is not a corner, nor
-    is the jamb of a door the car has just passed, which meets the wall at its rear end).
-    """
-    s = walls.segments[followed]
-    n_s, u_s = normal(s), travel(s, side)
-    end_s = forward_end(s, side)
-    best: Concave | None = None
-    away = -1.0 if side == "left" else 1.0
-    for i, t in enumerate(walls.segments):
-        if i == followed or not usable(t):
-            continue
-        turn = angle_between(u_s, travel(t, side))
-        if not (math.radians(20) < turn * away < math.radians(170)):
-            continue
-        c = intersect(n_s, s.r, normal(t), t.r)
-        if c is None or dot(c, u_s) <= 0.0:
-            continue
-        if distance(c, end_s) > end_tolerance or point_segment_distance(c, t) > tolerance:
-            continue
-        far = max(endpoints(t), key=lambda q: distance(q, c))
-        if dot(far, n_s) > s.r - 0.1:
-            continue  # it runs from the wall line away from the car: a door jamb, not a wall ahead
-        if best is None or dot(c, u_s) < dot(best.corner, u_s):
-            best = Concave(front=i, corner=c, turn=turn)
-    return best
-
-
-def continuation(walls: Walls, followed: int, side: str, max_gap: float, tolerance: float = 0.5) -> int | None:
-    """A segment that resumes the followed wall's line after a gap of 0.1 m .. ``max_gap``: a
-    doorway. Judged by segment *endpoints* near the line, of any fit quality: beside an open door
-    perception often fits the wall beyond it together with the door's jamb, and a poor fit still
-    says where the wall resumes. A wall turning away at the end (a corner) starts at the end
-    itself (gap ~ 0), so it is no continuation."""
-    s = walls.segments[followed]
-    n_s, u_s = normal(s), travel(s, side)
-    end = forward_end(s, side)
-    away = -1.0 if side == "left" else 1.0
-    for i, t in enumerate(walls.segments):
-        if i == followed or t.length() < 0.1:
-            continue
-        ends = endpoints(t)
-        inward = min(dot(q, n_s) for q in ends) < s.r - 0.1
-        if angle_between(u_s, travel(t, side)) * away > math.radians(20) and inward:
-            continue  # a wall ahead reaching in toward the car is a corner's front wall, not a door
-        for q in ends:
-            gap = dot(sub(q, end), u_s)
-            if abs(dot(q, n_s) - s.r) <= tolerance and 0.1 < gap <= max_gap:
-                return i
-    return None
 
 
 def fillet(p: Vec, u_in: Vec, u_out: Vec, radius: float, step: float = 0.05) -> list[Vec]:
