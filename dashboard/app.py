@@ -30,7 +30,7 @@ import zenoh
 
 from dashboard import geometry as geo
 from dashboard.controls import ParamPanel, control_specs
-from dashboard.scene import COLORS, SceneView, yaw_wxyz
+from dashboard.scene import COLORS, LAYERS, SceneView, yaw_wxyz
 from dashboard.state import LiveState, Snapshot
 from schemas.messages import DriveCommand, ParamReply, ServiceHealth
 from schemas.params import SERVICE_PARAMS, DashboardParams
@@ -193,11 +193,19 @@ class Dashboard:
         self.estop_button.on_click(lambda _: self.press_estop())
         self.release_button.on_click(lambda _: self.release_estop())
 
-        self.view = gui.add_dropdown("View", options=["follow car", "whole map"], initial_value="follow car",
-                                     hint="follow car: the camera tracks the car (zoom with the wheel); whole map: fixed top-down view")
+        self.view = gui.add_dropdown("View", options=["follow car", "whole map", "free"], initial_value="follow car",
+                                     hint="follow car: the camera tracks the car (zoom with the wheel); whole map: top-down "
+                                          "over the map; free: the camera stays where you move it")
         self.view.on_update(lambda _: self._view_changed())
         self.follow_height = gui.add_slider("Follow height [m]", min=2.0, max=100.0, step=1.0, initial_value=FOLLOW_HEIGHT_M,
                                             hint="camera height above the car in follow mode")
+        with gui.add_folder("Layers", expand_by_default=False):
+            self.layer_boxes = {}
+            for layer in LAYERS:
+                box = gui.add_checkbox(f"show {layer}", initial_value=True)
+                box.on_update(lambda e, layer=layer: self.scene.set_layer(layer, e.target.value))
+                self.layer_boxes[layer] = box
+            gui.add_markdown("<small>grid: 1 m cells, 5 m sections; black bar under the map: 5 m</small>")
         with gui.add_folder("Status"):
             self.status_md = gui.add_markdown("_waiting for the stack…_")
             gui.add_markdown(LEGEND)

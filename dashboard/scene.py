@@ -36,7 +36,23 @@ COLORS = {
     "moving": (255, 60, 160),
 }
 MAX_MAP_PIXELS = 1600
-"""The map image is downsampled so its longest side has at most this many pixels."""
+"""The map is downsampled so its longest side has at most this many cells."""
+MAX_MAP_POINTS = 150_000
+"""At most this many wall cells are drawn (coarser cells beyond)."""
+LAYERS = ("map", "scan", "walls", "box", "trail", "car")
+"""What the layer toggles show or hide; every scene node belongs to one."""
+
+
+def layer_of(name: str) -> str:
+    if name.startswith("walls_") or name in ("desired", "corner", "wall_end"):
+        return "walls"
+    if name.startswith("safety_box"):
+        return "box"
+    if name in ("trail",):
+        return "trail"
+    if name in ("obstacles", "moving_obstacles"):
+        return "map"
+    return "car"
 
 
 def yaw_wxyz(yaw: float) -> tuple[float, float, float, float]:
@@ -44,16 +60,52 @@ def yaw_wxyz(yaw: float) -> tuple[float, float, float, float]:
 
 
 def map_image(grid: OccupancyMap) -> tuple[np.ndarray, float, float, tuple[float, float, float]]:
-    """(RGB image top row = far edge, width m, height m, centre position) for a grid."""
+    """(RGB image top row = far edge, width m, height m, centre position) for a grid (for reports;
+    the page draws ``map_wall_points``)."""
     rows, cols = grid.shape
     k = max(1, math.ceil(max(rows, cols) / MAX_MAP_PIXELS))
-    blocked = grid.blocked[: rows - rows % k or rows, : cols - cols % k or cols]
-    r2, c2 = blocked.shape[0] // k, blocked.shape[1] // k
-    blocked = blocked[: r2 * k, : c2 * k].reshape(r2, k, c2, k).any(axis=(1, 3))
+    blocked = _downsampled(grid, k)
+    r2, c2 = blocked.shape
     img = np.where(blocked[::-1, :, None], np.uint8(70), np.uint8(245)).repeat(3, axis=2)
     width, height = c2 * k * grid.resolution, r2 * k * grid.resolution
     cx, cy = grid.grid_to_world(c2 * k / 2.0, r2 * k / 2.0)
     return np.ascontiguousarray(img), width, height, (float(cx), float(cy), -0.02)
+
+
+def _downsampled(grid: OccupancyMap, k: int) -> np.ndarray:
+    """grid.blocked (row 0 at the bottom) with k x k cells merged (blocked if any is)."""
+    rows, cols = grid.shape
+    r2, c2 = rows // k, cols // k
+    if k == 1:
+        return grid.blocked
+    return grid.blocked[: r2 * k, : c2 * k].reshape(r2, k, c2, k).any(axis=(1, 3))
+
+
+def map_wall_points(grid: OccupancyMap) -> tuple[np.ndarray, float]:
+    """The map as the page draws it: ((N, 2) map-frame centres of the wall cells that border free
+    space, cell size m). Positions come from ``grid_to_world``, the simulator's own transform, so
+    the drawing is where the ray caster's walls are whatever the origin's yaw (an image node
+    would need the viewer's texture conventions to agree with map_server's; they did not for the
+    yaw-3.14 Stata basement)."""
+    rows, cols = grid.shape
+    k = max(1, math.ceil(max(rows, cols) / MAX_MAP_PIXELS))
+    while True:
+        # off the map is a wall to the ray caster: a ring of wall cells round the map
+        blocked = np.pad(_downsampled(grid, k), 1, constant_values=True)
+        free = ~blocked
+        near_free = np.zeros_like(blocked)
+        near_free[1:, :] |= free[:-1, :]
+        near_free[:-1, :] |= free[1:, :]
+        near_free[:, 1:] |= free[:, :-1]
+        near_free[:, :-1] |= free[:, 1:]
+        edge = blocked & near_free
+        if int(edge.sum()) <= MAX_MAP_POINTS or k >= 64:
+            break
+        k *= 2
+    r, c = np.nonzero(edge)
+    r, c = r - 1, c - 1
+    x, y = grid.grid_to_world((c + 0.5) * k, (r + 0.5) * k)
+    return np.stack([x, y], axis=1), grid.resolution * k
 
 
 class SceneView:
@@ -66,19 +118,36 @@ class SceneView:
         scene.world_axes.visible = False
         self._lines: dict[str, Any] = {}
         self._points: Any = None
+        self.scan_xy: np.ndarray = np.zeros((0, 2))
+        """Map-frame scan points of the last frame (what the scan node shows)."""
         self._markers: dict[str, Any] = {}
         self.map_name: str | None = None
         self.map_view: tuple[float, float, float] | None = None
         """(centre x, centre y, size) of the whole-map view."""
         self.frame: str = ""
         """"map" (poses from the simulator's ground truth) or "car" (no ground truth)."""
-        self.grid_handle = scene.add_grid("/grid", width=40.0, height=40.0, cell_size=1.0, plane="xy", position=(0.0, 0.0, -0.03))
+        self.layers: dict[str, bool] = {name: True for name in LAYERS}
+        """Which layers are drawn (the page's toggles)."""
+        self.map_handle: Any = None
+        self.map_points: np.ndarray = np.zeros((0, 2))
+        """Map-frame wall cells the page draws (``map_wall_points``)."""
+        self.grid_handle = scene.add_grid("/grid", width=40.0, height=40.0, cell_size=1.0, section_size=5.0,
+                                          plane="xy", position=(0.0, 0.0, -0.03))
+        self._scale_bar: Any = None
+
+    def set_layer(self, layer: str, shown: bool) -> None:
+        """Show or hide a layer (the next frame applies it to live nodes)."""
+        self.layers[layer] = bool(shown)
+        if layer == "map" and self.map_handle is not None:
+            self.map_handle.visible = bool(shown)
+        if layer == "scan" and self._points is not None:
+            self._points.visible = bool(shown)
 
     # --- helpers --------------------------------------------------------------------------
 
     def _line(self, name: str, segments: np.ndarray, color: tuple[int, int, int], thickness: float) -> None:
         handle = self._lines.get(name)
-        if len(segments) == 0:
+        if len(segments) == 0 or not self.layers.get(layer_of(name), True):
             if handle is not None and handle.visible:
                 handle.visible = False
             return
@@ -95,7 +164,7 @@ class SceneView:
 
     def _marker(self, name: str, xy: tuple[float, float] | None, color, radius: float) -> None:
         handle = self._markers.get(name)
-        if xy is None:
+        if xy is None or not self.layers.get(layer_of(name), True):
             if handle is not None and handle.visible:
                 handle.visible = False
             return
@@ -108,12 +177,31 @@ class SceneView:
     # --- the map --------------------------------------------------------------------------
 
     def show_map(self, grid: OccupancyMap) -> None:
-        img, w, h, centre = map_image(grid)
-        self.server.scene.add_image("/map", img, w, h, format="png", cast_shadow=False, receive_shadow=False,
-                                    position=centre, wxyz=yaw_wxyz(grid.origin[2]))
+        pts, cell = map_wall_points(grid)
+        self.map_points = pts
+        xyz = np.zeros((max(len(pts), 1), 3), dtype=np.float32) + (np.float32(1e6) if len(pts) == 0 else np.float32(0))
+        xyz[: len(pts), :2] = pts
+        xyz[:, 2] = -0.01
+        self.map_handle = self.server.scene.add_point_cloud("/map", xyz, (60, 60, 60), point_size=float(cell) * 1.05,
+                                                            point_shape="square", point_shading="flat",
+                                                            visible=self.layers["map"])
         self.map_name = grid.name
-        self.grid_handle.visible = False
-        self.map_view = (centre[0], centre[1], max(w, h))
+        lo, hi = (pts.min(axis=0), pts.max(axis=0)) if len(pts) else (np.zeros(2), np.zeros(2))
+        centre = ((lo + hi) / 2.0).tolist()
+        size = float(max(hi - lo)) if len(pts) else 10.0
+        # the grid: 1 m cells, 5 m sections, whole metres on the map frame's axes
+        gx, gy = round(centre[0]), round(centre[1])
+        span = float(math.ceil(size / 5.0 + 2) * 5)
+        self.grid_handle = self.server.scene.add_grid("/grid", width=span, height=span, cell_size=1.0, section_size=5.0,
+                                                      plane="xy", position=(float(gx), float(gy), -0.03))
+        # a 5 m scale bar under the map's lower-left corner
+        x0, y0 = float(lo[0]), float(lo[1]) - 1.0
+        self._scale_bar = self.server.scene.add_line_segments(
+            "/scale_bar", np.array([[[x0, y0, 0.0], [x0 + 5.0, y0, 0.0]], [[x0, y0 - 0.3, 0.0], [x0, y0 + 0.3, 0.0]],
+                                    [[x0 + 5.0, y0 - 0.3, 0.0], [x0 + 5.0, y0 + 0.3, 0.0]]], dtype=np.float32),
+            (0, 0, 0), thickness=0.08)
+        self.server.scene.add_label("/scale_bar/label", "5 m (grid 1 m)", position=(x0 + 2.5, y0 - 0.6, 0.0))
+        self.map_view = (centre[0], centre[1], size)
         self.frame_camera(*self.map_view)
 
     def frame_camera(self, cx: float, cy: float, size: float) -> None:
@@ -182,9 +270,11 @@ class SceneView:
                     xyz = np.zeros((1, 3), dtype=np.float32) + np.float32(1e6)
                 if self._points is None:
                     self._points = self.server.scene.add_point_cloud("/live/scan", xyz, COLORS["scan"], point_size=0.045,
-                                                                     point_shape="circle", point_shading="flat")
+                                                                     point_shape="circle", point_shading="flat",
+                                                                     visible=self.layers["scan"])
                 else:
                     self._points.points = xyz
+                self.scan_xy = pts
 
             # walls by role, the desired-distance line, corner and wall end
             by_role: dict[str, list] = {"followed": [], "other_side": [], "front": [], "other": []}

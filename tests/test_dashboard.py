@@ -130,7 +130,10 @@ def test_every_scalar_parameter_of_every_service_gets_a_control_with_its_bounds(
             s = specs[name]
             if s.kind == "slider":
                 assert (s.minimum, s.maximum) == (prop["minimum"], prop["maximum"])
-                assert 0 < s.step <= (s.maximum - s.minimum) / 50
+                if s.integer:
+                    assert s.step == 1  # an integer slider steps by one: every value reachable
+                else:
+                    assert 0 < s.step <= (s.maximum - s.minimum) / 50
     c = {s.name: s for s in control_specs(ControllerParams)}
     assert c["distance_kp"].kind == "slider" and c["distance_kp"].label == "distance_kp [rad/m]"
     assert c["side"].kind == "dropdown" and c["side"].options == ("left", "right")
@@ -337,5 +340,53 @@ def test_scene_draws_moving_obstacles_where_the_truth_says():
         state.put("truth", truth)
         view.update(state.snapshot())
         assert not view._lines["moving_obstacles"].visible
+    finally:
+        server.stop()
+
+
+# --- truthful geometry: what the page draws lines up with what the simulator sees ---------------
+
+
+@pytest.mark.parametrize("map_name", ["building_31", "stata_basement", "basement_hallways_5cm", "generated/loop"])
+def test_scan_points_land_on_the_drawn_walls_of_every_shipped_map(map_name):
+    """The scene the page draws (the map node's wall cells, the scan node's points, the car at the
+    truth pose) for simulated scans at free poses spread over the map: nearly every scan point lies
+    on a drawn wall cell. A map drawn mirrored, shifted or rotated puts most of them in free space."""
+    import viser
+    from scipy.spatial import cKDTree
+
+    from dashboard.scene import SceneView
+    from sim_bridge.simulator import Simulator
+    from tests.conftest import free_port
+
+    grid = load_map(map_name)
+    rng = np.random.default_rng(7)
+    free_r, free_c = np.nonzero(grid.distance * grid.resolution > 0.8)
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        view = SceneView(server)
+        view.show_map(grid)
+        drawn = np.asarray(view.map_handle.points, dtype=np.float64)[:, :2]
+        assert len(drawn) > 500
+        tree = cKDTree(drawn)
+        shares, wrong = [], []
+        for i in rng.choice(len(free_r), size=8, replace=False):
+            x, y = grid.grid_to_world(free_c[i] + 0.5, free_r[i] + 0.5)
+            sim = Simulator(grid, Pose(x=float(x), y=float(y), yaw=float(rng.uniform(-math.pi, math.pi))))
+            state = LiveState()
+            state.put("scan", sim.scan())
+            state.put("truth", sim.truth())
+            view.update(state.snapshot())
+            pts = np.asarray(view._points.points, dtype=np.float64)[:, :2]
+            near = tree.query(pts, distance_upper_bound=1.5 * grid.resolution + 0.02)[0]
+            shares.append(float(np.isfinite(near).mean()))
+            if map_name != "generated/loop":  # the test can fail: the same map mirrored top to bottom does
+                mirrored = drawn * [1.0, -1.0] + [0.0, drawn[:, 1].min() + drawn[:, 1].max()]
+                wrong.append(float(np.isfinite(cKDTree(mirrored).query(pts, distance_upper_bound=1.5 * grid.resolution + 0.02)[0]).mean()))
+            # the car is drawn at the truth pose
+            car_pts = view._lines["car"].points[:, :, :2].reshape(-1, 2)
+            assert np.linalg.norm(car_pts.mean(axis=0) - [x, y]) < car.CAR_LENGTH_M
+        assert min(shares) >= 0.95, f"{map_name}: share of scan points on drawn walls per pose {shares}"
+        assert not wrong or np.mean(wrong) < 0.6, f"{map_name}: a mirrored drawing would pass too: {wrong}"
     finally:
         server.stop()
