@@ -364,7 +364,7 @@ class Dashboard:
                 self.state.set_params(service, reply.values)
                 self.state.set_param_error(where, "")
             else:
-                self.state.set_param_error(where, reply.reason or "refused")
+                self.state.set_param_error(where, reply.reason or "refused", tuple(change) if where == service else ())
                 if reply.values:
                     self.state.set_params(service, reply.values)
         elif kind == "release":
@@ -468,7 +468,8 @@ class Dashboard:
 
     def _sync_params(self, snap: Snapshot) -> None:
         for service, panel in self.panels.items():
-            panel.sync(snap.params.get(service), snap.param_errors.get(service, ""), service in snap.alive)
+            panel.sync(snap.params.get(service), snap.param_errors.get(service, ""), service in snap.alive,
+                       snap.param_error_fields.get(service, ()))
         sim = snap.params.get("sim_bridge")
         if sim is not None:
             if sim.get("map") != self._map_param:

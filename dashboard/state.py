@@ -32,6 +32,7 @@ class Snapshot:
     alive: set[str]
     params: dict[str, dict]
     param_errors: dict[str, str]
+    param_error_fields: dict[str, tuple[str, ...]]
     history: np.ndarray
     """(N, 3): stamp, distance error, steering angle."""
     trail: np.ndarray
@@ -50,6 +51,7 @@ class LiveState:
         self._alive: set[str] = set()
         self._params: dict[str, dict] = {}
         self._param_errors: dict[str, str] = {}
+        self._param_error_fields: dict[str, tuple[str, ...]] = {}
         self._params_version = 0
         self._history: collections.deque = collections.deque()
         self._trail: collections.deque = collections.deque(maxlen=4000)
@@ -101,9 +103,12 @@ class LiveState:
                 self._params[service] = dict(values)
                 self._params_version += 1
 
-    def set_param_error(self, service: str, reason: str) -> None:
+    def set_param_error(self, service: str, reason: str, fields: tuple[str, ...] = ()) -> None:
+        """The last refusal of a change to ``service`` ("" clears it) and the fields it asked for,
+        so the page shows the reason at those widgets."""
         with self._lock:
             self._param_errors[service] = reason
+            self._param_error_fields[service] = tuple(fields) if reason else ()
             self._params_version += 1
 
     def clear_trail(self) -> None:
@@ -130,6 +135,7 @@ class LiveState:
                 alive=set(self._alive),
                 params={k: dict(v) for k, v in self._params.items()},
                 param_errors=dict(self._param_errors),
+                param_error_fields=dict(self._param_error_fields),
                 history=np.array(self._history, dtype=np.float64).reshape(-1, 3),
                 trail=np.array(self._trail, dtype=np.float64).reshape(-1, 2),
                 params_version=self._params_version,

@@ -17,9 +17,30 @@ from schemas import car
 from schemas.scenario import EndCondition, Obstacle
 
 
-def P(default: Any, lo: float | None = None, hi: float | None = None, unit: str = "", doc: str = "") -> Any:
-    """A bounded, unit-annotated parameter field."""
-    return Field(default, ge=lo, le=hi, description=doc, json_schema_extra={"unit": unit})
+def P(default: Any, lo: float | None = None, hi: float | None = None, unit: str = "", doc: str = "",
+      used_by: tuple[str, ...] | None = None) -> Any:
+    """A bounded, unit-annotated parameter field. ``used_by``: the values of the model's selector
+    (the controller law, the perception method) that read this field; None = every one. The
+    dashboard shows the active choice's fields first and folds the rest away as unused;
+    tests/test_params_used_by.py checks each claim against the registries' behaviour."""
+    extra: dict[str, Any] = {"unit": unit}
+    if used_by is not None:
+        extra["used_by"] = list(used_by)
+    return Field(default, ge=lo, le=hi, description=doc, json_schema_extra=extra)
+
+
+USED_BY_SELECTOR = {"PerceptionParams": "method", "ControllerParams": "controller"}
+"""The field whose value decides which ``used_by`` fields are in use, per model."""
+
+
+def used_by(model: type[BaseModel]) -> dict[str, tuple[str, ...]]:
+    """{field: the selector values that use it} for the fields that declare ``used_by``."""
+    out: dict[str, tuple[str, ...]] = {}
+    for name, info in model.model_fields.items():
+        extra = info.json_schema_extra if isinstance(info.json_schema_extra, dict) else {}
+        if "used_by" in extra:
+            out[name] = tuple(extra["used_by"])  # type: ignore[arg-type]
+    return out
 
 
 class Params(BaseModel):
@@ -59,22 +80,22 @@ class PerceptionParams(Params):
     method: Literal["downsample", "regression", "hough", "recursion", "split_merge", "ransac"] = P("downsample", doc="wall extraction method")
     scale_to_sensor: bool = P(True, doc="downsample_n, hough_n, hough_min_votes and wall_end_beams are counts at 0.25 deg steps "
                               "(UST-10LX), scaled to each scan's angular resolution (services/perception/resolution.py)")
-    downsample_n: int = P(12, 1, 200, "beams", "keep every n-th valid beam (report: downsampling; at 0.25 deg, see scale_to_sensor)")
-    regression_window: float = P(0.2, 0.02, 1.6, "rad", "regression: width of each angle window fitted by a line")
+    downsample_n: int = P(12, 1, 200, "beams", "keep every n-th valid beam (report: downsampling; at 0.25 deg, see scale_to_sensor)", used_by=('downsample',))
+    regression_window: float = P(0.2, 0.02, 1.6, "rad", "regression: width of each angle window fitted by a line", used_by=('regression',))
     max_residual: float = P(0.05, 0.001, 1.0, "m", "regression, recursion, downsample: a wall's line fits its points within this RMS distance")
-    hough_n: int = P(10, 1, 100, "points", "hough: sliding-window average over this many points before voting (report: 10; at 0.25 deg)")
-    hough_theta_res: float = P(0.035, 0.005, 0.35, "rad", "hough: accumulator cell size in theta")
-    hough_r_res: float = P(0.05, 0.005, 1.0, "m", "hough: accumulator cell size in r")
-    hough_merge_angle: float = P(0.5236, 0.0, 1.57, "rad", "hough: lines closer than this in theta are one line (report: 30 deg)")
-    hough_min_votes: int = P(8, 2, 2000, "points", "hough: a peak needs this many votes (at 0.25 deg)")
-    recursion_r2: float = P(0.99, 0.5, 0.99999, "", "recursion: shrink a run until its straightness 1 - l_min/l_max reaches this (report: R^2 0.99)")
-    split_distance: float = P(0.05, 0.002, 1.0, "m", "split_merge: split where a point is farther than this from the chord")
-    split_min_points: int = P(5, 2, 500, "points", "split_merge / recursion / ransac: fewer points make no wall")
-    split_min_length: float = P(0.1, 0.0, 10.0, "m", "split_merge / ransac: shorter segments are dropped")
-    ransac_threshold: float = P(0.05, 0.002, 0.5, "m", "ransac: inlier distance from the line")
-    ransac_hypotheses: int = P(48, 4, 512, "", "ransac: candidate lines tried per extracted line")
-    ransac_max_lines: int = P(12, 1, 64, "", "ransac: stop after this many lines")
-    ransac_seed: int = P(0, 0, 2**31 - 1, "", "ransac: seed of the sampler (results repeat for a given scan)")
+    hough_n: int = P(10, 1, 100, "points", "hough: sliding-window average over this many points before voting (report: 10; at 0.25 deg)", used_by=('hough',))
+    hough_theta_res: float = P(0.035, 0.005, 0.35, "rad", "hough: accumulator cell size in theta", used_by=('hough',))
+    hough_r_res: float = P(0.05, 0.005, 1.0, "m", "hough: accumulator cell size in r", used_by=('hough',))
+    hough_merge_angle: float = P(0.5236, 0.0, 1.57, "rad", "hough: lines closer than this in theta are one line (report: 30 deg)", used_by=('hough',))
+    hough_min_votes: int = P(8, 2, 2000, "points", "hough: a peak needs this many votes (at 0.25 deg)", used_by=('hough',))
+    recursion_r2: float = P(0.99, 0.5, 0.99999, "", "recursion: shrink a run until its straightness 1 - l_min/l_max reaches this (report: R^2 0.99)", used_by=('recursion',))
+    split_distance: float = P(0.05, 0.002, 1.0, "m", "split_merge: split where a point is farther than this from the chord", used_by=('split_merge',))
+    split_min_points: int = P(5, 2, 500, "points", "split_merge / recursion / ransac: fewer points make no wall", used_by=('regression', 'hough', 'recursion', 'split_merge', 'ransac'))
+    split_min_length: float = P(0.1, 0.0, 10.0, "m", "split_merge / ransac: shorter segments are dropped", used_by=('split_merge', 'ransac'))
+    ransac_threshold: float = P(0.05, 0.002, 0.5, "m", "ransac: inlier distance from the line", used_by=('ransac',))
+    ransac_hypotheses: int = P(48, 4, 512, "", "ransac: candidate lines tried per extracted line", used_by=('ransac',))
+    ransac_max_lines: int = P(12, 1, 64, "", "ransac: stop after this many lines", used_by=('ransac',))
+    ransac_seed: int = P(0, 0, 2**31 - 1, "", "ransac: seed of the sampler (results repeat for a given scan)", used_by=('ransac',))
     corner_join: float = P(0.5, 0.0, 3.0, "m", "a corner needs both walls to reach within this of their intersection")
     corner_tolerance: float = P(0.26, 0.0, 0.78, "rad", "corners within this of 90 deg are 'right'")
     wall_end_beams: int = P(8, 1, 200, "beams", "a side wall ends when more beams than this beyond its end are missing, or the next return jumps away (at 0.25 deg)")
@@ -90,32 +111,32 @@ class ControllerParams(Params):
     side: Literal["left", "right"] = P("left", doc="wall to follow")
     desired_distance: float = P(0.6, 0.15, 3.0, "m", "target distance from the followed wall")
     speed: float = P(1.0, 0.0, car.MAX_SPEED_MPS, "m/s", "forward speed command")
-    mode_threshold: float = P(0.1, 0.0, 1.0, "m", "|distance error| above this uses distance mode (report: 0.1)")
-    distance_kp: float = P(1.2, 0.0, 20.0, "rad/m", "distance mode proportional gain")
-    distance_kd: float = P(0.25, 0.0, 5.0, "rad s/m", "distance mode derivative gain")
-    angle_kp: float = P(1.5, 0.0, 20.0, "rad/rad", "angle mode proportional gain")
-    angle_kd: float = P(0.05, 0.0, 5.0, "rad s/rad", "angle mode derivative gain")
-    distance_ki: float = P(0.0, 0.0, 10.0, "rad/(m s)", "distance mode integral gain")
-    angle_ki: float = P(0.0, 0.0, 10.0, "rad/(rad s)", "angle mode integral gain")
-    integral_limit: float = P(0.2, 0.0, 0.6, "rad", "the integral term's steering share is clamped to this")
-    pid_kp: float = P(1.0, 0.0, 20.0, "rad/m", "lookahead_pid: proportional gain on the side distance")
-    pid_ki: float = P(0.0, 0.0, 10.0, "rad/(m s)", "lookahead_pid: integral gain")
-    pid_kd: float = P(0.4, 0.0, 5.0, "rad s/m", "lookahead_pid: derivative gain")
-    lookahead_k: float = P(1.5, 0.1, 5.0, "m/sqrt(m/s)", "lookahead_pid: corner when the front is nearer than k sqrt(v) (report: 1.5)")
-    arc_radius: float = P(0.0, 0.0, 5.0, "m", "corner_cut: arc radius; 0 = the desired distance (report)")
-    arc_kp: float = P(1.2, 0.0, 20.0, "rad/m", "corner_cut: proportional gain on the arc error")
-    arc_kd: float = P(0.25, 0.0, 5.0, "rad s/m", "corner_cut: derivative gain on the arc error")
-    pursuit_lookahead: float = P(0.45, 0.2, 5.0, "m", "pursuit: look-ahead at standstill")
-    pursuit_lookahead_time: float = P(0.45, 0.0, 3.0, "s", "pursuit: look-ahead grows by speed x this")
-    pursuit_lookahead_max: float = P(2.5, 0.3, 8.0, "m", "pursuit: look-ahead ceiling")
-    pursuit_corner_lookahead: float = P(1.0, 0.0, 5.0, "m", "pursuit: look-ahead ceiling while a corner arc is within reach (0 = none); keeps fast turns on the arc")
-    pursuit_angle_kp: float = P(0.0, 0.0, 5.0, "rad/rad", "pursuit: extra steering on the heading error to the path")
-    door_gap: float = P(1.2, 0.0, 5.0, "m", "pursuit: a gap in the followed wall up to this wide is a doorway, driven past")
-    convex_range: float = P(3.0, 0.5, 10.0, "m", "pursuit: a followed-wall end nearer than this is a convex corner to turn around")
-    corner_speed: float = P(0.0, 0.0, car.MAX_SPEED_MPS, "m/s", "pursuit: speed limit while turning (0 = no limit)")
+    mode_threshold: float = P(0.1, 0.0, 1.0, "m", "|distance error| above this uses distance mode (report: 0.1)", used_by=('dual_mode', 'corner_cut'))
+    distance_kp: float = P(1.2, 0.0, 20.0, "rad/m", "distance mode proportional gain", used_by=('dual_mode', 'corner_cut'))
+    distance_kd: float = P(0.25, 0.0, 5.0, "rad s/m", "distance mode derivative gain", used_by=('dual_mode', 'corner_cut'))
+    angle_kp: float = P(1.5, 0.0, 20.0, "rad/rad", "angle mode proportional gain", used_by=('dual_mode', 'corner_cut'))
+    angle_kd: float = P(0.05, 0.0, 5.0, "rad s/rad", "angle mode derivative gain", used_by=('dual_mode', 'corner_cut'))
+    distance_ki: float = P(0.0, 0.0, 10.0, "rad/(m s)", "distance mode integral gain", used_by=('dual_mode', 'corner_cut'))
+    angle_ki: float = P(0.0, 0.0, 10.0, "rad/(rad s)", "angle mode integral gain", used_by=('dual_mode', 'corner_cut'))
+    integral_limit: float = P(0.2, 0.0, 0.6, "rad", "the integral term's steering share is clamped to this", used_by=('dual_mode', 'corner_cut', 'lookahead_pid'))
+    pid_kp: float = P(1.0, 0.0, 20.0, "rad/m", "lookahead_pid: proportional gain on the side distance", used_by=('lookahead_pid',))
+    pid_ki: float = P(0.0, 0.0, 10.0, "rad/(m s)", "lookahead_pid: integral gain", used_by=('lookahead_pid',))
+    pid_kd: float = P(0.4, 0.0, 5.0, "rad s/m", "lookahead_pid: derivative gain", used_by=('lookahead_pid',))
+    lookahead_k: float = P(1.5, 0.1, 5.0, "m/sqrt(m/s)", "lookahead_pid: corner when the front is nearer than k sqrt(v) (report: 1.5)", used_by=('lookahead_pid',))
+    arc_radius: float = P(0.0, 0.0, 5.0, "m", "corner_cut: arc radius; 0 = the desired distance (report)", used_by=('corner_cut',))
+    arc_kp: float = P(1.2, 0.0, 20.0, "rad/m", "corner_cut: proportional gain on the arc error", used_by=('corner_cut',))
+    arc_kd: float = P(0.25, 0.0, 5.0, "rad s/m", "corner_cut: derivative gain on the arc error", used_by=('corner_cut',))
+    pursuit_lookahead: float = P(0.45, 0.2, 5.0, "m", "pursuit: look-ahead at standstill", used_by=('pursuit',))
+    pursuit_lookahead_time: float = P(0.45, 0.0, 3.0, "s", "pursuit: look-ahead grows by speed x this", used_by=('pursuit',))
+    pursuit_lookahead_max: float = P(2.5, 0.3, 8.0, "m", "pursuit: look-ahead ceiling", used_by=('pursuit',))
+    pursuit_corner_lookahead: float = P(1.0, 0.0, 5.0, "m", "pursuit: look-ahead ceiling while a corner arc is within reach (0 = none); keeps fast turns on the arc", used_by=('pursuit',))
+    pursuit_angle_kp: float = P(0.0, 0.0, 5.0, "rad/rad", "pursuit: extra steering on the heading error to the path", used_by=('pursuit',))
+    door_gap: float = P(1.2, 0.0, 5.0, "m", "pursuit: a gap in the followed wall up to this wide is a doorway, driven past", used_by=('pursuit',))
+    convex_range: float = P(3.0, 0.5, 10.0, "m", "pursuit: a followed-wall end nearer than this is a convex corner to turn around", used_by=('pursuit',))
+    corner_speed: float = P(0.0, 0.0, car.MAX_SPEED_MPS, "m/s", "pursuit: speed limit while turning (0 = no limit)", used_by=('pursuit',))
     max_steering: float = P(car.MAX_STEERING_RAD, 0.05, 0.6, "rad", "steering limit")
     wheelbase: float = P(car.WHEELBASE_M, 0.1, 1.0, "m", "for R_turn = wheelbase / tan(max_steering)")
-    corner_turn: bool = P(True, doc="hard turn when the front wall is nearer than R_turn + desired_distance")
+    corner_turn: bool = P(True, doc="hard turn when the front wall is nearer than R_turn + desired_distance", used_by=('dual_mode',))
     walls_timeout: float = P(0.25, 0.05, 2.0, "s", "no walls for this long (on the scan clock): stop commanding")
 
 

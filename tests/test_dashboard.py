@@ -135,7 +135,8 @@ def test_every_scalar_parameter_of_every_service_gets_a_control_with_its_bounds(
                 else:
                     assert 0 < s.step <= (s.maximum - s.minimum) / 50
     c = {s.name: s for s in control_specs(ControllerParams)}
-    assert c["distance_kp"].kind == "slider" and c["distance_kp"].label == "distance_kp [rad/m]"
+    assert c["distance_kp"].kind == "slider" and c["distance_kp"].label == "Distance Kp [rad/m]"
+    assert c["pursuit_lookahead_time"].label == "Look-ahead per speed [s]"
     assert c["side"].kind == "dropdown" and c["side"].options == ("left", "right")
     assert c["corner_turn"].kind == "checkbox"
     sim = {s.name: s for s in control_specs(SimParams, choices={"map": ["a", "b"]})}
@@ -242,7 +243,7 @@ def test_param_panel_follows_the_service_without_echoing_requests():
         requests: list[tuple[str, dict]] = []
         panel = ParamPanel(server.gui, "controller", control_specs(ControllerParams), lambda s, c: requests.append((s, c)))
         panel.build(ControllerParams().model_dump(mode="json"))
-        values = ControllerParams(distance_kp=3.0, side="right", corner_turn=False).model_dump(mode="json")
+        values = ControllerParams(controller="dual_mode", distance_kp=3.0, side="right", corner_turn=False).model_dump(mode="json")
         panel.sync(values)
         assert panel.widgets["distance_kp"].value == 3.0
         assert panel.widgets["side"].value == "right"
@@ -252,11 +253,20 @@ def test_param_panel_follows_the_service_without_echoing_requests():
         if "pid_kp" in panel.widgets and "pursuit" in ControllerParams.model_json_schema()["properties"]["controller"].get("enum", []):
             panel.sync({**values, "controller": "pursuit"})
             assert not panel.widgets["pid_kp"].visible and panel.widgets["pursuit_lookahead"].visible
-            assert panel.widgets["distance_kp"].visible
+            # pursuit ignores the dual-mode gains: folded away under "unused", same value
+            assert not panel.widgets["distance_kp"].visible
+            assert panel.folded["distance_kp"].visible and panel.folded["distance_kp"].value == 3.0
+            assert not panel.folded["pursuit_lookahead"].visible
+            assert panel.widgets["speed"].visible and "speed" not in panel.folded
             panel.sync({**values, "controller": "lookahead_pid"})
             assert panel.widgets["pid_kp"].visible and not panel.widgets["pursuit_lookahead"].visible
-        panel.sync(values, error="angle_kp: Input should be less than or equal to 20")
-        assert "refused" in panel.status.content and "angle_kp" in panel.status.content
+        panel.sync(values, error="angle_kp: Input should be less than or equal to 20", error_fields=("angle_kp",))
+        assert panel.errors["angle_kp"].visible and "less than or equal" in panel.errors["angle_kp"].content
+        assert not panel.errors["distance_kp"].visible
+        panel.sync(values)  # a later accepted change clears it
+        assert not panel.errors["angle_kp"].visible and "live" in panel.status.content
+        panel.sync(values, error="speed: Input should be less than or equal to 5", error_fields=())
+        assert "refused" in panel.status.content and "speed" in panel.status.content
         panel.sync(None)
         assert "no answer" in panel.status.content
     finally:
@@ -290,7 +300,8 @@ def test_method_specific_parameters_are_scoped_to_their_method():
     specs = {s.name: s for s in control_specs(ControllerParams)}
     if "pid_kp" in specs:  # the lookahead_pid law's gains show only while it is selected
         assert specs["pid_kp"].only_for == ("controller", ("lookahead_pid",))
-    assert specs["distance_kp"].only_for is None
+    assert specs["distance_kp"].only_for == ("controller", ("dual_mode", "corner_cut"))  # from used_by
+    assert specs["speed"].only_for is None
 
 
 def test_combined_methods_show_the_parameters_of_each():
