@@ -21,14 +21,17 @@ import queue
 import threading
 import time
 import traceback
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import viser
 import zenoh
 
 from dashboard import geometry as geo
+from dashboard import presets
+from dashboard.auth import Sessions, load_or_create_token, session_seconds
 from dashboard.controls import ParamPanel, control_specs
 from dashboard.scene import COLORS, LAYERS, SceneView, yaw_wxyz
 from dashboard.state import LiveState, Snapshot
@@ -75,6 +78,22 @@ ESTOP_KEY_HTML = (
     "window.addEventListener('keydown',h,true);window.addEventListener('keyup',h,true);}"
     '"><small>space bar: E-STOP (outside text fields)</small>'
 )
+PAGE_JS_HTML = (
+    # Keeps E-STOP on screen whatever is scrolled or folded (fixed at the top left of the window),
+    # and masks the operator-token field. Same onerror trick as ESTOP_KEY_HTML; a MutationObserver
+    # re-applies both when viser re-renders the panel.
+    '<img src="data:image/gif;base64,x" alt="" style="display:none" onerror="'
+    "if(!window.__wfPage){window.__wfPage=1;"
+    "const fix=function(){"
+    "const b=Array.from(document.querySelectorAll('button')).find(function(b){return b.textContent.trim()==='E-STOP';});"
+    "if(b&&b.dataset.wfFixed!=='1'){b.dataset.wfFixed='1';b.style.position='fixed';b.style.top='10px';b.style.left='10px';"
+    "b.style.zIndex='1000';b.style.width='170px';b.style.height='56px';b.style.fontSize='20px';b.style.boxShadow='0 2px 8px rgba(0,0,0,.4)';}"
+    "document.querySelectorAll('label').forEach(function(l){if(l.textContent.trim()==='Operator token'){"
+    "const r=l.closest('.mantine-Flex-root');const i=r&&r.querySelector('input');"
+    "if(i&&i.type!=='password'){i.type='password';i.autocomplete='current-password';}}});};"
+    "fix();new MutationObserver(fix).observe(document.body,{childList:true,subtree:true});}"
+    '">'
+)
 FOLLOW_HEIGHT_M = 14.0
 PLACE_CHECK_S = 2.0
 """A placed car must appear at its new pose within this long, or the page says it did not."""
@@ -85,6 +104,21 @@ NICENESS = 10
 LEGEND = ("<small>scene: red scan points · green followed wall (light green: desired distance) · blue other side · "
           "orange front wall · grey other walls · yellow safety box (red when it fires) · black car, blue heading · "
           "cyan steering arc · purple trail · magenta corner / wall end</small>")
+
+
+@dataclass(eq=False)
+class ClientGui:
+    """One browser tab's own widgets: its view, and either the login form or the operator's controls."""
+
+    client: Any
+    view: Any = None
+    follow_height: Any = None
+    login: list = field(default_factory=list)
+    login_note: Any = None
+    operator: list = field(default_factory=list)
+    panels: dict = field(default_factory=dict)
+    sim_md: Any = None
+    session_md: Any = None
 
 
 def shipped_maps() -> list[str]:
@@ -131,6 +165,15 @@ class Dashboard:
         self._dragging = False
         self._placing: tuple[float, float, float] | None = None
         self._followed: dict[int, tuple] = {}
+        self._clients: dict[int, ClientGui] = {}
+        self._sim_text = "_no simulator seen_"
+        self._place_enabled = True
+        token = load_or_create_token()
+        self.sessions = Sessions(token.value, session_seconds())
+        if token.created:
+            self.node.log(f"operator token (printed this once; kept mode 0600 in {token.source}): {token.value}")
+        else:
+            self.node.log(f"operator token from {token.source}")
 
         for name, topic in LATEST.items():
             self.node.subscribe(topic, lambda m, name=name: self.state.put(name, m))
@@ -183,30 +226,18 @@ class Dashboard:
     # --- the page ---------------------------------------------------------------------------
 
     def _build_gui(self) -> None:
+        """What every browser sees, logged in or not: E-STOP (pressing it is allowed to everyone),
+        the status, health and plot. Everything that changes the car is built per client after
+        its operator login (``_on_connect`` / ``_login``)."""
         gui = self.server.gui
         gui.configure_theme(control_width="large", dark_mode=False, show_share_button=False)
-        self.estop_button = gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP,
+        self.estop_button = gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP, order=0,
                                            hint="zero speed at the mux's top priority, latched until released (space bar)")
-        self.release_button = gui.add_button("Release e-stop", color="green")
-        self.estop_md = gui.add_markdown("")
-        gui.add_html(ESTOP_KEY_HTML)
+        self.estop_md = gui.add_markdown("", order=1)
+        gui.add_html(ESTOP_KEY_HTML, order=2)
+        gui.add_html(PAGE_JS_HTML, order=3)
         self.estop_button.on_click(lambda _: self.press_estop())
-        self.release_button.on_click(lambda _: self.release_estop())
-
-        self.view = gui.add_dropdown("View", options=["follow car", "whole map", "free"], initial_value="follow car",
-                                     hint="follow car: the camera tracks the car (zoom with the wheel); whole map: top-down "
-                                          "over the map; free: the camera stays where you move it")
-        self.view.on_update(lambda _: self._view_changed())
-        self.follow_height = gui.add_slider("Follow height [m]", min=2.0, max=100.0, step=1.0, initial_value=FOLLOW_HEIGHT_M,
-                                            hint="camera height above the car in follow mode")
-        with gui.add_folder("Layers", expand_by_default=False):
-            self.layer_boxes = {}
-            for layer in LAYERS:
-                box = gui.add_checkbox(f"show {layer}", initial_value=True)
-                box.on_update(lambda e, layer=layer: self.scene.set_layer(layer, e.target.value))
-                self.layer_boxes[layer] = box
-            gui.add_markdown("<small>grid: 1 m cells, 5 m sections; black bar under the map: 5 m</small>")
-        with gui.add_folder("Status"):
+        with gui.add_folder("Status", order=60):
             self.status_md = gui.add_markdown("_waiting for the stack…_")
             gui.add_markdown(LEGEND)
             self.plot = gui.add_uplot(
@@ -215,39 +246,206 @@ class Dashboard:
                  {"label": "steering [rad]", "stroke": "#2850e6", "width": 2}),
                 title="last 20 s", scales={"x": {"time": False, "range": [-20.0, 0.0]}}, aspect=1.6,
             )
-        with gui.add_folder("Health", expand_by_default=True):
+        with gui.add_folder("Health", expand_by_default=True, order=61):
             self.health_md = gui.add_markdown("_no health reports yet_")
-        with gui.add_folder("Simulation", expand_by_default=True):
-            self.sim_md = gui.add_markdown("_no simulator seen_")
-            self.reset_button = gui.add_button("Reset car to start pose")
-            self.reset_button.on_click(lambda _: self._requests.put(("reset",)))
+        self.gizmo = None
+        self.server.scene.on_click(modifier="shift")(self._on_shift_click)
+        self.server.on_client_connect(self._on_connect)
+        self.server.on_client_disconnect(self._on_disconnect)
+
+    # --- per-client pages: the viewer's view, the login, the operator's controls ------------------
+
+    def _on_connect(self, client: Any) -> None:
+        cg = ClientGui(client)
+        self._clients[client.client_id] = cg
+        g = client.gui
+        cg.view = g.add_dropdown("View", options=["follow car", "whole map", "free"], initial_value="follow car", order=5,
+                                 hint="follow car: the camera tracks the car (zoom with the wheel); whole map: top-down "
+                                      "over the map; free: the camera stays where you move it")
+        cg.view.on_update(lambda _: self._view_changed(cg))
+        cg.follow_height = g.add_slider("Follow height [m]", min=2.0, max=100.0, step=1.0, initial_value=FOLLOW_HEIGHT_M,
+                                        order=6, hint="camera height above the car in follow mode")
+        self._show_login(cg, "")
+
+    def _on_disconnect(self, client: Any) -> None:
+        self.sessions.forget(client.client_id)
+        self._clients.pop(client.client_id, None)
+        self._followed.pop(client.client_id, None)
+
+    def _show_login(self, cg: "ClientGui", message: str) -> None:
+        g = cg.client.gui
+        with g.add_folder("Operator login", order=10) as folder:
+            note = g.add_markdown(message or "_viewing only: log in with the operator token to drive, tune or release the e-stop_")
+            token = g.add_text("Operator token", initial_value="", hint="printed once by the dashboard at its first start; "
+                               "also in the dashboard-token file of the state dir, or $WF_DASHBOARD_TOKEN")
+            button = g.add_button("Log in")
+        cg.login = [folder]
+        cg.login_note = note
+
+        def attempt(_event: Any) -> None:
+            ok, why = self.sessions.login(cg.client.client_id, token.value)
+            token.value = ""
+            if not ok:
+                self.node.reject(f"dashboard login refused ({self.sessions.failed} so far): {why}")
+                note.content = f"**⚠ {why}**"
+                return
+            self._login(cg)
+
+        button.on_click(attempt)
+
+    def _login(self, cg: "ClientGui") -> None:
+        for h in cg.login:
+            h.remove()
+        cg.login = []
+        g = cg.client.gui
+        snap = self.state.snapshot()
+        cid = cg.client.client_id
+        allowed = lambda: self.sessions.is_operator(cid)  # noqa: E731  (every action asks again)
+        h = cg.operator
+        with g.add_folder("Operator", order=20) as top:
+            h.append(top)
+            cg.session_md = g.add_markdown("")
+            logout = g.add_button("Log out")
+            logout.on_click(lambda _: self._logout(cg, "logged out"))
+            release = g.add_button("Release e-stop", color="green")
+            release.on_click(lambda _: self.release_estop() if allowed() else None)
+        with g.add_folder("Layers", expand_by_default=False, order=21) as layers:
+            h.append(layers)
+            for layer in LAYERS:
+                box = g.add_checkbox(f"show {layer}", initial_value=self.scene.layers[layer])
+                box.on_update(lambda e, layer=layer: self.scene.set_layer(layer, e.target.value) if allowed() else None)
+            g.add_markdown("<small>grid: 1 m cells, 5 m sections; black bar under the map: 5 m</small>")
+        with g.add_folder("Simulation", expand_by_default=True, order=30) as sim:
+            h.append(sim)
+            cg.sim_md = g.add_markdown(self._sim_text)
+            reset = g.add_button("Reset car to start pose")
+            reset.on_click(lambda _: self._requests.put(("reset",)) if allowed() else None)
             found = scenario_files()
-            self.scenario_text = gui.add_text("Scenario", initial_value=found[0] if found else "",
-                                              hint="a scenario YAML (schemas/scenario.py): map, start pose, obstacles, side, speed")
+            scenario_text = g.add_text("Scenario", initial_value=found[0] if found else "",
+                                       hint="a scenario YAML (schemas/scenario.py): map, start pose, obstacles, side, speed")
             if found:
-                self.scenario_pick = gui.add_dropdown("Known scenarios", options=found, initial_value=found[0])
-                self.scenario_pick.on_update(lambda e: setattr(self.scenario_text, "value", e.target.value) if e.client is not None else None)
-            self.scenario_button = gui.add_button("Load scenario")
-            self.scenario_button.on_click(lambda _: self._requests.put(("scenario", self.scenario_text.value)))
-            self.place_checkbox = gui.add_checkbox("Drag to place (start-pose gizmo)", initial_value=True)
-            self.place_checkbox.on_update(lambda _: self._gizmo_visibility())
-        self.panels: dict[str, ParamPanel] = {}
-        with gui.add_folder("Parameters"):
-            tabs = gui.add_tab_group()
+                pick = g.add_dropdown("Known scenarios", options=found, initial_value=found[0])
+                pick.on_update(lambda e: setattr(scenario_text, "value", e.target.value) if e.client is not None else None)
+            load = g.add_button("Load scenario")
+            load.on_click(lambda _: self._requests.put(("scenario", scenario_text.value)) if allowed() else None)
+            place = g.add_checkbox("Drag to place (start-pose gizmo)", initial_value=self._place_enabled)
+
+            def placing(e: Any) -> None:
+                if allowed():
+                    self._place_enabled = bool(e.target.value)
+                    self._gizmo_visibility()
+
+            place.on_update(placing)
+        with g.add_folder("Presets", expand_by_default=False, order=31) as pre:
+            h.append(pre)
+            self._build_presets(cg, allowed)
+        with g.add_folder("Parameters", order=40) as params:
+            h.append(params)
+            tabs = g.add_tab_group()
             for service in TUNED:
                 model = SERVICE_PARAMS[service]
                 choices = {"map": shipped_maps()} if service == "sim_bridge" else {}
                 with tabs.add_tab(service):
                     # host and port are read once at start; the reset counter is the Reset button
                     skip = {"dashboard": ("host", "port"), "sim_bridge": ("reset",)}.get(service, ())
-                    panel = ParamPanel(gui, service, control_specs(model, skip=skip, choices=choices), self._request_change)
-                    panel.build(model().model_dump(mode="json"))
-                    self.panels[service] = panel
-        self.gizmo = None
-        self.server.scene.on_click(modifier="shift")(self._on_shift_click)
+                    panel = ParamPanel(g, service, control_specs(model, skip=skip, choices=choices),
+                                       lambda svc, change: self._request_change(svc, change) if allowed() else None)
+                    panel.build(snap.params.get(service) or model().model_dump(mode="json"))
+                    panel.sync(snap.params.get(service), snap.param_errors.get(service, ""), service in snap.alive,
+                               snap.param_error_fields.get(service, ()))
+                    cg.panels[service] = panel
+        self._update_session(cg)
+
+    def _logout(self, cg: "ClientGui", why: str) -> None:
+        self.sessions.logout(cg.client.client_id)
+        for handle in cg.operator:
+            try:
+                handle.remove()
+            except Exception:
+                pass
+        cg.operator, cg.panels, cg.sim_md, cg.session_md = [], {}, None, None
+        if not cg.login:
+            self._show_login(cg, f"_{why}: viewing only_")
+
+    def _update_session(self, cg: "ClientGui") -> None:
+        if cg.session_md is not None:
+            left = self.sessions.remaining(cg.client.client_id)
+            cg.session_md.content = f"**operator** · session ends in {left / 60:.0f} min"
+
+    def _expire_sessions(self) -> None:
+        for cid in self.sessions.expired():
+            cg = self._clients.get(cid)
+            if cg is not None:
+                self._logout(cg, "session expired")
+        for cg in list(self._clients.values()):
+            self._update_session(cg)
+
+    def _operators(self) -> list["ClientGui"]:
+        return [cg for cg in list(self._clients.values()) if cg.panels and self.sessions.is_operator(cg.client.client_id)]
+
+    def _set_sim_text(self, text: str) -> None:
+        self._sim_text = text
+        for cg in self._operators():
+            if cg.sim_md is not None and cg.sim_md.content != text:
+                cg.sim_md.content = text
+
+    def _build_presets(self, cg: "ClientGui", allowed: Callable[[], bool]) -> None:
+        g = cg.client.gui
+        name = g.add_text("Preset name", initial_value="my preset", hint="saved as <state dir>/presets/<name>.json")
+        save = g.add_button("Save preset")
+        names = presets.list_presets()
+        pick = g.add_dropdown("Saved presets", options=names or ["(none)"], initial_value=(names or ["(none)"])[0])
+        load = g.add_button("Load preset")
+        reset = g.add_button("Reset all to defaults")
+        diff = g.add_button("Diff against defaults")
+        out = g.add_markdown("")
+
+        def on_save(_: Any) -> None:
+            if not allowed():
+                return
+            try:
+                path = presets.save_preset(name.value, {s: v for s, v in self.state.snapshot().params.items() if s in TUNED})
+            except presets.PresetError as exc:
+                out.content = f"**⚠ {exc}**"
+                return
+            found = presets.list_presets()
+            pick.options = found
+            pick.value = path.stem
+            out.content = f"saved **{path.stem}** ({path})"
+
+        def apply(target: dict, what: str) -> None:
+            sent = presets.changes(target, self.state.snapshot().params)
+            for service in ("controller", *[s for s in TUNED if s != "controller"]):  # the law first
+                if service in sent:
+                    self._request_change(service, sent[service])
+            out.content = f"{what}: sent {sum(map(len, sent.values()))} changes to {', '.join(sent) or 'no service'}" \
+                          " (each service validates; refusals show at the widgets)"
+
+        def on_load(_: Any) -> None:
+            if not allowed():
+                return
+            try:
+                apply(presets.load_preset(pick.value), f"loaded **{pick.value}**")
+            except presets.PresetError as exc:
+                out.content = f"**⚠ {exc}**"
+
+        def on_reset(_: Any) -> None:
+            if allowed():
+                apply(presets.defaults([s for s in TUNED if s != "sim_bridge"]), "defaults")
+
+        def on_diff(_: Any) -> None:
+            if allowed():
+                out.content = presets.diff_markdown({s: v for s, v in self.state.snapshot().params.items() if s in TUNED})
+
+        save.on_click(on_save)
+        load.on_click(on_load)
+        reset.on_click(on_reset)
+        diff.on_click(on_diff)
 
     def _on_shift_click(self, event: Any) -> None:
         """Shift+click on the ground: restart the simulated car there, keeping its start heading."""
+        if event.client is None or not self.sessions.is_operator(event.client.client_id):
+            return  # viewers may look, not place
         hit = ground_hit(event.ray_origin, event.ray_direction)
         if hit is None:
             return
@@ -258,7 +456,7 @@ class Dashboard:
 
     def _gizmo_visibility(self) -> None:
         if self.gizmo is not None:
-            self.gizmo.visible = bool(self.place_checkbox.value) and "sim_bridge" in self.state.snapshot().alive
+            self.gizmo.visible = self._place_enabled and "sim_bridge" in self.state.snapshot().alive
 
     def _ensure_gizmo(self, sim: dict) -> None:
         pos = (float(sim.get("start_x", 0.0)), float(sim.get("start_y", 0.0)), 0.0)
@@ -280,6 +478,9 @@ class Dashboard:
 
     def _on_gizmo(self, event: Any) -> None:
         self._dragging = event.phase != "end"
+        if event.phase == "end" and event.client is not None and not self.sessions.is_operator(event.client.client_id):
+            self._ensure_gizmo(self.state.params("sim_bridge") or {})  # a viewer's drag snaps back
+            return
         if event.phase == "end" and event.client is not None:
             x, y, _ = (float(v) for v in event.target.position)
             yaw = quat_yaw(np.asarray(event.target.wxyz))
@@ -440,24 +641,29 @@ class Dashboard:
                 if started - last_health >= 0.5:
                     last_health = started
                     self._update_health(snap)
+                    self._expire_sessions()
             except Exception as exc:
                 self._log_once("render", f"render failed: {exc!r}\n{traceback.format_exc()}")
             period = 1.0 / self.node.params.rate
             self.stop_event.wait(max(0.0, period - (time.monotonic() - started)))
 
-    def _view_changed(self) -> None:
-        if self.view.value == "whole map" and self.scene.map_view is not None:
-            self.scene.frame_camera(*self.scene.map_view)
+    def _view_changed(self, cg: ClientGui) -> None:
+        self._followed.pop(cg.client.client_id, None)
+        if cg.view.value == "whole map" and self.scene.map_view is not None:
+            self.scene.frame_camera(*self.scene.map_view, clients=[cg.client])
 
     def _follow(self, snap: Snapshot) -> None:
         """Keep every browser's camera straight above the car at the chosen height."""
         truth = snap.latest.get("truth")
-        if self.view.value != "follow car" or truth is None:
+        if truth is None:
             return
-        x, y, height = truth.pose.x, truth.pose.y, float(self.follow_height.value)
-        target = (round(x, 2), round(y, 2), height)
         clients = self.server.get_clients()
         for cid, client in clients.items():
+            cg = self._clients.get(cid)
+            if cg is None or cg.view is None or cg.view.value != "follow car":
+                continue
+            x, y, height = truth.pose.x, truth.pose.y, float(cg.follow_height.value)
+            target = (round(x, 2), round(y, 2), height)
             if self._followed.get(cid) == target:
                 continue
             self._followed[cid] = target
@@ -467,19 +673,20 @@ class Dashboard:
             del self._followed[cid]
 
     def _sync_params(self, snap: Snapshot) -> None:
-        for service, panel in self.panels.items():
-            panel.sync(snap.params.get(service), snap.param_errors.get(service, ""), service in snap.alive,
-                       snap.param_error_fields.get(service, ()))
+        for cg in self._operators():
+            for service, panel in list(cg.panels.items()):
+                panel.sync(snap.params.get(service), snap.param_errors.get(service, ""), service in snap.alive,
+                           snap.param_error_fields.get(service, ()))
         sim = snap.params.get("sim_bridge")
         if sim is not None:
             if sim.get("map") != self._map_param:
                 self._map_param = sim.get("map")
                 try:
                     self.scene.show_map(load_map(self._map_param))
-                    self.sim_md.content = (f"map **{self._map_param}**. Place the car: drag the blue start-pose gizmo "
-                                           "(release restarts there) or shift+click the map")
+                    self._set_sim_text(f"map **{self._map_param}**. Place the car: drag the blue start-pose gizmo "
+                                       "(release restarts there) or shift+click the map")
                 except (MapError, OSError, ValueError) as exc:
-                    self.sim_md.content = f"**⚠ map {self._map_param!r} cannot be shown:** {exc}"
+                    self._set_sim_text(f"**⚠ map {self._map_param!r} cannot be shown:** {exc}")
             self._ensure_gizmo(sim)
             self.scene.show_obstacles(sim.get("obstacles") or [])
         err = snap.param_errors.get("estop", "")
@@ -493,11 +700,11 @@ class Dashboard:
         truth = snap.latest.get("truth")
         if truth is not None and math.hypot(truth.pose.x - x, truth.pose.y - y) < 0.3:
             self._placing = None
-            self.sim_md.content = f"car placed at ({x:.2f}, {y:.2f}) on **{self._map_param}**"
+            self._set_sim_text(f"car placed at ({x:.2f}, {y:.2f}) on **{self._map_param}**")
         elif time.monotonic() > deadline:
             self._placing = None
-            self.sim_md.content = (f"**⚠ the simulator did not restart at ({x:.2f}, {y:.2f})**: inside a wall or off the map? "
-                                   "(the sim_bridge log says why)")
+            self._set_sim_text(f"**⚠ the simulator did not restart at ({x:.2f}, {y:.2f})**: inside a wall or off the map? "
+                               "(the sim_bridge log says why)")
 
     def _update_status(self, snap: Snapshot) -> None:
         self._check_placement(snap)

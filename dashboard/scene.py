@@ -204,14 +204,15 @@ class SceneView:
         self.map_view = (centre[0], centre[1], size)
         self.frame_camera(*self.map_view)
 
-    def frame_camera(self, cx: float, cy: float, size: float) -> None:
-        """Top-down: straight above the centre, high enough to see ``size`` metres."""
+    def frame_camera(self, cx: float, cy: float, size: float, clients: list | None = None) -> None:
+        """Top-down: straight above the centre, high enough to see ``size`` metres (every client's
+        camera, or only those of ``clients``)."""
         cam = self.server.initial_camera
         height = max(3.0, 0.55 * size / math.tan(math.radians(37.5)))
         cam.look_at = (cx, cy, 0.0)
         cam.position = (cx, cy - 1e-3 * height, height)
         cam.up = (0.0, 1.0, 0.0)
-        for client in self.server.get_clients().values():
+        for client in (self.server.get_clients().values() if clients is None else clients):
             client.camera.position = (cx, cy - 1e-3 * height, height)  # position first: it drags look_at along
             client.camera.look_at = (cx, cy, 0.0)
 

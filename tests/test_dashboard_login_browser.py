@@ -1,0 +1,126 @@
+"""The dashboard's operator login in headless Chromium against real services: a viewer sees the
+scene and can press E-STOP but has no control that changes the car; the token gives the controls;
+logout and session expiry take them away again; a wrong token is refused and counted in health."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from schemas.messages import ServiceHealth
+from schemas.topics import Topic
+from services.launcher import Launcher
+from services.runtime.client import StackClient
+from services.runtime.zenoh_config import ZenohSettings
+from tests.conftest import free_port
+from tests.dashboard_login import ENV, TOKEN, login, token_box
+from tests.test_dashboard_browser import CHROMIUM, CHROMIUM_ARGS, sync_api, wait_for
+
+NAMES = ["controller", "mux", "dashboard"]
+SESSION_S = 25.0
+OPERATOR_ONLY = ["Log out", "Release e-stop", "Reset car to start pose", "Load scenario", "Save preset", "Apply to perception"]
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory):
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    logs = tmp_path_factory.mktemp("login_logs")
+    state = tmp_path_factory.mktemp("login_state")
+    launcher = Launcher(names=NAMES, endpoint=endpoint, overrides={"dashboard": {"port": port}}, log_dir=str(logs), quiet=True,
+                        extra_env={**ENV, "WF_DASHBOARD_SESSION_S": str(SESSION_S), "WF_STATE_DIR": str(state)})
+    launcher.start()
+    stop = threading.Event()
+    reconciler = threading.Thread(target=lambda: [launcher.reconcile() for _ in iter(lambda: stop.wait(0.1), True)], daemon=True)
+    reconciler.start()
+    client = StackClient(ZenohSettings(mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"]))
+    try:
+        missing = client.wait_alive(NAMES, timeout=60)
+        if missing:
+            pytest.fail(f"services did not come up: {missing}; logs in {logs}")
+        yield {"url": f"http://127.0.0.1:{port}", "client": client, "logs": logs}
+    finally:
+        client.close()
+        stop.set()
+        launcher.stop()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
+def buttons(page) -> set[str]:
+    return {t.strip() for t in page.locator("button").all_inner_texts()}
+
+
+def open_page(browser, url):
+    page = browser.new_page(viewport={"width": 1280, "height": 800})
+    page.goto(url)
+    page.get_by_role("button", name="E-STOP").wait_for(timeout=60_000)  # a loaded 2-core machine loads slowly
+    page.get_by_role("button", name="Log in").wait_for(timeout=60_000)
+    return page
+
+
+def test_controls_appear_only_after_login_and_go_on_logout_and_expiry(stack, browser):
+    page = open_page(browser, stack["url"])
+    try:
+        seen = buttons(page)
+        assert "E-STOP" in seen
+        assert not set(OPERATOR_ONLY) & seen, f"a viewer sees operator controls: {set(OPERATOR_ONLY) & seen}"
+        assert page.get_by_text("Max range [m]", exact=True).count() == 0  # no parameter sliders
+        assert page.locator("label", has_text="Operator token").count() == 1
+        # the token field is masked
+        assert wait_for(lambda: token_box(page).get_attribute("type") == "password", timeout=5)
+
+        login(page)
+        seen = buttons(page)
+        assert set(OPERATOR_ONLY) <= seen, f"missing after login: {set(OPERATOR_ONLY) - seen}"
+        assert page.get_by_text("Max range [m]", exact=True).count() >= 1
+        assert page.get_by_role("button", name="Log in").count() == 0
+
+        # a second tab, not logged in, still sees no controls
+        other = open_page(browser, stack["url"])
+        try:
+            assert not set(OPERATOR_ONLY) & buttons(other)
+        finally:
+            other.close()
+
+        page.get_by_role("button", name="Log out").click()
+        page.get_by_role("button", name="Log in").wait_for(timeout=15_000)
+        assert not set(OPERATOR_ONLY) & buttons(page)
+        assert page.get_by_text("Max range [m]", exact=True).count() == 0
+
+        # expiry: log in again and wait the session out
+        time.sleep(1.1)  # one attempt per second per client
+        login(page)
+        started = time.monotonic()
+        page.get_by_role("button", name="Log in").wait_for(timeout=int((SESSION_S + 15) * 1000))
+        assert time.monotonic() - started >= SESSION_S - 3.0  # it lasted its session, then went
+        assert not set(OPERATOR_ONLY) & buttons(page)
+        assert page.get_by_text("session expired").count() >= 1
+    finally:
+        page.close()
+
+
+def test_a_wrong_token_is_refused_and_counted_in_health(stack, browser):
+    client = stack["client"]
+    health = client.tap(Topic("health/dashboard", ServiceHealth, 1.0, "queue"))
+    first = wait_for(lambda: health.latest, timeout=10)
+    assert first is not None
+    before = first.rejected
+    page = open_page(browser, stack["url"])
+    try:
+        token_box(page).fill(TOKEN[:-1] + "X")
+        page.get_by_role("button", name="Log in").click()
+        page.get_by_text("wrong token").first.wait_for(timeout=10_000)
+        assert not set(OPERATOR_ONLY) & buttons(page)
+        assert wait_for(lambda: (h := health.latest) is not None and h.rejected >= before + 1, timeout=10), \
+            "the failed login is not counted in the dashboard's health"
+    finally:
+        page.close()
