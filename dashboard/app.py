@@ -39,7 +39,7 @@ from schemas.messages import DriveCommand, ParamReply, ServiceHealth
 from schemas.params import SERVICE_PARAMS, DashboardParams
 from schemas.scenario import ScenarioError, load_scenario
 from schemas.topics import (
-    CONTROLLER_STATE, DRIVE_ESTOP, DRIVE_OUT, MUX_STATUS, SAFETY_STATUS, SCAN, TRUTH, WALLS,
+    CONTROLLER_STATE, DRIVE_ESTOP, DRIVE_OUT, DRIVE_TELEOP, MUX_STATUS, SAFETY_STATUS, SCAN, TRUTH, WALLS,
     Topic, alive_key, params_state_key,
 )
 from services.runtime.client import QUERY_TOTAL_S, query_params
@@ -87,12 +87,39 @@ PAGE_JS_HTML = (
     "const fix=function(){"
     "const b=Array.from(document.querySelectorAll('button')).find(function(b){return b.textContent.trim()==='E-STOP';});"
     "if(b&&b.dataset.wfFixed!=='1'){b.dataset.wfFixed='1';b.style.position='fixed';b.style.top='10px';b.style.left='10px';"
-    "b.style.zIndex='1000';b.style.width='170px';b.style.height='56px';b.style.fontSize='20px';b.style.boxShadow='0 2px 8px rgba(0,0,0,.4)';}"
+    "b.style.zIndex='2147483647';b.style.width='170px';b.style.height='56px';b.style.fontSize='20px';b.style.boxShadow='0 2px 8px rgba(0,0,0,.4)';}"
     "document.querySelectorAll('label').forEach(function(l){if(l.textContent.trim()==='Operator token'){"
     "const r=l.closest('.mantine-Flex-root');const i=r&&r.querySelector('input');"
     "if(i&&i.type!=='password'){i.type='password';i.autocomplete='current-password';}}});};"
     "fix();new MutationObserver(fix).observe(document.body,{childList:true,subtree:true});}"
     '">'
+)
+TELEOP_KEYS = {"up": ("ArrowUp", "KeyW"), "down": ("ArrowDown", "KeyS"), "left": ("ArrowLeft", "KeyA"), "right": ("ArrowRight", "KeyD")}
+TELEOP_BUTTONS = {"up": "teleop ↑", "down": "teleop ↓", "left": "teleop ←", "right": "teleop →"}
+TELEOP_HOLD_S = 0.3
+"""Dead-man: a key counts as held only while the page re-sends it (every 0.1 s); silence this long is release."""
+TELEOP_HZ = 20.0
+TELEOP_SPEED = 0.8
+"""m/s forward (half that backward) while the up (down) key is held."""
+TELEOP_KEY_HTML = (
+    # Keyboard teleop: only does anything where the operator enabled teleop (the page then has the
+    # "teleop" buttons). A held key clicks its button every 100 ms (the server's dead-man needs it
+    # re-sent); releasing it clicks "teleop stop". Outside text fields only.
+    '<img src="data:image/gif;base64,x" alt="" style="display:none" onerror="'
+    "if(!window.__wfTeleop){window.__wfTeleop=1;const held={};"
+    "const keys={up:['ArrowUp','KeyW'],down:['ArrowDown','KeyS'],left:['ArrowLeft','KeyA'],right:['ArrowRight','KeyD']};"
+    "const names={up:'teleop ↑',down:'teleop ↓',left:'teleop ←',right:'teleop →'};"
+    "const btn=function(t){return Array.from(document.querySelectorAll('button')).find(function(b){return b.textContent.trim()===t;});};"
+    "const which=function(code){for(const k in keys){if(keys[k].indexOf(code)>=0)return k;}return null;};"
+    "const h=function(e){const k=which(e.code);if(!k)return;const t=e.target;"
+    "if(t&&(t.isContentEditable||/^(INPUT|TEXTAREA|SELECT)$/.test(t.tagName)))return;if(!btn(names[k]))return;"
+    "e.preventDefault();e.stopPropagation();"
+    "if(e.type==='keydown'){if(!held[k]){held[k]=1;btn(names[k]).click();}}"
+    "else{delete held[k];const s=btn('teleop stop');if(s&&Object.keys(held).length===0)s.click();}};"
+    "setInterval(function(){for(const k in held){const b=btn(names[k]);if(b)b.click();else delete held[k];}},100);"
+    "window.addEventListener('keydown',h,true);window.addEventListener('keyup',h,true);"
+    "window.addEventListener('blur',function(){for(const k in held)delete held[k];const s=btn('teleop stop');if(s)s.click();});}"
+    '"><small>teleop (operator, when enabled): arrow keys / WASD, release to stop</small>'
 )
 FOLLOW_HEIGHT_M = 14.0
 PLACE_CHECK_S = 2.0
@@ -119,6 +146,10 @@ class ClientGui:
     panels: dict = field(default_factory=dict)
     sim_md: Any = None
     session_md: Any = None
+    teleop_md: Any = None
+    teleop_enable: Any = None
+    teleop_buttons: list = field(default_factory=list)
+    teleop_folder: Any = None
 
 
 def shipped_maps() -> list[str]:
@@ -179,6 +210,11 @@ class Dashboard:
             self.node.subscribe(topic, lambda m, name=name: self.state.put(name, m))
         self.node.subscribe(HEALTH_ALL, self.state.put_health, latest=False)
         self._estop_out = self.node.publisher(DRIVE_ESTOP)
+        self._teleop_out = self.node.publisher(DRIVE_TELEOP)
+        self._teleop_lock = threading.Lock()
+        self._teleop_owner: int | None = None
+        """The client whose operator enabled teleop (one at a time), None = teleop off."""
+        self._teleop_seen: dict[str, float] = {}
         self._estop_pressed = threading.Event()
         """Set by this dashboard's E-STOP, cleared by its Release: while set, re-asserted."""
         self._estop_lock = threading.Lock()
@@ -199,6 +235,7 @@ class Dashboard:
             threading.Thread(target=self._render_loop, name="dashboard-render", daemon=True),
             threading.Thread(target=self._request_loop, name="dashboard-requests", daemon=True),
             threading.Thread(target=self._estop_loop, name="dashboard-estop", daemon=True),
+            threading.Thread(target=self._teleop_loop, name="dashboard-teleop", daemon=True),
         ]
 
     @property
@@ -236,6 +273,7 @@ class Dashboard:
         self.estop_md = gui.add_markdown("", order=1)
         gui.add_html(ESTOP_KEY_HTML, order=2)
         gui.add_html(PAGE_JS_HTML, order=3)
+        gui.add_html(TELEOP_KEY_HTML, order=4)
         self.estop_button.on_click(lambda _: self.press_estop())
         with gui.add_folder("Status", order=60):
             self.status_md = gui.add_markdown("_waiting for the stack…_")
@@ -268,6 +306,9 @@ class Dashboard:
         self._show_login(cg, "")
 
     def _on_disconnect(self, client: Any) -> None:
+        with self._teleop_lock:
+            if self._teleop_owner == client.client_id:
+                self._teleop_owner = None
         self.sessions.forget(client.client_id)
         self._clients.pop(client.client_id, None)
         self._followed.pop(client.client_id, None)
@@ -309,6 +350,20 @@ class Dashboard:
             logout.on_click(lambda _: self._logout(cg, "logged out"))
             release = g.add_button("Release e-stop", color="green")
             release.on_click(lambda _: self.release_estop() if allowed() else None)
+        with g.add_folder("Teleop", expand_by_default=True, order=22) as tele:
+            h.append(tele)
+            cg.teleop_md = g.add_markdown("teleop: **off**")
+            enable = g.add_checkbox("Keyboard teleop", initial_value=False,
+                                    hint="drive/teleop outranks autonomy and safety: arrow keys / WASD drive, release = zero speed")
+            cg.teleop_buttons = []
+
+            def toggle(e: Any) -> None:
+                on = bool(e.target.value) and allowed()
+                self._set_teleop(cg, on)
+
+            enable.on_update(toggle)
+            cg.teleop_enable = enable
+            cg.teleop_folder = tele
         with g.add_folder("Layers", expand_by_default=False, order=21) as layers:
             h.append(layers)
             for layer in LAYERS:
@@ -356,7 +411,73 @@ class Dashboard:
                     cg.panels[service] = panel
         self._update_session(cg)
 
+    def _set_teleop(self, cg: "ClientGui", on: bool) -> None:
+        """Teleop on for this operator (one at a time): its buttons appear, the key handler uses
+        them; off: they go and the dashboard stops publishing drive/teleop (the mux times it out)."""
+        cid = cg.client.client_id
+        with self._teleop_lock:
+            if on and self._teleop_owner not in (None, cid):
+                on = False
+                cg.teleop_md.content = "teleop: **in use by another operator**"
+                cg.teleop_enable.value = False
+                return
+            self._teleop_owner = cid if on else (None if self._teleop_owner == cid else self._teleop_owner)
+            self._teleop_seen.clear()
+        for b in cg.teleop_buttons:
+            b.remove()
+        cg.teleop_buttons = []
+        if on:
+            g = cg.client.gui
+            with cg.teleop_folder:
+                for key, label in [*TELEOP_BUTTONS.items(), ("stop", "teleop stop")]:
+                    b = g.add_button(label)
+                    b.on_click(lambda _e, key=key: self._teleop_key(cid, key))
+                    cg.teleop_buttons.append(b)
+        cg.teleop_md.content = "**teleop ACTIVE**: arrow keys / WASD; release = stop" if on else "teleop: **off**"
+
+    def _teleop_key(self, cid: int, key: str) -> None:
+        if not self.sessions.is_operator(cid):
+            return
+        with self._teleop_lock:
+            if self._teleop_owner != cid:
+                return
+            if key == "stop":
+                self._teleop_seen.clear()
+            else:
+                self._teleop_seen[key] = time.monotonic()
+
+    def teleop_command(self, now: float) -> tuple[float, float]:
+        """(speed, steering) from the keys held within TELEOP_HOLD_S; nothing held: (0, 0)."""
+        with self._teleop_lock:
+            held = {k for k, t in self._teleop_seen.items() if now - t <= TELEOP_HOLD_S}
+        speed = TELEOP_SPEED * (("up" in held) - 0.5 * ("down" in held))
+        max_steer = float(self.state.params("controller").get("max_steering", 0.34)) if self.state.params("controller") else 0.34
+        steer = max_steer * (("left" in held) - ("right" in held))
+        return speed, steer
+
+    def _teleop_loop(self) -> None:
+        period = 1.0 / TELEOP_HZ
+        seq = 0
+        while not self.stop_event.wait(period):
+            with self._teleop_lock:
+                owner = self._teleop_owner
+            if owner is None:
+                continue
+            if not self.sessions.is_operator(owner) or owner not in self._clients:
+                with self._teleop_lock:
+                    self._teleop_owner = None
+                continue
+            speed, steer = self.teleop_command(time.monotonic())
+            seq += 1
+            stamp = max((getattr(m, "stamp", 0.0) for m in (self.state.get("scan"),) if m is not None), default=0.0)
+            try:
+                self._teleop_out.put(DriveCommand(stamp=stamp, seq=seq, source="dashboard", speed=speed, steering_angle=steer))
+            except Exception as exc:
+                self._log_once("teleop", f"teleop publish failed: {exc!r}")
+
     def _logout(self, cg: "ClientGui", why: str) -> None:
+        if self._teleop_owner == cg.client.client_id and cg.teleop_md is not None:
+            self._set_teleop(cg, False)
         self.sessions.logout(cg.client.client_id)
         for handle in cg.operator:
             try:

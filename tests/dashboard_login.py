@@ -13,7 +13,7 @@ def token_box(page):
         "xpath=ancestor::div[contains(@class,'mantine-Flex-root')][1]").locator("input").first
 
 
-def login(page, token: str = TOKEN, timeout_ms: int = 30_000) -> None:
+def login(page, token: str = TOKEN, timeout_ms: int = 90_000) -> None:
     """Type the token into the login form, press Log in and wait for the operator's controls."""
     page.get_by_role("button", name="Log in").wait_for(timeout=timeout_ms)
     token_box(page).fill(token)

@@ -16,12 +16,13 @@ import numpy as np
 import pytest
 
 from schemas.messages import DriveCommand
-from schemas.topics import DRIVE_OUT, DRIVE_TELEOP, SCAN, TRUTH
+from schemas.topics import CONTROLLER_STATE, DRIVE_OUT, DRIVE_TELEOP, SCAN, TRUTH
 from services.launcher import Launcher
 from services.runtime.client import StackClient
 from services.runtime.zenoh_config import ZenohSettings
 from sim_bridge.occupancy_map import load_map
 from tests.conftest import free_port
+from tests.dashboard_login import ENV, login
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [
@@ -51,7 +52,9 @@ def stack(tmp_path_factory):
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     logs = tmp_path_factory.mktemp("dashboard_logs")
-    launcher = Launcher(names=NAMES, endpoint=endpoint, overrides={"dashboard": {"port": port}}, log_dir=str(logs), quiet=True)
+    state = tmp_path_factory.mktemp("dashboard_state")
+    launcher = Launcher(names=NAMES, endpoint=endpoint, overrides={"dashboard": {"port": port}}, log_dir=str(logs), quiet=True,
+                        extra_env={**ENV, "WF_STATE_DIR": str(state)})
     launcher.start()
     stop = threading.Event()
 
@@ -80,6 +83,7 @@ def page(stack):
         page = browser.new_page(viewport={"width": 1400, "height": 900})
         page.goto(stack["url"])
         page.get_by_text("Mux winner").first.wait_for(timeout=30_000)
+        login(page)
         yield page
         browser.close()
 
@@ -119,27 +123,47 @@ def test_scene_renders_scan_points(stack, page, tmp_path):
     assert pixels, f"no scan points drawn: {count()} scan-coloured pixels (screenshot {tmp_path / 'scene.png'})"
 
 
-def test_moving_a_gain_slider_changes_the_controller(stack, page):
+def aim_distance(tap, seconds: float = 2.0) -> float:
+    """Median distance of the controller's aim point over the next ``seconds`` of controller/state."""
+    mark = len(tap.samples)
+    time.sleep(seconds)
+    d = [math.hypot(m.target_x, m.target_y) for _, m in list(tap.samples)[mark:] if math.isfinite(m.target_x) and math.isfinite(m.target_y)]
+    assert d, "no controller state with an aim point"
+    return float(np.median(d))
+
+
+def test_a_slider_of_the_active_law_changes_how_the_car_steers(stack, page):
+    """Under the default law (pursuit) the first controller sliders are pursuit's own; the
+    dual-mode gains are folded away as unused. Pushing Look-ahead to its top moves the point the
+    running controller steers at (controller/state) farther out, up to the look-ahead ceiling."""
     client = stack["client"]
     before = client.get_params("controller")
-    assert before.ok, before.reason
+    assert before.ok and before.values["controller"] == "pursuit", before
+    # no separate ceiling near corners, so the look-ahead alone decides where the car aims
+    assert client.set_params("controller", {"pursuit_corner_lookahead": 0.0}).ok
+    state = client.tap(CONTROLLER_STATE)
     page.get_by_role("tab", name="controller").click()
-    slider = control_for(page, "distance_kp [rad/m]")
+    page.get_by_text("Unused by the active control law").first.wait_for(timeout=10_000)
+    near = aim_distance(state)
+    slider = control_for(page, "Look-ahead [m]")
     thumb = slider.get_by_role("slider")
     thumb.scroll_into_view_if_needed()
     thumb.focus()
-    for _ in range(5):
-        thumb.press("ArrowRight")
-    expected = before.values["distance_kp"] + 0.5  # five steps of 0.1 (20 / 200)
+    thumb.press("End")  # the slider's maximum, 5 m
 
     def changed():
         reply = client.get_params("controller")
-        return reply.ok and abs(reply.values["distance_kp"] - expected) < 1e-6
+        return reply.ok and reply.values["pursuit_lookahead"] == 5.0
 
-    assert wait_for(changed, timeout=10), f"controller still has distance_kp={client.get_params('controller').values.get('distance_kp')}, expected {expected}"
+    assert wait_for(changed, timeout=10), f"controller still has pursuit_lookahead={client.get_params('controller').values.get('pursuit_lookahead')}"
+    far = aim_distance(state)
+    ceiling = before.values["pursuit_lookahead_max"]
+    assert far > near + 0.5 and far <= ceiling + 0.5, (near, far, ceiling)
     # the page follows a change made elsewhere (here: the command-line client)
-    assert client.set_params("controller", {"distance_kp": 2.0}).ok
-    assert wait_for(lambda: thumb.get_attribute("aria-valuenow") == "2", timeout=10), thumb.get_attribute("aria-valuenow")
+    assert client.set_params("controller", {"pursuit_lookahead": before.values["pursuit_lookahead"],
+                                            "pursuit_corner_lookahead": before.values["pursuit_corner_lookahead"]}).ok
+    assert wait_for(lambda: thumb.get_attribute("aria-valuenow") == str(before.values["pursuit_lookahead"]), timeout=10), \
+        thumb.get_attribute("aria-valuenow")
 
 
 def test_refused_value_shows_the_reason(stack, page):
@@ -154,6 +178,19 @@ def test_refused_value_shows_the_reason(stack, page):
     message.first.wait_for(timeout=10_000)
     text = message.first.locator("xpath=..").inner_text()
     assert "angle_kp" in text and "20" in text, text
+    # a refusal of one widget shows at that widget, and an accepted change clears it
+    speed = input_for(page, "Speed [m/s]")
+    speed.scroll_into_view_if_needed()
+    thumb = control_for(page, "Speed [m/s]").get_by_role("slider")
+    assert client.set_params("controller", {"speed": 1.0}).ok
+    box.fill("speed = 99")
+    page.get_by_role("button", name="Apply to controller").click()
+    at_widget = page.get_by_text("⚠ refused:")
+    at_widget.first.wait_for(timeout=10_000)
+    thumb.focus()
+    thumb.press("ArrowLeft")  # an accepted change of the same service
+    at_widget.first.wait_for(state="hidden", timeout=10_000)
+    assert client.set_params("controller", {"speed": 1.0}).ok
     assert client.get_params("controller").values["angle_kp"] == before
 
 
@@ -199,10 +236,11 @@ viewport={"width": 1200, "height": 800})
     try:
         second.goto(stack["url"])
         second.get_by_text("Mux winner").first.wait_for(timeout=30_000)
+        login(second)
         assert client.set_params("controller", {"desired_distance": 0.8}).ok
         for pg in (page, second):
             pg.get_by_role("tab", name="controller").click()
-            thumb = control_for(pg, "desired_distance [m]").get_by_role("slider")
+            thumb = control_for(pg, "Wall distance [m]").get_by_role("slider")
             assert wait_for(lambda: thumb.get_attribute("aria-valuenow") == "0.8", timeout=10), thumb.get_attribute("aria-valuenow")
         truth = client.tap(TRUTH)
         assert truth.event.wait(10)
@@ -268,3 +306,36 @@ def test_shift_click_places_the_car(stack, page):
     page.get_by_text("the simulator did not restart").first.wait_for(timeout=15_000)
     assert math.hypot(truth.latest.pose.x - car.x, truth.latest.pose.y - car.y) < 0.3
     assert client.set_params("controller", {"speed": 1.0}).ok
+
+
+def test_teleop_keys_drive_the_simulated_car_and_release_stops_it(stack, page):
+    """Off by default; an operator turns it on, holds the up arrow: drive/teleop from the page wins
+    the mux and the simulated car moves; release: zero speed (dead-man), and the car stops."""
+    client = stack["client"]
+    out = client.tap(DRIVE_OUT)
+    truth = client.tap(TRUTH)
+    assert truth.event.wait(10)
+    assert client.set_params("controller", {"speed": 0.0}).ok  # autonomy holds still: only teleop can move it
+    try:
+        page.get_by_text("teleop: off").first.wait_for(timeout=10_000)
+        assert page.get_by_role("button", name="teleop ↑").count() == 0
+        page.get_by_text("Keyboard teleop", exact=True).first.click()
+        page.get_by_text("teleop ACTIVE").first.wait_for(timeout=15_000)
+        assert wait_for(lambda: truth.latest is not None and abs(truth.latest.speed) < 0.05, timeout=15), truth.latest
+        start = truth.latest.pose
+        page.locator("canvas").first.hover()
+        page.keyboard.down("ArrowUp")
+        try:
+            moved = wait_for(lambda: math.hypot(truth.latest.pose.x - start.x, truth.latest.pose.y - start.y) > 0.3, timeout=20)
+            assert moved, f"the car did not move under teleop: {truth.latest.pose} from {start}"
+            assert any(m.source == "teleop" and m.speed > 0 for m in out.messages()[-40:])
+        finally:
+            page.keyboard.up("ArrowUp")
+        assert wait_for(lambda: (ms := out.messages()[-5:]) and all(m.source == "teleop" and m.speed == 0.0 for m in ms), timeout=10), \
+            [(m.source, m.speed) for m in out.messages()[-5:]]
+        assert wait_for(lambda: abs(truth.latest.speed) < 0.05, timeout=15), truth.latest
+        page.get_by_text("Keyboard teleop", exact=True).first.click()
+        page.get_by_text("teleop: off").first.wait_for(timeout=15_000)
+        assert wait_for(lambda: all(m.source != "teleop" for m in out.messages()[-5:]), timeout=10)
+    finally:
+        client.set_params("controller", {"speed": 1.0})

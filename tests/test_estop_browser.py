@@ -21,6 +21,7 @@ from services.launcher import Launcher
 from services.runtime.client import StackClient
 from services.runtime.zenoh_config import ZenohSettings
 from tests.conftest import free_port, wait_for
+from tests.dashboard_login import ENV, login
 
 sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
 from tests.test_dashboard_browser import CHROMIUM, CHROMIUM_ARGS  # noqa: E402  (skips the module without chromium)
@@ -37,7 +38,7 @@ def stack(tmp_path_factory):
     logs = tmp_path_factory.mktemp("estop_logs")
     state = tmp_path_factory.mktemp("estop_state")
     launcher = Launcher(names=NAMES, endpoint=endpoint, overrides={"dashboard": {"port": port}}, log_dir=str(logs), quiet=True,
-                        extra_env={"WF_STATE_DIR": str(state)})
+                        extra_env={**ENV, "WF_STATE_DIR": str(state)})
     launcher.start()
     stop = threading.Event()
 
@@ -76,10 +77,12 @@ def browser(stack):
         b.close()
 
 
-def open_page(browser, stack):
+def open_page(browser, stack, operator: bool = True):
     page = browser.new_page(viewport={"width": 1400, "height": 900})
     page.goto(stack["url"])
-    page.get_by_text("Mux winner").first.wait_for(timeout=30_000)
+    page.get_by_text("Mux winner").first.wait_for(timeout=90_000)  # a loaded 2-core machine renders slowly
+    if operator:
+        login(page)
     return page
 
 
@@ -162,6 +165,22 @@ def test_the_space_bar_presses_estop_and_never_release(stack, browser):
     assert latched(stack), "the space bar released the e-stop"
     release(stack, page)
     page.close()
+
+
+def test_a_viewer_presses_estop_but_only_an_operator_releases_it(stack, browser):
+    page = open_page(browser, stack, operator=False)
+    try:
+        assert wait_for(lambda: driving(stack), timeout=15)
+        page.locator("body").click(position={"x": 5, "y": 5})
+        page.keyboard.press("Space")
+        assert wait_for(lambda: latched(stack), timeout=10), "a viewer's space bar did not press E-STOP"
+        all_zero_from_estop(stack, 0.5)
+        assert page.get_by_role("button", name="Release e-stop").count() == 0
+        page.get_by_text("E-STOP LATCHED").first.wait_for(timeout=10_000)
+        login(page)
+        release(stack, page)
+    finally:
+        page.close()
 
 
 def test_a_dashboard_sigkill_and_restart_keeps_the_latch(stack, browser):
