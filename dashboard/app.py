@@ -79,14 +79,15 @@ ESTOP_KEY_HTML = (
     '"><small>space bar: E-STOP (outside text fields)</small>'
 )
 PAGE_JS_HTML = (
-    # Keeps E-STOP on screen whatever is scrolled or folded (fixed at the top left of the window),
+    # Keeps E-STOP on screen whatever is scrolled or folded (fixed at the lower left of the window,
+    # clear of the notifications at the top left and the axes at the bottom),
     # and masks the operator-token field. Same onerror trick as ESTOP_KEY_HTML; a MutationObserver
     # re-applies both when viser re-renders the panel.
     '<img src="data:image/gif;base64,x" alt="" style="display:none" onerror="'
     "if(!window.__wfPage){window.__wfPage=1;"
     "const fix=function(){"
     "const b=Array.from(document.querySelectorAll('button')).find(function(b){return b.textContent.trim()==='E-STOP';});"
-    "if(b&&b.dataset.wfFixed!=='1'){b.dataset.wfFixed='1';b.style.position='fixed';b.style.top='10px';b.style.left='10px';"
+    "if(b&&b.dataset.wfFixed!=='1'){b.dataset.wfFixed='1';b.style.position='fixed';b.style.bottom='64px';b.style.left='10px';"
     "b.style.zIndex='2147483647';b.style.width='170px';b.style.height='56px';b.style.fontSize='20px';b.style.boxShadow='0 2px 8px rgba(0,0,0,.4)';}"
     "document.querySelectorAll('label').forEach(function(l){if(l.textContent.trim()==='Operator token'){"
     "const r=l.closest('.mantine-Flex-root');const i=r&&r.querySelector('input');"

@@ -323,7 +323,7 @@ def test_teleop_keys_drive_the_simulated_car_and_release_stops_it(stack, page):
         page.get_by_text("teleop ACTIVE").first.wait_for(timeout=15_000)
         assert wait_for(lambda: truth.latest is not None and abs(truth.latest.speed) < 0.05, timeout=15), truth.latest
         start = truth.latest.pose
-        page.locator("canvas").first.hover()
+        page.locator("body").click(position={"x": 300, "y": 400})  # focus the page, outside any text field
         page.keyboard.down("ArrowUp")
         try:
             moved = wait_for(lambda: math.hypot(truth.latest.pose.x - start.x, truth.latest.pose.y - start.y) > 0.3, timeout=20)
