@@ -21,22 +21,25 @@ import queue
 import threading
 import time
 import traceback
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import viser
 import zenoh
 
 from dashboard import geometry as geo
+from dashboard import presets
+from dashboard.auth import Sessions, load_or_create_token, session_seconds
 from dashboard.controls import ParamPanel, control_specs
-from dashboard.scene import COLORS, SceneView, yaw_wxyz
+from dashboard.scene import COLORS, LAYERS, SceneView, yaw_wxyz
 from dashboard.state import LiveState, Snapshot
 from schemas.messages import DriveCommand, ParamReply, ServiceHealth
 from schemas.params import SERVICE_PARAMS, DashboardParams
 from schemas.scenario import ScenarioError, load_scenario
 from schemas.topics import (
-    CONTROLLER_STATE, DRIVE_ESTOP, DRIVE_OUT, MUX_STATUS, SAFETY_STATUS, SCAN, TRUTH, WALLS,
+    CONTROLLER_STATE, DRIVE_ESTOP, DRIVE_OUT, DRIVE_TELEOP, MUX_STATUS, SAFETY_STATUS, SCAN, TRUTH, WALLS,
     Topic, alive_key, params_state_key,
 )
 from services.runtime.client import QUERY_TOTAL_S, query_params
@@ -75,6 +78,50 @@ ESTOP_KEY_HTML = (
     "window.addEventListener('keydown',h,true);window.addEventListener('keyup',h,true);}"
     '"><small>space bar: E-STOP (outside text fields)</small>'
 )
+PAGE_JS_HTML = (
+    # Keeps E-STOP on screen whatever is scrolled or folded (fixed at the lower left of the window,
+    # clear of the notifications at the top left and the axes at the bottom),
+    # and masks the operator-token field. Same onerror trick as ESTOP_KEY_HTML; a MutationObserver
+    # re-applies both when viser re-renders the panel.
+    '<img src="data:image/gif;base64,x" alt="" style="display:none" onerror="'
+    "if(!window.__wfPage){window.__wfPage=1;"
+    "const fix=function(){"
+    "const b=Array.from(document.querySelectorAll('button')).find(function(b){return b.textContent.trim()==='E-STOP';});"
+    "if(b&&b.dataset.wfFixed!=='1'){b.dataset.wfFixed='1';b.style.position='fixed';b.style.bottom='64px';b.style.left='10px';"
+    "b.style.zIndex='2147483647';b.style.width='170px';b.style.height='56px';b.style.fontSize='20px';b.style.boxShadow='0 2px 8px rgba(0,0,0,.4)';}"
+    "document.querySelectorAll('label').forEach(function(l){if(l.textContent.trim()==='Operator token'){"
+    "const r=l.closest('.mantine-Flex-root');const i=r&&r.querySelector('input');"
+    "if(i&&i.type!=='password'){i.type='password';i.autocomplete='current-password';}}});};"
+    "fix();new MutationObserver(fix).observe(document.body,{childList:true,subtree:true});}"
+    '">'
+)
+TELEOP_KEYS = {"up": ("ArrowUp", "KeyW"), "down": ("ArrowDown", "KeyS"), "left": ("ArrowLeft", "KeyA"), "right": ("ArrowRight", "KeyD")}
+TELEOP_BUTTONS = {"up": "teleop ↑", "down": "teleop ↓", "left": "teleop ←", "right": "teleop →"}
+TELEOP_HOLD_S = 0.3
+"""Dead-man: a key counts as held only while the page re-sends it (every 0.1 s); silence this long is release."""
+TELEOP_HZ = 20.0
+TELEOP_SPEED = 0.8
+"""m/s forward (half that backward) while the up (down) key is held."""
+TELEOP_KEY_HTML = (
+    # Keyboard teleop: only does anything where the operator enabled teleop (the page then has the
+    # "teleop" buttons). A held key clicks its button every 100 ms (the server's dead-man needs it
+    # re-sent); releasing it clicks "teleop stop". Outside text fields only.
+    '<img src="data:image/gif;base64,x" alt="" style="display:none" onerror="'
+    "if(!window.__wfTeleop){window.__wfTeleop=1;const held={};"
+    "const keys={up:['ArrowUp','KeyW'],down:['ArrowDown','KeyS'],left:['ArrowLeft','KeyA'],right:['ArrowRight','KeyD']};"
+    "const names={up:'teleop ↑',down:'teleop ↓',left:'teleop ←',right:'teleop →'};"
+    "const btn=function(t){return Array.from(document.querySelectorAll('button')).find(function(b){return b.textContent.trim()===t;});};"
+    "const which=function(code){for(const k in keys){if(keys[k].indexOf(code)>=0)return k;}return null;};"
+    "const h=function(e){const k=which(e.code);if(!k)return;const t=e.target;"
+    "if(t&&(t.isContentEditable||/^(INPUT|TEXTAREA|SELECT)$/.test(t.tagName)))return;if(!btn(names[k]))return;"
+    "e.preventDefault();e.stopPropagation();"
+    "if(e.type==='keydown'){if(!held[k]){held[k]=1;btn(names[k]).click();}}"
+    "else{delete held[k];const s=btn('teleop stop');if(s&&Object.keys(held).length===0)s.click();}};"
+    "setInterval(function(){for(const k in held){const b=btn(names[k]);if(b)b.click();else delete held[k];}},100);"
+    "window.addEventListener('keydown',h,true);window.addEventListener('keyup',h,true);"
+    "window.addEventListener('blur',function(){for(const k in held)delete held[k];const s=btn('teleop stop');if(s)s.click();});}"
+    '"><small>teleop (operator, when enabled): arrow keys / WASD, release to stop</small>'
+)
 FOLLOW_HEIGHT_M = 14.0
 PLACE_CHECK_S = 2.0
 """A placed car must appear at its new pose within this long, or the page says it did not."""
@@ -85,6 +132,25 @@ NICENESS = 10
 LEGEND = ("<small>scene: red scan points · green followed wall (light green: desired distance) · blue other side · "
           "orange front wall · grey other walls · yellow safety box (red when it fires) · black car, blue heading · "
           "cyan steering arc · purple trail · magenta corner / wall end</small>")
+
+
+@dataclass(eq=False)
+class ClientGui:
+    """One browser tab's own widgets: its view, and either the login form or the operator's controls."""
+
+    client: Any
+    view: Any = None
+    follow_height: Any = None
+    login: list = field(default_factory=list)
+    login_note: Any = None
+    operator: list = field(default_factory=list)
+    panels: dict = field(default_factory=dict)
+    sim_md: Any = None
+    session_md: Any = None
+    teleop_md: Any = None
+    teleop_enable: Any = None
+    teleop_buttons: list = field(default_factory=list)
+    teleop_folder: Any = None
 
 
 def shipped_maps() -> list[str]:
@@ -131,11 +197,25 @@ class Dashboard:
         self._dragging = False
         self._placing: tuple[float, float, float] | None = None
         self._followed: dict[int, tuple] = {}
+        self._clients: dict[int, ClientGui] = {}
+        self._sim_text = "_no simulator seen_"
+        self._place_enabled = True
+        token = load_or_create_token()
+        self.sessions = Sessions(token.value, session_seconds())
+        if token.created:
+            self.node.log(f"operator token (printed this once; kept mode 0600 in {token.source}): {token.value}")
+        else:
+            self.node.log(f"operator token from {token.source}")
 
         for name, topic in LATEST.items():
             self.node.subscribe(topic, lambda m, name=name: self.state.put(name, m))
         self.node.subscribe(HEALTH_ALL, self.state.put_health, latest=False)
         self._estop_out = self.node.publisher(DRIVE_ESTOP)
+        self._teleop_out = self.node.publisher(DRIVE_TELEOP)
+        self._teleop_lock = threading.Lock()
+        self._teleop_owner: int | None = None
+        """The client whose operator enabled teleop (one at a time), None = teleop off."""
+        self._teleop_seen: dict[str, float] = {}
         self._estop_pressed = threading.Event()
         """Set by this dashboard's E-STOP, cleared by its Release: while set, re-asserted."""
         self._estop_lock = threading.Lock()
@@ -156,6 +236,7 @@ class Dashboard:
             threading.Thread(target=self._render_loop, name="dashboard-render", daemon=True),
             threading.Thread(target=self._request_loop, name="dashboard-requests", daemon=True),
             threading.Thread(target=self._estop_loop, name="dashboard-estop", daemon=True),
+            threading.Thread(target=self._teleop_loop, name="dashboard-teleop", daemon=True),
         ]
 
     @property
@@ -183,22 +264,19 @@ class Dashboard:
     # --- the page ---------------------------------------------------------------------------
 
     def _build_gui(self) -> None:
+        """What every browser sees, logged in or not: E-STOP (pressing it is allowed to everyone),
+        the status, health and plot. Everything that changes the car is built per client after
+        its operator login (``_on_connect`` / ``_login``)."""
         gui = self.server.gui
         gui.configure_theme(control_width="large", dark_mode=False, show_share_button=False)
-        self.estop_button = gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP,
+        self.estop_button = gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP, order=0,
                                            hint="zero speed at the mux's top priority, latched until released (space bar)")
-        self.release_button = gui.add_button("Release e-stop", color="green")
-        self.estop_md = gui.add_markdown("")
-        gui.add_html(ESTOP_KEY_HTML)
+        self.estop_md = gui.add_markdown("", order=1)
+        gui.add_html(ESTOP_KEY_HTML, order=2)
+        gui.add_html(PAGE_JS_HTML, order=3)
+        gui.add_html(TELEOP_KEY_HTML, order=4)
         self.estop_button.on_click(lambda _: self.press_estop())
-        self.release_button.on_click(lambda _: self.release_estop())
-
-        self.view = gui.add_dropdown("View", options=["follow car", "whole map"], initial_value="follow car",
-                                     hint="follow car: the camera tracks the car (zoom with the wheel); whole map: fixed top-down view")
-        self.view.on_update(lambda _: self._view_changed())
-        self.follow_height = gui.add_slider("Follow height [m]", min=2.0, max=100.0, step=1.0, initial_value=FOLLOW_HEIGHT_M,
-                                            hint="camera height above the car in follow mode")
-        with gui.add_folder("Status"):
+        with gui.add_folder("Status", order=60):
             self.status_md = gui.add_markdown("_waiting for the stack…_")
             gui.add_markdown(LEGEND)
             self.plot = gui.add_uplot(
@@ -207,39 +285,289 @@ class Dashboard:
                  {"label": "steering [rad]", "stroke": "#2850e6", "width": 2}),
                 title="last 20 s", scales={"x": {"time": False, "range": [-20.0, 0.0]}}, aspect=1.6,
             )
-        with gui.add_folder("Health", expand_by_default=True):
+        with gui.add_folder("Health", expand_by_default=True, order=61):
             self.health_md = gui.add_markdown("_no health reports yet_")
-        with gui.add_folder("Simulation", expand_by_default=True):
-            self.sim_md = gui.add_markdown("_no simulator seen_")
-            self.reset_button = gui.add_button("Reset car to start pose")
-            self.reset_button.on_click(lambda _: self._requests.put(("reset",)))
+        self.gizmo = None
+        self.server.scene.on_click(modifier="shift")(self._on_shift_click)
+        self.server.on_client_connect(self._on_connect)
+        self.server.on_client_disconnect(self._on_disconnect)
+
+    # --- per-client pages: the viewer's view, the login, the operator's controls ------------------
+
+    def _on_connect(self, client: Any) -> None:
+        cg = ClientGui(client)
+        self._clients[client.client_id] = cg
+        g = client.gui
+        cg.view = g.add_dropdown("View", options=["follow car", "whole map", "free"], initial_value="follow car", order=5,
+                                 hint="follow car: the camera tracks the car (zoom with the wheel); whole map: top-down "
+                                      "over the map; free: the camera stays where you move it")
+        cg.view.on_update(lambda _: self._view_changed(cg))
+        cg.follow_height = g.add_slider("Follow height [m]", min=2.0, max=100.0, step=1.0, initial_value=FOLLOW_HEIGHT_M,
+                                        order=6, hint="camera height above the car in follow mode")
+        self._show_login(cg, "")
+
+    def _on_disconnect(self, client: Any) -> None:
+        with self._teleop_lock:
+            if self._teleop_owner == client.client_id:
+                self._teleop_owner = None
+        self.sessions.forget(client.client_id)
+        self._clients.pop(client.client_id, None)
+        self._followed.pop(client.client_id, None)
+
+    def _show_login(self, cg: "ClientGui", message: str) -> None:
+        g = cg.client.gui
+        with g.add_folder("Operator login", order=10) as folder:
+            note = g.add_markdown(message or "_viewing only: log in with the operator token to drive, tune or release the e-stop_")
+            token = g.add_text("Operator token", initial_value="", hint="printed once by the dashboard at its first start; "
+                               "also in the dashboard-token file of the state dir, or $WF_DASHBOARD_TOKEN")
+            button = g.add_button("Log in")
+        cg.login = [folder]
+        cg.login_note = note
+
+        def attempt(_event: Any) -> None:
+            ok, why = self.sessions.login(cg.client.client_id, token.value)
+            token.value = ""
+            if not ok:
+                self.node.reject(f"dashboard login refused ({self.sessions.failed} so far): {why}")
+                note.content = f"**⚠ {why}**"
+                return
+            self._login(cg)
+
+        button.on_click(attempt)
+
+    def _login(self, cg: "ClientGui") -> None:
+        for h in cg.login:
+            h.remove()
+        cg.login = []
+        g = cg.client.gui
+        snap = self.state.snapshot()
+        cid = cg.client.client_id
+        allowed = lambda: self.sessions.is_operator(cid)  # noqa: E731  (every action asks again)
+        h = cg.operator
+        with g.add_folder("Operator", order=20) as top:
+            h.append(top)
+            cg.session_md = g.add_markdown("")
+            logout = g.add_button("Log out")
+            logout.on_click(lambda _: self._logout(cg, "logged out"))
+            release = g.add_button("Release e-stop", color="green")
+            release.on_click(lambda _: self.release_estop() if allowed() else None)
+        with g.add_folder("Teleop", expand_by_default=True, order=22) as tele:
+            h.append(tele)
+            cg.teleop_md = g.add_markdown("teleop: **off**")
+            enable = g.add_checkbox("Keyboard teleop", initial_value=False,
+                                    hint="drive/teleop outranks autonomy and safety: arrow keys / WASD drive, release = zero speed")
+            cg.teleop_buttons = []
+
+            def toggle(e: Any) -> None:
+                on = bool(e.target.value) and allowed()
+                self._set_teleop(cg, on)
+
+            enable.on_update(toggle)
+            cg.teleop_enable = enable
+            cg.teleop_folder = tele
+        with g.add_folder("Layers", expand_by_default=False, order=21) as layers:
+            h.append(layers)
+            for layer in LAYERS:
+                box = g.add_checkbox(f"show {layer}", initial_value=self.scene.layers[layer])
+                box.on_update(lambda e, layer=layer: self.scene.set_layer(layer, e.target.value) if allowed() else None)
+            g.add_markdown("<small>grid: 1 m cells, 5 m sections; black bar under the map: 5 m</small>")
+        with g.add_folder("Simulation", expand_by_default=True, order=30) as sim:
+            h.append(sim)
+            cg.sim_md = g.add_markdown(self._sim_text)
+            reset = g.add_button("Reset car to start pose")
+            reset.on_click(lambda _: self._requests.put(("reset",)) if allowed() else None)
             found = scenario_files()
-            self.scenario_text = gui.add_text("Scenario", initial_value=found[0] if found else "",
-                                              hint="a scenario YAML (schemas/scenario.py): map, start pose, obstacles, side, speed")
+            scenario_text = g.add_text("Scenario", initial_value=found[0] if found else "",
+                                       hint="a scenario YAML (schemas/scenario.py): map, start pose, obstacles, side, speed")
             if found:
-                self.scenario_pick = gui.add_dropdown("Known scenarios", options=found, initial_value=found[0])
-                self.scenario_pick.on_update(lambda e: setattr(self.scenario_text, "value", e.target.value) if e.client is not None else None)
-            self.scenario_button = gui.add_button("Load scenario")
-            self.scenario_button.on_click(lambda _: self._requests.put(("scenario", self.scenario_text.value)))
-            self.place_checkbox = gui.add_checkbox("Drag to place (start-pose gizmo)", initial_value=True)
-            self.place_checkbox.on_update(lambda _: self._gizmo_visibility())
-        self.panels: dict[str, ParamPanel] = {}
-        with gui.add_folder("Parameters"):
-            tabs = gui.add_tab_group()
+                pick = g.add_dropdown("Known scenarios", options=found, initial_value=found[0])
+                pick.on_update(lambda e: setattr(scenario_text, "value", e.target.value) if e.client is not None else None)
+            load = g.add_button("Load scenario")
+            load.on_click(lambda _: self._requests.put(("scenario", scenario_text.value)) if allowed() else None)
+            place = g.add_checkbox("Drag to place (start-pose gizmo)", initial_value=self._place_enabled)
+
+            def placing(e: Any) -> None:
+                if allowed():
+                    self._place_enabled = bool(e.target.value)
+                    self._gizmo_visibility()
+
+            place.on_update(placing)
+        with g.add_folder("Presets", expand_by_default=False, order=31) as pre:
+            h.append(pre)
+            self._build_presets(cg, allowed)
+        with g.add_folder("Parameters", order=40) as params:
+            h.append(params)
+            tabs = g.add_tab_group()
             for service in TUNED:
                 model = SERVICE_PARAMS[service]
                 choices = {"map": shipped_maps()} if service == "sim_bridge" else {}
                 with tabs.add_tab(service):
                     # host and port are read once at start; the reset counter is the Reset button
                     skip = {"dashboard": ("host", "port"), "sim_bridge": ("reset",)}.get(service, ())
-                    panel = ParamPanel(gui, service, control_specs(model, skip=skip, choices=choices), self._request_change)
-                    panel.build(model().model_dump(mode="json"))
-                    self.panels[service] = panel
-        self.gizmo = None
-        self.server.scene.on_click(modifier="shift")(self._on_shift_click)
+                    panel = ParamPanel(g, service, control_specs(model, skip=skip, choices=choices),
+                                       lambda svc, change: self._request_change(svc, change) if allowed() else None)
+                    panel.build(snap.params.get(service) or model().model_dump(mode="json"))
+                    panel.sync(snap.params.get(service), snap.param_errors.get(service, ""), service in snap.alive,
+                               snap.param_error_fields.get(service, ()))
+                    cg.panels[service] = panel
+        self._update_session(cg)
+
+    def _set_teleop(self, cg: "ClientGui", on: bool) -> None:
+        """Teleop on for this operator (one at a time): its buttons appear, the key handler uses
+        them; off: they go and the dashboard stops publishing drive/teleop (the mux times it out)."""
+        cid = cg.client.client_id
+        with self._teleop_lock:
+            if on and self._teleop_owner not in (None, cid):
+                on = False
+                cg.teleop_md.content = "teleop: **in use by another operator**"
+                cg.teleop_enable.value = False
+                return
+            self._teleop_owner = cid if on else (None if self._teleop_owner == cid else self._teleop_owner)
+            self._teleop_seen.clear()
+        for b in cg.teleop_buttons:
+            b.remove()
+        cg.teleop_buttons = []
+        if on:
+            g = cg.client.gui
+            with cg.teleop_folder:
+                for key, label in [*TELEOP_BUTTONS.items(), ("stop", "teleop stop")]:
+                    b = g.add_button(label)
+                    b.on_click(lambda _e, key=key: self._teleop_key(cid, key))
+                    cg.teleop_buttons.append(b)
+        cg.teleop_md.content = "**teleop ACTIVE**: arrow keys / WASD; release = stop" if on else "teleop: **off**"
+
+    def _teleop_key(self, cid: int, key: str) -> None:
+        if not self.sessions.is_operator(cid):
+            return
+        with self._teleop_lock:
+            if self._teleop_owner != cid:
+                return
+            if key == "stop":
+                self._teleop_seen.clear()
+            else:
+                self._teleop_seen[key] = time.monotonic()
+
+    def teleop_command(self, now: float) -> tuple[float, float]:
+        """(speed, steering) from the keys held within TELEOP_HOLD_S; nothing held: (0, 0)."""
+        with self._teleop_lock:
+            held = {k for k, t in self._teleop_seen.items() if now - t <= TELEOP_HOLD_S}
+        speed = TELEOP_SPEED * (("up" in held) - 0.5 * ("down" in held))
+        max_steer = float(self.state.params("controller").get("max_steering", 0.34)) if self.state.params("controller") else 0.34
+        steer = max_steer * (("left" in held) - ("right" in held))
+        return speed, steer
+
+    def _teleop_loop(self) -> None:
+        period = 1.0 / TELEOP_HZ
+        seq = 0
+        while not self.stop_event.wait(period):
+            with self._teleop_lock:
+                owner = self._teleop_owner
+            if owner is None:
+                continue
+            if not self.sessions.is_operator(owner) or owner not in self._clients:
+                with self._teleop_lock:
+                    self._teleop_owner = None
+                continue
+            speed, steer = self.teleop_command(time.monotonic())
+            seq += 1
+            stamp = max((getattr(m, "stamp", 0.0) for m in (self.state.get("scan"),) if m is not None), default=0.0)
+            try:
+                self._teleop_out.put(DriveCommand(stamp=stamp, seq=seq, source="dashboard", speed=speed, steering_angle=steer))
+            except Exception as exc:
+                self._log_once("teleop", f"teleop publish failed: {exc!r}")
+
+    def _logout(self, cg: "ClientGui", why: str) -> None:
+        if self._teleop_owner == cg.client.client_id and cg.teleop_md is not None:
+            self._set_teleop(cg, False)
+        self.sessions.logout(cg.client.client_id)
+        for handle in cg.operator:
+            try:
+                handle.remove()
+            except Exception:
+                pass
+        cg.operator, cg.panels, cg.sim_md, cg.session_md = [], {}, None, None
+        if not cg.login:
+            self._show_login(cg, f"_{why}: viewing only_")
+
+    def _update_session(self, cg: "ClientGui") -> None:
+        if cg.session_md is not None:
+            left = self.sessions.remaining(cg.client.client_id)
+            cg.session_md.content = f"**operator** · session ends in {left / 60:.0f} min"
+
+    def _expire_sessions(self) -> None:
+        for cid in self.sessions.expired():
+            cg = self._clients.get(cid)
+            if cg is not None:
+                self._logout(cg, "session expired")
+        for cg in list(self._clients.values()):
+            self._update_session(cg)
+
+    def _operators(self) -> list["ClientGui"]:
+        return [cg for cg in list(self._clients.values()) if cg.panels and self.sessions.is_operator(cg.client.client_id)]
+
+    def _set_sim_text(self, text: str) -> None:
+        self._sim_text = text
+        for cg in self._operators():
+            if cg.sim_md is not None and cg.sim_md.content != text:
+                cg.sim_md.content = text
+
+    def _build_presets(self, cg: "ClientGui", allowed: Callable[[], bool]) -> None:
+        g = cg.client.gui
+        name = g.add_text("Preset name", initial_value="my preset", hint="saved as <state dir>/presets/<name>.json")
+        save = g.add_button("Save preset")
+        names = presets.list_presets()
+        pick = g.add_dropdown("Saved presets", options=names or ["(none)"], initial_value=(names or ["(none)"])[0])
+        load = g.add_button("Load preset")
+        reset = g.add_button("Reset all to defaults")
+        diff = g.add_button("Diff against defaults")
+        out = g.add_markdown("")
+
+        def on_save(_: Any) -> None:
+            if not allowed():
+                return
+            try:
+                path = presets.save_preset(name.value, {s: v for s, v in self.state.snapshot().params.items() if s in TUNED})
+            except presets.PresetError as exc:
+                out.content = f"**⚠ {exc}**"
+                return
+            found = presets.list_presets()
+            pick.options = found
+            pick.value = path.stem
+            out.content = f"saved **{path.stem}** ({path})"
+
+        def apply(target: dict, what: str) -> None:
+            sent = presets.changes(target, self.state.snapshot().params)
+            for service in ("controller", *[s for s in TUNED if s != "controller"]):  # the law first
+                if service in sent:
+                    self._request_change(service, sent[service])
+            out.content = f"{what}: sent {sum(map(len, sent.values()))} changes to {', '.join(sent) or 'no service'}" \
+                          " (each service validates; refusals show at the widgets)"
+
+        def on_load(_: Any) -> None:
+            if not allowed():
+                return
+            try:
+                apply(presets.load_preset(pick.value), f"loaded **{pick.value}**")
+            except presets.PresetError as exc:
+                out.content = f"**⚠ {exc}**"
+
+        def on_reset(_: Any) -> None:
+            if allowed():
+                apply(presets.defaults([s for s in TUNED if s != "sim_bridge"]), "defaults")
+
+        def on_diff(_: Any) -> None:
+            if allowed():
+                out.content = presets.diff_markdown({s: v for s, v in self.state.snapshot().params.items() if s in TUNED})
+
+        save.on_click(on_save)
+        load.on_click(on_load)
+        reset.on_click(on_reset)
+        diff.on_click(on_diff)
 
     def _on_shift_click(self, event: Any) -> None:
         """Shift+click on the ground: restart the simulated car there, keeping its start heading."""
+        if event.client is None or not self.sessions.is_operator(event.client.client_id):
+            return  # viewers may look, not place
         hit = ground_hit(event.ray_origin, event.ray_direction)
         if hit is None:
             return
@@ -250,7 +578,7 @@ class Dashboard:
 
     def _gizmo_visibility(self) -> None:
         if self.gizmo is not None:
-            self.gizmo.visible = bool(self.place_checkbox.value) and "sim_bridge" in self.state.snapshot().alive
+            self.gizmo.visible = self._place_enabled and "sim_bridge" in self.state.snapshot().alive
 
     def _ensure_gizmo(self, sim: dict) -> None:
         pos = (float(sim.get("start_x", 0.0)), float(sim.get("start_y", 0.0)), 0.0)
@@ -272,6 +600,9 @@ class Dashboard:
 
     def _on_gizmo(self, event: Any) -> None:
         self._dragging = event.phase != "end"
+        if event.phase == "end" and event.client is not None and not self.sessions.is_operator(event.client.client_id):
+            self._ensure_gizmo(self.state.params("sim_bridge") or {})  # a viewer's drag snaps back
+            return
         if event.phase == "end" and event.client is not None:
             x, y, _ = (float(v) for v in event.target.position)
             yaw = quat_yaw(np.asarray(event.target.wxyz))
@@ -356,7 +687,7 @@ class Dashboard:
                 self.state.set_params(service, reply.values)
                 self.state.set_param_error(where, "")
             else:
-                self.state.set_param_error(where, reply.reason or "refused")
+                self.state.set_param_error(where, reply.reason or "refused", tuple(change) if where == service else ())
                 if reply.values:
                     self.state.set_params(service, reply.values)
         elif kind == "release":
@@ -432,24 +763,29 @@ class Dashboard:
                 if started - last_health >= 0.5:
                     last_health = started
                     self._update_health(snap)
+                    self._expire_sessions()
             except Exception as exc:
                 self._log_once("render", f"render failed: {exc!r}\n{traceback.format_exc()}")
             period = 1.0 / self.node.params.rate
             self.stop_event.wait(max(0.0, period - (time.monotonic() - started)))
 
-    def _view_changed(self) -> None:
-        if self.view.value == "whole map" and self.scene.map_view is not None:
-            self.scene.frame_camera(*self.scene.map_view)
+    def _view_changed(self, cg: ClientGui) -> None:
+        self._followed.pop(cg.client.client_id, None)
+        if cg.view.value == "whole map" and self.scene.map_view is not None:
+            self.scene.frame_camera(*self.scene.map_view, clients=[cg.client])
 
     def _follow(self, snap: Snapshot) -> None:
         """Keep every browser's camera straight above the car at the chosen height."""
         truth = snap.latest.get("truth")
-        if self.view.value != "follow car" or truth is None:
+        if truth is None:
             return
-        x, y, height = truth.pose.x, truth.pose.y, float(self.follow_height.value)
-        target = (round(x, 2), round(y, 2), height)
         clients = self.server.get_clients()
         for cid, client in clients.items():
+            cg = self._clients.get(cid)
+            if cg is None or cg.view is None or cg.view.value != "follow car":
+                continue
+            x, y, height = truth.pose.x, truth.pose.y, float(cg.follow_height.value)
+            target = (round(x, 2), round(y, 2), height)
             if self._followed.get(cid) == target:
                 continue
             self._followed[cid] = target
@@ -459,18 +795,20 @@ class Dashboard:
             del self._followed[cid]
 
     def _sync_params(self, snap: Snapshot) -> None:
-        for service, panel in self.panels.items():
-            panel.sync(snap.params.get(service), snap.param_errors.get(service, ""), service in snap.alive)
+        for cg in self._operators():
+            for service, panel in list(cg.panels.items()):
+                panel.sync(snap.params.get(service), snap.param_errors.get(service, ""), service in snap.alive,
+                           snap.param_error_fields.get(service, ()))
         sim = snap.params.get("sim_bridge")
         if sim is not None:
             if sim.get("map") != self._map_param:
                 self._map_param = sim.get("map")
                 try:
                     self.scene.show_map(load_map(self._map_param))
-                    self.sim_md.content = (f"map **{self._map_param}**. Place the car: drag the blue start-pose gizmo "
-                                           "(release restarts there) or shift+click the map")
+                    self._set_sim_text(f"map **{self._map_param}**. Place the car: drag the blue start-pose gizmo "
+                                       "(release restarts there) or shift+click the map")
                 except (MapError, OSError, ValueError) as exc:
-                    self.sim_md.content = f"**⚠ map {self._map_param!r} cannot be shown:** {exc}"
+                    self._set_sim_text(f"**⚠ map {self._map_param!r} cannot be shown:** {exc}")
             self._ensure_gizmo(sim)
             self.scene.show_obstacles(sim.get("obstacles") or [])
         err = snap.param_errors.get("estop", "")
@@ -484,11 +822,11 @@ class Dashboard:
         truth = snap.latest.get("truth")
         if truth is not None and math.hypot(truth.pose.x - x, truth.pose.y - y) < 0.3:
             self._placing = None
-            self.sim_md.content = f"car placed at ({x:.2f}, {y:.2f}) on **{self._map_param}**"
+            self._set_sim_text(f"car placed at ({x:.2f}, {y:.2f}) on **{self._map_param}**")
         elif time.monotonic() > deadline:
             self._placing = None
-            self.sim_md.content = (f"**⚠ the simulator did not restart at ({x:.2f}, {y:.2f})**: inside a wall or off the map? "
-                                   "(the sim_bridge log says why)")
+            self._set_sim_text(f"**⚠ the simulator did not restart at ({x:.2f}, {y:.2f})**: inside a wall or off the map? "
+                               "(the sim_bridge log says why)")
 
     def _update_status(self, snap: Snapshot) -> None:
         self._check_placement(snap)

@@ -131,11 +131,12 @@ def test_every_scalar_parameter_of_every_service_gets_a_control_with_its_bounds(
             if s.kind == "slider":
                 assert (s.minimum, s.maximum) == (prop["minimum"], prop["maximum"])
                 if s.integer:
-                    assert s.step == 1  # a count moves by one (safety's point counts span 1-20)
+                    assert s.step == 1  # an integer slider steps by one: every value reachable
                 else:
                     assert 0 < s.step <= (s.maximum - s.minimum) / 50
     c = {s.name: s for s in control_specs(ControllerParams)}
-    assert c["distance_kp"].kind == "slider" and c["distance_kp"].label == "distance_kp [rad/m]"
+    assert c["distance_kp"].kind == "slider" and c["distance_kp"].label == "Distance Kp [rad/m]"
+    assert c["pursuit_lookahead_time"].label == "Look-ahead per speed [s]"
     assert c["side"].kind == "dropdown" and c["side"].options == ("left", "right")
     assert c["corner_turn"].kind == "checkbox"
     sim = {s.name: s for s in control_specs(SimParams, choices={"map": ["a", "b"]})}
@@ -242,7 +243,7 @@ def test_param_panel_follows_the_service_without_echoing_requests():
         requests: list[tuple[str, dict]] = []
         panel = ParamPanel(server.gui, "controller", control_specs(ControllerParams), lambda s, c: requests.append((s, c)))
         panel.build(ControllerParams().model_dump(mode="json"))
-        values = ControllerParams(distance_kp=3.0, side="right", corner_turn=False).model_dump(mode="json")
+        values = ControllerParams(controller="dual_mode", distance_kp=3.0, side="right", corner_turn=False).model_dump(mode="json")
         panel.sync(values)
         assert panel.widgets["distance_kp"].value == 3.0
         assert panel.widgets["side"].value == "right"
@@ -252,11 +253,20 @@ def test_param_panel_follows_the_service_without_echoing_requests():
         if "pid_kp" in panel.widgets and "pursuit" in ControllerParams.model_json_schema()["properties"]["controller"].get("enum", []):
             panel.sync({**values, "controller": "pursuit"})
             assert not panel.widgets["pid_kp"].visible and panel.widgets["pursuit_lookahead"].visible
-            assert panel.widgets["distance_kp"].visible
+            # pursuit ignores the dual-mode gains: folded away under "unused", same value
+            assert not panel.widgets["distance_kp"].visible
+            assert panel.folded["distance_kp"].visible and panel.folded["distance_kp"].value == 3.0
+            assert not panel.folded["pursuit_lookahead"].visible
+            assert panel.widgets["speed"].visible and "speed" not in panel.folded
             panel.sync({**values, "controller": "lookahead_pid"})
             assert panel.widgets["pid_kp"].visible and not panel.widgets["pursuit_lookahead"].visible
-        panel.sync(values, error="angle_kp: Input should be less than or equal to 20")
-        assert "refused" in panel.status.content and "angle_kp" in panel.status.content
+        panel.sync(values, error="angle_kp: Input should be less than or equal to 20", error_fields=("angle_kp",))
+        assert panel.errors["angle_kp"].visible and "less than or equal" in panel.errors["angle_kp"].content
+        assert not panel.errors["distance_kp"].visible
+        panel.sync(values)  # a later accepted change clears it
+        assert not panel.errors["angle_kp"].visible and "live" in panel.status.content
+        panel.sync(values, error="speed: Input should be less than or equal to 5", error_fields=())
+        assert "refused" in panel.status.content and "speed" in panel.status.content
         panel.sync(None)
         assert "no answer" in panel.status.content
     finally:
@@ -290,7 +300,8 @@ def test_method_specific_parameters_are_scoped_to_their_method():
     specs = {s.name: s for s in control_specs(ControllerParams)}
     if "pid_kp" in specs:  # the lookahead_pid law's gains show only while it is selected
         assert specs["pid_kp"].only_for == ("controller", ("lookahead_pid",))
-    assert specs["distance_kp"].only_for is None
+    assert specs["distance_kp"].only_for == ("controller", ("dual_mode", "corner_cut"))  # from used_by
+    assert specs["speed"].only_for is None
 
 
 def test_combined_methods_show_the_parameters_of_each():
@@ -340,5 +351,53 @@ def test_scene_draws_moving_obstacles_where_the_truth_says():
         state.put("truth", truth)
         view.update(state.snapshot())
         assert not view._lines["moving_obstacles"].visible
+    finally:
+        server.stop()
+
+
+# --- truthful geometry: what the page draws lines up with what the simulator sees ---------------
+
+
+@pytest.mark.parametrize("map_name", ["building_31", "stata_basement", "basement_hallways_5cm", "generated/loop"])
+def test_scan_points_land_on_the_drawn_walls_of_every_shipped_map(map_name):
+    """The scene the page draws (the map node's wall cells, the scan node's points, the car at the
+    truth pose) for simulated scans at free poses spread over the map: nearly every scan point lies
+    on a drawn wall cell. A map drawn mirrored, shifted or rotated puts most of them in free space."""
+    import viser
+    from scipy.spatial import cKDTree
+
+    from dashboard.scene import SceneView
+    from sim_bridge.simulator import Simulator
+    from tests.conftest import free_port
+
+    grid = load_map(map_name)
+    rng = np.random.default_rng(7)
+    free_r, free_c = np.nonzero(grid.distance * grid.resolution > 0.8)
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        view = SceneView(server)
+        view.show_map(grid)
+        drawn = np.asarray(view.map_handle.points, dtype=np.float64)[:, :2]
+        assert len(drawn) > 500
+        tree = cKDTree(drawn)
+        shares, wrong = [], []
+        for i in rng.choice(len(free_r), size=8, replace=False):
+            x, y = grid.grid_to_world(free_c[i] + 0.5, free_r[i] + 0.5)
+            sim = Simulator(grid, Pose(x=float(x), y=float(y), yaw=float(rng.uniform(-math.pi, math.pi))))
+            state = LiveState()
+            state.put("scan", sim.scan())
+            state.put("truth", sim.truth())
+            view.update(state.snapshot())
+            pts = np.asarray(view._points.points, dtype=np.float64)[:, :2]
+            near = tree.query(pts, distance_upper_bound=1.5 * grid.resolution + 0.02)[0]
+            shares.append(float(np.isfinite(near).mean()))
+            if map_name != "generated/loop":  # the test can fail: the same map mirrored top to bottom does
+                mirrored = drawn * [1.0, -1.0] + [0.0, drawn[:, 1].min() + drawn[:, 1].max()]
+                wrong.append(float(np.isfinite(cKDTree(mirrored).query(pts, distance_upper_bound=1.5 * grid.resolution + 0.02)[0]).mean()))
+            # the car is drawn at the truth pose
+            car_pts = view._lines["car"].points[:, :, :2].reshape(-1, 2)
+            assert np.linalg.norm(car_pts.mean(axis=0) - [x, y]) < car.CAR_LENGTH_M
+        assert min(shares) >= 0.95, f"{map_name}: share of scan points on drawn walls per pose {shares}"
+        assert not wrong or np.mean(wrong) < 0.6, f"{map_name}: a mirrored drawing would pass too: {wrong}"
     finally:
         server.stop()

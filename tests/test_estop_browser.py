@@ -21,6 +21,7 @@ from services.launcher import Launcher
 from services.runtime.client import StackClient
 from services.runtime.zenoh_config import ZenohSettings
 from tests.conftest import free_port, wait_for
+from tests.dashboard_login import ENV, login
 
 sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
 from tests.test_dashboard_browser import CHROMIUM, CHROMIUM_ARGS  # noqa: E402  (skips the module without chromium)
@@ -37,7 +38,7 @@ def stack(tmp_path_factory):
     logs = tmp_path_factory.mktemp("estop_logs")
     state = tmp_path_factory.mktemp("estop_state")
     launcher = Launcher(names=NAMES, endpoint=endpoint, overrides={"dashboard": {"port": port}}, log_dir=str(logs), quiet=True,
-                        extra_env={"WF_STATE_DIR": str(state)})
+                        extra_env={**ENV, "WF_STATE_DIR": str(state)})
     launcher.start()
     stop = threading.Event()
 
@@ -76,30 +77,13 @@ def browser(stack):
         b.close()
 
 
-@pytest.fixture
-def page(browser, stack):
-    """A fresh page per test, closed after it."""
+def open_page(browser, stack, operator: bool = True):
     page = browser.new_page(viewport={"width": 1400, "height": 900})
     page.goto(stack["url"])
-    ready(page)
-    yield page
-    page.close()
-
-
-def ready(page) -> None:
-    page.get_by_text("Mux winner").first.wait_for(timeout=120_000)  # a dashboard at nice 10 on a loaded machine is slow to serve
-    # no 3D rendering: the page's clicks and keys go out on time on a loaded machine
-    page.add_style_tag(content="canvas { display: none !important; }")
-
-
-def serving(url: str) -> bool:
-    import urllib.request
-
-    try:
-        with urllib.request.urlopen(url, timeout=2) as r:
-            return r.status == 200
-    except OSError:
-        return False
+    page.get_by_text("Mux winner").first.wait_for(timeout=90_000)  # a loaded 2-core machine renders slowly
+    if operator:
+        login(page)
+    return page
 
 
 def latched(stack) -> bool:
@@ -141,12 +125,14 @@ CLICK_RESETS_THEN_ESTOP = """async (n) => {
 }"""
 
 
-def test_estop_click_zeros_drive_out_while_parameter_calls_wait(stack, page):
+def test_estop_click_zeros_drive_out_while_parameter_calls_wait(stack, browser):
     """The simulator hangs (SIGSTOP: its parameter queryable stays declared, so every call to it
     waits the dashboard's full QUERY_TIMEOUT_S until zenoh's 10 s lease drops the link). Five Reset
     clicks queue five such calls, served one after the other from the first click on: the queue is
     busy for 5 x QUERY_TIMEOUT_S. E-STOP clicked right after must latch the mux and zero drive/out
     while those calls still wait, i.e. before the queue could have served four of them."""
+    page = open_page(browser, stack)
+    page.add_style_tag(content="canvas { display: none !important; }")  # no 3D rendering: the clicks go out on time
     assert wait_for(lambda: driving(stack), timeout=15), "teleop never reached drive/out"
     assert stack["client"].get_params("sim_bridge").ok  # the dashboard knows the simulator: each Reset sends a call
     sim = stack["launcher"].pid("sim_bridge")
@@ -162,9 +148,11 @@ def test_estop_click_zeros_drive_out_while_parameter_calls_wait(stack, page):
         os.kill(sim, signal.SIGCONT)
     page.get_by_text("E-STOP LATCHED").first.wait_for(timeout=15_000)
     release(stack, page)
+    page.close()
 
 
-def test_the_space_bar_presses_estop_and_never_release(stack, page):
+def test_the_space_bar_presses_estop_and_never_release(stack, browser):
+    page = open_page(browser, stack)
     assert wait_for(lambda: driving(stack), timeout=15)
     page.locator("body").click(position={"x": 5, "y": 5})
     page.keyboard.press("Space")
@@ -176,44 +164,63 @@ def test_the_space_bar_presses_estop_and_never_release(stack, page):
     all_zero_from_estop(stack, 1.0)
     assert latched(stack), "the space bar released the e-stop"
     release(stack, page)
+    page.close()
 
 
-def test_a_mux_that_lost_its_latch_file_is_latched_again_by_the_dashboard(stack, page):
-    """The dashboard re-asserts its pressed E-STOP at 10 Hz: a mux restarted without its state
-    file (another host, a wiped disk) is latched again, and Release still releases it."""
+def test_a_viewer_presses_estop_but_only_an_operator_releases_it(stack, browser):
+    page = open_page(browser, stack, operator=False)
+    try:
+        assert wait_for(lambda: driving(stack), timeout=15)
+        page.locator("body").click(position={"x": 5, "y": 5})
+        page.keyboard.press("Space")
+        assert wait_for(lambda: latched(stack), timeout=10), "a viewer's space bar did not press E-STOP"
+        all_zero_from_estop(stack, 0.5)
+        assert page.get_by_role("button", name="Release e-stop").count() == 0
+        page.get_by_text("E-STOP LATCHED").first.wait_for(timeout=10_000)
+        login(page)
+        release(stack, page)
+    finally:
+        page.close()
+
+
+def test_a_dashboard_sigkill_and_restart_keeps_the_latch(stack, browser):
+    page = open_page(browser, stack)
     assert wait_for(lambda: driving(stack), timeout=15)
     page.get_by_role("button", name="E-STOP", exact=True).click()
     assert wait_for(lambda: latched(stack), timeout=10)
-    launcher = stack["launcher"]
-    old = launcher.pid("mux")
-    os.kill(old, signal.SIGSTOP)  # no latch file may be written any more, then none is left
-    for f in stack["state"].glob("mux-estop-*.json"):
-        f.unlink()
-    os.kill(old, signal.SIGKILL)
-    assert wait_for(lambda: launcher.pid("mux") not in (None, old), timeout=15), "the mux was not restarted"
-    new_pid = launcher.pid("mux")
-    assert wait_for(lambda: (h := stack["client"].health(wait=1.0).get("mux")) is not None and h.pid == new_pid, timeout=20)
-    assert wait_for(lambda: latched(stack), timeout=10), "the restarted mux was not latched again"
-    all_zero_from_estop(stack, 1.0)
-    release(stack, page)
-
-
-def test_a_dashboard_sigkill_and_restart_keeps_the_latch(stack, page, browser):
-    assert wait_for(lambda: driving(stack), timeout=15)
-    page.get_by_role("button", name="E-STOP", exact=True).click()
-    assert wait_for(lambda: latched(stack), timeout=10)
-    page.close()  # the fixture's page belongs to the killed dashboard
+    page.close()
     launcher = stack["launcher"]
     old = launcher.pid("dashboard")
     os.kill(old, signal.SIGKILL)
     assert wait_for(lambda: launcher.pid("dashboard") not in (None, old), timeout=15), "the dashboard was not restarted"
     assert wait_for(lambda: "dashboard" in stack["client"].alive(), timeout=30), "the restarted dashboard never came up"
-    assert wait_for(lambda: serving(stack["url"]), timeout=30), "the restarted dashboard does not serve its page"
-    page = browser.new_page(viewport={"width": 1400, "height": 900})  # the restarted dashboard's page
-    page.goto(stack["url"])
-    ready(page)
+    page = open_page(browser, stack)  # the restarted dashboard's page
     page.get_by_text("E-STOP LATCHED").first.wait_for(timeout=15_000)
     all_zero_from_estop(stack, 1.5)
     assert latched(stack)
     release(stack, page)  # the new dashboard does not re-assert the old one's press: its Release works
     page.close()
+
+
+def test_a_mux_that_lost_its_latch_file_is_latched_again_by_the_dashboard(stack, browser):
+    """The dashboard re-asserts its pressed E-STOP at 10 Hz: a mux restarted without its state
+    file (another host, a wiped disk) is latched again, and Release still releases it."""
+    page = open_page(browser, stack)
+    try:
+        assert wait_for(lambda: driving(stack), timeout=15)
+        page.get_by_role("button", name="E-STOP", exact=True).click()
+        assert wait_for(lambda: latched(stack), timeout=10)
+        launcher = stack["launcher"]
+        old = launcher.pid("mux")
+        os.kill(old, signal.SIGSTOP)  # no latch file may be written any more, then none is left
+        for f in stack["state"].glob("mux-estop-*.json"):
+            f.unlink()
+        os.kill(old, signal.SIGKILL)
+        assert wait_for(lambda: launcher.pid("mux") not in (None, old), timeout=15), "the mux was not restarted"
+        new_pid = launcher.pid("mux")
+        assert wait_for(lambda: (h := stack["client"].health(wait=1.0).get("mux")) is not None and h.pid == new_pid, timeout=20)
+        assert wait_for(lambda: latched(stack), timeout=10), "the restarted mux was not latched again"
+        all_zero_from_estop(stack, 1.0)
+        release(stack, page)
+    finally:
+        page.close()
