@@ -16,7 +16,7 @@ COMPOSED = ["perception", "controller", "safety", "mux"]
 
 
 def _pids(stack) -> dict[str, int]:
-    return {h.service: h.pid for h in stack.client.health(wait=3.0, until=lambda seen: set(COMPOSED) <= set(seen)).values()}
+    return {h.service: h.pid for h in stack.client.health(wait=3.0, until=lambda seen: set(COMPOSED) | {"sim_bridge"} <= set(seen)).values()}
 
 
 def _drives(out, truth, since: tuple[int, int] = (0, 0), metres: float = 0.5) -> bool:
