@@ -151,7 +151,7 @@ LAW_PARAMS: dict[str, tuple[str, ...]] = {
     "corner_cut": ("arc_radius", "arc_kp", "arc_kd", "mode_threshold", "distance_kp", "distance_kd", "distance_ki",
                    "angle_kp", "angle_kd", "angle_ki", "integral_limit"),
     "pursuit": ("pursuit_lookahead", "pursuit_lookahead_time", "pursuit_lookahead_max", "pursuit_corner_lookahead",
-                "pursuit_angle_kp", "door_gap", "convex_range", "corner_speed"),
+                "pursuit_angle_kp", "convex_range", "corner_speed"),
 }
 """The ControllerParams fields each control law (``ControllerParams.controller``) reads besides the
 ones every law shares (``LAW_SHARED``): its gains and shape, what ``wallfollow tune --law`` searches.
