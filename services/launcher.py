@@ -124,13 +124,16 @@ class Managed:
         from any other process we run (None if there is none): when they all went silent together
         the network (a router restart) is the likelier cause, and nobody is killed for it."""
         spec = self.spec
-        if spec is None or self.healthy_at is None:
+        # Running once it has beaten or published: a service can answer its first inputs before its
+        # first 1 Hz health beat, and be stopped in between.
+        started = self.healthy_at if self.healthy_at is not None else (self.output_at or None)
+        if spec is None or started is None:
             return None  # not started yet (or not a registry service): only its exit counts
         network_ok = others_beat_at is None or now - others_beat_at < 2.0
-        if now - self.healthy_at > spec.health_timeout and network_ok:
-            return f"no health for {now - self.healthy_at:.1f} s (limit {spec.health_timeout:.1f} s)"
+        if now - started > spec.health_timeout and network_ok:
+            return f"no health for {now - started:.1f} s (limit {spec.health_timeout:.1f} s)"
         if spec.inputs and spec.outputs:
-            since = max(self.output_at, self.ready_at or self.healthy_at)
+            since = max(self.output_at, self.ready_at or started)
             flowing = all(now - self.input_at.get(t, -1e9) < self.fresh_s.get(t, INPUT_FRESH_S)
                           and self.unanswered.get(t, 0) >= max(MIN_INPUTS_UNANSWERED, INPUT_SHARE * _RATES[t] * (now - since))
                           for t in spec.inputs)
