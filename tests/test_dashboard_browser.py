@@ -128,7 +128,7 @@ def aim_distance(tap, seconds: float = 2.0) -> float:
     mark = len(tap.samples)
     time.sleep(seconds)
     d = [math.hypot(m.target_x, m.target_y) for _, m in list(tap.samples)[mark:] if math.isfinite(m.target_x) and math.isfinite(m.target_y)]
-    assert d, "no controller state with an aim point"
+    assert d, f"no controller state with an aim point ({len(tap.samples) - mark} states: {[(m.mode, m.target_x) for _, m in list(tap.samples)[mark:][-3:]]})"
     return float(np.median(d))
 
 
