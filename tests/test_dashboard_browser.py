@@ -123,11 +123,16 @@ def test_scene_renders_scan_points(stack, page, tmp_path):
     assert pixels, f"no scan points drawn: {count()} scan-coloured pixels (screenshot {tmp_path / 'scene.png'})"
 
 
-def aim_distance(tap, seconds: float = 2.0) -> float:
-    """Median distance of the controller's aim point over the next ``seconds`` of controller/state."""
+def aim_distance(tap, seconds: float = 2.0, at_least: int = 20, timeout: float = 20.0) -> float:
+    """Median distance of the controller's aim point over the next ``seconds`` of controller/state
+    (longer, up to ``timeout``, until ``at_least`` states with an aim point came: a loaded machine)."""
     mark = len(tap.samples)
     time.sleep(seconds)
-    d = [math.hypot(m.target_x, m.target_y) for _, m in list(tap.samples)[mark:] if math.isfinite(m.target_x) and math.isfinite(m.target_y)]
+
+    def aims() -> list[float]:
+        return [math.hypot(m.target_x, m.target_y) for _, m in list(tap.samples)[mark:] if math.isfinite(m.target_x) and math.isfinite(m.target_y)]
+
+    d = wait_for(lambda: (lambda a: a if len(a) >= at_least else None)(aims()), timeout=timeout) or aims()
     assert d, f"no controller state with an aim point ({len(tap.samples) - mark} states: {[(m.mode, m.target_x) for _, m in list(tap.samples)[mark:][-3:]]})"
     return float(np.median(d))
 
