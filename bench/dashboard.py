@@ -105,7 +105,7 @@ def bench_stack(seconds: float, browsers: int) -> dict:
         port = _free_port()
         endpoint = f"tcp/127.0.0.1:{_free_port()}"
         overrides = {"dashboard": {"port": port}}
-        launcher = Launcher(names=names, endpoint=endpoint, overrides=overrides, quiet=True)
+        launcher = Launcher(names=names, endpoint=endpoint, overrides=overrides, quiet=True, ephemeral_state=True)
         launcher.start()
         client = StackClient(ZenohSettings(mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"]))
         pw = browser = None

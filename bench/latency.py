@@ -323,7 +323,7 @@ class Bridge:
 def measure(endpoint: str, car: str, rates: list[float], seconds: float, segment: float, late_ms: float | None,
             compose: list[str], compose_session: str, trace_dir: Path) -> dict:
     env = {"WF_TRACE_DIR": str(trace_dir)}
-    launcher = Launcher(names=SERVICES, endpoint=endpoint, car=car, quiet=True, extra_env=env, compose=compose, compose_session=compose_session)
+    launcher = Launcher(names=SERVICES, endpoint=endpoint, car=car, quiet=True, extra_env=env, compose=compose, compose_session=compose_session, ephemeral_state=True)
     launcher.start()
     stop = threading.Event()
 

@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
     scans = prerender_scans()
-    launcher = Launcher(names=SERVICES, endpoint=endpoint, quiet=True)
+    launcher = Launcher(names=SERVICES, endpoint=endpoint, quiet=True, ephemeral_state=True)
     launcher.start()
     phases = {}
     try:

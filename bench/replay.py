@@ -68,7 +68,7 @@ def _lockstep(log: Path) -> dict:
             w.finish()
         endpoint = f"tcp/127.0.0.1:{_free_port()}"
         names = ["perception", "controller", "safety", "mux"]
-        launcher = Launcher(names=names, endpoint=endpoint, quiet=True)
+        launcher = Launcher(names=names, endpoint=endpoint, quiet=True, ephemeral_state=True)
         launcher.start()
         try:
             settings = ZenohSettings(mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"])

@@ -17,10 +17,12 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -194,6 +196,10 @@ class Launcher:
     thread (services/runtime/compose.py); the process is supervised as one unit."""
     compose_session: str = "shared"
     """``compose``: "shared" (one zenoh session, in-process delivery) or "own" (one per node)."""
+    ephemeral_state: bool = False
+    """The services keep their state (the mux's e-stop latch) in a temporary directory removed at
+    stop, not in ``$WF_STATE_DIR``: for a run that must neither inherit nor leave a latch (an
+    evaluation, a benchmark on a free port that an earlier stack may have latched)."""
     expose: bool = False
     """Allow a stack endpoint off loopback. Without it the open topology (no login, no ACL) and
     the secured one both refuse to listen anywhere but loopback."""
@@ -225,6 +231,7 @@ class Launcher:
             if len(set(self.compose)) != len(self.compose):
                 raise SystemExit("--compose: a service named twice")
         self._session: zenoh.Session | None = None
+        self._state_dir: str | None = None
         self._lock = threading.Lock()
         self.ident = f"{socket.gethostname()}-{os.getpid()}"
         self.key = launcher_key(self.car, self.ident)
@@ -264,6 +271,9 @@ class Launcher:
         # the path of its own 0600 credentials file instead (WF_ZENOH_PASSWORD_FILE).
         env_base = {k: v for k, v in {**os.environ, **self.extra_env}.items() if k != "WF_ZENOH_PASSWORD"}
         env_base.update({"PYTHONUNBUFFERED": "1", "WF_LAUNCHER_PID": str(os.getpid()), "WF_LAUNCHER_KEY": self.key})
+        if self.ephemeral_state:
+            self._state_dir = tempfile.mkdtemp(prefix="wf-state-")
+            env_base["WF_STATE_DIR"] = self._state_dir
         if self.secure_dir:
             self.say(f"secured topology: TLS router on {self.endpoint} with logins and the access-control list; "
                      f"every service logs in as itself ({self.secure_dir}/credentials)")
@@ -544,4 +554,7 @@ class Launcher:
             except Exception:
                 pass
             self._session = None
+        if self._state_dir is not None:
+            shutil.rmtree(self._state_dir, ignore_errors=True)
+            self._state_dir = None
         self.say("stopped")

@@ -158,7 +158,9 @@ def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | 
     ``extra_overrides`` sets ``sim_bridge.lockstep_timeout``. ``record_path``: also record every
     topic of the run into this MCAP file (services/recorder). ``car``: the stack's namespace, so
     that stacks on other ports can run at the same time without sharing a key. Raises
-    ``StackRunError``, carrying the ground truth received so far, when the run cannot be finished."""
+    ``StackRunError``, carrying the ground truth received so far, when the run cannot be finished.
+    The run is hermetic (``Launcher.ephemeral_state``): a latch left by an earlier stack on a
+    reused port cannot start it latched."""
     from schemas.topics import TRUTH
     from services.launcher import Launcher
     from services.recorder.record import record
@@ -171,7 +173,8 @@ def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | 
         over["sim_bridge"]["lockstep_timeout"] = lockstep_timeout
     else:
         over["sim_bridge"].setdefault("lockstep_timeout", LOCKSTEP_TIMEOUT)
-    launcher = Launcher(names=list(CONTROL_PATH), endpoint=endpoint, overrides=over, quiet=True, log_dir=log_dir, car=car)
+    launcher = Launcher(names=list(CONTROL_PATH), endpoint=endpoint, overrides=over, quiet=True, log_dir=log_dir, car=car,
+                        ephemeral_state=True)
     truths: dict[int, GroundTruth] = {}
     done = threading.Event()
 

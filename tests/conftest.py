@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import socket
 import threading
 import time
@@ -13,6 +14,20 @@ from services.runtime.client import StackClient
 from services.runtime.zenoh_config import ZenohSettings
 
 CONTROL_PATH = ["sim_bridge", "perception", "controller", "safety", "mux"]
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _private_state_dir(tmp_path_factory):
+    """Every test's services keep their state (the mux's e-stop latch, the dashboard token) in a
+    directory of this session, never in the user's ~/.local/state: a latch a test leaves behind
+    would otherwise start a later stack on a reused port latched."""
+    old = os.environ.get("WF_STATE_DIR")
+    os.environ["WF_STATE_DIR"] = str(tmp_path_factory.mktemp("wf-state"))
+    yield
+    if old is None:
+        os.environ.pop("WF_STATE_DIR", None)
+    else:
+        os.environ["WF_STATE_DIR"] = old
 
 
 def free_port() -> int:

@@ -177,7 +177,7 @@ def test_a_release_is_refused_while_an_estop_source_still_asserts(mux_stack):
     assert wait_for(lambda: stack.client.set_params("mux", {"estop_latched": False}).ok, timeout=5), "no release once it stopped"
 
 
-def test_an_unreadable_latch_file_starts_the_mux_latched(stack_factory, tmp_path):
+def test_an_unreadable_latch_file_starts_the_mux_latched(stack_factory, tmp_path, monkeypatch):
     from services.mux.latch import latch_path
     from services.runtime.zenoh_config import ZenohSettings
 
@@ -186,11 +186,8 @@ def test_an_unreadable_latch_file_starts_the_mux_latched(stack_factory, tmp_path
     assert stack.client.get_params("mux").values["estop_latched"] is False  # no file: not latched
     settings = ZenohSettings.from_env()
     settings.connect, settings.car = [stack.endpoint], "car0"
-    os.environ["WF_STATE_DIR"] = str(state)
-    try:
-        path = latch_path(settings)
-    finally:
-        del os.environ["WF_STATE_DIR"]
+    monkeypatch.setenv("WF_STATE_DIR", str(state))
+    path = latch_path(settings)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("{not json")
     old = stack.launcher.pid("mux")

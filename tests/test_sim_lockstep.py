@@ -53,6 +53,23 @@ def test_cross_process_lockstep_equals_in_process_twice(tmp_path):
     assert second.same_as(first), _first_difference(second, first)
 
 
+def test_an_e_stop_latch_left_on_disk_by_another_stack_does_not_latch_an_evaluation_run(tmp_path):
+    """A stack that latched its e-stop on the same car name and port (ports are reused) leaves its
+    latch file in the state directory; the evaluation's run keeps its state apart and drives."""
+    from services.mux.latch import LatchFile, latch_path
+    from services.runtime.zenoh_config import ZenohSettings
+    from sim_bridge.lockstep import _free_port
+
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    left = LatchFile(latch_path(ZenohSettings(mode="peer", connect=[endpoint], car="car0")))
+    left.save(True, "latched by an earlier stack")
+    s = parse_scenario(CROSS)
+    run = run_stack(s, endpoint=endpoint, log_dir=str(tmp_path / "run"))
+    assert "estop" not in {t.command_source for t in run.truths}
+    assert run.same_as(run_in_process(s)), _first_difference(run, run_in_process(s))
+    assert left.load()[0] is True  # the other stack's latch is left as it was
+
+
 def _first_difference(a, b) -> str:
     import numpy as np
 
