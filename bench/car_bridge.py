@@ -20,7 +20,7 @@ from bench._util import parser, percentiles_ms, write_json
 from schemas.messages import DriveCommand, LaserScan
 from schemas.params import CarBridgeParams
 from schemas.topics import DRIVE_OUT, SCAN
-from services.car_bridge import attachment, keys, ros_msgs
+from car_bridge import attachment, keys, ros_msgs
 from services.runtime.client import StackClient
 from services.runtime.zenoh_config import ZenohSettings
 
@@ -56,7 +56,7 @@ def _cdr_figures(repeat: int) -> dict:
 
 
 def _live(backend: str, seconds: float) -> dict:
-    from services.car_bridge.service import build
+    from car_bridge.service import build
 
     port, stack_port = _free_port(), _free_port()
     config = zenoh.Config()

@@ -18,12 +18,13 @@ import time
 import numpy as np
 
 from bench._util import parser, percentiles_ms, write_json
+from schemas.services import CONTROL_PATH
 
 CHROMIUM_ARGS = [
     "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
     "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
 ]
-CONTROL = ["sim_bridge", "perception", "controller", "safety", "mux"]
+CONTROL = list(CONTROL_PATH)
 
 
 def _free_port() -> int:
@@ -40,7 +41,7 @@ def bench_render(frames: int) -> dict:
     from schemas.messages import ControllerState, SafetyStatus
     from schemas.params import PerceptionParams, SimParams
     from services.perception.core import extract_walls
-    from sim_bridge.bridge import make_simulator
+    from sim_bridge.simulator import make_simulator
 
     server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
     try:
@@ -92,7 +93,7 @@ def _loop_latency(client, seconds: float) -> list[float]:
 
 
 def bench_stack(seconds: float, browsers: int) -> dict:
-    from services.launcher import Launcher
+    from services.runtime.launcher import Launcher
     from services.runtime.client import StackClient
     from services.runtime.zenoh_config import ZenohSettings
 

@@ -62,13 +62,13 @@ from schemas.codec import DecodeError, decode, encode
 from schemas.messages import ServiceHealth
 from schemas.params import PerceptionParams, SimParams
 from schemas.topics import DRIVE_OUT, TOPICS, alive_key, health_key
-from services.launcher import Launcher
-from services.registry import BY_NAME
+from services.runtime.launcher import Launcher
+from schemas.services import ANSWERING, BY_NAME
 from services.runtime.client import StackClient
 from services.runtime.zenoh_config import ZenohSettings, open_session
-from sim_bridge.bridge import build as build_sim_bridge
+from sim_bridge.service import build as build_sim_bridge
 
-SERVICES = ["perception", "controller", "safety", "mux"]
+SERVICES = list(ANSWERING)
 HEADER = 32
 """Floor payloads: seq (8 bytes) and the arrival times at relays 1..3 (8 bytes each)."""
 
@@ -480,7 +480,7 @@ def cold_start(compose: list[str], compose_session: str, restart: list[str], log
     names = ["sim_bridge", *SERVICES]
     outputs = {n: BY_NAME[n].outputs for n in SERVICES}
     topics = sorted({t for outs in outputs.values() for t in outs} | {"drive/out"})
-    argv = [sys.executable, "-m", "services.cli", "up", "--endpoint", endpoint, "--car", car, "--only", ",".join(names),
+    argv = [sys.executable, "-m", "wallfollow.cli", "up", "--endpoint", endpoint, "--car", car, "--only", ",".join(names),
             "--set", "sim_bridge.auto_reset=2"]
     if compose:
         argv += ["--compose", ",".join(compose), "--compose-session", compose_session]

@@ -20,13 +20,14 @@ from bench._util import parser, percentiles_ms, write_json
 from schemas.codec import encode
 from schemas.messages import DriveCommand, Pose
 from schemas.topics import DRIVE_OUT, SCAN
-from services.launcher import Launcher
+from schemas.services import ANSWERING
+from services.runtime.launcher import Launcher
 from services.runtime.client import StackClient
 from services.runtime.zenoh_config import ZenohSettings
 from sim_bridge.occupancy_map import load_map
 from sim_bridge.simulator import Simulator
 
-SERVICES = ["perception", "controller", "safety", "mux"]
+SERVICES = list(ANSWERING)
 
 
 def _free_port() -> int:

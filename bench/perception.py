@@ -32,7 +32,7 @@ from scipy.spatial import cKDTree
 from bench._util import parser, percentiles_ms, write_json
 from schemas.messages import LaserScan, Pose, Walls
 from schemas.params import PerceptionParams
-from services import recordings
+from replay_bridge import recordings
 from services.perception.core import RUNS, extract_walls
 from services.perception.geometry import fold_direction, scan_points
 from services.perception.summary import corridor_width

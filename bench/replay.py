@@ -21,6 +21,7 @@ import numpy as np
 from bench._util import parser, write_json
 from schemas import encode
 from schemas.messages import LaserScan
+from schemas.services import ANSWERING
 from services.recorder.mcap_file import RecordingWriter
 from services.recorder.replay import replay
 from services.runtime.zenoh_config import ZenohSettings
@@ -54,8 +55,8 @@ def _free_port() -> int:
 
 
 def _lockstep(log: Path) -> dict:
-    from services.launcher import Launcher
-    from services.recordings import read
+    from services.runtime.launcher import Launcher
+    from replay_bridge.recordings import read
     from services.runtime.client import StackClient
 
     rec = read(log)
@@ -67,7 +68,7 @@ def _lockstep(log: Path) -> dict:
                 w.add("wf/car0/scan", encode(s.model_copy(update={"stamp": i * 0.025, "seq": i + 1})), i * 25_000_000)
             w.finish()
         endpoint = f"tcp/127.0.0.1:{_free_port()}"
-        names = ["perception", "controller", "safety", "mux"]
+        names = list(ANSWERING)
         launcher = Launcher(names=names, endpoint=endpoint, quiet=True, ephemeral_state=True)
         launcher.start()
         try:

@@ -39,7 +39,7 @@ from schemas.params import SafetyParams
 from schemas.scenario import Scenario
 from services.safety.core import scaled_points
 from sim_bridge.lidar import PROFILES
-from sim_bridge.lockstep import run_in_process
+from evaluation.harness import run_in_process
 
 SPEEDS = tuple(0.5 * k for k in range(1, 9))
 OBSTACLES = ("posts", "brick", "foot0.5", "foot1", "foot2", "wall90", "wall30", "corner")
@@ -133,7 +133,8 @@ def run_cell(profile: str, rule: str, obstacle: str, speed: float) -> Cell:
 
 def _clearance(s: Scenario, traj) -> float:
     """Bumper clearance at the end: the nearest return within 30 deg ahead, less the LiDAR-bumper offset."""
-    from sim_bridge.lockstep import make_simulator, sim_params
+    from sim_bridge.scenarios import sim_params
+    from sim_bridge.simulator import make_simulator
 
     sim = make_simulator(sim_params(s))
     scan = _scan_at(sim, traj.truths[-1])

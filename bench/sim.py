@@ -112,7 +112,7 @@ def bench_map(name: str, n: int, repeat: int, clearance: float, seed: int, exact
 def bench_step(seed: int, steps: int = 400) -> dict:
     """Whole simulator steps as the bridge and the lockstep runner call them."""
     from schemas.params import SimParams
-    from sim_bridge.bridge import make_simulator
+    from sim_bridge.simulator import make_simulator
 
     sim = make_simulator(SimParams(seed=seed))
     times = []
@@ -128,7 +128,7 @@ def bench_step(seed: int, steps: int = 400) -> dict:
 def bench_lockstep(name: str, stack: bool, endpoint: str | None) -> dict:
     """Scans per second of whole lockstep runs (simulator + perception + controller + safety + mux)."""
     from sim_bridge import scenarios
-    from sim_bridge.lockstep import run_in_process, run_stack
+    from evaluation.harness import run_in_process, run_stack
 
     scenario = scenarios.load(name)
     out = {"scenario": scenario.name}

@@ -42,7 +42,7 @@ def _steps() -> tuple[dict[str, Callable[[], object]], Callable[[], None]]:
     from services.controller.laws import make_controller
     from services.perception.core import extract_walls
     from services.runtime.zenoh_config import ZenohSettings, open_session
-    from sim_bridge.bridge import make_simulator
+    from sim_bridge.simulator import make_simulator
 
     sim = make_simulator(SimParams())
     scan = sim.scan()

@@ -17,14 +17,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from playwright.sync_api import sync_playwright  # noqa: E402
 
 from schemas.scenario import load_scenario  # noqa: E402
-from services.launcher import Launcher  # noqa: E402
+from schemas.services import CONTROL_PATH
+from services.runtime.launcher import Launcher  # noqa: E402
 from services.runtime.client import StackClient  # noqa: E402
 from services.runtime.zenoh_config import ZenohSettings  # noqa: E402
 from tests.conftest import free_port  # noqa: E402
 from tests.dashboard_login import ENV, login  # noqa: E402
 from tests.test_dashboard_browser import CHROMIUM, CHROMIUM_ARGS  # noqa: E402
 
-NAMES = ["sim_bridge", "perception", "controller", "safety", "mux", "dashboard"]
+NAMES = [*CONTROL_PATH, "dashboard"]
 DOCS = Path(__file__).resolve().parent
 SCENARIO = DOCS.parent / "scenarios" / "demo" / "demo_stata.yaml"
 

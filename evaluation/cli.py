@@ -13,7 +13,7 @@ from tqdm import tqdm
 from evaluation.runner import SUITES, ScenarioRun, collect, run_one, save_trajectory
 from evaluation.tables import compare_table, failures_list, goals, laws_table, results_table
 from schemas.results import FORMAT, EvalResults
-from sim_bridge.lockstep import LOCKSTEP_TIMEOUT
+from evaluation.harness import LOCKSTEP_TIMEOUT
 
 
 def _recorded_scans(path: Path) -> int:

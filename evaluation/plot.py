@@ -11,7 +11,7 @@ from PIL import ImageDraw
 
 from schemas.results import ScenarioScore
 from schemas.scenario import Scenario
-from sim_bridge.lockstep import Trajectory
+from evaluation.harness import Trajectory
 from sim_bridge.obstacles import ObstacleField
 from sim_bridge.occupancy_map import load_map
 from sim_bridge.render import render

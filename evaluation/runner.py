@@ -29,7 +29,7 @@ from schemas.params import ControllerParams, PerceptionParams, SafetyParams
 from schemas.results import ScenarioScore
 from schemas.scenario import Scenario, load_scenario
 from sim_bridge.lidar import PROFILES, cast_beams
-from sim_bridge.lockstep import LOCKSTEP_TIMEOUT, StackRunError, Trajectory, run_in_process, run_stack
+from evaluation.harness import LOCKSTEP_TIMEOUT, StackRunError, Trajectory, run_in_process, run_stack
 from sim_bridge.occupancy_map import load_map
 
 SCENARIOS_DIR = Path(__file__).resolve().parent.parent / "scenarios"

@@ -32,7 +32,7 @@ from tqdm import tqdm
 from evaluation import tune as core
 from evaluation.runner import SCENARIOS_DIR, collect, run_one
 from schemas.params import ParamError
-from sim_bridge.lockstep import LOCKSTEP_TIMEOUT
+from evaluation.harness import LOCKSTEP_TIMEOUT
 
 REPO = SCENARIOS_DIR.parent
 SAMPLERS = ("tpe", "cmaes")

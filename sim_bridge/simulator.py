@@ -16,16 +16,18 @@ from __future__ import annotations
 
 import collections
 import math
+from dataclasses import replace
 
 import numpy as np
 
 from schemas import car
 from schemas.messages import GroundTruth, LaserScan, Pose
+from schemas.params import SimParams
 from schemas.scenario import EndCondition, Obstacle
 from sim_bridge.lidar import LidarProfile, PROFILES, cast_beams, cast_beams_moving
 from sim_bridge.obstacles import ObstacleField
-from sim_bridge.occupancy_map import OccupancyMap
-from sim_bridge.vehicle import VehicleLimits, VehicleState, clip_command, step
+from sim_bridge.occupancy_map import OccupancyMap, load_map
+from sim_bridge.vehicle import IDEAL, VehicleLimits, VehicleState, clip_command, limits_for, step
 
 FOOTPRINT_LENGTH_M = car.CAR_LENGTH_M
 FOOTPRINT_REAR_M = car.CAR_REAR_OVERHANG_M
@@ -271,3 +273,21 @@ class Simulator:
             finished=self.finished, end_reason=self.end_reason, lockstep_misses=lockstep_misses,
             moving_obstacles=self.obstacles.moving_now(), command_source=command_source,
         )
+
+
+def make_simulator(p: SimParams) -> Simulator:
+    """The world a SimParams describes: its map, LiDAR profile with every sensor option, vehicle limits."""
+    lidar = replace(PROFILES[p.lidar_profile], rate_hz=p.lidar_rate, noise_std=p.noise_std, dropout=p.dropout,
+                    datasheet_noise=p.datasheet_noise, burst_rate=p.burst_rate, burst_length=p.burst_length,
+                    faults=tuple((f.kind, f.at, f.duration) for f in p.lidar_faults))
+    if p.motion_distortion:
+        lidar = replace(lidar, time_increment=lidar.spin_time_increment())
+    limits = limits_for(p.vehicle_profile, p.vehicle_model, max_accel=p.max_accel, max_decel=p.max_decel,
+                        max_steering_rate=p.max_steering_rate) if p.realism else IDEAL
+    grid = load_map(p.map)
+    if p.lidar_outside != "map":
+        grid.lidar_outside = p.lidar_outside
+    return Simulator(
+        grid, Pose(x=p.start_x, y=p.start_y, yaw=p.start_yaw), lidar, limits, seed=p.seed,
+        obstacles=p.obstacles, command_latency=p.command_latency if p.realism else 0.0, side=p.side, end=p.end,
+    )

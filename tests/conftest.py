@@ -9,11 +9,11 @@ import time
 
 import pytest
 
-from services.launcher import Launcher
+from services.runtime.launcher import Launcher
 from services.runtime.client import StackClient
 from services.runtime.zenoh_config import ZenohSettings
+from schemas.services import CONTROL_PATH
 
-CONTROL_PATH = ["sim_bridge", "perception", "controller", "safety", "mux"]
 
 
 @pytest.fixture(autouse=True, scope="session")

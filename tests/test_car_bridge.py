@@ -18,8 +18,8 @@ import zenoh
 from schemas.messages import DriveCommand
 from schemas.params import CarBridgeParams, ParamError
 from schemas.topics import DRIVE_OUT, SCAN
-from services.car_bridge import attachment, keys, ros_msgs
-from services.car_bridge.gate import DriveGate
+from car_bridge import attachment, keys, ros_msgs
+from car_bridge.gate import DriveGate
 from services.runtime.client import StackClient
 from services.runtime.zenoh_config import ZenohSettings
 from tests.conftest import free_port, wait_for
@@ -229,7 +229,7 @@ def bridge_with_car():
         drive_topic = params.get("drive_topic", "/vesc/low_level/input/navigation")
         car = StandInCar(backend, drive_topic, params.get("namespace", ""))
         stack_ep = f"tcp/127.0.0.1:{free_port()}"
-        from services.car_bridge.service import build
+        from car_bridge.service import build
 
         p = CarBridgeParams(backend=backend, car_connect=[f"tcp/127.0.0.1:{car.port}"], ros_distro="jazzy", **params)
         node = build(ZenohSettings(mode="peer", connect=[], listen=[stack_ep]), p)
@@ -320,7 +320,7 @@ def test_bridge_sends_zero_speed_when_it_stops(bridge_with_car):
 
 def test_car_on_the_stacks_own_network_needs_no_second_session():
     """car_connect empty: the car's keys are reached through the stack's own zenoh session."""
-    from services.car_bridge.service import build
+    from car_bridge.service import build
 
     stack_ep = f"tcp/127.0.0.1:{free_port()}"
     node = build(ZenohSettings(mode="peer", connect=[], listen=[stack_ep]), CarBridgeParams(backend="ros2dds", drive_topic="/drive"))
@@ -356,7 +356,7 @@ from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from schemas import car as car_facts  # noqa: E402
-from services.car_bridge.gate import BRIDGE_JITTER_S, ROS_STAMP_END_S, OutputGuard  # noqa: E402
+from car_bridge.gate import BRIDGE_JITTER_S, ROS_STAMP_END_S, OutputGuard  # noqa: E402
 
 _any = st.one_of(st.floats(-1e300, 1e300), st.floats(-10.0, 10.0), st.sampled_from([0.0, 25.0, -50.0, 4.0, -0.34]))
 _stamps = st.one_of(st.floats(-1e300, 1e300), st.floats(0.0, 3e9), st.sampled_from([2.0**31, 2.0**31 - 1, 2.0**31 - 0.4, -1.0, 0.0]))

@@ -1,14 +1,14 @@
 """The command line answers every time (issue 22): ``wallfollow params`` and ``status`` from fresh
-processes against a stack started by ``python -m services.cli up``, in the default topology (peers
+processes against a stack started by ``python -m wallfollow.cli up``, in the default topology (peers
 meeting at the launcher) and with ``--router``; "not running" is told at once and apart from "slow";
 and a fresh ``./scripts/setup.sh`` prints nothing.
 
-Fresh processes come from a zygote: one Python that has imported ``services.cli`` (and never opened
-a zenoh session) forks a new process per call, which runs ``services.cli.main(argv)`` exactly as
-``python -m services.cli`` does: its own pid, its own zenoh session, nothing known about the stack.
+Fresh processes come from a zygote: one Python that has imported ``wallfollow.cli`` (and never opened
+a zenoh session) forks a new process per call, which runs ``wallfollow.cli.main(argv)`` exactly as
+``python -m wallfollow.cli`` does: its own pid, its own zenoh session, nothing known about the stack.
 What failed before (6 answers in 20) was a fresh *session* asking before it knew a route; the fork
 only skips re-importing numpy and pydantic (~0.4 s of CPU a call), which keeps 150 calls cheap on
-two cores. One call per topology also goes through a real ``python -m services.cli``.
+two cores. One call per topology also goes through a real ``python -m wallfollow.cli``.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 ZYGOTE = r"""
 import io, json, os, sys, tempfile, time
-import services.cli as cli
+import wallfollow.cli as cli
 import services.runtime.client  # the heavy imports, once, before any fork
 print("ready", flush=True)
 for line in sys.stdin:
@@ -114,12 +114,12 @@ class UpStack:
 
 @pytest.fixture(scope="module", params=["peers", "router"])
 def up(request, tmp_path_factory):
-    """``python -m services.cli up`` (no dashboard), on its own port and car name."""
+    """``python -m wallfollow.cli up`` (no dashboard), on its own port and car name."""
     topology = request.param
     tmp = tmp_path_factory.mktemp(f"up-{topology}")
     car = f"answers{os.getpid()}{topology}"
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    argv = [sys.executable, "-m", "services.cli", "up", "--car", car, "--endpoint", endpoint, "--no-dashboard",
+    argv = [sys.executable, "-m", "wallfollow.cli", "up", "--car", car, "--endpoint", endpoint, "--no-dashboard",
             "--log-dir", str(tmp / "logs")] + (["--router"] if topology == "router" else [])
     log = tmp / "up.log"
     with open(log, "wb") as out:
@@ -181,7 +181,7 @@ def test_a_peer_cli_waits_for_the_token_and_is_answered_too(up, zygote):
 
 
 def test_a_refused_change_exits_1_with_the_reason_from_the_real_command(up):
-    done = subprocess.run([sys.executable, "-m", "services.cli", "params", "controller", "speed=99", *up.args],
+    done = subprocess.run([sys.executable, "-m", "wallfollow.cli", "params", "controller", "speed=99", *up.args],
                           cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert done.returncode == 1, done.stderr
     reply = json.loads(done.stdout)

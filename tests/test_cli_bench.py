@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from services import cli
+from wallfollow import cli
 
 
 def test_bench_help_is_the_benchmarks_own(capsys) -> None:

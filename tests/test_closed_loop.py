@@ -318,7 +318,7 @@ def scenarios_main(suite: str, controllers: list[str], perception: str) -> int:
     print(f"perception={perception}  cells: mean|e| m / score, C collision, N end not reached, sN safety stops")
     for path in sorted(glob.glob(str(Path(__file__).resolve().parent.parent / "scenarios" / suite / "*.yaml"))):
         if "obstacles:" in Path(path).read_text():
-            continue  # this harness has no obstacles; sim_bridge.lockstep.run_in_process does
+            continue  # this harness has no obstacles; evaluation.harness.run_in_process does
         case, speed, d = scenario_case(path)
         cells = []
         for name in controllers:

@@ -18,7 +18,7 @@ import yaml
 
 from schemas.params import SERVICE_PARAMS
 from schemas.topics import MUX_STATUS, TRUTH
-from services.registry import BRIDGES, BY_NAME, DEFAULT_SERVICES
+from schemas.services import BRIDGES, BY_NAME, DEFAULT_SERVICES
 from services.runtime.zenoh_config import ZenohSettings
 from tests.conftest import CONTROL_PATH, free_port, wait_for
 
@@ -77,12 +77,12 @@ def test_every_container_runs_a_registered_service_from_one_image(compose):
     for name, spec in services.items():
         assert spec["build"] == ".", name
         assert spec["command"][:1] == ["service"] and spec["command"][1] == name, spec["command"]
-        assert name in BY_NAME, f"compose runs {name!r}, which services/registry.py does not know"
+        assert name in BY_NAME, f"compose runs {name!r}, which schemas/services.py does not know"
         assert "router" in spec["depends_on"], name
 
 
 def test_every_service_is_a_tls_client_logged_in_as_itself_with_its_password_from_a_file(compose, monkeypatch, tmp_path):
-    from services.runtime.security import ROLES
+    from deploy.security import ROLES
 
     for name, spec in _services(compose).items():
         env = spec["environment"]
@@ -163,20 +163,20 @@ def test_same_topology_as_plain_processes_drives_the_car(compose, tmp_path):
 
     init = [mapped(a) for a in compose["services"]["security-init"]["command"]]
     init[init.index("--host") + 1] = "localhost"
-    done = subprocess.run([sys.executable, "-m", "services.cli", *init, "--port", str(port)], capture_output=True, text=True, timeout=60)
+    done = subprocess.run([sys.executable, "-m", "wallfollow.cli", *init, "--port", str(port)], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     base = {k: v for k, v in os.environ.items() if not k.startswith("WF_")}
     procs = []
     try:
         router_cmd = compose["services"]["router"]["command"]
         with open(tmp_path / "router.log", "wb") as log:
-            procs.append(subprocess.Popen([sys.executable, "-m", "services.cli", "router", "--zenoh-config", mapped(router_cmd[1])],
+            procs.append(subprocess.Popen([sys.executable, "-m", "wallfollow.cli", "router", "--zenoh-config", mapped(router_cmd[1])],
                                           env=base, stdout=log, stderr=subprocess.STDOUT))
         for name in CONTROL_PATH:
             spec = _services(compose)[name]
             env = {**base, **{k: mapped(str(v)) for k, v in spec["environment"].items()}, "WF_STATE_DIR": str(tmp_path / "state")}
             with open(tmp_path / f"{name}.log", "wb") as log:
-                procs.append(subprocess.Popen([sys.executable, "-m", "services.cli", *spec["command"]], env=env,
+                procs.append(subprocess.Popen([sys.executable, "-m", "wallfollow.cli", *spec["command"]], env=env,
                                               stdout=log, stderr=subprocess.STDOUT))
         cli_env = {k: mapped(str(v)) for k, v in _services(compose)["mux"]["environment"].items()}
         settings = ZenohSettings(mode="client", connect=[cli_env["WF_CONNECT"]], config_file=cli_env["WF_ZENOH_CONFIG"],
@@ -202,7 +202,8 @@ def test_same_topology_as_plain_processes_drives_the_car(compose, tmp_path):
 
 @pytest.mark.parametrize("bridge,expected", [("sim", "sim_bridge"), ("car", "car_bridge"), ("replay", "replay_bridge")])
 def test_up_swaps_the_sim_bridge_for_the_chosen_bridge(monkeypatch, bridge, expected):
-    from services import cli, launcher
+    from services.runtime import launcher
+    from wallfollow import cli
 
     started = {}
     monkeypatch.setattr(launcher.Launcher, "run", lambda self: started.setdefault("names", list(self.names)))

@@ -10,9 +10,10 @@ import signal
 import pytest
 
 from schemas.topics import DRIVE_OUT, TRUTH
+from schemas.services import ANSWERING
 from tests.conftest import CONTROL_PATH, wait_for
 
-COMPOSED = ["perception", "controller", "safety", "mux"]
+COMPOSED = list(ANSWERING)
 
 
 def _pids(stack) -> dict[str, int]:
@@ -59,7 +60,7 @@ def test_a_composed_process_that_dies_is_restarted_with_all_its_services(stack_f
 
 
 def test_compose_refuses_a_service_it_does_not_run():
-    from services.launcher import Launcher
+    from services.runtime.launcher import Launcher
 
     with pytest.raises(SystemExit, match="not among the services"):
         Launcher(names=["perception", "controller"], compose=["perception", "mux"])

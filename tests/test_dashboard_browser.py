@@ -17,7 +17,8 @@ import pytest
 
 from schemas.messages import DriveCommand
 from schemas.topics import CONTROLLER_STATE, DRIVE_OUT, DRIVE_TELEOP, SCAN, TRUTH
-from services.launcher import Launcher
+from schemas.services import CONTROL_PATH
+from services.runtime.launcher import Launcher
 from services.runtime.client import StackClient
 from services.runtime.zenoh_config import ZenohSettings
 from sim_bridge.occupancy_map import load_map
@@ -29,7 +30,7 @@ CHROMIUM_ARGS = [
     "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
     "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
 ]
-NAMES = ["sim_bridge", "perception", "controller", "safety", "mux", "dashboard"]
+NAMES = [*CONTROL_PATH, "dashboard"]
 SCAN_RGB = np.array([230, 30, 30])
 
 sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")

@@ -11,7 +11,7 @@ import pytest
 
 from schemas.messages import ServiceHealth
 from schemas.topics import Topic
-from services.launcher import Launcher
+from services.runtime.launcher import Launcher
 from services.runtime.client import StackClient
 from services.runtime.zenoh_config import ZenohSettings
 from tests.conftest import free_port

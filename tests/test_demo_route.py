@@ -8,7 +8,7 @@ stopped by the box at 103 s (no collision; auto_reset restarts the demo). Gettin
 to 120 s and beyond is issue 16's recovery work, not a looser test."""
 
 from sim_bridge import scenarios
-from sim_bridge.lockstep import run_in_process
+from evaluation.harness import run_in_process
 
 DEMO = "demo/demo_stata"
 SECONDS = 100.0

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from sim_bridge.lockstep import run_in_process
+from evaluation.harness import run_in_process
 from sim_bridge.scenarios import SCENARIOS_DIR, load
 from tests.stopping import measure_stop
 

@@ -17,7 +17,7 @@ import pytest
 
 from schemas.messages import DriveCommand
 from schemas.topics import DRIVE_OUT, DRIVE_TELEOP
-from services.launcher import Launcher
+from services.runtime.launcher import Launcher
 from services.runtime.client import StackClient
 from services.runtime.zenoh_config import ZenohSettings
 from tests.conftest import free_port, wait_for

@@ -13,8 +13,8 @@ import yaml
 from evaluation.runner import SCENARIOS_DIR, load_trajectory
 from schemas.results import FORMAT, EvalResults
 from schemas.scenario import load_scenario
-from services.cli import main
-from sim_bridge.lockstep import CONTROL_PATH, LOCKSTEP_TIMEOUT, run_in_process
+from wallfollow.cli import main
+from evaluation.harness import CONTROL_PATH, LOCKSTEP_TIMEOUT, run_in_process
 
 CORRIDOR = {"map": "generated/straight_corridor", "start": {"x": 1.5, "y": 2.4, "yaw": 0.0}, "side": "left", "desired_distance": 0.6}
 SCENARIOS = {

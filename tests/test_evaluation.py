@@ -18,7 +18,7 @@ from evaluation.tables import compare_table, results_table
 from schemas import GroundTruth, LaserScan, Pose
 from schemas.results import FORMAT, EvalResults, ScenarioScore
 from schemas.scenario import load_scenario
-from sim_bridge.lockstep import Trajectory
+from evaluation.harness import Trajectory
 
 
 def test_report_score_formula():
@@ -120,7 +120,7 @@ def test_one_short_scenario_across_processes_equals_in_process(tmp_path):
 
 
 def test_eval_command_writes_results_and_pictures(tmp_path):
-    from services.cli import main
+    from wallfollow.cli import main
 
     scenario = str(SCENARIOS_DIR / "edge" / "right_wall.yaml")
     assert main(["eval", "--in-process", "--check", "--scenario", scenario, "--out", str(tmp_path)]) == 0

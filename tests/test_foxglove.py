@@ -117,8 +117,9 @@ def test_a_recording_carries_the_same_foxglove_view_as_the_live_service():
 
 
 def test_up_runs_the_foxglove_service_only_when_asked(monkeypatch, capsys):
-    from services import cli, launcher
-    from services.registry import BY_NAME
+    from services.runtime import launcher
+    from wallfollow import cli
+    from schemas.services import BY_NAME
 
     assert BY_NAME["foxglove"].on_control_path is False and BY_NAME["foxglove"].default is False
     started = []
@@ -326,8 +327,8 @@ def test_a_foxglove_client_watches_tunes_and_stops_the_live_stack(stack_factory)
 def test_under_the_acl_foxglove_has_the_dashboards_rights(tmp_path):
     """``wallfollow up --secure`` with --foxglove: the service logs in as ``foxglove`` and still sees
     the stack, sets parameters, latches the e-stop and releases it through the parameter path."""
-    from services.launcher import Launcher
-    from services.runtime import security
+    from services.runtime.launcher import Launcher
+    from deploy import security
     from services.runtime.client import StackClient
     from services.runtime.zenoh_config import ZenohSettings
 

@@ -14,6 +14,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from schemas import DriveCommand, LaserScan, encode
 from schemas.codec import SCHEMA_VERSION
 from schemas.topics import DRIVE_AUTONOMY, DRIVE_OUT, DRIVE_SAFETY, DRIVE_TELEOP, SCAN, TRUTH, WALLS
+from schemas.services import ANSWERING
 from tests.conftest import CONTROL_PATH, wait_for
 
 SUBSCRIBED = {SCAN: ["perception", "safety"], WALLS: ["controller"], DRIVE_AUTONOMY: ["mux"], DRIVE_SAFETY: ["mux"],
@@ -80,9 +81,9 @@ def test_garbage_on_every_subscriber_is_rejected_counted_and_survived(stack_fact
 
 
 def test_absurd_parameter_changes_are_refused_with_reasons(stack_factory):
-    stack = stack_factory(names=["perception", "controller", "safety", "mux"])
+    stack = stack_factory(names=list(ANSWERING))
     client = stack.client
-    before = {n: client.get_params(n).values for n in ("perception", "controller", "safety", "mux")}
+    before = {n: client.get_params(n).values for n in ANSWERING}
     values = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(min_value=-10**12, max_value=10**12),
                        st.text(max_size=8), st.none(), st.lists(st.integers(), max_size=3))
     tried = {"n": 0, "refused": 0}

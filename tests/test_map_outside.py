@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from schemas.params import SimParams
-from sim_bridge.bridge import make_simulator
+from sim_bridge.simulator import make_simulator
 from sim_bridge.lidar import cast_rays, cast_rays_exact
 from sim_bridge.occupancy_map import LIDAR_OUTSIDE_DEFAULTS, MapError, OccupancyMap, load_map, save_map
 

@@ -20,6 +20,7 @@ import sys
 import textwrap
 
 import pytest
+from schemas.services import ANSWERING
 
 DESIRED = 0.6
 TAG = f"wf{os.getpid() % 100000}"
@@ -134,12 +135,12 @@ OBSERVER = textwrap.dedent("""
 def start_topology(procs: Processes, hosts: dict[str, str]) -> None:
     """The router in its namespace, the sim bridge on one side, the other services on the other."""
     py = sys.executable
-    procs.start(hosts["router"], "router", [py, "-m", "services.cli", "router", "--listen", f"tcp/0.0.0.0:{ROUTER_PORT}"])
+    procs.start(hosts["router"], "router", [py, "-m", "wallfollow.cli", "router", "--listen", f"tcp/0.0.0.0:{ROUTER_PORT}"])
     sim_env = {"WF_ZENOH_MODE": "client", "WF_CONNECT": f"tcp/10.77.1.1:{ROUTER_PORT}"}
     stack_env = {"WF_ZENOH_MODE": "client", "WF_CONNECT": f"tcp/10.77.2.1:{ROUTER_PORT}"}
-    procs.start(hosts["sim"], "sim_bridge", [py, "-m", "services.cli", "service", "sim_bridge"], sim_env)
-    for name in ("perception", "controller", "safety", "mux"):
-        procs.start(hosts["stack"], name, [py, "-m", "services.cli", "service", name], stack_env)
+    procs.start(hosts["sim"], "sim_bridge", [py, "-m", "wallfollow.cli", "service", "sim_bridge"], sim_env)
+    for name in ANSWERING:
+        procs.start(hosts["stack"], name, [py, "-m", "wallfollow.cli", "service", name], stack_env)
 
 
 def test_car_follows_the_wall_across_three_network_namespaces(hosts, tmp_path):

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from schemas.params import PerceptionParams
-from services import recordings
+from replay_bridge import recordings
 from services.perception.core import RUNS, extract_walls
 from services.perception.summary import corridor_width
 

@@ -13,7 +13,7 @@ from schemas.params import PerceptionParams
 from schemas.scenario import load_scenario
 from services.perception.core import extract_walls
 from services.perception.resolution import REFERENCE_INCREMENT_RAD, scale
-from sim_bridge.lockstep import run_in_process
+from evaluation.harness import run_in_process
 
 
 def door_corridor_scan(seed: int, beams: int = 180) -> LaserScan:

@@ -12,6 +12,7 @@ from mcap.reader import make_reader
 from schemas import DriveCommand, decode, encode
 from schemas.messages import LaserScan, Walls
 from schemas.topics import DRIVE_AUTONOMY, SCAN, WALLS
+from schemas.services import ANSWERING
 from services.recorder import channels
 from services.recorder.mcap_file import RecordingWriter, read_samples, summary
 from services.recorder.record import record
@@ -93,7 +94,7 @@ def test_record_a_running_stack_then_replay_it_into_the_services(stack_factory, 
     stack.stop()
 
     # Replay the scans alone into perception, controller, safety and mux: they run on the recording.
-    services = stack_factory(names=["perception", "controller", "safety", "mux"])
+    services = stack_factory(names=list(ANSWERING))
     walls = services.client.tap(WALLS)
     autonomy = services.client.tap(DRIVE_AUTONOMY)
     settings = ZenohSettings(mode="peer", connect=[services.endpoint], listen=["tcp/127.0.0.1:0"])
@@ -154,7 +155,7 @@ def test_replaying_drive_commands_needs_a_flag_and_never_reaches_a_real_car(tmp_
     stack = stack_factory(names=["perception"])
     out = stack.client.tap(DRIVE_OUT)
     settings = ZenohSettings(mode="client", connect=[stack.endpoint])
-    cli = subprocess.run([sys.executable, "-m", "services.cli", "replay", path, "--topics", "all", "--connect", stack.endpoint, "--speed", "5"],
+    cli = subprocess.run([sys.executable, "-m", "wallfollow.cli", "replay", path, "--topics", "all", "--connect", stack.endpoint, "--speed", "5"],
                          capture_output=True, text=True, timeout=60)
     assert cli.returncode == 1 and "--allow-drive" in cli.stderr, (cli.returncode, cli.stderr)
     with pytest.raises(ReplayRefused, match="--allow-drive"):

@@ -13,8 +13,8 @@ import pytest
 
 from schemas.params import ParamError, ReplayParams
 from schemas.topics import DRIVE_AUTONOMY, SAFETY_STATUS, SCAN, WALLS
-from services.replay_bridge.pacing import make_schedule
-from services.recordings import RecordingError, clean_ranges, read, read_all, read_carmen, restamp_unusable, stamps_usable
+from replay_bridge.pacing import make_schedule
+from replay_bridge.recordings import RecordingError, clean_ranges, read, read_all, read_carmen, restamp_unusable, stamps_usable
 from tests.conftest import wait_for
 
 _ROOT = Path(__file__).resolve().parents[1]

@@ -11,8 +11,9 @@ import threading
 import time
 
 from schemas.params import SimParams
+from schemas.services import ANSWERING
 from services.runtime.zenoh_config import ZenohSettings
-from sim_bridge.bridge import build as build_sim_bridge
+from sim_bridge.service import build as build_sim_bridge
 from tests.conftest import wait_for
 from tests.stopping import measure_stop
 
@@ -40,7 +41,7 @@ class RecordingPublisher:
 
 
 def test_router_restart_stops_then_resumes(stack_factory):
-    stack = stack_factory(names=["perception", "controller", "safety", "mux"], router=True)
+    stack = stack_factory(names=list(ANSWERING), router=True)
     # The sim bridge runs in this process (a client of the router like the others), so the test can
     # watch the car even while the router is down.
     node = build_sim_bridge(ZenohSettings(mode="client", connect=[stack.endpoint]), SimParams())

@@ -29,8 +29,8 @@ from schemas.topics import (
     DRIVE_AUTONOMY, DRIVE_ESTOP, DRIVE_OUT, DRIVE_TELEOP, MUX_STATUS, SAFETY_STATUS, health_topic, params_key, params_state_key,
 )
 from services.mux.service import build as build_mux
-from services.registry import SERVICES
-from services.runtime import security
+from schemas.services import CONTROL_PATH, SERVICES
+from deploy import security
 from services.runtime.client import StackClient
 from services.runtime.zenoh_config import ZenohSettings
 from tests.conftest import CONTROL_PATH, wait_for
@@ -81,7 +81,7 @@ def _router_process(config_path, endpoint: str, log_path):
     """``wallfollow router --zenoh-config FILE --listen ENDPOINT`` as its own process."""
     port = int(endpoint.rsplit(":", 1)[1])
     with open(log_path, "wb") as log:
-        proc = subprocess.Popen([sys.executable, "-m", "services.cli", "router", "--zenoh-config", str(config_path), "--listen", endpoint],
+        proc = subprocess.Popen([sys.executable, "-m", "wallfollow.cli", "router", "--zenoh-config", str(config_path), "--listen", endpoint],
                                 stdout=log, stderr=subprocess.STDOUT)
     try:
         def listening() -> bool:
@@ -116,7 +116,7 @@ def _process_env(d, endpoint: str, user: str, **extra) -> dict[str, str]:
 @contextlib.contextmanager
 def _service_process(name: str, env: dict, log_path):
     with open(log_path, "wb") as log:
-        proc = subprocess.Popen([sys.executable, "-m", "services.cli", "service", name], env=env, stdout=log, stderr=subprocess.STDOUT)
+        proc = subprocess.Popen([sys.executable, "-m", "wallfollow.cli", "service", name], env=env, stdout=log, stderr=subprocess.STDOUT)
     try:
         yield proc
     finally:
@@ -145,7 +145,7 @@ def _sources(tap) -> set[str]:
 def test_shipped_configs_are_what_the_generator_renders_and_zenoh_accepts_them():
     for name in security.CONFIGS:
         path = security.SHIP_DIR / f"{name}.json5"
-        assert path.read_text() == security.render(name), f"{path} drifted; run python -m services.runtime.security ship"
+        assert path.read_text() == security.render(name), f"{path} drifted; run python -m deploy.security ship"
         config = zenoh.Config.from_file(str(path))  # zenoh 1.10 parses every key and ACL message name
         assert json.loads(config.get_json("mode")) == ("router" if name.startswith("router") else "client")
     acl = json.loads(zenoh.Config.from_file(str(security.SHIP_DIR / "router-secure.json5")).get_json("access_control"))
@@ -320,7 +320,7 @@ def test_control_path_drives_under_the_acl_with_one_identity_per_service(sec, tm
         try:
             for name in CONTROL_PATH:
                 with open(tmp_path / f"{name}.log", "wb") as log:
-                    procs.append(subprocess.Popen([sys.executable, "-m", "services.cli", "service", name], env=env(name),
+                    procs.append(subprocess.Popen([sys.executable, "-m", "wallfollow.cli", "service", name], env=env(name),
                                                   stdout=log, stderr=subprocess.STDOUT))
             with StackClient(_settings(endpoint, sec, "cli", "client-tls")) as watcher:
                 assert watcher.wait_alive(CONTROL_PATH, timeout=60) == [], [open(tmp_path / f"{n}.log").read()[-2000:] for n in CONTROL_PATH]
@@ -331,7 +331,7 @@ def test_control_path_drives_under_the_acl_with_one_identity_per_service(sec, tm
                     assert health.rejected == 0, (name, health.last_error)
 
             def params(user: str, *assignment: str) -> subprocess.CompletedProcess:
-                return subprocess.run([sys.executable, "-m", "services.cli", "params", "controller", *assignment], env=env(user),
+                return subprocess.run([sys.executable, "-m", "wallfollow.cli", "params", "controller", *assignment], env=env(user),
                                       capture_output=True, text=True, timeout=60)
 
             assert params("perception", "desired_distance=0.8").returncode == 4  # no answer: the ACL drops its query
@@ -349,7 +349,7 @@ def test_wallfollow_up_secure_runs_every_service_as_its_own_user(sec, tmp_path):
     """``wallfollow up --secure DIR``'s launcher: the TLS + ACL router and the control path plus the
     dashboard, each process logged in as itself (a service under another identity could not publish
     its topics, so the car driving on autonomy with no rejected input proves each got its own)."""
-    from services.launcher import Launcher
+    from services.runtime.launcher import Launcher
 
     d, _creds = sec
     names = [*CONTROL_PATH, "dashboard"]
@@ -374,7 +374,7 @@ def test_wallfollow_up_secure_runs_every_service_as_its_own_user(sec, tmp_path):
 
 
 def test_wallfollow_up_secure_needs_an_initialised_directory(tmp_path):
-    from services.launcher import Launcher
+    from services.runtime.launcher import Launcher
 
     with pytest.raises(SystemExit, match="security init"):
         Launcher(names=["mux"], secure_dir=str(tmp_path))
@@ -560,7 +560,7 @@ LOOPBACK_HEX = {"0100007F", "00000000000000000000000001000000"}
 def _wallfollow_up(args: list[str], log_path, env=None):
     env = {k: v for k, v in (env or os.environ).items() if not k.startswith("WF_ZENOH")}
     with open(log_path, "wb") as log:
-        proc = subprocess.Popen([sys.executable, "-m", "services.cli", "up", *args], stdout=log, stderr=subprocess.STDOUT, env=env)
+        proc = subprocess.Popen([sys.executable, "-m", "wallfollow.cli", "up", *args], stdout=log, stderr=subprocess.STDOUT, env=env)
     try:
         yield proc
     finally:
@@ -579,7 +579,7 @@ def test_wallfollow_up_listens_on_loopback_only_and_status_says_where(sec, tmp_p
     args = ["--endpoint", f"tcp/127.0.0.1:{port}", "--dashboard-port", str(dash_port), "--car", car,
             "--log-dir", str(tmp_path / "logs")] + (["--secure", str(d)] if secure else [])
     env = {**os.environ, "WF_STATE_DIR": str(tmp_path / "state")}
-    names = ["sim_bridge", "perception", "controller", "safety", "mux", "dashboard"]
+    names = [*CONTROL_PATH, "dashboard"]
     endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{port}"
     settings = _settings(endpoint, sec, "cli", "client-tls") if secure else ZenohSettings(mode="client", connect=[endpoint])
     settings.car = car
@@ -597,7 +597,7 @@ def test_wallfollow_up_listens_on_loopback_only_and_status_says_where(sec, tmp_p
         sockets = _listening_sockets(pids)
         assert ("0100007F", port) in {(a, p) for _, a, p in sockets}, sockets  # the stack endpoint itself is seen
         assert all(addr in LOOPBACK_HEX for _, addr, _ in sockets), [s for s in sockets if s[1] not in LOOPBACK_HEX]
-        status = subprocess.run([sys.executable, "-m", "services.cli", "status", "--car", car, "--connect", endpoint, "--mode", "client",
+        status = subprocess.run([sys.executable, "-m", "wallfollow.cli", "status", "--car", car, "--connect", endpoint, "--mode", "client",
                                  *(["--zenoh-config", str(d / "client-tls.json5")] if secure else [])],
                                 env={**env, **({"WF_ZENOH_USER": "cli", "WF_ZENOH_PASSWORD_FILE": str(d / "credentials" / "cli.env")} if secure else {})},
                                 capture_output=True, text=True, timeout=60)
@@ -616,7 +616,7 @@ def test_wallfollow_up_listens_on_loopback_only_and_status_says_where(sec, tmp_p
 
 
 def test_open_topology_refuses_an_endpoint_off_loopback_without_expose():
-    from services.launcher import Launcher
+    from services.runtime.launcher import Launcher
 
     with pytest.raises(SystemExit, match="--expose"):
         Launcher(names=["mux"], endpoint="tcp/0.0.0.0:7447")

@@ -42,10 +42,10 @@ def test_security_tooling_works_from_the_wheel(tmp_path):
     run_dir.mkdir()
 
     def wallfollow(*args: str) -> subprocess.CompletedProcess:
-        return subprocess.run([sys.executable, "-c", "import sys, services.cli as c; sys.exit(c.main(sys.argv[1:]))", *args],
+        return subprocess.run([sys.executable, "-c", "import sys, wallfollow.cli as c; sys.exit(c.main(sys.argv[1:]))", *args],
                               cwd=run_dir, env={"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"}, capture_output=True, text=True, timeout=120)
 
-    where = subprocess.run([sys.executable, "-c", "import services.runtime.security as s; print(s.__file__)"], cwd=run_dir,
+    where = subprocess.run([sys.executable, "-c", "import deploy.security as s; print(s.__file__)"], cwd=run_dir,
                            env={"PYTHONPATH": str(site)}, capture_output=True, text=True)
     assert where.stdout.strip().startswith(str(site)), where.stdout + where.stderr
     init = wallfollow("security", "init", str(tmp_path / "zenoh"), "--host", "127.0.0.1")

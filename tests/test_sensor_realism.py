@@ -11,7 +11,7 @@ import pytest
 from schemas.messages import Pose
 from schemas.params import SimParams
 from schemas.scenario import parse_scenario
-from sim_bridge.bridge import make_simulator
+from sim_bridge.simulator import make_simulator
 from sim_bridge.lidar import PROFILES
 from sim_bridge.occupancy_map import load_map
 from sim_bridge.simulator import Simulator

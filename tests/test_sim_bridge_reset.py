@@ -12,7 +12,7 @@ from schemas.messages import DriveCommand
 from schemas.params import SimParams
 from schemas.scenario import EndCondition
 from services.runtime.zenoh_config import ZenohSettings
-from sim_bridge.bridge import build
+from sim_bridge.service import build
 from tests.conftest import free_port
 
 

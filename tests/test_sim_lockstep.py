@@ -5,8 +5,8 @@ import pytest
 
 from schemas.messages import DriveCommand, SafetyStatus
 from schemas.scenario import parse_scenario
-from services.mux.service import LockstepGate
-from sim_bridge.lockstep import run_in_process, run_stack
+from services.runtime.lockstep import LockstepGate
+from evaluation.harness import run_in_process, run_stack
 
 SHORT = {
     "name": "short", "map": "generated/l_corner_right", "start": {"x": 5.0, "y": 8.4, "yaw": 0.05},
@@ -58,7 +58,7 @@ def test_an_e_stop_latch_left_on_disk_by_another_stack_does_not_latch_an_evaluat
     latch file in the state directory; the evaluation's run keeps its state apart and drives."""
     from services.mux.latch import LatchFile, latch_path
     from services.runtime.zenoh_config import ZenohSettings
-    from sim_bridge.lockstep import _free_port
+    from evaluation.harness import _free_port
 
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
     left = LatchFile(latch_path(ZenohSettings(mode="peer", connect=[endpoint], car="car0")))

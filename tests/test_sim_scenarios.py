@@ -76,7 +76,7 @@ def test_overrides_are_valid_service_parameters():
 
 
 def test_cli_maps_a_scenario_onto_overrides_and_set_wins():
-    from services.cli import _scenario_overrides
+    from wallfollow.cli import _scenario_overrides
 
     over = _scenario_overrides("lap_26m", {"controller": {"speed": 2.0}, "sim_bridge": {"clock": "lockstep"}})
     assert over["sim_bridge"]["map"] == "generated/loop"

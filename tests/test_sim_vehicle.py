@@ -179,7 +179,7 @@ def test_the_default_car_is_the_car_of_schemas_car():
     sim = Simulator(open_room(), Pose(x=5.0, y=5.0, yaw=0.0))
     assert sim.limits == lim and sim.command_latency == car.COMMAND_LATENCY_S
     from schemas.params import SimParams
-    from sim_bridge.bridge import make_simulator
+    from sim_bridge.simulator import make_simulator
     live = make_simulator(SimParams())
     assert live.limits == lim and live.command_latency == car.COMMAND_LATENCY_S
 

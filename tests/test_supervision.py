@@ -21,9 +21,9 @@ import zenoh
 
 from schemas.messages import DriveCommand
 from schemas.topics import CONTROLLER_STATE, DRIVE_OUT, WALLS
-from services.car_bridge import ros_msgs
-from services.launcher import STOP_GRACE_S, launcher_key
-from services.registry import BY_NAME
+from car_bridge import ros_msgs
+from services.runtime.launcher import STOP_GRACE_S, launcher_key
+from schemas.services import ANSWERING, BY_NAME
 from services.runtime.client import StackClient
 from services.runtime.supervision import ORPHAN_EXIT_S
 from services.runtime.zenoh_config import ZenohSettings
@@ -93,7 +93,7 @@ def services_of(procs: dict[int, int]) -> list[str]:
 
 def wallfollow(*args: str, log: Path) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"}
-    return subprocess.Popen([sys.executable, "-m", "services.cli", *args], cwd=ROOT, env=env,
+    return subprocess.Popen([sys.executable, "-m", "wallfollow.cli", *args], cwd=ROOT, env=env,
                             stdout=open(log, "wb"), stderr=subprocess.STDOUT)
 
 
@@ -173,7 +173,7 @@ def test_sigkill_of_up_stops_the_car_within_half_a_second_and_leaves_no_process(
 def test_sigkill_of_up_with_a_router_leaves_no_process(tmp_path):
     """--router: the router process, too, dies with its launcher."""
     name, endpoint = "sup_kill_router", f"tcp/127.0.0.1:{free_port()}"
-    names = ["perception", "controller", "safety", "mux"]
+    names = list(ANSWERING)
     proc = up(name, endpoint, names, tmp_path / "up.log", "--router")
     client = StackClient(ZenohSettings(mode="client", connect=[endpoint], car=name))
     try:
@@ -193,7 +193,7 @@ def test_sigkill_of_up_with_a_router_leaves_no_process(tmp_path):
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
 def test_sigterm_and_sighup_stop_up_like_ctrl_c(tmp_path, sig):
     name, endpoint = f"sup_{sig.name.lower()}", f"tcp/127.0.0.1:{free_port()}"
-    names = ["perception", "controller", "safety", "mux", "dashboard"]
+    names = [*ANSWERING, "dashboard"]
     proc = up(name, endpoint, names, tmp_path / "up.log", "--dashboard-port", str(free_port()))
     client = client_for(name, endpoint)
     try:
@@ -244,7 +244,7 @@ def test_a_service_whose_remote_launcher_token_disappears_stops(tmp_path):
            "WF_LAUNCHER_GRACE": str(grace)}
     env.pop("WF_LAUNCHER_PID", None)
     log = open(tmp_path / "mux.log", "wb")
-    mux = subprocess.Popen([sys.executable, "-m", "services.cli", "service", "mux"], cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
+    mux = subprocess.Popen([sys.executable, "-m", "wallfollow.cli", "service", "mux"], cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
     client = client_for(name, endpoint)
     try:
         assert not client.wait_alive(["mux"], timeout=60), (tmp_path / "mux.log").read_text()
@@ -305,7 +305,7 @@ def _managed(stack, name):
 
 def test_a_sigstopped_service_is_restarted_once_its_health_has_been_silent_for_its_timeout(stack_factory):
     """No simulator, so no input flows: only the health watch can see the stall."""
-    stack = stack_factory(["perception", "controller", "safety", "mux"])
+    stack = stack_factory(list(ANSWERING))
     old = stack.launcher.pid("controller")
     timeout = BY_NAME["controller"].health_timeout
     assert wait_for(lambda: _managed(stack, "controller").healthy_at, 10)
@@ -369,7 +369,7 @@ def test_a_burst_of_stop_signals_does_not_deadlock_a_service(tmp_path):
     name, endpoint = "sup_burst", f"tcp/127.0.0.1:{free_port()}"
     env = {**os.environ, "PYTHONPATH": str(ROOT), "WF_CAR": name, "WF_ZENOH_MODE": "peer", "WF_CONNECT": "", "WF_LISTEN": endpoint}
     log = open(tmp_path / "mux.log", "wb")
-    mux = subprocess.Popen([sys.executable, "-m", "services.cli", "service", "mux"], cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
+    mux = subprocess.Popen([sys.executable, "-m", "wallfollow.cli", "service", "mux"], cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
     client = client_for(name, endpoint)
     try:
         assert not client.wait_alive(["mux"], timeout=60), (tmp_path / "mux.log").read_text()

@@ -23,7 +23,7 @@ from evaluation import tune as core
 from evaluation import tune_cli
 from schemas import car
 from schemas.params import LAW_PARAMS, LAW_SHARED, ControllerParams
-from services.cli import _parse_sets
+from wallfollow.cli import _parse_sets
 from services.runtime.zenoh_config import ZenohSettings
 
 from conftest import free_port
@@ -177,7 +177,7 @@ def test_a_failing_trial_is_recorded_with_why(tmp_path, tiny):
 
 def _cli(*args: str, **kw) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    return subprocess.Popen([sys.executable, "-m", "services.cli", "tune", *args], cwd=REPO, env=env, stdout=subprocess.PIPE,
+    return subprocess.Popen([sys.executable, "-m", "wallfollow.cli", "tune", *args], cwd=REPO, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, **kw)
 
 

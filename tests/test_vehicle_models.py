@@ -7,7 +7,7 @@ import pytest
 
 from schemas.params import SimParams
 from schemas.scenario import ScenarioError, parse_scenario
-from sim_bridge.bridge import make_simulator
+from sim_bridge.simulator import make_simulator
 from sim_bridge.vehicle import VehicleLimits, VehicleState, limits_for, step
 
 ST = limits_for("f1tenth", "single_track")

@@ -16,7 +16,7 @@ from schemas.params import ControllerParams, PerceptionParams
 from schemas.scenario import Scenario
 from services.controller.autonomy import Autonomy
 from services.perception.scene import SceneTracker, scene_of
-from sim_bridge.lockstep import run_in_process
+from evaluation.harness import run_in_process
 
 
 def seg(x0, y0, x1, y1) -> WallSegment:

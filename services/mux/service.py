@@ -1,15 +1,8 @@
 """Mux service: arbitrates drive inputs and publishes drive/out at a steady rate (and at once when
 the winning input speaks), plus MuxStatus naming the winner.
 
-Lockstep (the simulator's ``clock: lockstep``): the answer to scan N must not depend on which
-input's message happens to arrive first. So the mux holds back: it releases one drive/out for
-scan N (``seq = N``) only once it has heard, for seq N, from every input that answers each scan --
-autonomy's command, and safety's SafetyStatus (published for every scan), plus safety's stop
-command when that status says stop. The answer is arbitrated among exactly those commands (and a
-live teleop or a latched e-stop), so stale stops held by wall-clock timeouts cannot leak into it,
-and nothing is published on the timer. The mux learns the clock from the simulator's initial
-parameters (WF_PARAMS) and follows later changes on the simulator's params_state key. In real
-time nothing changes.
+Lockstep (the simulator's ``clock: lockstep``): the mux releases the answer to scan N only once
+every per-scan input has spoken for N -- the protocol is services/runtime/lockstep.py.
 
 Safety supervision (real time): inputs below safety's priority (autonomy) go out only while
 safety's status is fresher than ``safety_watchdog``; a dead or silent safety service stops the car
@@ -38,47 +31,13 @@ from schemas.topics import DRIVE_INPUTS, DRIVE_OUT, MUX_STATUS, SAFETY_STATUS, T
 from services.mux.arbiter import Arbiter
 from services.mux.latch import LatchFile, latch_path
 from services.mux.limits import Limiter, govern, speed_cap
+from services.runtime.lockstep import PER_SCAN_INPUTS, LockstepGate
 from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
 
 SIM_PARAMS_STATE = Topic("params_state/sim_bridge", ParamReply, 0.0, "queue")
 """``params_state/sim_bridge``: the simulator's parameters after each change (its clock)."""
 SIM_CLOCKS = tuple(SimParams.model_fields["clock"].annotation.__args__)
-
-PER_SCAN_INPUTS = ("autonomy", "safety")
-"""Inputs that answer every scan (safety through its SafetyStatus); lockstep waits for these."""
-
-
-class LockstepGate:
-    """Collects, per scan seq, what the per-scan inputs said; says when seq N is complete."""
-
-    def __init__(self) -> None:
-        self.pending: dict[int, dict] = {}
-        self.released = 0
-        self.answer: DriveCommand | None = None
-        """The last released answer, sent again if its scan is re-sent (simulator warm-up)."""
-
-    def note(self, seq: int, key: str, value) -> None:
-        if seq < self.released:  # the simulator restarted its count: start over
-            self.pending, self.released, self.answer = {}, 0, None
-        if seq > self.released:
-            self.pending.setdefault(seq, {})[key] = value
-
-    def complete(self, seq: int, required: set[str]) -> dict | None:
-        got = self.pending.get(seq)
-        if got is None:
-            return None
-        if "autonomy" in required and "autonomy" not in got:
-            return None
-        if "safety" in required:
-            status = got.get("status")
-            if status is None or (status.stop and "safety" not in got):
-                return None
-        self.released = seq
-        for s in [s for s in self.pending if s <= seq]:
-            del self.pending[s]
-        return got
-
 
 def _same(command: DriveCommand, sent: DriveCommand | None) -> bool:
     """The same decision as what went out (the limiter may have changed speed or steering)."""

@@ -42,7 +42,7 @@ def session_mode() -> str:
 def run(names: list[str], settings: ZenohSettings, session: str | None = None) -> int:
     """Build and serve ``names`` in this process until a stop signal or until one of them ends.
     Returns 0 after a requested stop, 1 when a node ended by itself (the launcher restarts us)."""
-    from services.registry import build
+    from services.runtime.factory import build
 
     session = session or session_mode()
     if len(set(names)) != len(names):

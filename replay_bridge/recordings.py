@@ -198,7 +198,7 @@ def read_bag(path: str | Path, topic: str = "", *, all_topics: bool = False, min
     (a remap: any LaserScan topic), or the first LaserScan topic by name where it is empty."""
     from rosbags.highlevel import AnyReader  # a runtime dependency already (car bridge); imported lazily
 
-    from services.car_bridge.ros_msgs import ros_scan_to_schema
+    from car_bridge.ros_msgs import ros_scan_to_schema
 
     path = Path(path)
     try:

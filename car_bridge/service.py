@@ -14,8 +14,8 @@ import time
 from schemas.messages import DriveCommand, LaserScan
 from schemas.params import CarBridgeParams
 from schemas.topics import DRIVE_OUT, SCAN
-from services.car_bridge.gate import DriveGate, OutputGuard
-from services.car_bridge.link import CarLink, open_link
+from car_bridge.gate import DriveGate, OutputGuard
+from car_bridge.link import CarLink, open_link
 from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
 

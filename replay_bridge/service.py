@@ -8,8 +8,8 @@ import time
 
 from schemas.params import ReplayParams
 from schemas.topics import SCAN
-from services.recordings import Recording, RecordingError, read
-from services.replay_bridge.pacing import Schedule, make_schedule
+from replay_bridge.recordings import Recording, RecordingError, read
+from replay_bridge.pacing import Schedule, make_schedule
 from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
 

@@ -33,7 +33,7 @@ import zenoh
 from schemas.codec import DecodeError, decode
 from schemas.messages import LaserScan, ServiceHealth
 from schemas.topics import ROOT, TOPICS, alive_key, health_key
-from services.registry import BY_NAME, SERVICES, ServiceSpec
+from schemas.services import BY_NAME, SERVICES, ServiceSpec
 from services.runtime.supervision import on_signals
 from services.runtime.zenoh_config import ZenohSettings, open_session
 
@@ -151,7 +151,7 @@ def read_credentials(directory: str) -> dict[str, str]:
     found: dict[str, str] = {}
     folder = Path(directory) / "credentials"
     if not folder.is_dir():
-        raise SystemExit(f"{directory}: no credentials/ folder; create the directory with `python -m services.runtime.security init {directory}`")
+        raise SystemExit(f"{directory}: no credentials/ folder; create the directory with `python -m deploy.security init {directory}`")
     for env_file in sorted(folder.glob("*.env")):
         values = dict(line.split("=", 1) for line in env_file.read_text().splitlines() if "=" in line)
         if values.get("WF_ZENOH_USER") and values.get("WF_ZENOH_PASSWORD"):
@@ -174,7 +174,7 @@ def is_loopback(endpoint: str) -> bool:
 
 
 def _service_argv(name: str) -> list[str]:
-    return [sys.executable, "-m", "services.cli", "service", name]
+    return [sys.executable, "-m", "wallfollow.cli", "service", name]
 
 
 @dataclass
@@ -189,7 +189,7 @@ class Launcher:
     log_dir: str | None = None
     quiet: bool = False
     secure_dir: str | None = None
-    """A directory made by ``python -m services.runtime.security init``: run the router with its
+    """A directory made by ``python -m deploy.security init``: run the router with its
     TLS + login + access-control config and every service as its own zenoh user (SECURITY.md)."""
     compose: list[str] = field(default_factory=list)
     """Services (all of them in ``names``) run together in one process, each its own Node and
@@ -284,7 +284,7 @@ class Launcher:
         if self.overrides:
             env_base["WF_PARAMS"] = json.dumps(self.overrides)
         if self.router:
-            argv = [sys.executable, "-m", "services.cli", "router", "--listen", self.endpoint]
+            argv = [sys.executable, "-m", "wallfollow.cli", "router", "--listen", self.endpoint]
             if self.secure_dir:
                 argv += ["--zenoh-config", os.path.join(self.secure_dir, "router-secure.json5")]
             self.managed.append(Managed("router", argv, env_base))
@@ -437,7 +437,7 @@ class Launcher:
 
     def _identity(self, user: str) -> tuple[str, str]:
         if user not in self._credentials:
-            raise SystemExit(f"{self.secure_dir}/credentials has no {user}.env; re-run `python -m services.runtime.security init`")
+            raise SystemExit(f"{self.secure_dir}/credentials has no {user}.env; re-run `python -m deploy.security init`")
         return user, self._credentials[user]
 
     def _on_alive(self, sample: zenoh.Sample) -> None:

@@ -4,60 +4,27 @@ Real-time clock: every 1/rate seconds of wall clock the car advances 1/rate seco
 time under the latest mux command, then a scan and the ground truth are published. With no command
 for ``command_timeout`` the car stops by itself.
 
-Lockstep clock (``clock: lockstep``): publish scan N, wait (wall clock, at most
-``lockstep_timeout``) for the drive/out command answering it (``seq == N``), then advance one scan
-period under that command and publish scan N+1. A timeout counts as a miss (``lockstep_misses`` in
-the ground truth) and the car keeps its previous command for that period. Until the first answer
-ever arrives the first scan waits for the services that answer it to be alive, then the same scan
-is re-sent until answered and the clock does not move, so a slow start cannot change the
-trajectory. The mux releases the answer to scan N only once every per-scan input has spoken for
-N (services/mux/service.py), so the trajectory is the same on every run for a seed.
+Lockstep clock (``clock: lockstep``): publish scan N, wait for the drive/out command answering it,
+advance one scan period under it -- the protocol, warm-up included, is services/runtime/lockstep.py.
 """
 
 from __future__ import annotations
 
 import collections
 import time
-from dataclasses import replace
 
 from schemas.messages import DriveCommand, Pose
 from schemas.params import SimParams
 from schemas.topics import DRIVE_OUT, SCAN, TRUTH, alive_key
+from services.runtime.lockstep import LOCKSTEP_PEERS, WARMUP_GRACE_S, WARMUP_WAIT_S
 from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
-from sim_bridge.lidar import PROFILES
-from sim_bridge.occupancy_map import load_map
-from sim_bridge.simulator import Simulator
-from sim_bridge.vehicle import IDEAL, limits_for
+from sim_bridge.simulator import make_simulator
 
 _REBUILD = ("map", "start_x", "start_y", "start_yaw", "noise_std", "seed", "lidar_profile", "dropout", "lidar_rate", "motion_distortion", "datasheet_noise",
             "burst_rate", "burst_length", "lidar_faults", "lidar_outside",
             "realism", "vehicle_model", "vehicle_profile", "max_accel", "max_decel", "max_steering_rate", "command_latency", "obstacles", "end", "side", "reset")
 """Parameters whose change restarts the simulation from the start pose."""
-LOCKSTEP_PEERS = ("perception", "controller", "safety", "mux")
-"""Lockstep: the first scan waits until these are alive (at most WARMUP_WAIT_S)."""
-WARMUP_WAIT_S = 30.0
-WARMUP_GRACE_S = 0.5
-"""After the peers are alive: time for their subscriptions to reach us."""
-
-
-def make_simulator(p: SimParams) -> Simulator:
-    lidar = replace(PROFILES[p.lidar_profile], rate_hz=p.lidar_rate, noise_std=p.noise_std, dropout=p.dropout,
-                    datasheet_noise=p.datasheet_noise, burst_rate=p.burst_rate, burst_length=p.burst_length,
-                    faults=tuple((f.kind, f.at, f.duration) for f in p.lidar_faults))
-    if p.motion_distortion:
-        lidar = replace(lidar, time_increment=lidar.spin_time_increment())
-    limits = limits_for(p.vehicle_profile, p.vehicle_model, max_accel=p.max_accel, max_decel=p.max_decel,
-                        max_steering_rate=p.max_steering_rate) if p.realism else IDEAL
-    grid = load_map(p.map)
-    if p.lidar_outside != "map":
-        grid.lidar_outside = p.lidar_outside
-    return Simulator(
-        grid, Pose(x=p.start_x, y=p.start_y, yaw=p.start_yaw), lidar, limits, seed=p.seed,
-        obstacles=p.obstacles, command_latency=p.command_latency if p.realism else 0.0, side=p.side, end=p.end,
-    )
-
-
 class SimBridge:
     def __init__(self, node: Node, params: SimParams) -> None:
         self.node = node

@@ -16,7 +16,7 @@ import zenoh
 
 from schemas.messages import DriveCommand, LaserScan
 from schemas.params import CarBridgeParams
-from services.car_bridge import attachment, keys, ros_msgs
+from car_bridge import attachment, keys, ros_msgs
 from services.runtime.zenoh_config import ZenohSettings, open_session
 
 ROS_NODE_NAME = "wallfollow_car_bridge"

@@ -72,8 +72,8 @@ def _scenario_overrides(path: str, sets: dict[str, dict]) -> dict[str, dict]:
 
 
 def cmd_up(args: argparse.Namespace) -> int:
-    from services.launcher import Launcher
-    from services.registry import BRIDGES, DEFAULT_SERVICES
+    from services.runtime.launcher import Launcher
+    from schemas.services import BRIDGES, DEFAULT_SERVICES
 
     names = [s.name for s in DEFAULT_SERVICES]
     bridge = BRIDGES[getattr(args, "bridge", None) or "sim"]
@@ -115,7 +115,7 @@ def cmd_service(args: argparse.Namespace) -> int:
     from services.runtime.supervision import die_with_launcher
 
     die_with_launcher()  # first: a service never outlives the `wallfollow up` that started it
-    from services.registry import build
+    from services.runtime.factory import build
 
     if args.set:
         import os
@@ -342,7 +342,7 @@ def main(argv: list[str] | None = None) -> int:
 
     up = sub.add_parser("up", help="run the whole stack, each service its own process")
     up.add_argument("--router", action="store_true", help="start a zenoh router; services connect as clients")
-    up.add_argument("--secure", metavar="DIR", help="a directory from `python -m services.runtime.security init DIR`: TLS router with "
+    up.add_argument("--secure", metavar="DIR", help="a directory from `python -m deploy.security init DIR`: TLS router with "
                     "logins and the access-control list, each service as its own user (implies --router; SECURITY.md)")
     up.add_argument("--endpoint", default=DEFAULT_ENDPOINT, help="where the stack meets (default %(default)s; loopback unless --expose)")
     up.add_argument("--expose", action="store_true", help="allow an --endpoint off loopback (without --secure: no login, anyone reaching it drives the car)")
@@ -431,7 +431,7 @@ def main(argv: list[str] | None = None) -> int:
 
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["security"]:
-        from services.runtime.security import main as security_main
+        from deploy.security import main as security_main
 
         return security_main(argv[1:], prog="wallfollow security")
     args, rest = parser.parse_known_args(argv)
@@ -444,7 +444,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unrecognized arguments: {' '.join(rest)}")
     if args.command == "eval":
         from evaluation.cli import eval_main
-        from services.launcher import Interrupted, raise_on_stop_signals
+        from services.runtime.launcher import Interrupted, raise_on_stop_signals
 
         raise_on_stop_signals()  # SIGINT/SIGTERM/SIGHUP: the running scenario's services are stopped on the way out
         try:

@@ -26,11 +26,12 @@ import numpy as np
 from schemas.messages import DriveCommand, GroundTruth
 from schemas.params import ControllerParams, MuxParams, PerceptionParams, SafetyParams, SimParams
 from schemas.scenario import Scenario
+from schemas.services import CONTROL_PATH
 from services.mux.arbiter import Arbiter
 from services.mux.limits import Limiter, govern, speed_cap
-from sim_bridge.bridge import make_simulator
+from sim_bridge.scenarios import merged_overrides, sim_params
+from sim_bridge.simulator import make_simulator
 
-CONTROL_PATH = ["sim_bridge", "perception", "controller", "safety", "mux"]
 LOCKSTEP_TIMEOUT = 5.0
 """The one wall-clock wait (s) for each scan's answer when the services run as processes: the
 tests, ``wallfollow eval`` and the benchmarks all use it (SimParams' 0.5 s default is for the live
@@ -65,19 +66,6 @@ class Trajectory:
         """Bit-identical poses, speeds and steering at every scan."""
         a, b = self.array(), other.array()
         return a.shape == b.shape and bool(np.array_equal(a, b, equal_nan=True))
-
-
-def merged_overrides(scenario: Scenario, extra: dict[str, dict] | None = None) -> dict[str, dict]:
-    """The scenario's initial parameters per service with ``extra`` on top, on the lockstep clock."""
-    over = scenario.overrides()
-    for service, values in (extra or {}).items():
-        over.setdefault(service, {}).update(values)
-    over["sim_bridge"]["clock"] = "lockstep"
-    return over
-
-
-def sim_params(scenario: Scenario, extra: dict[str, dict] | None = None) -> SimParams:
-    return SimParams().merged(merged_overrides(scenario, extra)["sim_bridge"])
 
 
 def run_in_process(scenario: Scenario, max_scans: int | None = None, extra_overrides: dict[str, dict] | None = None) -> Trajectory:
@@ -162,7 +150,7 @@ def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | 
     The run is hermetic (``Launcher.ephemeral_state``): a latch left by an earlier stack on a
     reused port cannot start it latched."""
     from schemas.topics import TRUTH
-    from services.launcher import Launcher
+    from services.runtime.launcher import Launcher
     from services.recorder.record import record
     from services.runtime.client import StackClient
     from services.runtime.zenoh_config import ZenohSettings
@@ -249,14 +237,14 @@ def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | 
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m sim_bridge.lockstep SCENARIO [--stack] [--png PATH]``: run and summarise."""
+    """``python -m evaluation.harness SCENARIO [--stack] [--png PATH]``: run and summarise."""
     import argparse
 
     from sim_bridge import scenarios
     from sim_bridge.occupancy_map import load_map
     from sim_bridge.render import render
 
-    ap = argparse.ArgumentParser(prog="python -m sim_bridge.lockstep", description=main.__doc__)
+    ap = argparse.ArgumentParser(prog="python -m evaluation.harness", description=main.__doc__)
     ap.add_argument("scenario", help="scenario YAML or shipped name (e.g. lap_26m)")
     ap.add_argument("--stack", action="store_true", help="run the real service processes (else in this process)")
     ap.add_argument("--endpoint", help="zenoh endpoint for --stack (default: a free loopback port)")
@@ -264,7 +252,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     s = scenarios.load(args.scenario)
     if args.stack:
-        from services.launcher import raise_on_stop_signals
+        from services.runtime.launcher import raise_on_stop_signals
 
         raise_on_stop_signals()  # SIGTERM/SIGHUP as Ctrl-C: run_stack's finally stops the services
     traj = run_stack(s, endpoint=args.endpoint) if args.stack else run_in_process(s)

@@ -1,0 +1,1 @@
+"""wallfollow: the application layer (the command line). It may import every room; nothing imports it."""
