@@ -299,16 +299,51 @@ def _json_codec(model: type[M]) -> tuple[Callable[[M], bytes], Callable[[memoryv
     return enc, dec
 
 
-_KINDS: dict[type[BaseModel], tuple[int, Callable, Callable]] = {
-    LaserScan: (1, _encode_scan, _decode_scan),
-    Walls: (2, _encode_walls, _decode_walls),
-    DriveCommand: (3, _encode_drive, _decode_drive),
+# --- kinds ------------------------------------------------------------------------------------
+
+
+def _pin(table: tuple[tuple[type[BaseModel], int], ...]) -> dict[type[BaseModel], int]:
+    """The kind table as a dict, refusing a type listed twice, an id used twice or one that does not
+    fit the header's kind byte (raised at import, so a clash never reaches the wire)."""
+    kinds: dict[type[BaseModel], int] = {}
+    for model, kind in table:
+        if model in kinds:
+            raise ValueError(f"{model.__name__} has two kind ids, {kinds[model]} and {kind}")
+        if not 1 <= kind <= 0xFF:
+            raise ValueError(f"{model.__name__}: kind id {kind} does not fit the header's byte (1..255)")
+        clash = next((m for m, k in kinds.items() if k == kind), None)
+        if clash is not None:
+            raise ValueError(f"kind id {kind} is both {clash.__name__} and {model.__name__}")
+        kinds[model] = kind
+    return kinds
+
+
+KIND_IDS: dict[type[BaseModel], int] = _pin((
+    # Struct-bodied hot-path messages.
+    (LaserScan, 1),
+    (Walls, 2),
+    (DriveCommand, 3),
+    # pydantic-JSON-bodied messages.
+    (SafetyStatus, 16),
+    (GroundTruth, 17),
+    (ControllerState, 18),
+    (MuxStatus, 19),
+    (ServiceHealth, 20),
+    (ParamReply, 21),
+))
+"""Every message type's kind byte on the wire, pinned: recordings (MCAP) carry these numbers, so an
+id is never changed or reused; a new type takes a new number (tests/test_codec.py holds the table)."""
+
+_BODIES: dict[type[BaseModel], tuple[Callable, Callable]] = {
+    LaserScan: (_encode_scan, _decode_scan),
+    Walls: (_encode_walls, _decode_walls),
+    DriveCommand: (_encode_drive, _decode_drive),
+    **{m: _json_codec(m) for m in (SafetyStatus, GroundTruth, ControllerState, MuxStatus, ServiceHealth, ParamReply)},
 }
-for _kind_id, _model in enumerate(
-    (SafetyStatus, GroundTruth, ControllerState, MuxStatus, ServiceHealth, ParamReply), start=16
-):
-    _KINDS[_model] = (_kind_id, *_json_codec(_model))
-_NAMES = {kid: model.__name__ for model, (kid, _, _) in _KINDS.items()}
+if _BODIES.keys() != KIND_IDS.keys():
+    raise ValueError(f"codec bodies and kind ids name different types: {sorted(m.__name__ for m in _BODIES.keys() ^ KIND_IDS.keys())}")
+_KINDS: dict[type[BaseModel], tuple[int, Callable, Callable]] = {m: (KIND_IDS[m], *_BODIES[m]) for m in KIND_IDS}
+_NAMES = {kid: model.__name__ for model, kid in KIND_IDS.items()}
 
 
 def encode(message: BaseModel) -> bytes:

@@ -279,3 +279,57 @@ def test_walls_scene_naming_a_missing_segment_or_kind_is_refused():
     raw[i] = 9
     with pytest.raises(DecodeError, match="kind 9 is unknown"):
         decode(bytes(raw), Walls)
+
+
+# --- pinned kind ids -------------------------------------------------------------------------
+
+PINNED_KINDS = {
+    "LaserScan": 1, "Walls": 2, "DriveCommand": 3,
+    "SafetyStatus": 16, "GroundTruth": 17, "ControllerState": 18, "MuxStatus": 19, "ServiceHealth": 20, "ParamReply": 21,
+}
+"""The kind byte of every message type as recordings hold it. Never edit a number here: a changed id
+decodes old MCAP recordings as the wrong type (or refuses them). Add new types with new numbers."""
+
+
+def test_kind_ids_are_the_pinned_table():
+    from schemas.codec import KIND_IDS
+
+    assert {model.__name__: kind for model, kind in KIND_IDS.items()} == PINNED_KINDS
+
+
+@pytest.mark.parametrize("message", [
+    make_scan(10),
+    Walls(stamp=1.0, seq=1),
+    DriveCommand(stamp=1.0, seq=1, source="autonomy", speed=0.0, steering_angle=0.0),
+    SafetyStatus(stamp=1.0, stop=False),
+    GroundTruth(stamp=1.0, pose=Pose(x=0, y=0, yaw=0)),
+    ControllerState(stamp=1.0, mode="angle"),
+    MuxStatus(stamp=1.0, winner="none"),
+    ServiceHealth(service="mux", pid=1, wall_time=2.0, uptime=1.0),
+    ParamReply(service="mux", ok=True),
+], ids=lambda m: type(m).__name__)
+def test_the_header_carries_the_pinned_kind(message):
+    raw = encode(message)
+    assert raw[:4] == b"WF" + bytes([SCHEMA_VERSION, PINNED_KINDS[type(message).__name__]])
+
+
+def test_every_topic_message_has_a_pinned_kind():
+    from schemas.codec import KIND_IDS
+    from schemas.topics import TOPICS, health_topic
+
+    topics = (*TOPICS, health_topic("any"))
+    missing = {t.name: t.message.__name__ for t in topics if t.message not in KIND_IDS}
+    assert not missing, f"topics whose message has no pinned codec kind: {missing}"
+
+
+@pytest.mark.parametrize("table, words", [
+    (((LaserScan, 1), (Walls, 1)), "kind id 1 is both LaserScan and Walls"),
+    (((LaserScan, 1), (LaserScan, 2)), "LaserScan has two kind ids"),
+    (((LaserScan, 256),), "does not fit"),
+    (((LaserScan, 0),), "does not fit"),
+])
+def test_a_clashing_kind_table_is_refused(table, words):
+    from schemas.codec import _pin
+
+    with pytest.raises(ValueError, match=words):
+        _pin(table)
