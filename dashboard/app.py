@@ -35,12 +35,12 @@ from dashboard.auth import Sessions, load_or_create_token, session_seconds
 from dashboard.controls import ParamPanel, control_specs
 from dashboard.scene import COLORS, LAYERS, SceneView, yaw_wxyz
 from dashboard.state import LiveState, Snapshot
-from schemas.messages import DriveCommand, ParamReply, ServiceHealth
+from schemas.messages import DriveCommand, ParamReply
 from schemas.params import SERVICE_PARAMS, DashboardParams
 from schemas.scenario import ScenarioError, load_scenario
 from schemas.topics import (
     CONTROLLER_STATE, DRIVE_ESTOP, DRIVE_OUT, DRIVE_TELEOP, MUX_STATUS, SAFETY_STATUS, SCAN, TRUTH, WALLS,
-    Topic, alive_key, params_state_key,
+    alive_key, health_topic, params_state_key,
 )
 from services.runtime.client import QUERY_TOTAL_S, query_params
 from services.runtime.node import Node
@@ -51,7 +51,8 @@ TUNED = ("perception", "controller", "safety", "mux", "sim_bridge", "dashboard")
 """Services whose parameters get a tab, in this order."""
 LATEST = {"scan": SCAN, "walls": WALLS, "safety": SAFETY_STATUS, "controller": CONTROLLER_STATE,
           "mux": MUX_STATUS, "truth": TRUTH, "drive_out": DRIVE_OUT}
-HEALTH_ALL = Topic("health/*", ServiceHealth, 1.0, "queue")
+HEALTH_ALL = health_topic("*")
+"""Every service's beat (subscribed with latest=False: one service's beat must not drop another's)."""
 QUERY_TIMEOUT_S = QUERY_TOTAL_S
 """A change is asked of a service holding its liveliness token (else it fails at once, saying it is
 not running) and retried within this bound, so a loaded machine's slow answer still lands."""
@@ -873,7 +874,7 @@ class Dashboard:
                 rows.append(f"| {name} | {alive} | | | | | |")
                 continue
             h, received = entry
-            stale = " (stale)" if snap.now - received > 3.0 else ""
+            stale = " (stale)" if HEALTH_ALL.is_stale(snap.now - received) else ""
             rows.append(f"| {name}{stale} | {alive} | {h.rate_hz:.1f} | {h.latency_ms_p50:.2f} | {h.latency_ms_max:.1f} | {h.rejected} | {h.dropped} |")
         errors = [f"- **{n}**: {snap.health[n][0].last_error[:160]}" for n in names if n in snap.health and snap.health[n][0].last_error]
         content = "\n".join(rows) + ("\n\nlast errors:\n" + "\n".join(errors) if errors else "")

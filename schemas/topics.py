@@ -6,6 +6,7 @@ state topic (latest wins, stale samples are skipped) or an event topic (queued, 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -24,6 +25,12 @@ from schemas.messages import (
 
 ROOT = "wf"
 DEFAULT_CAR = "car0"
+STALE_PERIODS = 10.0
+"""A topic is stale when its newest sample is older than this many of its periods (10 / rate, the
+liveness rule of openpilot's SubMaster): 0.25 s for a 40 Hz scan, 1 s for a 10 Hz e-stop."""
+HEALTH_STALE_PERIODS = 3.0
+"""Health beats come from a 1 Hz timer, not from data, so three missed beats already say the
+service's thread is stuck (the dashboard's "(stale)" mark)."""
 
 
 @dataclass(frozen=True)
@@ -32,11 +39,31 @@ class Topic:
     """Path under wf/<car>/."""
     message: type[BaseModel]
     rate_hz: float
-    """Expected publication rate; a topic is alive when its last sample is younger than 10 / rate."""
+    """Expected publication rate, Hz; 0 for a topic with no expected rate (sent on change), which
+    never goes stale by age."""
     delivery: Literal["latest", "queue"] = "latest"
+    stale_periods: float = STALE_PERIODS
+    """How many periods (1 / rate_hz) without a sample make the topic stale."""
 
     def key(self, car: str = DEFAULT_CAR) -> str:
         return f"{ROOT}/{car}/{self.name}"
+
+    @property
+    def stale_after(self) -> float:
+        """Seconds after its newest sample at which the topic is stale: stale_periods / rate_hz
+        (infinite for a topic with no expected rate)."""
+        return self.stale_periods / self.rate_hz if self.rate_hz > 0 else math.inf
+
+    def is_stale(self, age: float | None) -> bool:
+        """The one staleness rule (Node.stale, the dashboard's health table).
+
+        Args:
+            age: Seconds since the newest sample arrived (monotonic clock), None if none came yet.
+
+        Returns:
+            True when no sample came yet or the newest is older than ``stale_after``.
+        """
+        return age is None or age > self.stale_after
 
 
 SCAN = Topic("scan", LaserScan, 40.0)
@@ -61,7 +88,8 @@ DRIVE_INPUTS = {"estop": DRIVE_ESTOP, "teleop": DRIVE_TELEOP, "safety": DRIVE_SA
 
 
 def health_topic(service: str) -> Topic:
-    return Topic(f"health/{service}", ServiceHealth, 1.0)
+    """The 1 Hz health beat of ``service`` (``*``: every service's)."""
+    return Topic(f"health/{service}", ServiceHealth, 1.0, stale_periods=HEALTH_STALE_PERIODS)
 
 
 def health_key(car: str = DEFAULT_CAR, service: str = "*") -> str:
