@@ -1,5 +1,7 @@
 """Perception service: scan in, walls out (latest scan wins; a slow method skips, never queues)."""
 
+import zenoh
+
 from schemas.messages import LaserScan
 from schemas.params import PerceptionParams
 from schemas.topics import SCAN, WALLS
@@ -9,8 +11,8 @@ from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
 
 
-def build(settings: ZenohSettings) -> Node:
-    node = Node("perception", settings, PerceptionParams())
+def build(settings: ZenohSettings, session: zenoh.Session | None = None) -> Node:
+    node = Node("perception", settings, PerceptionParams(), session=session)
     walls_out = node.publisher(WALLS)
     tracker = SceneTracker()  # the scene's persistence across this stream of scans
 

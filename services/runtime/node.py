@@ -53,7 +53,7 @@ class _Timer:
 
 
 class Publisher(Generic[M]):
-    """Typed publisher: encodes with the wire codec."""
+    """Typed publisher: encodes with the wire codec (made by :meth:`Node.publisher`)."""
 
     def __init__(self, node: "Node", topic: Topic, mute_at: float | None = None) -> None:
         self.topic = topic
@@ -64,6 +64,11 @@ class Publisher(Generic[M]):
         self._counts = node._output_counts if mute_at is None else None  # health counts what went out (not itself)
 
     def put(self, message: M) -> None:
+        """Send one message (dropped, not queued, when the network is congested).
+
+        Args:
+            message: A message of this topic's type.
+        """
         if self._mute_at != float("inf") and time.monotonic() >= self._mute_at:
             return  # fault injection (WF_FAULT_MUTE_<NAME>): alive, healthy, and silent
         self._pub.put(encode(message))
@@ -103,7 +108,21 @@ one session; None (the default) gives every Node its own session."""
 
 
 class Node(Generic[P]):
-    def __init__(self, name: str, settings: ZenohSettings, params: P | None = None) -> None:
+    """One service: its zenoh session, inputs, outputs, timers, parameters, liveliness and health.
+
+    Args:
+        name: The service's name (its keys ``alive/<name>``, ``health/<name>``, ``params/<name>``).
+        settings: How to reach the network, and the car (``settings.car``) the keys live under.
+        params: The service's live parameters (overridden by ``WF_PARAMS``), None for a service
+            without any (no ``params/<name>`` queryable then).
+        session: A zenoh session to use instead of opening one; the Node does not own it: ``close``
+            undeclares what the Node declared and leaves the session open. Several Nodes may share
+            one, e.g. in a test, where samples between them are delivered in the process, no port
+            needed (``ZenohSettings(connect=[], listen=[])`` opens none).
+    """
+
+    def __init__(self, name: str, settings: ZenohSettings, params: P | None = None,
+                 session: zenoh.Session | None = None) -> None:
         self.name = name
         self.car = settings.car
         self.settings = settings
@@ -130,11 +149,16 @@ class Node(Generic[P]):
         self._input_counts: dict[str, int] = {}
         self._output_counts: dict[str, int] = {}
         """Valid inputs handled and outputs sent, per topic path (in health: the stall watch)."""
-        self._shared = shared_session
-        if self._shared is not None:
+        self._shared = shared_session if session is None else None
+        self._owns_session = session is None and self._shared is None
+        if session is not None:
+            self.session = session
+        elif self._shared is not None:
             self.session = self._shared.acquire(self.stop_event, self.log)
         else:
             self.session = open_session(settings, self.stop_event, log=self.log)
+        self._latest: dict[Topic, tuple[Any, float]] = {}
+        """Per subscribed topic: (newest decoded message, when it arrived, monotonic s)."""
         self.current_received = 0.0
         """While a handler runs: when its message arrived (monotonic, in the zenoh callback)."""
         self._declared: list[Any] = []
@@ -167,10 +191,20 @@ class Node(Generic[P]):
 
     def subscribe(self, topic: Topic, handler: Callable[[M], None], latest: bool | None = None,
                   decoder: Callable[[bytes], Any] | None = None) -> None:
-        """Call ``handler(message)`` on the service thread. State topics keep only the newest
-        sample (older unprocessed ones count as dropped); event topics queue every sample.
-        ``decoder`` replaces the wire codec (e.g. the JSON of ``params_state``); a payload it
-        refuses (ValueError) is rejected and counted like a malformed message."""
+        """Call ``handler(message)`` on the service thread for every sample of ``topic``.
+
+        State topics keep only the newest sample (older unprocessed ones count as dropped); event
+        topics queue every sample. A payload that does not decode is rejected and counted, and
+        the handler never sees it.
+
+        Args:
+            topic: The topic (its key under this Node's car).
+            handler: Called with the decoded message; an exception it raises rejects that message.
+            latest: Keep only the newest sample (True) or queue all (False); default: the topic's
+                ``delivery``.
+            decoder: Replaces the wire codec (e.g. the JSON of ``params_state``); a payload it
+                refuses (ValueError) is rejected like a malformed message.
+        """
         inbox = _Inbox(topic, handler, topic.delivery == "latest" if latest is None else latest, decoder=decoder)
         self._inboxes.append(inbox)
 
@@ -186,27 +220,128 @@ class Node(Generic[P]):
 
         self._declared.append(self.session.declare_subscriber(topic.key(self.car), on_sample))
 
+    def subscribe_raw(self, key: str, callback: Callable[[zenoh.Sample], None], *, liveliness: bool = False,
+                      history: bool = False) -> Any:
+        """Declare a plain zenoh subscriber that this Node owns (undeclared at :meth:`close`).
+
+        ``callback`` runs on zenoh's thread, not the service thread: it should store what it needs
+        and return, and make no zenoh call.
+
+        Args:
+            key: A full key expression (e.g. ``alive_key(node.car, "*")``), not a Topic.
+            callback: Called with each ``zenoh.Sample``.
+            liveliness: Subscribe to liveliness tokens under ``key`` instead of data.
+            history: With ``liveliness``, also deliver the tokens alive now.
+
+        Returns:
+            The zenoh subscriber.
+        """
+        if liveliness:
+            sub = self.session.liveliness().declare_subscriber(key, callback, history=history)
+        elif history:
+            raise ValueError("history applies to liveliness subscriptions only")
+        else:
+            sub = self.session.declare_subscriber(key, callback)
+        self._declared.append(sub)
+        return sub
+
+    def latest(self, topic: Topic) -> Any | None:
+        """The newest sample of a subscribed topic that decoded (what its handler was given).
+
+        Args:
+            topic: A topic this Node subscribed to.
+
+        Returns:
+            The message, or None when none arrived yet.
+        """
+        entry = self._latest.get(self._subscribed(topic))
+        return None if entry is None else entry[0]
+
+    def age(self, topic: Topic) -> float | None:
+        """How long ago the newest decoded sample of a subscribed topic arrived.
+
+        Args:
+            topic: A topic this Node subscribed to.
+
+        Returns:
+            Seconds on the monotonic clock since it arrived (in the zenoh callback), or None when
+            none arrived yet.
+        """
+        entry = self._latest.get(self._subscribed(topic))
+        return None if entry is None else time.monotonic() - entry[1]
+
+    def stale(self, topic: Topic) -> bool:
+        """Whether a subscribed topic is stale by its own rule (:meth:`Topic.is_stale`).
+
+        Args:
+            topic: A topic this Node subscribed to.
+
+        Returns:
+            True when no sample decoded yet or the newest is older than ``topic.stale_after``.
+        """
+        return topic.is_stale(self.age(topic))
+
+    def _subscribed(self, topic: Topic) -> Topic:
+        if not any(inbox.topic == topic for inbox in self._inboxes):
+            raise ValueError(f"{self.name} does not subscribe to {topic.name}")
+        return topic
+
     def publisher(self, topic: Topic) -> Publisher:
+        """A typed publisher on ``topic``; what it sends counts in this Node's health ``outputs``.
+
+        Args:
+            topic: The topic (its key under this Node's car).
+
+        Returns:
+            The publisher.
+        """
         return Publisher(self, topic)
 
     def every(self, period: float, fn: Callable[[], None]) -> _Timer:
-        """Call ``fn`` on the service thread every ``period`` seconds (change ``.period`` live)."""
+        """Call ``fn`` on the service thread every ``period`` seconds.
+
+        Args:
+            period: Seconds between calls (change the returned timer's ``.period`` live).
+            fn: Called with no arguments; an exception it raises is logged, not fatal.
+
+        Returns:
+            The timer.
+        """
         timer = _Timer(period, fn, time.monotonic() + period)
         self._timers.append(timer)
         return timer
 
     def log(self, text: str) -> None:
+        """Print one line prefixed with the service's name.
+
+        Args:
+            text: The line.
+        """
         print(f"[{self.name}] {text}", flush=True)
 
     def reject(self, reason: str) -> None:
-        """Count and log an input that was refused; the service keeps its last good state."""
+        """Count and log an input that was refused; the service keeps its last good state.
+
+        Args:
+            reason: Why, naming what is wrong (health's ``last_error``).
+        """
         self._rejected += 1
         self._last_error = reason
         if self._rejected <= 20 or self._rejected % 100 == 0:
             self.log(f"rejected input ({self._rejected} so far): {reason}")
 
     def set_params(self, change: dict[str, Any]) -> P:
-        """Apply a change from inside the service (same validation and broadcast as a remote one)."""
+        """Apply a change from inside the service (same validation and broadcast as a remote one).
+
+        Args:
+            change: Parameter names and their new values.
+
+        Returns:
+            The new parameters.
+
+        Raises:
+            ParamError: The change is refused (out of bounds, or ``on_params`` refused it).
+        """
         assert self.params is not None
         old, new = self.params, self.params.merged(change)
         if self.on_params:
@@ -225,7 +360,11 @@ class Node(Generic[P]):
     # --- the service thread ---------------------------------------------------------------
 
     def spin_once(self, timeout: float) -> None:
-        """Wait up to ``timeout`` for input or a timer, then handle everything pending."""
+        """Wait for input or a timer, then handle everything pending (on the calling thread).
+
+        Args:
+            timeout: The longest wait, seconds.
+        """
         now = time.monotonic()
         next_due = min((t.due for t in self._timers), default=now + timeout)
         wait = max(0.0, min(timeout, next_due - now))
@@ -267,6 +406,7 @@ class Node(Generic[P]):
             self.reject(f"{inbox.topic.name}: {exc}")
             return
         self._arrivals.append(received)
+        self._latest[inbox.topic] = (message, received)
         name = inbox.topic.name
         self._input_counts[name] = self._input_counts.get(name, 0) + 1
         if self._fault_delay:
@@ -294,6 +434,7 @@ class Node(Generic[P]):
             self.close()
 
     def install_signal_handlers(self) -> None:
+        """On the main thread: SIGINT and SIGTERM stop the Node (``run`` does this itself)."""
         if threading.current_thread() is threading.main_thread():
             supervision.on_signals((signal.SIGINT, signal.SIGTERM), self._on_stop_signal)  # on a thread, not in a handler
 
@@ -302,17 +443,23 @@ class Node(Generic[P]):
         supervision.on_stop_signal(self.log)  # SIGTERM from the launcher's death: end within ORPHAN_EXIT_S
 
     def close(self) -> None:
+        """Stop, write the trace (if any) and close the session, or with a shared or given session
+        undeclare what this Node declared and leave the session to its owner."""
         if self.trace is not None and self._trace_dir:
             self._write_trace()
         self.stop_event.set()
         try:
             self._token.undeclare()
-            if self._shared is not None:
+            if not self._owns_session:
                 for d in self._declared:
-                    d.undeclare()  # the session lives on for the other nodes of the process
+                    try:
+                        d.undeclare()  # the session lives on for the other nodes on it
+                    except Exception:
+                        pass  # undeclared already (a shell that closes its own subscribers)
                 self._declared = []
-                shared, self._shared = self._shared, None
-                shared.release()
+                if self._shared is not None:
+                    shared, self._shared = self._shared, None
+                    shared.release()
             else:
                 self.session.close()
         except Exception:
@@ -367,6 +514,12 @@ class Node(Generic[P]):
     # --- health ---------------------------------------------------------------------------
 
     def health(self) -> ServiceHealth:
+        """This service's health now (published every second on ``health/<name>``).
+
+        Returns:
+            Its input rate, handling latency, counts of processed, rejected and dropped inputs,
+            the last error, and the inputs handled and outputs sent per topic.
+        """
         arrivals = list(self._arrivals)
         rate = 0.0
         if len(arrivals) >= 2 and time.monotonic() - arrivals[-1] < 2.0:

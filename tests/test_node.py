@@ -1,0 +1,179 @@
+"""Node's public surface beyond subscribe/publish: an injected session (two Nodes, one in-process
+zenoh session, no port), ``latest`` / ``age`` / ``stale`` of a subscribed topic, and raw
+subscriptions the Node owns."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from schemas.messages import DriveCommand, LaserScan
+from schemas.topics import DRIVE_OUT, SCAN, WALLS, Topic, alive_key
+from services.runtime.node import Node
+from services.runtime.zenoh_config import ZenohSettings, listening_endpoints, open_session
+from tests.conftest import wait_for
+
+PORTLESS = ZenohSettings(connect=[], listen=[])
+"""Neither connects nor listens: all traffic stays inside the one session."""
+
+
+@pytest.fixture
+def session():
+    s = open_session(PORTLESS)
+    yield s
+    s.close()
+
+
+def cmd(seq: int) -> DriveCommand:
+    return DriveCommand(stamp=float(seq), seq=seq, source="autonomy", speed=1.0, steering_angle=0.0)
+
+
+def spin_until(node: Node, predicate, timeout: float = 5.0):
+    return wait_for(lambda: node.spin_once(0.02) or predicate(), timeout=timeout, interval=0.0)
+
+
+def test_two_nodes_on_one_session_talk_without_a_port(session) -> None:
+    before = set(listening_endpoints())
+    talker = Node("n_talker", PORTLESS, session=session)
+    listener = Node("n_listener", PORTLESS, session=session)
+    try:
+        assert talker.session is session and listener.session is session
+        seen: list[int] = []
+        listener.subscribe(DRIVE_OUT, lambda m: seen.append(m.seq), latest=False)
+        out = talker.publisher(DRIVE_OUT)
+        for seq in range(1, 4):
+            out.put(cmd(seq))
+        assert spin_until(listener, lambda: seen == [1, 2, 3]), seen  # zenoh delivers to local subscribers
+        assert set(listening_endpoints()) == before  # and no socket was opened for it
+    finally:
+        listener.close()
+        talker.close()
+
+
+def test_closing_a_node_leaves_a_given_session_open(session) -> None:
+    first = Node("n_first", PORTLESS, session=session)
+    got: list[int] = []
+    first.subscribe(DRIVE_OUT, lambda m: got.append(m.seq), latest=False)
+    first.close()
+    second = Node("n_second", PORTLESS, session=session)  # the session still works for others
+    seen: list[int] = []
+    try:
+        second.subscribe(DRIVE_OUT, lambda m: seen.append(m.seq), latest=False)
+        second.publisher(DRIVE_OUT).put(cmd(7))
+        assert spin_until(second, lambda: seen == [7])
+        first.spin_once(0.05)
+        assert got == []  # the closed node's subscriber was undeclared
+    finally:
+        second.close()
+
+
+def test_latest_is_the_newest_decoded_sample_and_garbage_does_not_replace_it(session) -> None:
+    node = Node("n_latest", PORTLESS, session=session)
+    try:
+        node.subscribe(DRIVE_OUT, lambda m: None, latest=False)
+        assert node.latest(DRIVE_OUT) is None
+        out = node.publisher(DRIVE_OUT)
+        for seq in (1, 2, 3):
+            out.put(cmd(seq))
+        assert spin_until(node, lambda: node.latest(DRIVE_OUT) is not None and node.latest(DRIVE_OUT).seq == 3)
+        session.put(DRIVE_OUT.key(node.car), b"garbage")
+        assert spin_until(node, lambda: node.health().rejected == 1)
+        assert node.latest(DRIVE_OUT) == cmd(3)
+    finally:
+        node.close()
+
+
+def test_age_counts_from_arrival_on_the_monotonic_clock(session) -> None:
+    node = Node("n_age", PORTLESS, session=session)
+    try:
+        node.subscribe(DRIVE_OUT, lambda m: None)
+        assert node.age(DRIVE_OUT) is None
+        before = time.monotonic()
+        node.publisher(DRIVE_OUT).put(cmd(1))
+        assert spin_until(node, lambda: node.age(DRIVE_OUT) is not None)
+        first = node.age(DRIVE_OUT)
+        assert 0.0 <= first <= time.monotonic() - before
+        time.sleep(0.2)
+        assert node.age(DRIVE_OUT) >= first + 0.2
+    finally:
+        node.close()
+
+
+def test_stale_follows_the_topics_rate(session) -> None:
+    fast = Topic("test/fast", DriveCommand, 100.0)  # stale 10 periods = 0.1 s after its last sample
+    node = Node("n_stale", PORTLESS, session=session)
+    try:
+        node.subscribe(fast, lambda m: None)
+        assert node.stale(fast)  # nothing yet
+        node.publisher(fast).put(cmd(1))
+        assert spin_until(node, lambda: node.latest(fast) is not None)
+        assert not node.stale(fast) or node.age(fast) > 0.1  # fresh unless this machine paused us
+        time.sleep(0.15)
+        assert node.stale(fast) and node.age(fast) > fast.stale_after
+    finally:
+        node.close()
+
+
+def test_latest_and_age_refuse_a_topic_not_subscribed(session) -> None:
+    node = Node("n_unsub", PORTLESS, session=session)
+    try:
+        for ask in (node.latest, node.age, node.stale):
+            with pytest.raises(ValueError, match="does not subscribe to scan"):
+                ask(SCAN)
+    finally:
+        node.close()
+
+
+def test_subscribe_raw_gets_data_and_liveliness_and_is_undeclared_at_close(session) -> None:
+    node = Node("n_raw", PORTLESS, session=session)
+    keys: list[str] = []
+    tokens: list[str] = []
+    closed = False
+    try:
+        node.subscribe_raw(f"wf/{node.car}/raw/**", lambda s: keys.append(str(s.key_expr)))
+        node.subscribe_raw(alive_key(node.car, "*"), lambda s: tokens.append(str(s.key_expr)), liveliness=True, history=True)
+        session.put(f"wf/{node.car}/raw/a", b"1")
+        assert wait_for(lambda: keys == [f"wf/{node.car}/raw/a"], timeout=5)
+        assert wait_for(lambda: alive_key(node.car, "n_raw") in tokens, timeout=5)  # its own token, from history
+        with pytest.raises(ValueError, match="liveliness"):
+            node.subscribe_raw("wf/x", lambda s: None, history=True)
+        node.close()
+        closed = True
+        session.put(f"wf/{node.car}/raw/b", b"2")
+        time.sleep(0.2)
+        assert keys == [f"wf/{node.car}/raw/a"]
+    finally:
+        if not closed:
+            node.close()
+
+
+def test_a_service_runs_on_an_injected_session(session) -> None:
+    """The perception service and a probe Node share one session: scans in, walls out, no port."""
+    from services.perception.service import build
+
+    perception = build(PORTLESS, session=session)
+    probe = Node("n_probe", PORTLESS, session=session)
+    try:
+        probe.subscribe(WALLS, lambda w: None)
+        scans = probe.publisher(SCAN)
+        n = 1081
+        ranges = np.full(n, 2.0, dtype=np.float32)
+        seq = [0]
+
+        def step() -> bool:
+            seq[0] += 1
+            scans.put(LaserScan(stamp=seq[0] * 0.025, seq=seq[0], angle_min=-2.356194, angle_max=2.356194,
+                                angle_increment=4.712389 / (n - 1), range_min=0.06, range_max=10.0, ranges=ranges))
+            perception.spin_once(0.05)
+            probe.spin_once(0.05)
+            return probe.latest(WALLS) is not None
+
+        assert wait_for(step, timeout=10, interval=0.0), "no walls came back"
+        walls = probe.latest(WALLS)
+        assert 1 <= walls.seq <= seq[0] and walls.method == perception.params.method
+        assert not probe.stale(WALLS) or probe.age(WALLS) > WALLS.stale_after
+    finally:
+        probe.close()
+        perception.close()
