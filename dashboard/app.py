@@ -220,10 +220,9 @@ class Dashboard:
         self._estop_pressed = threading.Event()
         """Set by this dashboard's E-STOP, cleared by its Release: while set, re-asserted."""
         self._estop_lock = threading.Lock()
-        session = self.node.session
         self._subs = [
-            session.liveliness().declare_subscriber(alive_key(self.car, "*"), self._on_alive, history=True),
-            session.declare_subscriber(params_state_key(self.car, "*"), self._on_params_state),
+            self.node.subscribe_raw(alive_key(self.car, "*"), self._on_alive, liveliness=True, history=True),
+            self.node.subscribe_raw(params_state_key(self.car, "*"), self._on_params_state),
         ]
 
         p = self.node.params

@@ -123,10 +123,9 @@ class FoxgloveBridge:
             supported_encodings=["json"], services=[self._estop_service()],
         )
         self.url = f"ws://{p.host}:{self.server.port}"
-        session = self.node.session
         self._subs = [
-            session.declare_subscriber(f"{ROOT}/{self.car}/**", self._on_sample),
-            session.liveliness().declare_subscriber(alive_key(self.car, "*"), self._on_alive, history=True),
+            self.node.subscribe_raw(f"{ROOT}/{self.car}/**", self._on_sample),
+            self.node.subscribe_raw(alive_key(self.car, "*"), self._on_alive, liveliness=True, history=True),
         ]
         self._worker = threading.Thread(target=self._work_loop, name="foxglove-worker", daemon=True)
 
