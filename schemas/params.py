@@ -313,6 +313,13 @@ class SimParams(Params):
         return self
 
 
+SIM_LIVE: frozenset[str] = frozenset({"clock", "command_timeout", "lockstep_timeout", "auto_reset"})
+"""SimParams fields a running simulation takes as they are (its clock, its timeouts)."""
+SIM_REBUILD: frozenset[str] = frozenset(SimParams.model_fields) - SIM_LIVE
+"""Every other SimParams field describes the world: changing one restarts the run from the start
+pose (a new field is a rebuild unless it is named live above; tests/test_contract.py checks)."""
+
+
 class DashboardParams(Params):
     rate: float = P(20.0, 1.0, 60.0, "Hz", "scene refresh rate")
     host: str = P("127.0.0.1", doc="address the web server binds (read at start; 0.0.0.0 exposes it)")

@@ -14,17 +14,14 @@ import collections
 import time
 
 from schemas.messages import DriveCommand, Pose
-from schemas.params import SimParams
+from schemas.params import SIM_REBUILD, SimParams
 from schemas.topics import DRIVE_OUT, SCAN, TRUTH, alive_key
 from services.runtime.lockstep import LOCKSTEP_PEERS, WARMUP_GRACE_S, WARMUP_WAIT_S
 from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
 from sim_bridge.simulator import make_simulator
 
-_REBUILD = ("map", "start_x", "start_y", "start_yaw", "noise_std", "seed", "lidar_profile", "dropout", "lidar_rate", "motion_distortion", "datasheet_noise",
-            "burst_rate", "burst_length", "lidar_faults", "lidar_outside",
-            "realism", "vehicle_model", "vehicle_profile", "max_accel", "max_decel", "max_steering_rate", "command_latency", "obstacles", "end", "side", "reset")
-"""Parameters whose change restarts the simulation from the start pose."""
+
 class SimBridge:
     def __init__(self, node: Node, params: SimParams) -> None:
         self.node = node
@@ -206,7 +203,7 @@ def build(settings: ZenohSettings, params: SimParams | None = None) -> Node:
     set_period(p)
 
     def on_params(old: SimParams, new: SimParams) -> None:
-        if any(getattr(new, k) != getattr(old, k) for k in _REBUILD):
+        if any(getattr(new, k) != getattr(old, k) for k in SIM_REBUILD):
             # A world that cannot be built (a start pose inside a wall, an unknown map) raises
             # ValueError: Node refuses the change with that reason and the old simulation runs on.
             bridge.restart(new)
