@@ -23,7 +23,7 @@ from services.runtime.client import StackClient  # noqa: E402
 from services.runtime.zenoh_config import ZenohSettings  # noqa: E402
 from tests.conftest import free_port  # noqa: E402
 from tests.dashboard_login import ENV, login  # noqa: E402
-from tests.test_dashboard_browser import CHROMIUM, CHROMIUM_ARGS  # noqa: E402
+from tests.browser import CHROMIUM, CHROMIUM_ARGS  # noqa: E402
 
 NAMES = [*CONTROL_PATH, "dashboard"]
 DOCS = Path(__file__).resolve().parent

@@ -7,8 +7,6 @@ Needs ``apt-get install -y chromium`` and ``pip install playwright``; skips with
 from __future__ import annotations
 
 import math
-import os
-import shutil
 import threading
 import time
 
@@ -18,24 +16,12 @@ import pytest
 from schemas.messages import DriveCommand
 from schemas.topics import CONTROLLER_STATE, DRIVE_OUT, DRIVE_TELEOP, SCAN, TRUTH
 from schemas.services import CONTROL_PATH
-from services.runtime.launcher import Launcher
-from services.runtime.client import StackClient
-from services.runtime.zenoh_config import ZenohSettings
 from sim_bridge.occupancy_map import load_map
-from tests.conftest import free_port
-from tests.dashboard_login import ENV, login
+from tests.browser import CHROMIUM, CHROMIUM_ARGS, dashboard_stack, sync_api
+from tests.dashboard_login import login
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-    "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
-]
 NAMES = [*CONTROL_PATH, "dashboard"]
 SCAN_RGB = np.array([230, 30, 30])
-
-sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
-if not (os.path.exists(CHROMIUM) or shutil.which("chromium")):
-    pytest.skip("Debian chromium is not installed at /usr/bin/chromium (apt-get install -y chromium)", allow_module_level=True)
 
 
 def wait_for(predicate, timeout: float = 20.0, interval: float = 0.2):
@@ -50,31 +36,8 @@ def wait_for(predicate, timeout: float = 20.0, interval: float = 0.2):
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    logs = tmp_path_factory.mktemp("dashboard_logs")
-    state = tmp_path_factory.mktemp("dashboard_state")
-    launcher = Launcher(names=NAMES, endpoint=endpoint, overrides={"dashboard": {"port": port}}, log_dir=str(logs), quiet=True,
-                        extra_env={**ENV, "WF_STATE_DIR": str(state)})
-    launcher.start()
-    stop = threading.Event()
-
-    def reconcile() -> None:
-        while not stop.wait(0.1):
-            launcher.reconcile()
-
-    reconciler = threading.Thread(target=reconcile, daemon=True)
-    reconciler.start()
-    client = StackClient(ZenohSettings(mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"]))
-    try:
-        missing = client.wait_alive(NAMES, timeout=60)
-        if missing:
-            pytest.fail(f"services did not come up: {missing}; logs in {logs}")
-        yield {"url": f"http://127.0.0.1:{port}", "client": client, "logs": logs}
-    finally:
-        client.close()
-        stop.set()
-        launcher.stop()
+    with dashboard_stack(NAMES, tmp_path_factory, "dashboard") as running:
+        yield running
 
 
 @pytest.fixture(scope="module")

@@ -4,19 +4,15 @@ logout and session expiry take them away again; a wrong token is refused and cou
 
 from __future__ import annotations
 
-import threading
 import time
 
 import pytest
 
 from schemas.messages import ServiceHealth
 from schemas.topics import Topic
-from services.runtime.launcher import Launcher
-from services.runtime.client import StackClient
-from services.runtime.zenoh_config import ZenohSettings
-from tests.conftest import free_port
-from tests.dashboard_login import ENV, TOKEN, login, token_box
-from tests.test_dashboard_browser import CHROMIUM, CHROMIUM_ARGS, sync_api, wait_for
+from tests.browser import CHROMIUM, CHROMIUM_ARGS, dashboard_stack, sync_api
+from tests.conftest import wait_for
+from tests.dashboard_login import TOKEN, login, token_box
 
 NAMES = ["controller", "mux", "dashboard"]
 SESSION_S = 25.0
@@ -25,26 +21,8 @@ OPERATOR_ONLY = ["Log out", "Release e-stop", "Reset car to start pose", "Load s
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    logs = tmp_path_factory.mktemp("login_logs")
-    state = tmp_path_factory.mktemp("login_state")
-    launcher = Launcher(names=NAMES, endpoint=endpoint, overrides={"dashboard": {"port": port}}, log_dir=str(logs), quiet=True,
-                        extra_env={**ENV, "WF_DASHBOARD_SESSION_S": str(SESSION_S), "WF_STATE_DIR": str(state)})
-    launcher.start()
-    stop = threading.Event()
-    reconciler = threading.Thread(target=lambda: [launcher.reconcile() for _ in iter(lambda: stop.wait(0.1), True)], daemon=True)
-    reconciler.start()
-    client = StackClient(ZenohSettings(mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"]))
-    try:
-        missing = client.wait_alive(NAMES, timeout=60)
-        if missing:
-            pytest.fail(f"services did not come up: {missing}; logs in {logs}")
-        yield {"url": f"http://127.0.0.1:{port}", "client": client, "logs": logs}
-    finally:
-        client.close()
-        stop.set()
-        launcher.stop()
+    with dashboard_stack(NAMES, tmp_path_factory, "login", {"WF_DASHBOARD_SESSION_S": str(SESSION_S)}) as running:
+        yield running
 
 
 @pytest.fixture(scope="module")

@@ -17,14 +17,9 @@ import pytest
 
 from schemas.messages import DriveCommand
 from schemas.topics import DRIVE_OUT, DRIVE_TELEOP
-from services.runtime.launcher import Launcher
-from services.runtime.client import StackClient
-from services.runtime.zenoh_config import ZenohSettings
-from tests.conftest import free_port, wait_for
-from tests.dashboard_login import ENV, login
-
-sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
-from tests.test_dashboard_browser import CHROMIUM, CHROMIUM_ARGS  # noqa: E402  (skips the module without chromium)
+from tests.browser import CHROMIUM, CHROMIUM_ARGS, dashboard_stack, sync_api  # skips the module without chromium
+from tests.conftest import wait_for
+from tests.dashboard_login import login
 
 from dashboard.app import QUERY_TIMEOUT_S  # noqa: E402
 
@@ -33,40 +28,20 @@ NAMES = ["sim_bridge", "mux", "dashboard"]
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    logs = tmp_path_factory.mktemp("estop_logs")
-    state = tmp_path_factory.mktemp("estop_state")
-    launcher = Launcher(names=NAMES, endpoint=endpoint, overrides={"dashboard": {"port": port}}, log_dir=str(logs), quiet=True,
-                        extra_env={**ENV, "WF_STATE_DIR": str(state)})
-    launcher.start()
-    stop = threading.Event()
+    with dashboard_stack(NAMES, tmp_path_factory, "estop") as running:
+        teleop = running["client"].publisher(DRIVE_TELEOP)
+        stop_teleop = threading.Event()
 
-    def reconcile() -> None:
-        while not stop.wait(0.1):
-            launcher.reconcile()
+        def drive() -> None:
+            while not stop_teleop.wait(0.04):
+                teleop(DriveCommand(stamp=0.0, source="test", speed=1.0))
 
-    threading.Thread(target=reconcile, daemon=True).start()
-    client = StackClient(ZenohSettings(mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"]))
-    teleop = client.publisher(DRIVE_TELEOP)
-    stop_teleop = threading.Event()
-
-    def drive() -> None:
-        while not stop_teleop.wait(0.04):
-            teleop(DriveCommand(stamp=0.0, source="test", speed=1.0))
-
-    driver = threading.Thread(target=drive, daemon=True)
-    try:
-        missing = client.wait_alive(NAMES, timeout=60)
-        if missing:
-            pytest.fail(f"services did not come up: {missing}; logs in {logs}")
+        driver = threading.Thread(target=drive, daemon=True)
         driver.start()
-        yield {"url": f"http://127.0.0.1:{port}", "client": client, "launcher": launcher, "out": client.tap(DRIVE_OUT), "state": state}
-    finally:
-        stop_teleop.set()
-        client.close()
-        stop.set()
-        launcher.stop()
+        try:
+            yield {**running, "out": running["client"].tap(DRIVE_OUT)}
+        finally:
+            stop_teleop.set()
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,59 @@
+"""What the browser tests share: Debian chromium driven by playwright (each test module skips with
+the reason when either is missing) and a stack with the dashboard, started by the real launcher."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import threading
+from collections.abc import Iterator
+
+import pytest
+
+from services.runtime.client import StackClient
+from services.runtime.launcher import Launcher
+from services.runtime.zenoh_config import ZenohSettings
+from tests.conftest import free_port
+from tests.dashboard_login import ENV
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+    "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
+]
+
+sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
+if not (os.path.exists(CHROMIUM) or shutil.which("chromium")):
+    pytest.skip("Debian chromium is not installed at /usr/bin/chromium (apt-get install -y chromium)", allow_module_level=True)
+
+
+@contextlib.contextmanager
+def dashboard_stack(names: list[str], tmp_path_factory, label: str, extra_env: dict[str, str] | None = None) -> Iterator[dict]:
+    """``names`` (the dashboard among them) as processes on a free port, the operator token in
+    their environment, their state in a directory of their own; yields ``url``, ``client``,
+    ``launcher``, ``logs`` and ``state`` and stops everything afterwards."""
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    logs = tmp_path_factory.mktemp(f"{label}_logs")
+    state = tmp_path_factory.mktemp(f"{label}_state")
+    launcher = Launcher(names=names, endpoint=endpoint, overrides={"dashboard": {"port": port}}, log_dir=str(logs), quiet=True,
+                        extra_env={**ENV, **(extra_env or {}), "WF_STATE_DIR": str(state)})
+    launcher.start()
+    stop = threading.Event()
+
+    def reconcile() -> None:
+        while not stop.wait(0.1):
+            launcher.reconcile()
+
+    threading.Thread(target=reconcile, daemon=True).start()
+    client = StackClient(ZenohSettings(mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"]))
+    try:
+        missing = client.wait_alive(names, timeout=60)
+        if missing:
+            pytest.fail(f"services did not come up: {missing}; logs in {logs}")
+        yield {"url": f"http://127.0.0.1:{port}", "client": client, "launcher": launcher, "logs": logs, "state": state}
+    finally:
+        client.close()
+        stop.set()
+        launcher.stop()
