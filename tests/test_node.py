@@ -1,6 +1,7 @@
 """Node's public surface beyond subscribe/publish: an injected session (two Nodes, one in-process
-zenoh session, no port), ``latest`` / ``age`` / ``stale`` of a subscribed topic, and raw
-subscriptions the Node owns."""
+zenoh session, no port), ``latest`` / ``age`` / ``stale`` of a subscribed topic, raw subscriptions
+the Node owns, and the hooks a service shell uses instead of patching the Node (``health_extra``,
+``on_close``, ``error``, ``replace_handler``)."""
 
 from __future__ import annotations
 
@@ -177,3 +178,49 @@ def test_a_service_runs_on_an_injected_session(session) -> None:
     finally:
         probe.close()
         perception.close()
+
+
+def test_health_extra_adds_a_services_own_fields(session) -> None:
+    node = Node("n_health", PORTLESS, session=session)
+    try:
+        assert node.health().clamped == 0 and node.health().governed == 0
+        counts = {"clamped": 3, "governed": 5}
+        node.health_extra = lambda: dict(counts)
+        counts["clamped"] = 4  # read at each health(), not when the hook was set
+        health = node.health()
+        assert (health.clamped, health.governed, health.service) == (4, 5, "n_health")
+    finally:
+        node.close()
+
+
+def test_error_sets_last_error_without_counting_a_rejection(session) -> None:
+    node = Node("n_error", PORTLESS, session=session)
+    try:
+        node.error("state file not written")
+        assert node.health().last_error == "state file not written" and node.health().rejected == 0
+    finally:
+        node.close()
+
+
+def test_on_close_runs_first_while_the_session_is_open(session) -> None:
+    node = Node("n_close", PORTLESS, session=session)
+    seen: list[bool] = []
+    node.on_close = lambda: seen.append(node.stop_event.is_set())
+    node.close()
+    assert seen == [False]  # before the Node stopped and undeclared anything
+
+
+def test_replace_handler_taps_a_subscription(session) -> None:
+    node = Node("n_tap", PORTLESS, session=session)
+    own: list[int] = []
+    tapped: list[int] = []
+    try:
+        node.subscribe(DRIVE_OUT, lambda m: own.append(m.seq), latest=False)
+        handle = node.replace_handler(DRIVE_OUT, lambda m: (tapped.append(m.seq), handle(m)))
+        node.publisher(DRIVE_OUT).put(cmd(1))
+        assert spin_until(node, lambda: own == [1])
+        assert tapped == [1]
+        with pytest.raises(ValueError, match="does not subscribe to scan"):
+            node.replace_handler(SCAN, lambda m: None)
+    finally:
+        node.close()

@@ -134,6 +134,17 @@ class Node(Generic[P]):
         self.on_params: Callable[[P, P], None] | None = None
         """Called on the service thread with (old, new) when a change validates, before it takes
         effect; raising ParamError or ValueError refuses the change with that reason."""
+        self.health_extra: Callable[[], dict[str, Any]] | None = None
+        """Set by a service whose health has fields of its own (e.g. the mux's ``clamped`` and
+        ``governed``): called by :meth:`health`, its dict of ``ServiceHealth`` fields replaces
+        those fields of what the Node measured."""
+        self.on_close: Callable[[], None] | None = None
+        """Called first thing in :meth:`close`, on the closing thread, while the session is still
+        open (e.g. the car bridge's last zero-speed command to the car); it may be called twice."""
+        self.shell: Any = None
+        """The service's shell, the small class holding its state (``SimBridge``, ``MuxShell``,
+        ...), set by the service's ``build``: tests and benchmarks look inside through it. None for
+        a Node that no service built."""
         self.stop_event = threading.Event()
         self._wake = threading.Condition()
         self._inboxes: list[_Inbox] = []
@@ -281,6 +292,22 @@ class Node(Generic[P]):
         """
         return topic.is_stale(self.age(topic))
 
+    def replace_handler(self, topic: Topic, handler: Callable[[Any], None]) -> Callable[[Any], None]:
+        """Give a subscribed topic a new handler (a benchmark's tap that wraps the service's own).
+
+        Args:
+            topic: A topic this Node subscribed to (the first subscription of it, if several).
+            handler: Called with each decoded message from now on, on the service thread.
+
+        Returns:
+            The handler it replaces.
+        """
+        inbox = next((i for i in self._inboxes if i.topic == topic), None)
+        if inbox is None:
+            raise ValueError(f"{self.name} does not subscribe to {topic.name}")
+        previous, inbox.handler = inbox.handler, handler
+        return previous
+
     def _subscribed(self, topic: Topic) -> Topic:
         if not any(inbox.topic == topic for inbox in self._inboxes):
             raise ValueError(f"{self.name} does not subscribe to {topic.name}")
@@ -318,6 +345,16 @@ class Node(Generic[P]):
             text: The line.
         """
         print(f"[{self.name}] {text}", flush=True)
+
+    def error(self, reason: str) -> None:
+        """Record and log a fault that is not a refused input (health's ``last_error``, nothing
+        counted), e.g. a state file that could not be written.
+
+        Args:
+            reason: What went wrong.
+        """
+        self._last_error = reason
+        self.log(reason)
 
     def reject(self, reason: str) -> None:
         """Count and log an input that was refused; the service keeps its last good state.
@@ -444,7 +481,9 @@ class Node(Generic[P]):
 
     def close(self) -> None:
         """Stop, write the trace (if any) and close the session, or with a shared or given session
-        undeclare what this Node declared and leave the session to its owner."""
+        undeclare what this Node declared and leave the session to its owner (``on_close`` first)."""
+        if self.on_close is not None:
+            self.on_close()
         if self.trace is not None and self._trace_dir:
             self._write_trace()
         self.stop_event.set()
@@ -518,20 +557,22 @@ class Node(Generic[P]):
 
         Returns:
             Its input rate, handling latency, counts of processed, rejected and dropped inputs,
-            the last error, and the inputs handled and outputs sent per topic.
+            the last error, and the inputs handled and outputs sent per topic, with the
+            service's own fields from ``health_extra``.
         """
         arrivals = list(self._arrivals)
         rate = 0.0
         if len(arrivals) >= 2 and time.monotonic() - arrivals[-1] < 2.0:
             rate = (len(arrivals) - 1) / max(arrivals[-1] - arrivals[0], 1e-9)
         lat = np.array(self._latencies) * 1e3 if self._latencies else np.zeros(1)
-        return ServiceHealth(
+        health = ServiceHealth(
             service=self.name, pid=os.getpid(), host=socket.gethostname(), wall_time=time.time(),
             uptime=time.monotonic() - self._started, rate_hz=rate, latency_ms_p50=float(np.median(lat)),
             latency_ms_max=float(lat.max()), processed=self._processed, rejected=self._rejected,
             dropped=self._dropped, last_error=self._last_error, inputs=dict(self._input_counts), outputs=dict(self._output_counts),
             listening=listening_endpoints(),
         )
+        return health if self.health_extra is None else health.model_copy(update=self.health_extra())
 
     def _publish_health(self) -> None:
         self._health.put(self.health())
