@@ -57,165 +57,197 @@ def _below_safety(p: MuxParams, winner: str) -> bool:
     return winner in prio and "safety" in prio and prio[winner] < prio["safety"]
 
 
-def build(settings: ZenohSettings) -> Node:
-    node = Node("mux", settings, MuxParams())
-    arbiter = Arbiter()
-    drive_out = node.publisher(DRIVE_OUT)
-    status_out = node.publisher(MUX_STATUS)
-    last = {"winner": None, "status_at": 0.0, "sent_at": -1e9, "sent": None}
-    """What went out last and when (monotonic): the timer repeats it only as a keep-alive."""
-    lock = {"on": _initial_lockstep()}
-    gate = LockstepGate()
-    human: dict[str, tuple[DriveCommand, float]] = {}
-    """Lockstep: the latest estop/teleop commands with their receive times."""
-    safety_heard: dict = {"at": -1e9, "status": None}
-    limiter = Limiter()
-    limiter_clock = {"lockstep": lock["on"]}
-    counts = {"governed": 0}
-    latch = LatchFile(latch_path(settings))
+class MuxShell:
+    """The mux service's state and handlers: the arbiter, the lockstep gate, the last hop (governor
+    and limiter), the e-stop latch file, and what went out last."""
 
-    def persist(latched: bool, why: str) -> None:
+    def __init__(self, node: Node, latch: LatchFile) -> None:
+        self.node = node
+        self.arbiter = Arbiter()
+        """Real time: every input's latest command, by monotonic receive time."""
+        self.drive_out = node.publisher(DRIVE_OUT)
+        self.status_out = node.publisher(MUX_STATUS)
+        self.winner: str | None = None
+        """The input that won the last output (None before the first)."""
+        self.status_at = 0.0
+        """When MuxStatus last went out (monotonic s)."""
+        self.sent_at = -1e9
+        """When drive/out last went out (monotonic s): the timer repeats it only as a keep-alive."""
+        self.sent: DriveCommand | None = None
+        """What drive/out last sent (after the last hop)."""
+        self.lockstep = _initial_lockstep()
+        """The simulator runs ``clock: lockstep`` (from ``params_state/sim_bridge``; at start from WF_PARAMS)."""
+        self.gate = LockstepGate()
+        self.human: dict[str, tuple[DriveCommand, float]] = {}
+        """Lockstep: the latest estop/teleop commands with their receive times (monotonic s)."""
+        self.safety_at = -1e9
+        """When safety's status last arrived (monotonic s): the watchdog of the inputs below it."""
+        self.safety_status: SafetyStatus | None = None
+        """Safety's latest status (its speed limit governs autonomy in real time)."""
+        self.limiter = Limiter()
+        self.limiter_lockstep = self.lockstep
+        """Which clock the limiter's previous output was timed on (it forgets it when that changes)."""
+        self.governed = 0
+        """Commands the speed governor slowed (health's ``governed``)."""
+        self.latch = latch
+        self.timer = None
+        """The keep-alive timer (its period follows ``output_rate``)."""
+
+    def persist(self, latched: bool, why: str) -> None:
+        """Write the e-stop latch to its state file; if that fails the latch still holds in memory
+        and health says the file is not kept."""
         try:
-            latch.save(latched, why)
-        except OSError as exc:  # the latch still holds in memory; health says the file is not kept
-            node._last_error = f"e-stop latch file {latch.path} not written: {exc!r}"
-            node.log(node._last_error)
+            self.latch.save(latched, why)
+        except OSError as exc:
+            self.node.error(f"e-stop latch file {self.latch.path} not written: {exc!r}")
 
-    latched, why = latch.load()
-    node.log(why)
-    if latched and not node.params.estop_latched:
-        node.params = node.params.merged({"estop_latched": True})
-        node.log("started latched: the e-stop was engaged when the mux last ran; zero speed until released")
-    if node.params.estop_latched:
-        persist(True, "latched at start")
+    def start_latched(self) -> None:
+        """At start: latch if the state file says the e-stop was engaged, and keep the file current."""
+        node = self.node
+        latched, why = self.latch.load()
+        node.log(why)
+        if latched and not node.params.estop_latched:
+            node.params = node.params.merged({"estop_latched": True})
+            node.log("started latched: the e-stop was engaged when the mux last ran; zero speed until released")
+        if node.params.estop_latched:
+            self.persist(True, "latched at start")
 
-    base_health = node.health
+    def health_extra(self) -> dict[str, int]:
+        """The mux's own health fields: commands the limiter clamped and the governor slowed."""
+        return {"clamped": self.limiter.clamped, "governed": self.governed}
 
-    def health():
-        return base_health().model_copy(update={"clamped": limiter.clamped, "governed": counts["governed"]})
-
-    node.health = health  # type: ignore[method-assign]
-
-    def governed(p: MuxParams, winner: str, command: DriveCommand, status: SafetyStatus | None) -> DriveCommand:
+    def cap_speed(self, p: MuxParams, winner: str, command: DriveCommand, status: SafetyStatus | None) -> DriveCommand:
+        """Cap the speed of an input below safety by the speed limit of ``status``."""
         if not _below_safety(p, winner):
             return command
         out = govern(command, speed_cap(status))
         if out is not command:
-            counts["governed"] += 1
+            self.governed += 1
         return out
 
-    def send(winner: str, command: DriveCommand, live: list[str], clock: float) -> DriveCommand:
+    def send(self, winner: str, command: DriveCommand, live: list[str], clock: float) -> DriveCommand:
         """Clamp to the car's limits, publish; returns what went out. ``clock``: monotonic seconds
         in real time, the data clock in lockstep; when the mux switches between them the next
         output may not speed up at all (its time since the previous output is unknown)."""
         now = time.monotonic()
-        if limiter_clock["lockstep"] != lock["on"]:
-            limiter_clock["lockstep"] = lock["on"]
-            limiter.clock = None
-        command = limiter.apply(command, clock)
-        drive_out.put(command)
-        last.update(sent_at=now, sent=command)
-        if winner != last["winner"] or now - last["status_at"] > 0.1:
-            status_out.put(MuxStatus(stamp=command.stamp, winner=winner, live=live, estop_latched=node.params.estop_latched))
-            last.update(winner=winner, status_at=now)
+        if self.limiter_lockstep != self.lockstep:
+            self.limiter_lockstep = self.lockstep
+            self.limiter.clock = None
+        command = self.limiter.apply(command, clock)
+        self.drive_out.put(command)
+        self.sent_at, self.sent = now, command
+        if winner != self.winner or now - self.status_at > 0.1:
+            self.status_out.put(MuxStatus(stamp=command.stamp, winner=winner, live=live, estop_latched=self.node.params.estop_latched))
+            self.winner, self.status_at = winner, now
         return command
 
-    def publish(keep_alive: bool = False) -> str:
+    def publish(self, keep_alive: bool = False) -> str:
         """Arbitrate and send. From the timer (``keep_alive``) a decision already sent goes out
         again only once a period has passed without anything sent: one message per decision,
         repeated at ``output_rate`` only while nothing new comes."""
-        if lock["on"]:
-            return last["winner"] or "none"  # lockstep: only answers to scans go out
+        if self.lockstep:
+            return self.winner or "none"  # lockstep: only answers to scans go out
         now = time.monotonic()
-        p = node.params
-        winner, command = arbiter.select(p, now)
-        if now - safety_heard["at"] > p.safety_watchdog and _below_safety(p, winner):
+        p = self.node.params
+        winner, command = self.arbiter.select(p, now)
+        if now - self.safety_at > p.safety_watchdog and _below_safety(p, winner):
             winner, command = "no_safety", DriveCommand(stamp=command.stamp, source="no_safety", speed=0.0)
-        command = governed(p, winner, command, safety_heard["status"])
-        if keep_alive and winner == last["winner"] and now - last["sent_at"] < 0.9 / p.output_rate and _same(command, last["sent"]):
+        command = self.cap_speed(p, winner, command, self.safety_status)
+        if keep_alive and winner == self.winner and now - self.sent_at < 0.9 / p.output_rate and _same(command, self.sent):
             return winner
-        send(winner, command, arbiter.live(p, now), now)
+        self.send(winner, command, self.arbiter.live(p, now), now)
         return winner
 
-    def release(seq: int) -> None:
+    def keep_alive(self) -> None:
+        """The timer: repeat the decision at ``output_rate`` while nothing new comes."""
+        self.publish(keep_alive=True)
+
+    def release(self, seq: int) -> None:
+        """Lockstep: answer scan ``seq`` once every per-scan input has spoken for it."""
+        node, gate = self.node, self.gate
         required = {i.name for i in node.params.inputs} & set(PER_SCAN_INPUTS)
         if seq == gate.released and gate.answer is not None:
-            drive_out.put(gate.answer)  # the simulator re-sent this scan: it missed our answer
+            self.drive_out.put(gate.answer)  # the simulator re-sent this scan: it missed our answer
             return
         got = gate.complete(seq, required)
         if got is None:
             return
         now = time.monotonic()
         scan_arbiter = Arbiter()
-        for name, (cmd, received) in human.items():
+        for name, (cmd, received) in self.human.items():
             scan_arbiter.offer(name, cmd, received)
         if "autonomy" in got:
             scan_arbiter.offer("autonomy", got["autonomy"], now)
         if "safety" in got and got.get("status") is not None and got["status"].stop:
             scan_arbiter.offer("safety", got["safety"], now)
         winner, command = scan_arbiter.select(node.params, now)
-        command = governed(node.params, winner, command.model_copy(update={"seq": seq}), got.get("status"))
+        command = self.cap_speed(node.params, winner, command.model_copy(update={"seq": seq}), got.get("status"))
         clock = next((m.stamp for m in (got.get("status"), got.get("autonomy"), got.get("safety")) if m is not None), command.stamp)
-        gate.answer = send(winner, command, scan_arbiter.live(node.params, now), clock)
+        gate.answer = self.send(winner, command, scan_arbiter.live(node.params, now), clock)
 
-    def on_input(name: str, command: DriveCommand) -> None:
+    def on_input(self, name: str, command: DriveCommand) -> None:
+        """A drive command from input ``name`` (autonomy, safety, teleop, estop)."""
+        node = self.node
         spec = next((i for i in node.params.inputs if i.name == name), None)
         if spec is None:
             return  # input not configured
-        arbiter.offer(name, command, time.monotonic())
+        self.arbiter.offer(name, command, time.monotonic())
         if spec.latched and not node.params.estop_latched:
             node.set_params({"estop_latched": True})
             node.log(f"{name} latched: output held at zero speed until released")
-        if lock["on"]:
+        if self.lockstep:
             if name in PER_SCAN_INPUTS and command.seq > 0:
-                gate.note(command.seq, name, command)
-                release(command.seq)
+                self.gate.note(command.seq, name, command)
+                self.release(command.seq)
             elif name not in PER_SCAN_INPUTS:
-                human[name] = (command, time.monotonic())
+                self.human[name] = (command, time.monotonic())
             return
-        if arbiter.select(node.params, time.monotonic())[0] == name:
-            publish()
+        if self.arbiter.select(node.params, time.monotonic())[0] == name:
+            self.publish()
 
-    def on_safety_status(status: SafetyStatus) -> None:
-        safety_heard["at"] = time.monotonic()
-        safety_heard["status"] = status
-        if lock["on"] and status.seq > 0:
-            gate.note(status.seq, "status", status)
-            release(status.seq)
+    def on_safety_status(self, status: SafetyStatus) -> None:
+        self.safety_at = time.monotonic()
+        self.safety_status = status
+        if self.lockstep and status.seq > 0:
+            self.gate.note(status.seq, "status", status)
+            self.release(status.seq)
 
-    for name, topic in DRIVE_INPUTS.items():
-        node.subscribe(topic, lambda cmd, name=name: on_input(name, cmd))
-    node.subscribe(SAFETY_STATUS, on_safety_status)
-
-    def on_sim_params(reply: ParamReply) -> None:
+    def on_sim_params(self, reply: ParamReply) -> None:
+        """The simulator's parameters: its clock decides how the mux runs."""
         clock = reply.values.get("clock")
         if reply.service != "sim_bridge" or clock not in SIM_CLOCKS:
             raise ValueError(f"not the simulator's parameters (service {reply.service!r}, clock {clock!r})")
-        lock["on"] = clock == "lockstep"
+        self.lockstep = clock == "lockstep"
 
-    # The simulator's clock decides how the mux runs: read through the node like every input, so a
-    # malformed or foreign payload is refused and counted in health (under the ACL only the
-    # sim_bridge identity may publish this key at all).
-    node.subscribe(SIM_PARAMS_STATE, on_sim_params, decoder=ParamReply.model_validate_json)
-    timer = node.every(1.0 / node.params.output_rate, lambda: publish(keep_alive=True))
-
-    def on_params(old: MuxParams, new: MuxParams) -> None:
+    def on_params(self, old: MuxParams, new: MuxParams) -> None:
         refusal = MuxParams.live_change_refusal(old, new)
         if refusal:
             raise ParamError(refusal)
         if old.estop_latched and not new.estop_latched:
             now = time.monotonic()
-            asserting = [n for n in arbiter.live(old, now) if any(i.name == n and i.latched for i in old.inputs)]
+            asserting = [n for n in self.arbiter.live(old, now) if any(i.name == n and i.latched for i in old.inputs)]
             if asserting:
                 raise ParamError(f"estop_latched: the e-stop is still being asserted ({', '.join(asserting)} spoke within its timeout): "
                                  "stop it where it was pressed, then release")
-            persist(False, "released through the parameters")
+            self.persist(False, "released through the parameters")
         elif new.estop_latched and not old.estop_latched:
-            persist(True, "latched")
-        timer.period = 1.0 / new.output_rate
+            self.persist(True, "latched")
+        self.timer.period = 1.0 / new.output_rate
 
-    node.on_params = on_params
-    node.lockstep = lock  # type: ignore[attr-defined]
-    node.limiter = limiter  # type: ignore[attr-defined]
-    node.latch = latch  # type: ignore[attr-defined]
+
+def build(settings: ZenohSettings) -> Node:
+    node = Node("mux", settings, MuxParams())
+    shell = MuxShell(node, LatchFile(latch_path(settings)))
+    shell.start_latched()
+    node.health_extra = shell.health_extra
+    for name, topic in DRIVE_INPUTS.items():
+        node.subscribe(topic, lambda cmd, name=name: shell.on_input(name, cmd))
+    node.subscribe(SAFETY_STATUS, shell.on_safety_status)
+    # The simulator's clock decides how the mux runs: read through the node like every input, so a
+    # malformed or foreign payload is refused and counted in health (under the ACL only the
+    # sim_bridge identity may publish this key at all).
+    node.subscribe(SIM_PARAMS_STATE, shell.on_sim_params, decoder=ParamReply.model_validate_json)
+    shell.timer = node.every(1.0 / node.params.output_rate, shell.keep_alive)
+    node.on_params = shell.on_params
+    node.shell = shell
     return node
