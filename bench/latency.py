@@ -263,7 +263,7 @@ class Bridge:
 
     def __init__(self, endpoint: str, car: str, rate: float) -> None:
         self.node = build_sim_bridge(_peer(endpoint, car), SimParams(lidar_rate=rate, auto_reset=2.0))
-        self.bridge = self.node.bridge  # type: ignore[attr-defined]
+        self.bridge = self.node.shell
         self.record: Record | None = None
         self.scans: list = []
         """A few scans the bridge published (walls sizes are measured on them)."""
@@ -280,8 +280,6 @@ class Bridge:
             publish(scan)
 
         self.bridge.scan_out.put = tapped_put
-        inbox = next(i for i in self.node._inboxes if i.topic == DRIVE_OUT)
-        handle = inbox.handler
 
         def tapped_drive(cmd) -> None:
             rec = self.record
@@ -295,7 +293,7 @@ class Bridge:
                 self.drive_sizes[cmd.source] = len(encode(cmd))
             handle(cmd)
 
-        inbox.handler = tapped_drive
+        handle = self.node.replace_handler(DRIVE_OUT, tapped_drive)  # the bridge's own, called by the tap
 
     def set_rate(self, rate: float) -> None:
         self.node.set_params({"lidar_rate": rate})  # a restart from the start pose; scan seqs keep counting up

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import collections
 import time
+from typing import Any
 
 from schemas.messages import DriveCommand, Pose
 from schemas.params import SimParams
@@ -25,7 +26,12 @@ _REBUILD = ("map", "start_x", "start_y", "start_yaw", "noise_std", "seed", "lida
             "burst_rate", "burst_length", "lidar_faults", "lidar_outside",
             "realism", "vehicle_model", "vehicle_profile", "max_accel", "max_decel", "max_steering_rate", "command_latency", "obstacles", "end", "side", "reset")
 """Parameters whose change restarts the simulation from the start pose."""
+
+
 class SimBridge:
+    """The sim bridge service's state: the simulator, the command the car executes, and the
+    lockstep handshake (which scan is waiting for its answer, misses, warm-up)."""
+
     def __init__(self, node: Node, params: SimParams) -> None:
         self.node = node
         self.sim = make_simulator(params)
@@ -56,6 +62,8 @@ class SimBridge:
         self.warmup_since: float | None = None
         self.held_since: float | None = None
         """Sim time since which the car has been held by safety or by the end of the run."""
+        self.timer: Any = None
+        """The scan timer (set by ``build``): every 1/lidar_rate s in real time, at once in lockstep."""
         node.subscribe(DRIVE_OUT, self.on_drive, latest=False)
 
     def on_drive(self, cmd: DriveCommand) -> None:
@@ -121,12 +129,30 @@ class SimBridge:
         self.auto_reset()
         self.publish(age)
 
+    def on_timer(self) -> None:
+        """The scan timer: one step of the simulator's clock."""
+        if self.node.params.clock == "lockstep":
+            self.lockstep()  # serves the node itself while it waits
+        else:
+            self.tick()
+
+    def set_period(self, p: SimParams) -> None:
+        """The scan timer's period for ``p``'s clock (0 in lockstep: the next scan at once)."""
+        self.timer.period = 0.0 if p.clock == "lockstep" else 1.0 / p.lidar_rate
+
+    def on_params(self, old: SimParams, new: SimParams) -> None:
+        if any(getattr(new, k) != getattr(old, k) for k in _REBUILD):
+            # A world that cannot be built (a start pose inside a wall, an unknown map) raises
+            # ValueError: Node refuses the change with that reason and the old simulation runs on.
+            self.restart(new)
+        self.set_period(new)
+
     def lockstep(self) -> None:
         """Lockstep clock: publish scan N, serve the node until its answer or the timeout, step."""
         if self.busy:
             return  # the timer fired inside our own wait
         self.busy = True
-        timer = getattr(self, "timer", None)
+        timer = self.timer
         if timer is not None:
             timer.due = time.monotonic() + 3600.0  # so the wait inside blocks instead of spinning
         try:
@@ -190,28 +216,8 @@ def build(settings: ZenohSettings, params: SimParams | None = None) -> Node:
     node = Node("sim_bridge", settings, params or SimParams())
     p = node.params
     bridge = SimBridge(node, p)
-
-    def tick() -> None:
-        if node.params.clock == "lockstep":
-            bridge.lockstep()  # serves the node itself while it waits
-        else:
-            bridge.tick()
-
-    timer = node.every(1.0 / p.lidar_rate, tick)
-    bridge.timer = timer
-
-    def set_period(q: SimParams) -> None:
-        timer.period = 0.0 if q.clock == "lockstep" else 1.0 / q.lidar_rate
-
-    set_period(p)
-
-    def on_params(old: SimParams, new: SimParams) -> None:
-        if any(getattr(new, k) != getattr(old, k) for k in _REBUILD):
-            # A world that cannot be built (a start pose inside a wall, an unknown map) raises
-            # ValueError: Node refuses the change with that reason and the old simulation runs on.
-            bridge.restart(new)
-        set_period(new)
-
-    node.on_params = on_params
-    node.bridge = bridge  # type: ignore[attr-defined]
+    bridge.timer = node.every(1.0 / p.lidar_rate, bridge.on_timer)
+    bridge.set_period(p)
+    node.on_params = bridge.on_params
+    node.shell = bridge
     return node

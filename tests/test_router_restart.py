@@ -45,7 +45,7 @@ def test_router_restart_stops_then_resumes(stack_factory):
     # The sim bridge runs in this process (a client of the router like the others), so the test can
     # watch the car even while the router is down.
     node = build_sim_bridge(ZenohSettings(mode="client", connect=[stack.endpoint]), SimParams())
-    bridge = node.bridge
+    bridge = node.shell
     stop = threading.Event()
 
     def spin():

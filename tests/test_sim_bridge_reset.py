@@ -23,7 +23,7 @@ def make_bridge():
     def make(**params):
         node = build(ZenohSettings(connect=[], listen=[f"tcp/127.0.0.1:{free_port()}"]), SimParams(**params))
         nodes.append(node)
-        return node, node.bridge
+        return node, node.shell
 
     yield make
     for node in nodes:
