@@ -10,6 +10,7 @@ changed ones (``ServiceHealth.clamped``).
 from __future__ import annotations
 
 import time
+from typing import Any
 
 from schemas.messages import DriveCommand, LaserScan
 from schemas.params import CarBridgeParams
@@ -23,6 +24,9 @@ _LINK_FIELDS = ("backend", "car_connect", "car_mode", "domain_id", "ros_distro",
 
 
 class CarBridge:
+    """The car bridge service's state: the link to the car, the drive gate (what the car is told
+    and when) and the output guard (the last check on every message to the car)."""
+
     def __init__(self, node: Node) -> None:
         self.node = node
         p: CarBridgeParams = node.params
@@ -30,6 +34,8 @@ class CarBridge:
         self.guard = OutputGuard()
         self.scan_out = node.publisher(SCAN)
         self.link: CarLink | None = None
+        self.timer: Any = None
+        """The drive timer (set by ``build``): every 1/drive_rate s."""
         self.relink(p)
 
     def relink(self, p: CarBridgeParams) -> None:
@@ -59,7 +65,19 @@ class CarBridge:
     def discovery(self) -> None:
         self.link.poll()
 
+    def health_extra(self) -> dict[str, int]:
+        """The car bridge's own health field: messages to the car the guard changed."""
+        return {"clamped": self.guard.clamped}
+
+    def on_params(self, old: CarBridgeParams, new: CarBridgeParams) -> None:
+        self.gate.timeout, self.gate.rate = new.command_timeout, new.drive_rate
+        self.timer.period = 1.0 / new.drive_rate
+        if any(getattr(old, f) != getattr(new, f) for f in _LINK_FIELDS):
+            self.relink(new)
+
     def close(self) -> None:
+        """A last zero-speed command to the car, then close the link (node.on_close: the Node's
+        session is still open)."""
         if self.link is None:
             return
         try:
@@ -73,25 +91,11 @@ class CarBridge:
 def build(settings: ZenohSettings, params: CarBridgeParams | None = None) -> Node:
     node = Node("car_bridge", settings, params or CarBridgeParams())
     bridge = CarBridge(node)
-    base_health = node.health
-    node.health = lambda: base_health().model_copy(update={"clamped": bridge.guard.clamped})  # type: ignore[method-assign]
+    node.health_extra = bridge.health_extra
     node.subscribe(DRIVE_OUT, bridge.on_drive)
-    timer = node.every(1.0 / node.params.drive_rate, bridge.tick)
+    bridge.timer = node.every(1.0 / node.params.drive_rate, bridge.tick)
     node.every(0.5, bridge.discovery)
-
-    def on_params(old: CarBridgeParams, new: CarBridgeParams) -> None:
-        bridge.gate.timeout, bridge.gate.rate = new.command_timeout, new.drive_rate
-        timer.period = 1.0 / new.drive_rate
-        if any(getattr(old, f) != getattr(new, f) for f in _LINK_FIELDS):
-            bridge.relink(new)
-
-    node.on_params = on_params
-    node_close = node.close
-
-    def close() -> None:
-        bridge.close()
-        node_close()
-
-    node.close = close  # type: ignore[method-assign]
-    node.bridge = bridge  # type: ignore[attr-defined]
+    node.on_params = bridge.on_params
+    node.on_close = bridge.close
+    node.shell = bridge
     return node

@@ -5,6 +5,7 @@ moves, so drive/out goes nowhere and there is no ground truth)."""
 from __future__ import annotations
 
 import time
+from typing import Any
 
 from schemas.params import ReplayParams
 from schemas.topics import SCAN
@@ -18,17 +19,27 @@ _TIMING_FIELDS = ("rate", "fallback_rate", "speed")
 
 
 class ReplayBridge:
+    """The replay bridge service's state: the recording, its schedule, and how far it has played."""
+
     def __init__(self, node: Node) -> None:
         self.node = node
         self.out = node.publisher(SCAN)
         self.recording: Recording | None = None
         self.schedule: Schedule | None = None
         self.index = 0
+        """The next scan of the schedule to publish."""
         self.published = 0
+        """Scans published since start (the seq of the next one)."""
         self.started = 0.0
+        """When the current schedule started (monotonic s)."""
         self.done = False
+        """The recording has ended (and does not loop)."""
         self.stamp_base = 0.0
+        """Data-clock stamp of the current schedule's start, s."""
         self.last_stamp = 0.0
+        """Stamp of the last scan published, s (the data clock never goes back)."""
+        self.timer: Any = None
+        """The publishing timer (set by ``build``), aimed at the next scan that is due."""
         self.load(node.params)
 
     def load(self, p: ReplayParams) -> None:
@@ -60,6 +71,18 @@ class ReplayBridge:
         # The data clock never goes back: a new schedule starts one gap after the last stamp sent.
         self.stamp_base = self.last_stamp + 1.0 / p.fallback_rate if self.published else 0.0
 
+    def on_timer(self) -> None:
+        """The publishing timer."""
+        self.tick(self.timer)
+
+    def on_params(self, old: ReplayParams, new: ReplayParams) -> None:
+        if any(getattr(old, f) != getattr(new, f) for f in _SOURCE_FIELDS):
+            self.load(new)
+        elif any(getattr(old, f) != getattr(new, f) for f in _TIMING_FIELDS):
+            # keep the data clock growing: restart the schedule after the last stamp sent
+            self.retime(new)
+        self.timer.due = time.monotonic()
+
     def tick(self, timer) -> None:
         """Publish every scan that is due; then aim the timer at the next one."""
         if self.recording is None or self.done:
@@ -84,16 +107,7 @@ class ReplayBridge:
 def build(settings: ZenohSettings, params: ReplayParams | None = None) -> Node:
     node = Node("replay_bridge", settings, params or ReplayParams())
     bridge = ReplayBridge(node)
-    timer = node.every(0.2, lambda: bridge.tick(timer))
-
-    def on_params(old: ReplayParams, new: ReplayParams) -> None:
-        if any(getattr(old, f) != getattr(new, f) for f in _SOURCE_FIELDS):
-            bridge.load(new)
-        elif any(getattr(old, f) != getattr(new, f) for f in _TIMING_FIELDS):
-            # keep the data clock growing: restart the schedule after the last stamp sent
-            bridge.retime(new)
-        timer.due = time.monotonic()
-
-    node.on_params = on_params
-    node.bridge = bridge  # type: ignore[attr-defined]
+    bridge.timer = node.every(0.2, bridge.on_timer)
+    node.on_params = bridge.on_params
+    node.shell = bridge
     return node

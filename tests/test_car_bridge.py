@@ -256,7 +256,7 @@ def test_stand_in_car_gets_drive_messages_and_we_get_its_scans(bridge_with_car, 
     scans = client.tap(SCAN)
     drive = client.publisher(DRIVE_OUT)
     if backend == "rmw_zenoh":  # the exact key comes from the car's liveliness token (Humble hash)
-        assert wait_for(lambda: node.bridge.link.drive_key == car.drive_key, 10), node.bridge.link.drive_key
+        assert wait_for(lambda: node.shell.link.drive_key == car.drive_key, 10), node.shell.link.drive_key
 
     # Scans: the car publishes CDR, the stack sees our LaserScan with float-second stamps.
     def scan_arrived():
