@@ -61,4 +61,5 @@ def build(settings: ZenohSettings) -> Node:
     node.subscribe(SCAN, shell.on_scan)
     node.subscribe(DRIVE_OUT, shell.on_drive)
     node.every(0.05, shell.watchdog)
+    node.shell = shell
     return node
