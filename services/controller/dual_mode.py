@@ -57,9 +57,3 @@ class DualModeController:
             mode = "angle"
         return outputs(self.name, walls, p, mode, steering, distance_error=distance_error, angle_error=angle_error)
 
-
-def make_controller(name: str):
-    """Kept for callers of the first version; the registry lives in services.controller.laws."""
-    from services.controller.laws import make_controller as make
-
-    return make(name)
