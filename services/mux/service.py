@@ -24,6 +24,7 @@ e-stop input's timeout): the source stops asserting first, then releases. ``inpu
 import json
 import os
 import time
+from typing import Any
 
 from schemas.messages import DriveCommand, MuxStatus, ParamReply, SafetyStatus
 from schemas.params import MuxParams, ParamError, SimParams
@@ -90,8 +91,8 @@ class MuxShell:
         self.governed = 0
         """Commands the speed governor slowed (health's ``governed``)."""
         self.latch = latch
-        self.timer = None
-        """The keep-alive timer (its period follows ``output_rate``)."""
+        self.timer: Any = None
+        """The keep-alive timer (set by ``build``; its period follows ``output_rate``)."""
 
     def persist(self, latched: bool, why: str) -> None:
         """Write the e-stop latch to its state file; if that fails the latch still holds in memory
