@@ -90,9 +90,11 @@ class OccupancyMap:
         return out
 
     def clearance(self, x: float, y: float) -> float:
-        """Distance (m) from a map-frame point to the nearest wall cell centre; 0 off the map."""
-        gx, gy = self.world_to_grid(x, y)
-        col, row = int(math.floor(gx)), int(math.floor(gy))
+        """Distance (m) from a map-frame point's cell centre to the nearest wall cell centre; 0 off
+        the map. Scalar arithmetic: the simulator asks it at every collision sub-step."""
+        dx, dy = x - self.origin[0], y - self.origin[1]
+        col = math.floor((self._cos * dx + self._sin * dy) / self.resolution)
+        row = math.floor((-self._sin * dx + self._cos * dy) / self.resolution)
         rows, cols = self.blocked.shape
         if not (0 <= col < cols and 0 <= row < rows):
             return 0.0

@@ -3,8 +3,10 @@ the lockstep runner drive it.
 
 Collision footprint: a box ``schemas.car.CAR_LENGTH_M`` = 0.55 m long (wheelbase 0.325 m plus
 0.1125 m overhang at each end, starting 0.1125 m behind the rear axle) by ``FOOTPRINT_WIDTH_M`` =
-0.2 m wide. It is tested against the map at half-cell spacing over its whole area and against
-obstacles exactly; the motion is cut into sub-steps of at most ``MAX_SUBSTEP_M`` so a fast car
+0.2 m wide. It is tested against the map at half-cell spacing over its whole area -- unless the
+map's distance field proves it free: while the clearance at the footprint's centre exceeds its
+circumscribed radius plus one cell diagonal, no sample point can lie in a wall cell, and one
+lookup replaces the ~200 points (the answer is the same either way) -- and against obstacles exactly; the motion is cut into sub-steps of at most ``MAX_SUBSTEP_M`` so a fast car
 cannot jump over a thin post. A collision stops the car at its last free pose and is reported.
 
 Commands are clipped to the car's limits when they arrive (``vehicle.clip_command``), before
@@ -67,6 +69,12 @@ class Simulator:
         fx, fy = np.meshgrid(np.linspace(-FOOTPRINT_REAR_M, FOOTPRINT_LENGTH_M - FOOTPRINT_REAR_M, n),
                              np.linspace(-FOOTPRINT_WIDTH_M / 2, FOOTPRINT_WIDTH_M / 2, m))
         self._foot_x, self._foot_y = fx.ravel(), fy.ravel()
+        self._foot_centre = (FOOTPRINT_LENGTH_M - 2.0 * FOOTPRINT_REAR_M) / 2.0
+        """Footprint centre, m ahead of the rear axle."""
+        self.map_free_clearance = math.hypot(FOOTPRINT_LENGTH_M / 2.0, FOOTPRINT_WIDTH_M / 2.0) + math.sqrt(2.0) * grid.resolution
+        """Clearance (m, cell centre to wall-cell centre) beyond which no footprint point can be in
+        a wall cell: the circumscribed radius plus a cell diagonal (half for the centre's own cell,
+        half for the wall cell's extent)."""
         self.reset(start)
 
     def reset(self, start: Pose) -> None:
@@ -223,10 +231,11 @@ class Simulator:
     def footprint_hit(self, s: VehicleState) -> str:
         """'map', an obstacle's name, or '' when the footprint at ``s`` is free."""
         c, sn = math.cos(s.yaw), math.sin(s.yaw)
-        wx = s.x + c * self._foot_x - sn * self._foot_y
-        wy = s.y + sn * self._foot_x + c * self._foot_y
-        if self.grid.is_blocked(wx, wy).any():
-            return "map"
+        if self.grid.clearance(s.x + c * self._foot_centre, s.y + sn * self._foot_centre) <= self.map_free_clearance:
+            wx = s.x + c * self._foot_x - sn * self._foot_y
+            wy = s.y + sn * self._foot_x + c * self._foot_y
+            if self.grid.is_blocked(wx, wy).any():
+                return "map"
         if self.obstacles:
             return self.obstacles.hit(self.footprint_corners(s))
         return ""
