@@ -5,6 +5,8 @@ uniform headings; the LiDAR is the ``ust10lx`` profile (1081 beams, 270 deg, 10 
 warmed up once (numba loads its cached machine code), then every pose is cast ``--repeat`` times;
 per-scan times are wall-clock ``perf_counter`` around ``cast_beams``. One core, no threads.
 ``scans/s`` is scans over the total time; on a loaded machine ``1/median`` is the steadier figure.
+``batch1/s`` and ``batch*/s``: the same poses in one ``cast_batch`` call, on one thread and on every
+core this process may use (the caster releases the GIL).
 For the choice of method it also times the numpy sphere tracer that was replaced and the exact
 (pure Python) reference, and checks the fast caster's error against the reference.
 
@@ -17,11 +19,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import time
 
 import numpy as np
 
-from sim_bridge.lidar import PROFILES, cast_beams, cast_rays_exact
+from sim_bridge.lidar import PROFILES, cast_batch, cast_beams, cast_rays_exact
 from sim_bridge.occupancy_map import MAPS_DIR, load_map
 
 
@@ -91,6 +94,13 @@ def bench_map(name: str, n: int, repeat: int, clearance: float, seed: int, exact
         "scans_per_s": len(times) / total, "scans_per_s_at_median": 1.0 / float(np.median(times)), "median_ms": float(np.median(times)) * 1e3,
         "p99_ms": float(np.percentile(times, 99)) * 1e3, "first_call_s": first,
     }
+    cast_batch(grid, poses[:2], cos_a, sin_a, lidar.range_max)  # compiled or loaded
+    for label, threads in (("batch_1_core", 1), ("batch_all_cores", None)):
+        t = time.perf_counter()
+        for _ in range(repeat):
+            cast_batch(grid, poses, cos_a, sin_a, lidar.range_max, threads=threads)
+        out[f"{label}_scans_per_s"] = repeat * n / (time.perf_counter() - t)
+    out["cores"] = len(os.sched_getaffinity(0))
     if exact:
         t = time.perf_counter()
         worst = 0.0
@@ -164,7 +174,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     names = args.maps.split(",") if args.maps else sorted({p.stem for p in MAPS_DIR.glob("*.y*ml")})
     results = []
-    print(f"{'map':<24} {'cells':>11} {'scans/s':>9} {'1/median':>9} {'median ms':>10} {'p99 ms':>8} {'first s':>8} {'err m':>8} {'numpy/s':>8} {'exact/s':>8}")
+    print(f"{'map':<24} {'cells':>11} {'scans/s':>9} {'1/median':>9} {'median ms':>10} {'p99 ms':>8} {'first s':>8} {'err m':>8} {'numpy/s':>8} {'exact/s':>8} "
+          f"{'batch1/s':>9} {'batch*/s':>9}")
     for name in names:
         r = bench_map(name, args.poses, args.repeat, args.clearance, args.seed, args.exact, args.compare)
         results.append(r)
@@ -172,7 +183,8 @@ def main(argv: list[str] | None = None) -> int:
         npy = f"{r['numpy_scans_per_s']:.0f}" if "numpy_scans_per_s" in r else "-"
         ex = f"{r['exact_scans_per_s']:.1f}" if "exact_scans_per_s" in r else "-"
         print(f"{name:<24} {r['cells'][0]:>5}x{r['cells'][1]:<5} {r['scans_per_s']:9.0f} {1e3 / r['median_ms']:9.0f} {r['median_ms']:10.3f} "
-              f"{r['p99_ms']:8.3f} {r['first_call_s']:8.3f} {err:>8} {npy:>8} {ex:>8}", flush=True)
+              f"{r['p99_ms']:8.3f} {r['first_call_s']:8.3f} {err:>8} {npy:>8} {ex:>8} {r['batch_1_core_scans_per_s']:9.0f} "
+              f"{r['batch_all_cores_scans_per_s']:9.0f}", flush=True)
     step = bench_step(args.seed)
     print(f"simulator step (advance 1/40 s + 1081-beam scan + ground truth), building_31 default start: "
           f"{step['steps_per_s']:.0f} steps/s, median {step['median_ms']:.3f} ms", flush=True)

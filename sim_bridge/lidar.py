@@ -21,7 +21,9 @@ the first time and reused by every later process, so a service start does not re
 
 from __future__ import annotations
 
+import concurrent.futures
 import math
+import os
 from dataclasses import dataclass
 
 import numba
@@ -220,6 +222,14 @@ def _cast_each(table, oxs, oys, yaws, cos_a, sin_a, limit, circles, segments, wx
               wxs[i], wys[i], map_yaw, res, out[i:i + 1], unknown, wall_outside)
 
 
+@numba.njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
+def _cast_poses(table, gxs, gys, yaws, cos_a, sin_a, limit, circles, segments, wxs, wys, map_yaw, res, out, unknown, wall_outside):
+    """One whole scan per pose: row k of ``out`` from grid origin (gxs[k], gys[k]), heading yaws[k]."""
+    for k in range(gxs.size):
+        _cast(table, gxs[k], gys[k], yaws[k], cos_a, sin_a, limit, circles, segments,
+              wxs[k], wys[k], map_yaw, res, out[k], unknown, wall_outside)
+
+
 _NO_UNKNOWN = np.zeros((0, 0), dtype=np.bool_)
 
 
@@ -282,6 +292,46 @@ def cast_beams_moving(
         _NO_SEGMENTS if segments is None else np.ascontiguousarray(segments, dtype=np.float64),
         xs, ys, grid.origin[2], grid.resolution, out, *_outside(grid),
     )
+    out[out > max_range] = np.inf
+    return out
+
+
+def cast_batch(
+    grid: OccupancyMap, poses: np.ndarray, cos_a: np.ndarray, sin_a: np.ndarray, max_range: float,
+    circles: np.ndarray | None = None, segments: np.ndarray | None = None, threads: int | None = None,
+) -> np.ndarray:
+    """Scans from many laser poses in one call: (n, 3) map-frame x, y, yaw -> (n, beams) ranges,
+    each row equal to ``cast_beams`` at that pose.
+
+    For evaluation throughput (many cars, many candidate poses): the poses are split into one
+    chunk per thread (default: every core this process may use), and the numba caster releases the
+    GIL, so the chunks run on the cores at once."""
+    poses = np.ascontiguousarray(poses, dtype=np.float64).reshape(-1, 3)
+    n = poses.shape[0]
+    out = np.empty((n, cos_a.size), dtype=np.float64)
+    if n == 0:
+        return out
+    gx, gy = grid.world_to_grid(poses[:, 0], poses[:, 1])
+    gx, gy = np.ascontiguousarray(gx, dtype=np.float64), np.ascontiguousarray(gy, dtype=np.float64)
+    yaws = np.ascontiguousarray(poses[:, 2] - grid.origin[2])
+    wx, wy = np.ascontiguousarray(poses[:, 0]), np.ascontiguousarray(poses[:, 1])
+    table = march_table(grid)
+    obstacles = (_NO_CIRCLES if circles is None else np.ascontiguousarray(circles, dtype=np.float64),
+                 _NO_SEGMENTS if segments is None else np.ascontiguousarray(segments, dtype=np.float64))
+    outside = _outside(grid)
+    cos_a, sin_a = np.ascontiguousarray(cos_a, dtype=np.float64), np.ascontiguousarray(sin_a, dtype=np.float64)
+
+    def run(lo: int, hi: int) -> None:
+        _cast_poses(table, gx[lo:hi], gy[lo:hi], yaws[lo:hi], cos_a, sin_a, max_range / grid.resolution, *obstacles,
+                    wx[lo:hi], wy[lo:hi], grid.origin[2], grid.resolution, out[lo:hi], *outside)
+
+    workers = max(1, min(n, threads or len(os.sched_getaffinity(0))))
+    bounds = np.linspace(0, n, workers + 1).astype(int)
+    if workers == 1:
+        run(0, n)
+    else:
+        with concurrent.futures.ThreadPoolExecutor(workers) as pool:
+            list(pool.map(run, bounds[:-1], bounds[1:]))
     out[out > max_range] = np.inf
     return out
 

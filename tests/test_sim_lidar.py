@@ -92,3 +92,26 @@ def test_starts_on_cell_corners_and_nearly_axis_aligned_beams_match_the_referenc
         fast = cast_rays(grid, x, y, angles, 10.0)
         ref = cast_rays_exact(grid, x, y, angles, 10.0)
         np.testing.assert_allclose(fast, ref, atol=1e-6)
+
+
+@pytest.mark.parametrize("outside", ["wall", "no_return"])
+def test_a_batch_of_poses_gives_exactly_the_scans_cast_one_by_one(outside):
+    """cast_batch on both cores, on one thread and pose by pose agree to the bit, obstacles and
+    the map's lidar_outside included; an empty batch is an empty array."""
+    from sim_bridge.lidar import cast_batch, cast_beams
+
+    grid = load_map("building_31")
+    grid.lidar_outside = outside
+    lidar = PROFILES["ust10lx"]
+    a = lidar.angles()
+    cos_a, sin_a = np.cos(a), np.sin(a)
+    poses = free_poses(grid, 37, 0.3, 3)
+    circles = np.array([[poses[0, 0] + 0.5, poses[0, 1], 0.01]])
+    segments = np.array([[poses[1, 0] - 1.0, poses[1, 1] + 0.4, poses[1, 0] + 1.0, poses[1, 1] + 0.4]])
+    one = np.array([cast_beams(grid, x, y, yaw, cos_a, sin_a, lidar.range_max, circles, segments) for x, y, yaw in poses])
+    for threads in (1, 2, 5, None):
+        batch = cast_batch(grid, poses, cos_a, sin_a, lidar.range_max, circles, segments, threads=threads)
+        assert batch.shape == (37, lidar.beams)
+        np.testing.assert_array_equal(batch, one)
+    assert np.isfinite(one).mean() > 0.5 and not np.isfinite(one).all()  # walls and open beams both
+    assert cast_batch(grid, np.zeros((0, 3)), cos_a, sin_a, lidar.range_max).shape == (0, lidar.beams)
