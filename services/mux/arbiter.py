@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 from schemas.messages import DriveCommand
 from schemas.params import MuxParams
+from services.mux.limits import govern, speed_cap
 
 
 @dataclass
@@ -53,3 +54,46 @@ class Arbiter:
 
     def _zero(self, source: str) -> DriveCommand:
         return DriveCommand(stamp=self._last_stamp, seq=0, source=source, speed=0.0, steering_angle=0.0)
+
+
+def below_safety(p: MuxParams, winner: str) -> bool:
+    """True when ``winner`` ranks below the safety input (so safety governs it and must be alive)."""
+    prio = {i.name: i.priority for i in p.inputs}
+    return winner in prio and "safety" in prio and prio[winner] < prio["safety"]
+
+
+@dataclass
+class ScanAnswer:
+    """The mux's answer to one scan under the lockstep protocol, before the car's limits."""
+
+    winner: str
+    command: DriveCommand
+    """The winner's command with the scan's seq, capped at the governor's speed if below safety."""
+    live: list[str]
+    clock: float
+    """Data-clock time (s) the limiter times this answer on: the scan's stamp."""
+    governed: bool
+    """The speed governor slowed it."""
+
+
+def answer_scan(p: MuxParams, seq: int, got: dict, held: dict[str, tuple[DriveCommand, float]], now: float) -> ScanAnswer:
+    """Arbitrate scan ``seq`` among exactly what the per-scan inputs said for it (``got``:
+    "autonomy" command, "status" SafetyStatus, "safety" stop command) and the held inputs
+    (e-stop, teleop: name -> (command, receive time)), live at ``now``. The mux service and the
+    in-process control path both answer every lockstep scan with this."""
+    arbiter = Arbiter()
+    for name, (cmd, received) in held.items():
+        arbiter.offer(name, cmd, received)
+    status = got.get("status")
+    if "autonomy" in got:
+        arbiter.offer("autonomy", got["autonomy"], now)
+    if "safety" in got and status is not None and status.stop:
+        arbiter.offer("safety", got["safety"], now)
+    winner, command = arbiter.select(p, now)
+    command = command.model_copy(update={"seq": seq})
+    governed = False
+    if below_safety(p, winner):
+        capped = govern(command, speed_cap(status))
+        governed, command = capped is not command, capped
+    clock = next((m.stamp for m in (status, got.get("autonomy"), got.get("safety")) if m is not None), command.stamp)
+    return ScanAnswer(winner, command, arbiter.live(p, now), clock, governed)

@@ -29,7 +29,7 @@ from typing import Any
 from schemas.messages import DriveCommand, MuxStatus, ParamReply, SafetyStatus
 from schemas.params import MuxParams, ParamError, SimParams
 from schemas.topics import DRIVE_INPUTS, DRIVE_OUT, MUX_STATUS, SAFETY_STATUS, Topic
-from services.mux.arbiter import Arbiter
+from services.mux.arbiter import Arbiter, answer_scan, below_safety
 from services.mux.latch import LatchFile, latch_path
 from services.mux.limits import Limiter, govern, speed_cap
 from services.runtime.lockstep import PER_SCAN_INPUTS, LockstepGate
@@ -50,12 +50,6 @@ def _initial_lockstep() -> bool:
         return json.loads(os.environ.get("WF_PARAMS") or "{}").get("sim_bridge", {}).get("clock") == "lockstep"
     except (ValueError, AttributeError):
         return False
-
-
-def _below_safety(p: MuxParams, winner: str) -> bool:
-    """True when ``winner`` ranks below the safety input (so safety must be alive to let it out)."""
-    prio = {i.name: i.priority for i in p.inputs}
-    return winner in prio and "safety" in prio and prio[winner] < prio["safety"]
 
 
 class MuxShell:
@@ -119,7 +113,7 @@ class MuxShell:
 
     def cap_speed(self, p: MuxParams, winner: str, command: DriveCommand, status: SafetyStatus | None) -> DriveCommand:
         """Cap the speed of an input below safety by the speed limit of ``status``."""
-        if not _below_safety(p, winner):
+        if not below_safety(p, winner):
             return command
         out = govern(command, speed_cap(status))
         if out is not command:
@@ -151,7 +145,7 @@ class MuxShell:
         now = time.monotonic()
         p = self.node.params
         winner, command = self.arbiter.select(p, now)
-        if now - self.safety_at > p.safety_watchdog and _below_safety(p, winner):
+        if now - self.safety_at > p.safety_watchdog and below_safety(p, winner):
             winner, command = "no_safety", DriveCommand(stamp=command.stamp, source="no_safety", speed=0.0)
         command = self.cap_speed(p, winner, command, self.safety_status)
         if keep_alive and winner == self.winner and now - self.sent_at < 0.9 / p.output_rate and _same(command, self.sent):
@@ -173,18 +167,9 @@ class MuxShell:
         got = gate.complete(seq, required)
         if got is None:
             return
-        now = time.monotonic()
-        scan_arbiter = Arbiter()
-        for name, (cmd, received) in self.human.items():
-            scan_arbiter.offer(name, cmd, received)
-        if "autonomy" in got:
-            scan_arbiter.offer("autonomy", got["autonomy"], now)
-        if "safety" in got and got.get("status") is not None and got["status"].stop:
-            scan_arbiter.offer("safety", got["safety"], now)
-        winner, command = scan_arbiter.select(node.params, now)
-        command = self.cap_speed(node.params, winner, command.model_copy(update={"seq": seq}), got.get("status"))
-        clock = next((m.stamp for m in (got.get("status"), got.get("autonomy"), got.get("safety")) if m is not None), command.stamp)
-        gate.answer = self.send(winner, command, scan_arbiter.live(node.params, now), clock)
+        answer = answer_scan(node.params, seq, got, self.human, time.monotonic())
+        self.governed += answer.governed
+        gate.answer = self.send(answer.winner, answer.command, answer.live, answer.clock)
 
     def on_input(self, name: str, command: DriveCommand) -> None:
         """A drive command from input ``name`` (autonomy, safety, teleop, estop)."""

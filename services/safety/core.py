@@ -196,6 +196,19 @@ class SafetyCore:
             return self.envelope
         return replace(self.envelope, scan_period=period)
 
+    def judge(self, scan: LaserScan, speed: float, p: SafetyParams, steering: float = 0.0) -> tuple[SafetyStatus, DriveCommand | None]:
+        """One scan, as the service answers it: the status, and the stop command while it stops.
+
+        Args:
+            scan: the raw scan.
+            speed: m/s, and ``steering``: rad (left positive), of the last drive/out.
+            p: the rules' parameters.
+
+        Returns:
+            (status, stop command or None)."""
+        status = self.update(scan, speed, p, steering)
+        return status, self.stop_command(status)
+
     def stop_command(self, status: SafetyStatus) -> DriveCommand | None:
         """Zero speed on the freest arc while ``status`` stops the car; None otherwise."""
         if not status.stop:

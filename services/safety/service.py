@@ -38,9 +38,8 @@ class SafetyShell:
         if scan.stamp > self.stamp or self.fresh_at is None:
             self.fresh_at = time.monotonic()
         self.stamp, self.seq = scan.stamp, scan.seq
-        status = self.core.update(scan, self.speed, self.node.params, self.steering)
+        status, command = self.core.judge(scan, self.speed, self.node.params, self.steering)
         self.status_out.put(status)
-        command = self.core.stop_command(status)
         if command is not None:
             self.stop_out.put(command)
 

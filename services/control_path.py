@@ -1,0 +1,106 @@
+"""The control path for one scan, without zenoh: perception -> controller and safety -> mux.
+
+The order is the one the lockstep protocol imposes (services/runtime/lockstep.py). Every step
+is the call its service makes:
+- perception: ``extract_walls`` with the stream's ``SceneTracker``;
+- controller: ``Autonomy.update``;
+- safety: ``SafetyCore.judge``, against the previous drive/out;
+- mux: ``answer_scan``, then the car's limits (``Limiter``), timed on the data clock.
+
+With ``wire=True`` (the default) every message also goes through the wire codec on its way, as
+it does between processes. So an in-process run is the run across processes, held e-stop and
+teleop inputs included. The evaluation's in-process run (evaluation/harness.py) and the
+closed-loop tests drive the car with this class; nothing else repeats the glue.
+"""
+
+from __future__ import annotations
+
+from typing import TypeVar
+
+from pydantic import BaseModel
+
+from schemas.codec import decode, encode
+from schemas.messages import ControllerState, DriveCommand, LaserScan, SafetyStatus, Walls
+from schemas.params import ControllerParams, MuxParams, PerceptionParams, SafetyParams
+from services.controller.autonomy import Autonomy
+from services.mux.arbiter import answer_scan
+from services.mux.limits import Limiter
+from services.perception.core import extract_walls
+from services.perception.scene import SceneTracker
+from services.safety.core import SafetyCore
+
+M = TypeVar("M", bound=BaseModel)
+
+
+class ControlPath:
+    """The four services' cores for one stream of scans.
+
+    Args:
+        perception, controller, safety, mux: each service's parameters (defaults if None).
+        wire: pass every message through ``schemas.codec`` (encode, then decode).
+    """
+
+    def __init__(self, perception: PerceptionParams | None = None, controller: ControllerParams | None = None,
+                 safety: SafetyParams | None = None, mux: MuxParams | None = None, wire: bool = True) -> None:
+        self.perception = perception or PerceptionParams()
+        self.controller = controller or ControllerParams()
+        self.safety = safety or SafetyParams()
+        self.mux = mux or MuxParams()
+        self.wire = wire
+        self.tracker = SceneTracker()
+        self.autonomy = Autonomy(self.controller)
+        self.safety_core = SafetyCore()
+        self.limiter = Limiter()
+        self.held: dict[str, tuple[DriveCommand, float]] = {}
+        """E-stop and teleop commands with their receive times (s, data clock)."""
+        self.out: DriveCommand | None = None
+        """The last drive/out: the car executes it, and safety judges the next scan against it."""
+        self.walls: Walls | None = None
+        self.state: ControllerState | None = None
+        self.status: SafetyStatus | None = None
+        self.winner = ""
+
+    @classmethod
+    def from_overrides(cls, over: dict[str, dict], wire: bool = True) -> "ControlPath":
+        """Each service's parameters from a scenario's ``{service: {name: value}}``."""
+        return cls(PerceptionParams().merged(over.get("perception", {})), ControllerParams().merged(over.get("controller", {})),
+                   SafetyParams().merged(over.get("safety", {})), MuxParams().merged(over.get("mux", {})), wire)
+
+    def _hop(self, message: M) -> M:
+        return decode(encode(message), type(message)) if self.wire else message
+
+    def hold(self, name: str, command: DriveCommand, received: float) -> None:
+        """An e-stop or teleop command arriving at ``received`` (s, data clock); a latched input
+        latches the mux, as the service does."""
+        spec = next((i for i in self.mux.inputs if i.name == name), None)
+        if spec is None:
+            return
+        self.held[name] = (self._hop(command), received)
+        if spec.latched and not self.mux.estop_latched:
+            self.mux = self.mux.merged({"estop_latched": True})
+
+    def answer(self, scan: LaserScan) -> DriveCommand:
+        """Drive/out answering ``scan``.
+
+        Args:
+            scan: the bridge's scan.
+
+        Returns:
+            The command the mux sends for it (limited to the car's limits)."""
+        scan = self._hop(scan)
+        names = {i.name for i in self.mux.inputs}
+        got: dict = {}
+        if "safety" in names:
+            last = self.out
+            status, stop = self.safety_core.judge(scan, last.speed if last else 0.0, self.safety, last.steering_angle if last else 0.0)
+            self.status = got["status"] = self._hop(status)
+            if stop is not None:
+                got["safety"] = self._hop(stop)
+        if "autonomy" in names:
+            self.walls = self._hop(extract_walls(scan, self.perception, self.tracker))
+            command, state = self.autonomy.update(self.walls, self.controller)
+            got["autonomy"], self.state = self._hop(command), state
+        answer = answer_scan(self.mux, scan.seq, got, self.held, scan.stamp)
+        self.winner = answer.winner
+        self.out = self._hop(self.limiter.apply(answer.command, answer.clock))
+        return self.out
