@@ -74,10 +74,6 @@ class OccupancyMap:
         gy = np.asarray(gy, dtype=np.float64) * self.resolution
         return self.origin[0] + self._cos * gx - self._sin * gy, self.origin[1] + self._sin * gx + self._cos * gy
 
-    def yaw_to_grid(self, yaw: float) -> float:
-        """A map-frame heading as a heading in the grid's axes."""
-        return yaw - self.origin[2]
-
     def is_blocked(self, x: np.ndarray | float, y: np.ndarray | float) -> np.ndarray:
         """True where the map-frame point is a wall, unknown, or off the map."""
         gx, gy = self.world_to_grid(x, y)

@@ -32,9 +32,6 @@ class Arbiter:
         self._last[name] = _Last(command, received)
         self._last_stamp = command.stamp  # the newest data clock (it restarts when the sim resets)
 
-    def forget(self, name: str) -> None:
-        self._last.pop(name, None)
-
     def live(self, p: MuxParams, now: float) -> list[str]:
         """Configured inputs whose last command is younger than their timeout, by priority."""
         specs = sorted(p.inputs, key=lambda i: -i.priority)

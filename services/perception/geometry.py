@@ -285,11 +285,6 @@ def merge_sequential(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, max_res
     return np.asarray(out_lo, dtype=np.int64), np.asarray(out_hi, dtype=np.int64)
 
 
-def fit_segment(points: np.ndarray) -> WallSegment:
-    """Total-least-squares line through ``points`` (ordered), clipped to the first and last point."""
-    return to_segments(fit_runs(points, np.array([0]), np.array([len(points) - 1])))[0]
-
-
 def fold_direction(angle: float) -> float:
     """A line's direction folded into (-pi/2, pi/2]."""
     a = (angle + math.pi / 2) % math.pi - math.pi / 2

@@ -79,9 +79,3 @@ def mirror(channel: Channel) -> tuple[str, bytes] | None:
         return None
     name = convert.schema_name(channel.message)
     return name, convert.schema_for(name, channel.message)
-
-
-def mirror_payload(channel: Channel, payload: bytes) -> bytes:
-    """The JSON mirror of one raw payload (raises DecodeError/ValueError on a bad payload)."""
-    view = convert.View(JSON_MIRROR_PREFIX)
-    return view.convert_payload(channel.name, channel.message, payload, channel.wire_json)[0].data()

@@ -26,7 +26,7 @@ from pydantic import BaseModel
 
 from schemas.codec import DecodeError, decode, encode
 from schemas.messages import ParamReply, ServiceHealth
-from schemas.topics import Topic, alive_key, health_key, params_key, params_state_key
+from schemas.topics import Topic, alive_key, health_key, params_key
 from services.runtime.zenoh_config import ZenohSettings, open_session
 
 M = TypeVar("M", bound=BaseModel)
@@ -229,17 +229,6 @@ class StackClient:
     def set_params(self, service: str, change: dict[str, Any], timeout: float = QUERY_TOTAL_S) -> ParamReply:
         """Ask ``service`` to apply ``change``; the reply says ok with the new values, or why not."""
         return self.ask(service, change, timeout).reply
-
-    def on_params_state(self, callback: Callable[[ParamReply], None]) -> None:
-        """Follow parameter changes of every service (made from anywhere)."""
-
-        def on_sample(sample: zenoh.Sample) -> None:
-            try:
-                callback(ParamReply.model_validate_json(sample.payload.to_bytes()))
-            except ValueError:
-                pass
-
-        self._declared.append(self.session.declare_subscriber(params_state_key(self.car, "*"), on_sample))
 
     # --- liveliness and health ------------------------------------------------------------
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import collections
 import json
-import logging
 import os
 import signal
 import socket
@@ -33,7 +32,6 @@ from services.runtime.zenoh_config import ZenohSettings, listening_endpoints, op
 
 M = TypeVar("M", bound=BaseModel)
 P = TypeVar("P", bound=Params)
-log = logging.getLogger("wallfollow")
 
 
 @dataclass
