@@ -35,7 +35,7 @@ from schemas.params import PerceptionParams
 from replay_bridge import recordings
 from services.perception.core import RUNS, extract_walls
 from services.perception.geometry import fold_direction, scan_points
-from services.perception.summary import corridor_width
+from services.perception.walls_from_fits import corridor_width
 from sim_bridge.lidar import PROFILES, cast_rays
 from sim_bridge.occupancy_map import MAPS_DIR, OccupancyMap, load_map
 from sim_bridge.simulator import Simulator

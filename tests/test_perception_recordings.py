@@ -16,7 +16,7 @@ import pytest
 from schemas.params import PerceptionParams
 from replay_bridge import recordings
 from services.perception.core import RUNS, extract_walls
-from services.perception.summary import corridor_width
+from services.perception.walls_from_fits import corridor_width
 
 DATA = Path(__file__).parent / "data"
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "real_scans"

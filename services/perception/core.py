@@ -1,7 +1,7 @@
 """Perception core: LaserScan -> Walls with the method named in the parameters. No zenoh here.
 
 Each method lives in its own module and returns runs (inclusive index ranges into the scan's
-ordered valid points); ``geometry.fit_runs`` fits them all at once and ``summary.describe`` turns
+ordered valid points); ``geometry.fit_runs`` fits them all at once and ``walls_from_fits.describe`` turns
 the fits into Walls (side walls, front distance, corner, wall end). ``METHODS`` gives each method
 as points -> list[WallSegment] for callers that only want segments.
 """
@@ -18,7 +18,7 @@ from services.perception import downsample, hough, ransac, recursion, regression
 from services.perception.resolution import scale
 from services.perception.geometry import fit_runs, scan_points, to_segments
 from services.perception.scene import SceneTracker, side_wall
-from services.perception.summary import describe, wall_end
+from services.perception.walls_from_fits import describe, wall_end
 
 Runs = Callable[[np.ndarray, np.ndarray, PerceptionParams], tuple[np.ndarray, np.ndarray]]
 Method = Callable[[np.ndarray, np.ndarray, PerceptionParams], list[WallSegment]]

@@ -3,7 +3,7 @@
 Per side, from one scan's segments: the wall to follow (``side_wall``), a concave corner ahead
 (``concave_corner``), and the followed wall's forward end, which is a doorway when the wall resumes
 on its line within ``door_gap`` (``continuation``) and a convex corner otherwise. A new end must also
-be confirmed on the raw points (``summary.wall_end``: the surface really stops there, it is not an
+be confirmed on the raw points (``walls_from_fits.wall_end``: the surface really stops there, it is not an
 occlusion, a 0.2 m jog or the range limit) before it is reported at all.
 
 ``SceneTracker`` gives each event persistence: it is matched scan to scan by position, counts the
