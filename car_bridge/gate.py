@@ -1,8 +1,8 @@
 """The car bridge's own safety duty, as a pure core: what to send the car, and when.
 
-The car's own mux drops an input after 0.2 s, so we send at least ``rate`` times a second; when the
-stack's mux has been silent for ``timeout`` (receive time, monotonic: liveness is about the link) the
-car gets zero speed and straight wheels instead of the last command.
+``CommandWatchdog``: the car's own mux drops an input after 0.2 s, so we send at least ``rate``
+times a second; when the stack's mux has been silent for ``timeout`` (receive time, monotonic:
+liveness is about the link) the car gets zero speed and straight wheels instead of the last command.
 
 ``OutputGuard`` is the last check before the car: every message, the mux's and our own zero-speed
 ones, is held within the car's limits again (services/mux/limits.py, on the bridge's monotonic
@@ -31,12 +31,21 @@ def valid_stamp(stamp: float) -> bool:
 
 
 @dataclass
-class DriveGate:
+class CommandWatchdog:
+    """The mux's latest command, re-sent at least ``rate`` times a second (Hz) while it is younger
+    than ``timeout`` (s, receive time); after that, zero speed and straight wheels. Not a gate that
+    waits for inputs (that is services/runtime/lockstep.py's ``LockstepGate``): it only decides
+    what the car gets when."""
+
     timeout: float = 0.25
+    """s without a mux command after which the car gets zero speed."""
     rate: float = 20.0
+    """Hz: the least rate of messages to the car (its own mux drops an input after 0.2 s)."""
     command: DriveCommand | None = None
     received: float = -1e18
+    """Monotonic s when ``command`` arrived."""
     sent: float = -1e18
+    """Monotonic s of the last message to the car."""
     last_stamp: float = 0.0
     """Newest data-clock stamp seen (scans or commands): stamps the zero command."""
 

@@ -14,7 +14,7 @@ import time
 from schemas.messages import DriveCommand, LaserScan
 from schemas.params import CarBridgeParams
 from schemas.topics import DRIVE_OUT, SCAN
-from car_bridge.gate import DriveGate, OutputGuard
+from car_bridge.gate import CommandWatchdog, OutputGuard
 from car_bridge.link import CarLink, open_link
 from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
@@ -26,7 +26,7 @@ class CarBridge:
     def __init__(self, node: Node) -> None:
         self.node = node
         p: CarBridgeParams = node.params
-        self.gate = DriveGate(timeout=p.command_timeout, rate=p.drive_rate)
+        self.watchdog = CommandWatchdog(timeout=p.command_timeout, rate=p.drive_rate)
         self.guard = OutputGuard()
         self.scan_out = node.publisher(SCAN)
         self.link: CarLink | None = None
@@ -40,7 +40,7 @@ class CarBridge:
 
     def on_car_scan(self, scan: LaserScan) -> None:
         """Runs in the car session's callback: forward at once (see link.py)."""
-        self.gate.saw_stamp(scan.stamp)
+        self.watchdog.saw_stamp(scan.stamp)
         self.scan_out.put(scan)
 
     def send(self, cmd: DriveCommand, now: float) -> None:
@@ -48,13 +48,13 @@ class CarBridge:
 
     def on_drive(self, cmd: DriveCommand) -> None:
         now = time.monotonic()
-        self.gate.offer(cmd, now)
-        self.send(self.gate.output(now), now)
+        self.watchdog.offer(cmd, now)
+        self.send(self.watchdog.output(now), now)
 
     def tick(self) -> None:
         now = time.monotonic()
-        if self.gate.due(now) or not self.gate.live(now):
-            self.send(self.gate.output(now), now)
+        if self.watchdog.due(now) or not self.watchdog.live(now):
+            self.send(self.watchdog.output(now), now)
 
     def discovery(self) -> None:
         self.link.poll()
@@ -63,7 +63,7 @@ class CarBridge:
         if self.link is None:
             return
         try:
-            self.send(DriveCommand(stamp=self.gate.last_stamp, source="car_bridge_stop", speed=0.0), time.monotonic())
+            self.send(DriveCommand(stamp=self.watchdog.last_stamp, source="car_bridge_stop", speed=0.0), time.monotonic())
         except Exception:
             pass
         self.link.close()
@@ -80,7 +80,7 @@ def build(settings: ZenohSettings, params: CarBridgeParams | None = None) -> Nod
     node.every(0.5, bridge.discovery)
 
     def on_params(old: CarBridgeParams, new: CarBridgeParams) -> None:
-        bridge.gate.timeout, bridge.gate.rate = new.command_timeout, new.drive_rate
+        bridge.watchdog.timeout, bridge.watchdog.rate = new.command_timeout, new.drive_rate
         timer.period = 1.0 / new.drive_rate
         if any(getattr(old, f) != getattr(new, f) for f in _LINK_FIELDS):
             bridge.relink(new)

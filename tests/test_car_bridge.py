@@ -19,7 +19,7 @@ from schemas.messages import DriveCommand
 from schemas.params import CarBridgeParams, ParamError
 from schemas.topics import DRIVE_OUT, SCAN
 from car_bridge import attachment, keys, ros_msgs
-from car_bridge.gate import DriveGate
+from car_bridge.gate import CommandWatchdog
 from services.runtime.client import StackClient
 from services.runtime.zenoh_config import ZenohSettings
 from tests.conftest import free_port, wait_for
@@ -136,14 +136,14 @@ def test_split_stamp_keeps_nanoseconds_in_range(stamp):
     assert sec + nsec * 1e-9 == pytest.approx(stamp, abs=1e-6)
 
 
-def test_gate_keeps_alive_then_sends_zero_speed():
-    gate = DriveGate(timeout=0.25, rate=20.0)
-    assert gate.output(0.0).speed == 0.0  # nothing yet: zero
-    gate.offer(DriveCommand(stamp=5.0, speed=2.0, steering_angle=0.1), now=1.0)
-    assert gate.output(1.0).speed == 2.0
-    assert not gate.due(1.02) and gate.due(1.051)
-    assert gate.output(1.2).speed == 2.0  # still live: keep-alive repeats it
-    zero = gate.output(1.26)
+def test_watchdog_keeps_alive_then_sends_zero_speed():
+    watchdog = CommandWatchdog(timeout=0.25, rate=20.0)
+    assert watchdog.output(0.0).speed == 0.0  # nothing yet: zero
+    watchdog.offer(DriveCommand(stamp=5.0, speed=2.0, steering_angle=0.1), now=1.0)
+    assert watchdog.output(1.0).speed == 2.0
+    assert not watchdog.due(1.02) and watchdog.due(1.051)
+    assert watchdog.output(1.2).speed == 2.0  # still live: keep-alive repeats it
+    zero = watchdog.output(1.26)
     assert zero.speed == 0.0 and zero.steering_angle == 0.0 and zero.stamp == 5.0
 
 
@@ -378,15 +378,15 @@ def test_any_command_reaches_the_car_within_its_limits_with_a_stamp_ros_can_hold
     """Whatever drive/out says (values, stamps) and whether the mux is live or silent, what the
     car gets is within its limits, moves no faster than the car (plus the bridge's jitter slack)
     and carries a stamp an int32 second can hold."""
-    guard, gate, now = OutputGuard(), DriveGate(), 10.0
+    guard, watchdog, now = OutputGuard(), CommandWatchdog(), 10.0
     prev_speed = prev_steer = 0.0
     for speed, steering, accel, stamp, dt, silent in steps:
         # beyond physics too (the codec refuses those, schemas/messages.py): built without validation
-        gate.offer(DriveCommand.model_construct(stamp=stamp, seq=0, source="", speed=speed, steering_angle=steering, acceleration=accel,
+        watchdog.offer(DriveCommand.model_construct(stamp=stamp, seq=0, source="", speed=speed, steering_angle=steering, acceleration=accel,
                                                 jerk=accel, steering_angle_velocity=accel), now)
         span = dt + BRIDGE_JITTER_S
         now += dt + (1.0 if silent else 0.0)
-        out = guard.apply(gate.output(now), now)
+        out = guard.apply(watchdog.output(now), now)
         _within(out)
         span = (1.0 if silent else 0.0) + span
         base = abs(prev_speed) if prev_speed * out.speed > 0 else 0.0
@@ -395,19 +395,19 @@ def test_any_command_reaches_the_car_within_its_limits_with_a_stamp_ros_can_hold
         if silent:
             assert out.speed == 0.0  # the mux went quiet: zero at once
         prev_speed, prev_steer = out.speed, out.steering_angle
-    assert gate.last_stamp < ROS_STAMP_END_S
+    assert watchdog.last_stamp < ROS_STAMP_END_S
 
 
 def test_a_stamp_past_2_to_the_31_does_not_break_the_zero_speed_messages():
-    gate, guard = DriveGate(), OutputGuard()
-    gate.offer(DriveCommand(stamp=100.0, speed=0.5), 0.0)
-    guard.apply(gate.output(0.0), 0.0)
-    gate.offer(DriveCommand(stamp=2.0**31 + 5, speed=25.0, steering_angle=-1.5), 0.1)
-    out = guard.apply(gate.output(0.1), 0.1)
+    watchdog, guard = CommandWatchdog(), OutputGuard()
+    watchdog.offer(DriveCommand(stamp=100.0, speed=0.5), 0.0)
+    guard.apply(watchdog.output(0.0), 0.0)
+    watchdog.offer(DriveCommand(stamp=2.0**31 + 5, speed=25.0, steering_angle=-1.5), 0.1)
+    out = guard.apply(watchdog.output(0.1), 0.1)
     # from standstill: 3.5 m/s^2 over 0.02 s of slack, then over 0.1 s + 0.02 s; steering to its limit
     assert out.stamp == 100.0 and out.speed == pytest.approx(car_facts.MAX_ACCEL_MPS2 * (0.02 + 0.12))
     assert out.steering_angle == -car_facts.MAX_STEERING_RAD
-    zero = guard.apply(gate.output(1.0), 1.0)  # the mux went silent
+    zero = guard.apply(watchdog.output(1.0), 1.0)  # the mux went silent
     assert zero.speed == 0.0 and zero.stamp == 100.0
     ros_msgs.drive_to_cdr(zero)  # used to raise struct.error for good once such a stamp was seen
     assert guard.clamped == 2
