@@ -17,12 +17,25 @@ from schemas import car
 from schemas.scenario import EndCondition, LidarFault, Obstacle
 
 
-def P(default: Any, lo: float | None = None, hi: float | None = None, unit: str = "", doc: str = "",
-      used_by: tuple[str, ...] | None = None) -> Any:
-    """A bounded, unit-annotated parameter field. ``used_by``: the values of the model's selector
-    (the controller law, the perception method) that read this field; None = every one. The
-    dashboard shows the active choice's fields first and folds the rest away as unused;
-    tests/test_params_used_by.py checks each claim against the registries' behaviour."""
+def param(default: Any, lo: float | None = None, hi: float | None = None, unit: str = "", doc: str = "",
+          used_by: tuple[str, ...] | None = None) -> Any:
+    """A bounded, unit-annotated parameter field (a pydantic ``Field``).
+
+    Args:
+        default: The value a service starts with.
+        lo: Inclusive lower bound (``ge``), or None for none.
+        hi: Inclusive upper bound (``le``), or None for none.
+        unit: The unit shown beside the value ("m", "rad", "Hz"; "" = unitless), in the JSON
+            schema's ``unit``.
+        doc: What the parameter does (the field's description).
+        used_by: The values of the model's selector (the controller law, the perception method)
+            that read this field; None = every one. The dashboard shows the active choice's fields
+            first and folds the rest away as unused; tests/test_params_used_by.py checks each
+            claim against the registries' behaviour.
+
+    Returns:
+        The ``Field`` to assign as the attribute's default.
+    """
     extra: dict[str, Any] = {"unit": unit}
     if used_by is not None:
         extra["used_by"] = list(used_by)
@@ -77,71 +90,71 @@ class ParamError(ValueError):
 
 
 class PerceptionParams(Params):
-    method: Literal["downsample", "regression", "hough", "recursion", "split_merge", "ransac"] = P("downsample", doc="wall extraction method")
-    scale_to_sensor: bool = P(True, doc="downsample_n, hough_n, hough_min_votes and wall_end_beams are counts at 0.25 deg steps "
-                              "(UST-10LX), scaled to each scan's angular resolution (services/perception/resolution.py)")
-    downsample_n: int = P(12, 1, 200, "beams", "keep every n-th valid beam (report: downsampling; at 0.25 deg, see scale_to_sensor)", used_by=('downsample',))
-    regression_window: float = P(0.2, 0.02, 1.6, "rad", "regression: width of each angle window fitted by a line", used_by=('regression',))
-    max_residual: float = P(0.05, 0.001, 1.0, "m", "regression, recursion, downsample: a wall's line fits its points within this RMS distance")
-    hough_n: int = P(10, 1, 100, "points", "hough: sliding-window average over this many points before voting (report: 10; at 0.25 deg)", used_by=('hough',))
-    hough_theta_res: float = P(0.035, 0.005, 0.35, "rad", "hough: accumulator cell size in theta", used_by=('hough',))
-    hough_r_res: float = P(0.05, 0.005, 1.0, "m", "hough: accumulator cell size in r", used_by=('hough',))
-    hough_merge_angle: float = P(0.5236, 0.0, 1.57, "rad", "hough: lines closer than this in theta are one line (report: 30 deg)", used_by=('hough',))
-    hough_min_votes: int = P(8, 2, 2000, "points", "hough: a peak needs this many votes (at 0.25 deg)", used_by=('hough',))
-    recursion_r2: float = P(0.99, 0.5, 0.99999, "", "recursion: shrink a run until its straightness 1 - l_min/l_max reaches this (report: R^2 0.99)", used_by=('recursion',))
-    split_distance: float = P(0.05, 0.002, 1.0, "m", "split_merge: split where a point is farther than this from the chord", used_by=('split_merge',))
-    split_min_points: int = P(5, 2, 500, "points", "split_merge / recursion / ransac: fewer points make no wall", used_by=('regression', 'hough', 'recursion', 'split_merge', 'ransac'))
-    split_min_length: float = P(0.1, 0.0, 10.0, "m", "split_merge / ransac: shorter segments are dropped", used_by=('split_merge', 'ransac'))
-    ransac_threshold: float = P(0.05, 0.002, 0.5, "m", "ransac: inlier distance from the line", used_by=('ransac',))
-    ransac_hypotheses: int = P(48, 4, 512, "", "ransac: candidate lines tried per extracted line", used_by=('ransac',))
-    ransac_max_lines: int = P(12, 1, 64, "", "ransac: stop after this many lines", used_by=('ransac',))
-    ransac_seed: int = P(0, 0, 2**31 - 1, "", "ransac: seed of the sampler (results repeat for a given scan)", used_by=('ransac',))
-    corner_join: float = P(0.5, 0.0, 3.0, "m", "a corner needs both walls to reach within this of their intersection")
-    corner_tolerance: float = P(0.26, 0.0, 0.78, "rad", "corners within this of 90 deg are 'right'")
-    wall_end_beams: int = P(8, 1, 200, "beams", "a side wall ends when more beams than this beyond its end are missing, or the next return jumps away (at 0.25 deg)")
-    merge_angle: float = P(0.2, 0.0, 1.0, "rad", "merge consecutive pieces whose directions differ less")
-    max_gap: float = P(0.6, 0.05, 5.0, "m", "consecutive samples farther apart do not form a wall")
-    max_range: float = P(8.0, 0.5, 30.0, "m", "ignore returns beyond this range")
-    front_width: float = P(car.CAR_WIDTH_M, 0.05, 2.0, "m", "corridor width in which the front wall is measured")
-    side_window: float = P(1.2, 0.1, 1.57, "rad", "half-width of the angular window around +-90 deg that selects the side wall")
-    door_gap: float = P(1.2, 0.0, 5.0, "m", "scene: a gap in the followed wall up to this wide is a doorway (driven past), wider is the wall's end")
-    scene_persist_scans: int = P(4, 1, 20, "scans", "scene: a corner, wall end or doorway is acted on once seen this many scans running ...")
-    scene_persist_distance: float = P(0.25, 0.0, 2.0, "m", "scene: ... or once the car has closed this far on it (at speed, fewer scans; 0 = scans only)")
-    scene_coast_scans: int = P(2, 0, 10, "scans", "scene: an event missing for up to this many scans keeps its count (one dropped scan restarts nothing)")
-    scene_hold_scans: int = P(12, 0, 80, "scans", "scene: a confirmed event missing for up to this many scans is held (moving with the car), not dropped")
+    method: Literal["downsample", "regression", "hough", "recursion", "split_merge", "ransac"] = param("downsample", doc="wall extraction method")
+    scale_to_sensor: bool = param(True, doc="downsample_n, hough_n, hough_min_votes and wall_end_beams are counts at 0.25 deg steps "
+                                  "(UST-10LX), scaled to each scan's angular resolution (services/perception/resolution.py)")
+    downsample_n: int = param(12, 1, 200, "beams", "keep every n-th valid beam (report: downsampling; at 0.25 deg, see scale_to_sensor)", used_by=('downsample',))
+    regression_window: float = param(0.2, 0.02, 1.6, "rad", "regression: width of each angle window fitted by a line", used_by=('regression',))
+    max_residual: float = param(0.05, 0.001, 1.0, "m", "regression, recursion, downsample: a wall's line fits its points within this RMS distance")
+    hough_n: int = param(10, 1, 100, "points", "hough: sliding-window average over this many points before voting (report: 10; at 0.25 deg)", used_by=('hough',))
+    hough_theta_res: float = param(0.035, 0.005, 0.35, "rad", "hough: accumulator cell size in theta", used_by=('hough',))
+    hough_r_res: float = param(0.05, 0.005, 1.0, "m", "hough: accumulator cell size in r", used_by=('hough',))
+    hough_merge_angle: float = param(0.5236, 0.0, 1.57, "rad", "hough: lines closer than this in theta are one line (report: 30 deg)", used_by=('hough',))
+    hough_min_votes: int = param(8, 2, 2000, "points", "hough: a peak needs this many votes (at 0.25 deg)", used_by=('hough',))
+    recursion_r2: float = param(0.99, 0.5, 0.99999, "", "recursion: shrink a run until its straightness 1 - l_min/l_max reaches this (report: R^2 0.99)", used_by=('recursion',))
+    split_distance: float = param(0.05, 0.002, 1.0, "m", "split_merge: split where a point is farther than this from the chord", used_by=('split_merge',))
+    split_min_points: int = param(5, 2, 500, "points", "split_merge / recursion / ransac: fewer points make no wall", used_by=('regression', 'hough', 'recursion', 'split_merge', 'ransac'))
+    split_min_length: float = param(0.1, 0.0, 10.0, "m", "split_merge / ransac: shorter segments are dropped", used_by=('split_merge', 'ransac'))
+    ransac_threshold: float = param(0.05, 0.002, 0.5, "m", "ransac: inlier distance from the line", used_by=('ransac',))
+    ransac_hypotheses: int = param(48, 4, 512, "", "ransac: candidate lines tried per extracted line", used_by=('ransac',))
+    ransac_max_lines: int = param(12, 1, 64, "", "ransac: stop after this many lines", used_by=('ransac',))
+    ransac_seed: int = param(0, 0, 2**31 - 1, "", "ransac: seed of the sampler (results repeat for a given scan)", used_by=('ransac',))
+    corner_join: float = param(0.5, 0.0, 3.0, "m", "a corner needs both walls to reach within this of their intersection")
+    corner_tolerance: float = param(0.26, 0.0, 0.78, "rad", "corners within this of 90 deg are 'right'")
+    wall_end_beams: int = param(8, 1, 200, "beams", "a side wall ends when more beams than this beyond its end are missing, or the next return jumps away (at 0.25 deg)")
+    merge_angle: float = param(0.2, 0.0, 1.0, "rad", "merge consecutive pieces whose directions differ less")
+    max_gap: float = param(0.6, 0.05, 5.0, "m", "consecutive samples farther apart do not form a wall")
+    max_range: float = param(8.0, 0.5, 30.0, "m", "ignore returns beyond this range")
+    front_width: float = param(car.CAR_WIDTH_M, 0.05, 2.0, "m", "corridor width in which the front wall is measured")
+    side_window: float = param(1.2, 0.1, 1.57, "rad", "half-width of the angular window around +-90 deg that selects the side wall")
+    door_gap: float = param(1.2, 0.0, 5.0, "m", "scene: a gap in the followed wall up to this wide is a doorway (driven past), wider is the wall's end")
+    scene_persist_scans: int = param(4, 1, 20, "scans", "scene: a corner, wall end or doorway is acted on once seen this many scans running ...")
+    scene_persist_distance: float = param(0.25, 0.0, 2.0, "m", "scene: ... or once the car has closed this far on it (at speed, fewer scans; 0 = scans only)")
+    scene_coast_scans: int = param(2, 0, 10, "scans", "scene: an event missing for up to this many scans keeps its count (one dropped scan restarts nothing)")
+    scene_hold_scans: int = param(12, 0, 80, "scans", "scene: a confirmed event missing for up to this many scans is held (moving with the car), not dropped")
 
 
 class ControllerParams(Params):
-    controller: Literal["lookahead_pid", "dual_mode", "corner_cut", "pursuit"] = P("pursuit", doc="control law (services/controller); pursuit beats the report's laws in closed loop")
-    side: Literal["left", "right"] = P("left", doc="wall to follow")
-    desired_distance: float = P(0.6, 0.15, 3.0, "m", "target distance from the followed wall")
-    speed: float = P(1.0, 0.0, car.MAX_SPEED_MPS, "m/s", "forward speed command")
-    mode_threshold: float = P(0.1, 0.0, 1.0, "m", "|distance error| above this uses distance mode (report: 0.1)", used_by=('dual_mode', 'corner_cut'))
-    distance_kp: float = P(1.2, 0.0, 20.0, "rad/m", "distance mode proportional gain", used_by=('dual_mode', 'corner_cut'))
-    distance_kd: float = P(0.25, 0.0, 5.0, "rad s/m", "distance mode derivative gain", used_by=('dual_mode', 'corner_cut'))
-    angle_kp: float = P(1.5, 0.0, 20.0, "rad/rad", "angle mode proportional gain", used_by=('dual_mode', 'corner_cut'))
-    angle_kd: float = P(0.05, 0.0, 5.0, "rad s/rad", "angle mode derivative gain", used_by=('dual_mode', 'corner_cut'))
-    distance_ki: float = P(0.0, 0.0, 10.0, "rad/(m s)", "distance mode integral gain", used_by=('dual_mode', 'corner_cut'))
-    angle_ki: float = P(0.0, 0.0, 10.0, "rad/(rad s)", "angle mode integral gain", used_by=('dual_mode', 'corner_cut'))
-    integral_limit: float = P(0.2, 0.0, 0.6, "rad", "the integral term's steering share is clamped to this", used_by=('dual_mode', 'corner_cut', 'lookahead_pid'))
-    pid_kp: float = P(1.0, 0.0, 20.0, "rad/m", "lookahead_pid: proportional gain on the side distance", used_by=('lookahead_pid',))
-    pid_ki: float = P(0.0, 0.0, 10.0, "rad/(m s)", "lookahead_pid: integral gain", used_by=('lookahead_pid',))
-    pid_kd: float = P(0.4, 0.0, 5.0, "rad s/m", "lookahead_pid: derivative gain", used_by=('lookahead_pid',))
-    lookahead_k: float = P(1.5, 0.1, 5.0, "m/sqrt(m/s)", "lookahead_pid: corner when the front is nearer than k sqrt(v) (report: 1.5)", used_by=('lookahead_pid',))
-    arc_radius: float = P(0.0, 0.0, 5.0, "m", "corner_cut: arc radius; 0 = the desired distance (report)", used_by=('corner_cut',))
-    arc_kp: float = P(1.2, 0.0, 20.0, "rad/m", "corner_cut: proportional gain on the arc error", used_by=('corner_cut',))
-    arc_kd: float = P(0.25, 0.0, 5.0, "rad s/m", "corner_cut: derivative gain on the arc error", used_by=('corner_cut',))
-    pursuit_lookahead: float = P(0.45, 0.2, 5.0, "m", "pursuit: look-ahead at standstill", used_by=('pursuit',))
-    pursuit_lookahead_time: float = P(0.45, 0.0, 3.0, "s", "pursuit: look-ahead grows by speed x this", used_by=('pursuit',))
-    pursuit_lookahead_max: float = P(2.5, 0.3, 8.0, "m", "pursuit: look-ahead ceiling", used_by=('pursuit',))
-    pursuit_corner_lookahead: float = P(1.0, 0.0, 5.0, "m", "pursuit: look-ahead ceiling while a corner arc is within reach (0 = none); keeps fast turns on the arc", used_by=('pursuit',))
-    pursuit_angle_kp: float = P(0.0, 0.0, 5.0, "rad/rad", "pursuit: extra steering on the heading error to the path", used_by=('pursuit',))
-    convex_range: float = P(3.0, 0.5, 10.0, "m", "pursuit: a followed-wall end nearer than this is a convex corner to turn around", used_by=('pursuit',))
-    corner_speed: float = P(0.0, 0.0, car.MAX_SPEED_MPS, "m/s", "pursuit: speed limit while turning (0 = no limit)", used_by=('pursuit',))
-    max_steering: float = P(car.MAX_STEERING_RAD, 0.05, 0.6, "rad", "steering limit")
-    wheelbase: float = P(car.WHEELBASE_M, 0.1, 1.0, "m", "for R_turn = wheelbase / tan(max_steering)")
-    corner_turn: bool = P(True, doc="hard turn when the front wall is nearer than R_turn + desired_distance", used_by=('dual_mode',))
-    walls_timeout: float = P(0.25, 0.05, 2.0, "s", "no walls for this long (on the scan clock): stop commanding")
+    controller: Literal["lookahead_pid", "dual_mode", "corner_cut", "pursuit"] = param("pursuit", doc="control law (services/controller); pursuit beats the report's laws in closed loop")
+    side: Literal["left", "right"] = param("left", doc="wall to follow")
+    desired_distance: float = param(0.6, 0.15, 3.0, "m", "target distance from the followed wall")
+    speed: float = param(1.0, 0.0, car.MAX_SPEED_MPS, "m/s", "forward speed command")
+    mode_threshold: float = param(0.1, 0.0, 1.0, "m", "|distance error| above this uses distance mode (report: 0.1)", used_by=('dual_mode', 'corner_cut'))
+    distance_kp: float = param(1.2, 0.0, 20.0, "rad/m", "distance mode proportional gain", used_by=('dual_mode', 'corner_cut'))
+    distance_kd: float = param(0.25, 0.0, 5.0, "rad s/m", "distance mode derivative gain", used_by=('dual_mode', 'corner_cut'))
+    angle_kp: float = param(1.5, 0.0, 20.0, "rad/rad", "angle mode proportional gain", used_by=('dual_mode', 'corner_cut'))
+    angle_kd: float = param(0.05, 0.0, 5.0, "rad s/rad", "angle mode derivative gain", used_by=('dual_mode', 'corner_cut'))
+    distance_ki: float = param(0.0, 0.0, 10.0, "rad/(m s)", "distance mode integral gain", used_by=('dual_mode', 'corner_cut'))
+    angle_ki: float = param(0.0, 0.0, 10.0, "rad/(rad s)", "angle mode integral gain", used_by=('dual_mode', 'corner_cut'))
+    integral_limit: float = param(0.2, 0.0, 0.6, "rad", "the integral term's steering share is clamped to this", used_by=('dual_mode', 'corner_cut', 'lookahead_pid'))
+    pid_kp: float = param(1.0, 0.0, 20.0, "rad/m", "lookahead_pid: proportional gain on the side distance", used_by=('lookahead_pid',))
+    pid_ki: float = param(0.0, 0.0, 10.0, "rad/(m s)", "lookahead_pid: integral gain", used_by=('lookahead_pid',))
+    pid_kd: float = param(0.4, 0.0, 5.0, "rad s/m", "lookahead_pid: derivative gain", used_by=('lookahead_pid',))
+    lookahead_k: float = param(1.5, 0.1, 5.0, "m/sqrt(m/s)", "lookahead_pid: corner when the front is nearer than k sqrt(v) (report: 1.5)", used_by=('lookahead_pid',))
+    arc_radius: float = param(0.0, 0.0, 5.0, "m", "corner_cut: arc radius; 0 = the desired distance (report)", used_by=('corner_cut',))
+    arc_kp: float = param(1.2, 0.0, 20.0, "rad/m", "corner_cut: proportional gain on the arc error", used_by=('corner_cut',))
+    arc_kd: float = param(0.25, 0.0, 5.0, "rad s/m", "corner_cut: derivative gain on the arc error", used_by=('corner_cut',))
+    pursuit_lookahead: float = param(0.45, 0.2, 5.0, "m", "pursuit: look-ahead at standstill", used_by=('pursuit',))
+    pursuit_lookahead_time: float = param(0.45, 0.0, 3.0, "s", "pursuit: look-ahead grows by speed x this", used_by=('pursuit',))
+    pursuit_lookahead_max: float = param(2.5, 0.3, 8.0, "m", "pursuit: look-ahead ceiling", used_by=('pursuit',))
+    pursuit_corner_lookahead: float = param(1.0, 0.0, 5.0, "m", "pursuit: look-ahead ceiling while a corner arc is within reach (0 = none); keeps fast turns on the arc", used_by=('pursuit',))
+    pursuit_angle_kp: float = param(0.0, 0.0, 5.0, "rad/rad", "pursuit: extra steering on the heading error to the path", used_by=('pursuit',))
+    convex_range: float = param(3.0, 0.5, 10.0, "m", "pursuit: a followed-wall end nearer than this is a convex corner to turn around", used_by=('pursuit',))
+    corner_speed: float = param(0.0, 0.0, car.MAX_SPEED_MPS, "m/s", "pursuit: speed limit while turning (0 = no limit)", used_by=('pursuit',))
+    max_steering: float = param(car.MAX_STEERING_RAD, 0.05, 0.6, "rad", "steering limit")
+    wheelbase: float = param(car.WHEELBASE_M, 0.1, 1.0, "m", "for R_turn = wheelbase / tan(max_steering)")
+    corner_turn: bool = param(True, doc="hard turn when the front wall is nearer than R_turn + desired_distance", used_by=('dual_mode',))
+    walls_timeout: float = param(0.25, 0.05, 2.0, "s", "no walls for this long (on the scan clock): stop commanding")
 
 
 LAW_PARAMS: dict[str, tuple[str, ...]] = {
@@ -169,23 +182,23 @@ class SafetyParams(Params):
     off (a box narrower than the car, a share or point count no obstacle reaches, a blind rule that
     accepts a mostly unmeasured sector)."""
 
-    rule: Literal["turn", "friction"] = P("turn", doc="box length: R_turn - c, or v^2 / (2 mu g); never shorter than the stopping envelope")
-    width: float = P(car.CAR_WIDTH_M, car.CAR_WIDTH_M, 2.0, "m", "box and corridor width: at least the car's width (report: 0.28)")
-    margin: float = P(0.0, 0.0, 0.5, "m", "added on each side of the box")
-    c: float = P(0.25, 0.0, 1.0, "m", "turn rule: s = R_turn - c (report: 0.25)")
-    mu: float = P(0.2, 0.05, 1.5, "", "friction rule: coefficient of friction (report: 0.2)")
-    min_length: float = P(0.15, 0.0, 3.0, "m", "the box is never shorter than this (nor than the envelope's reach at standstill)")
-    threshold: float = P(0.025, 0.001, 0.1, "", "stop when this share of the scan's beams lies in the box (report: 2.5%)")
-    box_min_points: int = P(4, 1, 20, "beams", "box: this many returns in the box are a stop whatever their share (thin posts; at 0.25 deg, scaled to the sensor)")
-    hold_time: float = P(0.5, 0.0, 10.0, "s", "a stop is held until the box has been clear this long")
-    scan_timeout: float = P(0.25, 0.05, 0.5, "s", "no fresh scan (advancing stamp) for this long (wall clock): stop")
-    wheelbase: float = P(car.WHEELBASE_M, 0.1, 1.0, "m", "for the turn rule's R_turn")
-    max_steering: float = P(car.MAX_STEERING_RAD, 0.05, 0.6, "rad", "for the turn rule's R_turn")
-    method: Literal["box", "ttc", "box+ttc"] = P("box+ttc", doc="the report's bounded box, the stopping distance along the driven arc (ttc), or both (either stops)")
-    ttc_threshold: float = P(0.5, 0.05, 5.0, "s", "ttc: also stop when a return in the swept corridor is nearer than this in time")
-    ttc_min_points: int = P(2, 1, 10, "beams", "ttc: this many returns within the stopping distance make a stop (a 2 cm post is hit by >= 2 beams within 2.3 m; at 0.25 deg, scaled to the sensor)")
-    min_valid_share: float = P(0.5, 0.5, 1.0, "", "blind: stop when fewer of the beams in the sector the car can reach carry a measurement "
-                               "(NaN, 0 and out-of-range readings do not; +inf and -inf do)")
+    rule: Literal["turn", "friction"] = param("turn", doc="box length: R_turn - c, or v^2 / (2 mu g); never shorter than the stopping envelope")
+    width: float = param(car.CAR_WIDTH_M, car.CAR_WIDTH_M, 2.0, "m", "box and corridor width: at least the car's width (report: 0.28)")
+    margin: float = param(0.0, 0.0, 0.5, "m", "added on each side of the box")
+    c: float = param(0.25, 0.0, 1.0, "m", "turn rule: s = R_turn - c (report: 0.25)")
+    mu: float = param(0.2, 0.05, 1.5, "", "friction rule: coefficient of friction (report: 0.2)")
+    min_length: float = param(0.15, 0.0, 3.0, "m", "the box is never shorter than this (nor than the envelope's reach at standstill)")
+    threshold: float = param(0.025, 0.001, 0.1, "", "stop when this share of the scan's beams lies in the box (report: 2.5%)")
+    box_min_points: int = param(4, 1, 20, "beams", "box: this many returns in the box are a stop whatever their share (thin posts; at 0.25 deg, scaled to the sensor)")
+    hold_time: float = param(0.5, 0.0, 10.0, "s", "a stop is held until the box has been clear this long")
+    scan_timeout: float = param(0.25, 0.05, 0.5, "s", "no fresh scan (advancing stamp) for this long (wall clock): stop")
+    wheelbase: float = param(car.WHEELBASE_M, 0.1, 1.0, "m", "for the turn rule's R_turn")
+    max_steering: float = param(car.MAX_STEERING_RAD, 0.05, 0.6, "rad", "for the turn rule's R_turn")
+    method: Literal["box", "ttc", "box+ttc"] = param("box+ttc", doc="the report's bounded box, the stopping distance along the driven arc (ttc), or both (either stops)")
+    ttc_threshold: float = param(0.5, 0.05, 5.0, "s", "ttc: also stop when a return in the swept corridor is nearer than this in time")
+    ttc_min_points: int = param(2, 1, 10, "beams", "ttc: this many returns within the stopping distance make a stop (a 2 cm post is hit by >= 2 beams within 2.3 m; at 0.25 deg, scaled to the sensor)")
+    min_valid_share: float = param(0.5, 0.5, 1.0, "", "blind: stop when fewer of the beams in the sector the car can reach carry a measurement "
+                                   "(NaN, 0 and out-of-range readings do not; +inf and -inf do)")
 
 
 MUX_TIMEOUT_MIN_S = 0.05
@@ -229,10 +242,10 @@ class MuxParams(Params):
 
     inputs: list[MuxInput] = Field(default_factory=_default_inputs, description="priorities and timeouts (racecar low-level mux); "
                                    "start-time setting: e-stop latched and highest, safety above autonomy")
-    output_rate: float = P(50.0, 5.0, 200.0, "Hz", "drive/out is published at least this often")
-    estop_latched: bool = P(False, doc="true while the e-stop is engaged; set false to release")
-    safety_watchdog: float = P(0.25, MUX_TIMEOUT_MIN_S, MUX_TIMEOUT_MAX_S, "s",
-                               "autonomy goes out only while safety's status is younger than this (start-time setting)")
+    output_rate: float = param(50.0, 5.0, 200.0, "Hz", "drive/out is published at least this often")
+    estop_latched: bool = param(False, doc="true while the e-stop is engaged; set false to release")
+    safety_watchdog: float = param(0.25, MUX_TIMEOUT_MIN_S, MUX_TIMEOUT_MAX_S, "s",
+                                   "autonomy goes out only while safety's status is younger than this (start-time setting)")
 
     @model_validator(mode="after")
     def _invariants(self) -> "MuxParams":
@@ -270,41 +283,41 @@ class MuxParams(Params):
 
 
 class SimParams(Params):
-    map: str = P("building_31", doc="map name (sim_bridge/maps) or path to a map_server YAML")
-    start_x: float = P(6.0, doc="m, map frame (default: the long south wall of building 31's big room)")
-    start_y: float = P(-5.35, doc="m, map frame")
-    start_yaw: float = P(3.14159, -3.15, 3.15, "rad")
-    clock: Literal["realtime", "lockstep"] = P("realtime", doc="realtime at the sensor rate, or lockstep with the stack")
-    lidar_rate: float = P(40.0, 1.0, 200.0, "Hz")
-    noise_std: float = P(0.0, 0.0, 0.5, "m", "Gaussian range noise")
-    command_timeout: float = P(0.25, 0.05, 2.0, "s", "no drive command for this long: the car stops by itself")
-    lockstep_timeout: float = P(0.5, 0.01, 10.0, "s", "lockstep: wall-clock wait for the answer to a scan")
-    seed: int = P(0, 0, 2**31 - 1)
-    lidar_profile: Literal["ust10lx", "mit_sim"] = P("ust10lx", doc="beams, field of view and range limits (sim_bridge/lidar.py)")
-    dropout: float = P(0.0, 0.0, 0.5, "", "probability that a beam returns nothing (+inf)")
-    motion_distortion: bool = P(False, doc="beam i taken at stamp + i * time_increment from where the car is then (a scan taken while moving)")
-    datasheet_noise: bool = P(False, doc="range noise from the profile's datasheet accuracy (ust10lx +-40 mm) instead of noise_std")
-    burst_rate: float = P(0.0, 0.0, 20.0, "1/scan", "mean dropout bursts per scan (runs of NaN beams)")
-    burst_length: float = P(8.0, 1.0, 500.0, "beams", "mean beams per dropout burst")
-    lidar_outside: Literal["map", "wall", "no_return"] = P("map", doc="what the LiDAR sees in unknown and off-map cells: the "
-                                                             "map's own setting (sim_bridge/occupancy_map.py), a wall, or no return")
+    map: str = param("building_31", doc="map name (sim_bridge/maps) or path to a map_server YAML")
+    start_x: float = param(6.0, doc="m, map frame (default: the long south wall of building 31's big room)")
+    start_y: float = param(-5.35, doc="m, map frame")
+    start_yaw: float = param(3.14159, -3.15, 3.15, "rad")
+    clock: Literal["realtime", "lockstep"] = param("realtime", doc="realtime at the sensor rate, or lockstep with the stack")
+    lidar_rate: float = param(40.0, 1.0, 200.0, "Hz")
+    noise_std: float = param(0.0, 0.0, 0.5, "m", "Gaussian range noise")
+    command_timeout: float = param(0.25, 0.05, 2.0, "s", "no drive command for this long: the car stops by itself")
+    lockstep_timeout: float = param(0.5, 0.01, 10.0, "s", "lockstep: wall-clock wait for the answer to a scan")
+    seed: int = param(0, 0, 2**31 - 1)
+    lidar_profile: Literal["ust10lx", "mit_sim"] = param("ust10lx", doc="beams, field of view and range limits (sim_bridge/lidar.py)")
+    dropout: float = param(0.0, 0.0, 0.5, "", "probability that a beam returns nothing (+inf)")
+    motion_distortion: bool = param(False, doc="beam i taken at stamp + i * time_increment from where the car is then (a scan taken while moving)")
+    datasheet_noise: bool = param(False, doc="range noise from the profile's datasheet accuracy (ust10lx +-40 mm) instead of noise_std")
+    burst_rate: float = param(0.0, 0.0, 20.0, "1/scan", "mean dropout bursts per scan (runs of NaN beams)")
+    burst_length: float = param(8.0, 1.0, 500.0, "beams", "mean beams per dropout burst")
+    lidar_outside: Literal["map", "wall", "no_return"] = param("map", doc="what the LiDAR sees in unknown and off-map cells: the "
+                                                                 "map's own setting (sim_bridge/occupancy_map.py), a wall, or no return")
     lidar_faults: list[LidarFault] = Field(default_factory=list, description="frozen / blind sensor faults (schemas/scenario.py LidarFault)")
-    realism: bool = P(True, doc="the car's actuators (schemas/car.py): finite acceleration and braking, steering rate, command "
-                      "latency; off = an ideal car whose speed and steering jump to the command")
-    vehicle_model: Literal["kinematic", "single_track"] = P("kinematic", doc="realism: the kinematic bicycle, or the single-track "
-                                                             "dynamic model with tyre slip (needs vehicle_profile f1tenth)")
-    vehicle_profile: Literal["racecar", "f1tenth"] = P("racecar", doc="wheelbase, steering and speed limits and tyre data "
-                                                        "(schemas/car.py VEHICLE_PROFILES); max_accel etc. below still apply")
-    max_accel: float = P(car.MAX_ACCEL_MPS2, 0.1, 50.0, "m/s^2", "realism: |speed| grows at most this fast")
-    max_decel: float = P(car.MAX_DECEL_MPS2, 0.1, 50.0, "m/s^2", "realism: braking, |speed| shrinks at most this fast")
-    max_steering_rate: float = P(car.MAX_STEERING_RATE_RADPS, 0.1, 50.0, "rad/s", "realism: steering angle changes at most this fast")
-    command_latency: float = P(car.COMMAND_LATENCY_S, 0.0, 0.5, "s", "realism: the car acts on a command this long after it arrives")
-    side: Literal["left", "right"] = P("left", doc="followed wall, for the ground-truth distance")
+    realism: bool = param(True, doc="the car's actuators (schemas/car.py): finite acceleration and braking, steering rate, command "
+                          "latency; off = an ideal car whose speed and steering jump to the command")
+    vehicle_model: Literal["kinematic", "single_track"] = param("kinematic", doc="realism: the kinematic bicycle, or the single-track "
+                                                                 "dynamic model with tyre slip (needs vehicle_profile f1tenth)")
+    vehicle_profile: Literal["racecar", "f1tenth"] = param("racecar", doc="wheelbase, steering and speed limits and tyre data "
+                                                            "(schemas/car.py VEHICLE_PROFILES); max_accel etc. below still apply")
+    max_accel: float = param(car.MAX_ACCEL_MPS2, 0.1, 50.0, "m/s^2", "realism: |speed| grows at most this fast")
+    max_decel: float = param(car.MAX_DECEL_MPS2, 0.1, 50.0, "m/s^2", "realism: braking, |speed| shrinks at most this fast")
+    max_steering_rate: float = param(car.MAX_STEERING_RATE_RADPS, 0.1, 50.0, "rad/s", "realism: steering angle changes at most this fast")
+    command_latency: float = param(car.COMMAND_LATENCY_S, 0.0, 0.5, "s", "realism: the car acts on a command this long after it arrives")
+    side: Literal["left", "right"] = param("left", doc="followed wall, for the ground-truth distance")
     obstacles: list[Obstacle] = Field(default_factory=list, description="boxes, posts and moving obstacles (schemas/scenario.py)")
     end: EndCondition | None = Field(None, description="when set, the car is held still once the run has ended")
-    reset: int = P(0, 0, 2**31 - 1, doc="change it (e.g. +1) to restart the run from the start pose: the dashboard's Reset")
-    auto_reset: float = P(0.0, 0.0, 600.0, "s", "restart from the start pose once the car has been held this long (sim time) by "
-                          "safety or by the end of the run; 0 = never (a demo that keeps driving)")
+    reset: int = param(0, 0, 2**31 - 1, doc="change it (e.g. +1) to restart the run from the start pose: the dashboard's Reset")
+    auto_reset: float = param(0.0, 0.0, 600.0, "s", "restart from the start pose once the car has been held this long (sim time) by "
+                              "safety or by the end of the run; 0 = never (a demo that keeps driving)")
 
     @model_validator(mode="after")
     def _model_needs_tyres(self) -> "SimParams":
@@ -314,15 +327,15 @@ class SimParams(Params):
 
 
 class DashboardParams(Params):
-    rate: float = P(20.0, 1.0, 60.0, "Hz", "scene refresh rate")
-    host: str = P("127.0.0.1", doc="address the web server binds (read at start; 0.0.0.0 exposes it)")
-    port: int = P(8080, 1, 65535, doc="web server port (read at start)")
+    rate: float = param(20.0, 1.0, 60.0, "Hz", "scene refresh rate")
+    host: str = param("127.0.0.1", doc="address the web server binds (read at start; 0.0.0.0 exposes it)")
+    port: int = param(8080, 1, 65535, doc="web server port (read at start)")
 
 
 class FoxgloveParams(Params):
-    host: str = P("127.0.0.1", doc="address the Foxglove WebSocket server binds (read at start; 0.0.0.0 exposes it)")
-    port: int = P(8765, 0, 65535, doc="Foxglove WebSocket port (read at start; 0: any free port)")
-    scan_rate: float = P(40.0, 1.0, 100.0, "Hz", "at most this many scans a second go to Foxglove (the rest are skipped)")
+    host: str = param("127.0.0.1", doc="address the Foxglove WebSocket server binds (read at start; 0.0.0.0 exposes it)")
+    port: int = param(8765, 0, 65535, doc="Foxglove WebSocket port (read at start; 0: any free port)")
+    scan_rate: float = param(40.0, 1.0, 100.0, "Hz", "at most this many scans a second go to Foxglove (the rest are skipped)")
 
 
 _ROS_NAME = r"^/?[A-Za-z_~][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$"
@@ -331,32 +344,32 @@ _ROS_NAME = r"^/?[A-Za-z_~][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$"
 class CarBridgeParams(Params):
     """A real ROS 2 car reached over zenoh (rmw_zenoh, or zenoh-bridge-ros2dds in front of DDS)."""
 
-    backend: Literal["rmw_zenoh", "ros2dds"] = P("rmw_zenoh", doc="how the car speaks zenoh")
+    backend: Literal["rmw_zenoh", "ros2dds"] = param("rmw_zenoh", doc="how the car speaks zenoh")
     car_connect: list[str] = Field(default_factory=list, description="the car's zenoh router, e.g. tcp/192.168.0.10:7447; empty: the stack's own session")
-    car_mode: Literal["client", "peer"] = P("client", doc="zenoh mode towards the car's router")
+    car_mode: Literal["client", "peer"] = param("client", doc="zenoh mode towards the car's router")
     car_listen: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:0"],
                                   description="car_mode=peer: where that session listens (loopback unless set, e.g. tcp/0.0.0.0:0 for the car to connect back)")
-    domain_id: int = P(0, 0, 232, doc="ROS_DOMAIN_ID (rmw_zenoh keys start with it)")
-    ros_distro: Literal["jazzy", "humble"] = P("jazzy", doc="rmw_zenoh: type hash used until the car's own key is discovered (humble: TypeHashNotSupported)")
-    namespace: str = P("", doc="ros2dds: the bridge's namespace prefix of every key")
+    domain_id: int = param(0, 0, 232, doc="ROS_DOMAIN_ID (rmw_zenoh keys start with it)")
+    ros_distro: Literal["jazzy", "humble"] = param("jazzy", doc="rmw_zenoh: type hash used until the car's own key is discovered (humble: TypeHashNotSupported)")
+    namespace: str = param("", doc="ros2dds: the bridge's namespace prefix of every key")
     scan_topic: str = Field("/scan", pattern=_ROS_NAME, description="the car's sensor_msgs/LaserScan topic")
     drive_topic: str = Field("/vesc/low_level/input/navigation", pattern=_ROS_NAME, description="the car's AckermannDriveStamped input (e.g. /drive)")
-    drive_frame_id: str = P("base_link", doc="frame_id of the drive messages")
-    drive_rate: float = P(20.0, 6.0, 200.0, "Hz", "drive messages are sent at least this often (the car's mux drops inputs after 0.2 s)")
-    command_timeout: float = P(0.25, 0.05, 2.0, "s", "no mux command for this long: send zero speed")
+    drive_frame_id: str = param("base_link", doc="frame_id of the drive messages")
+    drive_rate: float = param(20.0, 6.0, 200.0, "Hz", "drive messages are sent at least this often (the car's mux drops inputs after 0.2 s)")
+    command_timeout: float = param(0.25, 0.05, 2.0, "s", "no mux command for this long: send zero speed")
 
 
 class ReplayParams(Params):
     """Real recordings played onto the scan topic: ROS 1/2 bags, CARMEN logs, single JSON scans."""
 
-    source: str = P("", doc="path of a .bag, a ROS 2 bag folder/.mcap/.db3, a CARMEN .log[.gz] or a scan .json")
-    topic: str = P("", doc="bag topic to play as the scan (remap); empty: the first LaserScan topic")
-    rate: float = P(0.0, 0.0, 200.0, "Hz", "fixed scan rate; 0: the recorded stamps (a fixed rate is used where they are broken)")
-    fallback_rate: float = P(10.0, 0.5, 200.0, "Hz", "rate used where the recorded stamps are broken or absent")
-    speed: float = P(1.0, 0.01, 100.0, "", "playback speed factor on the recorded timing")
-    loop: bool = P(True, doc="start again at the end")
-    max_range: float = P(40.0, 1.0, 200.0, "m", "returns beyond this are no-return codes: published as +inf")
-    min_range: float = P(0.0, 0.0, 1.0, "m", "returns below this are error codes: published as NaN (0: the scan's range_min)")
+    source: str = param("", doc="path of a .bag, a ROS 2 bag folder/.mcap/.db3, a CARMEN .log[.gz] or a scan .json")
+    topic: str = param("", doc="bag topic to play as the scan (remap); empty: the first LaserScan topic")
+    rate: float = param(0.0, 0.0, 200.0, "Hz", "fixed scan rate; 0: the recorded stamps (a fixed rate is used where they are broken)")
+    fallback_rate: float = param(10.0, 0.5, 200.0, "Hz", "rate used where the recorded stamps are broken or absent")
+    speed: float = param(1.0, 0.01, 100.0, "", "playback speed factor on the recorded timing")
+    loop: bool = param(True, doc="start again at the end")
+    max_range: float = param(40.0, 1.0, 200.0, "m", "returns beyond this are no-return codes: published as +inf")
+    min_range: float = param(0.0, 0.0, 1.0, "m", "returns below this are error codes: published as NaN (0: the scan's range_min)")
 
 
 SERVICE_PARAMS: dict[str, type[Params]] = {
