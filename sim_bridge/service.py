@@ -45,8 +45,9 @@ class SimBridge:
         self.answer: DriveCommand | None = None
         self.source = ""
         """Source of the command the car is executing (published in the ground truth)."""
-        self.held = (0.0, 0.0)
-        """Lockstep: (speed, steering) of the last answer, kept through a miss."""
+        self.last_answer = (0.0, 0.0)
+        """Lockstep: (speed m/s, steering rad) of the last answer, which the car keeps executing
+        through a miss."""
         self.busy = False
         self.answered = False
         """Lockstep: some scan has been answered (the warm-up is over)."""
@@ -54,8 +55,9 @@ class SimBridge:
         """Lockstep: (scan, truth) last published, re-sent during the warm-up."""
         self.ready_at: float | None = None
         self.warmup_since: float | None = None
-        self.held_since: float | None = None
-        """Sim time since which the car has been held by safety or by the end of the run."""
+        self.standstill_since: float | None = None
+        """Sim time, s, since which the car has stood still, stopped by safety or by the end of the
+        run (``auto_reset`` counts from it)."""
         node.subscribe(DRIVE_OUT, self.on_drive, latest=False)
 
     def on_drive(self, cmd: DriveCommand) -> None:
@@ -86,7 +88,7 @@ class SimBridge:
         sim.seq = self.sim.seq  # scan numbers keep counting up: consumers key on them
         self.sim = sim
         self.misses, self.answered, self.unanswered = 0, False, None
-        self.ready_at = self.warmup_since = self.held_since = None
+        self.ready_at = self.warmup_since = self.standstill_since = None
 
     def auto_reset(self) -> None:
         """``auto_reset``: restart once the car has stood still, held by safety or by the end of the
@@ -95,15 +97,15 @@ class SimBridge:
         if p.auto_reset <= 0:
             return
         state, now = self.sim.state, self.sim.time
-        held = abs(state.speed) < 1e-3 and (self.source == "safety" or self.sim.finished)
-        if not held:
-            self.held_since = None
+        stopped = abs(state.speed) < 1e-3 and (self.source == "safety" or self.sim.finished)
+        if not stopped:
+            self.standstill_since = None
             return
-        if self.held_since is None:
-            self.held_since = now
-        elif now - self.held_since >= p.auto_reset:
+        if self.standstill_since is None:
+            self.standstill_since = now
+        elif now - self.standstill_since >= p.auto_reset:
             why = self.sim.end_reason or "held by safety"
-            self.node.log(f"auto_reset: {why} for {now - self.held_since:.1f} s; restarting from the start pose")
+            self.node.log(f"auto_reset: {why} for {now - self.standstill_since:.1f} s; restarting from the start pose")
             self.restart(p)
 
     def tick(self) -> None:
@@ -177,12 +179,12 @@ class SimBridge:
             return  # still warming up: no step, no miss
         if self.answer is not None:
             self.answered = True
-            self.held = (self.answer.speed, self.answer.steering_angle)
+            self.last_answer = (self.answer.speed, self.answer.steering_angle)
             self.source = self.answer.source
         else:
             self.misses += 1
             self.source = "miss"
-        self.sim.advance(*self.held, 1.0 / p.lidar_rate)
+        self.sim.advance(*self.last_answer, 1.0 / p.lidar_rate)
         self.auto_reset()
 
 
