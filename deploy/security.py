@@ -59,7 +59,7 @@ class Role:
     publishes: tuple[Topic, ...] = ()
     node: bool = True
     sets_params: bool = False
-    human: bool = False
+    person: bool = False
     """A person's identity rather than a service's (``viewer``, ``operator``, ``cli``)."""
 
 
@@ -77,9 +77,9 @@ ROLES: dict[str, Role] = {r.name: r for r in (
     Role("dashboard", sets_params=True),
     # Foxglove's WebSocket server: its e-stop and Parameters panel, with the dashboard's rights.
     Role("foxglove", sets_params=True),
-    Role("viewer", node=False, human=True),
-    Role("operator", (DRIVE_TELEOP,), node=False, sets_params=True, human=True),
-    Role("cli", node=False, sets_params=True, human=True),
+    Role("viewer", node=False, person=True),
+    Role("operator", (DRIVE_TELEOP,), node=False, sets_params=True, person=True),
+    Role("cli", node=False, sets_params=True, person=True),
     Role("launcher", node=False),
 )}
 """User name = service name, plus the people: ``viewer`` (reads, presses the e-stop),

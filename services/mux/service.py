@@ -66,8 +66,9 @@ def build(settings: ZenohSettings) -> Node:
     """What went out last and when (monotonic): the timer repeats it only as a keep-alive."""
     lock = {"on": _initial_lockstep()}
     gate = LockstepGate()
-    human: dict[str, tuple[DriveCommand, float]] = {}
-    """Lockstep: the latest estop/teleop commands with their receive times."""
+    estop_teleop: dict[str, tuple[DriveCommand, float]] = {}
+    """Lockstep: the latest commands of the inputs no scan paces (estop, teleop) with their receive
+    times (monotonic s)."""
     safety_heard: dict = {"at": -1e9, "status": None}
     limiter = Limiter()
     limiter_clock = {"lockstep": lock["on"]}
@@ -147,7 +148,7 @@ def build(settings: ZenohSettings) -> Node:
             return
         now = time.monotonic()
         scan_arbiter = Arbiter()
-        for name, (cmd, received) in human.items():
+        for name, (cmd, received) in estop_teleop.items():
             scan_arbiter.offer(name, cmd, received)
         if "autonomy" in got:
             scan_arbiter.offer("autonomy", got["autonomy"], now)
@@ -171,7 +172,7 @@ def build(settings: ZenohSettings) -> Node:
                 gate.note(command.seq, name, command)
                 release(command.seq)
             elif name not in PER_SCAN_INPUTS:
-                human[name] = (command, time.monotonic())
+                estop_teleop[name] = (command, time.monotonic())
             return
         if arbiter.select(node.params, time.monotonic())[0] == name:
             publish()
