@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from schemas.messages import LaserScan
 from schemas.params import ParamError, SafetyParams
 from services.safety.bounded_box import box_length, share_in_box
-from services.safety.core import SafetyCore as BoundedBoxSafety
+from services.safety.core import SafetyCore
 from services.safety.ttc import corridor_ttc
 
 BEAMS = 1081
@@ -52,7 +52,7 @@ def test_corridor_side_walls_never_stop_at_any_speed() -> None:
         p = SafetyParams(method=method)
         for v in (0.0, 0.5, 1.0, 2.0, 3.0, 4.0):
             for steer in (-0.03, 0.0, 0.03):
-                status = BoundedBoxSafety().update(scan(corridor(0.6)), v, p, steer)
+                status = SafetyCore().update(scan(corridor(0.6)), v, p, steer)
                 assert not status.stop, (method, v, steer, status.reason)
 
 
@@ -63,14 +63,14 @@ def test_full_lock_into_a_side_wall_is_a_stop_once_no_reachable_arc_clears_it() 
     r = np.where(np.sin(ANGLES) < -1e-9, 0.35 / np.maximum(-np.sin(ANGLES), 1e-9), np.inf)
     r[r > 10.0] = np.inf
     p = SafetyParams(method="ttc")
-    assert not BoundedBoxSafety().update(scan(r), 0.5, p, -0.34).stop
-    status = BoundedBoxSafety().update(scan(r), 2.0, p, -0.34)
+    assert not SafetyCore().update(scan(r), 0.5, p, -0.34).stop
+    status = SafetyCore().update(scan(r), 2.0, p, -0.34)
     assert status.stop and "ttc" in status.rule
 
 
 def test_wall_ahead_inside_the_box_stops_with_a_reason() -> None:
     p = SafetyParams(method="box")
-    status = BoundedBoxSafety().update(scan(corridor(0.6, front=0.5)), 1.0, p)
+    status = SafetyCore().update(scan(corridor(0.6, front=0.5)), 1.0, p)
     assert status.stop and status.rule == "box"
     assert status.share_inside > p.threshold and "0.67 m ahead" in status.reason
     assert status.box_length == pytest.approx(box_length(p, 1.0)) and status.box_width == pytest.approx(0.28)
@@ -91,24 +91,24 @@ def test_chair_leg_is_below_the_share_threshold_but_stops() -> None:
     assert 0 < share < p.threshold  # the report's rule alone would drive into it
     with pytest.raises(ValueError, match="box_min_points"):  # the share rule alone is refused
         SafetyParams(method="box", box_min_points=0)
-    status = BoundedBoxSafety().update(scan(r), 1.0, p)
+    status = SafetyCore().update(scan(r), 1.0, p)
     assert status.stop and "box" in status.rule and "ttc" in status.rule
-    assert BoundedBoxSafety().update(scan(r), 1.0, SafetyParams(method="ttc")).stop
+    assert SafetyCore().update(scan(r), 1.0, SafetyParams(method="ttc")).stop
 
 
 def test_ttc_looks_farther_ahead_at_speed() -> None:
     r = scan(with_post(corridor(0.6), 1.2, 0.0, 0.01))  # beyond the 0.67 m box
     p = SafetyParams(method="ttc", ttc_threshold=0.5)
-    assert not BoundedBoxSafety().update(r, 1.0, p).stop  # 1.2 s away
-    status = BoundedBoxSafety().update(r, 3.0, p)  # 0.4 s away
+    assert not SafetyCore().update(r, 1.0, p).stop  # 1.2 s away
+    status = SafetyCore().update(r, 3.0, p)  # 0.4 s away
     assert status.stop and status.ttc_min == pytest.approx((1.2 - 0.01) / 3.0, abs=0.01)
 
 
 def test_ttc_follows_the_steered_arc() -> None:
     r = scan(with_post(corridor(2.0), 0.6, 0.0, 0.05))  # a 10 cm post 0.6 m ahead
     p = SafetyParams(method="ttc")
-    assert BoundedBoxSafety().update(r, 3.0, p, 0.0).stop  # no arc within reach clears it in time
-    assert not BoundedBoxSafety().update(r, 3.0, p, 0.34).stop  # turning out of its way
+    assert SafetyCore().update(r, 3.0, p, 0.0).stop  # no arc within reach clears it in time
+    assert not SafetyCore().update(r, 3.0, p, 0.34).stop  # turning out of its way
     # A post on the arc itself is reached along the arc: TTC = arc length / v.
     kappa = math.tan(0.34) / 0.325
     R = 1.0 / kappa
@@ -124,16 +124,16 @@ def test_sparse_invalid_readings_are_not_obstacles_but_minus_inf_is() -> None:
     r = corridor(0.6)
     r[500:520] = np.nan  # REP 117: a few errors and zeros among real returns are not obstacles
     r[560:570] = 0.0
-    assert not BoundedBoxSafety().update(scan(r), 2.0, SafetyParams()).stop
+    assert not SafetyCore().update(scan(r), 2.0, SafetyParams()).stop
     assert np.isinf(corridor_ttc(scan(r), 2.0, 0.0, 0.14)[500:570]).all()
     r[600] = -np.inf  # too close to measure: an obstacle at range_min
-    status = BoundedBoxSafety().update(scan(r), 2.0, SafetyParams())
+    status = SafetyCore().update(scan(r), 2.0, SafetyParams())
     assert status.stop and "too_close" in status.rule and status.speed_limit == 0.0
 
 
 def test_stop_is_held_until_clear_for_hold_time() -> None:
     p = SafetyParams(hold_time=0.5)
-    core = BoundedBoxSafety()
+    core = SafetyCore()
     blocked, clear = corridor(0.6, front=0.4), corridor(0.6)
     assert core.update(scan(blocked, 0.0), 1.0, p).stop
     held = core.update(scan(clear, 0.3), 0.0, p)
@@ -146,7 +146,7 @@ def test_stop_is_held_until_clear_for_hold_time() -> None:
 
 def test_a_clock_that_goes_back_is_one_stale_stop_on_the_new_clock() -> None:
     p = SafetyParams(hold_time=0.5)
-    core = BoundedBoxSafety()
+    core = SafetyCore()
     blocked, clear = corridor(0.6, front=0.4), corridor(0.6)
     assert core.update(scan(blocked, 30.0), 1.0, p).stop
     assert core.update(scan(clear, 30.2), 0.0, p).stop  # held on the old clock
@@ -177,7 +177,7 @@ def test_any_obstacle_inside_the_box_stops(x, y, radius, speed, steering, method
     length, hw = box_length(p, speed), p.width / 2 + p.margin
     if not (x - radius > 0.06 and x + radius <= length and abs(y) + radius <= hw):
         return  # not wholly inside this box
-    status = BoundedBoxSafety().update(scan(with_post(corridor(half), x, y, radius)), speed, p, steering)
+    status = SafetyCore().update(scan(with_post(corridor(half), x, y, radius)), speed, p, steering)
     assert status.stop, status
 
 
@@ -185,4 +185,4 @@ def test_any_obstacle_inside_the_box_stops(x, y, radius, speed, steering, method
 @given(half=st.floats(0.3, 3.0), speed=st.floats(0.0, 4.0), steering=st.floats(-0.05, 0.05))
 def test_parallel_side_walls_alone_never_stop(half, speed, steering) -> None:
     """Walls the car is driving parallel to, at 0.3 m or more, are never in its way."""
-    assert not BoundedBoxSafety().update(scan(corridor(half)), speed, SafetyParams(), steering).stop
+    assert not SafetyCore().update(scan(corridor(half)), speed, SafetyParams(), steering).stop
