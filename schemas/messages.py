@@ -140,9 +140,16 @@ def drive_problem(speed: float, steering_angle: float, acceleration: float = 0.0
 
 
 class Message(BaseModel):
-    """Base of all messages: frozen-ish data, numpy arrays allowed, unknown fields refused."""
+    """Base of all messages: frozen-ish data, numpy arrays allowed, unknown fields refused.
 
-    model_config = ConfigDict(arbitrary_types_allowed=True, extra="forbid", ser_json_inf_nan="constants")
+    Every field carries a docstring with its unit and sign (``model_fields[name].description``,
+    read through ``use_attribute_docstrings``; tests/test_message_docs.py checks it). Frames are
+    REP 103: the laser frame has x forward, y left, angles counter-clockwise (CCW) from x; the map
+    frame is the map_server map's.
+    """
+
+    model_config = ConfigDict(arbitrary_types_allowed=True, extra="forbid", ser_json_inf_nan="constants",
+                              use_attribute_docstrings=True)
 
 
 class LaserScan(Message):
@@ -152,17 +159,35 @@ class LaserScan(Message):
     """
 
     stamp: FiniteFloat
+    """When the scan was taken, s, on the data source's clock (simulation time or the car's sensor
+    clock); control math reads this, never the wall clock."""
     frame_id: str = "laser"
+    """Frame of the beams (text): the laser frame, REP 103 (x forward, y left), whose origin is
+    ``schemas.car.LIDAR_X_OFFSET_M`` ahead of the rear axle."""
     seq: int = Field(default=0, ge=0)
+    """Scan sequence number (a count, >= 0, one more per scan; a restarted simulation keeps
+    counting): every message derived from this scan carries it."""
     angle_min: FiniteFloat
+    """Angle of beam 0, rad, CCW from the laser's x axis (0 straight ahead, > 0 to the left)."""
     angle_max: FiniteFloat
+    """Angle of the last beam, rad, CCW from straight ahead (within two increments of
+    angle_min + (n - 1) * angle_increment)."""
     angle_increment: FiniteFloat
+    """Angle from one beam to the next, rad (> 0: the beams sweep CCW, from right to left)."""
     time_increment: FiniteFloat = 0.0
+    """Time from one beam to the next, s (0 = not given)."""
     scan_time: FiniteFloat = 0.0
+    """Time from one scan to the next, s (0 = not given: safety then measures it from the stamps)."""
     range_min: FiniteFloat = Field(ge=0.0)
+    """Nearest valid reading, m (>= 0)."""
     range_max: FiniteFloat = Field(gt=0.0)
+    """Farthest valid reading, m (> range_min)."""
     ranges: Float32Vector
+    """One reading per beam, m, float32: the distance from the laser origin along the beam. REP 117
+    codes: +inf no return, -inf too close, NaN measurement error; a finite reading outside
+    [range_min, range_max] is invalid too."""
     intensities: Float32Vector = Field(default_factory=lambda: np.zeros(0, dtype=np.float32))
+    """Return strength per beam (unitless, sensor-specific), float32; empty when the sensor gives none."""
 
     @model_validator(mode="after")
     def _physical(self) -> "LaserScan":
@@ -190,14 +215,21 @@ class WallSegment(Message):
     """A straight wall piece in the laser frame: endpoints, Hesse normal form (r, theta), fit quality."""
 
     x0: float
+    """x of the segment's first end (its first point in beam order, projected on the line), m,
+    laser frame (> 0 ahead)."""
     y0: float
+    """y of the first end, m, laser frame (> 0 left)."""
     x1: float
+    """x of the segment's last end (its last point in beam order, on the line), m, laser frame."""
     y1: float
+    """y of the last end, m, laser frame (> 0 left)."""
     r: float
     """Perpendicular distance from the laser origin to the infinite line (m, >= 0)."""
     theta: float
-    """Direction of the line's normal from the origin (rad): the line is x cos(theta) + y sin(theta) = r."""
+    """Direction of the line's normal from the origin (rad, CCW from the laser's x axis): the line
+    is x cos(theta) + y sin(theta) = r."""
     n_points: int = 0
+    """Scan points the line was fitted to (a count)."""
     residual: float = 0.0
     """RMS orthogonal distance of the points to the line (m)."""
 
@@ -209,8 +241,9 @@ class FollowedWall(Message):
     """The wall on one side: what the controller tracks."""
 
     side: Side
+    """Which side of the car the wall is on: left (y > 0) or right (y < 0)."""
     distance: float
-    """Perpendicular distance from the laser origin to the wall line (m)."""
+    """Perpendicular distance from the laser origin to the wall line (m, >= 0)."""
     angle: float
     """Direction of the wall line relative to the car's x axis (rad, CCW positive, folded into
     (-pi/2, pi/2]). Zero when the car is parallel to the wall; negative when the car's nose points
@@ -223,17 +256,23 @@ class Corner(Message):
     """Where the followed-side wall meets the wall ahead."""
 
     x: float
+    """x of the point where the two wall lines meet, m, laser frame (> 0: ahead)."""
     y: float
+    """y of that point, m, laser frame (> 0: left)."""
     angle: float
-    """Interior angle between the two walls (rad)."""
+    """Interior angle between the two walls (rad, 0 to pi)."""
     kind: Literal["acute", "right", "obtuse"]
+    """The interior angle, classified (enum): right within PerceptionParams.corner_tolerance of
+    pi/2, else acute (smaller) or obtuse (larger)."""
 
 
 class WallEnd(Message):
     """The followed wall stops (doorway or convex corner) at this point."""
 
     x: float
+    """x of the wall's end, m, laser frame (> 0: ahead)."""
     y: float
+    """y of the wall's end, m, laser frame (> 0: left; its sign tells the side)."""
 
 
 class SceneEvent(Message):
@@ -243,19 +282,22 @@ class SceneEvent(Message):
     events: seen over ``scans`` scans or while the car closed ``travelled`` metres on it."""
 
     kind: Literal["concave", "convex", "doorway"]
+    """What it is (enum): concave corner, convex corner or doorway."""
     x: float
+    """x of the corner point (concave: where the two wall lines meet) or of the wall's end, m,
+    laser frame (> 0: ahead)."""
     y: float
-    """The corner point (concave: where the two wall lines meet) or the wall's end (laser frame, m)."""
+    """y of that point, m, laser frame (> 0: left)."""
     other: int = -1
     """Index into Walls.segments of the wall the path turns onto (concave: the front wall; convex:
     the wall starting at the end, when seen; doorway: the wall beyond the door); -1 when none."""
     scans: int = 1
-    """Consecutive scans this event has been seen (a scan or two missing does not restart it)."""
+    """Consecutive scans this event has been seen (a count; a scan or two missing does not restart it)."""
     travelled: float = 0.0
     """How far the car has closed on it since first seen (m; from the event's own range, so it
     needs no odometry and grows with the car's speed)."""
     confidence: float = 0.0
-    """max(scans / scene_persist_scans, travelled / scene_persist_distance), at most 1."""
+    """max(scans / scene_persist_scans, travelled / scene_persist_distance), at most 1 (unitless)."""
     confirmed: bool = False
     """confidence reached 1: persisted long enough to be acted on."""
 
@@ -264,6 +306,7 @@ class WallScene(Message):
     """One side's wall scene: the wall a follower on that side follows and what is ahead on it."""
 
     side: Side
+    """The side this scene is for: left (y > 0) or right (y < 0)."""
     segment: int
     """Index into Walls.segments of the wall to follow on this side (the nearest well-fitted one,
     a wall turned across the car counting as farther)."""
@@ -277,24 +320,37 @@ class Walls(Message):
     """Perception output for one scan, in the laser frame."""
 
     stamp: FiniteFloat
+    """The stamp of the scan these walls came from, s (data clock)."""
     seq: int = Field(default=0, ge=0)
-    """Sequence number of the scan these walls came from."""
+    """Sequence number of the scan these walls came from (a count)."""
     frame_id: str = "laser"
+    """Frame of every point here (text): the scan's laser frame, REP 103 (x forward, y left)."""
     method: str = ""
+    """The wall extraction method that found them (text: PerceptionParams.method, e.g. downsample,
+    split_merge, ransac)."""
     segments: list[WallSegment] = Field(default_factory=list)
+    """Every wall piece found, in beam order (right to left for a CCW scan)."""
     left: FollowedWall | None = None
+    """The wall a left-wall follower tracks (y > 0); None when there is none."""
     right: FollowedWall | None = None
+    """The wall a right-wall follower tracks (y < 0); None when there is none."""
     front_distance: float = math.inf
     """Distance to the nearest wall point straight ahead within the car's width (m, inf if none)."""
     corner: Corner | None = None
+    """The corner ahead, of the side whose corner is nearest the car (its side is the sign of
+    ``corner.y``); None when none."""
     wall_end: WallEnd | None = None
+    """Where a side wall ends ahead, of the side whose end is nearest (sign of ``wall_end.y``);
+    None when none."""
     blind: bool = False
     """The scan these walls came from is blind: too few beams ahead carry a measurement
     (services/scan_health.py), so no wall here can be trusted and the controller stops commanding."""
     scene_left: WallScene | None = None
+    """The wall scene of the left side (services/perception/scene.py); None: no usable wall there
+    (or walls from before the scene existed)."""
     scene_right: WallScene | None = None
-    """The wall scene per side (services/perception/scene.py): what every control law decides on.
-    None: no usable wall on that side (or walls from before the scene existed)."""
+    """The wall scene of the right side; None: no usable wall there. The two scenes are what every
+    control law decides on."""
 
     @model_validator(mode="after")
     def _stamp(self) -> "Walls":
@@ -318,13 +374,26 @@ class DriveCommand(Message):
     """
 
     stamp: FiniteFloat
+    """Stamp of the scan this command answers, s (data clock; commands answering no scan carry the
+    newest stamp their sender has seen)."""
     seq: int = Field(default=0, ge=0)
+    """Sequence number of the scan this command answers (a count); a command that answers no scan
+    carries 0 (e-stop, zero-speed fallbacks) or its sender's own count (teleop)."""
     source: str = ""
+    """Who produced it (text): the sender (e.g. autonomy, safety, dashboard); on drive/out the mux's
+    winning input (autonomy, safety, teleop, estop) or "none" (zero speed: no live input); the car
+    bridge's own zero commands say car_bridge_timeout or car_bridge_stop."""
     speed: FiniteFloat = 0.0
+    """Desired forward speed, m/s (> 0 forward, < 0 reverse)."""
     steering_angle: FiniteFloat = 0.0
+    """Desired steering angle of the (bicycle-model) front wheel, rad (> 0 turns left, CCW)."""
     acceleration: FiniteFloat = 0.0
+    """Desired acceleration, m/s^2 (ackermann_msgs: 0 = change speed as fast as the car can; the
+    car's limits apply either way)."""
     jerk: FiniteFloat = 0.0
+    """Desired jerk, m/s^3 (ackermann_msgs: 0 = no limit)."""
     steering_angle_velocity: FiniteFloat = 0.0
+    """Desired steering rate, rad/s (ackermann_msgs: 0 = as fast as the car can)."""
 
     @model_validator(mode="after")
     def _physical(self) -> "DriveCommand":
@@ -336,23 +405,39 @@ class DriveCommand(Message):
 
 
 class SafetyStatus(Message):
+    """Safety's verdict on one scan (``safety/status``): whether it stops the car, why, and the
+    numbers each rule used (services/safety/core.py)."""
+
     stamp: FiniteFloat
+    """Stamp of the scan judged, s (data clock)."""
     seq: int = 0
+    """Sequence number of the scan judged (a count)."""
     stop: bool
+    """True: safety commands zero speed now (a rule fires, or fired less than hold_time ago)."""
     reason: str = ""
+    """Why it stops, in words (text; "holding: ..." during the hold; empty when clear)."""
     rule: str = ""
+    """The rules firing, joined by "+" (text: stale, geometry, too_close, blind, box, ttc); with
+    none firing, the box-length rule in use (SafetyParams.rule: turn or friction)."""
     box_length: float = 0.0
+    """Length of the bounded box ahead of the laser, m (never shorter than the stopping reach)."""
     box_width: float = 0.0
+    """Full width of the box, m (the car's width plus a margin on each side)."""
     share_inside: float = 0.0
+    """Share of all the scan's beams whose return lies in the box (unitless, 0 to 1)."""
     points_inside: int = 0
+    """Beams whose return lies in the box (a count)."""
     threshold: float = 0.0
+    """share_inside above which the box rule fires (unitless, SafetyParams.threshold)."""
     method: str = ""
     """Which checks ran: box, ttc or box+ttc (SafetyParams.method)."""
     ttc_min: float = math.inf
     """Smallest time to collision over the swept corridor (s; inf when nothing is ahead)."""
     ttc_points: int = 0
-    """Returns whose time to collision is below the TTC threshold."""
+    """Returns within the stopping reach along the freest reachable arc (a count); the ttc rule
+    fires at ttc_min_points (scaled to the scan's step)."""
     ttc_threshold: float = 0.0
+    """The ttc rule also stops for a return nearer than speed x this, s (SafetyParams.ttc_threshold)."""
     speed_limit: float = 0.0
     """The speed governor's cap on autonomy, m/s (>= 0): the fastest the car can go and still stop
     within the free distance the sensor sees ahead (schemas.envelope). The mux enforces it; 0 while
@@ -360,34 +445,49 @@ class SafetyStatus(Message):
     reach: float = 0.0
     """Free distance ahead of the LiDAR along the driven corridor, m (what the governor used)."""
     valid_share: float = 0.0
-    """Share of the beams in the sector the car can reach within its stopping distance that carry a
-    measurement (a return, +inf no return, -inf too close); below the threshold the scan is blind."""
+    """Share (unitless, 0 to 1) of the beams in the sector the car can reach within its stopping
+    distance that carry a measurement (a return, +inf no return, -inf too close); below the
+    threshold the scan is blind."""
 
 
 class Pose(Message):
     """Pose of the rear axle centre in the map frame."""
 
     x: FiniteFloat
+    """x of the rear axle centre, m, map frame."""
     y: FiniteFloat
+    """y of the rear axle centre, m, map frame."""
     yaw: FiniteFloat
+    """Heading of the car's x axis, rad, CCW from the map's x axis."""
 
 
 class GroundTruth(Message):
     """What the simulator knows for sure, for scoring and the dashboard."""
 
     stamp: FiniteFloat
+    """Simulation time, s: the stamp of the scan published with it."""
     seq: int = 0
+    """Sequence number of that scan (a count)."""
     pose: Pose
+    """The car's true pose (rear axle centre, map frame; m and rad)."""
     speed: float = 0.0
+    """The car's true forward speed, m/s (> 0 forward)."""
     steering_angle: float = 0.0
+    """The wheels' true steering angle, rad (> 0 left)."""
     wall_distance_left: float = math.inf
+    """True perpendicular distance from the car (laser) to the nearest map wall on its left (m, inf
+    if none)."""
     wall_distance_right: float = math.inf
-    """True perpendicular distance from the car (laser) to the nearest map wall on each side (m)."""
+    """True perpendicular distance from the car (laser) to the nearest map wall on its right (m,
+    inf if none)."""
     collision: bool = False
+    """The footprint has hit the map or an obstacle (it stays true: the run is over)."""
     command_age: float = 0.0
-    """Seconds since the bridge last received a drive command (inf-safe: large when none)."""
+    """Time since the bridge last received a drive command, s (inf-safe: large when none)."""
     map_name: str = ""
+    """Name of the map being driven (text: a sim_bridge/maps name or a map file's)."""
     side: Side = "left"
+    """The side the run follows: left or right (SimParams.side)."""
     wall_distance: float = math.inf
     """True perpendicular distance from the laser to the followed wall (``side``) of the map (m)."""
     distance_travelled: float = 0.0
@@ -397,64 +497,101 @@ class GroundTruth(Message):
     finished: bool = False
     """The scenario's end condition is met (the car is then held still)."""
     end_reason: str = ""
+    """Why the run ended, in words (text; empty while it runs)."""
     lockstep_misses: int = 0
-    """Lockstep: scans whose answer did not arrive within the timeout."""
+    """Lockstep: scans whose answer did not arrive within the timeout (a count)."""
     moving_obstacles: list[tuple[float, float, float]] = Field(default_factory=list)
-    """(x, y, radius) of each moving obstacle now, map frame (static ones are in SimParams.obstacles)."""
+    """(x, y, radius) of each moving obstacle now, m, map frame (static ones are in SimParams.obstacles)."""
     command_source: str = ""
     """Who gave the command the car drove under since the previous scan: the mux winner
     ("autonomy", "safety", ...), "timeout" (no command: stopped), "miss" (lockstep), "" before any."""
 
 
 class ControllerState(Message):
+    """What the control law did with one Walls message (``controller/state``), laser frame."""
+
     stamp: FiniteFloat
+    """Stamp of the walls (and scan) it answered, s (data clock)."""
     seq: int = 0
+    """Sequence number of that scan (a count)."""
     controller: str = ""
+    """The control law (text: ControllerParams.controller, e.g. lookahead_pid, dual_mode,
+    corner_cut, pursuit)."""
     mode: str = ""
+    """The law's mode this cycle (text, per law: e.g. pid, distance, angle, corner, corner_arc,
+    corner_after, seek, open, hold, doorway, convex; blind when the scan was blind)."""
     side: Side = "left"
+    """The wall followed: left (y > 0) or right (y < 0)."""
     desired_distance: float = 0.0
+    """The distance to keep from the followed wall, m (ControllerParams.desired_distance)."""
     distance_error: float = 0.0
+    """desired_distance minus the distance to the followed wall (pursuit: the offset from its
+    path), m: > 0 too close to the wall, < 0 too far; 0 when the mode has none."""
     angle_error: float = 0.0
+    """Direction of the followed wall (pursuit: of its path's tangent) relative to the car's
+    heading, rad, CCW positive (> 0: it turns away to the left); 0 when parallel or none."""
     steering_angle: float = 0.0
+    """The steering commanded, rad (> 0 left), after clipping to the car's limit."""
     speed: float = 0.0
+    """The speed commanded, m/s (> 0 forward)."""
     target_x: float = math.nan
+    """x of the law's aim point, m, laser frame (pursuit: the lookahead goal; corner_cut: the
+    arc's centre); NaN when none."""
     target_y: float = math.nan
+    """y of the law's aim point, m, laser frame (> 0 left); NaN when none."""
 
 
 class MuxStatus(Message):
+    """What the mux sent out and why (``mux/status``)."""
+
     stamp: FiniteFloat
+    """Stamp of the command that went out, s (data clock)."""
     winner: str
     """Name of the input whose command went out, or "none" when none is live (zero speed)."""
     live: list[str] = Field(default_factory=list)
+    """Names (text) of the inputs whose last command is younger than their timeout, highest
+    priority first."""
     estop_latched: bool = False
+    """True: a latched e-stop holds the output at zero speed until released (MuxParams.estop_latched)."""
 
 
 class ServiceHealth(Message):
     """Published by every service about once a second."""
 
     service: str
+    """The service's name (text), as in ``health/<service>``."""
     pid: int
+    """Its operating-system process id (unitless)."""
     host: str = ""
+    """Host name of its machine (text)."""
     wall_time: float
+    """When this was measured, s since the Unix epoch (wall clock: for people, never for control)."""
     uptime: float
+    """Time since the service's Node started, s (monotonic clock)."""
     rate_hz: float = 0.0
+    """Rate of its inputs over the last 100 arrivals, Hz (0 when nothing arrived for 2 s)."""
     latency_ms_p50: float = 0.0
+    """Median time from an input's arrival to its handler's end, ms, over the last 400 handled."""
     latency_ms_max: float = 0.0
+    """Longest such time over the same inputs, ms."""
     processed: int = 0
+    """Inputs handled so far (a count)."""
     rejected: int = 0
+    """Inputs refused so far (a count): malformed, unphysical, or their handler raised."""
     dropped: int = 0
-    """Inputs overwritten by a newer one before being processed (latest-wins skipping)."""
+    """Inputs overwritten by a newer one before being processed (a count: latest-wins skipping)."""
     last_error: str = ""
+    """The latest rejection or error, in words (text; empty when none)."""
     clamped: int = 0
-    """Drive commands the car's limits changed before they went out (mux, car bridge:
+    """Drive commands the car's limits changed before they went out (a count; mux, car bridge:
     services/mux/limits.py); 0 for services that send none."""
     governed: int = 0
-    """Autonomy commands whose speed the speed governor capped (mux)."""
+    """Autonomy commands whose speed the speed governor capped (a count; mux)."""
     inputs: dict[str, int] = {}
-    """Valid samples handled so far per subscribed topic path (e.g. {"scan": 1234})."""
+    """Valid samples handled so far per subscribed topic path (counts, e.g. {"scan": 1234})."""
     outputs: dict[str, int] = {}
-    """Samples sent so far per published topic path (health excluded). The launcher's stall watch
-    learns from these that scans flow without subscribing to scans itself."""
+    """Samples sent so far per published topic path (counts; health excluded). The launcher's stall
+    watch learns from these that scans flow without subscribing to scans itself."""
     listening: list[str] = Field(default_factory=list)
     """TCP endpoints this process listens on (zenoh's and any other, e.g. the dashboard's web
     server), read from the process's own sockets: ``wallfollow status`` shows them."""
@@ -464,6 +601,11 @@ class ParamReply(Message):
     """Answer to a parameter query or change request."""
 
     service: str
+    """The service that answered (text)."""
     ok: bool
+    """True: the change was applied (or it was a read); False: refused, nothing changed."""
     values: dict = Field(default_factory=dict)
+    """The service's parameter values after the request (a JSON object; each field's unit is in
+    schemas/params.py)."""
     reason: str = ""
+    """Why a change was refused (text: pydantic's reason); empty when ok."""
