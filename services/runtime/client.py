@@ -156,8 +156,15 @@ def _open(settings: ZenohSettings, open_timeout: float | None) -> zenoh.Session:
 
 
 class StackClient:
-    """``open_timeout`` (client mode): give up opening after that many seconds with
-    ``StackUnreachable`` instead of waiting for the router (``None``: wait)."""
+    """A zenoh session onto a running stack (one car): taps, publishers, parameters, liveliness
+    and health. Use it as a context manager, or call :meth:`close`.
+
+    Args:
+        settings: Where the stack is and which car (default: ``ZenohSettings.from_env()``). A peer
+            session with no ``listen`` endpoint listens on an ephemeral localhost port.
+        open_timeout: Client mode only: give up opening after this many seconds with
+            ``StackUnreachable`` instead of waiting for the router (None: wait).
+    """
 
     def __init__(self, settings: ZenohSettings | None = None, open_timeout: float | None = None) -> None:
         self.settings = settings or ZenohSettings.from_env()
@@ -181,6 +188,7 @@ class StackClient:
         self.close()
 
     def close(self) -> None:
+        """Close the session (which undeclares every tap and publisher); never raises."""
         try:
             self.session.close()
         except Exception:
@@ -189,6 +197,18 @@ class StackClient:
     # --- topics ---------------------------------------------------------------------------
 
     def tap(self, topic: Topic, on_message: Callable[[Any], None] | None = None, maxlen: int = 100_000) -> Tap:
+        """Record every sample of ``topic`` (this client's car) from now on.
+
+        Args:
+            topic: The topic; its samples are decoded as ``topic.message``.
+            on_message: Also called with each decoded message, on zenoh's thread (store and
+                return; no zenoh call from it).
+            maxlen: Keep at most this many samples (the oldest go first).
+
+        Returns:
+            The ``Tap``: ``samples`` as (monotonic receive time, message), ``latest``,
+            ``rejected`` (payloads that did not decode) and ``event`` (set on each sample).
+        """
         tap = Tap(maxlen)
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -206,12 +226,27 @@ class StackClient:
         return tap
 
     def publisher(self, topic: Topic):
+        """A publisher of typed messages on ``topic`` (this client's car).
+
+        Args:
+            topic: The topic; messages are encoded with the wire codec.
+
+        Returns:
+            ``put(message)``: encodes and sends one message (express: no batching).
+        """
         pub = self.session.declare_publisher(topic.key(self.car), express=True)
         self._declared.append(pub)
         return lambda message: pub.put(encode(message))
 
     def publisher_raw(self, topic: Topic):
-        """Publish arbitrary bytes on a topic (fuzzing, replay of recorded payloads)."""
+        """A publisher of arbitrary bytes on ``topic`` (fuzzing, replay of recorded payloads).
+
+        Args:
+            topic: The topic (its key under this client's car).
+
+        Returns:
+            ``put(payload)``: sends the bytes as they are.
+        """
         pub = self.session.declare_publisher(topic.key(self.car), express=True)
         self._declared.append(pub)
         return lambda payload: pub.put(payload)
@@ -219,15 +254,45 @@ class StackClient:
     # --- parameters -----------------------------------------------------------------------
 
     def ask(self, service: str, change: dict[str, Any] | None = None, timeout: float = QUERY_TOTAL_S) -> ParamAnswer:
-        """Read (``change`` None) or change ``service``'s parameters; the answer says how it
-        ended (answered, refused, not running, alive but slow). ``timeout`` bounds the whole call."""
+        """Read or change ``service``'s parameters, saying how the query ended.
+
+        Args:
+            service: The service's name (its ``params/<service>`` queryable).
+            change: A partial parameter object to apply, or None to read the current values.
+            timeout: Bound on the whole call, retries included, s.
+
+        Returns:
+            A ``ParamAnswer``: the ``ParamReply`` and the outcome (``OK``, ``REFUSED``,
+            ``NOT_RUNNING`` or ``NO_ANSWER``), with the seconds and attempts it took.
+        """
         return ask_params(self.session, self.car, service, change, timeout, alive=lambda: self.is_alive(service))
 
     def get_params(self, service: str, timeout: float = QUERY_TOTAL_S) -> ParamReply:
+        """``service``'s current parameters.
+
+        Args:
+            service: The service's name.
+            timeout: Bound on the whole call, s.
+
+        Returns:
+            The ``ParamReply``: ``ok`` and ``values``, or ``ok=False`` and the ``reason`` (not
+            running, no answer).
+        """
         return self.ask(service, None, timeout).reply
 
     def set_params(self, service: str, change: dict[str, Any], timeout: float = QUERY_TOTAL_S) -> ParamReply:
-        """Ask ``service`` to apply ``change``; the reply says ok with the new values, or why not."""
+        """Ask ``service`` to apply ``change``.
+
+        Args:
+            service: The service's name.
+            change: A partial parameter object, merged onto the current values and validated as a
+                whole (all or nothing).
+            timeout: Bound on the whole call, s.
+
+        Returns:
+            The ``ParamReply``: ``ok`` with the new ``values``, or ``ok=False`` and the ``reason``
+            (refused, not running, no answer).
+        """
         return self.ask(service, change, timeout).reply
 
     # --- liveliness and health ------------------------------------------------------------
@@ -249,8 +314,17 @@ class StackClient:
         return names
 
     def is_alive(self, service: str) -> bool:
-        """Whether ``service`` holds its liveliness token. A client session asks its router (definitive
-        at once); a peer session waits for the token until ``DISCOVERY_S`` after it opened."""
+        """Whether ``service`` holds its liveliness token.
+
+        A client session asks its router (definitive at once); a peer session waits for the token
+        until ``DISCOVERY_S`` after it opened.
+
+        Args:
+            service: The service's name.
+
+        Returns:
+            True when its token is alive.
+        """
         with self._tokens_changed:
             if service in self._tokens:
                 return True
@@ -260,7 +334,14 @@ class StackClient:
             return self._tokens_changed.wait_for(lambda: service in self._tokens, timeout=max(0.0, self._opened + DISCOVERY_S - time.monotonic()))
 
     def alive(self, timeout: float = 1.0) -> list[str]:
-        """Every service holding a liveliness token (a peer session first lets discovery finish)."""
+        """Every service holding a liveliness token (a peer session first lets discovery finish).
+
+        Args:
+            timeout: How long the liveliness query waits for replies, s.
+
+        Returns:
+            Their names, sorted.
+        """
         if self.settings.mode != "client":
             time.sleep(max(0.0, self._opened + DISCOVERY_S - time.monotonic()))
         with self._tokens_changed:
@@ -268,7 +349,15 @@ class StackClient:
         return sorted(held | set(self._liveliness_get("*", timeout)))
 
     def wait_alive(self, names: list[str], timeout: float = 30.0) -> list[str]:
-        """Block until all ``names`` hold liveliness tokens; return those still missing."""
+        """Block until every one of ``names`` holds its liveliness token, or ``timeout``.
+
+        Args:
+            names: Service names.
+            timeout: Longest wait, s.
+
+        Returns:
+            The names still missing (sorted; empty when all are alive).
+        """
         deadline = time.monotonic() + timeout
         missing = list(names)
         while time.monotonic() < deadline:
@@ -279,7 +368,15 @@ class StackClient:
         return missing
 
     def health(self, wait: float = 1.5, until: Callable[[dict[str, ServiceHealth]], bool] | None = None) -> dict[str, ServiceHealth]:
-        """The newest health of every service heard within ``wait`` s (sooner once ``until(seen)``)."""
+        """Listen to ``health/*`` for a while.
+
+        Args:
+            wait: How long to listen, s (services publish health about once a second).
+            until: Stop sooner once ``until(seen)`` is true (called after each sample).
+
+        Returns:
+            {service name: its newest ``ServiceHealth``} for every service heard.
+        """
         seen: dict[str, ServiceHealth] = {}
         heard = threading.Event()
 
