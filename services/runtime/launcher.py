@@ -179,6 +179,33 @@ def _service_argv(name: str) -> list[str]:
 
 @dataclass
 class Launcher:
+    """``wallfollow up``: start the services, keep them running (:meth:`reconcile`), stop them.
+
+    ``Launcher(names=[...]).run()`` is the whole life; :meth:`start`, :meth:`reconcile` and
+    :meth:`stop` are its steps, for callers (tests, evaluation) that drive it themselves.
+
+    Args:
+        names: The services to run (``schemas/services.py`` names), one OS process each.
+        endpoint: Where the stack meets (zenoh locator; loopback unless ``expose``).
+        router: Run a zenoh router there and make every service its client (default: the
+            launcher's own peer listens there and the services are peers).
+        car: The car whose keys (``wf/<car>/...``) the services use.
+        overrides: Initial parameter values per service (``WF_PARAMS``).
+        extra_env: More environment for every child process.
+        log_dir: Write each process's stdout and stderr to ``<log_dir>/<name>.log`` (default:
+            inherit the launcher's).
+        quiet: Print no ``[up]`` lines.
+        secure_dir: A ``deploy.security init`` directory: TLS router, logins and access control.
+        compose: Services run together in one process.
+        compose_session: With ``compose``: "shared" or "own" zenoh sessions.
+        ephemeral_state: Keep service state in a temporary directory removed at stop.
+        expose: Allow an endpoint off loopback.
+
+    Raises:
+        SystemExit: At construction, for a non-loopback endpoint without ``expose`` or a bad
+            ``compose``; at :meth:`start`, for an unknown service or a car already running.
+    """
+
     names: list[str]
     endpoint: str = "tcp/127.0.0.1:7447"
     router: bool = False
@@ -248,10 +275,17 @@ class Launcher:
         """(topic, service, pid) -> the count in that process's last health."""
 
     def say(self, text: str) -> None:
+        """Print ``[up] text`` unless ``quiet``."""
         if not self.quiet:
             print(f"[up] {text}", flush=True)
 
     def service_settings(self) -> ZenohSettings:
+        """The zenoh settings every service process gets (through its environment).
+
+        Returns:
+            A client of the router (TLS with ``secure_dir``) or, by default, a peer connecting to
+            ``endpoint`` and listening on an ephemeral loopback port.
+        """
         if self.secure_dir:
             return ZenohSettings(mode="client", connect=[self.endpoint], car=self.car,
                                  config_file=os.path.join(self.secure_dir, "client-tls.json5"))
@@ -260,12 +294,26 @@ class Launcher:
         return ZenohSettings(mode="peer", connect=[self.endpoint], listen=["tcp/127.0.0.1:0"], car=self.car)
 
     def password_file(self, user: str) -> str:
+        """The path of ``user``'s 0600 credentials file under ``secure_dir`` (SystemExit if missing).
+
+        Args:
+            user: A zenoh user name (a service's, or ``cli``).
+
+        Returns:
+            The file's path, handed to the service as ``WF_ZENOH_PASSWORD_FILE``.
+        """
         self._identity(user)
         return os.path.join(self.secure_dir, "credentials", f"{user}.env")
 
     def start(self) -> None:
-        """Refuse if the car already has services on the endpoint; then the router (if any), our own
-        session and liveliness token, and every service."""
+        """Start everything, once: refuse if the car already has services on the endpoint; then the
+        router (if any), our own session and liveliness token (services stop when it goes), the
+        stall watch, and every service process.
+
+        Raises:
+            SystemExit: For an unknown service, or when the car's services (or a launcher) are
+                already alive on ``endpoint``.
+        """
         self.refuse_if_taken()
         # No password travels in a child's environment (/proc/<pid>/environ): each service gets
         # the path of its own 0600 credentials file instead (WF_ZENOH_PASSWORD_FILE).
@@ -329,7 +377,14 @@ class Launcher:
         """SystemExit naming who is alive if services (or a launcher) of our car answer on our endpoint.
 
         A zenoh client of the endpoint: it fails at once when nothing listens there; otherwise it
-        sees the liveliness tokens of everyone meeting there (peers or a router's clients)."""
+        sees the liveliness tokens of everyone meeting there (peers or a router's clients).
+
+        Args:
+            timeout: How long the liveliness queries wait for replies, s.
+
+        Raises:
+            SystemExit: When any is alive, naming them.
+        """
         probe = ZenohSettings(mode="client", connect=[self.endpoint], car=self.car,
                               config_file=os.path.join(self.secure_dir, "client-tls.json5") if self.secure_dir else None)
         if self.secure_dir:
@@ -451,6 +506,7 @@ class Launcher:
 
     @staticmethod
     def unit_name(unit: list[Managed]) -> str:
+        """A process's name: its services joined by "+" (one name unless composed)."""
         return "+".join(m.name for m in unit)
 
     def _spawn(self, unit: list[Managed]) -> None:
@@ -473,8 +529,13 @@ class Launcher:
         self.say(f"started {name} (pid {process.pid})")
 
     def reconcile(self) -> None:
-        """Restart what died or stalled, with back-off for a process that dies young. A composed
-        process is one unit: any member's stall kills it, and it restarts with all its members."""
+        """One reconciliation pass (``run`` calls it every 0.2 s): restart what died or stalled.
+
+        A process that dies waits its back-off before it restarts (0.5 s, doubling to 10 s while
+        it keeps dying young, reset after 30 s up); a stalled one is killed with SIGKILL and
+        restarted the same way. A composed process is one unit: any member's stall kills it, and
+        it restarts with all its members.
+        """
         now = time.monotonic()
         for unit in self.units:
             m, name = unit[0], self.unit_name(unit)
@@ -511,13 +572,22 @@ class Launcher:
                 self._spawn(unit)
 
     def pid(self, name: str) -> int | None:
+        """The pid of ``name``'s running process.
+
+        Args:
+            name: A service name (or ``router``).
+
+        Returns:
+            The pid, or None when it is not running now (not started, exited, being restarted).
+        """
         for m in self.managed:
             if m.name == name and m.process is not None and m.process.poll() is None:
                 return m.process.pid
         return None
 
     def run(self) -> None:
-        """Start, reconcile until SIGINT/SIGTERM/SIGHUP, then stop everything."""
+        """The launcher's whole life: :meth:`start`, :meth:`reconcile` until SIGINT, SIGTERM or
+        SIGHUP (caught only on the main thread) or ``stop_event``, then :meth:`stop`."""
         signalled: list[int] = []
         if threading.current_thread() is threading.main_thread():  # on a thread of its own, not in a handler
             on_signals(STOP_SIGNALS, lambda signum: (signalled.append(signum), self.stop_event.set()))
@@ -531,6 +601,9 @@ class Launcher:
             self.stop()
 
     def stop(self) -> None:
+        """Stop every process (SIGINT, then SIGKILL after ``STOP_GRACE_S`` s), close our session
+        (the services whose launcher token goes stop too) and remove an ephemeral state directory.
+        Safe to call twice."""
         self.stop_event.set()
         procs = [u[0].process for u in reversed(self.units) if u[0].process is not None and u[0].process.poll() is None]
         for p in procs:
