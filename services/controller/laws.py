@@ -13,7 +13,10 @@ from services.controller.pursuit import PursuitController
 
 
 class ControlLaw(Protocol):
+    """What every control law offers (see ``make_controller``)."""
+
     name: str
+    """Its key in ``CONTROLLERS``."""
 
     def reset(self) -> None: ...
 
@@ -29,6 +32,21 @@ CONTROLLERS: dict[str, type] = {
 
 
 def make_controller(name: str) -> ControlLaw:
+    """A fresh control law, as named by ``ControllerParams.controller``.
+
+    Args:
+        name: A key of ``CONTROLLERS``: lookahead_pid, dual_mode, corner_cut or pursuit.
+
+    Returns:
+        The law, reset. Call ``update(walls, params)`` once per ``Walls`` message, in stamp
+        order: it returns the ``DriveCommand`` (stamp and seq of the scan it answers; steering in
+        rad, > 0 left; speed in m/s) and the ``ControllerState`` explaining it. A law keeps
+        state between calls (PID terms, a held steering): make one per stream of walls and call
+        ``reset()`` when that stream restarts.
+
+    Raises:
+        ValueError: For an unknown name, listing the known ones.
+    """
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r}; known: {', '.join(CONTROLLERS)}")
     return CONTROLLERS[name]()

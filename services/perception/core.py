@@ -50,10 +50,22 @@ METHODS: dict[str, Method] = {name: _as_method(find) for name, find in RUNS.item
 
 
 def extract_walls(scan: LaserScan, params: PerceptionParams, tracker: SceneTracker | None = None) -> Walls:
-    """Find wall segments, the side-wall candidates, the front distance, a corner, a wall end and
-    the wall scene per side (scene.py). ``tracker`` carries the scene's persistence from scan to
-    scan: a stream of scans (the service, the in-process run) passes the same one every time;
-    without it every event is new (seen one scan, unconfirmed)."""
+    """Find the walls in one scan: segments, the side-wall candidates, the front distance, a
+    corner, a wall end and the wall scene per side (scene.py).
+
+    Args:
+        scan: The scan (laser frame; REP 117 invalid readings are skipped).
+        params: ``method`` picks the extractor (``RUNS``); its point counts are given at 0.25 deg
+            and scaled to the scan's step here (``scale_to_sensor``).
+        tracker: Carries the scene's persistence from scan to scan: a stream of scans (the
+            service, the in-process run) passes the same one every time, in stamp order; without
+            it every event is new (seen one scan, unconfirmed).
+
+    Returns:
+        The ``Walls`` for this scan (its stamp and seq; every point in m, laser frame: x forward,
+        y left). A method that finds nothing gives empty segments, no followed walls and an
+        infinite ``front_distance``, not an error.
+    """
     params = scale(params, scan.angle_increment)
     points, beam_index = scan_points(scan, params.max_range)
     lo, hi = RUNS[params.method](points, beam_index, params)
