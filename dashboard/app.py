@@ -96,7 +96,6 @@ PAGE_JS_HTML = (
     "fix();new MutationObserver(fix).observe(document.body,{childList:true,subtree:true});}"
     '">'
 )
-TELEOP_KEYS = {"up": ("ArrowUp", "KeyW"), "down": ("ArrowDown", "KeyS"), "left": ("ArrowLeft", "KeyA"), "right": ("ArrowRight", "KeyD")}
 TELEOP_BUTTONS = {"up": "teleop ↑", "down": "teleop ↓", "left": "teleop ←", "right": "teleop →"}
 TELEOP_HOLD_S = 0.3
 """Dead-man: a key counts as held only while the page re-sends it (every 0.1 s); silence this long is release."""

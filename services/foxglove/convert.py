@@ -474,7 +474,3 @@ class View:
         DecodeError/ValueError on a bad payload."""
         message = message_type.model_validate_json(payload) if wire_json else decode(payload, message_type)
         return self.convert(name, message)
-
-
-DERIVED_SCHEMAS = {TF: "foxglove.FrameTransforms", SCENE_WALLS: "foxglove.SceneUpdate", SCENE_SAFETY: "foxglove.SceneUpdate",
-                   SCENE_CAR: "foxglove.SceneUpdate", LOG: "foxglove.Log", MAP: "foxglove.Grid"}
