@@ -232,7 +232,7 @@ def _values(reply: dict) -> dict:
 
 def test_a_foxglove_client_watches_tunes_and_stops_the_live_stack(stack_factory):
     port = free_port()
-    stack = stack_factory(names=CONTROL_PATH + ["foxglove"], overrides={"foxglove": {"port": port}})
+    stack = stack_factory(names=[*CONTROL_PATH, "foxglove"], overrides={"foxglove": {"port": port}})
     drive_out = stack.client.tap(DRIVE_OUT)
     mux_status = stack.client.tap(MUX_STATUS)
     fox = FoxgloveClient(f"ws://127.0.0.1:{port}")
