@@ -51,7 +51,7 @@ class ControlPath:
         self.autonomy = Autonomy(self.controller)
         self.safety_core = SafetyCore()
         self.limiter = Limiter()
-        self.held: dict[str, tuple[DriveCommand, float]] = {}
+        self.estop_teleop: dict[str, tuple[DriveCommand, float]] = {}
         """E-stop and teleop commands with their receive times (s, data clock)."""
         self.out: DriveCommand | None = None
         """The last drive/out: the car executes it, and safety judges the next scan against it."""
@@ -75,7 +75,7 @@ class ControlPath:
         spec = next((i for i in self.mux.inputs if i.name == name), None)
         if spec is None:
             return
-        self.held[name] = (self._hop(command), received)
+        self.estop_teleop[name] = (self._hop(command), received)
         if spec.latched and not self.mux.estop_latched:
             self.mux = self.mux.merged({"estop_latched": True})
 
@@ -100,7 +100,7 @@ class ControlPath:
             self.walls = self._hop(extract_walls(scan, self.perception, self.tracker))
             command, state = self.autonomy.update(self.walls, self.controller)
             got["autonomy"], self.state = self._hop(command), state
-        answer = answer_scan(self.mux, scan.seq, got, self.held, scan.stamp)
+        answer = answer_scan(self.mux, scan.seq, got, self.estop_teleop, scan.stamp)
         self.winner = answer.winner
         self.out = self._hop(self.limiter.apply(answer.command, answer.clock))
         return self.out

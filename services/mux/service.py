@@ -73,8 +73,9 @@ class MuxShell:
         self.lockstep = _initial_lockstep()
         """The simulator runs ``clock: lockstep`` (from ``params_state/sim_bridge``; at start from WF_PARAMS)."""
         self.gate = LockstepGate()
-        self.human: dict[str, tuple[DriveCommand, float]] = {}
-        """Lockstep: the latest estop/teleop commands with their receive times (monotonic s)."""
+        self.estop_teleop: dict[str, tuple[DriveCommand, float]] = {}
+        """Lockstep: the latest commands of the inputs no scan paces (estop, teleop) with their
+        receive times (monotonic s)."""
         self.safety_at = -1e9
         """When safety's status last arrived (monotonic s): the watchdog of the inputs below it."""
         self.safety_status: SafetyStatus | None = None
@@ -167,7 +168,7 @@ class MuxShell:
         got = gate.complete(seq, required)
         if got is None:
             return
-        answer = answer_scan(node.params, seq, got, self.human, time.monotonic())
+        answer = answer_scan(node.params, seq, got, self.estop_teleop, time.monotonic())
         self.governed += answer.governed
         gate.answer = self.send(answer.winner, answer.command, answer.live, answer.clock)
 
@@ -186,7 +187,7 @@ class MuxShell:
                 self.gate.note(command.seq, name, command)
                 self.release(command.seq)
             elif name not in PER_SCAN_INPUTS:
-                self.human[name] = (command, time.monotonic())
+                self.estop_teleop[name] = (command, time.monotonic())
             return
         if self.arbiter.select(node.params, time.monotonic())[0] == name:
             self.publish()
