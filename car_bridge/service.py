@@ -15,7 +15,7 @@ from typing import Any
 from schemas.messages import DriveCommand, LaserScan
 from schemas.params import CarBridgeParams
 from schemas.topics import DRIVE_OUT, SCAN
-from car_bridge.watchdog import CommandWatchdog, OutputGuard
+from car_bridge.gate import CommandWatchdog, OutputGuard
 from car_bridge.link import CarLink, open_link
 from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
