@@ -22,15 +22,8 @@ from schemas.params import CarBridgeParams
 from schemas.topics import DRIVE_OUT, SCAN
 from car_bridge import attachment, keys, ros_msgs
 from services.runtime.client import StackClient
+from services.runtime.ports import free_loopback_port
 from services.runtime.zenoh_config import ZenohSettings
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _scan(stamp: float = 1.0) -> LaserScan:
@@ -58,7 +51,7 @@ def _cdr_figures(repeat: int) -> dict:
 def _live(backend: str, seconds: float) -> dict:
     from car_bridge.service import build
 
-    port, stack_port = _free_port(), _free_port()
+    port, stack_port = free_loopback_port(), free_loopback_port()
     config = zenoh.Config()
     config.insert_json5("mode", '"router"')
     config.insert_json5("scouting/multicast/enabled", "false")

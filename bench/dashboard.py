@@ -11,7 +11,6 @@
 
 from __future__ import annotations
 
-import socket
 import threading
 import time
 
@@ -19,18 +18,13 @@ import numpy as np
 
 from bench._util import parser, percentiles_ms, write_json
 from schemas.services import CONTROL_PATH
+from services.runtime.ports import free_loopback_port
 
 CHROMIUM_ARGS = [
     "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
     "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
 ]
 CONTROL = list(CONTROL_PATH)
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def bench_render(frames: int) -> dict:
@@ -43,7 +37,7 @@ def bench_render(frames: int) -> dict:
     from services.perception.core import extract_walls
     from sim_bridge.simulator import make_simulator
 
-    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    server = viser.ViserServer(host="127.0.0.1", port=free_loopback_port(), verbose=False)
     try:
         view = SceneView(server)
         sim = make_simulator(SimParams())
@@ -103,8 +97,8 @@ def bench_stack(seconds: float, browsers: int) -> dict:
     for label, names, wanted in configs:
         if label == "dashboard_with_browsers" and wanted == 0:
             continue
-        port = _free_port()
-        endpoint = f"tcp/127.0.0.1:{_free_port()}"
+        port = free_loopback_port()
+        endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
         overrides = {"dashboard": {"port": port}}
         launcher = Launcher(names=names, endpoint=endpoint, overrides=overrides, quiet=True, ephemeral_state=True)
         launcher.start()

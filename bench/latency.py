@@ -44,7 +44,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import struct
 import subprocess
 import sys
@@ -65,18 +64,13 @@ from schemas.topics import DRIVE_OUT, TOPICS, alive_key, health_key
 from services.runtime.launcher import Launcher
 from schemas.services import ANSWERING, BY_NAME
 from services.runtime.client import StackClient
+from services.runtime.ports import free_loopback_port
 from services.runtime.zenoh_config import ZenohSettings, open_session
 from sim_bridge.service import build as build_sim_bridge
 
 SERVICES = list(ANSWERING)
 HEADER = 32
 """Floor payloads: seq (8 bytes) and the arrival times at relays 1..3 (8 bytes each)."""
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _peer(endpoint: str, car: str) -> ZenohSettings:
@@ -476,7 +470,7 @@ class Observer:
 
 
 def cold_start(compose: list[str], compose_session: str, restart: list[str], log_dir: Path) -> dict:
-    endpoint, car = f"tcp/127.0.0.1:{_free_port()}", f"cold{os.getpid()}"
+    endpoint, car = f"tcp/127.0.0.1:{free_loopback_port()}", f"cold{os.getpid()}"
     names = ["sim_bridge", *SERVICES]
     outputs = {n: BY_NAME[n].outputs for n in SERVICES}
     topics = sorted({t for outs in outputs.values() for t in outs} | {"drive/out"})
@@ -584,7 +578,7 @@ def main(argv: list[str] | None = None) -> int:
     compose = [n for n in (args.compose or "").split(",") if n]
     car = f"bench{os.getpid()}"
     with tempfile.TemporaryDirectory(prefix="wf-trace-") as trace_dir:
-        figures = measure(f"tcp/127.0.0.1:{_free_port()}", car, rates, args.seconds, args.segment, args.late_ms, compose,
+        figures = measure(f"tcp/127.0.0.1:{free_loopback_port()}", car, rates, args.seconds, args.segment, args.late_ms, compose,
                           args.compose_session, Path(trace_dir))
         figures["what"] = (f"composed {'+'.join(compose)} ({args.compose_session} session)" if compose else "each service its own process")
         figures["compose"] = compose

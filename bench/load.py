@@ -12,7 +12,6 @@ resident memory at the start and the end.
 from __future__ import annotations
 
 import math
-import socket
 import threading
 import time
 
@@ -23,17 +22,12 @@ from schemas.topics import DRIVE_OUT, SCAN
 from schemas.services import ANSWERING
 from services.runtime.launcher import Launcher
 from services.runtime.client import StackClient
+from services.runtime.ports import free_loopback_port
 from services.runtime.zenoh_config import ZenohSettings
 from sim_bridge.occupancy_map import load_map
 from sim_bridge.simulator import Simulator
 
 SERVICES = list(ANSWERING)
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def rss_mb(pid: int) -> float:
@@ -103,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--soak-rate", type=float, default=40.0)
     p.add_argument("--soak-seconds", type=float, default=600.0)
     args = p.parse_args(argv)
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     scans = prerender_scans()
     launcher = Launcher(names=SERVICES, endpoint=endpoint, quiet=True, ephemeral_state=True)
     launcher.start()

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import io
 import os
-import socket
 import tempfile
 import time
 from pathlib import Path
@@ -24,6 +23,7 @@ from schemas.messages import LaserScan
 from schemas.services import ANSWERING
 from services.recorder.mcap_file import RecordingWriter
 from services.recorder.replay import replay
+from services.runtime.ports import free_loopback_port
 from services.runtime.zenoh_config import ZenohSettings
 
 _DATA = [Path(os.environ.get("WF_REAL_SCANS", "")), Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real_scans",
@@ -48,12 +48,6 @@ def _record_cost(repeat: int) -> dict:
     return out
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _lockstep(log: Path) -> dict:
     from services.runtime.launcher import Launcher
     from replay_bridge.recordings import read
@@ -67,7 +61,7 @@ def _lockstep(log: Path) -> dict:
             for i, s in enumerate(rec.scans):
                 w.add("wf/car0/scan", encode(s.model_copy(update={"stamp": i * 0.025, "seq": i + 1})), i * 25_000_000)
             w.finish()
-        endpoint = f"tcp/127.0.0.1:{_free_port()}"
+        endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
         names = list(ANSWERING)
         launcher = Launcher(names=names, endpoint=endpoint, quiet=True, ephemeral_state=True)
         launcher.start()

@@ -16,7 +16,6 @@ The evaluation builds on both; ``Trajectory.same_as`` is the determinism check.
 from __future__ import annotations
 
 import math
-import socket
 import threading
 import time
 from dataclasses import dataclass, field
@@ -29,6 +28,7 @@ from schemas.scenario import Scenario
 from schemas.services import CONTROL_PATH
 from services.mux.arbiter import Arbiter
 from services.mux.limits import Limiter, govern, speed_cap
+from services.runtime.ports import free_loopback_port
 from sim_bridge.scenarios import merged_overrides, sim_params
 from sim_bridge.simulator import make_simulator
 
@@ -130,12 +130,6 @@ class StackRunError(RuntimeError):
         self.trajectory = trajectory
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | None = None,
               log_dir: str | None = None, startup_timeout: float = 60.0, lockstep_timeout: float | None = None,
               extra_overrides: dict[str, dict] | None = None, record_path: str | None = None, car: str = "car0") -> Trajectory:
@@ -155,7 +149,7 @@ def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | 
     from services.runtime.client import StackClient
     from services.runtime.zenoh_config import ZenohSettings
 
-    endpoint = endpoint or f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = endpoint or f"tcp/127.0.0.1:{free_loopback_port()}"
     over = merged_overrides(scenario, extra_overrides)
     if lockstep_timeout is not None:
         over["sim_bridge"]["lockstep_timeout"] = lockstep_timeout

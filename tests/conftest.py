@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import socket
 import threading
 import time
 
@@ -11,6 +10,7 @@ import pytest
 
 from services.runtime.launcher import Launcher
 from services.runtime.client import StackClient
+from services.runtime.ports import free_loopback_port
 from services.runtime.zenoh_config import ZenohSettings
 from schemas.services import CONTROL_PATH
 
@@ -30,10 +30,8 @@ def _private_state_dir(tmp_path_factory):
         os.environ["WF_STATE_DIR"] = old
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+free_port = free_loopback_port
+"""The tests' name for it (``from tests.conftest import free_port``)."""
 
 
 class RunningStack:
