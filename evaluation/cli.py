@@ -13,6 +13,7 @@ from tqdm import tqdm
 from evaluation.runner import SUITES, ScenarioRun, collect, run_one, save_trajectory
 from evaluation.tables import compare_table, failures_list, goals, laws_table, results_table
 from schemas.results import FORMAT, EvalResults
+from schemas.topics import DEFAULT_CAR
 from evaluation.harness import LOCKSTEP_TIMEOUT
 
 
@@ -91,7 +92,7 @@ def eval_main(suites: list[str], files: list[str], in_process: bool, out: str | 
         log_dir, record_path = paths(run)
         args = (run, False, run_overrides[i], alpha)
         kw = dict(log_dir=str(log_dir) if log_dir else None, record_path=str(record_path) if record_path else None,
-                  lockstep_timeout=lockstep_timeout, car="car0" if jobs == 1 else f"car{i}")
+                  lockstep_timeout=lockstep_timeout, car=DEFAULT_CAR if jobs == 1 else f"car{i}")
         return pool.submit(run_one, *args, **kw) if pool else (args, kw)
 
     def finish(run: ScenarioRun, score, traj, stops):

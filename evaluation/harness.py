@@ -26,6 +26,7 @@ from schemas.messages import DriveCommand, GroundTruth
 from schemas.params import ControllerParams, MuxParams, PerceptionParams, SafetyParams, SimParams
 from schemas.scenario import Scenario
 from schemas.services import CONTROL_PATH
+from schemas.topics import DEFAULT_CAR
 from services.mux.arbiter import Arbiter
 from services.mux.limits import Limiter, govern, speed_cap
 from services.runtime.ports import free_loopback_port
@@ -132,7 +133,7 @@ class StackRunError(RuntimeError):
 
 def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | None = None,
               log_dir: str | None = None, startup_timeout: float = 60.0, lockstep_timeout: float | None = None,
-              extra_overrides: dict[str, dict] | None = None, record_path: str | None = None, car: str = "car0") -> Trajectory:
+              extra_overrides: dict[str, dict] | None = None, record_path: str | None = None, car: str = DEFAULT_CAR) -> Trajectory:
     """The scenario on the real services, each its own process, lockstep over zenoh on ``endpoint``
     (default: a free loopback port). Stops everything it started before returning.
 

@@ -24,10 +24,12 @@ import numpy as np
 
 from evaluation.report_table import REPORT_SCORES
 from evaluation.scoring import mit_side_error, safety_stop_count, summarize_errors
+from schemas.car import LIDAR_X_OFFSET_M
 from schemas.messages import LaserScan
 from schemas.params import ControllerParams, PerceptionParams, SafetyParams
 from schemas.results import ScenarioScore
 from schemas.scenario import Scenario, load_scenario
+from schemas.topics import DEFAULT_CAR
 from sim_bridge.lidar import PROFILES, cast_beams
 from evaluation.harness import LOCKSTEP_TIMEOUT, StackRunError, Trajectory, run_in_process, run_stack
 from sim_bridge.occupancy_map import load_map
@@ -131,7 +133,7 @@ def mit_errors(scenario: Scenario, truths: list) -> np.ndarray:
     out = np.full(len(truths), math.nan)
     for i, t in enumerate(truths):
         yaw = t.pose.yaw
-        lx, ly = t.pose.x + 0.275 * math.cos(yaw), t.pose.y + 0.275 * math.sin(yaw)
+        lx, ly = t.pose.x + LIDAR_X_OFFSET_M * math.cos(yaw), t.pose.y + LIDAR_X_OFFSET_M * math.sin(yaw)
         ranges = cast_beams(grid, lx, ly, yaw, cos, sin, profile.range_max, None, None)
         scan = LaserScan.model_construct(stamp=t.stamp, angle_min=profile.angle_min, angle_increment=profile.angle_increment,
                                          range_min=profile.range_min, range_max=profile.range_max, ranges=ranges.astype(np.float32))
@@ -237,7 +239,7 @@ def effective_params(scenario: Scenario, extra: dict[str, dict]) -> dict:
 
 def run_one(run: ScenarioRun, in_process: bool, extra: dict[str, dict], alpha: float,
             log_dir: str | None = None, record_path: str | None = None,
-            lockstep_timeout: float = LOCKSTEP_TIMEOUT, car: str = "car0") -> tuple[ScenarioScore, Trajectory, np.ndarray]:
+            lockstep_timeout: float = LOCKSTEP_TIMEOUT, car: str = DEFAULT_CAR) -> tuple[ScenarioScore, Trajectory, np.ndarray]:
     """Run one scenario; return its judged score, trajectory and, per step, whether safety was
     stopping (the ground truth names the mux input the car drove under). A run that raises
     (timeout, crash, services not up) is scored on the ground truth it produced and fails."""

@@ -74,6 +74,7 @@ def _scenario_overrides(path: str, sets: dict[str, dict]) -> dict[str, dict]:
 def cmd_up(args: argparse.Namespace) -> int:
     from services.runtime.launcher import Launcher
     from schemas.services import BRIDGES, DEFAULT_SERVICES
+    from schemas.topics import DEFAULT_CAR
 
     names = [s.name for s in DEFAULT_SERVICES]
     bridge = BRIDGES[getattr(args, "bridge", None) or "sim"]
@@ -92,7 +93,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     if args.dashboard_host:
         overrides.setdefault("dashboard", {})["host"] = args.dashboard_host
     compose = [n for n in (getattr(args, "compose", None) or "").split(",") if n]
-    launcher = Launcher(names=names, endpoint=args.endpoint, router=args.router, car=args.car or "car0", overrides=overrides,
+    launcher = Launcher(names=names, endpoint=args.endpoint, router=args.router, car=args.car or DEFAULT_CAR, overrides=overrides,
                         log_dir=args.log_dir, secure_dir=args.secure, compose=compose, compose_session=getattr(args, "compose_session", "shared"),
                         expose=args.expose)
     if "dashboard" in names:

@@ -32,7 +32,7 @@ import zenoh
 
 from schemas.codec import DecodeError, decode
 from schemas.messages import LaserScan, ServiceHealth
-from schemas.topics import ROOT, TOPICS, alive_key, health_key
+from schemas.topics import DEFAULT_CAR, ROOT, TOPICS, alive_key, health_key
 from schemas.services import BY_NAME, SERVICES, ServiceSpec
 from services.runtime.supervision import on_signals
 from services.runtime.zenoh_config import ZenohSettings, open_session
@@ -182,7 +182,7 @@ class Launcher:
     names: list[str]
     endpoint: str = "tcp/127.0.0.1:7447"
     router: bool = False
-    car: str = "car0"
+    car: str = DEFAULT_CAR
     overrides: dict[str, dict] = field(default_factory=dict)
     """Initial parameter values per service (WF_PARAMS), e.g. {"sim_bridge": {"start_x": 1}}."""
     extra_env: dict[str, str] = field(default_factory=dict)

@@ -17,6 +17,8 @@ from pathlib import Path
 
 import zenoh
 
+from schemas.topics import DEFAULT_CAR
+
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
@@ -26,7 +28,7 @@ class ZenohSettings:
     connect: list[str] = field(default_factory=lambda: [DEFAULT_ENDPOINT])
     listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:0"])
     config_file: str | None = None
-    car: str = "car0"
+    car: str = DEFAULT_CAR
     user: str | None = None
     """zenoh user/password authentication (the router's dictionary file lists the users); see SECURITY.md."""
     password: str | None = None
