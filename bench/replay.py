@@ -21,6 +21,7 @@ from bench._util import parser, write_json
 from schemas import encode
 from schemas.messages import LaserScan
 from schemas.services import ANSWERING
+from schemas.topics import SCAN
 from services.recorder.mcap_file import RecordingWriter
 from services.recorder.replay import replay
 from services.runtime.ports import free_loopback_port
@@ -41,7 +42,7 @@ def _record_cost(repeat: int) -> dict:
         w = RecordingWriter(buf, json_mirror=mirror)
         t = time.perf_counter()
         for i in range(repeat):
-            w.add("wf/car0/scan", payload, i * 25_000_000)
+            w.add(SCAN.key(), payload, i * 25_000_000)
         w.finish()
         dt = time.perf_counter() - t
         out["with_json_mirror" if mirror else "raw_only"] = {"us_per_scan": dt / repeat * 1e6, "bytes_per_scan": buf.tell() / repeat}
@@ -59,7 +60,7 @@ def _lockstep(log: Path) -> dict:
         with open(path, "wb") as f:
             w = RecordingWriter(f, json_mirror=False)
             for i, s in enumerate(rec.scans):
-                w.add("wf/car0/scan", encode(s.model_copy(update={"stamp": i * 0.025, "seq": i + 1})), i * 25_000_000)
+                w.add(SCAN.key(), encode(s.model_copy(update={"stamp": i * 0.025, "seq": i + 1})), i * 25_000_000)
             w.finish()
         endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
         names = list(ANSWERING)
