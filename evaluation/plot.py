@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 from PIL import ImageDraw
 
+from schemas import car
 from schemas.results import ScenarioScore
 from schemas.scenario import Scenario
 from evaluation.harness import Trajectory
@@ -51,7 +52,7 @@ def draw_run(scenario: Scenario, traj: Trajectory, score: ScenarioScore, stops: 
         if not math.isfinite(t.wall_distance):
             continue
         yaw = t.pose.yaw
-        lx, ly = t.pose.x + 0.275 * math.cos(yaw), t.pose.y + 0.275 * math.sin(yaw)
+        lx, ly = t.pose.x + car.LIDAR_X_OFFSET_M * math.cos(yaw), t.pose.y + car.LIDAR_X_OFFSET_M * math.sin(yaw)
         nx, ny = -math.sin(yaw) * sign, math.cos(yaw) * sign  # toward the followed wall
         wall_x, wall_y = lx + nx * t.wall_distance, ly + ny * t.wall_distance
         for d in (scenario.desired_distance - BAND_M, scenario.desired_distance + BAND_M):
