@@ -14,6 +14,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from schemas.messages import DriveCommand, LaserScan
+from schemas.validation import format_validation_error
 
 LASERSCAN = "sensor_msgs/msg/LaserScan"
 ACKERMANN_DRIVE = "ackermann_msgs/msg/AckermannDrive"
@@ -123,7 +124,7 @@ def ros_scan_to_schema(msg, seq: int) -> LaserScan:
             range_min=msg.range_min, range_max=msg.range_max, ranges=ranges, intensities=intensities,
         )
     except ValidationError as exc:
-        problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors()[:5])
+        problems = format_validation_error(exc, limit=5)
         raise RosDecodeError(f"LaserScan breaks the contract: {problems}") from None
 
 

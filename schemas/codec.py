@@ -36,6 +36,7 @@ from schemas.messages import (
     scan_problem,
     stamp_problem,
 )
+from schemas.validation import format_validation_error
 
 SCHEMA_VERSION = 1
 MAGIC = b"WF"
@@ -291,7 +292,7 @@ def _json_codec(model: type[M]) -> tuple[Callable[[M], bytes], Callable[[memoryv
         try:
             return model.model_validate_json(bytes(payload[offset:]))
         except ValidationError as exc:
-            problems = "; ".join(f"{'.'.join(map(str, e['loc'])) or model.__name__}: {e['msg']}" for e in exc.errors()[:5])
+            problems = format_validation_error(exc, model.__name__, limit=5)
             raise DecodeError(f"invalid {model.__name__}: {problems}") from None
         except (ValueError, json.JSONDecodeError) as exc:
             raise DecodeError(f"invalid {model.__name__} JSON: {exc}") from None

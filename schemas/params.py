@@ -15,6 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from schemas import car
 from schemas.scenario import EndCondition, LidarFault, Obstacle
+from schemas.validation import format_validation_error
 
 
 def P(default: Any, lo: float | None = None, hi: float | None = None, unit: str = "", doc: str = "",
@@ -53,9 +54,7 @@ class Params(BaseModel):
         try:
             return type(self).model_validate({**self.model_dump(), **change})
         except ValidationError as exc:
-            raise ParamError(
-                "; ".join(f"{'.'.join(map(str, e['loc'])) or 'params'}: {e['msg']}" for e in exc.errors())
-            ) from None
+            raise ParamError(format_validation_error(exc, "params")) from None
 
 
 def parse_assignment(text: str) -> dict[str, Any]:

@@ -16,6 +16,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from schemas import car
+from schemas.validation import format_validation_error
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
@@ -223,17 +224,13 @@ class ScenarioError(ValueError):
     """A scenario file that cannot be used; the text names the file and each bad field."""
 
 
-def format_errors(exc: ValidationError) -> str:
-    return "; ".join(f"{'.'.join(map(str, e['loc'])) or 'scenario'}: {e['msg']}" for e in exc.errors())
-
-
 def parse_scenario(data: Any, source: str = "scenario") -> Scenario:
     if not isinstance(data, dict):
         raise ScenarioError(f"{source}: a scenario is a mapping of keys (map, start, ...), got {type(data).__name__}")
     try:
         return Scenario.model_validate(data)
     except ValidationError as exc:
-        raise ScenarioError(f"{source}: {format_errors(exc)}") from None
+        raise ScenarioError(f"{source}: {format_validation_error(exc, 'scenario')}") from None
 
 
 def load_scenario(path: str | Path) -> Scenario:
