@@ -16,7 +16,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from playwright.sync_api import sync_playwright  # noqa: E402
 
-from schemas.scenario import load_scenario  # noqa: E402
+from schemas.scenario import load_scenario, scenario_params  # noqa: E402
 from schemas.services import CONTROL_PATH
 from services.runtime.launcher import Launcher  # noqa: E402
 from services.runtime.client import StackClient  # noqa: E402
@@ -32,9 +32,7 @@ SCENARIO = DOCS.parent / "scenarios" / "demo" / "demo_stata.yaml"
 
 def main() -> None:
     port, endpoint = free_port(), f"tcp/127.0.0.1:{free_port()}"
-    overrides = load_scenario(str(SCENARIO)).overrides()
-    overrides.setdefault("dashboard", {})["port"] = port
-    overrides["sim_bridge"]["clock"] = "realtime"
+    overrides = scenario_params(load_scenario(str(SCENARIO)), {"dashboard": {"port": port}}, clock="realtime")
     state = tempfile.mkdtemp(prefix="wf_shots_")
     launcher = Launcher(names=NAMES, endpoint=endpoint, overrides=overrides, log_dir=os.path.join(state, "logs"), quiet=True,
                         extra_env={**ENV, "WF_STATE_DIR": state})

@@ -24,13 +24,13 @@ import numpy as np
 
 from schemas.messages import DriveCommand, GroundTruth
 from schemas.params import ControllerParams, MuxParams, PerceptionParams, SafetyParams, SimParams
-from schemas.scenario import Scenario
+from schemas.scenario import Scenario, scenario_params
 from schemas.services import CONTROL_PATH
 from schemas.topics import DEFAULT_CAR
 from services.mux.arbiter import Arbiter
 from services.mux.limits import Limiter, govern, speed_cap
 from services.runtime.ports import free_loopback_port
-from sim_bridge.scenarios import merged_overrides, sim_params
+from sim_bridge.scenarios import sim_params
 from sim_bridge.simulator import make_simulator
 
 LOCKSTEP_TIMEOUT = 5.0
@@ -77,7 +77,7 @@ def run_in_process(scenario: Scenario, max_scans: int | None = None, extra_overr
     from services.perception.scene import SceneTracker
     from services.safety.core import SafetyCore
 
-    over = merged_overrides(scenario, extra_overrides)
+    over = scenario_params(scenario, extra_overrides, clock="lockstep")
     sp = sim_params(scenario, extra_overrides)
     sim = make_simulator(sp)
     pp = PerceptionParams().merged(over.get("perception", {}))
@@ -151,7 +151,7 @@ def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | 
     from services.runtime.zenoh_config import ZenohSettings
 
     endpoint = endpoint or f"tcp/127.0.0.1:{free_loopback_port()}"
-    over = merged_overrides(scenario, extra_overrides)
+    over = scenario_params(scenario, extra_overrides, clock="lockstep")
     if lockstep_timeout is not None:
         over["sim_bridge"]["lockstep_timeout"] = lockstep_timeout
     else:

@@ -28,7 +28,7 @@ from schemas.car import LIDAR_X_OFFSET_M
 from schemas.messages import LaserScan
 from schemas.params import ControllerParams, PerceptionParams, SafetyParams
 from schemas.results import ScenarioScore
-from schemas.scenario import Scenario, load_scenario
+from schemas.scenario import Scenario, load_scenario, scenario_params
 from schemas.topics import DEFAULT_CAR
 from sim_bridge.lidar import PROFILES, cast_beams
 from evaluation.harness import LOCKSTEP_TIMEOUT, StackRunError, Trajectory, run_in_process, run_stack
@@ -230,10 +230,10 @@ def load_trajectory(path: Path) -> np.ndarray:
 
 def effective_params(scenario: Scenario, extra: dict[str, dict]) -> dict:
     """The parameters the services run with: defaults, the scenario's, then the user's."""
-    over = scenario.overrides()
+    over = scenario_params(scenario, extra)
     out = {}
     for name, model in (("perception", PerceptionParams), ("controller", ControllerParams), ("safety", SafetyParams)):
-        out[name] = model().merged({**over.get(name, {}), **extra.get(name, {})}).model_dump(mode="json")
+        out[name] = model().merged(over.get(name, {})).model_dump(mode="json")
     return out
 
 

@@ -1,8 +1,9 @@
 """Scenario files: one test drive (map, start, wall, speed, end condition, obstacles, sensor, seed).
 
 A scenario is YAML validated by ``Scenario``; unknown keys and bad values are refused with the path
-of the offending field. ``Scenario.overrides()`` maps it onto the services' initial parameters
-(``wallfollow up --scenario FILE``); the lockstep runners and the evaluation read it directly.
+of the offending field. ``scenario_params()`` maps it onto the services' initial parameters, with
+extra values and the clock on top: ``wallfollow up --scenario FILE``, the lockstep runners, the
+dashboard and the evaluation all use it.
 Obstacle models live here too because ``SimParams`` carries them to the simulator.
 """
 
@@ -218,6 +219,30 @@ class Scenario(_Strict):
         for service, values in self.params.items():
             out.setdefault(service, {}).update(values)
         return out
+
+
+def scenario_params(scenario: Scenario, extra: dict[str, dict[str, Any]] | None = None,
+                    clock: Literal["realtime", "lockstep"] | None = None) -> dict[str, dict[str, Any]]:
+    """The one scenario -> initial parameters rule, for every caller (``wallfollow up --scenario``,
+    the lockstep harness, the dashboard's scenario box, the evaluation's recorded parameters).
+
+    Args:
+        scenario: The validated scenario.
+        extra: Further values per service on top of the scenario's (``--set``, the evaluation's
+            overrides), ``{service: {param: value}}``.
+        clock: The simulator's clock, forced after ``extra`` (the lockstep runners use
+            ``"lockstep"``, a person watching ``"realtime"``); None keeps the scenario's (or
+            ``extra``'s).
+
+    Returns:
+        ``{service: {param: value}}``, fresh dicts the caller may change.
+    """
+    over = scenario.overrides()
+    for service, values in (extra or {}).items():
+        over.setdefault(service, {}).update(values)
+    if clock is not None:
+        over["sim_bridge"]["clock"] = clock
+    return over
 
 
 class ScenarioError(ValueError):

@@ -7,7 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from schemas.params import SERVICE_PARAMS, ParamError, SimParams
-from schemas.scenario import Scenario, ScenarioError, load_scenario
+from schemas.scenario import Scenario, ScenarioError, load_scenario, scenario_params
 from sim_bridge.occupancy_map import MapError, load_map
 from sim_bridge.simulator import make_simulator
 
@@ -15,21 +15,14 @@ SCENARIOS_DIR = Path(__file__).resolve().parent.parent / "scenarios"
 """The shipped scenarios (the report's five tasks)."""
 
 
-def merged_overrides(scenario: Scenario, extra: dict[str, dict] | None = None) -> dict[str, dict]:
-    """The scenario's initial parameters per service with ``extra`` on top, on the lockstep clock."""
-    over = scenario.overrides()
-    for service, values in (extra or {}).items():
-        over.setdefault(service, {}).update(values)
-    over["sim_bridge"]["clock"] = "lockstep"
-    return over
-
-
 def sim_params(scenario: Scenario, extra: dict[str, dict] | None = None) -> SimParams:
-    return SimParams().merged(merged_overrides(scenario, extra)["sim_bridge"])
+    """The simulator's parameters for a lockstep run of ``scenario`` (``scenario_params``'s
+    sim_bridge part, validated)."""
+    return SimParams().merged(scenario_params(scenario, extra, clock="lockstep")["sim_bridge"])
 
 
 def check(scenario: Scenario, source: str = "scenario") -> Scenario:
-    for service, values in scenario.overrides().items():
+    for service, values in scenario_params(scenario).items():
         if service not in SERVICE_PARAMS:
             raise ScenarioError(f"{source}: params: no service {service!r} takes parameters; known: {', '.join(SERVICE_PARAMS)}")
         try:

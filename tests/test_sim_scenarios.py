@@ -94,3 +94,17 @@ def test_service_params_in_a_scenario_are_checked_and_applied():
     s = scenarios.check(parse_scenario({**BASE, "speed": 1.0, "params": {"controller": {"speed": 0.5}, "safety": {"margin": 0.05}}}))
     over = s.overrides()
     assert over["controller"]["speed"] == 0.5 and over["safety"] == {"margin": 0.05}
+
+
+def test_scenario_params_puts_extra_on_top_and_forces_the_clock_last():
+    from schemas.scenario import scenario_params
+
+    s = parse_scenario({**BASE, "params": {"perception": {"method": "ransac"}}})
+    plain = scenario_params(s)
+    assert plain == s.overrides() and plain["sim_bridge"]["clock"] == "realtime"
+    over = scenario_params(s, {"perception": {"method": "hough"}, "safety": {"margin": 0.1}, "sim_bridge": {"clock": "realtime"}},
+                           clock="lockstep")
+    assert over["perception"] == {"method": "hough"} and over["safety"] == {"margin": 0.1}
+    assert over["sim_bridge"]["clock"] == "lockstep", "the clock wins over extra"
+    over["controller"]["speed"] = 9.0
+    assert scenario_params(s)["controller"]["speed"] == s.speed, "fresh dicts every call"

@@ -55,16 +55,14 @@ def _parse_sets(items: list[str]) -> dict[str, dict]:
 
 def _scenario_overrides(path: str, sets: dict[str, dict]) -> dict[str, dict]:
     """The scenario's initial parameters per service, with --set values on top."""
-    from schemas.scenario import ScenarioError
+    from schemas.scenario import ScenarioError, scenario_params
     from sim_bridge.scenarios import load
 
     try:
         scenario = load(path)
     except ScenarioError as exc:
         raise SystemExit(f"--scenario: {exc}") from None
-    merged = scenario.overrides()
-    for service, values in sets.items():
-        merged.setdefault(service, {}).update(values)
+    merged = scenario_params(scenario, sets)
     print(f"[up] scenario {scenario.name}: {scenario.map}, start ({scenario.start.x:.2f}, {scenario.start.y:.2f}, "
           f"{scenario.start.yaw:.2f}), {scenario.side} wall at {scenario.desired_distance} m, {scenario.speed} m/s, "
           f"clock {merged['sim_bridge'].get('clock')}", flush=True)
