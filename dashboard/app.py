@@ -37,7 +37,7 @@ from dashboard.scene import COLORS, LAYERS, SceneView, yaw_wxyz
 from dashboard.state import LiveState, Snapshot
 from schemas.messages import DriveCommand, ParamReply
 from schemas.params import SERVICE_PARAMS, DashboardParams
-from schemas.scenario import ScenarioError, load_scenario
+from schemas.scenario import Scenario, ScenarioError, load_scenario, scenario_params
 from schemas.topics import (
     CONTROLLER_STATE, DRIVE_ESTOP, DRIVE_OUT, DRIVE_TELEOP, MUX_STATUS, SAFETY_STATUS, SCAN, TRUTH, WALLS,
     alive_key, health_topic, params_state_key,
@@ -162,6 +162,16 @@ def scenario_files() -> list[str]:
     """Scenario YAMLs shipped in the repository's scenarios/ folder (if there is one)."""
     root = Path(__file__).resolve().parents[1] / "scenarios"
     return sorted(str(p) for p in root.rglob("*.y*ml")) if root.is_dir() else []
+
+
+def scenario_requests(scenario: Scenario) -> list[tuple[str, dict]]:
+    """The parameter changes that load ``scenario`` into a running stack, in the order they are
+    sent: every service the scenario sets (``scenario_params``, on the real-time clock: a person
+    is watching), the controller first and the simulator last, so the car restarts only once every
+    other service has its settings."""
+    over = scenario_params(scenario, clock="realtime")
+    order = sorted(over, key=lambda s: (s != "controller", s == "sim_bridge"))
+    return [(service, over[service]) for service in order]
 
 
 def ground_hit(origin, direction) -> tuple[float, float] | None:
@@ -711,11 +721,8 @@ class Dashboard:
             except ScenarioError as exc:
                 self.state.set_param_error("sim_bridge", str(exc))
                 return
-            overrides = scenario.overrides()
-            overrides["sim_bridge"]["clock"] = "realtime"  # a person is watching: real time
-            for service in ("controller", "sim_bridge"):  # the controller first, so the car starts with its settings
-                if service in overrides:
-                    self._handle_request(("set", service, overrides[service], "sim_bridge"))
+            for service, values in scenario_requests(scenario):
+                self._handle_request(("set", service, values, "sim_bridge"))
             self.state.clear_trail()
         elif kind == "reset":
             sim = self.state.params("sim_bridge")

@@ -401,3 +401,24 @@ def test_scan_points_land_on_the_drawn_walls_of_every_shipped_map(map_name):
         assert not wrong or np.mean(wrong) < 0.6, f"{map_name}: a mirrored drawing would pass too: {wrong}"
     finally:
         server.stop()
+
+
+def test_loading_a_scenario_sets_every_service_it_names_on_the_real_time_clock():
+    """The scenario box sends what ``scenario_params`` gives (it once dropped perception and
+    safety): the controller first, the simulator (which restarts the run) last."""
+    from dashboard.app import scenario_requests
+    from schemas.scenario import parse_scenario, scenario_params
+
+    scenario = parse_scenario({
+        "map": "building_31", "start": {"x": 0.0, "y": 0.0}, "clock": "lockstep", "speed": 1.2,
+        "params": {"sim_bridge": {"auto_reset": 5.0}, "perception": {"method": "ransac"},
+                   "safety": {"margin": 0.1}, "mux": {"output_rate": 60.0}},
+    })
+    requests = scenario_requests(scenario)
+    services = [s for s, _ in requests]
+    assert services[0] == "controller" and services[-1] == "sim_bridge"
+    assert sorted(services) == sorted(scenario_params(scenario))
+    sent = dict(requests)
+    assert sent["perception"] == {"method": "ransac"} and sent["safety"] == {"margin": 0.1}
+    assert sent["controller"]["speed"] == 1.2
+    assert sent["sim_bridge"]["clock"] == "realtime" and sent["sim_bridge"]["auto_reset"] == 5.0
