@@ -5,8 +5,9 @@ Why the access-control list is an allow-list generated from the topic contract: 
 rule's key expressions by *inclusion*, so a deny rule on ``wf/*/drive/out`` does not catch a put
 on ``wf/car0/**`` or ``wf/**`` -- and such a put still reaches every drive/out subscriber. Only
 ``default_permission: deny`` with allow rules that name each key a service writes closes that
-hole, and such a list must follow ``schemas.topics``; so it is built here from ``ROLES`` and a
-test checks that the files in deploy/zenoh/ are exactly what this module renders.
+hole, and such a list must follow ``schemas.topics``; so it is built here from ``ROLES`` -- derived
+from what ``schemas.services`` declares each service and identity publishes -- and a test checks
+that the files in deploy/zenoh/ are exactly what this module renders.
 
 ``python -m deploy.security init DIR`` makes a users file with random passwords, one
 ``<user>.env`` per user, a throwaway CA and router certificate, and every config with its paths
@@ -25,11 +26,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from schemas.topics import (
-    CONTROLLER_STATE, DRIVE_AUTONOMY, DRIVE_ESTOP, DRIVE_OUT, DRIVE_SAFETY, DRIVE_TELEOP,
-    MUX_STATUS, SAFETY_STATUS, SCAN, TRUTH, WALLS, Topic, alive_key, health_key, params_key,
-    params_state_key,
-)
+from schemas.services import BRIDGES, IDENTITIES, SERVICES
+from schemas.topics import DRIVE_ESTOP, DRIVE_TELEOP, Topic, alive_key, health_key, params_key, params_state_key
 
 REPO = Path(__file__).resolve().parents[1]
 SHIP_DIR = REPO / "deploy" / "zenoh"
@@ -63,26 +61,27 @@ class Role:
     """A person's identity rather than a service's (``viewer``, ``operator``, ``cli``)."""
 
 
+WITHHELD: dict[str, tuple[Topic, ...]] = {"dashboard": (DRIVE_TELEOP,)}
+"""Topics a service declares it publishes that its identity may *not* put on. drive/teleop stays
+the ``operator``'s alone (SECURITY.md, tests/test_security.py), so under ``--secure`` the router
+refuses the dashboard's keyboard teleop; this keeps the ACL as it was before the dashboard's
+publishers were declared. Whether the dashboard identity should get teleop is an open question."""
+
+
+def _puts(name: str, publishes: tuple[Topic, ...]) -> tuple[Topic, ...]:
+    """The topics a role's publish rule names: the declared ones, less the e-stop (every identity's
+    ``estop_press`` rule) and anything ``WITHHELD``."""
+    return tuple(t for t in publishes if t != DRIVE_ESTOP and t not in WITHHELD.get(name, ()))
+
+
 ROLES: dict[str, Role] = {r.name: r for r in (
-    Role("sim_bridge", (SCAN, TRUTH)),
-    Role("car_bridge", (SCAN,)),
-    Role("replay_bridge", (SCAN,)),
-    Role("perception", (WALLS,)),
-    Role("controller", (DRIVE_AUTONOMY, CONTROLLER_STATE)),
-    Role("safety", (DRIVE_SAFETY, SAFETY_STATUS)),
-    Role("mux", (DRIVE_OUT, MUX_STATUS)),
-    # The dashboard process serves every browser through one zenoh session, so it holds the
-    # operator's parameter rights itself and decides per browser (its login, dashboard/auth.py)
-    # who may use them. It never publishes teleop: the page has no teleop control.
-    Role("dashboard", sets_params=True),
-    # Foxglove's WebSocket server: its e-stop and Parameters panel, with the dashboard's rights.
-    Role("foxglove", sets_params=True),
-    Role("viewer", node=False, human=True),
-    Role("operator", (DRIVE_TELEOP,), node=False, sets_params=True, human=True),
-    Role("cli", node=False, sets_params=True, human=True),
-    Role("launcher", node=False),
+    # The bridges first, then the rest in SERVICES order, as a scan flows (the order of the rules).
+    *(Role(s.name, _puts(s.name, s.publishes), sets_params=s.sets_params)
+      for s in sorted(SERVICES, key=lambda s: s.name not in BRIDGES.values())),
+    *(Role(i.name, _puts(i.name, i.publishes), node=False, sets_params=i.sets_params, human=i.human) for i in IDENTITIES),
 )}
-"""User name = service name, plus the people: ``viewer`` (reads, presses the e-stop),
+"""Derived from ``schemas.services`` (``SERVICES`` and ``IDENTITIES``), nothing written here.
+User name = service name, plus the people: ``viewer`` (reads, presses the e-stop),
 ``operator`` (also teleop, parameters, e-stop release) and ``cli`` (parameters and release, as
 ``wallfollow params``). Only ``mux`` may write drive/out; only ``operator`` may write
 drive/teleop; only ``dashboard``, ``foxglove``, ``operator`` and ``cli`` may query ``params/*`` (a query with a

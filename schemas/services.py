@@ -8,11 +8,22 @@ against this list: it restarts a process that exited, and one that is alive but 
 health (1 Hz from every Node) silent for ``health_timeout``, or, for a service with ``inputs``, no
 sample on any of its ``outputs`` for ``output_timeout`` while valid samples of every input kept
 arriving.
+
+It is also the one place that says who publishes and who subscribes to what: the zenoh ACL
+(deploy/security.py) derives each identity's rights from ``SERVICES`` and ``IDENTITIES``, the
+README's topic table is rendered from them (``python -m schemas.services --write README.md``;
+tests/test_services_spec.py checks it is current), and a test checks every ``node.publisher(...)``
+in a service's package against its ``publishes``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+from schemas.topics import (
+    CONTROLLER_STATE, DRIVE_AUTONOMY, DRIVE_ESTOP, DRIVE_INPUTS, DRIVE_OUT, DRIVE_SAFETY, DRIVE_TELEOP,
+    MUX_STATUS, SAFETY_STATUS, SCAN, TOPICS, TRUTH, WALLS, Topic, health_topic,
+)
 
 
 @dataclass(frozen=True)
@@ -32,20 +43,55 @@ class ServiceSpec:
     """Health is published at 1 Hz: silent this long while the process lives = stalled."""
     output_timeout: float = 2.0
     """No output for this long while inputs kept arriving (the last one within 0.5 s) = stalled."""
+    publishes: tuple[Topic, ...] = ()
+    """Every data topic (``schemas.topics``) it publishes; the ACL lets its identity put on exactly
+    these (plus its own health and params_state, and the e-stop press every identity has)."""
+    subscribes: tuple[Topic, ...] = ()
+    """Every data topic it subscribes to (besides the liveliness, health and params_state every
+    UI follows)."""
+    sets_params: bool = False
+    """May change other services' parameters (and so release the mux's e-stop latch): the
+    dashboard and foxglove decide per browser who may use this right."""
 
 
+@dataclass(frozen=True)
+class Identity:
+    """A zenoh login that runs no service Node: a person (``human``) or the launcher."""
+
+    name: str
+    publishes: tuple[Topic, ...] = ()
+    sets_params: bool = False
+    human: bool = True
+
+
+_BRIDGE_IN = (DRIVE_OUT,)
 SERVICES: tuple[ServiceSpec, ...] = (
     # health_timeout 20 s: a cold numba cache compiles the ray caster on the first scan (8 s measured
     # on the loaded 2-core machine), on the service thread, after the first health beat.
-    ServiceSpec("sim_bridge", "sim_bridge.service", health_timeout=20.0),
-    ServiceSpec("perception", "services.perception.service", inputs=("scan",), outputs=("walls",)),
-    ServiceSpec("controller", "services.controller.service", inputs=("walls",), outputs=("drive/autonomy", "controller/state")),
-    ServiceSpec("safety", "services.safety.service", inputs=("scan",), outputs=("safety/status", "drive/safety")),
-    ServiceSpec("mux", "services.mux.service", inputs=("safety/status", "drive/autonomy"), outputs=("drive/out",)),
-    ServiceSpec("dashboard", "dashboard.app", on_control_path=False),
-    ServiceSpec("foxglove", "services.foxglove.service", on_control_path=False, default=False),  # wallfollow up --foxglove
-    ServiceSpec("car_bridge", "car_bridge.service", default=False),
-    ServiceSpec("replay_bridge", "replay_bridge.service", default=False),
+    ServiceSpec("sim_bridge", "sim_bridge.service", health_timeout=20.0,
+                publishes=(SCAN, TRUTH), subscribes=_BRIDGE_IN),
+    ServiceSpec("perception", "services.perception.service", inputs=("scan",), outputs=("walls",),
+                publishes=(WALLS,), subscribes=(SCAN,)),
+    ServiceSpec("controller", "services.controller.service", inputs=("walls",), outputs=("drive/autonomy", "controller/state"),
+                publishes=(DRIVE_AUTONOMY, CONTROLLER_STATE), subscribes=(WALLS,)),
+    ServiceSpec("safety", "services.safety.service", inputs=("scan",), outputs=("safety/status", "drive/safety"),
+                publishes=(DRIVE_SAFETY, SAFETY_STATUS), subscribes=(SCAN, DRIVE_OUT)),
+    # The mux also follows params_state/sim_bridge (the simulator's clock), a Node-level key.
+    ServiceSpec("mux", "services.mux.service", inputs=("safety/status", "drive/autonomy"), outputs=("drive/out",),
+                publishes=(DRIVE_OUT, MUX_STATUS), subscribes=(*DRIVE_INPUTS.values(), SAFETY_STATUS)),
+    # The dashboard process serves every browser through one zenoh session, so it holds the
+    # operator's parameter rights itself and decides per browser (its login, dashboard/auth.py) who
+    # may use them. Its keyboard teleop puts on drive/teleop, which the ACL keeps the operator's
+    # (deploy/security.py WITHHELD).
+    ServiceSpec("dashboard", "dashboard.app", on_control_path=False, sets_params=True,
+                publishes=(DRIVE_ESTOP, DRIVE_TELEOP),
+                subscribes=(SCAN, WALLS, SAFETY_STATUS, CONTROLLER_STATE, MUX_STATUS, TRUTH, DRIVE_OUT)),
+    # Foxglove's WebSocket server: its e-stop and Parameters panel, with the dashboard's rights;
+    # it subscribes to wf/<car>/** and offers every topic.
+    ServiceSpec("foxglove", "services.foxglove.service", on_control_path=False, default=False, sets_params=True,
+                publishes=(DRIVE_ESTOP,), subscribes=TOPICS),  # wallfollow up --foxglove
+    ServiceSpec("car_bridge", "car_bridge.service", default=False, publishes=(SCAN,), subscribes=_BRIDGE_IN),
+    ServiceSpec("replay_bridge", "replay_bridge.service", default=False, publishes=(SCAN,)),
 )
 BY_NAME = {s.name: s for s in SERVICES}
 DEFAULT_SERVICES: tuple[ServiceSpec, ...] = tuple(s for s in SERVICES if s.default)
@@ -55,3 +101,23 @@ CONTROL_PATH: tuple[str, ...] = tuple(s.name for s in DEFAULT_SERVICES if s.on_c
 """The default bridge and everything between its scan and drive/out (sim_bridge ... mux)."""
 ANSWERING: tuple[str, ...] = tuple(n for n in CONTROL_PATH if n not in BRIDGES.values())
 """The services that answer every scan whichever bridge feeds them (perception ... mux)."""
+
+IDENTITIES: tuple[Identity, ...] = (
+    Identity("viewer"),
+    Identity("operator", (DRIVE_TELEOP,), sets_params=True),
+    Identity("cli", sets_params=True),
+    Identity("launcher", human=False),
+)
+"""The logins besides the services': ``viewer`` (reads, presses the e-stop), ``operator`` (also
+teleop, parameters, e-stop release), ``cli`` (parameters and release, as ``wallfollow params``)
+and the ``launcher`` (reads; ``wallfollow up`` watching its services)."""
+PEOPLE: tuple[Identity, ...] = tuple(i for i in IDENTITIES if i.human)
+
+
+def publishers(topic: Topic) -> list[str]:
+    """Who publishes ``topic``: the services, then the identities, in declaration order."""
+    return [s.name for s in (*SERVICES, *IDENTITIES) if topic in s.publishes]
+
+
+def subscribers(topic: Topic) -> list[str]:
+    return [s.name for s in SERVICES if topic in s.subscribes]
