@@ -44,6 +44,8 @@ class Topic:
     delivery: Literal["latest", "queue"] = "latest"
     stale_periods: float = STALE_PERIODS
     """How many periods (1 / rate_hz) without a sample make the topic stale."""
+    doc: str = ""
+    """What it carries, one line (the README's topic table, schemas.services.topic_table)."""
 
     def key(self, car: str = DEFAULT_CAR) -> str:
         return f"{ROOT}/{car}/{self.name}"
@@ -66,17 +68,18 @@ class Topic:
         return age is None or age > self.stale_after
 
 
-SCAN = Topic("scan", LaserScan, 40.0)
-WALLS = Topic("walls", Walls, 40.0)
-DRIVE_AUTONOMY = Topic("drive/autonomy", DriveCommand, 40.0)
-DRIVE_SAFETY = Topic("drive/safety", DriveCommand, 40.0)
-DRIVE_TELEOP = Topic("drive/teleop", DriveCommand, 20.0)
-DRIVE_ESTOP = Topic("drive/estop", DriveCommand, 10.0)
-DRIVE_OUT = Topic("drive/out", DriveCommand, 50.0)
-SAFETY_STATUS = Topic("safety/status", SafetyStatus, 40.0)
-CONTROLLER_STATE = Topic("controller/state", ControllerState, 40.0)
-MUX_STATUS = Topic("mux/status", MuxStatus, 10.0)
-TRUTH = Topic("sim/truth", GroundTruth, 40.0)
+SCAN = Topic("scan", LaserScan, 40.0, doc="sensor_msgs/LaserScan fields, REP 117 invalid readings")
+WALLS = Topic("walls", Walls, 40.0, doc="segments with endpoints, (r, θ), points, residual; left/right followed wall; "
+              "front distance; corner; wall end")
+DRIVE_AUTONOMY = Topic("drive/autonomy", DriveCommand, 40.0, doc="AckermannDrive + stamp, seq, source: the wall follower's command")
+DRIVE_SAFETY = Topic("drive/safety", DriveCommand, 40.0, doc="AckermannDrive + stamp, seq, source: the safety controller's stop")
+DRIVE_TELEOP = Topic("drive/teleop", DriveCommand, 20.0, doc="AckermannDrive + stamp, seq, source: a person driving")
+DRIVE_ESTOP = Topic("drive/estop", DriveCommand, 10.0, doc="AckermannDrive + stamp, seq, source: an e-stop press (the mux latches it)")
+DRIVE_OUT = Topic("drive/out", DriveCommand, 50.0, doc="the mux's winner, to the bridge")
+SAFETY_STATUS = Topic("safety/status", SafetyStatus, 40.0, doc="whether and why safety stops the car")
+CONTROLLER_STATE = Topic("controller/state", ControllerState, 40.0, doc="controller mode and errors")
+MUX_STATUS = Topic("mux/status", MuxStatus, 10.0, doc="the mux's winner, its live inputs, the e-stop latch")
+TRUTH = Topic("sim/truth", GroundTruth, 40.0, doc="the simulator's ground truth (pose, collisions, which input drove)")
 
 TOPICS: tuple[Topic, ...] = (
     SCAN, WALLS, DRIVE_AUTONOMY, DRIVE_SAFETY, DRIVE_TELEOP, DRIVE_ESTOP, DRIVE_OUT,

@@ -1,5 +1,5 @@
-"""schemas/services.py is the one declaration of who publishes and subscribes to what: the code
-and the ACL (tests/test_security.py) must agree with it."""
+"""schemas/services.py is the one declaration of who publishes and subscribes to what: the code,
+the README's topic table and the ACL (tests/test_security.py) must all agree with it."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 
 import schemas.topics as topics
 from deploy import security
-from schemas.services import IDENTITIES, SERVICES
+from schemas.services import IDENTITIES, SERVICES, readme_with_table
 from schemas.topics import TOPICS, Topic
 
 REPO = Path(__file__).resolve().parents[1]
@@ -78,3 +78,10 @@ def test_the_acl_is_derived_from_the_declarations():
         assert set(withheld) <= set(declared[name]), f"WITHHELD {name}: {withheld} is not declared; drop it"
     for name, role in security.ROLES.items():
         assert set(role.publishes) <= set(declared[name])
+
+
+def test_the_readme_topic_table_is_current():
+    readme = REPO / "README.md"
+    text = readme.read_text()
+    assert readme_with_table(text) == text, \
+        "README.md's topic table is stale; regenerate it: python -m schemas.services --write README.md"
