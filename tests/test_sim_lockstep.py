@@ -58,9 +58,9 @@ def test_an_e_stop_latch_left_on_disk_by_another_stack_does_not_latch_an_evaluat
     latch file in the state directory; the evaluation's run keeps its state apart and drives."""
     from services.mux.latch import LatchFile, latch_path
     from services.runtime.zenoh_config import ZenohSettings
-    from evaluation.harness import _free_port
+    from services.runtime.ports import free_loopback_port
 
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     left = LatchFile(latch_path(ZenohSettings(mode="peer", connect=[endpoint], car="car0")))
     left.save(True, "latched by an earlier stack")
     s = parse_scenario(CROSS)
