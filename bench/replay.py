@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import io
 import os
-import socket
 import tempfile
 import time
 from pathlib import Path
@@ -22,8 +21,10 @@ from bench._util import parser, write_json
 from schemas import encode
 from schemas.messages import LaserScan
 from schemas.services import ANSWERING
+from schemas.topics import SCAN
 from services.recorder.mcap_file import RecordingWriter
 from services.recorder.replay import replay
+from services.runtime.ports import free_loopback_port
 from services.runtime.zenoh_config import ZenohSettings
 
 _DATA = [Path(os.environ.get("WF_REAL_SCANS", "")), Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real_scans",
@@ -41,17 +42,11 @@ def _record_cost(repeat: int) -> dict:
         w = RecordingWriter(buf, json_mirror=mirror)
         t = time.perf_counter()
         for i in range(repeat):
-            w.add("wf/car0/scan", payload, i * 25_000_000)
+            w.add(SCAN.key(), payload, i * 25_000_000)
         w.finish()
         dt = time.perf_counter() - t
         out["with_json_mirror" if mirror else "raw_only"] = {"us_per_scan": dt / repeat * 1e6, "bytes_per_scan": buf.tell() / repeat}
     return out
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _lockstep(log: Path) -> dict:
@@ -65,9 +60,9 @@ def _lockstep(log: Path) -> dict:
         with open(path, "wb") as f:
             w = RecordingWriter(f, json_mirror=False)
             for i, s in enumerate(rec.scans):
-                w.add("wf/car0/scan", encode(s.model_copy(update={"stamp": i * 0.025, "seq": i + 1})), i * 25_000_000)
+                w.add(SCAN.key(), encode(s.model_copy(update={"stamp": i * 0.025, "seq": i + 1})), i * 25_000_000)
             w.finish()
-        endpoint = f"tcp/127.0.0.1:{_free_port()}"
+        endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
         names = list(ANSWERING)
         launcher = Launcher(names=names, endpoint=endpoint, quiet=True, ephemeral_state=True)
         launcher.start()

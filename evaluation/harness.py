@@ -16,7 +16,6 @@ The evaluation builds on both; ``Trajectory.same_as`` is the determinism check.
 from __future__ import annotations
 
 import math
-import socket
 import threading
 import time
 from dataclasses import dataclass, field
@@ -25,11 +24,13 @@ import numpy as np
 
 from schemas.messages import DriveCommand, GroundTruth
 from schemas.params import ControllerParams, MuxParams, PerceptionParams, SafetyParams, SimParams
-from schemas.scenario import Scenario
+from schemas.scenario import Scenario, scenario_params
 from schemas.services import CONTROL_PATH
+from schemas.topics import DEFAULT_CAR
 from services.mux.arbiter import Arbiter
 from services.mux.limits import Limiter, govern, speed_cap
-from sim_bridge.scenarios import merged_overrides, sim_params
+from services.runtime.ports import free_loopback_port
+from sim_bridge.scenarios import sim_params
 from sim_bridge.simulator import make_simulator
 
 LOCKSTEP_TIMEOUT = 5.0
@@ -76,7 +77,7 @@ def run_in_process(scenario: Scenario, max_scans: int | None = None, extra_overr
     from services.perception.scene import SceneTracker
     from services.safety.core import SafetyCore
 
-    over = merged_overrides(scenario, extra_overrides)
+    over = scenario_params(scenario, extra_overrides, clock="lockstep")
     sp = sim_params(scenario, extra_overrides)
     sim = make_simulator(sp)
     pp = PerceptionParams().merged(over.get("perception", {}))
@@ -130,15 +131,9 @@ class StackRunError(RuntimeError):
         self.trajectory = trajectory
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | None = None,
               log_dir: str | None = None, startup_timeout: float = 60.0, lockstep_timeout: float | None = None,
-              extra_overrides: dict[str, dict] | None = None, record_path: str | None = None, car: str = "car0") -> Trajectory:
+              extra_overrides: dict[str, dict] | None = None, record_path: str | None = None, car: str = DEFAULT_CAR) -> Trajectory:
     """The scenario on the real services, each its own process, lockstep over zenoh on ``endpoint``
     (default: a free loopback port). Stops everything it started before returning.
 
@@ -155,8 +150,8 @@ def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | 
     from services.runtime.client import StackClient
     from services.runtime.zenoh_config import ZenohSettings
 
-    endpoint = endpoint or f"tcp/127.0.0.1:{_free_port()}"
-    over = merged_overrides(scenario, extra_overrides)
+    endpoint = endpoint or f"tcp/127.0.0.1:{free_loopback_port()}"
+    over = scenario_params(scenario, extra_overrides, clock="lockstep")
     if lockstep_timeout is not None:
         over["sim_bridge"]["lockstep_timeout"] = lockstep_timeout
     else:

@@ -55,16 +55,14 @@ def _parse_sets(items: list[str]) -> dict[str, dict]:
 
 def _scenario_overrides(path: str, sets: dict[str, dict]) -> dict[str, dict]:
     """The scenario's initial parameters per service, with --set values on top."""
-    from schemas.scenario import ScenarioError
+    from schemas.scenario import ScenarioError, scenario_params
     from sim_bridge.scenarios import load
 
     try:
         scenario = load(path)
     except ScenarioError as exc:
         raise SystemExit(f"--scenario: {exc}") from None
-    merged = scenario.overrides()
-    for service, values in sets.items():
-        merged.setdefault(service, {}).update(values)
+    merged = scenario_params(scenario, sets)
     print(f"[up] scenario {scenario.name}: {scenario.map}, start ({scenario.start.x:.2f}, {scenario.start.y:.2f}, "
           f"{scenario.start.yaw:.2f}), {scenario.side} wall at {scenario.desired_distance} m, {scenario.speed} m/s, "
           f"clock {merged['sim_bridge'].get('clock')}", flush=True)
@@ -74,6 +72,7 @@ def _scenario_overrides(path: str, sets: dict[str, dict]) -> dict[str, dict]:
 def cmd_up(args: argparse.Namespace) -> int:
     from services.runtime.launcher import Launcher
     from schemas.services import BRIDGES, DEFAULT_SERVICES
+    from schemas.topics import DEFAULT_CAR
 
     names = [s.name for s in DEFAULT_SERVICES]
     bridge = BRIDGES[getattr(args, "bridge", None) or "sim"]
@@ -92,7 +91,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     if args.dashboard_host:
         overrides.setdefault("dashboard", {})["host"] = args.dashboard_host
     compose = [n for n in (getattr(args, "compose", None) or "").split(",") if n]
-    launcher = Launcher(names=names, endpoint=args.endpoint, router=args.router, car=args.car or "car0", overrides=overrides,
+    launcher = Launcher(names=names, endpoint=args.endpoint, router=args.router, car=args.car or DEFAULT_CAR, overrides=overrides,
                         log_dir=args.log_dir, secure_dir=args.secure, compose=compose, compose_session=getattr(args, "compose_session", "shared"),
                         expose=args.expose)
     if "dashboard" in names:
