@@ -23,12 +23,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from schemas.messages import DriveCommand, GroundTruth
-from schemas.params import ControllerParams, MuxParams, PerceptionParams, SafetyParams, SimParams
 from schemas.scenario import Scenario, scenario_params
 from schemas.services import CONTROL_PATH
 from schemas.topics import DEFAULT_CAR
-from services.mux.arbiter import Arbiter
-from services.mux.limits import Limiter, govern, speed_cap
+from services.control_path import ControlPath
 from services.runtime.ports import free_loopback_port
 from sim_bridge.scenarios import sim_params
 from sim_bridge.simulator import make_simulator
@@ -69,28 +67,17 @@ class Trajectory:
         return a.shape == b.shape and bool(np.array_equal(a, b, equal_nan=True))
 
 
-def run_in_process(scenario: Scenario, max_scans: int | None = None, extra_overrides: dict[str, dict] | None = None) -> Trajectory:
-    """The whole control path in this process, one scan at a time (no zenoh). ``extra_overrides``
-    ({service: {param: value}}) go on top of the scenario's parameters, as ``--set`` would."""
-    from services.controller.autonomy import Autonomy
-    from services.perception.core import extract_walls
-    from services.perception.scene import SceneTracker
-    from services.safety.core import SafetyCore
-
+def run_in_process(scenario: Scenario, max_scans: int | None = None, extra_overrides: dict[str, dict] | None = None,
+                   wire: bool = True) -> Trajectory:
+    """The whole control path in this process, one scan at a time (no zenoh): the simulator and
+    ``services.control_path.ControlPath``, the services' own calls in lockstep order, every message
+    through the wire codec unless ``wire`` is False. ``extra_overrides`` ({service: {param:
+    value}}) go on top of the scenario's parameters, as ``--set`` would."""
     over = scenario_params(scenario, extra_overrides, clock="lockstep")
     sp = sim_params(scenario, extra_overrides)
     sim = make_simulator(sp)
-    pp = PerceptionParams().merged(over.get("perception", {}))
-    cp = ControllerParams().merged(over["controller"])
-    safety_p = SafetyParams().merged(over.get("safety", {}))
-    mp = MuxParams().merged(over.get("mux", {}))
-    law = Autonomy(cp)
-    tracker = SceneTracker()
-    safety = SafetyCore()
-    names = {i.name for i in mp.inputs}
-    out_speed, out_steer = 0.0, 0.0  # what safety last heard on drive/out
+    path = ControlPath.from_overrides(over, wire=wire)
     source = ""  # who gave the command the car is executing
-    limiter = Limiter()  # the mux's last hop, on the data clock as in services/mux/service.py
     traj = Trajectory(scenario.name)
     limit = max_scans if max_scans is not None else int(math.ceil(scenario.end.time_limit * sp.lidar_rate)) + 2
     t0 = time.perf_counter()
@@ -100,23 +87,9 @@ def run_in_process(scenario: Scenario, max_scans: int | None = None, extra_overr
         traj.truths.append(truth)
         if truth.finished:
             break
-        arb = Arbiter()
-        status = safety.update(scan, out_speed, safety_p, out_steer) if "safety" in names else None
-        if "autonomy" in names:
-            walls = extract_walls(scan, pp, tracker)
-            command, _ = law.update(walls, cp)
-            arb.offer("autonomy", command, 0.0)
-        if status is not None:
-            stop = safety.stop_command(status)  # as services/safety/service.py
-            if stop is not None:
-                arb.offer("safety", stop, 0.0)
-        winner, answer = arb.select(mp, 0.0)
-        answer = answer.model_copy(update={"seq": scan.seq})
-        if winner == "autonomy":
-            answer = govern(answer, speed_cap(status))
-        answer = limiter.apply(answer, scan.stamp)
+        answer = path.answer(scan)
         traj.commands.append(answer)
-        out_speed, out_steer, source = answer.speed, answer.steering_angle, answer.source
+        source = answer.source
         sim.advance(answer.speed, answer.steering_angle, 1.0 / sp.lidar_rate)
     traj.wall_seconds = time.perf_counter() - t0
     return traj

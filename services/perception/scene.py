@@ -234,7 +234,9 @@ class SceneTracker:
         if seen is not None and seen[0] == "unconfirmed":
             # Only a tracked end may continue on the segment's end alone (the raw check stops
             # confirming once the end is beside or behind the laser, while the car turns round it).
-            seen = (old.kind, seen[1], seen[2], old.other) if old is not None and math.hypot(seen[1] - old.x, seen[2] - old.y) <= MATCH_M else None
+            # Its other segment is found again on this scan by its line: an index of the previous
+            # scan's segments would name another wall here, or none (the codec refuses that).
+            seen = (old.kind, seen[1], seen[2], _on_line(old, segs)) if old is not None and math.hypot(seen[1] - old.x, seen[2] - old.y) <= MATCH_M else None
             may_start = False
         if seen is None:
             if old is None:
@@ -247,11 +249,7 @@ class SceneTracker:
                 del self.tracked[key]
                 return None
             old.x, old.y = old.x + old.dx, old.y + old.dy
-            old.other = -1
-            if old.line is not None:
-                near = [(abs(math.remainder(t.theta - old.line[0], 2 * math.pi)) + abs(t.r - old.line[1]), i) for i, t in enumerate(segs)
-                        if usable(t) and abs(math.remainder(t.theta - old.line[0], 2 * math.pi)) <= 0.2 and abs(t.r - old.line[1]) <= 0.3]
-                old.other = min(near)[1] if near else -1
+            old.other = _on_line(old, segs)
             return self._event(old, params, coasting=True)
         kind, x, y, other = seen
         if old is not None and old.kind == kind and math.hypot(x - old.x, y - old.y) <= MATCH_M:
@@ -298,6 +296,16 @@ class SceneTracker:
             scenes[side] = WallScene.model_construct(side=side, segment=k, corner=self._step((side, "corner"), corner, params, walls),
                                                      end=self._step((side, "end"), end, params, walls))
         return walls.model_copy(update={"scene_left": scenes["left"], "scene_right": scenes["right"]})
+
+
+def _on_line(t: "_Tracked", segs) -> int:
+    """Index of this scan's usable segment on the tracked event's other line (within 0.2 rad and
+    0.3 m), -1 if none or no line is known."""
+    if t.line is None:
+        return -1
+    near = [(abs(math.remainder(s.theta - t.line[0], 2 * math.pi)) + abs(s.r - t.line[1]), i) for i, s in enumerate(segs)
+            if usable(s) and abs(math.remainder(s.theta - t.line[0], 2 * math.pi)) <= 0.2 and abs(s.r - t.line[1]) <= 0.3]
+    return min(near)[1] if near else -1
 
 
 def scene_of(walls: Walls, side: str, params: PerceptionParams | None = None) -> WallScene | None:
