@@ -1,7 +1,7 @@
-"""Closed loop in one process: simulator + perception core + controller + safety + mux arbiter.
+"""Closed loop in one process: the simulator and the services' control path (services/control_path.py).
 
-Every cycle: the simulator's scan -> perception -> controller (autonomy input) and safety (safety
-input) -> arbiter (receive time = the scan stamp) -> the winning command moves the car 1/40 s.
+Every cycle: the simulator's scan -> perception -> controller and safety -> the mux's answer (the
+governor and the car's limits included) -> the command moves the car 1/40 s.
 Corner maps are built here (corridors as unions of rectangles, so corners are sharp on both sides).
 The error is the simulator's true distance from the laser to the followed wall minus the desired
 distance, as the evaluation scores it. Run ``python tests/test_closed_loop.py`` for the score table.
@@ -17,14 +17,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from schemas.messages import DriveCommand, Pose
+from schemas.messages import Pose
 from schemas.params import ControllerParams, MuxParams, PerceptionParams, SafetyParams
-from services.controller.autonomy import Autonomy
-from services.mux.arbiter import Arbiter
-from services.perception.core import extract_walls
-from services.mux.limits import govern, speed_cap
-from services.perception.scene import SceneTracker
-from services.safety.core import SafetyCore
+from services.control_path import ControlPath
 from sim_bridge.occupancy_map import OccupancyMap
 from sim_bridge.simulator import Simulator
 from sim_bridge.vehicle import VehicleLimits
@@ -127,26 +122,14 @@ class Result:
 def run(case: Case, controller: str, speed: float, d: float = 0.6, settle: float = 2.0, perception: str | None = None, **gains) -> Result:
     """Drive one case; the error is sampled every cycle after the start."""
     sim = Simulator(case.grid, case.start, limits=VehicleLimits(max_accel=3.5))
-    law = Autonomy(ControllerParams(controller=controller))
     cp = ControllerParams(controller=controller, side=case.side, desired_distance=d, speed=speed, **gains)
-    pp = PerceptionParams(method=perception or PERCEPTION)
-    sp, mp = SafetyParams(), MuxParams()
-    safety, arbiter, tracker = SafetyCore(), Arbiter(), SceneTracker()
+    path = ControlPath(PerceptionParams(method=perception or PERCEPTION), cp, SafetyParams(), MuxParams())
     dt = 1.0 / sim.lidar.rate_hz
-    errors, settled, stops, speed_now, steer_now, reached, travelled = [], [], 0, 0.0, 0.0, False, 0.0
+    errors, settled, stops, reached, travelled = [], [], 0, False, 0.0
     duration = case.route / max(speed, 0.1) + 6.0
     while sim.time < duration and not sim.collided:
-        scan = sim.scan()
-        walls = extract_walls(scan, pp, tracker)
-        command, _ = law.update(walls, cp)
-        status = safety.update(scan, speed_now, sp, steer_now)
-        arbiter.offer("autonomy", govern(command, speed_cap(status)), scan.stamp)  # the governor, as the mux applies it
-        stop = safety.stop_command(status)
-        if stop is not None:
-            stops += 1
-            arbiter.offer("safety", stop, scan.stamp)
-        _, out = arbiter.select(mp, scan.stamp)
-        speed_now, steer_now = out.speed, out.steering_angle
+        out = path.answer(sim.scan())
+        stops += path.winner == "safety"
         err = sim.side_distance(case.side) - d
         if math.isfinite(err):
             errors.append(abs(err))
