@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from schemas.services import BRIDGES, IDENTITIES, SERVICES
-from schemas.topics import DRIVE_ESTOP, DRIVE_TELEOP, Topic, alive_key, health_key, params_key, params_state_key
+from schemas.topics import DRIVE_ESTOP, Topic, alive_key, health_key, params_key, params_state_key
 
 REPO = Path(__file__).resolve().parents[1]
 SHIP_DIR = REPO / "deploy" / "zenoh"
@@ -61,17 +61,10 @@ class Role:
     """A person's identity rather than a service's (``viewer``, ``operator``, ``cli``)."""
 
 
-WITHHELD: dict[str, tuple[Topic, ...]] = {"dashboard": (DRIVE_TELEOP,)}
-"""Topics a service declares it publishes that its identity may *not* put on. drive/teleop stays
-the ``operator``'s alone (SECURITY.md, tests/test_security.py), so under ``--secure`` the router
-refuses the dashboard's keyboard teleop; this keeps the ACL as it was before the dashboard's
-publishers were declared. Whether the dashboard identity should get teleop is an open question."""
-
-
 def _puts(name: str, publishes: tuple[Topic, ...]) -> tuple[Topic, ...]:
     """The topics a role's publish rule names: the declared ones, less the e-stop (every identity's
-    ``estop_press`` rule) and anything ``WITHHELD``."""
-    return tuple(t for t in publishes if t != DRIVE_ESTOP and t not in WITHHELD.get(name, ()))
+    ``estop_press`` rule)."""
+    return tuple(t for t in publishes if t != DRIVE_ESTOP)
 
 
 ROLES: dict[str, Role] = {r.name: r for r in (
@@ -83,8 +76,8 @@ ROLES: dict[str, Role] = {r.name: r for r in (
 """Derived from ``schemas.services`` (``SERVICES`` and ``IDENTITIES``), nothing written here.
 User name = service name, plus the people: ``viewer`` (reads, presses the e-stop),
 ``operator`` (also teleop, parameters, e-stop release) and ``cli`` (parameters and release, as
-``wallfollow params``). Only ``mux`` may write drive/out; only ``operator`` may write
-drive/teleop; only ``dashboard``, ``foxglove``, ``operator`` and ``cli`` may query ``params/*`` (a query with a
+``wallfollow params``). Only ``mux`` may write drive/out; only ``operator`` and ``dashboard`` (its
+keyboard teleop, behind its own operator login) may write drive/teleop; only ``dashboard``, ``foxglove``, ``operator`` and ``cli`` may query ``params/*`` (a query with a
 JSON payload is how a parameter is changed, and how the mux's e-stop latch is released); every
 identity may press the e-stop."""
 

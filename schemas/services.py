@@ -85,8 +85,7 @@ SERVICES: tuple[ServiceSpec, ...] = (
                 publishes=(DRIVE_OUT, MUX_STATUS), subscribes=(*DRIVE_INPUTS.values(), SAFETY_STATUS)),
     # The dashboard process serves every browser through one zenoh session, so it holds the
     # operator's parameter rights itself and decides per browser (its login, dashboard/auth.py) who
-    # may use them. Its keyboard teleop puts on drive/teleop, which the ACL keeps the operator's
-    # (deploy/security.py WITHHELD).
+    # may use them; the same holds for its keyboard teleop on drive/teleop (operator login only).
     ServiceSpec("dashboard", "dashboard.app", on_control_path=False, sets_params=True,
                 publishes=(DRIVE_ESTOP, DRIVE_TELEOP),
                 subscribes=(SCAN, WALLS, SAFETY_STATUS, CONTROLLER_STATE, MUX_STATUS, TRUTH, DRIVE_OUT)),

@@ -168,7 +168,7 @@ def test_every_registered_service_has_an_identity_and_least_privilege_holds_in_t
             if "ingress" in rule["flows"] and "query" in rule["messages"]:
                 setters.add(user)
     assert writers[DRIVE_OUT.key("*")] == {"mux"}
-    assert writers[DRIVE_TELEOP.key("*")] == {"operator"}, "only the operator identity may teleop (not the dashboard)"
+    assert writers[DRIVE_TELEOP.key("*")] == {"operator", "dashboard"}, "teleop: the operator, and the dashboard behind its own login"
     assert writers[DRIVE_ESTOP.key("*")] == set(security.ROLES), "every identity may press the e-stop"
     assert setters == {"dashboard", "foxglove", "operator", "cli"}, "parameters and e-stop release: the operator's rights only (foxglove: its Parameters panel and the release of its e-stop, issue 20)"
     assert writers[SAFETY_STATUS.key("*")] == {"safety"}
@@ -386,7 +386,7 @@ ALLOWED = {
     # identity:  (drive/out, drive/teleop, drive/estop press, parameter change, e-stop release)
     "viewer":     (False, False, True, False, False),
     "controller": (False, False, True, False, False),
-    "dashboard":  (False, False, True, True, True),
+    "dashboard":  (False, True, True, True, True),
     "foxglove":   (False, False, True, True, True),
     "operator":   (False, True, True, True, True),
     "cli":        (False, False, True, True, True),

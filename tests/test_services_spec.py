@@ -11,7 +11,7 @@ import pytest
 import schemas.topics as topics
 from deploy import security
 from schemas.services import IDENTITIES, SERVICES, readme_with_table
-from schemas.topics import TOPICS, Topic
+from schemas.topics import DRIVE_ESTOP, TOPICS, Topic
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -74,10 +74,8 @@ def test_every_topic_has_a_publisher_and_a_subscriber_and_every_identity_one_nam
 def test_the_acl_is_derived_from_the_declarations():
     assert set(security.ROLES) == {s.name for s in (*SERVICES, *IDENTITIES)}
     declared = {s.name: s.publishes for s in (*SERVICES, *IDENTITIES)}
-    for name, withheld in security.WITHHELD.items():
-        assert set(withheld) <= set(declared[name]), f"WITHHELD {name}: {withheld} is not declared; drop it"
     for name, role in security.ROLES.items():
-        assert set(role.publishes) <= set(declared[name])
+        assert set(role.publishes) == set(declared[name]) - {DRIVE_ESTOP}  # the e-stop press is every identity's rule
 
 
 def test_the_readme_topic_table_is_current():
