@@ -45,10 +45,24 @@ class TrialFailed(Exception):
 def storage_url(url: str | None, out: Path) -> str:
     if not url:
         out.mkdir(parents=True, exist_ok=True)
-        return f"sqlite:///{(out / 'study.db').resolve()}"
+        path = (out / "study.db").resolve()
+        _write_ahead_log(path)
+        return f"sqlite:///{path}"
     if url.startswith("postgresql://") or url.startswith("postgres://"):
         return "postgresql+psycopg://" + url.split("://", 1)[1]  # psycopg 3 (the tune extra), not SQLAlchemy's default psycopg2
     return url
+
+
+def _write_ahead_log(path: Path) -> None:
+    """Put the SQLite study in WAL mode (a setting the file keeps): a reader -- ``optuna-dashboard``,
+    another ``wallfollow tune --join`` polling, a test -- then never blocks the workers' writes."""
+    import sqlite3
+
+    connection = sqlite3.connect(path, timeout=60)
+    try:
+        connection.execute("PRAGMA journal_mode=WAL")
+    finally:
+        connection.close()
 
 
 def open_storage(url: str):

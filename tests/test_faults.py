@@ -63,7 +63,7 @@ def test_sigkill_on_the_control_path_stops_the_car_then_resumes(stack_factory, v
 def test_dashboard_death_does_not_disturb_the_car(stack_factory):
     from tests.conftest import free_port
 
-    stack = stack_factory(names=CONTROL_PATH + ["dashboard"], overrides={"dashboard": {"port": free_port()}})
+    stack = stack_factory(names=[*CONTROL_PATH, "dashboard"], overrides={"dashboard": {"port": free_port()}})
     truth = stack.client.tap(TRUTH)
     assert wait_for(lambda: truth.latest is not None and truth.latest.speed > 0.9 * SPEED, timeout=30)
     old_pid = stack.launcher.pid("dashboard")

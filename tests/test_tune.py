@@ -116,6 +116,25 @@ def test_trials_rank_by_mean_score_then_time():
     assert core.counted([slow, failed, cut]) == [slow, failed] and core.interrupted([slow, failed, cut]) == [cut]
 
 
+def _trial_states(db: Path) -> list[str]:
+    """The states of the study's trials, read from Optuna's SQLite schema without writing; [] while
+    the file or its tables are not there yet."""
+    import sqlite3
+
+    if not db.exists():
+        return []
+    try:
+        connection = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=1.0)
+    except sqlite3.Error:
+        return []
+    try:
+        return [row[0] for row in connection.execute("SELECT state FROM trials")]
+    except sqlite3.Error:
+        return []
+    finally:
+        connection.close()
+
+
 def _study(storage: str, name: str = "tune"):
     return optuna.load_study(study_name=name, storage=tune_cli.open_storage(tune_cli.storage_url(storage, Path("."))))
 
@@ -190,12 +209,9 @@ def test_ctrl_c_stops_cleanly_and_the_study_resumes(tmp_path, tiny):
     deadline = time.monotonic() + 180  # a bound for a loaded machine, not a speed figure
     done = 0
     while time.monotonic() < deadline and proc.poll() is None:
-        try:
-            trials = _study(storage).trials
-        except Exception:  # the study is not there yet
-            trials = []
-        done = len(core.counted(trials))
-        if done >= 1 and any(t.state == optuna.trial.TrialState.RUNNING for t in trials):
+        states = _trial_states(out / "study.db")  # read-only: the test must not take the workers' lock
+        done = states.count("COMPLETE")
+        if done >= 1 and "RUNNING" in states:
             break  # stop it in the middle of a trial
         time.sleep(0.1)
     assert done >= 1, "no trial finished within 180 s"
