@@ -16,7 +16,6 @@ browser sees the same state.
 from __future__ import annotations
 
 import math
-import os
 import queue
 import threading
 import time
@@ -43,7 +42,7 @@ from schemas.topics import (
     alive_key, health_topic, params_state_key,
 )
 from services.runtime.client import QUERY_TOTAL_S, query_params
-from services.runtime.node import Node
+from services.runtime.observer import Observer
 from services.runtime.zenoh_config import ZenohSettings
 from sim_bridge.occupancy_map import MAPS_DIR, MapError, load_map
 
@@ -125,8 +124,6 @@ TELEOP_KEY_HTML = (
 FOLLOW_HEIGHT_M = 14.0
 PLACE_CHECK_S = 2.0
 """A placed car must appear at its new pose within this long, or the page says it did not."""
-NICENESS = 10
-"""The dashboard is an observer: on a shared machine the control-path services get the CPU first."""
 
 
 LEGEND = ("<small>scene: red scan points · green followed wall (light green: desired distance) · blue other side · "
@@ -187,18 +184,12 @@ def quat_yaw(wxyz: np.ndarray) -> float:
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
-class Dashboard:
-    """Node-like: ``run()`` serves until SIGINT/SIGTERM; ``params``, ``stop_event`` and ``close()``."""
+class Dashboard(Observer[DashboardParams]):
+    """The viser page (services/runtime/observer.py: ``run()``, ``params``, ``stop_event``, ``close()``)."""
 
     def __init__(self, settings: ZenohSettings, params: DashboardParams | None = None) -> None:
-        try:
-            os.nice(NICENESS)
-        except OSError:
-            pass
-        self.node: Node[DashboardParams] = Node("dashboard", settings, params or DashboardParams())
-        self.car = self.node.car
+        super().__init__("dashboard", settings, params or DashboardParams())
         self.state = LiveState()
-        self.stop_event = self.node.stop_event
         self._requests: queue.Queue = queue.Queue()
         self._need_params: set[str] = set(TUNED)
         self._need_lock = threading.Lock()
@@ -241,16 +232,13 @@ class Dashboard:
             self.node.log(f"port {p.port} is busy; serving on {self.server.get_port()} instead")
         self.scene = SceneView(self.server)
         self._build_gui()
-        self._threads = [
+        self.banner = f"dashboard on {self.url}"
+        self.threads = [
             threading.Thread(target=self._render_loop, name="dashboard-render", daemon=True),
             threading.Thread(target=self._request_loop, name="dashboard-requests", daemon=True),
             threading.Thread(target=self._estop_loop, name="dashboard-estop", daemon=True),
             threading.Thread(target=self._teleop_loop, name="dashboard-teleop", daemon=True),
         ]
-
-    @property
-    def params(self) -> DashboardParams:
-        return self.node.params
 
     # --- zenoh callbacks: store only --------------------------------------------------------
 
@@ -886,34 +874,13 @@ class Dashboard:
         if content != self.health_md.content:
             self.health_md.content = content
 
-    # --- lifecycle --------------------------------------------------------------------------
+    # --- logging ----------------------------------------------------------------------------
 
     def _log_once(self, key: str, text: str, every: float = 10.0) -> None:
         now = time.monotonic()
         if now - self._log_times.get(key, -1e9) >= every:
             self._log_times[key] = now
             self.node.log(text)
-
-    def run(self) -> None:
-        """Serve until SIGINT/SIGTERM or ``stop_event``."""
-        self.node.log(f"dashboard on {self.url}")
-        for t in self._threads:
-            t.start()
-        try:
-            self.node.run()
-        finally:
-            self.close()
-
-    def close(self) -> None:
-        self.stop_event.set()
-        for t in self._threads:
-            if t.is_alive():
-                t.join(timeout=2.0)
-        try:
-            self.server.stop()
-        except Exception:
-            pass
-        self.node.close()
 
 
 def build(settings: ZenohSettings, params: DashboardParams | None = None) -> Dashboard:

@@ -21,7 +21,6 @@ and no zenoh call is made from inside a zenoh callback.
 from __future__ import annotations
 
 import json
-import os
 import threading
 import time
 from typing import Any
@@ -38,11 +37,9 @@ from schemas.topics import DRIVE_ESTOP, ROOT, alive_key
 from services.foxglove import convert
 from services.recorder import channels
 from services.runtime.client import query_params
-from services.runtime.node import Node
+from services.runtime.observer import Observer
 from services.runtime.zenoh_config import ZenohSettings
 
-NICENESS = 10
-"""An observer: on a shared machine the control-path services get the CPU first."""
 QUERY_TIMEOUT_S = 2.0
 REFRESH_S = 2.0
 """Services that have not told us their parameters yet are asked again this often."""
@@ -84,17 +81,11 @@ def from_parameter(value: Any, current: Any) -> Any:
     return value
 
 
-class FoxgloveBridge:
-    """Node-like: ``run()`` serves until SIGINT/SIGTERM; ``params``, ``stop_event`` and ``close()``."""
+class FoxgloveBridge(Observer[FoxgloveParams]):
+    """Foxglove's WebSocket server (services/runtime/observer.py: ``run()``, ``params``, ``stop_event``, ``close()``)."""
 
     def __init__(self, settings: ZenohSettings, params: FoxgloveParams | None = None) -> None:
-        try:
-            os.nice(NICENESS)
-        except OSError:
-            pass
-        self.node: Node[FoxgloveParams] = Node("foxglove", settings, params or FoxgloveParams())
-        self.car = self.node.car
-        self.stop_event = self.node.stop_event
+        super().__init__("foxglove", settings, params or FoxgloveParams())
         self.prefix = f"{channels.JSON_MIRROR_PREFIX}{ROOT}/{self.car}/"
         self.view = convert.View(self.prefix)
         self._lock = threading.Lock()
@@ -127,11 +118,8 @@ class FoxgloveBridge:
             self.node.subscribe_raw(f"{ROOT}/{self.car}/**", self._on_sample),
             self.node.subscribe_raw(alive_key(self.car, "*"), self._on_alive, liveliness=True, history=True),
         ]
-        self._worker = threading.Thread(target=self._work_loop, name="foxglove-worker", daemon=True)
-
-    @property
-    def params(self) -> FoxgloveParams:
-        return self.node.params
+        self.threads = [threading.Thread(target=self._work_loop, name="foxglove-worker", daemon=True)]
+        self.banner = f"foxglove on {self.url} (open it in Foxglove: Open connection, Foxglove WebSocket)"
 
     # --- zenoh callbacks: store only --------------------------------------------------------
 
@@ -336,30 +324,8 @@ class FoxgloveBridge:
 
     # --- lifecycle --------------------------------------------------------------------------
 
-    def run(self) -> None:
-        """Serve until SIGINT/SIGTERM or ``stop_event``."""
-        self.node.log(f"foxglove on {self.url} (open it in Foxglove: Open connection, Foxglove WebSocket)")
-        self._worker.start()
-        try:
-            self.node.run()
-        finally:
-            self.close()
-
-    def close(self) -> None:
-        self.stop_event.set()
+    def wake(self) -> None:
         self._wake.set()
-        if self._worker.is_alive():
-            self._worker.join(timeout=2.0)
-        for sub in self._subs:
-            try:
-                sub.undeclare()
-            except Exception:
-                pass
-        try:
-            self.server.stop()
-        except Exception:
-            pass
-        self.node.close()
 
 
 def build(settings: ZenohSettings, params: FoxgloveParams | None = None) -> FoxgloveBridge:
