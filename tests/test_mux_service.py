@@ -50,6 +50,13 @@ def after(tap, t0: float) -> list[DriveCommand]:
     return [m for t, m in list(tap.samples) if t > t0]
 
 
+def clear_at_1_mps(seq: int) -> list:
+    """A clear safety status and autonomy asking for 1 m/s, for scan ``seq`` (50 Hz stamps)."""
+    stamp = seq * 0.02
+    return [(SAFETY_STATUS, SafetyStatus(stamp=stamp, seq=seq, stop=False, speed_limit=4.0)),
+            (DRIVE_AUTONOMY, DriveCommand(stamp=stamp, seq=seq, source="controller", speed=1.0))]
+
+
 @pytest.fixture
 def mux_stack(stack_factory, tmp_path):
     state = tmp_path / "state"
@@ -125,12 +132,7 @@ def test_a_latched_estop_survives_a_mux_sigkill_and_holds_until_released(mux_sta
     stack, state = mux_stack
     out = stack.client.tap(DRIVE_OUT)
 
-    def make(seq):
-        stamp = seq * 0.02
-        return [(SAFETY_STATUS, SafetyStatus(stamp=stamp, seq=seq, stop=False, speed_limit=4.0)),
-                (DRIVE_AUTONOMY, DriveCommand(stamp=stamp, seq=seq, source="controller", speed=1.0))]
-
-    feeder = Feeder(stack.client, make)
+    feeder = Feeder(stack.client, clear_at_1_mps)
     try:
         t0 = time.monotonic()
         assert wait_for(lambda: any(m.source == "autonomy" and m.speed == 1.0 for m in after(out, t0)), timeout=15), "autonomy never drove"
@@ -202,12 +204,7 @@ def test_a_latched_estop_survives_a_router_restart(stack_factory, tmp_path):
     stack = stack_factory(names=["mux"], router=True, extra_env={"WF_STATE_DIR": str(tmp_path / "state")})
     out = stack.client.tap(DRIVE_OUT)
 
-    def make(seq):
-        stamp = seq * 0.02
-        return [(SAFETY_STATUS, SafetyStatus(stamp=stamp, seq=seq, stop=False, speed_limit=4.0)),
-                (DRIVE_AUTONOMY, DriveCommand(stamp=stamp, seq=seq, source="controller", speed=1.0))]
-
-    feeder = Feeder(stack.client, make)
+    feeder = Feeder(stack.client, clear_at_1_mps)
     try:
         assert wait_for(lambda: any(m.source == "autonomy" and m.speed == 1.0 for m in after(out, 0.0)), timeout=20), "autonomy never drove"
         estop = stack.client.publisher(DRIVE_ESTOP)
@@ -239,12 +236,7 @@ def test_each_decision_goes_out_once_and_is_repeated_only_as_a_keep_alive(mux_st
     stack, _ = mux_stack
     out = stack.client.tap(DRIVE_OUT)
 
-    def make(seq):
-        stamp = seq * 0.02
-        return [(SAFETY_STATUS, SafetyStatus(stamp=stamp, seq=seq, stop=False, speed_limit=4.0)),
-                (DRIVE_AUTONOMY, DriveCommand(stamp=stamp, seq=seq, source="controller", speed=1.0))]
-
-    feeder = Feeder(stack.client, make)
+    feeder = Feeder(stack.client, clear_at_1_mps)
     try:
         assert wait_for(lambda: any(m.source == "autonomy" for m in out.messages()), timeout=15), "autonomy never went out"
         t0 = time.monotonic()
