@@ -26,6 +26,7 @@ import pytest
 from evaluation.harness import run_in_process
 from schemas.scenario import parse_scenario
 from sim_bridge import scenarios
+from tests.test_sim_lockstep import SHORT
 
 GOLDEN_DIR = Path(__file__).resolve().parent / "data" / "golden"
 UPDATE = os.environ.get("WF_UPDATE_GOLDEN") == "1"
@@ -34,13 +35,7 @@ COLUMNS = ("stamp", "x", "y", "yaw", "speed", "steering", "wall_distance")
 TOLERANCE = np.array([0.0, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3])
 """Off the recording platform: per column (s, m, m, rad, m/s, rad, m); stamps stay exact."""
 
-FOOT = {
-    "name": "golden_foot", "map": "generated/l_corner_right", "start": {"x": 5.0, "y": 8.4, "yaw": 0.05},
-    "speed": 1.5, "end": {"distance": 4.5, "time_limit": 10.0},
-    "obstacles": [{"kind": "moving", "name": "foot", "start": [8.5, 7.1], "end": [8.5, 8.4], "speed": 1.5,
-                   "at_distance": 0.3, "hold": 0.8}],
-    "lidar": {"noise_std": 0.02, "dropout": 0.02}, "seed": 11,
-}
+FOOT = {**SHORT, "name": "golden_foot"}
 """Noise, dropouts and a foot that safety stops for: every input of the mux takes part."""
 
 CASES = {
