@@ -184,6 +184,30 @@ def quat_yaw(wxyz: np.ndarray) -> float:
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
+def health_table(snap: Snapshot) -> str:
+    """The services' health as a markdown table: alive, rate, latency, rejected and dropped inputs,
+    the zenoh endpoints each listens on (nothing should say 0.0.0.0 unless a flag asked for it),
+    then the last errors; '' before anything is known. A report older than the health topic's
+    staleness rule (3 s) is marked stale."""
+    names = sorted(set(snap.alive) | set(snap.health))
+    if not names:
+        return ""
+    rows = ["| service | alive | Hz | p50 ms | max ms | rejected | dropped | listening |", "|---|---|---:|---:|---:|---:|---:|---|"]
+    for name in names:
+        entry = snap.health.get(name)
+        alive = "yes" if name in snap.alive else "**no**"
+        if entry is None:
+            rows.append(f"| {name} | {alive} | | | | | | |")
+            continue
+        h, received = entry
+        stale = " (stale)" if HEALTH_ALL.is_stale(snap.now - received) else ""
+        listening = " ".join(f"`{e}`" for e in h.listening) or "-"
+        rows.append(f"| {name}{stale} | {alive} | {h.rate_hz:.1f} | {h.latency_ms_p50:.2f} | {h.latency_ms_max:.1f} | {h.rejected} | {h.dropped} "
+                    f"| {listening} |")
+    errors = [f"- **{n}**: {snap.health[n][0].last_error[:160]}" for n in names if n in snap.health and snap.health[n][0].last_error]
+    return "\n".join(rows) + ("\n\nlast errors:\n" + "\n".join(errors) if errors else "")
+
+
 class Dashboard(Observer[DashboardParams]):
     """The viser page (services/runtime/observer.py: ``run()``, ``params``, ``stop_event``, ``close()``)."""
 
@@ -856,21 +880,9 @@ class Dashboard(Observer[DashboardParams]):
         self.plot.data = (t, h[:, 1], h[:, 2])
 
     def _update_health(self, snap: Snapshot) -> None:
-        names = sorted(set(snap.alive) | set(snap.health))
-        if not names:
+        content = health_table(snap)
+        if not content:
             return
-        rows = ["| service | alive | Hz | p50 ms | max ms | rejected | dropped |", "|---|---|---:|---:|---:|---:|---:|"]
-        for name in names:
-            entry = snap.health.get(name)
-            alive = "yes" if name in snap.alive else "**no**"
-            if entry is None:
-                rows.append(f"| {name} | {alive} | | | | | |")
-                continue
-            h, received = entry
-            stale = " (stale)" if HEALTH_ALL.is_stale(snap.now - received) else ""
-            rows.append(f"| {name}{stale} | {alive} | {h.rate_hz:.1f} | {h.latency_ms_p50:.2f} | {h.latency_ms_max:.1f} | {h.rejected} | {h.dropped} |")
-        errors = [f"- **{n}**: {snap.health[n][0].last_error[:160]}" for n in names if n in snap.health and snap.health[n][0].last_error]
-        content = "\n".join(rows) + ("\n\nlast errors:\n" + "\n".join(errors) if errors else "")
         if content != self.health_md.content:
             self.health_md.content = content
 

@@ -422,3 +422,27 @@ def test_loading_a_scenario_sets_every_service_it_names_on_the_real_time_clock()
     assert sent["perception"] == {"method": "ransac"} and sent["safety"] == {"margin": 0.1}
     assert sent["controller"]["speed"] == 1.2
     assert sent["sim_bridge"]["clock"] == "realtime" and sent["sim_bridge"]["auto_reset"] == 5.0
+
+
+def test_the_health_table_shows_where_each_service_listens_and_marks_stale_reports():
+    """Issue 18: the dashboard shows the endpoints each service listens on, as ``wallfollow status``."""
+    import dataclasses
+
+    from dashboard.app import health_table
+    from schemas.messages import ServiceHealth
+
+    state = LiveState()
+    assert health_table(state.snapshot()) == ""
+    state.put_health(ServiceHealth(wall_time=0.0, service="mux", pid=1, uptime=1.0, rate_hz=50.0, latency_ms_p50=0.1,
+                                   latency_ms_max=0.5, listening=["tcp/127.0.0.1:41234"]))
+    state.put_health(ServiceHealth(wall_time=0.0, service="perception", pid=2, uptime=1.0, rate_hz=40.0, latency_ms_p50=1.0,
+                                   latency_ms_max=3.0))
+    state.set_alive("mux", True)
+    snap = state.snapshot()
+    table = health_table(snap)
+    mux = next(r for r in table.splitlines() if r.startswith("| mux"))
+    assert "`tcp/127.0.0.1:41234`" in mux and "| yes |" in mux
+    perception = next(r for r in table.splitlines() if r.startswith("| perception"))
+    assert perception.endswith("| - |") and "**no**" in perception
+    later = dataclasses.replace(snap, now=snap.now + 3.5)  # health is 1 Hz: 3 s without a report is stale
+    assert "| mux (stale) |" in health_table(later)
