@@ -6,7 +6,9 @@
 2. stack: the control loop's scan -> drive/out latency as seen by a zenoh client (scan N received
    -> drive/out answering scan N received, one clock; autonomy or safety commands), on the simulator stack without the
    dashboard, with it but no browser, and with ``--browsers`` headless chromium pages watching (if
-   installed; their software WebGL then shares this machine's cores with the stack).
+   installed; their software WebGL then shares this machine's cores with the stack), and with the
+   Foxglove server (``wallfollow up --foxglove``) and one Foxglove WebSocket client subscribed to
+   every channel it advertises (needs ``websockets``: the test extra).
 """
 
 from __future__ import annotations
@@ -86,30 +88,69 @@ def _loop_latency(client, seconds: float) -> list[float]:
     return list(lat)
 
 
+FOXGLOVE_SUBPROTOCOL = "foxglove.websocket.v1"
+
+
+def _watch_foxglove(url: str, stop: threading.Event, counts: dict) -> None:
+    """A Foxglove WebSocket client from the protocol's spec: subscribe to every advertised channel
+    and read everything until ``stop``; counts messages and bytes."""
+    import json
+
+    from websockets.sync.client import connect
+
+    with connect(url, subprotocols=[FOXGLOVE_SUBPROTOCOL], max_size=None, open_timeout=10) as ws:
+        next_id = 1
+        while not stop.is_set():
+            try:
+                frame = ws.recv(timeout=0.2)
+            except TimeoutError:
+                continue
+            if isinstance(frame, bytes):
+                counts["messages"] = counts.get("messages", 0) + 1
+                counts["bytes"] = counts.get("bytes", 0) + len(frame)
+                continue
+            msg = json.loads(frame)
+            if msg.get("op") == "advertise":
+                subs = [{"id": next_id + i, "channelId": ch["id"]} for i, ch in enumerate(msg["channels"])]
+                next_id += len(subs)
+                counts["channels"] = counts.get("channels", 0) + len(subs)
+                ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+
+
 def bench_stack(seconds: float, browsers: int) -> dict:
     from services.runtime.launcher import Launcher
     from services.runtime.client import StackClient
     from services.runtime.zenoh_config import ZenohSettings
 
     results = {}
-    configs = (("without_dashboard", CONTROL, 0), ("dashboard_no_browser", CONTROL + ["dashboard"], 0),
-               ("dashboard_with_browsers", CONTROL + ["dashboard"], browsers))
+    configs = (("without_dashboard", CONTROL, 0), ("dashboard_no_browser", [*CONTROL, "dashboard"], 0),
+               ("dashboard_with_browsers", [*CONTROL, "dashboard"], browsers), ("foxglove_with_client", [*CONTROL, "foxglove"], 1))
     for label, names, wanted in configs:
         if label == "dashboard_with_browsers" and wanted == 0:
             continue
         port = free_loopback_port()
         endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
-        overrides = {"dashboard": {"port": port}}
+        overrides = {"dashboard": {"port": port}, "foxglove": {"port": port}}
         launcher = Launcher(names=names, endpoint=endpoint, overrides=overrides, quiet=True, ephemeral_state=True)
         launcher.start()
         client = StackClient(ZenohSettings(mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"]))
-        pw = browser = None
+        pw = browser = watcher = None
+        watch_stop, watched = threading.Event(), {}
         try:
             missing = client.wait_alive(names, timeout=60)
             if missing:
                 raise SystemExit(f"services did not come up: {missing}")
             watching = 0
-            if wanted > 0:
+            if "foxglove" in names:
+                try:
+                    import websockets  # noqa: F401  (the test extra)
+
+                    watcher = threading.Thread(target=_watch_foxglove, args=(f"ws://127.0.0.1:{port}", watch_stop, watched), daemon=True)
+                    watcher.start()
+                    watching = 1
+                except ImportError as exc:
+                    print(f"(no Foxglove client: {exc}; the server runs unwatched)")
+            elif wanted > 0:
                 try:
                     from playwright.sync_api import sync_playwright
 
@@ -124,7 +165,12 @@ def bench_stack(seconds: float, browsers: int) -> dict:
             time.sleep(3.0)  # warm up
             lat = _loop_latency(client, seconds)
             results[label] = {"browsers": watching, **percentiles_ms(lat), "rate_hz": len(lat) / seconds}
+            if watched:
+                results[label]["foxglove"] = dict(watched)
         finally:
+            watch_stop.set()
+            if watcher is not None:
+                watcher.join(timeout=5)
             if browser is not None:
                 browser.close()
             if pw is not None:
@@ -148,7 +194,9 @@ def main(argv: list[str] | None = None) -> int:
     if not args.skip_stack:
         figures["stack"] = bench_stack(args.seconds, args.browsers)
         for label, s in figures["stack"].items():
-            print(f"control loop scan -> drive/out, {label} ({s['browsers']} browsers): n {s['n']}, {s['rate_hz']:.1f} Hz, "
+            watchers = (f"Foxglove client on {s['foxglove'].get('channels', 0)} channels, {s['foxglove'].get('messages', 0)} messages"
+                        if "foxglove" in s else f"{s['browsers']} browsers")
+            print(f"control loop scan -> drive/out, {label} ({watchers}): n {s['n']}, {s['rate_hz']:.1f} Hz, "
                   f"p50 {s['p50_ms']:.2f} ms, p99 {s['p99_ms']:.2f} ms, max {s['max_ms']:.2f} ms")
     write_json(args.json, figures)
     return 0
