@@ -19,6 +19,8 @@ LIVELINESS_PREFIX = "@ros2_lv"
 KNOWN_HASHES = {
     "sensor_msgs/msg/LaserScan": "RIHS01_64c191398013af96509d518dac71d5164f9382553fce5c1f8cca5be7924bd828",
     "ackermann_msgs/msg/AckermannDriveStamped": "RIHS01_48ca7612a08d3bb72744fd98b71b7cf2ea24c6ad50fa4e1aa0bbad963c90d8cf",
+    # as in an rmw_zenoh key recorded by another project ("0/robot1/odom/nav_msgs::msg::dds_::Odometry_/RIHS01_3cc9...")
+    "nav_msgs/msg/Odometry": "RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0",
 }
 """RIHS01 hashes as Jazzy computes them (tests check rosbags computes the same)."""
 

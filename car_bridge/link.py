@@ -14,7 +14,7 @@ from typing import Callable
 
 import zenoh
 
-from schemas.messages import DriveCommand, LaserScan
+from schemas.messages import DriveCommand, LaserScan, Odometry
 from schemas.params import CarBridgeParams
 from car_bridge import attachment, keys, ros_msgs
 from services.runtime.zenoh_config import ZenohSettings, open_session
@@ -23,14 +23,16 @@ ROS_NODE_NAME = "wallfollow_car_bridge"
 
 
 class CarLink:
-    """Subscribes the car's LaserScan, publishes AckermannDriveStamped; the session may be the
-    stack's own (``car_connect`` empty) or a client session to the car's router."""
+    """Subscribes the car's LaserScan and Odometry, publishes AckermannDriveStamped; the session may
+    be the stack's own (``car_connect`` empty) or a client session to the car's router."""
 
     def __init__(self, stack_session: zenoh.Session, p: CarBridgeParams,
                  on_scan: Callable[[LaserScan], None], on_error: Callable[[str], None],
-                 stop: threading.Event | None = None, log: Callable[[str], None] = print) -> None:
+                 stop: threading.Event | None = None, log: Callable[[str], None] = print,
+                 on_odom: Callable[[Odometry], None] | None = None) -> None:
         self.p = p
         self.on_scan = on_scan
+        self.on_odom = on_odom
         self.on_error = on_error
         self.log = log
         self.own_session = bool(p.car_connect)
@@ -40,6 +42,8 @@ class CarLink:
         else:
             self.session = stack_session
         self.scans_in = 0
+        self.odoms_in = 0
+        self._odom_seq = 0
         self.drives_out = 0
         self._declared: list = []
         self._seq = 0
@@ -59,6 +63,19 @@ class CarLink:
             return
         self.scans_in += 1
         self.on_scan(scan)
+
+    def _handle_odom_payload(self, payload: bytes, seq: int | None) -> None:
+        if seq is None:
+            self._odom_seq += 1
+            seq = self._odom_seq
+        try:
+            odom = ros_msgs.odom_from_cdr(payload, seq, source=self.p.odom_topic)
+        except ros_msgs.RosDecodeError as exc:
+            self.on_error(f"car odometry: {exc}")
+            return
+        self.odoms_in += 1
+        if self.on_odom is not None:
+            self.on_odom(odom)
 
     def _declare_drive(self, key: str) -> None:
         if self._pub is not None:
@@ -99,6 +116,9 @@ class Ros2DdsLink(CarLink):
         scan_key = keys.ros2dds_key(self.p.scan_topic, self.p.namespace)
         self._declared.append(self.session.declare_subscriber(scan_key, lambda s: self._handle_scan_payload(s.payload.to_bytes(), None)))
         self.log(f"scan <- {scan_key}")
+        odom_key = keys.ros2dds_key(self.p.odom_topic, self.p.namespace)
+        self._declared.append(self.session.declare_subscriber(odom_key, lambda s: self._handle_odom_payload(s.payload.to_bytes(), None)))
+        self.log(f"odom <- {odom_key}")
         self._declare_drive(keys.ros2dds_key(self.p.drive_topic, self.p.namespace))
 
     def send(self, cmd: DriveCommand) -> None:
@@ -118,6 +138,9 @@ class RmwZenohLink(CarLink):
         scan_key = keys.rmw_zenoh_subscription_key(p.domain_id, p.scan_topic, ros_msgs.LASERSCAN)
         self._declared.append(self.session.declare_subscriber(scan_key, self._on_scan_sample))
         self.log(f"scan <- {scan_key}")
+        odom_key = keys.rmw_zenoh_subscription_key(p.domain_id, p.odom_topic, ros_msgs.ODOMETRY)
+        self._declared.append(self.session.declare_subscriber(odom_key, self._on_odom_sample))
+        self.log(f"odom <- {odom_key}")
         self.fallback_key = keys.rmw_zenoh_key(p.domain_id, p.drive_topic, ros_msgs.ACKERMANN_DRIVE_STAMPED,
                                                keys.type_hash_for(ros_msgs.ACKERMANN_DRIVE_STAMPED, p.ros_distro))
         self._declared.append(self.session.liveliness().declare_subscriber(keys.discovery_key(p.domain_id), self._on_token, history=True))
@@ -128,6 +151,9 @@ class RmwZenohLink(CarLink):
         self._tokens.append(self.session.liveliness().declare_token(keys.liveliness_token(
             p.domain_id, zid, 0, 1, "MS", ROS_NODE_NAME, p.scan_topic, ros_msgs.LASERSCAN,
             keys.type_hash_for(ros_msgs.LASERSCAN, p.ros_distro))))
+        self._tokens.append(self.session.liveliness().declare_token(keys.liveliness_token(
+            p.domain_id, zid, 0, 3, "MS", ROS_NODE_NAME, p.odom_topic, ros_msgs.ODOMETRY,
+            keys.type_hash_for(ros_msgs.ODOMETRY, p.ros_distro))))
         self._pub_token = None
         self._chosen = ""
         self.poll()
@@ -140,6 +166,15 @@ class RmwZenohLink(CarLink):
             except ValueError as exc:
                 self.on_error(f"car scan attachment: {exc}")
         self._handle_scan_payload(sample.payload.to_bytes(), seq if seq is not None and seq >= 0 else None)
+
+    def _on_odom_sample(self, sample: zenoh.Sample) -> None:
+        seq = None
+        if sample.attachment is not None:
+            try:
+                seq = attachment.decode(sample.attachment.to_bytes()).sequence
+            except ValueError as exc:
+                self.on_error(f"car odometry attachment: {exc}")
+        self._handle_odom_payload(sample.payload.to_bytes(), seq if seq is not None and seq >= 0 else None)
 
     def _on_token(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)

@@ -13,12 +13,13 @@ from functools import lru_cache
 import numpy as np
 from pydantic import ValidationError
 
-from schemas.messages import DriveCommand, LaserScan
+from schemas.messages import DriveCommand, LaserScan, Odometry
 from schemas.validation import format_validation_error
 
 LASERSCAN = "sensor_msgs/msg/LaserScan"
 ACKERMANN_DRIVE = "ackermann_msgs/msg/AckermannDrive"
 ACKERMANN_DRIVE_STAMPED = "ackermann_msgs/msg/AckermannDriveStamped"
+ODOMETRY = "nav_msgs/msg/Odometry"
 
 ACKERMANN_DRIVE_MSG = """\
 float32 steering_angle
@@ -159,3 +160,31 @@ def drive_from_cdr(payload: bytes | memoryview) -> DriveCommand:
         speed=d.speed, steering_angle=d.steering_angle, acceleration=d.acceleration, jerk=d.jerk,
         steering_angle_velocity=d.steering_angle_velocity,
     )
+
+
+# --- nav_msgs/Odometry -------------------------------------------------------------------------
+
+
+def ros_odom_to_schema(msg, seq: int, source: str = "") -> Odometry:
+    """A deserialized nav_msgs/Odometry -> our Odometry in 2D: yaw from the orientation quaternion,
+    the twist's linear x, y and angular z. Raises RosDecodeError on non-finite or unnormalisable
+    values."""
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
+    norm = math.sqrt(q.w * q.w + q.x * q.x + q.y * q.y + q.z * q.z)
+    if not math.isfinite(norm) or norm < 1e-9:
+        raise RosDecodeError(f"Odometry orientation ({q.x}, {q.y}, {q.z}, {q.w}) is not a rotation")
+    w, x, y, z = q.w / norm, q.x / norm, q.y / norm, q.z / norm
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    try:
+        return Odometry(
+            stamp=msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, seq=seq,
+            frame_id=msg.header.frame_id or "odom", child_frame_id=msg.child_frame_id or "base_link",
+            x=p.x, y=p.y, yaw=yaw, speed=lin.x, lateral_speed=lin.y, yaw_rate=ang.z, source=source,
+        )
+    except ValidationError as exc:
+        raise RosDecodeError(f"Odometry breaks the contract: {format_validation_error(exc, limit=5)}") from None
+
+
+def odom_from_cdr(payload: bytes | memoryview, seq: int, source: str = "") -> Odometry:
+    return ros_odom_to_schema(_deserialize(payload, ODOMETRY), seq, source)

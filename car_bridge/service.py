@@ -14,13 +14,13 @@ from typing import Any
 
 from schemas.messages import DriveCommand, LaserScan
 from schemas.params import CarBridgeParams
-from schemas.topics import DRIVE_OUT, SCAN
+from schemas.topics import DRIVE_OUT, ODOM, SCAN
 from car_bridge.gate import CommandWatchdog, OutputGuard
 from car_bridge.link import CarLink, open_link
 from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
 
-_LINK_FIELDS = ("backend", "car_connect", "car_mode", "domain_id", "ros_distro", "namespace", "scan_topic", "drive_topic")
+_LINK_FIELDS = ("backend", "car_connect", "car_mode", "domain_id", "ros_distro", "namespace", "scan_topic", "drive_topic", "odom_topic")
 
 
 class CarBridge:
@@ -33,6 +33,7 @@ class CarBridge:
         self.watchdog = CommandWatchdog(timeout=p.command_timeout, rate=p.drive_rate)
         self.guard = OutputGuard()
         self.scan_out = node.publisher(SCAN)
+        self.odom_out = node.publisher(ODOM)
         self.link: CarLink | None = None
         self.timer: Any = None
         """The drive timer (set by ``build``): every 1/drive_rate s."""
@@ -42,7 +43,7 @@ class CarBridge:
         if self.link is not None:
             self.link.close()
         self.link = open_link(self.node.session, p, on_scan=self.on_car_scan, on_error=self.node.reject,
-                              stop=self.node.stop_event, log=self.node.log)
+                              stop=self.node.stop_event, log=self.node.log, on_odom=self.odom_out.put)
 
     def on_car_scan(self, scan: LaserScan) -> None:
         """Runs in the car session's callback: forward at once (see link.py)."""

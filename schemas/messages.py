@@ -461,6 +461,35 @@ class Pose(Message):
     """Heading of the car's x axis, rad, CCW from the map's x axis."""
 
 
+class Odometry(Message):
+    """The car's own estimate of its motion, nav_msgs/Odometry's fields in 2D (REP 105 frames):
+    pose in ``frame_id`` (odom: continuous, drifting), velocity in ``child_frame_id`` (base_link,
+    the rear axle centre). From every bridge: the simulator's wheel odometry, the car's /vesc/odom."""
+
+    stamp: FiniteFloat
+    """When it was measured, s (the data clock of the scans)."""
+    seq: int = 0
+    """Sequence number (a count)."""
+    frame_id: str = "odom"
+    """Frame of the pose (text), REP 105's odom."""
+    child_frame_id: str = "base_link"
+    """Frame of the velocity (text)."""
+    x: FiniteFloat = 0.0
+    """Position in the odom frame, m."""
+    y: FiniteFloat = 0.0
+    """Position in the odom frame, m."""
+    yaw: FiniteFloat = 0.0
+    """Heading in the odom frame, rad (CCW from its x axis)."""
+    speed: FiniteFloat = 0.0
+    """Velocity along base_link x, m/s (> 0 forward)."""
+    lateral_speed: FiniteFloat = 0.0
+    """Velocity along base_link y, m/s (> 0 left)."""
+    yaw_rate: FiniteFloat = 0.0
+    """Turn rate, rad/s (> 0 counter-clockwise)."""
+    source: str = ""
+    """Who measured it (text): "sim" or the car's ROS topic."""
+
+
 class GroundTruth(Message):
     """What the simulator knows for sure, for scoring and the dashboard."""
 

@@ -360,6 +360,7 @@ class CarBridgeParams(Params):
     namespace: str = param("", doc="ros2dds: the bridge's namespace prefix of every key")
     scan_topic: str = Field("/scan", pattern=_ROS_NAME, description="the car's sensor_msgs/LaserScan topic")
     drive_topic: str = Field("/vesc/low_level/input/navigation", pattern=_ROS_NAME, description="the car's AckermannDriveStamped input (e.g. /drive)")
+    odom_topic: str = Field("/vesc/odom", pattern=_ROS_NAME, description="the car's nav_msgs/Odometry topic (the MIT racecar's wheel odometry), republished on odom")
     drive_frame_id: str = param("base_link", doc="frame_id of the drive messages")
     drive_rate: float = param(20.0, 6.0, 200.0, "Hz", "drive messages are sent at least this often (the car's mux drops inputs after 0.2 s)")
     command_timeout: float = param(0.25, 0.05, 2.0, "s", "no mux command for this long: send zero speed")

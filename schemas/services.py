@@ -26,7 +26,7 @@ from pathlib import Path
 
 from schemas.topics import (
     CONTROLLER_STATE, DRIVE_AUTONOMY, DRIVE_ESTOP, DRIVE_INPUTS, DRIVE_OUT, DRIVE_SAFETY, DRIVE_TELEOP,
-    MUX_STATUS, SAFETY_STATUS, SCAN, TOPICS, TRUTH, WALLS, Topic, health_topic,
+    MUX_STATUS, ODOM, SAFETY_STATUS, SCAN, TOPICS, TRUTH, WALLS, Topic, health_topic,
 )
 
 
@@ -73,7 +73,7 @@ SERVICES: tuple[ServiceSpec, ...] = (
     # health_timeout 20 s: a cold numba cache compiles the ray caster on the first scan (8 s measured
     # on the loaded 2-core machine), on the service thread, after the first health beat.
     ServiceSpec("sim_bridge", "sim_bridge.service", health_timeout=20.0,
-                publishes=(SCAN, TRUTH), subscribes=_BRIDGE_IN),
+                publishes=(SCAN, TRUTH, ODOM), subscribes=_BRIDGE_IN),
     ServiceSpec("perception", "services.perception.service", inputs=("scan",), outputs=("walls",),
                 publishes=(WALLS,), subscribes=(SCAN,)),
     ServiceSpec("controller", "services.controller.service", inputs=("walls",), outputs=("drive/autonomy", "controller/state"),
@@ -93,7 +93,7 @@ SERVICES: tuple[ServiceSpec, ...] = (
     # it subscribes to wf/<car>/** and offers every topic.
     ServiceSpec("foxglove", "services.foxglove.service", on_control_path=False, default=False, sets_params=True,
                 publishes=(DRIVE_ESTOP,), subscribes=TOPICS),  # wallfollow up --foxglove
-    ServiceSpec("car_bridge", "car_bridge.service", default=False, publishes=(SCAN,), subscribes=_BRIDGE_IN),
+    ServiceSpec("car_bridge", "car_bridge.service", default=False, publishes=(SCAN, ODOM), subscribes=_BRIDGE_IN),
     ServiceSpec("replay_bridge", "replay_bridge.service", default=False, publishes=(SCAN,)),
 )
 BY_NAME = {s.name: s for s in SERVICES}

@@ -18,6 +18,7 @@ from schemas.messages import (
     GroundTruth,
     LaserScan,
     MuxStatus,
+    Odometry,
     SafetyStatus,
     ServiceHealth,
     Walls,
@@ -79,11 +80,12 @@ DRIVE_OUT = Topic("drive/out", DriveCommand, 50.0, doc="the mux's winner, to the
 SAFETY_STATUS = Topic("safety/status", SafetyStatus, 40.0, doc="whether and why safety stops the car")
 CONTROLLER_STATE = Topic("controller/state", ControllerState, 40.0, doc="controller mode and errors")
 MUX_STATUS = Topic("mux/status", MuxStatus, 10.0, doc="the mux's winner, its live inputs, the e-stop latch")
+ODOM = Topic("odom", Odometry, 40.0, doc="nav_msgs/Odometry in 2D: the car's own pose estimate (odom frame, drifting) and velocity")
 TRUTH = Topic("sim/truth", GroundTruth, 40.0, doc="the simulator's ground truth (pose, collisions, which input drove)")
 
 TOPICS: tuple[Topic, ...] = (
     SCAN, WALLS, DRIVE_AUTONOMY, DRIVE_SAFETY, DRIVE_TELEOP, DRIVE_ESTOP, DRIVE_OUT,
-    SAFETY_STATUS, CONTROLLER_STATE, MUX_STATUS, TRUTH,
+    SAFETY_STATUS, CONTROLLER_STATE, MUX_STATUS, TRUTH, ODOM,
 )
 
 DRIVE_INPUTS = {"estop": DRIVE_ESTOP, "teleop": DRIVE_TELEOP, "safety": DRIVE_SAFETY, "autonomy": DRIVE_AUTONOMY}

@@ -16,7 +16,7 @@ from typing import Any
 
 from schemas.messages import DriveCommand, Pose
 from schemas.params import SIM_REBUILD, SimParams
-from schemas.topics import DRIVE_OUT, SCAN, TRUTH, alive_key
+from schemas.topics import DRIVE_OUT, ODOM, SCAN, TRUTH, alive_key
 from services.runtime.lockstep import LOCKSTEP_PEERS, WARMUP_GRACE_S, WARMUP_WAIT_S
 from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
@@ -32,6 +32,7 @@ class SimBridge:
         self.sim = make_simulator(params)
         self.scan_out = node.publisher(SCAN)
         self.truth_out = node.publisher(TRUTH)
+        self.odom_out = node.publisher(ODOM)
         self.command: DriveCommand | None = None
         self.command_at = -1e9
         self.sent_at: collections.OrderedDict[int, float] = collections.OrderedDict()
@@ -82,6 +83,7 @@ class SimBridge:
             self.sent_at.popitem(last=False)
         self.scan_out.put(scan)
         self.truth_out.put(truth)
+        self.odom_out.put(self.sim.odometry())
         self.unanswered = (scan, truth)
         return scan
 

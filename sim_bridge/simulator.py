@@ -23,7 +23,7 @@ from dataclasses import replace
 import numpy as np
 
 from schemas import car
-from schemas.messages import GroundTruth, LaserScan, Pose
+from schemas.messages import GroundTruth, LaserScan, Odometry, Pose
 from schemas.params import SimParams
 from schemas.scenario import EndCondition, Obstacle
 from sim_bridge.lidar import LidarProfile, PROFILES, cast_beams, cast_beams_moving
@@ -37,6 +37,14 @@ FOOTPRINT_REAR_M = car.CAR_REAR_OVERHANG_M
 FOOTPRINT_WIDTH_M = 0.2
 MAX_SUBSTEP_M = 0.01
 """Longest move between two collision checks (m): below a 2 cm post's diameter."""
+ODOM_SCALE_SIGMA = 0.02
+"""Wheel odometry's speed scale error (1 sigma, drawn once a run): the VESC turns motor ERPM into
+speed through a gain and a tyre radius that are each known to a few per cent."""
+ODOM_DISTANCE_SIGMA = 0.01
+"""Per-step noise on the distance travelled, as a share of it (wheel slip, ERPM quantisation)."""
+ODOM_HEADING_SIGMA_PER_M = 0.01
+"""Heading noise per metre travelled, rad/m (the racecar's odometry integrates the commanded
+steering angle, no gyro): the odom frame drifts from the map as a real car's does."""
 _SIDE_FAN = np.radians(np.linspace(30.0, 150.0, 241))
 _SIDE_COS, _SIDE_SIN = np.cos(_SIDE_FAN), np.sin(_SIDE_FAN)
 
@@ -53,8 +61,11 @@ class Simulator:
         command_latency: float = car.COMMAND_LATENCY_S,
         side: str = "left",
         end: EndCondition | None = None,
+        odom_noise: bool = True,
     ) -> None:
         self.grid = grid
+        self.odom_noise = odom_noise
+        """Wheel odometry with the ODOM_* errors (False: odometry equals the truth, for tests)."""
         self.lidar = lidar
         self.limits = limits
         self.seed = seed
@@ -92,6 +103,13 @@ class Simulator:
         self._pending: collections.deque[tuple[float, float, float]] = collections.deque()
         self._active = (0.0, self.state.steering)
         self._last_scan: LaserScan | None = None
+        # Wheel odometry: the odom frame starts at the start pose; its own random stream, so the
+        # LiDAR's noise (and every trajectory) is the same with or without it.
+        self._odom_rng = np.random.default_rng([self.seed, 105])
+        self._odom_scale = 1.0 + (self._odom_rng.normal(0.0, ODOM_SCALE_SIGMA) if self.odom_noise else 0.0)
+        self.odom_pose = [0.0, 0.0, 0.0]
+        """Odometry's pose estimate in its odom frame: x, y (m), yaw (rad)."""
+        self._odom_seq = 0
         if self.footprint_hit(self.state):
             raise ValueError(f"start pose ({start.x:.2f}, {start.y:.2f}, {start.yaw:.2f}) puts the car inside {self.footprint_hit(self.state)}")
 
@@ -186,6 +204,7 @@ class Simulator:
         condition is met the car is held still.
         """
         t_end = self.time + dt
+        before = (self.state.x, self.state.y, self.state.yaw)
         speed, steering = clip_command(speed, steering, self.limits)
         self._pending.append((self.time + self.command_latency, speed, steering))
         while self.time < t_end - 1e-12:
@@ -195,8 +214,38 @@ class Simulator:
             nxt = min(t_end, self._pending[0][0]) if self._pending else t_end
             self._move(*self._active, nxt - self.time)
             self.time = nxt
+        self._integrate_odometry(before)
         self.obstacles.update(self.time, self.travelled)
         self._check_end()
+
+    # --- wheel odometry ------------------------------------------------------------------
+
+    def _integrate_odometry(self, before: tuple[float, float, float]) -> None:
+        """Add the step from pose ``before`` to the present one, as the wheels measured it, to the
+        odometry estimate: the displacement in the step's starting frame, with the scale error and
+        the noise, composed onto the estimate."""
+        x0, y0, yaw0 = before
+        s = self.state
+        c, sn = math.cos(yaw0), math.sin(yaw0)
+        fwd = c * (s.x - x0) + sn * (s.y - y0)
+        side = -sn * (s.x - x0) + c * (s.y - y0)
+        dyaw = math.remainder(s.yaw - yaw0, 2.0 * math.pi)
+        dist = math.hypot(fwd, side)
+        if self.odom_noise and dist > 0.0:
+            fwd = fwd * self._odom_scale + self._odom_rng.normal(0.0, ODOM_DISTANCE_SIGMA * dist)
+            dyaw += self._odom_rng.normal(0.0, ODOM_HEADING_SIGMA_PER_M * dist)
+        ox, oy, oyaw = self.odom_pose  # (fwd, side) is in the frame of the step's start heading
+        c, sn = math.cos(oyaw), math.sin(oyaw)
+        self.odom_pose = [ox + c * fwd - sn * side, oy + sn * fwd + c * side, math.remainder(oyaw + dyaw, 2.0 * math.pi)]
+
+    def odometry(self) -> Odometry:
+        """The wheel odometry now: the pose estimate in the odom frame and the rear axle's velocity
+        (forward speed with the odometry's scale error)."""
+        vx, vy, w = self._body_twist()
+        self._odom_seq += 1
+        x, y, yaw = self.odom_pose
+        return Odometry(stamp=self.time, seq=self._odom_seq, x=x, y=y, yaw=yaw, speed=vx * self._odom_scale,
+                        lateral_speed=vy, yaw_rate=w, source="sim")
 
     def _move(self, speed: float, steering: float, dt: float) -> None:
         if dt <= 0:

@@ -7,6 +7,7 @@ on a car) that speaks only the ROS formats: CDR made by rosbags, the exact keys 
 from __future__ import annotations
 
 import json
+import math
 import struct
 import threading
 import time
@@ -17,7 +18,7 @@ import zenoh
 
 from schemas.messages import DriveCommand
 from schemas.params import CarBridgeParams, ParamError
-from schemas.topics import DRIVE_OUT, SCAN
+from schemas.topics import DRIVE_OUT, ODOM, SCAN
 from car_bridge import attachment, keys, ros_msgs
 from car_bridge.gate import CommandWatchdog
 from services.runtime.client import StackClient
@@ -27,7 +28,10 @@ from tests.conftest import free_port, wait_for
 ISSUE_HASHES = {
     "sensor_msgs/msg/LaserScan": "RIHS01_64c191398013af96509d518dac71d5164f9382553fce5c1f8cca5be7924bd828",
     "ackermann_msgs/msg/AckermannDriveStamped": "RIHS01_48ca7612a08d3bb72744fd98b71b7cf2ea24c6ad50fa4e1aa0bbad963c90d8cf",
+    # from an rmw_zenoh key another project recorded: "0/robot1/odom/nav_msgs::msg::dds_::Odometry_/RIHS01_3cc9..."
+    "nav_msgs/msg/Odometry": "RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0",
 }
+"""Hashes taken from outside this project (the issues, other projects' recorded keys)."""
 
 
 # --- formats --------------------------------------------------------------------------------
@@ -433,3 +437,79 @@ def test_the_bridge_clamps_an_absurd_command_and_keeps_feeding_the_car(bridge_wi
     assert wait_for(lambda: len(car.received) > n + 2 and car.received[-1][0].speed == 0.0, 10)
     assert not car.bad
     assert node.health().clamped > 0
+
+
+# --- odometry: nav_msgs/Odometry from the car, CDR written by hand from the .msg definition -----
+
+
+def odometry_cdr(sec: int, nanosec: int, frame_id: str, child: str, position, quaternion, linear, angular) -> bytes:
+    """nav_msgs/msg/Odometry as little-endian plain CDR, field by field from its definition (not
+    from rosbags, not from our encoder): std_msgs/Header (builtin_interfaces/Time: int32 sec,
+    uint32 nanosec; string frame_id), string child_frame_id, PoseWithCovariance (Point x y z,
+    Quaternion x y z w, float64[36]), TwistWithCovariance (Vector3 linear, Vector3 angular,
+    float64[36]). CDR aligns each primitive to its size, counted from after the 4-byte header; a
+    string is a uint32 length including its NUL, then the bytes and the NUL."""
+    body = bytearray()
+
+    def align(n: int) -> None:
+        body.extend(b"\0" * (-len(body) % n))
+
+    def put(fmt: str, *values) -> None:
+        align(struct.calcsize("<" + fmt[-1]))
+        body.extend(struct.pack(fmt, *values))
+
+    def string(text: str) -> None:
+        raw = text.encode() + b"\0"
+        put("<I", len(raw))
+        body.extend(raw)
+
+    put("<i", sec)
+    put("<I", nanosec)
+    string(frame_id)
+    string(child)
+    put("<7d", *position, *quaternion)
+    put("<36d", *([0.0] * 36))
+    put("<6d", *linear, *angular)
+    put("<36d", *([0.0] * 36))
+    return b"\x00\x01\x00\x00" + bytes(body)
+
+
+def test_hand_written_odometry_cdr_decodes_to_our_odometry():
+    yaw = 2.5
+    payload = odometry_cdr(1700000000, 250_000_000, "odom", "base_link", (1.5, -2.0, 0.0),
+                           (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)), (1.2, -0.1, 0.0), (0.0, 0.0, 0.4))
+    odom = ros_msgs.odom_from_cdr(payload, seq=7, source="/vesc/odom")
+    assert (odom.stamp, odom.seq, odom.frame_id, odom.child_frame_id) == (pytest.approx(1700000000.25), 7, "odom", "base_link")
+    assert (odom.x, odom.y, odom.yaw) == (1.5, -2.0, pytest.approx(yaw))
+    assert (odom.speed, odom.lateral_speed, odom.yaw_rate, odom.source) == (1.2, -0.1, 0.4, "/vesc/odom")
+    with pytest.raises(ros_msgs.RosDecodeError, match="not a rotation"):
+        ros_msgs.odom_from_cdr(odometry_cdr(0, 0, "odom", "base_link", (0, 0, 0), (0, 0, 0, 0), (0, 0, 0), (0, 0, 0)), 1)
+    with pytest.raises(ros_msgs.RosDecodeError, match="malformed|contract"):
+        ros_msgs.odom_from_cdr(payload[:60], 1)
+
+
+@pytest.mark.parametrize("backend,params", [
+    ("rmw_zenoh", {}),
+    ("ros2dds", {"namespace": "car1", "drive_topic": "/drive"}),
+])
+def test_the_cars_odometry_crosses_the_bridge_and_garbage_is_counted(bridge_with_car, backend, params):
+    car, node, client = bridge_with_car(backend, **params)
+    odoms = client.tap(ODOM)
+    if backend == "rmw_zenoh":  # a Jazzy car's key, its hash as ROS computes it
+        key = keys.rmw_zenoh_key(0, "/vesc/odom", ros_msgs.ODOMETRY, ISSUE_HASHES[ros_msgs.ODOMETRY])
+    else:
+        key = "car1/vesc/odom"
+    quarter = (0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4))  # yaw +90 degrees
+
+    def sent() -> bool:
+        car.session.put(key, odometry_cdr(12, 500_000_000, "odom", "base_link", (3.0, 4.0, 0.0), quarter, (0.8, 0.0, 0.0), (0.0, 0.0, 0.2)))
+        return odoms.latest is not None
+
+    assert wait_for(sent, 10, interval=0.05), "no odometry crossed the bridge"
+    got = odoms.latest
+    assert (got.x, got.y, got.speed, got.yaw_rate, got.stamp) == (3.0, 4.0, 0.8, 0.2, 12.5)
+    assert got.yaw == pytest.approx(math.pi / 2) and got.source == "/vesc/odom"
+    before = node.health().rejected
+    car.session.put(key, b"\x00\x01\x00\x00garbage")
+    assert wait_for(lambda: node.health().rejected > before, 5), "a malformed odometry message was not counted"
+    assert wait_for(sent, 5, interval=0.05)  # and the bridge carries on
