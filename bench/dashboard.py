@@ -88,17 +88,25 @@ def _loop_latency(client, seconds: float) -> list[float]:
     return list(lat)
 
 
-FOXGLOVE_SUBPROTOCOL = "foxglove.websocket.v1"
+FOXGLOVE_SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
+"""The SDK's server speaks the first (the published protocol, renamed); older servers the second."""
 
 
 def _watch_foxglove(url: str, stop: threading.Event, counts: dict) -> None:
     """A Foxglove WebSocket client from the protocol's spec: subscribe to every advertised channel
-    and read everything until ``stop``; counts messages and bytes."""
-    import json
-
+    and read everything until ``stop``; counts messages and bytes (or the error that stopped it)."""
     from websockets.sync.client import connect
 
-    with connect(url, subprotocols=[FOXGLOVE_SUBPROTOCOL], max_size=None, open_timeout=10) as ws:
+    try:
+        _read_foxglove(connect(url, subprotocols=FOXGLOVE_SUBPROTOCOLS, max_size=None, open_timeout=10), stop, counts)
+    except Exception as exc:  # reported with the figures: a benchmark without its client must say so
+        counts["error"] = f"{type(exc).__name__}: {exc}"
+
+
+def _read_foxglove(ws, stop: threading.Event, counts: dict) -> None:
+    import json
+
+    with ws:
         next_id = 1
         while not stop.is_set():
             try:
@@ -165,7 +173,7 @@ def bench_stack(seconds: float, browsers: int) -> dict:
             time.sleep(3.0)  # warm up
             lat = _loop_latency(client, seconds)
             results[label] = {"browsers": watching, **percentiles_ms(lat), "rate_hz": len(lat) / seconds}
-            if watched:
+            if "foxglove" in names:
                 results[label]["foxglove"] = dict(watched)
         finally:
             watch_stop.set()
@@ -194,8 +202,10 @@ def main(argv: list[str] | None = None) -> int:
     if not args.skip_stack:
         figures["stack"] = bench_stack(args.seconds, args.browsers)
         for label, s in figures["stack"].items():
-            watchers = (f"Foxglove client on {s['foxglove'].get('channels', 0)} channels, {s['foxglove'].get('messages', 0)} messages"
-                        if "foxglove" in s else f"{s['browsers']} browsers")
+            fox = s.get("foxglove", {})
+            watchers = (f"Foxglove client FAILED: {fox['error']}" if "error" in fox else
+                        f"Foxglove client on {fox.get('channels', 0)} channels, {fox.get('messages', 0)} messages, {fox.get('bytes', 0) / 1e6:.1f} MB"
+                        if fox else f"{s['browsers']} browsers")
             print(f"control loop scan -> drive/out, {label} ({watchers}): n {s['n']}, {s['rate_hz']:.1f} Hz, "
                   f"p50 {s['p50_ms']:.2f} ms, p99 {s['p99_ms']:.2f} ms, max {s['max_ms']:.2f} ms")
     write_json(args.json, figures)

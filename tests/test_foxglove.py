@@ -361,3 +361,16 @@ def test_under_the_acl_foxglove_has_the_dashboards_rights(tmp_path):
         if fox is not None:
             fox.close()
         launcher.stop()
+
+
+def test_the_server_listener_answers_every_callback_the_sdk_makes():
+    """The SDK calls each ServerListener method it knows (on_unsubscribe when a client leaves);
+    one missing was an AttributeError in the SDK's thread on every disconnect."""
+    from foxglove.websocket import ServerListener
+
+    from services.foxglove.service import FoxgloveBridge
+
+    callbacks = [m for m in dir(ServerListener) if m.startswith("on_")]
+    assert "on_unsubscribe" in callbacks
+    assert all(callable(getattr(FoxgloveBridge, m, None)) for m in callbacks)
+    assert ServerListener in FoxgloveBridge.__mro__

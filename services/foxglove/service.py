@@ -28,7 +28,7 @@ from typing import Any
 import foxglove
 import zenoh
 from foxglove import Parameter, ParameterType, Schema, Service, ServiceSchema, StatusLevel
-from foxglove.websocket import Capability
+from foxglove.websocket import Capability, ServerListener
 
 from schemas.codec import DecodeError
 from schemas.messages import DriveCommand, ParamReply
@@ -81,8 +81,11 @@ def from_parameter(value: Any, current: Any) -> Any:
     return value
 
 
-class FoxgloveBridge(Observer[FoxgloveParams]):
-    """Foxglove's WebSocket server (services/runtime/observer.py: ``run()``, ``params``, ``stop_event``, ``close()``)."""
+class FoxgloveBridge(Observer[FoxgloveParams], ServerListener):
+    """Foxglove's WebSocket server (services/runtime/observer.py: ``run()``, ``params``, ``stop_event``, ``close()``).
+
+    It is the SDK's server listener too, and subclasses ``ServerListener`` so that every callback
+    the SDK may make has a body (the SDK calls e.g. ``on_unsubscribe`` when a client leaves)."""
 
     def __init__(self, settings: ZenohSettings, params: FoxgloveParams | None = None) -> None:
         super().__init__("foxglove", settings, params or FoxgloveParams())
