@@ -158,23 +158,22 @@ class RmwZenohLink(CarLink):
         self._chosen = ""
         self.poll()
 
+    def _sequence(self, sample: zenoh.Sample, what: str) -> int | None:
+        """rmw_zenoh's sequence number from the sample's attachment; None without a usable one."""
+        if sample.attachment is None:
+            return None
+        try:
+            seq = attachment.decode(sample.attachment.to_bytes()).sequence
+        except ValueError as exc:
+            self.on_error(f"car {what} attachment: {exc}")
+            return None
+        return seq if seq >= 0 else None
+
     def _on_scan_sample(self, sample: zenoh.Sample) -> None:
-        seq = None
-        if sample.attachment is not None:
-            try:
-                seq = attachment.decode(sample.attachment.to_bytes()).sequence
-            except ValueError as exc:
-                self.on_error(f"car scan attachment: {exc}")
-        self._handle_scan_payload(sample.payload.to_bytes(), seq if seq is not None and seq >= 0 else None)
+        self._handle_scan_payload(sample.payload.to_bytes(), self._sequence(sample, "scan"))
 
     def _on_odom_sample(self, sample: zenoh.Sample) -> None:
-        seq = None
-        if sample.attachment is not None:
-            try:
-                seq = attachment.decode(sample.attachment.to_bytes()).sequence
-            except ValueError as exc:
-                self.on_error(f"car odometry attachment: {exc}")
-        self._handle_odom_payload(sample.payload.to_bytes(), seq if seq is not None and seq >= 0 else None)
+        self._handle_odom_payload(sample.payload.to_bytes(), self._sequence(sample, "odometry"))
 
     def _on_token(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
