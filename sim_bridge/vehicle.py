@@ -21,6 +21,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
+
 from schemas import car
 
 
@@ -165,37 +167,93 @@ def step(state: VehicleState, speed_cmd: float, steering_cmd: float, dt: float, 
     return VehicleState(x=x, y=y, yaw=wrap_angle(yaw), speed=speed, steering=steering)
 
 
-def _accel_limit(v: float, a: float, t: Tyres, limits: VehicleLimits) -> float:
-    """The motor cannot deliver max_accel above v_switch (wheel spin / power): it falls as
-    max_accel * v_switch / v there (CommonRoad's acceleration constraint), on |speed| growing."""
-    if a * v > 0.0 and abs(v) > t.v_switch:
-        cap = limits.max_accel * t.v_switch / abs(v)
-        return max(-cap, min(cap, a))
-    return a
+@numba.njit(cache=True, nogil=True)
+def _approach(v: float, target: float, dt: float, max_accel: float, max_decel: float) -> float:
+    """``approach_speed`` for the compiled single-track loop (the same arithmetic)."""
+    if v == target:
+        return v
+    if (v > 0.0 and target < v) or (v < 0.0 and target > v):  # braking first
+        stop_at = target if target * v > 0.0 else 0.0
+        dv = max_decel * dt
+        if abs(v - stop_at) > dv:
+            return v - math.copysign(dv, v)
+        dt -= abs(v - stop_at) / max_decel if math.isfinite(max_decel) else 0.0
+        v = stop_at
+        if v == target or dt <= 0.0:
+            return v
+    dv = max_accel * dt
+    return min(max(target, v - dv), v + dv)
 
 
-def _kinematic_slip(steering: float, t: Tyres) -> float:
-    return math.atan(math.tan(steering) * t.lr / (t.lf + t.lr))
-
-
-def _st_rates(X: float, Y: float, v: float, yaw: float, r: float, beta: float, delta: float, a: float,
-              t: Tyres) -> tuple[float, float, float, float]:
+@numba.njit(cache=True, nogil=True)
+def _st_rates(v: float, yaw: float, r: float, beta: float, delta: float, a: float,
+              mu: float, C_Sf: float, C_Sr: float, lf: float, lr: float, h: float, m: float, I: float) -> tuple:
     """d/dt of (X, Y, yaw rate, slip) of the dynamic single track at CG speed v > 0, with steering
     delta and longitudinal acceleration a held over the step. Tyre forces: front
     mu C_Sf (m g lr / l - m a h / l) alpha_f, rear mu C_Sr (m g lf / l + m a h / l) alpha_r,
     alpha_f = delta - beta - lf r / v, alpha_r = -beta + lr r / v."""
-    l = t.lf + t.lr
-    load_f = G * t.lr - a * t.h  # axle load / (m / l)
-    load_r = G * t.lf + a * t.h
-    kf = t.mu * t.C_Sf * load_f  # front force = m / l * kf * alpha_f
-    kr = t.mu * t.C_Sr * load_r
-    alpha_f = delta - beta - t.lf * r / v
-    alpha_r = -beta + t.lr * r / v
-    ff = t.m / l * kf * alpha_f
-    fr = t.m / l * kr * alpha_r
-    r_dot = (t.lf * ff - t.lr * fr) / t.I
-    beta_dot = (ff + fr) / (t.m * v) - r
+    l = lf + lr
+    kf = mu * C_Sf * (G * lr - a * h)  # front force = m / l * kf * alpha_f (axle load / (m / l))
+    kr = mu * C_Sr * (G * lf + a * h)
+    ff = m / l * kf * (delta - beta - lf * r / v)
+    fr = m / l * kr * (-beta + lr * r / v)
+    r_dot = (lf * ff - lr * fr) / I
+    beta_dot = (ff + fr) / (m * v) - r
     return v * math.cos(yaw + beta), v * math.sin(yaw + beta), r_dot, beta_dot
+
+
+@numba.njit(cache=True, nogil=True)
+def _kinematic_rates(v: float, yaw: float, delta: float, lf: float, lr: float) -> tuple:
+    """d/dt of (X, Y, yaw) of the kinematic single track about the CG (slip from the steering)."""
+    b = math.atan(math.tan(delta) * lr / (lf + lr))
+    return v * math.cos(yaw + b), v * math.sin(yaw + b), v * math.cos(b) * math.tan(delta) / (lf + lr)
+
+
+@numba.njit(cache=True, nogil=True)
+def _single_track_steps(n: int, h: float, X: float, Y: float, yaw: float, v: float, delta: float, r: float, beta: float,
+                        target_v: float, target_d: float, max_accel: float, max_decel: float, max_steering_rate: float,
+                        mu: float, C_Sf: float, C_Sr: float, lf: float, lr: float, hcg: float, m: float, I: float,
+                        v_switch: float) -> tuple:
+    """``n`` fixed steps of ``h`` s: the actuators move toward the target within their limits, then
+    RK4 on the dynamic model, or on the kinematic single track below KINEMATIC_BELOW_MPS.
+    Compiled: the model takes ten RK4 steps per 10 ms, which in Python cost more than a scan."""
+    ds = max_steering_rate * h
+    for _ in range(n):
+        v_next = _approach(v, target_v, h, max_accel, max_decel)
+        a = (v_next - v) / h
+        if a * v > 0.0 and abs(v) > v_switch:  # the motor's limit above v_switch (CommonRoad)
+            cap = max_accel * v_switch / abs(v)
+            a = max(-cap, min(cap, a))
+        d_next = min(max(target_d, delta - ds), delta + ds)
+        sv = (d_next - delta) / h
+        if v < KINEMATIC_BELOW_MPS:
+            k1 = _kinematic_rates(v, yaw, delta, lf, lr)
+            k2 = _kinematic_rates(v + a * h / 2, yaw + h / 2 * k1[2], delta + sv * h / 2, lf, lr)
+            k3 = _kinematic_rates(v + a * h / 2, yaw + h / 2 * k2[2], delta + sv * h / 2, lf, lr)
+            k4 = _kinematic_rates(v + a * h, yaw + h * k3[2], delta + sv * h, lf, lr)
+            X += h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+            Y += h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+            yaw += h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+            v, delta = v + a * h, d_next
+            beta = math.atan(math.tan(delta) * lr / (lf + lr))
+            r = v * math.cos(beta) * math.tan(delta) / (lf + lr)
+        else:
+            # state (X, Y, yaw, r, beta); speed and steering follow the actuators within the step
+            p1 = _st_rates(v, yaw, r, beta, delta, a, mu, C_Sf, C_Sr, lf, lr, hcg, m, I)
+            y2, r2, b2 = yaw + h / 2 * r, r + h / 2 * p1[2], beta + h / 2 * p1[3]
+            p2 = _st_rates(v + a * h / 2, y2, r2, b2, delta + sv * h / 2, a, mu, C_Sf, C_Sr, lf, lr, hcg, m, I)
+            y3, r3, b3 = yaw + h / 2 * r2, r + h / 2 * p2[2], beta + h / 2 * p2[3]
+            p3 = _st_rates(v + a * h / 2, y3, r3, b3, delta + sv * h / 2, a, mu, C_Sf, C_Sr, lf, lr, hcg, m, I)
+            y4, r4, b4 = yaw + h * r3, r + h * p3[2], beta + h * p3[3]
+            p4 = _st_rates(v + a * h, y4, r4, b4, delta + sv * h, a, mu, C_Sf, C_Sr, lf, lr, hcg, m, I)
+            X += h / 6 * (p1[0] + 2 * p2[0] + 2 * p3[0] + p4[0])
+            Y += h / 6 * (p1[1] + 2 * p2[1] + 2 * p3[1] + p4[1])
+            yaw += h / 6 * (r + 2 * r2 + 2 * r3 + r4)
+            r, beta = r + h / 6 * (p1[2] + 2 * p2[2] + 2 * p3[2] + p4[2]), beta + h / 6 * (p1[3] + 2 * p2[3] + 2 * p3[3] + p4[3])
+            v, delta = v + a * h, d_next
+        if v == target_v or abs(v - target_v) < 1e-12:
+            v = target_v
+    return X, Y, yaw, v, delta, r, beta
 
 
 def step_single_track(state: VehicleState, speed_cmd: float, steering_cmd: float, dt: float,
@@ -204,51 +262,17 @@ def step_single_track(state: VehicleState, speed_cmd: float, steering_cmd: float
     the actuators move speed and steering toward it within the motor, brake and steering-rate
     limits (as the kinematic model's do), giving the acceleration and steering rate held over the
     step; then RK4 on the dynamic model, or the kinematic single track below
-    ``KINEMATIC_BELOW_MPS``."""
+    ``KINEMATIC_BELOW_MPS`` (``_single_track_steps``, compiled)."""
     t = limits.tyres
     if t is None:
         raise ValueError("the single_track model needs tyre data (VehicleLimits.tyres)")
-    l = t.lf + t.lr
     target_v, target_d = clip_command(speed_cmd, steering_cmd, limits)
     n = max(1, int(math.ceil(dt / ST_STEP_S - 1e-9)))
-    h = dt / n
-    v, delta, yaw, r, beta = state.speed, state.steering, state.yaw, state.yaw_rate, state.slip
-    X = state.x + t.lr * math.cos(yaw)
-    Y = state.y + t.lr * math.sin(yaw)
-    ds = limits.max_steering_rate * h
-    for _ in range(n):
-        v_next = approach_speed(v, target_v, h, limits)
-        a = _accel_limit(v, (v_next - v) / h, t, limits)
-        d_next = min(max(target_d, delta - ds), delta + ds)
-        sv = (d_next - delta) / h
-        if v < KINEMATIC_BELOW_MPS:
-            # kinematic single track about the CG: slip from the steering, yaw rate v cos(beta) tan(delta) / l
-            def f(vv: float, yy: float, dd: float) -> tuple[float, float, float]:
-                b = _kinematic_slip(dd, t)
-                return vv * math.cos(yy + b), vv * math.sin(yy + b), vv * math.cos(b) * math.tan(dd) / l
-            k1 = f(v, yaw, delta)
-            k2 = f(v + a * h / 2, yaw + h / 2 * k1[2], delta + sv * h / 2)
-            k3 = f(v + a * h / 2, yaw + h / 2 * k2[2], delta + sv * h / 2)
-            k4 = f(v + a * h, yaw + h * k3[2], delta + sv * h)
-            X += h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-            Y += h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-            yaw += h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
-            v, delta = v + a * h, d_next
-            beta = _kinematic_slip(delta, t)
-            r = v * math.cos(beta) * math.tan(delta) / l
-        else:
-            def g(i: float, s: tuple[float, float, float, float, float]) -> tuple[float, ...]:
-                xx, yy, yw, rr, bb = s
-                dX, dY, dr, db = _st_rates(xx, yy, v + a * i, yw, rr, bb, delta + sv * i, a, t)
-                return dX, dY, rr, dr, db
-            s0 = (X, Y, yaw, r, beta)
-            k1 = g(0.0, s0)
-            k2 = g(h / 2, tuple(s0[j] + h / 2 * k1[j] for j in range(5)))
-            k3 = g(h / 2, tuple(s0[j] + h / 2 * k2[j] for j in range(5)))
-            k4 = g(h, tuple(s0[j] + h * k3[j] for j in range(5)))
-            X, Y, yaw, r, beta = (s0[j] + h / 6 * (k1[j] + 2 * k2[j] + 2 * k3[j] + k4[j]) for j in range(5))
-            v, delta = v + a * h, d_next
-        if v == target_v or abs(v - target_v) < 1e-12:
-            v = target_v
+    yaw = float(state.yaw)
+    values = (state.x + t.lr * math.cos(yaw), state.y + t.lr * math.sin(yaw), yaw, state.speed, state.steering, state.yaw_rate,
+              state.slip, target_v, target_d, limits.max_accel, limits.max_decel, limits.max_steering_rate,
+              t.mu, t.C_Sf, t.C_Sr, t.lf, t.lr, t.h, t.m, t.I, t.v_switch)
+    # all floats: an int (a yaw of 0) would make numba compile a second specialisation
+    X, Y, yaw, v, delta, r, beta = _single_track_steps(n, dt / n, *(float(x) for x in values))
     return VehicleState(x=X - t.lr * math.cos(yaw), y=Y - t.lr * math.sin(yaw), yaw=wrap_angle(yaw), speed=v,
                         steering=delta, yaw_rate=r, slip=beta)
