@@ -134,7 +134,17 @@ def test_up_runs_the_foxglove_service_only_when_asked(monkeypatch, capsys):
 
 class FoxgloveClient:
     def __init__(self, url: str) -> None:
-        self.ws = websockets_sync.connect(url, subprotocols=[SUBPROTOCOL], max_size=None, open_timeout=10)
+        # The service's liveliness token (its Node) comes a moment before its WebSocket server
+        # binds: a refused connection within that moment is retried, not a failure.
+        deadline = time.monotonic() + 15.0
+        while True:
+            try:
+                self.ws = websockets_sync.connect(url, subprotocols=[SUBPROTOCOL], max_size=None, open_timeout=10)
+                break
+            except ConnectionRefusedError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.1)
         assert self.ws.subprotocol == SUBPROTOCOL
         self.server_info: dict | None = None
         self.channels: dict[str, dict] = {}
