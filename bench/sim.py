@@ -135,6 +135,31 @@ def bench_step(seed: int, steps: int = 400) -> dict:
     return {"steps": steps, "steps_per_s": steps / sum(times), "median_ms": float(np.median(times)) * 1e3}
 
 
+def bench_advance(seed: int, steps: int = 400) -> dict:
+    """``Simulator.advance`` alone (1/40 s: the command latency queue, sub-steps, the footprint
+    check, wheel odometry) on lap_26m's ring, per vehicle model and speed; the car restarts on a
+    collision (the command is straight ahead, the ring's walls stop it now and then)."""
+    from schemas.params import SimParams
+    from sim_bridge import scenarios
+    from sim_bridge.simulator import make_simulator
+
+    base = scenarios.sim_params(scenarios.load("lap_26m"))
+    out = {}
+    for model, profile in (("kinematic", "racecar"), ("single_track", "f1tenth")):
+        for speed in (1.0, 4.0):
+            sim = make_simulator(SimParams(**{**base.model_dump(), "vehicle_model": model, "vehicle_profile": profile, "seed": seed}))
+            sim.advance(speed, 0.0, 0.025)  # compiled or loaded
+            times = []
+            for _ in range(steps):
+                t = time.perf_counter()
+                sim.advance(speed, 0.0, 0.025)
+                times.append(time.perf_counter() - t)
+                if sim.collided:
+                    sim.reset(sim.start)
+            out[f"{model}_{speed:g}mps_us"] = float(np.median(times)) * 1e6
+    return out
+
+
 def bench_lockstep(name: str, stack: bool, endpoint: str | None) -> dict:
     """Scans per second of whole lockstep runs (simulator + perception + controller + safety + mux)."""
     from sim_bridge import scenarios
@@ -188,9 +213,11 @@ def main(argv: list[str] | None = None) -> int:
     step = bench_step(args.seed)
     print(f"simulator step (advance 1/40 s + 1081-beam scan + ground truth), building_31 default start: "
           f"{step['steps_per_s']:.0f} steps/s, median {step['median_ms']:.3f} ms", flush=True)
+    advance = bench_advance(args.seed)
+    print("Simulator.advance (1/40 s), median us: " + ", ".join(f"{k[:-3]} {v:.1f}" for k, v in advance.items()), flush=True)
     lockstep = bench_lockstep(args.lockstep, args.stack, args.endpoint) if args.lockstep else {}
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"benchmark": "sim", "lidar": "ust10lx", "method": "numba sphere tracing + exact cell walk",
-                       "maps": results, "step": step, "lockstep": lockstep}, f, indent=2)
+                       "maps": results, "step": step, "advance": advance, "lockstep": lockstep}, f, indent=2)
     return 0
