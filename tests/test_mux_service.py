@@ -249,9 +249,11 @@ def test_each_decision_goes_out_once_and_is_repeated_only_as_a_keep_alive(mux_st
     assert distinct >= 20, f"only {distinct} commands in 3 s"
     repeats = len(seqs) - distinct
     assert repeats <= distinct // 2, f"{repeats} repeats for {distinct} commands: the timer re-sends decisions that just went out"
+    time.sleep(0.03)  # what was in flight when the feeder stopped has arrived
+    last = [m for m in out.messages() if m.source == "autonomy"][-1].seq
     quiet = time.monotonic()
-    time.sleep(0.15)  # autonomy times out after 0.2 s; until then its last command is repeated
-    kept = [m for m in after(out, quiet) if m.seq == seqs[-1]]
+    time.sleep(0.12)  # autonomy times out after 0.2 s; until then its last command is repeated
+    kept = [m for m in after(out, quiet) if m.seq == last]
     assert kept, "the last decision was not repeated as a keep-alive while the inputs were silent"
 
 

@@ -166,5 +166,6 @@ def test_perception_controller_and_safety_run_on_a_real_corridor_log(stack_facto
     assert len(found) >= 0.8 * len(walls.samples), "perception found no walls in a corridor"
     sides = [w for w in walls.messages() if w.left is not None or w.right is not None]
     assert len(sides) >= 0.5 * len(walls.samples)
-    assert {c.seq for c in autonomy.messages()} <= {s.seq for s in got} | {w.seq for w in walls.messages()}
+    first = min(s.seq for s in got)  # the taps' subscriptions reach the stack one after another
+    assert {c.seq for c in autonomy.messages() if c.seq >= first} <= {s.seq for s in got} | {w.seq for w in walls.messages()}
     assert all(abs(c.steering_angle) <= 0.34 + 1e-9 for c in autonomy.messages())

@@ -116,9 +116,9 @@ def test_trials_rank_by_mean_score_then_time():
     assert core.counted([slow, failed, cut]) == [slow, failed] and core.interrupted([slow, failed, cut]) == [cut]
 
 
-def _trial_states(db: Path) -> list[str]:
-    """The states of the study's trials, read from Optuna's SQLite schema without writing; [] while
-    the file or its tables are not there yet."""
+def _trial_states(db: Path) -> list[tuple[str, int]]:
+    """(state, number of sampled parameters) of the study's trials, read from Optuna's SQLite
+    schema without writing; [] while the file or its tables are not there yet."""
     import sqlite3
 
     if not db.exists():
@@ -128,7 +128,8 @@ def _trial_states(db: Path) -> list[str]:
     except sqlite3.Error:
         return []
     try:
-        return [row[0] for row in connection.execute("SELECT state FROM trials")]
+        return [(row[0], row[1]) for row in connection.execute(
+            "SELECT t.state, (SELECT COUNT(*) FROM trial_params p WHERE p.trial_id = t.trial_id) FROM trials t")]
     except sqlite3.Error:
         return []
     finally:
@@ -210,9 +211,9 @@ def test_ctrl_c_stops_cleanly_and_the_study_resumes(tmp_path, tiny):
     done = 0
     while time.monotonic() < deadline and proc.poll() is None:
         states = _trial_states(out / "study.db")  # read-only: the test must not take the workers' lock
-        done = states.count("COMPLETE")
-        if done >= 1 and "RUNNING" in states:
-            break  # stop it in the middle of a trial
+        done = sum(state == "COMPLETE" for state, _ in states)
+        if done >= 1 and any(state == "RUNNING" and sampled for state, sampled in states):
+            break  # stop it in the middle of a trial whose parameters are drawn
         time.sleep(0.1)
     assert done >= 1, "no trial finished within 180 s"
     assert proc.poll() is None, "the study ended before it could be interrupted"
@@ -230,8 +231,9 @@ def test_ctrl_c_stops_cleanly_and_the_study_resumes(tmp_path, tiny):
     after = _study(storage).trials
     kept = [(t.number, t.params) for t in core.counted(after)]
     assert len(kept) == 5 and kept[:len(first)] == first  # the same study, continued to its target
-    for t in cut:  # a trial cut short by Ctrl-C is run again
-        assert t.params in [p for _, p in kept], t.number
+    for t in cut:  # a trial cut short by Ctrl-C is run again (one cut before drawing any has nothing to repeat)
+        if t.params:
+            assert t.params in [p for _, p in kept], t.number
 
 
 def test_apply_pushes_the_preset_and_stops_at_a_refused_value(stack_factory, tmp_path, capsys):
