@@ -185,7 +185,8 @@ def test_same_topology_as_plain_processes_drives_the_car(compose, tmp_path):
             assert watcher.wait_alive(CONTROL_PATH, timeout=60) == [], [open(tmp_path / f"{n}.log").read()[-1500:] for n in CONTROL_PATH]
             truth, status = watcher.tap(TRUTH), watcher.tap(MUX_STATUS)
             assert wait_for(lambda: truth.latest is not None and truth.latest.speed > 0.5, timeout=40), "the car never drove"
-            assert status.latest is not None and status.latest.winner == "autonomy", status.latest
+            # mux/status is 10 Hz and its tap reaches the router after the truth tap: wait for it too
+            assert wait_for(lambda: status.latest is not None and status.latest.winner == "autonomy", timeout=10), status.latest
             assert not any(t.collision for t in truth.messages())
             for name, health in watcher.health().items():
                 assert health.rejected == 0, (name, health.last_error)
