@@ -23,6 +23,13 @@ pip_quiet() {
   { .venv/bin/python -m pip --disable-pip-version-check -q "$@" 2>&1 1>&3 3>&- | { grep -v "$IGNORED" || true; } >&2; } 3>&1
 }
 
+# apt-get -qq still has debconf say "delaying package configuration, since apt-utils is not installed"
+# on a minimal Debian: about the machine's packaging, not this install. Errors are shown.
+APT_IGNORED="^debconf: delaying package configuration, since apt-utils is not installed\$"
+apt_quiet() {
+  { DEBIAN_FRONTEND=noninteractive apt-get -qq "$@" 2>&1 1>/dev/null | { grep -v "$APT_IGNORED" || true; } >&2; }
+}
+
 want=base
 [ "${1:-}" = "--test" ] && want=test
 stamp=.venv/.wallfollow-installed
@@ -44,7 +51,7 @@ fi
 if [ "$want" = test ] && ! ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1; then
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
     echo "installing postgresql for the distributed tune test (apt-get)"
-    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql >/dev/null) \
+    (apt_quiet update && apt_quiet install -y postgresql) \
       || echo "postgresql could not be installed: the PostgreSQL tune test will be skipped" >&2
   else
     echo "postgresql not found and not root: the PostgreSQL tune test will be skipped" >&2
@@ -53,7 +60,7 @@ fi
 if [ "$want" = test ] && ! command -v chromium >/dev/null 2>&1; then
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
     echo "installing chromium for the browser tests (apt-get)"
-    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) \
+    (apt_quiet update && apt_quiet install -y chromium) \
       || echo "chromium could not be installed: browser tests will be skipped" >&2
   else
     echo "chromium not found and not root: browser tests will be skipped" >&2
