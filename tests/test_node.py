@@ -224,3 +224,42 @@ def test_replace_handler_taps_a_subscription(session) -> None:
             node.replace_handler(SCAN, lambda m: None)
     finally:
         node.close()
+
+
+def _alive(session, car: str, name: str) -> bool:
+    return any(True for _ in session.liveliness().get(alive_key(car, name), timeout=1.0))
+
+
+def test_a_node_made_with_announce_false_is_alive_only_once_it_announces(session) -> None:
+    """An observer is not "alive" while its web server is still to start: the token waits for
+    ``announce()`` (Observer.run), so whoever waits for alive/dashboard finds the page answering."""
+    node = Node("n_later", PORTLESS, session=session, announce=False)
+    try:
+        assert not _alive(session, node.car, "n_later")
+        node.announce()
+        node.announce()  # a second call declares nothing more
+        assert wait_for(lambda: _alive(session, node.car, "n_later"), timeout=5.0)
+    finally:
+        node.close()
+    assert wait_for(lambda: not _alive(session, node.car, "n_later"), timeout=5.0)
+
+
+def test_an_observer_announces_when_it_serves_not_when_it_is_made(session, monkeypatch) -> None:
+    from services.runtime import observer
+
+    made: list[Node] = []
+    real_node = observer.Node
+
+    def node_on_session(name, settings, params, announce=True):
+        made.append(real_node(name, settings, params, session=session, announce=announce))
+        return made[-1]
+
+    monkeypatch.setattr(observer, "Node", node_on_session)
+    monkeypatch.setattr(observer.os, "nice", lambda n: 0)
+    obs = observer.Observer("n_observer", PORTLESS, None)
+    assert not _alive(session, obs.car, "n_observer")
+    obs.stop_event.set()  # run() serves until the stop event: announce, then close at once
+    seen = []
+    obs.node.announce, real_announce = (lambda: (seen.append(True), real_announce())), obs.node.announce
+    obs.run()
+    assert seen == [True]

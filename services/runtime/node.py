@@ -117,10 +117,13 @@ class Node(Generic[P]):
             undeclares what the Node declared and leaves the session open. Several Nodes may share
             one, e.g. in a test, where samples between them are delivered in the process, no port
             needed (``ZenohSettings(connect=[], listen=[])`` opens none).
+        announce: Declare the liveliness token ``alive/<name>`` now. False for a service that is
+            not ready to serve once its Node exists (an observer whose web server is still to
+            start): it calls :meth:`announce` when it is, so "alive" always means "answering".
     """
 
     def __init__(self, name: str, settings: ZenohSettings, params: P | None = None,
-                 session: zenoh.Session | None = None) -> None:
+                 session: zenoh.Session | None = None, announce: bool = True) -> None:
         self.name = name
         self.car = settings.car
         self.settings = settings
@@ -186,7 +189,9 @@ class Node(Generic[P]):
         """With WF_TRACE_DIR set: (topic, seq, arrived, started, done) in monotonic seconds for every
         handled message, written to <dir>/<name>.json at close (``wallfollow bench latency``'s
         per-hop breakdown; CLOCK_MONOTONIC is shared by the processes of one host)."""
-        self._token = self.session.liveliness().declare_token(alive_key(self.car, name))
+        self._token = None
+        if announce:
+            self.announce()
         watch = supervision.watch_launcher(self.session, self.stop_event, self.log)  # stop when our launcher is gone
         if watch is not None:
             self._declared.append(watch)
@@ -335,6 +340,11 @@ class Node(Generic[P]):
         timer = _Timer(period, fn, time.monotonic() + period)
         self._timers.append(timer)
         return timer
+
+    def announce(self) -> None:
+        """Declare this service alive (``alive/<name>``); a second call does nothing."""
+        if self._token is None:
+            self._token = self.session.liveliness().declare_token(alive_key(self.car, self.name))
 
     def log(self, text: str) -> None:
         """Print one line prefixed with the service's name.
@@ -486,7 +496,8 @@ class Node(Generic[P]):
             self._write_trace()
         self.stop_event.set()
         try:
-            self._token.undeclare()
+            if self._token is not None:
+                self._token.undeclare()
             if not self._owns_session:
                 for d in self._declared:
                     try:

@@ -28,14 +28,15 @@ class Observer(Generic[P]):
 
     A subclass appends its worker threads to ``threads``, sets ``server`` (anything with a
     ``stop()``) and ``banner`` (the line ``run`` logs), and may override ``wake`` to unblock its
-    workers when it stops."""
+    workers when it stops. The observer's liveliness token is declared only when ``run()`` starts
+    serving, after the subclass has made its server: ``alive`` means the page answers."""
 
     def __init__(self, name: str, settings: ZenohSettings, params: P) -> None:
         try:
             os.nice(NICENESS)
         except OSError:
             pass
-        self.node: Node[P] = Node(name, settings, params)
+        self.node: Node[P] = Node(name, settings, params, announce=False)  # alive once run() serves
         self.car = self.node.car
         self.stop_event = self.node.stop_event
         self.threads: list[threading.Thread] = []
@@ -54,6 +55,7 @@ class Observer(Generic[P]):
         self.node.log(self.banner)
         for t in self.threads:
             t.start()
+        self.node.announce()  # the server listens (the subclass made it) and the workers run
         try:
             self.node.run()
         finally:
