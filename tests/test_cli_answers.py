@@ -296,3 +296,19 @@ def test_a_fresh_setup_prints_nothing_and_run_after_test_installs_nothing(tmp_pa
     assert (repo / ".venv/.wallfollow-installed").read_text() == stamp
     done = subprocess.run([str(repo / ".venv/bin/wallfollow"), "--help"], capture_output=True, text=True, env=env, timeout=120)
     assert done.returncode == 0 and "params" in done.stdout, done.stdout + done.stderr  # the installed command runs
+
+
+def test_status_rows_name_what_is_missing_silent_or_gone():
+    """The state column, on what the client saw: a control-path service that is not on the network
+    is listed as missing (the bridges as one 'bridge' row), alive without a beat is silent."""
+    from types import SimpleNamespace
+
+    from schemas.services import ANSWERING
+    from wallfollow.cli import status_rows
+
+    beat = SimpleNamespace(last_error="")
+    rows = {name: state for name, state, _ in status_rows(["perception", "mux", "car_bridge"], {"perception": beat, "safety": beat})}
+    assert rows["perception"] == "ok" and rows["mux"] == "silent" and rows["safety"] == "gone" and rows["car_bridge"] == "silent"
+    assert {n for n, s in rows.items() if s == "missing"} == set(ANSWERING) - {"perception", "mux", "safety"}
+    assert "bridge" not in rows  # the car bridge is there
+    assert ("bridge", "missing", None) in status_rows(["perception"], {})

@@ -205,23 +205,52 @@ def cmd_params(args: argparse.Namespace) -> int:
     return {rt.REFUSED: EXIT_REFUSED, rt.NOT_RUNNING: EXIT_NOT_RUNNING}.get(answer.outcome, EXIT_NO_ANSWER)
 
 
+STATUS_STATES = {
+    "ok": "alive and beating",
+    "silent": "alive, but no health beat within the wait (stalled or overloaded)",
+    "gone": "a health beat came, but its liveliness token is gone (it just stopped)",
+    "missing": "on the control path, but not on the network (for the bridges: none of them is)",
+}
+"""What ``wallfollow status``'s state column says."""
+
+
+def status_rows(alive: list[str], health: dict) -> list[tuple[str, str, object]]:
+    """(service, state, health or None) for ``wallfollow status``: every service seen, plus every
+    control-path service that is not (one row "bridge" when no bridge is), sorted by name."""
+    from schemas.services import ANSWERING, BRIDGES
+
+    rows = []
+    for name in sorted(set(alive) | set(health)):
+        state = ("ok" if name in health else "silent") if name in alive else "gone"
+        rows.append((name, state, health.get(name)))
+    seen = set(alive) | set(health)
+    rows += [(name, "missing", None) for name in ANSWERING if name not in seen]
+    if not seen & set(BRIDGES.values()):
+        rows.append(("bridge", "missing", None))
+    return rows
+
+
 def cmd_status(args: argparse.Namespace) -> int:
     with _observer(args) as client:
         time.sleep(args.wait)
         alive = client.alive()
         # Health comes at 1 Hz: listen until every live service has spoken (or the bound).
         health = client.health(wait=2.5, until=lambda seen: set(alive) <= set(seen))
-    print(f"{'service':<12} {'alive':<6} {'rate Hz':>8} {'p50 ms':>8} {'max ms':>8} {'rejected':>9} {'dropped':>8}  listening")
-    for name in sorted(set(alive) | set(health)):
-        h = health.get(name)
-        if h:
-            print(f"{name:<12} {str(name in alive):<6} {h.rate_hz:8.1f} {h.latency_ms_p50:8.2f} {h.latency_ms_max:8.2f} {h.rejected:9d} {h.dropped:8d}"
-                  f"  {' '.join(h.listening) or '-'}")
-        else:
-            print(f"{name:<12} {str(name in alive):<6}")
     if not alive:
         print(f"wallfollow status: no service of car {client.car} is alive", file=sys.stderr)
         return EXIT_NOT_RUNNING
+    print(f"{'service':<12} {'alive':<6} {'state':<8} {'rate Hz':>8} {'p50 ms':>8} {'max ms':>8} {'rejected':>9} {'dropped':>8}  listening")
+    errors = []
+    for name, state, h in status_rows(alive, health):
+        if h:
+            print(f"{name:<12} {str(name in alive):<6} {state:<8} {h.rate_hz:8.1f} {h.latency_ms_p50:8.2f} {h.latency_ms_max:8.2f} "
+                  f"{h.rejected:9d} {h.dropped:8d}  {' '.join(h.listening) or '-'}")
+            if h.last_error:
+                errors.append(f"  {name}: {h.last_error}")
+        else:
+            print(f"{name:<12} {str(name in alive):<6} {state:<8}")
+    if errors:
+        print("last errors:\n" + "\n".join(errors))
     return 0
 
 
@@ -378,7 +407,9 @@ def main(argv: list[str] | None = None) -> int:
     params.add_argument("--timeout", type=float, default=5.0, help="longest wait for a live service's answer, all retries together (s)")
     _zenoh_args(params)
 
-    status = sub.add_parser("status", help="which services are alive, with their health")
+    status = sub.add_parser("status", help="which services are alive, with their health",
+                            description="Which services of the car are alive, with their health. The state column: "
+                            + "; ".join(f"{k}: {v}" for k, v in STATUS_STATES.items()) + ". Each service's last error follows the table.")
     status.add_argument("--wait", type=float, default=0.0, help="extra seconds before asking who is alive")
     _zenoh_args(status)
 
