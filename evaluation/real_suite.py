@@ -7,7 +7,8 @@ east wall, Stata's bike racks and pockets), the corner of a room, a wall 2 m awa
 Both sides, desired distance 0.5..1.2 m, 1, 2 and 3 m/s, both LiDAR profiles, starts turned up to
 45 degrees and up to 2 m from the wall. ``build()`` checks every route on its map before writing it:
 the start is free, within 2 m of the followed wall and turned at most 45 degrees from the route;
-the route is at least 8 m. Regenerate with ``python -m evaluation.real_suite``.
+the route is at least 8 m. Every route drives the single-track dynamic model (``VEHICLE``).
+Regenerate with ``python -m evaluation.real_suite``.
 """
 
 from __future__ import annotations
@@ -20,6 +21,12 @@ import numpy as np
 
 from evaluation.runner import SCENARIOS_DIR
 from evaluation.suites import write_generated
+
+VEHICLE = {"model": "single_track", "profile": "f1tenth"}
+"""Real buildings get the harsher car: the single-track dynamic model with tyre slip, on the only
+profile with published tyre data (F1TENTH's, f1tenth_gym's defaults). The stack keeps the racecar's
+facts (schemas/car.py): it steers at most 0.34 rad (the mux clamps) and counts on 3.5 m/s^2 of
+braking, less than the f1tenth profile's, so the envelope stays on the safe side."""
 
 MIN_ROUTE_M = 8.0
 MAX_START_WALL_M = 2.0
@@ -144,6 +151,7 @@ def scenario(route: Route) -> dict:
         "end": {"reach": {"x": route.goal[0], "y": route.goal[1], "radius": route.goal_radius},
                 "time_limit": round(2.0 * length / min(route.speed, 1.0 if route.lidar == "mit_sim" else route.speed) + 10.0, 1)},
         "lidar": {"profile": route.lidar},
+        "vehicle": dict(VEHICLE),
         "seed": 0,
     }
 

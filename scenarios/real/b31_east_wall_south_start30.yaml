@@ -18,4 +18,7 @@ end:
   time_limit: 40.1
 lidar:
   profile: mit_sim
+vehicle:
+  model: single_track
+  profile: f1tenth
 seed: 0

@@ -17,4 +17,7 @@ end:
   time_limit: 46.0
 lidar:
   profile: mit_sim
+vehicle:
+  model: single_track
+  profile: f1tenth
 seed: 0

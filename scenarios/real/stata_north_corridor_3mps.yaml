@@ -17,4 +17,7 @@ end:
   time_limit: 23.3
 lidar:
   profile: ust10lx
+vehicle:
+  model: single_track
+  profile: f1tenth
 seed: 0

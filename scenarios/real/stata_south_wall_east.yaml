@@ -18,4 +18,7 @@ end:
   time_limit: 23.0
 lidar:
   profile: ust10lx
+vehicle:
+  model: single_track
+  profile: f1tenth
 seed: 0

@@ -17,4 +17,7 @@ end:
   time_limit: 30.0
 lidar:
   profile: mit_sim
+vehicle:
+  model: single_track
+  profile: f1tenth
 seed: 0
