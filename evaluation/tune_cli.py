@@ -8,7 +8,7 @@ with no other argument. ``--trials N`` is the study's total: a run stopped by Ct
 worker) resumes with the same command, and the trial it interrupted is run again.
 
 Outputs in ``--out`` (default out/tune/): ``best_preset.json`` (the preset format of
-evaluation/tune.py), ``best_set.txt``, ``results.md``, ``optimization_history.png``,
+evaluation/tune.py; also saved among the dashboard's presets as ``<study> best``), ``best_set.txt``, ``results.md``, ``optimization_history.png``,
 ``param_importances.png``, ``defaults/`` and ``best/`` (``wallfollow eval`` of both on the tuned
 runs, with ``compare.md`` between them) and, with ``--holdout-suite S``, ``holdout_S/{defaults,best}``.
 """
@@ -382,6 +382,22 @@ def _fmt_params(params: dict) -> str:
     return ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in params.items())
 
 
+def dashboard_preset(study_name: str, preset: dict[str, dict]) -> str | None:
+    """Save the best preset among the dashboard's presets (``<study> best`` in its presets folder,
+    dashboard/presets.py), so the page can load it onto a running stack; its name, or None (with
+    the reason printed) when it cannot be saved there."""
+    from dashboard.presets import PresetError, save_preset
+
+    name = f"{study_name} best"
+    try:
+        path = save_preset(name, preset)
+    except (PresetError, OSError) as exc:
+        print(f"[tune] not saved among the dashboard's presets: {exc}")
+        return None
+    print(f"[tune] the dashboard's Presets list it as {name!r} ({path})")
+    return name
+
+
 def finish(study, out_dir: Path, holdout: list[str], final_eval: bool, jobs: int = 1) -> int:
     """Write the preset, results.md, the plots and (``final_eval``) the defaults-vs-best evaluations."""
     from evaluation.cli import load_results
@@ -437,6 +453,9 @@ def finish(study, out_dir: Path, holdout: list[str], final_eval: bool, jobs: int
                "(`wallfollow tune --apply out/tune/best_preset.json` pushes it to a running stack), or as arguments:", "",
                "```", " ".join(core.set_lines(p)), "```"]
         print(f"[tune] best: trial {best.number}, mean score {best.value:.4f}: {' '.join(core.set_lines(p))}")
+        page = dashboard_preset(study.study_name, p)
+        if page:
+            md += ["", f"The dashboard's Presets list it as `{page}` (load it there to push it to the running stack)."]
         if final_eval:
             base = core.to_overrides({}, cfg["sets"], cfg["fixed"])
             tuned = core.to_overrides({}, cfg["sets"], p)

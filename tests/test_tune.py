@@ -162,6 +162,9 @@ def test_tiny_study_writes_preset_results_and_plots(tmp_path, tiny, monkeypatch)
     assert 0.2 <= preset["controller"]["pursuit_lookahead"] <= 5.0
     lines = (out / "best_set.txt").read_text().split()
     assert _parse_sets([x for x in lines if x != "--set"]) == preset
+    from dashboard.presets import list_presets, load_preset
+
+    assert "tune best" in list_presets() and load_preset("tune best") == preset  # the page can load it onto a stack
     md = (out / "results.md").read_text()
     assert "## Best trials" in md and f"| 1 | {ranked[0].number}" in md and f"{ranked[0].value:.4f} |" in md and "Closing note" in md
     for png in ("optimization_history.png", "param_importances.png"):
