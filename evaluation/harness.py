@@ -87,7 +87,7 @@ def run_in_process(scenario: Scenario, max_scans: int | None = None, extra_overr
         traj.truths.append(truth)
         if truth.finished:
             break
-        answer = path.answer(scan)
+        answer = path.answer(scan, sim.odometry())
         traj.commands.append(answer)
         source = answer.source
         sim.advance(answer.speed, answer.steering_angle, 1.0 / sp.lidar_rate)

@@ -584,6 +584,33 @@ class MuxStatus(Message):
     """True: a latched e-stop holds the output at zero speed until released (MuxParams.estop_latched)."""
 
 
+class RecoveryState(Message):
+    """What the recovery service decided for one safety status (``recovery/state``, one per scan):
+    whether it drives (``active``: a ``drive/recovery`` command with the same seq goes with it),
+    and why (services/recovery/core.py)."""
+
+    stamp: FiniteFloat
+    """Stamp of the safety status (and scan) it answered, s (data clock)."""
+    seq: int = 0
+    """Sequence number of that scan (a count)."""
+    mode: Literal["idle", "backing", "settling", "cooldown", "gave_up"] = "idle"
+    """idle: watching (recording the trail); backing: reversing along the trail; settling: zero
+    speed until the car stands; cooldown: handed back to autonomy, not triggering; gave_up: no more
+    attempts until the car has driven on (safety keeps it stopped)."""
+    active: bool = False
+    """True: a drive/recovery command answers this scan (backing or settling)."""
+    attempts: int = 0
+    """Recoveries started since the car last made progress (a count)."""
+    held: float = 0.0
+    """How long safety has held the car at a standstill, s (scan time; 0 when not held)."""
+    trail: float = 0.0
+    """Length of the trail of forward-driven poses it may back along, m."""
+    backed: float = 0.0
+    """Distance reversed in this attempt, m (odometry)."""
+    reason: str = ""
+    """Why it is in this mode (text)."""
+
+
 class ServiceHealth(Message):
     """Published by every service about once a second."""
 

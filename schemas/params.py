@@ -210,7 +210,7 @@ service is noticed within this (at 4 m/s the car covers 2 m in it)."""
 
 class MuxInput(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    name: Literal["estop", "teleop", "safety", "autonomy"]
+    name: Literal["estop", "teleop", "recovery", "safety", "autonomy"]
     priority: int = Field(ge=0, le=1000)
     timeout: float = Field(ge=MUX_TIMEOUT_MIN_S, le=MUX_TIMEOUT_MAX_S, description="seconds without a command: the input is dead")
     latched: bool = Field(False, description="a command latches the input until released (e-stop)")
@@ -220,6 +220,7 @@ def _default_inputs() -> list[MuxInput]:
     return [
         MuxInput(name="estop", priority=100, timeout=0.2, latched=True),
         MuxInput(name="teleop", priority=10, timeout=0.2),
+        MuxInput(name="recovery", priority=7, timeout=0.2),
         MuxInput(name="safety", priority=5, timeout=0.2),
         MuxInput(name="autonomy", priority=0, timeout=0.2),
     ]
@@ -232,7 +233,9 @@ START_TIME_SETTING = "start-time setting: pass --set at start"
 class MuxParams(Params):
     """The mux's settings. Safety-critical invariants are checked on every value, at start and live
     (a change that breaks one is refused with the reason and nothing changes): the e-stop is listed,
-    latched and the highest priority; safety is listed and outranks autonomy; every timeout and the
+    latched and the highest priority; safety is listed and outranks autonomy; recovery, when listed,
+    outranks safety (its bounded reverse must pass a stop that cannot see behind) and ranks below
+    teleop (a person outranks it), and is never latched; every timeout and the
     safety watchdog lie in [MUX_TIMEOUT_MIN_S, MUX_TIMEOUT_MAX_S]. ``inputs`` and
     ``safety_watchdog`` are start-time settings (``START_TIME``): a running mux refuses to change
     them, so no parameter call can rewire the arbitration under a driving car."""
@@ -270,6 +273,16 @@ class MuxParams(Params):
         autonomy = spec.get("autonomy")
         if autonomy is not None and safety.priority <= autonomy.priority:
             raise ValueError(f"safety must outrank autonomy, got safety {safety.priority} <= autonomy {autonomy.priority}")
+        recovery = spec.get("recovery")
+        if recovery is not None:
+            if recovery.latched:
+                raise ValueError("the recovery input must not be latched: it hands back to autonomy")
+            if recovery.priority <= safety.priority:
+                raise ValueError(f"recovery must outrank safety (the mux governs its forward speed by safety itself), "
+                                 f"got recovery {recovery.priority} <= safety {safety.priority}")
+            teleop = spec.get("teleop")
+            if teleop is not None and recovery.priority >= teleop.priority:
+                raise ValueError(f"teleop must outrank recovery, got teleop {teleop.priority} <= recovery {recovery.priority}")
         return self
 
     @classmethod
@@ -279,6 +292,34 @@ class MuxParams(Params):
         if changed:
             return f"{', '.join(changed)}: {START_TIME_SETTING} (e.g. --set mux.{changed[0]}=...)"
         return None
+
+
+RECOVERY_MAX_REVERSE_MPS = 1.0
+"""The fastest the car may reverse under recovery, m/s: ``RecoveryParams.reverse_speed``'s bound,
+and the mux clips recovery's reverse speed to it whatever the service sends."""
+
+
+class RecoveryParams(Params):
+    """Recovery from a safety hold (services/recovery/core.py): when safety has held the car at a
+    standstill for ``trigger_after`` s of scan time, back out along the trail of poses it drove
+    forward (the only ground known free: the rear of the LiDAR is blind), at most ``back_distance``
+    and at most ``reverse_speed``, stop, and hand back to autonomy; give up after ``max_attempts``
+    until the car has driven ``progress_distance`` forward."""
+
+    enabled: bool = param(True, doc="false: never drive (the state still says what it would do)")
+    trigger_after: float = param(1.0, 0.2, 30.0, "s", "safety has held the car at a standstill this long (scan time): back out")
+    standstill_speed: float = param(0.05, 0.01, 0.3, "m/s", "slower than this (odometry) is a standstill")
+    reverse_speed: float = param(0.4, 0.1, RECOVERY_MAX_REVERSE_MPS, "m/s", "reverse at this speed")
+    back_distance: float = param(1.0, 0.2, 3.0, "m", "reverse at most this far in one attempt (and never past the start of the trail)")
+    min_back: float = param(0.3, 0.05, 1.0, "m", "a trail shorter than this is nothing to back along: give up")
+    lookahead: float = param(0.4, 0.1, 1.5, "m", "pure pursuit's lookahead along the reversed trail")
+    trail_spacing: float = param(0.05, 0.01, 0.5, "m", "poses on the trail are at least this far apart")
+    wheelbase: float = param(car.WHEELBASE_M, 0.1, 1.0, "m", "for the pursuit's steering")
+    max_steering: float = param(car.MAX_STEERING_RAD, 0.05, 0.6, "rad", "steering limit of the pursuit")
+    cooldown: float = param(2.0, 0.0, 30.0, "s", "after handing back, this long (scan time) before a hold can trigger again")
+    max_attempts: int = param(3, 1, 20, "", "give up after this many recoveries without progress")
+    progress_distance: float = param(3.0, 0.5, 50.0, "m", "driving this far forward after a recovery counts as progress (attempts reset)")
+    odom_timeout: float = param(0.25, 0.05, 2.0, "s", "odometry older than this (against the scan's stamp) is stale: do not drive")
 
 
 class SimParams(Params):
@@ -384,6 +425,7 @@ SERVICE_PARAMS: dict[str, type[Params]] = {
     "controller": ControllerParams,
     "safety": SafetyParams,
     "mux": MuxParams,
+    "recovery": RecoveryParams,
     "sim_bridge": SimParams,
     "dashboard": DashboardParams,
     "foxglove": FoxgloveParams,

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from schemas.topics import (
-    CONTROLLER_STATE, DRIVE_AUTONOMY, DRIVE_ESTOP, DRIVE_INPUTS, DRIVE_OUT, DRIVE_SAFETY, DRIVE_TELEOP,
-    MUX_STATUS, ODOM, SAFETY_STATUS, SCAN, TOPICS, TRUTH, WALLS, Topic, health_topic,
+    CONTROLLER_STATE, DRIVE_AUTONOMY, DRIVE_ESTOP, DRIVE_INPUTS, DRIVE_OUT, DRIVE_RECOVERY, DRIVE_SAFETY, DRIVE_TELEOP,
+    MUX_STATUS, ODOM, RECOVERY_STATE, SAFETY_STATUS, SCAN, TOPICS, TRUTH, WALLS, Topic, health_topic,
 )
 
 
@@ -80,9 +80,12 @@ SERVICES: tuple[ServiceSpec, ...] = (
                 publishes=(DRIVE_AUTONOMY, CONTROLLER_STATE), subscribes=(WALLS,)),
     ServiceSpec("safety", "services.safety.service", inputs=("scan",), outputs=("safety/status", "drive/safety"),
                 publishes=(DRIVE_SAFETY, SAFETY_STATUS), subscribes=(SCAN, DRIVE_OUT)),
+    # Recovery answers every safety status; odometry (not every bridge has it) is read, not answered.
+    ServiceSpec("recovery", "services.recovery.service", inputs=("safety/status",), outputs=("recovery/state",),
+                publishes=(DRIVE_RECOVERY, RECOVERY_STATE), subscribes=(SAFETY_STATUS, ODOM)),
     # The mux also follows params_state/sim_bridge (the simulator's clock), a Node-level key.
     ServiceSpec("mux", "services.mux.service", inputs=("safety/status", "drive/autonomy"), outputs=("drive/out",),
-                publishes=(DRIVE_OUT, MUX_STATUS), subscribes=(*DRIVE_INPUTS.values(), SAFETY_STATUS)),
+                publishes=(DRIVE_OUT, MUX_STATUS), subscribes=(*DRIVE_INPUTS.values(), SAFETY_STATUS, RECOVERY_STATE)),
     # The dashboard process serves every browser through one zenoh session, so it holds the
     # operator's parameter rights itself and decides per browser (its login, dashboard/auth.py) who
     # may use them; the same holds for its keyboard teleop on drive/teleop (operator login only).

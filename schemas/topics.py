@@ -19,6 +19,7 @@ from schemas.messages import (
     LaserScan,
     MuxStatus,
     Odometry,
+    RecoveryState,
     SafetyStatus,
     ServiceHealth,
     Walls,
@@ -76,19 +77,23 @@ DRIVE_AUTONOMY = Topic("drive/autonomy", DriveCommand, 40.0, doc="AckermannDrive
 DRIVE_SAFETY = Topic("drive/safety", DriveCommand, 40.0, doc="AckermannDrive + stamp, seq, source: the safety controller's stop")
 DRIVE_TELEOP = Topic("drive/teleop", DriveCommand, 20.0, doc="AckermannDrive + stamp, seq, source: a person driving")
 DRIVE_ESTOP = Topic("drive/estop", DriveCommand, 10.0, doc="AckermannDrive + stamp, seq, source: an e-stop press (the mux latches it)")
+DRIVE_RECOVERY = Topic("drive/recovery", DriveCommand, 40.0, doc="AckermannDrive + stamp, seq, source: backing out of a hold "
+                       "along the driven trail (never forward past safety)")
 DRIVE_OUT = Topic("drive/out", DriveCommand, 50.0, doc="the mux's winner, to the bridge")
 SAFETY_STATUS = Topic("safety/status", SafetyStatus, 40.0, doc="whether and why safety stops the car")
 CONTROLLER_STATE = Topic("controller/state", ControllerState, 40.0, doc="controller mode and errors")
+RECOVERY_STATE = Topic("recovery/state", RecoveryState, 40.0, doc="the recovery's mode, attempts, trail and why (one per safety status)")
 MUX_STATUS = Topic("mux/status", MuxStatus, 10.0, doc="the mux's winner, its live inputs, the e-stop latch")
 ODOM = Topic("odom", Odometry, 40.0, doc="nav_msgs/Odometry in 2D: the car's own pose estimate (odom frame, drifting) and velocity")
 TRUTH = Topic("sim/truth", GroundTruth, 40.0, doc="the simulator's ground truth (pose, collisions, which input drove)")
 
 TOPICS: tuple[Topic, ...] = (
-    SCAN, WALLS, DRIVE_AUTONOMY, DRIVE_SAFETY, DRIVE_TELEOP, DRIVE_ESTOP, DRIVE_OUT,
-    SAFETY_STATUS, CONTROLLER_STATE, MUX_STATUS, TRUTH, ODOM,
+    SCAN, WALLS, DRIVE_AUTONOMY, DRIVE_SAFETY, DRIVE_TELEOP, DRIVE_ESTOP, DRIVE_RECOVERY, DRIVE_OUT,
+    SAFETY_STATUS, CONTROLLER_STATE, RECOVERY_STATE, MUX_STATUS, TRUTH, ODOM,
 )
 
-DRIVE_INPUTS = {"estop": DRIVE_ESTOP, "teleop": DRIVE_TELEOP, "safety": DRIVE_SAFETY, "autonomy": DRIVE_AUTONOMY}
+DRIVE_INPUTS = {"estop": DRIVE_ESTOP, "teleop": DRIVE_TELEOP, "recovery": DRIVE_RECOVERY, "safety": DRIVE_SAFETY,
+                "autonomy": DRIVE_AUTONOMY}
 """Mux input name -> the topic it listens to."""
 
 

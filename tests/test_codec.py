@@ -286,6 +286,7 @@ def test_walls_scene_naming_a_missing_segment_or_kind_is_refused():
 PINNED_KINDS = {
     "LaserScan": 1, "Walls": 2, "DriveCommand": 3,
     "SafetyStatus": 16, "GroundTruth": 17, "ControllerState": 18, "MuxStatus": 19, "ServiceHealth": 20, "ParamReply": 21, "Odometry": 22,
+    "RecoveryState": 23,
 }
 """The kind byte of every message type as recordings hold it. Never edit a number here: a changed id
 decodes old MCAP recordings as the wrong type (or refuses them). Add new types with new numbers."""

@@ -18,9 +18,11 @@ def cmd(source: str, speed: float, steering: float = 0.1, stamp: float = 1.0) ->
 
 
 def test_defaults_are_the_racecar_low_level_mux() -> None:
+    """The racecar's low-level mux, plus recovery between teleop and safety (issue #16 item 3)."""
     p = MuxParams()
     assert [(i.name, i.priority, i.timeout, i.latched) for i in p.inputs] == [
-        ("estop", 100, 0.2, True), ("teleop", 10, 0.2, False), ("safety", 5, 0.2, False), ("autonomy", 0, 0.2, False),
+        ("estop", 100, 0.2, True), ("teleop", 10, 0.2, False), ("recovery", 7, 0.2, False), ("safety", 5, 0.2, False),
+        ("autonomy", 0, 0.2, False),
     ]
 
 

@@ -6,6 +6,15 @@ With no live input the output is zero speed. A latched input (e-stop) wins with 
 first command until it is released. The arbiter forwards the winner's command unchanged (a
 safety stop keeps the steering it was sent with) except for ``source``, which names the winner; the
 service then caps autonomy at the governor's speed and clamps to the car's limits (limits.py).
+
+**Recovery and safety** (``recovery_rule``): recovery outranks safety's stop so that it can back
+the car out of a hold, but it never bypasses safety. Its reverse goes through, clipped to
+``RECOVERY_MAX_REVERSE_MPS`` (safety cannot judge it: the rear of the LiDAR is blind; the recovery
+core reverses only along the trail it drove forward, at most ``back_distance``). A forward speed
+from recovery is governed by safety exactly like autonomy's: zero while safety stops (or without a
+status), else capped at the governor's ``speed_limit``. In real time it also goes out only while
+safety is alive (the safety watchdog), like every input below safety. The e-stop and teleop
+outrank it.
 """
 
 from __future__ import annotations
@@ -13,7 +22,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from schemas.messages import DriveCommand
-from schemas.params import MuxParams
+from schemas.messages import SafetyStatus
+from schemas.params import RECOVERY_MAX_REVERSE_MPS, MuxParams
 from services.mux.limits import govern, speed_cap
 
 
@@ -59,6 +69,35 @@ def below_safety(p: MuxParams, winner: str) -> bool:
     return winner in prio and "safety" in prio and prio[winner] < prio["safety"]
 
 
+def safety_gated(p: MuxParams, winner: str) -> bool:
+    """True when ``winner`` goes out only while safety is alive and governs it: the inputs below
+    safety, and recovery."""
+    return winner == "recovery" or below_safety(p, winner)
+
+
+def recovery_rule(command: DriveCommand, status: SafetyStatus | None) -> DriveCommand:
+    """Recovery's command as it may go out: a reverse passes (at most RECOVERY_MAX_REVERSE_MPS);
+    a forward speed is zero while ``status`` stops the car or is missing, else capped at its
+    speed limit (the governor, as for autonomy)."""
+    if command.speed < -RECOVERY_MAX_REVERSE_MPS:
+        return command.model_copy(update={"speed": -RECOVERY_MAX_REVERSE_MPS})
+    if command.speed <= 0.0:
+        return command
+    if status is None or status.stop:
+        return command.model_copy(update={"speed": 0.0})
+    return govern(command, speed_cap(status))
+
+
+def govern_winner(p: MuxParams, winner: str, command: DriveCommand, status: SafetyStatus | None) -> DriveCommand:
+    """The winner's command after safety's say: recovery by ``recovery_rule``, the inputs below
+    safety capped at the governor's speed; teleop and the e-stop unchanged."""
+    if winner == "recovery":
+        return recovery_rule(command, status)
+    if below_safety(p, winner):
+        return govern(command, speed_cap(status))
+    return command
+
+
 @dataclass
 class ScanAnswer:
     """The mux's answer to one scan under the lockstep protocol, before the car's limits."""
@@ -75,7 +114,8 @@ class ScanAnswer:
 
 def answer_scan(p: MuxParams, seq: int, got: dict, held: dict[str, tuple[DriveCommand, float]], now: float) -> ScanAnswer:
     """Arbitrate scan ``seq`` among exactly what the per-scan inputs said for it (``got``:
-    "autonomy" command, "status" SafetyStatus, "safety" stop command) and the held inputs
+    "autonomy" command, "status" SafetyStatus, "safety" stop command, "recovery_state"
+    RecoveryState, "recovery" command while that state is active) and the held inputs
     (e-stop, teleop: name -> (command, receive time)), live at ``now``. The mux service and the
     in-process control path both answer every lockstep scan with this."""
     arbiter = Arbiter()
@@ -86,11 +126,12 @@ def answer_scan(p: MuxParams, seq: int, got: dict, held: dict[str, tuple[DriveCo
         arbiter.offer("autonomy", got["autonomy"], now)
     if "safety" in got and status is not None and status.stop:
         arbiter.offer("safety", got["safety"], now)
+    recovery = got.get("recovery_state")
+    if "recovery" in got and recovery is not None and recovery.active:
+        arbiter.offer("recovery", got["recovery"], now)
     winner, command = arbiter.select(p, now)
     command = command.model_copy(update={"seq": seq})
-    governed = False
-    if below_safety(p, winner):
-        capped = govern(command, speed_cap(status))
-        governed, command = capped is not command, capped
+    capped = govern_winner(p, winner, command, status)
+    governed, command = capped is not command, capped
     clock = next((m.stamp for m in (status, got.get("autonomy"), got.get("safety")) if m is not None), command.stamp)
     return ScanAnswer(winner, command, arbiter.live(p, now), clock, governed)

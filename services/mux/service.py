@@ -6,7 +6,9 @@ every per-scan input has spoken for N -- the protocol is services/runtime/lockst
 
 Safety supervision (real time): inputs below safety's priority (autonomy) go out only while
 safety's status is fresher than ``safety_watchdog``; a dead or silent safety service stops the car
-instead of leaving it driving unprotected. Teleop and the e-stop, above safety, are not gated.
+instead of leaving it driving unprotected. Recovery, above safety, is gated the same way: its
+reverse passes safety's stop, its forward speed never does (services/mux/arbiter.py
+``recovery_rule``). Teleop and the e-stop, above it, are not gated.
 
 Last hop (both clocks): autonomy's speed is capped by the speed governor (``SafetyStatus.speed_limit``
 of the status in force: the latest in real time, the scan's own in lockstep), then every command
@@ -26,12 +28,12 @@ import os
 import time
 from typing import Any
 
-from schemas.messages import DriveCommand, MuxStatus, ParamReply, SafetyStatus
+from schemas.messages import DriveCommand, MuxStatus, ParamReply, RecoveryState, SafetyStatus
 from schemas.params import MuxParams, ParamError, SimParams
-from schemas.topics import DRIVE_INPUTS, DRIVE_OUT, MUX_STATUS, SAFETY_STATUS, Topic
-from services.mux.arbiter import Arbiter, answer_scan, below_safety
+from schemas.topics import DRIVE_INPUTS, DRIVE_OUT, MUX_STATUS, RECOVERY_STATE, SAFETY_STATUS, Topic
+from services.mux.arbiter import Arbiter, answer_scan, govern_winner, safety_gated
 from services.mux.latch import LatchFile, latch_path
-from services.mux.limits import Limiter, govern, speed_cap
+from services.mux.limits import Limiter
 from services.runtime.lockstep import PER_SCAN_INPUTS, LockstepGate
 from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
@@ -113,10 +115,9 @@ class MuxShell:
         return {"clamped": self.limiter.clamped, "governed": self.governed}
 
     def cap_speed(self, p: MuxParams, winner: str, command: DriveCommand, status: SafetyStatus | None) -> DriveCommand:
-        """Cap the speed of an input below safety by the speed limit of ``status``."""
-        if not below_safety(p, winner):
-            return command
-        out = govern(command, speed_cap(status))
+        """Safety's say on the winner (``govern_winner``): recovery's forward speed and the
+        speed of an input below safety, by ``status``."""
+        out = govern_winner(p, winner, command, status)
         if out is not command:
             self.governed += 1
         return out
@@ -146,7 +147,7 @@ class MuxShell:
         now = time.monotonic()
         p = self.node.params
         winner, command = self.arbiter.select(p, now)
-        if now - self.safety_at > p.safety_watchdog and below_safety(p, winner):
+        if now - self.safety_at > p.safety_watchdog and safety_gated(p, winner):
             winner, command = "no_safety", DriveCommand(stamp=command.stamp, source="no_safety", speed=0.0)
         command = self.cap_speed(p, winner, command, self.safety_status)
         if keep_alive and winner == self.winner and now - self.sent_at < 0.9 / p.output_rate and _same(command, self.sent):
@@ -199,6 +200,12 @@ class MuxShell:
             self.gate.note(status.seq, "status", status)
             self.release(status.seq)
 
+    def on_recovery_state(self, state: RecoveryState) -> None:
+        """Lockstep: recovery's answer to a scan (its command, if any, comes on drive/recovery)."""
+        if self.lockstep and state.seq > 0:
+            self.gate.note(state.seq, "recovery_state", state)
+            self.release(state.seq)
+
     def on_sim_params(self, reply: ParamReply) -> None:
         """The simulator's parameters: its clock decides how the mux runs."""
         clock = reply.values.get("clock")
@@ -230,6 +237,7 @@ def build(settings: ZenohSettings) -> Node:
     for name, topic in DRIVE_INPUTS.items():
         node.subscribe(topic, lambda cmd, name=name: shell.on_input(name, cmd))
     node.subscribe(SAFETY_STATUS, shell.on_safety_status)
+    node.subscribe(RECOVERY_STATE, shell.on_recovery_state)
     # The simulator's clock decides how the mux runs: read through the node like every input, so a
     # malformed or foreign payload is refused and counted in health (under the ACL only the
     # sim_bridge identity may publish this key at all).

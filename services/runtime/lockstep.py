@@ -12,7 +12,8 @@ scenario and a seed give the same trajectory on every run, in one process or acr
 3. **The mux** (services/mux/service.py) holds back: it releases one drive/out for scan N only
    once ``LockstepGate`` says every input of ``PER_SCAN_INPUTS`` has spoken for N -- autonomy's
    command, and safety's SafetyStatus (published for every scan), plus safety's stop command when
-   that status says stop. The answer is arbitrated among exactly those commands (and a live
+   that status says stop, and recovery's RecoveryState (one per status), plus its command when
+   that state is active. The answer is arbitrated among exactly those commands (and a live
    teleop or a latched e-stop), so a stale stop held by a wall-clock timeout cannot leak into it,
    and nothing goes out on the mux's timer. The mux learns the clock from the simulator's initial
    parameters (WF_PARAMS) and follows later changes on the simulator's params_state key.
@@ -33,8 +34,9 @@ WARMUP_WAIT_S = 30.0
 """Longest wait (s, wall clock) for ``LOCKSTEP_PEERS`` before the first scan goes out anyway."""
 WARMUP_GRACE_S = 0.5
 """After the peers are alive: time (s) for their subscriptions to reach the simulator."""
-PER_SCAN_INPUTS = ("autonomy", "safety")
-"""Mux inputs that answer every scan (safety through its SafetyStatus); the mux waits for these."""
+PER_SCAN_INPUTS = ("autonomy", "safety", "recovery")
+"""Mux inputs that answer every scan (safety through its SafetyStatus, recovery through its
+RecoveryState); the mux waits for these."""
 
 
 class LockstepGate:
@@ -47,7 +49,8 @@ class LockstepGate:
         """The last released answer, sent again if its scan is re-sent (simulator warm-up)."""
 
     def note(self, seq: int, key: str, value) -> None:
-        """Record what input ``key`` ("autonomy", "safety" or "status") said for scan ``seq``."""
+        """Record what input ``key`` ("autonomy", "safety", "status", "recovery" or
+        "recovery_state") said for scan ``seq``."""
         if seq < self.released:  # the simulator restarted its count: start over
             self.pending, self.released, self.answer = {}, 0, None
         if seq > self.released:
@@ -64,6 +67,10 @@ class LockstepGate:
         if "safety" in required:
             status = got.get("status")
             if status is None or (status.stop and "safety" not in got):
+                return None
+        if "recovery" in required:
+            state = got.get("recovery_state")
+            if state is None or (state.active and "recovery" not in got):
                 return None
         self.released = seq
         for s in [s for s in self.pending if s <= seq]:
