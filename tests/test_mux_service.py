@@ -257,9 +257,11 @@ def test_each_decision_goes_out_once_and_is_repeated_only_as_a_keep_alive(mux_st
     assert kept, "the last decision was not repeated as a keep-alive while the inputs were silent"
 
 
-def test_the_mux_shell_answers_a_lockstep_scan_once_both_per_scan_inputs_spoke(tmp_path, monkeypatch):
+def test_the_mux_shell_answers_a_lockstep_scan_once_every_per_scan_input_spoke(tmp_path, monkeypatch):
     """In process, no port: the shell (``node.shell``) holds scan 5's answer until safety's status
-    for it arrives, then sends autonomy's command governed to the status's speed limit."""
+    and recovery's state for it arrive, then sends autonomy's command governed to the status's
+    speed limit."""
+    from schemas.messages import RecoveryState
     from services.mux.service import MuxShell, build
     from services.runtime.zenoh_config import ZenohSettings
 
@@ -272,6 +274,8 @@ def test_the_mux_shell_answers_a_lockstep_scan_once_both_per_scan_inputs_spoke(t
         shell.on_input("autonomy", DriveCommand(stamp=0.125, seq=5, source="autonomy", speed=1.2))
         assert shell.sent is None  # safety has not judged scan 5 yet
         shell.on_safety_status(SafetyStatus(stamp=0.125, seq=5, stop=False, speed_limit=0.8))
+        assert shell.sent is None  # recovery has not answered scan 5 yet
+        shell.on_recovery_state(RecoveryState(stamp=0.125, seq=5))
         assert shell.sent is not None and (shell.sent.seq, shell.sent.source) == (5, "autonomy")
         assert shell.sent.speed <= 0.8 and shell.winner == "autonomy"
         health = node.health()

@@ -1,0 +1,353 @@
+"""Recovery from a safety hold (issue #16 item 3): the core (trail, trigger, reverse pursuit,
+bounded distance, give-up), the mux's rule (recovery's reverse passes safety's stop, its forward
+speed never does; the e-stop and teleop outrank it), and closed loops in the in-process control
+path: a pocket it backs out of and then follows the wall on, and a dead end it gives up on."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from evaluation.harness import run_in_process
+from schemas import car
+from schemas.messages import DriveCommand, Odometry, RecoveryState, SafetyStatus
+from schemas.params import RECOVERY_MAX_REVERSE_MPS, MuxParams, ParamError, RecoveryParams
+from services.control_path import ControlPath
+from services.mux.arbiter import answer_scan, recovery_rule
+from services.recovery.core import RecoveryCore, pursuit_steering, trail_length
+from services.runtime.lockstep import LockstepGate
+from sim_bridge.scenarios import SCENARIOS_DIR, load
+
+DT = 0.025  # one 40 Hz scan
+
+
+def _status(t: float, stop: bool, rule: str = "box", seq: int = 1, speed_limit: float = 4.0) -> SafetyStatus:
+    return SafetyStatus(stamp=t, seq=seq, stop=stop, rule=rule, speed_limit=0.0 if stop else speed_limit)
+
+
+class _Car:
+    """A kinematic bicycle about the rear axle (what the odometry reports), exact arcs."""
+
+    def __init__(self, x: float = 0.0, y: float = 0.0, yaw: float = 0.0) -> None:
+        self.x, self.y, self.yaw, self.speed, self.t, self.seq = x, y, yaw, 0.0, 0.0, 0
+
+    def odom(self) -> Odometry:
+        return Odometry(stamp=self.t, seq=self.seq, x=self.x, y=self.y, yaw=self.yaw, speed=self.speed)
+
+    def step(self, speed: float, steering: float) -> None:
+        self.speed = speed
+        w = speed * math.tan(steering) / car.WHEELBASE_M
+        if abs(w) < 1e-9:
+            self.x += speed * DT * math.cos(self.yaw)
+            self.y += speed * DT * math.sin(self.yaw)
+        else:
+            r = speed / w
+            self.x += r * (math.sin(self.yaw + w * DT) - math.sin(self.yaw))
+            self.y -= r * (math.cos(self.yaw + w * DT) - math.cos(self.yaw))
+            self.yaw += w * DT
+        self.t += DT
+        self.seq += 1
+
+
+def _drive(core: RecoveryCore, vehicle: _Car, p: RecoveryParams, distance: float, steering: float, speed: float = 1.0):
+    """Drive forward (safety clear), the core watching; returns the poses driven."""
+    poses = []
+    while distance > 0:
+        vehicle.step(speed, steering)
+        distance -= speed * DT
+        poses.append((vehicle.x, vehicle.y))
+        state, command = core.update(_status(vehicle.t, False, "turn", vehicle.seq), vehicle.odom(), p)
+        assert command is None and state.mode in ("idle", "cooldown", "gave_up")
+    return poses
+
+
+def _held(core: RecoveryCore, vehicle: _Car, p: RecoveryParams, seconds: float, rule: str = "box"):
+    """Safety holds the stopped car for ``seconds`` of scan time; returns the last (state, command)."""
+    vehicle.speed = 0.0
+    out = None
+    for _ in range(int(round(seconds / DT))):
+        vehicle.t += DT
+        vehicle.seq += 1
+        out = core.update(_status(vehicle.t, True, rule, vehicle.seq), vehicle.odom(), p)
+        if out[1] is not None:
+            return out
+    return out
+
+
+def _back(core: RecoveryCore, vehicle: _Car, p: RecoveryParams, first: DriveCommand, limit: int = 2000):
+    """Execute the core's commands while it drives (safety still stopping); returns the poses and
+    the commands."""
+    poses, commands, command = [], [], first
+    for _ in range(limit):
+        if command is None:
+            break
+        commands.append(command)
+        vehicle.step(command.speed, command.steering_angle)
+        poses.append((vehicle.x, vehicle.y))
+        _, command = core.update(_status(vehicle.t, True, "box", vehicle.seq), vehicle.odom(), p)
+    return poses, commands
+
+
+def _distance_to_path(point, path) -> float:
+    return min(math.dist(point, q) for q in path)
+
+
+# --- the core ----------------------------------------------------------------------------
+
+def test_the_trail_keeps_only_forward_driven_ground_spaced_and_bounded():
+    p, core, vehicle = RecoveryParams(), RecoveryCore(), _Car()
+    _drive(core, vehicle, p, 4.0, 0.0)
+    pts = list(core.trail)
+    assert all(math.dist(a, b) >= p.trail_spacing - 1e-9 for a, b in zip(pts, pts[1:]))
+    assert p.back_distance + p.lookahead <= trail_length(pts) <= p.back_distance + p.lookahead + 2 * p.trail_spacing
+    assert pts[-1][0] == pytest.approx(vehicle.x, abs=p.trail_spacing)  # it ends where the car is
+    vehicle.step(-0.5, 0.0)  # someone else reverses (teleop): what is behind is no longer known driven ground
+    core.update(_status(vehicle.t, False, "turn", vehicle.seq), vehicle.odom(), p)
+    assert not core.trail
+
+
+def test_a_hold_triggers_only_after_trigger_after_of_scan_time_at_a_standstill_on_an_obstacle():
+    p = RecoveryParams(trigger_after=1.0)
+    for rule, fires in (("box", True), ("ttc", True), ("box+ttc", True), ("too_close", True),
+                        ("blind", False), ("stale", False), ("box+geometry", False)):
+        core, vehicle = RecoveryCore(), _Car()
+        _drive(core, vehicle, p, 3.0, 0.0)
+        state, command = _held(core, vehicle, p, 0.95, rule)
+        assert command is None and state.mode == "idle", rule
+        state, command = _held(core, vehicle, p, 0.1, rule)
+        assert (command is not None) == fires, rule
+        if fires:
+            assert state.mode == "backing" and state.active and state.attempts == 1 and command.speed == -p.reverse_speed
+    # a car still rolling is not held, however long safety says stop
+    core, vehicle = RecoveryCore(), _Car()
+    _drive(core, vehicle, p, 3.0, 0.0)
+    for _ in range(80):
+        vehicle.t += DT
+        state, command = core.update(_status(vehicle.t, True), vehicle.odom().model_copy(update={"speed": 0.2}), p)
+        assert command is None
+    # without odometry, or with stale odometry, it never drives
+    core = RecoveryCore()
+    for i in range(80):
+        state, command = core.update(_status(i * DT, True), None, p)
+        assert command is None and state.reason == "no odometry"
+
+
+@pytest.mark.parametrize("steering", [0.0, 0.25, -0.3])
+def test_it_backs_out_along_the_driven_trail_at_reverse_speed_for_back_distance(steering):
+    p, core, vehicle = RecoveryParams(back_distance=1.0, reverse_speed=0.4), RecoveryCore(), _Car()
+    driven = _drive(core, vehicle, p, 3.0, steering)
+    state, first = _held(core, vehicle, p, 1.5)
+    assert first is not None and state.mode == "backing"
+    start = (vehicle.x, vehicle.y)
+    poses, commands = _back(core, vehicle, p, first)
+    reverse = [c for c in commands if c.speed < 0]
+    assert reverse and all(c.speed == -0.4 and c.source == "recovery" for c in reverse)
+    assert all(c.speed <= 0.0 for c in commands)  # never forward
+    assert commands[-1].speed == 0.0  # it ends with a stop (settling) before handing back
+    backed = sum(math.dist(a, b) for a, b in zip([start, *poses], poses))
+    assert p.back_distance - 0.05 <= backed <= p.back_distance + 0.4 * DT + 1e-6
+    # on the ground it drove: every reversed pose within 3 cm of the forward path
+    worst = max(_distance_to_path(q, driven) for q in poses)
+    assert worst < 0.03, f"left the driven path by {worst:.3f} m"
+    assert core.mode == "cooldown" and "handed back" in core.reason
+
+
+def test_it_never_backs_past_the_start_of_the_trail():
+    p, core, vehicle = RecoveryParams(back_distance=2.0, min_back=0.2), RecoveryCore(), _Car()
+    driven = _drive(core, vehicle, p, 0.6, 0.0)  # a short trail: 0.6 m driven from the start
+    _, first = _held(core, vehicle, p, 1.5)
+    poses, _ = _back(core, vehicle, p, first)
+    assert min(x for x, _ in poses) >= driven[0][0] - 0.05
+    assert "trail's start" in core.reason
+
+
+def test_pursuit_steering_is_the_circle_through_the_goal_in_either_direction():
+    wb = car.WHEELBASE_M
+    # goal behind and to the left: reversing on a left-steered arc
+    steer = pursuit_steering((0.0, 0.0, 0.0), (-1.0, 0.2), wb, 0.34)
+    assert steer == pytest.approx(math.atan(wb * 2 * 0.2 / 1.04))
+    assert pursuit_steering((0.0, 0.0, 0.0), (-1.0, -0.2), wb, 0.34) == pytest.approx(-steer)
+    assert pursuit_steering((0.0, 0.0, 0.0), (-0.1, 0.5), wb, 0.34) == 0.34  # clipped
+
+
+def test_it_gives_up_after_max_attempts_and_says_why_until_the_car_drives_on():
+    p, core, vehicle = RecoveryParams(max_attempts=2, cooldown=0.5, progress_distance=3.0), RecoveryCore(), _Car()
+    _drive(core, vehicle, p, 3.0, 0.0)
+    for attempt in (1, 2):
+        state, first = _held(core, vehicle, p, 2.0)
+        assert first is not None and state.attempts == attempt
+        _back(core, vehicle, p, first)
+        _drive(core, vehicle, p, 1.0, 0.0)  # autonomy drives back in: 1 m, less than progress_distance
+    state, command = _held(core, vehicle, p, 3.0)
+    assert command is None and state.mode == "gave_up" and not state.active and state.attempts == 2
+    assert "2 recoveries" in state.reason
+    state, command = _held(core, vehicle, p, 5.0)
+    assert command is None and state.mode == "gave_up"  # it stays given up: safety keeps the car stopped
+    _drive(core, vehicle, p, 3.1, 0.0)  # the way cleared and the car drove on
+    assert core.mode == "idle" and core.attempts == 0
+
+
+def test_no_trail_is_a_give_up_not_a_blind_reverse():
+    p, core, vehicle = RecoveryParams(), RecoveryCore(), _Car()
+    state, command = _held(core, vehicle, p, 2.0)  # held from the start: nothing driven
+    assert command is None and state.mode == "gave_up" and "no trail" in state.reason
+
+
+def test_stale_odometry_stops_a_backing_car():
+    p, core, vehicle = RecoveryParams(), RecoveryCore(), _Car()
+    _drive(core, vehicle, p, 3.0, 0.0)
+    _, first = _held(core, vehicle, p, 1.5)
+    vehicle.step(first.speed, first.steering_angle)
+    old = vehicle.odom()
+    state, command = core.update(_status(vehicle.t + p.odom_timeout + 0.05, True), old, p)
+    assert command is not None and command.speed == 0.0 and "odometry stale" in state.reason
+    state, command = core.update(_status(vehicle.t + p.odom_timeout + 0.1, True), old, p)
+    assert command is None
+
+
+def test_disabled_it_watches_but_never_drives():
+    p, core, vehicle = RecoveryParams(enabled=False), RecoveryCore(), _Car()
+    _drive(core, vehicle, p, 3.0, 0.0)
+    state, command = _held(core, vehicle, p, 3.0)
+    assert command is None and "disabled" in state.reason
+
+
+# --- the mux -----------------------------------------------------------------------------
+
+def _recovering(speed: float, seq: int = 5) -> dict:
+    return {"status": _status(1.0, True, seq=seq),
+            "safety": DriveCommand(stamp=1.0, seq=seq, source="safety", speed=0.0, steering_angle=0.1),
+            "autonomy": DriveCommand(stamp=1.0, seq=seq, source="autonomy", speed=1.0),
+            "recovery_state": RecoveryState(stamp=1.0, seq=seq, mode="backing", active=True),
+            "recovery": DriveCommand(stamp=1.0, seq=seq, source="recovery", speed=speed, steering_angle=-0.2)}
+
+
+def test_recovery_reverses_through_a_safety_stop():
+    answer = answer_scan(MuxParams(), 5, _recovering(-0.4), {}, 1.0)
+    assert answer.winner == "recovery" and answer.command.speed == -0.4 and answer.command.steering_angle == -0.2
+    fast = answer_scan(MuxParams(), 5, _recovering(-3.0), {}, 1.0)
+    assert fast.command.speed == -RECOVERY_MAX_REVERSE_MPS and fast.governed
+
+
+def test_recovery_never_drives_forward_into_what_safety_stops_for():
+    """The rule README.md (mux) and RELIABILITY.md state: recovery outranks safety's stop, but a
+    forward speed from it is governed by safety exactly like autonomy's."""
+    answer = answer_scan(MuxParams(), 5, _recovering(0.8), {}, 1.0)
+    assert answer.winner == "recovery" and answer.command.speed == 0.0 and answer.governed
+    clear = SafetyStatus(stamp=1.0, seq=5, stop=False, rule="turn", speed_limit=0.3)
+    assert recovery_rule(DriveCommand(stamp=1.0, speed=0.8), clear).speed == 0.3
+    assert recovery_rule(DriveCommand(stamp=1.0, speed=0.8), None).speed == 0.0  # no status: no forward motion
+    # an inactive recovery state's command is not offered at all (lockstep answers are exact)
+    got = _recovering(-0.4)
+    got["recovery_state"] = got["recovery_state"].model_copy(update={"active": False})
+    assert answer_scan(MuxParams(), 5, got, {}, 1.0).winner == "safety"
+
+
+def test_the_estop_and_teleop_outrank_recovery():
+    estop = DriveCommand(stamp=1.0, source="estop", speed=0.0)
+    latched = MuxParams().merged({"estop_latched": True})
+    answer = answer_scan(latched, 5, _recovering(-0.4), {"estop": (estop, 1.0)}, 1.0)
+    assert answer.winner == "estop" and answer.command.speed == 0.0
+    teleop = DriveCommand(stamp=1.0, source="teleop", speed=0.3, steering_angle=0.0)
+    answer = answer_scan(MuxParams(), 5, _recovering(-0.4), {"teleop": (teleop, 1.0)}, 1.0)
+    assert answer.winner == "teleop" and answer.command.speed == 0.3
+
+
+@pytest.mark.parametrize("recovery, words", [
+    ({"priority": 4}, "recovery must outrank safety"),
+    ({"priority": 10}, "priorities must be distinct"),
+    ({"priority": 20}, "teleop must outrank recovery"),
+    ({"priority": 7, "latched": True}, "must not be latched"),
+])
+def test_the_recovery_input_is_validated(recovery, words):
+    inputs = [i.model_dump() for i in MuxParams().inputs]
+    for i in inputs:
+        if i["name"] == "recovery":
+            i.update(recovery)
+    with pytest.raises(ParamError, match=words):
+        MuxParams().merged({"inputs": inputs})
+
+
+def test_lockstep_waits_for_the_recovery_state_and_its_command_when_active():
+    gate, need = LockstepGate(), {"autonomy", "safety", "recovery"}
+    got = _recovering(-0.4, seq=1)
+    gate.note(1, "autonomy", got["autonomy"])
+    gate.note(1, "status", got["status"])
+    gate.note(1, "safety", got["safety"])
+    assert gate.complete(1, need) is None  # no recovery state yet
+    gate.note(1, "recovery_state", got["recovery_state"])
+    assert gate.complete(1, need) is None  # active: its command must come too
+    gate.note(1, "recovery", got["recovery"])
+    assert gate.complete(1, need) is not None
+
+
+def test_an_estop_during_backing_stops_the_car_in_the_control_path():
+    scenario = load(SCENARIOS_DIR / "recovery" / "bin_pocket.yaml")
+    from sim_bridge.scenarios import sim_params
+    from sim_bridge.simulator import make_simulator
+    from schemas.scenario import scenario_params
+
+    path = ControlPath.from_overrides(scenario_params(scenario, None, clock="lockstep"))
+    sim = make_simulator(sim_params(scenario))
+    pressed = None
+    for _ in range(int(40 / DT)):
+        scan = sim.scan()
+        if pressed is None and path.recovery_state is not None and path.recovery_state.mode == "backing":
+            pressed = scan.stamp
+            path.hold("estop", DriveCommand(stamp=scan.stamp, source="estop", speed=0.0), scan.stamp)
+        out = path.answer(scan, sim.odometry())
+        if pressed is not None:
+            assert path.winner == "estop" and out.speed == 0.0
+            if scan.stamp > pressed + 1.0:
+                break
+        sim.advance(out.speed, out.steering_angle, DT)
+    assert pressed is not None, "recovery never started"
+    assert abs(sim.state.speed) < 1e-6
+
+
+# --- closed loop ----------------------------------------------------------------------------
+
+def _run(name: str, **recovery):
+    scenario = load(SCENARIOS_DIR / "recovery" / f"{name}.yaml")
+    run = run_in_process(scenario, extra_overrides={"recovery": recovery} if recovery else None)
+    return scenario, run
+
+
+def test_pocket_is_backed_out_of_and_the_car_follows_the_wall_on_to_the_goal():
+    scenario, held = _run("bin_pocket", enabled=False)
+    assert not any(t.collision for t in held.truths)
+    assert not held.final.end_reason.startswith("reached") and held.final.pose.x < 10.0, "without recovery the hold should be terminal"
+    assert held.commands[-1].source == "safety"
+
+    scenario, run = _run("bin_pocket")
+    assert not any(t.collision for t in run.truths), f"hit {next(t.collision_with for t in run.truths if t.collision)}"
+    sources = [c.source for c in run.commands]
+    first = sources.index("recovery")
+    last = len(sources) - 1 - sources[::-1].index("recovery")
+    assert "safety" in sources[:first], "recovery started without a safety hold"
+    assert all(c.speed <= 0.0 for c in run.commands if c.source == "recovery")
+    assert min(c.speed for c in run.commands) == pytest.approx(-RecoveryParams().reverse_speed)
+    # it reversed only over ground the car had driven forward over (ground truth, rear axle)
+    driven = [(t.pose.x, t.pose.y) for t, c in zip(run.truths[:first], run.commands[:first])]
+    backing = [(t.pose.x, t.pose.y) for t in run.truths[first:last + 2]]
+    worst = max(_distance_to_path(q, driven) for q in backing)
+    assert worst < 0.1, f"reversed {worst:.2f} m off the driven path"
+    backed = sum(math.dist(a, b) for a, b in zip(backing, backing[1:]))
+    assert backed <= RecoveryParams().back_distance + 0.1
+    # then autonomy follows the wall on to the goal
+    assert set(sources[last + 1:]) == {"autonomy"}
+    assert run.final.finished and run.final.end_reason.startswith("reached"), run.final.end_reason
+    after = [t for t in run.truths[last + 1:] if t.pose.x > 11.0]
+    assert after and all(abs(t.wall_distance - scenario.desired_distance) < 0.15 for t in after[-80:])
+
+
+def test_a_dead_end_is_tried_max_attempts_times_then_given_up_without_a_collision():
+    scenario, run = _run("cart_dead_end")
+    assert not any(t.collision for t in run.truths)
+    sources = [c.source for c in run.commands]
+    starts = sum(1 for a, b in zip(sources, sources[1:]) if b == "recovery" and a != "recovery")
+    assert starts == RecoveryParams().max_attempts
+    assert all(c.speed <= 0.0 for c in run.commands if c.source == "recovery")
+    assert not run.final.end_reason.startswith("reached") and sources[-1] == "safety"
+    assert all(abs(t.speed) < 1e-3 for t in run.truths[-40:])  # given up: held still
