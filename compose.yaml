@@ -114,6 +114,14 @@ services:
       WF_ZENOH_USER: safety
       WF_ZENOH_PASSWORD_FILE: /etc/wallfollow/zenoh/credentials/safety.env
 
+  recovery:
+    <<: *wallfollow
+    command: ["service", "recovery"]
+    environment:
+      <<: *wf-env
+      WF_ZENOH_USER: recovery
+      WF_ZENOH_PASSWORD_FILE: /etc/wallfollow/zenoh/credentials/recovery.env
+
   mux:
     <<: *wallfollow
     command: ["service", "mux"]

@@ -2,8 +2,9 @@
 # generated/straight_corridor (walls at y = 1 and y = 3); the car follows the left wall at 0.6 m
 # (y = 2.4). Two 2 cm chair legs stand beside the path, a brick lies across it at x = 12, and a
 # foot steps into the path once the car has travelled 2 m and out again 2 s later. Noise and
-# dropouts on. Safety should stop for the foot, drive on once it has gone, and then stop for good
-# in front of the brick, which blocks the corridor: the run ends at the time limit.
+# dropouts on. Safety should stop for the foot, drive on once it has gone, and then stop in front
+# of the brick, which blocks the corridor; recovery backs out and autonomy drives in again until
+# the time limit (recovery would give up after its third attempt): the run ends at the time limit.
 name: obstacles_corridor
 description: chair legs beside the path, a foot stepping in after 2 m, a brick across the path
 map: generated/straight_corridor
