@@ -35,7 +35,7 @@ from evaluation.harness import LOCKSTEP_TIMEOUT, StackRunError, Trajectory, run_
 from sim_bridge.occupancy_map import load_map
 
 SCENARIOS_DIR = Path(__file__).resolve().parent.parent / "scenarios"
-SUITES = ("report", "edge", "noise", "real")
+SUITES = ("report", "edge", "noise", "real", "recovery")
 _REPORT_NAME = re.compile(r"t(?P<task>[1-5])_.*_(?P<mph>[12])mph$")
 
 
