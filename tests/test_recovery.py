@@ -351,3 +351,86 @@ def test_a_dead_end_is_tried_max_attempts_times_then_given_up_without_a_collisio
     assert all(c.speed <= 0.0 for c in run.commands if c.source == "recovery")
     assert not run.final.end_reason.startswith("reached") and sources[-1] == "safety"
     assert all(abs(t.speed) < 1e-3 for t in run.truths[-40:])  # given up: held still
+
+
+def test_across_processes_the_recovery_service_backs_out_of_the_pocket(tmp_path):
+    """The real services over zenoh (``wallfollow up``'s launcher starts recovery from
+    schemas/services.py): lockstep waits for its state every scan, its command passes the mux, and
+    the car reaches the goal. Not compared bit for bit with the in-process run: safety stops are
+    in it, and safety may judge a scan against an older drive/out across processes
+    (tests/test_sim_lockstep.py ``CROSS``)."""
+    from evaluation.harness import run_stack
+
+    scenario = load(SCENARIOS_DIR / "recovery" / "bin_pocket.yaml")
+    run = run_stack(scenario, log_dir=str(tmp_path / "logs"))
+    sources = [t.command_source for t in run.truths]
+    assert run.final.lockstep_misses == 0
+    assert "recovery" in sources and not any(t.collision for t in run.truths)
+    assert all(t.speed <= 1e-6 for t in run.truths[1:] if t.command_source == "recovery")
+    assert run.final.end_reason.startswith("reached"), run.final.end_reason
+
+
+def test_in_real_time_the_mux_shell_applies_the_same_rule_and_the_safety_watchdog(tmp_path, monkeypatch):
+    """The mux service's real-time path (no lockstep), in process: recovery's forward speed is
+    zero while safety stops, its reverse goes out, and without a fresh safety status nothing of
+    recovery's goes out at all (``no_safety``)."""
+    import time
+
+    from services.mux.service import MuxShell, build
+    from services.runtime.zenoh_config import ZenohSettings
+
+    monkeypatch.setenv("WF_STATE_DIR", str(tmp_path))
+    monkeypatch.delenv("WF_PARAMS", raising=False)
+    node = build(ZenohSettings(connect=[], listen=[]))
+    try:
+        shell = node.shell
+        assert isinstance(shell, MuxShell) and not shell.lockstep
+        shell.on_safety_status(_status(1.0, True))
+        shell.on_input("recovery", DriveCommand(stamp=1.0, source="recovery", speed=0.6))
+        time.sleep(0.1)  # the limiter would allow speeding up by now
+        shell.on_safety_status(_status(1.1, True))
+        shell.on_input("recovery", DriveCommand(stamp=1.1, source="recovery", speed=0.6))
+        assert shell.winner == "recovery" and shell.sent.speed == 0.0
+        shell.on_input("recovery", DriveCommand(stamp=1.2, source="recovery", speed=-0.4))
+        assert shell.winner == "recovery" and -0.4 <= shell.sent.speed < 0.0
+        shell.safety_at = time.monotonic() - 1.0  # safety went silent
+        shell.on_input("recovery", DriveCommand(stamp=1.3, source="recovery", speed=-0.4))
+        assert shell.winner == "no_safety" and shell.sent.speed == 0.0
+    finally:
+        node.close()
+
+
+def test_the_recovery_service_answers_every_status_with_a_state_and_drives_only_when_active(tmp_path, monkeypatch):
+    from services.recovery.service import RecoveryShell, build
+    from services.runtime.zenoh_config import ZenohSettings
+
+    class _Out(list):
+        def put(self, message):
+            self.append(message)
+
+    monkeypatch.setenv("WF_STATE_DIR", str(tmp_path))
+    node = build(ZenohSettings(connect=[], listen=[]))
+    try:
+        shell = node.shell
+        assert isinstance(shell, RecoveryShell)
+        shell.drive_out, shell.state_out = _Out(), _Out()
+        vehicle, n = _Car(), 0
+        for _ in range(120):  # 3 m forward, safety clear
+            vehicle.step(1.0, 0.0)
+            shell.on_odom(vehicle.odom())
+            shell.on_status(_status(vehicle.t, False, "turn", vehicle.seq))
+            n += 1
+        vehicle.speed = 0.0
+        for _ in range(60):  # held 1.5 s at a standstill
+            vehicle.t += DT
+            vehicle.seq += 1
+            shell.on_odom(vehicle.odom())
+            shell.on_status(_status(vehicle.t, True, "box", vehicle.seq))
+            n += 1
+        assert len(shell.state_out) == n and [s.seq for s in shell.state_out] == sorted(s.seq for s in shell.state_out)
+        active = [s for s in shell.state_out if s.active]
+        assert active and len(shell.drive_out) == len(active)
+        assert [c.seq for c in shell.drive_out] == [s.seq for s in active]
+        assert all(c.speed == -RecoveryParams().reverse_speed for c in shell.drive_out)
+    finally:
+        node.close()
