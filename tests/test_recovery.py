@@ -434,3 +434,20 @@ def test_the_recovery_service_answers_every_status_with_a_state_and_drives_only_
         assert all(c.speed == -RecoveryParams().reverse_speed for c in shell.drive_out)
     finally:
         node.close()
+
+
+def test_a_give_up_is_in_the_services_health(tmp_path, monkeypatch):
+    from services.recovery.service import build
+    from services.runtime.zenoh_config import ZenohSettings
+
+    monkeypatch.setenv("WF_STATE_DIR", str(tmp_path))
+    node = build(ZenohSettings(connect=[], listen=[]))
+    try:
+        shell = node.shell
+        for i in range(1, 60):  # held from the start: no trail to back along
+            shell.on_odom(Odometry(stamp=i * DT, seq=i))
+            shell.on_status(_status(i * DT, True, "box", i))
+        assert shell.mode == "gave_up"
+        assert node.health().last_error.startswith("recovery gave up: no trail")
+    finally:
+        node.close()

@@ -17,7 +17,7 @@ One ``update`` per safety status (the scan's stamp is the clock; the wall clock 
   behind, has curvature 2 y / (x^2 + y^2) whichever way the car moves, so the steering is
   atan(wheelbase * curvature). Trail points passed are dropped. It ends after ``back_distance``
   reversed, at the trail's start, or at once when odometry goes stale or the scan is stale.
-- **settling**: zero speed until the car stands.
+- **settling**: zero speed until the car stands (at most ``SETTLE_MAX_S``).
 - **cooldown**: silent for ``cooldown`` s, so autonomy drives again from a standstill with the
   obstacle now beyond the box, and safety judges it as always.
 - **gave_up**: silent; safety keeps the car stopped. Reason in the state.
@@ -39,6 +39,9 @@ from schemas.params import RecoveryParams
 OBSTACLE_RULES = ("box", "ttc", "too_close")
 """Safety rules that mean something is in the way (SafetyStatus.rule); the others doubt the sensor."""
 SENSOR_RULES = ("stale", "geometry", "blind")
+SETTLE_MAX_S = 1.0
+"""Longest settling, s of scan time: odometry that never reads a standstill cannot keep the car
+under recovery's zero command."""
 
 
 def _rules(status: SafetyStatus) -> set[str]:
@@ -165,7 +168,7 @@ class RecoveryCore:
             self.steering = pursuit_steering((odom.x, odom.y, odom.yaw), goal, p.wheelbase, p.max_steering)
             return self._command(status, -p.reverse_speed)
         if self.mode == "settling":
-            if standing:
+            if standing or stamp - self.mode_since >= SETTLE_MAX_S:
                 self._set("cooldown", stamp, f"{self.reason}; handed back to autonomy")
                 self.progress = 0.0  # the trail left (older, still driven-free ground) ends where the car stands
                 return None

@@ -26,6 +26,8 @@ class RecoveryShell:
         self.drive_out = node.publisher(DRIVE_RECOVERY)
         self.state_out = node.publisher(RECOVERY_STATE)
         self.odom: Odometry | None = None
+        self.mode = "idle"
+        """The mode of the last state sent (a change is logged; a give-up is health's last_error)."""
 
     def on_odom(self, odom: Odometry) -> None:
         self.odom = odom
@@ -35,6 +37,12 @@ class RecoveryShell:
         if command is not None:
             self.drive_out.put(command)
         self.state_out.put(state)
+        if state.mode != self.mode:
+            self.mode = state.mode
+            if state.mode == "gave_up":
+                self.node.error(f"recovery gave up: {state.reason}")
+            else:
+                self.node.log(f"{state.mode}: {state.reason}")
 
 
 def build(settings: ZenohSettings) -> Node:
