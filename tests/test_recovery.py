@@ -356,9 +356,10 @@ def test_a_dead_end_is_tried_max_attempts_times_then_given_up_without_a_collisio
 def test_across_processes_the_recovery_service_backs_out_of_the_pocket(tmp_path):
     """The real services over zenoh (``wallfollow up``'s launcher starts recovery from
     schemas/services.py): lockstep waits for its state every scan, its command passes the mux, and
-    the car reaches the goal. Not compared bit for bit with the in-process run: safety stops are
-    in it, and safety may judge a scan against an older drive/out across processes
-    (tests/test_sim_lockstep.py ``CROSS``)."""
+    the car reaches the goal. Not asserted bit for bit against the in-process run (it was equal in
+    the runs made here, once the shell matched odometry to the status by stamp): safety stops are
+    in it, and safety may judge a scan against an older drive/out across processes on a loaded
+    machine (tests/test_sim_lockstep.py ``CROSS``)."""
     from evaluation.harness import run_stack
 
     scenario = load(SCENARIOS_DIR / "recovery" / "bin_pocket.yaml")
@@ -449,5 +450,37 @@ def test_a_give_up_is_in_the_services_health(tmp_path, monkeypatch):
             shell.on_status(_status(i * DT, True, "box", i))
         assert shell.mode == "gave_up"
         assert node.health().last_error.startswith("recovery gave up: no trail")
+    finally:
+        node.close()
+
+
+def test_a_status_waits_for_the_odometry_of_its_scan(tmp_path, monkeypatch):
+    """Across processes safety's status for scan N can arrive before the simulator's odometry for
+    it; the shell answers it with that odometry (as the in-process control path does), or after
+    ODOM_WAIT_S with what it has."""
+    import time
+
+    from services.recovery.service import ODOM_WAIT_S, build
+    from services.runtime.zenoh_config import ZenohSettings
+
+    monkeypatch.setenv("WF_STATE_DIR", str(tmp_path))
+    node = build(ZenohSettings(connect=[], listen=[]))
+    try:
+        shell = node.shell
+        seen = []
+        shell.core.update = lambda status, odom, p: (seen.append((status.stamp, odom and odom.stamp)),
+                                                     (RecoveryState(stamp=status.stamp, seq=status.seq), None))[1]
+        shell.on_odom(Odometry(stamp=0.025, seq=1))
+        shell.on_status(_status(0.025, False, seq=1))
+        shell.on_status(_status(0.05, False, seq=2))  # before its odometry
+        assert seen == [(0.025, 0.025)]
+        shell.on_odom(Odometry(stamp=0.05, seq=2))
+        assert seen[-1] == (0.05, 0.05)
+        shell.on_status(_status(0.075, False, seq=3))  # its odometry never comes
+        shell.watchdog()
+        assert len(seen) == 2
+        time.sleep(ODOM_WAIT_S)
+        shell.watchdog()
+        assert seen[-1] == (0.075, 0.05)
     finally:
         node.close()

@@ -1,13 +1,22 @@
 """Recovery service: odometry and safety's status in, ``drive/recovery`` and ``recovery/state`` out.
 
 It answers every safety status (one per scan) with a RecoveryState, plus a drive command while it
-backs out of a hold (services/recovery/core.py), using the latest odometry; the sim publishes a
-scan's odometry with the scan, before safety has judged it, so in lockstep the odometry in force is
-that scan's. The mux gives the command its ``recovery`` input, above safety's stop, and lets only a
-reverse through it (services/mux/arbiter.py ``recovery_rule``).
+backs out of a hold (services/recovery/core.py). The mux gives the command its ``recovery`` input,
+above safety's stop, and lets only a reverse through it (services/mux/arbiter.py ``recovery_rule``).
+
+**Which odometry answers a status**: the newest whose stamp is not after the status's (the scan's
+time). The simulator stamps a scan's odometry with the scan's own stamp and publishes it right after
+the scan, but across processes safety's status can still arrive first; so a status newer than every
+odometry received waits for the next odometry (at most ``ODOM_WAIT_S`` of wall clock, then it is
+answered with what there is). That is the odometry the in-process control path passes with each
+scan, so the lockstep runs agree. A bridge without odometry (replay) never makes it wait: with no
+odometry ever received, statuses are answered at once ("no odometry").
 """
 
 from __future__ import annotations
+
+import time
+from collections import deque
 
 from schemas.messages import Odometry, SafetyStatus
 from schemas.params import RecoveryParams
@@ -16,24 +25,65 @@ from services.recovery.core import RecoveryCore
 from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
 
+ODOM_WAIT_S = 0.05
+"""Longest wait (s, wall clock) of a status for the odometry of its scan."""
+ODOM_KEEP = 16
+"""Odometry samples kept for matching (0.4 s at 40 Hz)."""
+
 
 class RecoveryShell:
-    """The service's state: the core and the latest odometry."""
+    """The service's state: the core, the recent odometry, a status waiting for its odometry."""
 
     def __init__(self, node: Node) -> None:
         self.node = node
         self.core = RecoveryCore()
         self.drive_out = node.publisher(DRIVE_RECOVERY)
         self.state_out = node.publisher(RECOVERY_STATE)
-        self.odom: Odometry | None = None
+        self.odoms: deque[Odometry] = deque(maxlen=ODOM_KEEP)
+        """The latest odometry samples, in arrival order."""
+        self.pending: tuple[SafetyStatus, float] | None = None
+        """A status newer than every odometry, and when it arrived (monotonic s)."""
         self.mode = "idle"
         """The mode of the last state sent (a change is logged; a give-up is health's last_error)."""
 
+    @property
+    def odom(self) -> Odometry | None:
+        return self.odoms[-1] if self.odoms else None
+
+    def odom_for(self, stamp: float) -> Odometry | None:
+        """The newest odometry not after ``stamp`` (else the oldest kept; None without any)."""
+        before = [o for o in self.odoms if o.stamp <= stamp]
+        if before:
+            return max(before, key=lambda o: o.stamp)
+        return self.odoms[0] if self.odoms else None
+
     def on_odom(self, odom: Odometry) -> None:
-        self.odom = odom
+        if self.odoms and odom.stamp < self.odoms[-1].stamp:
+            self.odoms.clear()  # the clock went back (the simulator restarted)
+        self.odoms.append(odom)
+        if self.pending is not None and odom.stamp >= self.pending[0].stamp:
+            self.flush()
 
     def on_status(self, status: SafetyStatus) -> None:
-        state, command = self.core.update(status, self.odom, self.node.params)
+        if self.pending is not None:
+            self.flush()  # a newer status: the older one goes out with what there is
+        if self.odoms and self.odoms[-1].stamp < status.stamp:
+            self.pending = (status, time.monotonic())
+            return
+        self.answer(status)
+
+    def flush(self) -> None:
+        status, _ = self.pending
+        self.pending = None
+        self.answer(status)
+
+    def watchdog(self) -> None:
+        """A status that waited ``ODOM_WAIT_S`` for its odometry goes out with what there is."""
+        if self.pending is not None and time.monotonic() - self.pending[1] >= ODOM_WAIT_S:
+            self.flush()
+
+    def answer(self, status: SafetyStatus) -> None:
+        state, command = self.core.update(status, self.odom_for(status.stamp), self.node.params)
         if command is not None:
             self.drive_out.put(command)
         self.state_out.put(state)
@@ -48,7 +98,8 @@ class RecoveryShell:
 def build(settings: ZenohSettings) -> Node:
     node = Node("recovery", settings, RecoveryParams())
     shell = RecoveryShell(node)
-    node.subscribe(ODOM, shell.on_odom)
+    node.subscribe(ODOM, shell.on_odom, latest=False)  # every sample: the one matching a status must not be skipped
     node.subscribe(SAFETY_STATUS, shell.on_status)
+    node.every(0.01, shell.watchdog)
     node.shell = shell
     return node
