@@ -4,7 +4,7 @@
 # foot steps into the path once the car has travelled 2 m and out again 2 s later. Noise and
 # dropouts on. Safety should stop for the foot, drive on once it has gone, and then stop in front
 # of the brick, which blocks the corridor; recovery backs out and autonomy drives in again until
-# the time limit (recovery would give up after its third attempt): the run ends at the time limit.
+# the time limit (recovery would give up after its third attempt, later): the run ends at the time limit.
 name: obstacles_corridor
 description: chair legs beside the path, a foot stepping in after 2 m, a brick across the path
 map: generated/straight_corridor

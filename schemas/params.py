@@ -302,15 +302,17 @@ and the mux clips recovery's reverse speed to it whatever the service sends."""
 class RecoveryParams(Params):
     """Recovery from a safety hold (services/recovery/core.py): when safety has held the car at a
     standstill for ``trigger_after`` s of scan time, back out along the trail of poses it drove
-    forward (the only ground known free: the rear of the LiDAR is blind), at most ``back_distance``
-    and at most ``reverse_speed``, stop, and hand back to autonomy; give up after ``max_attempts``
-    until the car has driven ``progress_distance`` forward."""
+    forward (the only ground known free: the rear of the LiDAR is blind), ``back_distance`` on the
+    first attempt and that much farther on each next one (at most ``max_back_distance``), at
+    ``reverse_speed``, stop, and hand back to autonomy; give up after ``max_attempts`` until the car
+    has driven ``progress_distance`` forward."""
 
     enabled: bool = param(True, doc="false: never drive (the state still says what it would do)")
     trigger_after: float = param(1.0, 0.2, 30.0, "s", "safety has held the car at a standstill this long (scan time): back out")
     standstill_speed: float = param(0.05, 0.01, 0.3, "m/s", "slower than this (odometry) is a standstill")
     reverse_speed: float = param(0.4, 0.1, RECOVERY_MAX_REVERSE_MPS, "m/s", "reverse at this speed")
-    back_distance: float = param(1.0, 0.2, 3.0, "m", "reverse at most this far in one attempt (and never past the start of the trail)")
+    back_distance: float = param(1.0, 0.2, 3.0, "m", "attempt k reverses k times this far (never past the start of the trail)")
+    max_back_distance: float = param(3.0, 0.2, 5.0, "m", "no attempt reverses farther; the trail kept is this plus lookahead")
     min_back: float = param(0.3, 0.05, 1.0, "m", "a trail shorter than this is nothing to back along: give up")
     lookahead: float = param(0.4, 0.1, 1.5, "m", "pure pursuit's lookahead along the reversed trail")
     trail_spacing: float = param(0.05, 0.01, 0.5, "m", "poses on the trail are at least this far apart")
@@ -318,7 +320,7 @@ class RecoveryParams(Params):
     max_steering: float = param(car.MAX_STEERING_RAD, 0.05, 0.6, "rad", "steering limit of the pursuit")
     cooldown: float = param(2.0, 0.0, 30.0, "s", "after handing back, this long (scan time) before a hold can trigger again")
     max_attempts: int = param(3, 1, 20, "", "give up after this many recoveries without progress")
-    progress_distance: float = param(3.0, 0.5, 50.0, "m", "driving this far forward after a recovery counts as progress (attempts reset)")
+    progress_distance: float = param(3.0, 0.5, 50.0, "m", "driving this far forward past the place of the last hold counts as progress (attempts reset)")
     odom_timeout: float = param(0.25, 0.05, 2.0, "s", "odometry older than this (against the scan's stamp) is stale: do not drive")
 
 

@@ -97,10 +97,11 @@ def _distance_to_path(point, path) -> float:
 
 def test_the_trail_keeps_only_forward_driven_ground_spaced_and_bounded():
     p, core, vehicle = RecoveryParams(), RecoveryCore(), _Car()
-    _drive(core, vehicle, p, 4.0, 0.0)
+    _drive(core, vehicle, p, 5.0, 0.0)
     pts = list(core.trail)
     assert all(math.dist(a, b) >= p.trail_spacing - 1e-9 for a, b in zip(pts, pts[1:]))
-    assert p.back_distance + p.lookahead <= trail_length(pts) <= p.back_distance + p.lookahead + 2 * p.trail_spacing
+    keep = p.max_back_distance + p.lookahead
+    assert keep <= trail_length(pts) <= keep + 2 * p.trail_spacing
     assert pts[-1][0] == pytest.approx(vehicle.x, abs=p.trail_spacing)  # it ends where the car is
     vehicle.step(-0.5, 0.0)  # someone else reverses (teleop): what is behind is no longer known driven ground
     core.update(_status(vehicle.t, False, "turn", vehicle.seq), vehicle.odom(), p)
@@ -173,18 +174,22 @@ def test_pursuit_steering_is_the_circle_through_the_goal_in_either_direction():
 
 def test_it_gives_up_after_max_attempts_and_says_why_until_the_car_drives_on():
     p, core, vehicle = RecoveryParams(max_attempts=2, cooldown=0.5, progress_distance=3.0), RecoveryCore(), _Car()
-    _drive(core, vehicle, p, 3.0, 0.0)
+    _drive(core, vehicle, p, 4.0, 0.0)
     for attempt in (1, 2):
         state, first = _held(core, vehicle, p, 2.0)
         assert first is not None and state.attempts == attempt
+        x = vehicle.x
         _back(core, vehicle, p, first)
-        _drive(core, vehicle, p, 1.0, 0.0)  # autonomy drives back in: 1 m, less than progress_distance
+        assert x - vehicle.x == pytest.approx(attempt * p.back_distance, abs=0.02)  # each attempt backs farther
+        _drive(core, vehicle, p, x - vehicle.x, 0.0)  # autonomy drives back in to where it was held: no progress
     state, command = _held(core, vehicle, p, 3.0)
     assert command is None and state.mode == "gave_up" and not state.active and state.attempts == 2
     assert "2 recoveries" in state.reason
     state, command = _held(core, vehicle, p, 5.0)
     assert command is None and state.mode == "gave_up"  # it stays given up: safety keeps the car stopped
-    _drive(core, vehicle, p, 3.1, 0.0)  # the way cleared and the car drove on
+    _drive(core, vehicle, p, 2.9, 0.0)  # the way cleared: 2.9 m past where it was held is not yet progress
+    assert core.mode == "gave_up"
+    _drive(core, vehicle, p, 0.2, 0.0)  # 3.1 m past it is
     assert core.mode == "idle" and core.attempts == 0
 
 
@@ -334,7 +339,7 @@ def test_pocket_is_backed_out_of_and_the_car_follows_the_wall_on_to_the_goal():
     worst = max(_distance_to_path(q, driven) for q in backing)
     assert worst < 0.1, f"reversed {worst:.2f} m off the driven path"
     backed = sum(math.dist(a, b) for a, b in zip(backing, backing[1:]))
-    assert backed <= RecoveryParams().back_distance + 0.1
+    assert backed <= RecoveryParams().back_distance + 0.1  # one attempt: the first backs back_distance
     # then autonomy follows the wall on to the goal
     assert set(sources[last + 1:]) == {"autonomy"}
     assert run.final.finished and run.final.end_reason.startswith("reached"), run.final.end_reason
@@ -484,3 +489,18 @@ def test_a_status_waits_for_the_odometry_of_its_scan(tmp_path, monkeypatch):
         assert seen[-1] == (0.075, 0.05)
     finally:
         node.close()
+
+
+def test_each_attempt_backs_out_farther_so_a_retry_is_not_the_hold_again():
+    """edge/open_space_start: after seeking a wall from the middle of a room the car is held at a
+    corner. Backing 1 m every time gives the wall follower the same run-up and the same hold three
+    times (then recovery gives up); backing 1, 2, then 3 m gives it room to settle on the wall, and
+    it gets through."""
+    scenario = load(SCENARIOS_DIR / "edge" / "open_space_start.yaml")
+    same = run_in_process(scenario, extra_overrides={"recovery": {"max_back_distance": 1.0}})
+    assert not same.final.end_reason.startswith("travelled") and same.commands[-1].source == "safety"
+    run = run_in_process(scenario)
+    assert not any(t.collision for t in run.truths)
+    sources = [c.source for c in run.commands]
+    assert sum(1 for a, b in zip(sources, sources[1:]) if b == "recovery" and a != "recovery") >= 2
+    assert run.final.end_reason.startswith("travelled"), run.final.end_reason

@@ -1,8 +1,9 @@
 # Recovery (issue #16 item 3) where backing out cannot help: a 1 m deep cart stands against the
 # followed (left) wall of generated/straight_corridor, leaving a 1 m gap to the right wall that
 # the wall follower cannot thread (it turns along the cart's face into the right wall). Safety
-# holds it; recovery backs out, autonomy drives into the same pocket again, and after
-# max_attempts (3) recovery gives up and says why: the car stays held, without a collision.
+# holds it; recovery backs out (1, 2, then 3 m), autonomy drives into the same pocket again each
+# time, and after max_attempts (3) recovery gives up (at 31.9 s) and says why: the car stays held,
+# without a collision.
 name: cart_dead_end
 description: a cart leaving a gap too narrow for the wall follower; recovery tries three times, then gives up
 map: generated/straight_corridor
@@ -12,7 +13,7 @@ desired_distance: 0.6
 speed: 1.0
 end:
   reach: {x: 15.0, y: 2.4, radius: 0.6}
-  time_limit: 30.0
+  time_limit: 40.0
 obstacles:
   - {kind: box, name: cart, x: 8.0, y: 2.5, length: 0.6, width: 1.0}
 seed: 0

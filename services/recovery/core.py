@@ -4,7 +4,7 @@ Why: safety stops the car in front of a pocket or a dead end, and at a standstil
 inside the box, so the hold would last for ever. The rear 90 deg of the LiDAR is blind, so the only
 ground behind the car known to be free is the ground it has just driven over. The core keeps that
 ground as a **trail** of odometry poses (odom frame, rear axle, REP 105) recorded while the car drove
-forward, at most ``back_distance + lookahead`` long.
+forward, at most ``max_back_distance + lookahead`` long.
 
 One ``update`` per safety status (the scan's stamp is the clock; the wall clock is never read):
 
@@ -15,14 +15,19 @@ One ``update`` per safety status (the scan's stamp is the clock; the wall clock 
 - **backing**: reverse at ``reverse_speed`` by pure pursuit on the reversed trail (lookahead
   ``lookahead``): the circle through the rear axle, tangent to the heading, through the goal point
   behind, has curvature 2 y / (x^2 + y^2) whichever way the car moves, so the steering is
-  atan(wheelbase * curvature). Trail points passed are dropped. It ends after ``back_distance``
-  reversed, at the trail's start, or at once when odometry goes stale or the scan is stale.
+  atan(wheelbase * curvature). Trail points passed are dropped. It ends after ``k x
+  back_distance`` reversed on attempt k (at most ``max_back_distance``), at the trail's start, or at
+  once when odometry goes stale or the scan is stale. Each attempt backs out farther than the one
+  that failed: the wall follower is deterministic, so a retry from the same place would end in the
+  same hold, while a longer run-up gives it room to settle on the wall before the place where it was
+  caught (edge/open_space_start: held on every attempt at 1 m, through at 2 m).
 - **settling**: zero speed until the car stands (at most ``SETTLE_MAX_S``).
 - **cooldown**: silent for ``cooldown`` s, so autonomy drives again from a standstill with the
   obstacle now beyond the box, and safety judges it as always.
 - **gave_up**: silent; safety keeps the car stopped. Reason in the state.
 
-Attempts reset once the car has driven ``progress_distance`` forward since the last attempt ended.
+Attempts reset once the car has driven ``progress_distance`` forward past the place where it was
+last held (driving back in after backing out is no progress).
 The command goes to the mux's ``recovery`` input, which outranks safety's stop but lets only a
 reverse through: a forward speed is governed by safety like autonomy's (services/mux/arbiter.py
 ``recovery_rule``), so recovery never drives forward into what safety stops for.
@@ -78,10 +83,13 @@ class RecoveryCore:
         self.held_since: float | None = None
         self.mode_since = 0.0
         self.backed = 0.0
+        self.target = 0.0
+        """How far this attempt backs out, m."""
         self.last_xy: tuple[float, float] | None = None
         """Where odometry was at the previous update (the distance reversed and driven)."""
         self.progress = 0.0
-        """Distance driven forward since the last attempt ended, m."""
+        """Distance driven forward since the last attempt ended, less what that attempt backed, m:
+        how far past the place it was held the car has got."""
         self.last_stamp: float | None = None
         self.reason = ""
         self.steering = 0.0
@@ -94,7 +102,7 @@ class RecoveryCore:
     def _record(self, xy: tuple[float, float], p: RecoveryParams) -> None:
         if not self.trail or math.dist(self.trail[-1], xy) >= p.trail_spacing:
             self.trail.append(xy)
-        keep = p.back_distance + p.lookahead
+        keep = p.max_back_distance + p.lookahead
         while len(self.trail) > 2 and trail_length(list(self.trail)[1:]) >= keep:
             self.trail.popleft()
 
@@ -160,9 +168,9 @@ class RecoveryCore:
             if rules & {"stale", "geometry"}:
                 self._set("settling", stamp, f"scan in doubt ({status.rule}): stopped backing")
                 return self._command(status, 0.0)
-            goal = None if self.backed >= p.back_distance else self._goal(xy, p)
+            goal = None if self.backed >= self.target else self._goal(xy, p)
             if goal is None:
-                why = "backed out " + (f"{self.backed:.2f} m" if self.backed >= p.back_distance else f"to the trail's start ({self.backed:.2f} m)")
+                why = "backed out " + (f"{self.backed:.2f} m" if self.backed >= self.target else f"to the trail's start ({self.backed:.2f} m)")
                 self._set("settling", stamp, why)
                 return self._command(status, 0.0)
             self.steering = pursuit_steering((odom.x, odom.y, odom.yaw), goal, p.wheelbase, p.max_steering)
@@ -170,7 +178,9 @@ class RecoveryCore:
         if self.mode == "settling":
             if standing or stamp - self.mode_since >= SETTLE_MAX_S:
                 self._set("cooldown", stamp, f"{self.reason}; handed back to autonomy")
-                self.progress = 0.0  # the trail left (older, still driven-free ground) ends where the car stands
+                # Progress counts from the place it was held: back there first. (The trail left,
+                # older and still driven-free ground, ends where the car stands.)
+                self.progress = -self.backed
                 return None
             return self._command(status, 0.0)
 
@@ -199,14 +209,16 @@ class RecoveryCore:
             return None
         if self.attempts >= p.max_attempts:
             self._set("gave_up", stamp, f"still held after {self.attempts} recoveries; safety keeps the car stopped "
-                      f"until it has driven {p.progress_distance:.1f} m on")
+                      f"until it has got {p.progress_distance:.1f} m past where it was held")
             return None
         if trail_length(self.trail) < p.min_back:
             self._set("gave_up", stamp, f"no trail to back along ({trail_length(self.trail):.2f} m < {p.min_back:.2f} m)")
             return None
         self.attempts += 1
         self.backed = 0.0
-        self._set("backing", stamp, f"held {stamp - self.held_since:.1f} s by safety ({status.rule}): attempt {self.attempts}")
+        self.target = min(self.attempts * p.back_distance, p.max_back_distance)
+        self._set("backing", stamp, f"held {stamp - self.held_since:.1f} s by safety ({status.rule}): attempt {self.attempts}, "
+                  f"backing {self.target:.2f} m")
         self.held_since = None
         goal = self._goal(xy, p)
         if goal is None:
