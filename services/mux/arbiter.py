@@ -10,7 +10,7 @@ service then caps autonomy at the governor's speed and clamps to the car's limit
 **Recovery and safety** (``recovery_rule``): recovery outranks safety's stop so that it can back
 the car out of a hold, but it never bypasses safety. Its reverse goes through, clipped to
 ``RECOVERY_MAX_REVERSE_MPS`` (safety cannot judge it: the rear of the LiDAR is blind; the recovery
-core reverses only along the trail it drove forward, at most ``back_distance``). A forward speed
+core reverses only along the trail it drove forward, at most ``max_back_distance``). A forward speed
 from recovery is governed by safety exactly like autonomy's: zero while safety stops (or without a
 status), else capped at the governor's ``speed_limit``. In real time it also goes out only while
 safety is alive (the safety watchdog), like every input below safety. The e-stop and teleop
@@ -21,8 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from schemas.messages import DriveCommand
-from schemas.messages import SafetyStatus
+from schemas.messages import DriveCommand, SafetyStatus
 from schemas.params import RECOVERY_MAX_REVERSE_MPS, MuxParams
 from services.mux.limits import govern, speed_cap
 
