@@ -358,22 +358,25 @@ def test_a_dead_end_is_tried_max_attempts_times_then_given_up_without_a_collisio
     assert all(abs(t.speed) < 1e-3 for t in run.truths[-40:])  # given up: held still
 
 
-def test_across_processes_the_recovery_service_backs_out_of_the_pocket(tmp_path):
+def test_across_processes_the_recovery_service_backs_out_of_a_hold(tmp_path):
     """The real services over zenoh (``wallfollow up``'s launcher starts recovery from
-    schemas/services.py): lockstep waits for its state every scan, its command passes the mux, and
-    the car reaches the goal. Not asserted bit for bit against the in-process run (it was equal in
-    the runs made here, once the shell matched odometry to the status by stamp): safety stops are
-    in it, and safety may judge a scan against an older drive/out across processes on a loaded
-    machine (tests/test_sim_lockstep.py ``CROSS``)."""
+    schemas/services.py): lockstep waits for its state every scan, and its reverse passes the mux
+    while safety stops. cart_dead_end, cut to its first attempt and the drive back in: its hold is
+    geometric. (bin_pocket's is a knife edge, and across processes safety may judge a scan against
+    an older drive/out on a loaded machine, tests/test_sim_lockstep.py ``CROSS``, so a run there
+    can miss the hold altogether; when it does not, it equals the in-process run bit for bit.)"""
     from evaluation.harness import run_stack
 
-    scenario = load(SCENARIOS_DIR / "recovery" / "bin_pocket.yaml")
+    scenario = load(SCENARIOS_DIR / "recovery" / "cart_dead_end.yaml")
+    scenario = scenario.model_copy(update={"end": scenario.end.model_copy(update={"time_limit": 10.2})})
     run = run_stack(scenario, log_dir=str(tmp_path / "logs"))
+    assert run.final.lockstep_misses == 0 and run.final.end_reason.startswith("time limit")
     sources = [t.command_source for t in run.truths]
-    assert run.final.lockstep_misses == 0
-    assert "recovery" in sources and not any(t.collision for t in run.truths)
-    assert all(t.speed <= 1e-6 for t in run.truths[1:] if t.command_source == "recovery")
-    assert run.final.end_reason.startswith("reached"), run.final.end_reason
+    assert "safety" in sources and "recovery" in sources, "no hold, or no recovery from it"
+    assert not any(t.collision for t in run.truths)
+    backing = [t for t in run.truths[1:] if t.command_source == "recovery"]
+    assert all(t.speed <= 1e-6 for t in backing) and min(t.speed for t in backing) < -0.3
+    assert sources[-1] == "autonomy"  # handed back
 
 
 def test_in_real_time_the_mux_shell_applies_the_same_rule_and_the_safety_watchdog(tmp_path, monkeypatch):
