@@ -38,7 +38,7 @@ from schemas.messages import DriveCommand, ParamReply
 from schemas.params import SERVICE_PARAMS, DashboardParams
 from schemas.scenario import Scenario, ScenarioError, load_scenario, scenario_params
 from schemas.topics import (
-    CONTROLLER_STATE, DRIVE_ESTOP, DRIVE_OUT, DRIVE_TELEOP, MUX_STATUS, SAFETY_STATUS, SCAN, TRUTH, WALLS,
+    CONTROLLER_STATE, DRIVE_ESTOP, DRIVE_OUT, DRIVE_TELEOP, MUX_STATUS, RECOVERY_STATE, SAFETY_STATUS, SCAN, TRUTH, WALLS,
     alive_key, health_topic, params_state_key,
 )
 from services.runtime.client import QUERY_TOTAL_S, query_params
@@ -46,10 +46,10 @@ from services.runtime.observer import Observer
 from services.runtime.zenoh_config import ZenohSettings
 from sim_bridge.occupancy_map import MAPS_DIR, MapError, load_map
 
-TUNED = ("perception", "controller", "safety", "mux", "sim_bridge", "dashboard")
+TUNED = ("perception", "controller", "safety", "recovery", "mux", "sim_bridge", "dashboard")
 """Services whose parameters get a tab, in this order."""
 LATEST = {"scan": SCAN, "walls": WALLS, "safety": SAFETY_STATUS, "controller": CONTROLLER_STATE,
-          "mux": MUX_STATUS, "truth": TRUTH, "drive_out": DRIVE_OUT}
+          "mux": MUX_STATUS, "recovery": RECOVERY_STATE, "truth": TRUTH, "drive_out": DRIVE_OUT}
 HEALTH_ALL = health_topic("*")
 """Every service's beat (subscribed with latest=False: one service's beat must not drop another's)."""
 QUERY_TIMEOUT_S = QUERY_TOTAL_S
@@ -867,6 +867,9 @@ class Dashboard(Observer[DashboardParams]):
             lines.append(f"**Speed** cmd {speed:.2f} m/s")
         if safety is not None:
             lines.append(f"**Safety** {'**STOP**: ' + safety.reason if safety.stop else 'clear'} · box {safety.box_length:.2f} m · {safety.share_inside:.1%} inside")
+        recovery = L.get("recovery")
+        if recovery is not None and (recovery.mode != "idle" or recovery.attempts):
+            lines.append(f"**Recovery** {recovery.mode} · attempt {recovery.attempts} · backed {recovery.backed:.2f} m · {recovery.reason}")
         self.status_md.content = "  \n".join(lines)
         latched = (mux is not None and mux.estop_latched) or bool(snap.params.get("mux", {}).get("estop_latched"))
         if not snap.param_errors.get("estop"):
