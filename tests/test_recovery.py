@@ -507,3 +507,29 @@ def test_each_attempt_backs_out_farther_so_a_retry_is_not_the_hold_again():
     sources = [c.source for c in run.commands]
     assert sum(1 for a, b in zip(sources, sources[1:]) if b == "recovery" and a != "recovery") >= 2
     assert run.final.end_reason.startswith("travelled"), run.final.end_reason
+
+
+def test_in_real_time_a_dead_recovery_service_does_not_disturb_the_driving_car(stack_factory):
+    """``wallfollow up`` starts recovery with the control path; it only ever speaks after a hold, so
+    its SIGKILL leaves a driving car alone, and the launcher restarts it."""
+    import os
+    import signal
+    import time
+
+    from schemas.params import ControllerParams
+    from schemas.topics import TRUTH
+    from tests.conftest import wait_for
+
+    speed = ControllerParams().speed
+    stack = stack_factory()
+    truth = stack.client.tap(TRUTH)
+    assert wait_for(lambda: truth.latest is not None and truth.latest.speed > 0.9 * speed, timeout=30), "car never drove"
+    old_pid = stack.launcher.pid("recovery")
+    assert old_pid is not None, "the launcher did not start recovery"
+    os.kill(old_pid, signal.SIGKILL)
+    killed = time.monotonic()
+    assert wait_for(lambda: stack.launcher.pid("recovery") not in (None, old_pid), timeout=1.0), "recovery not restarted"
+    time.sleep(max(0.0, killed + 2.0 - time.monotonic()))
+    after = [m for t, m in list(truth.samples) if t > killed]
+    assert after and not [m.speed for m in after if m.speed < 0.9 * speed]
+    assert not any(m.collision for m in after)
