@@ -228,7 +228,8 @@ class Dashboard(Observer[DashboardParams]):
         token = load_or_create_token()
         self.sessions = Sessions(token.value, session_seconds())
         if token.created:
-            self.node.log(f"operator token (printed this once; kept mode 0600 in {token.source}): {token.value}")
+            # the log file only, never log/dashboard: every reader of the network would see it
+            self.node.log(f"operator token (printed this once; kept mode 0600 in {token.source}): {token.value}", publish=False)
         else:
             self.node.log(f"operator token from {token.source}")
 

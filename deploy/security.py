@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from schemas.services import BRIDGES, IDENTITIES, SERVICES
-from schemas.topics import DRIVE_ESTOP, Topic, alive_key, health_key, params_key, params_state_key
+from schemas.topics import DRIVE_ESTOP, Topic, alive_key, health_key, log_key, params_key, params_state_key
 
 REPO = Path(__file__).resolve().parents[1]
 SHIP_DIR = REPO / "deploy" / "zenoh"
@@ -106,7 +106,7 @@ def acl_config(car: str = "*", roles: dict[str, Role] = ROLES) -> dict:
         own = ["read", "estop_press"]
         puts = [t.key(car) for t in role.publishes]
         if role.node:
-            puts += [health_key(car, role.name), params_state_key(car, role.name)]
+            puts += [health_key(car, role.name), log_key(car, role.name), params_state_key(car, role.name)]
             rules.append(_rule(f"{role.name}/alive", ["liveliness_token"], [alive_key(car, role.name)]))
             rules.append(_rule(f"{role.name}/params", ["declare_queryable", "reply"], [params_key(car, role.name)]))
             own += [f"{role.name}/alive", f"{role.name}/params"]

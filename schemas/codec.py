@@ -22,6 +22,7 @@ from schemas.messages import (
     FollowedWall,
     GroundTruth,
     LaserScan,
+    LogLine,
     MuxStatus,
     Odometry,
     ParamReply,
@@ -333,6 +334,7 @@ KIND_IDS: dict[type[BaseModel], int] = _pin((
     (ServiceHealth, 20),
     (ParamReply, 21),
     (Odometry, 22),
+    (LogLine, 23),
 ))
 """Every message type's kind byte on the wire, pinned: recordings (MCAP) carry these numbers, so an
 id is never changed or reused; a new type takes a new number (tests/test_codec.py holds the table)."""
@@ -341,7 +343,7 @@ _BODIES: dict[type[BaseModel], tuple[Callable, Callable]] = {
     LaserScan: (_encode_scan, _decode_scan),
     Walls: (_encode_walls, _decode_walls),
     DriveCommand: (_encode_drive, _decode_drive),
-    **{m: _json_codec(m) for m in (SafetyStatus, GroundTruth, ControllerState, MuxStatus, ServiceHealth, ParamReply, Odometry)},
+    **{m: _json_codec(m) for m in (SafetyStatus, GroundTruth, ControllerState, MuxStatus, ServiceHealth, ParamReply, Odometry, LogLine)},
 }
 if _BODIES.keys() != KIND_IDS.keys():
     raise ValueError(f"codec bodies and kind ids name different types: {sorted(m.__name__ for m in _BODIES.keys() ^ KIND_IDS.keys())}")

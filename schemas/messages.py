@@ -626,6 +626,27 @@ class ServiceHealth(Message):
     server), read from the process's own sockets: ``wallfollow status`` shows them."""
 
 
+class LogLine(Message):
+    """One line a service printed with ``Node.log`` (``log/<service>``), for the dashboard's log
+    console and Foxglove's Log panel. Rate-limited at the source: lines beyond the budget are
+    counted in the next line's ``suppressed`` instead of being sent."""
+
+    service: str
+    """The service that printed it (text), as in ``log/<service>``."""
+    wall_time: float
+    """When it was printed, s since the Unix epoch (wall clock: for people, never for control)."""
+    seq: int = 0
+    """Index of this line among the ones the service printed since it started (a count; a gap
+    means lines were suppressed)."""
+    level: Literal["info", "warning", "error"] = "info"
+    """Severity: info (a plain log line), warning (an input refused), error (a fault)."""
+    text: str
+    """The line itself (text, without the ``[service]`` prefix the log file carries)."""
+    suppressed: int = 0
+    """Lines the rate limit kept off the network since the previous line sent (a count; they are
+    still in the launcher's log file)."""
+
+
 class ParamReply(Message):
     """Answer to a parameter query or change request."""
 

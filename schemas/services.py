@@ -26,7 +26,8 @@ from pathlib import Path
 
 from schemas.topics import (
     CONTROLLER_STATE, DRIVE_AUTONOMY, DRIVE_ESTOP, DRIVE_INPUTS, DRIVE_OUT, DRIVE_SAFETY, DRIVE_TELEOP,
-    MUX_STATUS, ODOM, SAFETY_STATUS, SCAN, TOPICS, TRUTH, WALLS, Topic, health_topic,
+    LOG_BURST, LOG_RATE_HZ, MUX_STATUS, ODOM, SAFETY_STATUS, SCAN, TOPICS, TRUTH, WALLS, Topic, health_topic,
+    log_topic,
 )
 
 
@@ -114,6 +115,9 @@ IDENTITIES: tuple[Identity, ...] = (
 """The logins besides the services': ``viewer`` (reads, presses the e-stop), ``operator`` (also
 teleop, parameters, e-stop release), ``cli`` (parameters and release, as ``wallfollow params``)
 and the ``launcher`` (reads; ``wallfollow up`` watching its services)."""
+LOG_READERS: tuple[str, ...] = ("dashboard", "foxglove")
+"""Who follows every service's ``log/<service>`` (a Node-level key, like health: every Node
+publishes its own, and the ACL gives each identity exactly its own)."""
 PEOPLE: tuple[Identity, ...] = tuple(i for i in IDENTITIES if i.person)
 
 
@@ -148,10 +152,14 @@ def topic_table() -> str:
         rows.append(f"| `{t.name}` | {message} | {_rate(t.rate_hz)} | {t.delivery} | "
                     f"{', '.join(publishers(t)) or '—'} | {', '.join(subscribers(t)) or '—'} |")
     health = health_topic("<service>")
+    log = log_topic("<service>")
     every = "every service"
     rows += [
         f"| `{health.name}` | `{health.message.__name__}`: rate, latency, rejected and dropped inputs, last error | "
         f"{_rate(health.rate_hz)} | {health.delivery} | {every} | launcher, dashboard, foxglove, `wallfollow status` |",
+        f"| `{log.name}` | `{log.message.__name__}`: one line the service printed (`Node.log`), at most "
+        f"{LOG_RATE_HZ:g} a second (bursts of {LOG_BURST}; the rest counted in `suppressed`) | {_rate(log.rate_hz)} | "
+        f"{log.delivery} | {every} | {', '.join(LOG_READERS)} |",
         f"| `alive/<service>` | zenoh liveliness token | — | — | {every} | launcher, dashboard, foxglove, `wallfollow status` |",
         "| `params/<service>` | queryable: no payload → current values; a JSON object → a change, answered with the "
         f"new values or the reason it was refused | — | query | {every} (answers) | "

@@ -17,6 +17,7 @@ from schemas.messages import (
     DriveCommand,
     GroundTruth,
     LaserScan,
+    LogLine,
     MuxStatus,
     Odometry,
     SafetyStatus,
@@ -95,6 +96,22 @@ DRIVE_INPUTS = {"estop": DRIVE_ESTOP, "teleop": DRIVE_TELEOP, "safety": DRIVE_SA
 def health_topic(service: str) -> Topic:
     """The 1 Hz health beat of ``service`` (``*``: every service's)."""
     return Topic(f"health/{service}", ServiceHealth, 1.0, stale_periods=HEALTH_STALE_PERIODS)
+
+
+LOG_RATE_HZ = 20.0
+"""The most lines a second one service sends on ``log/<service>`` (a burst of ``LOG_BURST`` is
+allowed); the rest are counted in the next line's ``suppressed`` (services/runtime/logsend.py)."""
+LOG_BURST = 50
+
+
+def log_topic(service: str) -> Topic:
+    """The lines ``service`` prints (``Node.log``; ``*``: every service's), queued so none is
+    skipped, sent when printed (no expected rate)."""
+    return Topic(f"log/{service}", LogLine, 0.0, delivery="queue", doc="a service's printed lines (Node.log), rate-limited")
+
+
+def log_key(car: str = DEFAULT_CAR, service: str = "*") -> str:
+    return f"{ROOT}/{car}/log/{service}"
 
 
 def health_key(car: str = DEFAULT_CAR, service: str = "*") -> str:

@@ -286,6 +286,7 @@ def test_walls_scene_naming_a_missing_segment_or_kind_is_refused():
 PINNED_KINDS = {
     "LaserScan": 1, "Walls": 2, "DriveCommand": 3,
     "SafetyStatus": 16, "GroundTruth": 17, "ControllerState": 18, "MuxStatus": 19, "ServiceHealth": 20, "ParamReply": 21, "Odometry": 22,
+    "LogLine": 23,
 }
 """The kind byte of every message type as recordings hold it. Never edit a number here: a changed id
 decodes old MCAP recordings as the wrong type (or refuses them). Add new types with new numbers."""
@@ -315,9 +316,9 @@ def test_the_header_carries_the_pinned_kind(message):
 
 def test_every_topic_message_has_a_pinned_kind():
     from schemas.codec import KIND_IDS
-    from schemas.topics import TOPICS, health_topic
+    from schemas.topics import TOPICS, health_topic, log_topic
 
-    topics = (*TOPICS, health_topic("any"))
+    topics = (*TOPICS, health_topic("any"), log_topic("any"))
     missing = {t.name: t.message.__name__ for t in topics if t.message not in KIND_IDS}
     assert not missing, f"topics whose message has no pinned codec kind: {missing}"
 

@@ -27,7 +27,7 @@ import pytest
 websockets_sync = pytest.importorskip("websockets.sync.client", reason="the websockets package (test extra) is needed")
 
 from schemas.messages import (  # noqa: E402
-    ControllerState, DriveCommand, FollowedWall, GroundTruth, Pose, SafetyStatus, ServiceHealth, Walls, WallSegment,
+    ControllerState, DriveCommand, FollowedWall, GroundTruth, LogLine, Pose, SafetyStatus, ServiceHealth, Walls, WallSegment,
 )
 from schemas.topics import DRIVE_OUT, MUX_STATUS  # noqa: E402
 from services.foxglove import convert  # noqa: E402
@@ -77,6 +77,13 @@ def test_every_derived_message_validates_against_the_foxglove_schema_it_is_sent_
     assert log["level"] == convert.LOG_WARNING and log["name"] == "mux" and "late" in log["message"]
     arc = by_topic["foxglove/wf/car0/scene/car"].doc["entities"][0]["lines"][2]["points"]
     assert arc[-1]["y"] > 0.1  # steering left curves the arc left
+    # a printed line (log/<service>, the dashboard's console) on the same Log channel, its level kept
+    printed = view.convert("log/controller", LogLine(service="controller", wall_time=1e9, seq=4, level="error", text="boom", suppressed=2))
+    assert printed[0].topic == "foxglove/wf/car0/log/controller"
+    line = printed[1].doc
+    assert printed[1].topic == "foxglove/wf/car0/log" and line["level"] == convert.LOG_ERROR and line["name"] == "controller"
+    assert line["message"].startswith("boom") and "2 lines suppressed" in line["message"]
+    convert.FOXGLOVE_MODELS["foxglove.Log"].model_validate(line)
 
 
 def test_the_map_grid_has_one_byte_per_cell_in_rows_from_the_bottom():

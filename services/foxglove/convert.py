@@ -32,7 +32,7 @@ from dashboard import geometry as geo
 from schemas import car
 from schemas.codec import decode
 from schemas.messages import (
-    ControllerState, DriveCommand, GroundTruth, LaserScan, ParamReply, SafetyStatus, ServiceHealth, Walls,
+    ControllerState, DriveCommand, GroundTruth, LaserScan, LogLine, ParamReply, SafetyStatus, ServiceHealth, Walls,
 )
 
 MAP_FRAME, BASE_FRAME, LASER_FRAME = "map", "base_link", "laser"
@@ -342,6 +342,16 @@ def health_log(h: ServiceHealth) -> dict:
     return log_line(h.wall_time, LOG_WARNING if h.last_error else LOG_INFO, h.service, text)
 
 
+LOG_LEVELS = {"info": LOG_INFO, "warning": LOG_WARNING, "error": LOG_ERROR}
+
+
+def service_log(m: LogLine) -> dict:
+    """``foxglove.Log`` line for a line a service printed (``log/<service>``, as the dashboard's
+    console shows it)."""
+    text = m.text + (f" ({m.suppressed} lines suppressed before this one)" if m.suppressed else "")
+    return log_line(m.wall_time, LOG_LEVELS.get(m.level, LOG_INFO), m.service, text)
+
+
 def log_line(wall_time: float, level: int, name: str, text: str) -> dict:
     return {"timestamp": stamp_time(wall_time), "level": level, "message": text, "name": name, "file": "", "line": 0}
 
@@ -465,6 +475,8 @@ class View:
             out.append(Out(self.topic(SCENE_CAR), "foxglove.SceneUpdate", car_scene(message, message.stamp)))
         elif isinstance(message, ServiceHealth):
             out.append(Out(self.topic(LOG), "foxglove.Log", health_log(message)))
+        elif isinstance(message, LogLine):
+            out.append(Out(self.topic(LOG), "foxglove.Log", service_log(message)))
         elif isinstance(message, ParamReply) and message.ok:
             self.params(message.service, message.values)
         return out

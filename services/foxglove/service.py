@@ -33,7 +33,7 @@ from foxglove.websocket import Capability, ServerListener
 from schemas.codec import DecodeError
 from schemas.messages import DriveCommand, ParamReply
 from schemas.params import SERVICE_PARAMS, FoxgloveParams
-from schemas.topics import DRIVE_ESTOP, ROOT, alive_key
+from schemas.topics import DRIVE_ESTOP, ROOT, alive_key, log_key
 from services.foxglove import convert
 from services.recorder import channels
 from services.runtime.client import query_params
@@ -47,6 +47,8 @@ ESTOP_REPEAT = 3
 ESTOP_SERVICE = "estop"
 RELEASE_TRIES_S = 1.0
 """A release is retried this long while the mux still hears this service's own e-stop burst."""
+LOG_QUEUE = 1000
+"""Service log lines (``log/<service>``) waiting for the worker at most; more are dropped."""
 ESTOP_TOPIC = "estop"
 """Client-publish topic (under the prefix) that latches the e-stop."""
 
@@ -108,6 +110,8 @@ class FoxgloveBridge(Observer[FoxgloveParams], ServerListener):
         self._map_wanted: str | None = None
         self._estop_out = self.node.publisher(DRIVE_ESTOP)
         self._estop_stamp = 0.0
+        self._log_prefix = log_key(self.car, "")
+        self._log_lines: list[tuple[str, bytes]] = []
 
         self.context = foxglove.Context()
         p = self.node.params
@@ -129,7 +133,11 @@ class FoxgloveBridge(Observer[FoxgloveParams], ServerListener):
     def _on_sample(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
         with self._lock:
-            self._pending[key] = sample.payload.to_bytes()  # latest wins per key
+            if key.startswith(self._log_prefix):  # log lines queue (every one reaches the Log panel)
+                if len(self._log_lines) < LOG_QUEUE:
+                    self._log_lines.append((key, sample.payload.to_bytes()))
+            else:
+                self._pending[key] = sample.payload.to_bytes()  # latest wins per key
         self._wake.set()
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
@@ -147,8 +155,9 @@ class FoxgloveBridge(Observer[FoxgloveParams], ServerListener):
             self._wake.clear()
             with self._lock:
                 pending, self._pending = self._pending, {}
+                lines, self._log_lines = self._log_lines, []
                 need = set(self._need_params)
-            for key, payload in pending.items():
+            for key, payload in [*lines, *pending.items()]:
                 try:
                     self._handle(key, payload)
                 except Exception as exc:  # a bad sample must not stop the view

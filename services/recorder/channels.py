@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pydantic import BaseModel
 
 from schemas.codec import SCHEMA_VERSION
-from schemas.messages import ParamReply, ServiceHealth
+from schemas.messages import LogLine, ParamReply, ServiceHealth
 from schemas.topics import ROOT, TOPICS
 from services.foxglove import convert
 
@@ -60,6 +60,8 @@ def classify(key: str) -> Channel:
         return Channel(key, name, _BY_NAME[name])
     if name.startswith("health/"):
         return Channel(key, name, ServiceHealth)
+    if name.startswith("log/"):
+        return Channel(key, name, LogLine)
     if name.startswith("params_state/"):
         return Channel(key, name, ParamReply, wire_json=True)
     return Channel(key, name, None)

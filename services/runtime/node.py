@@ -24,10 +24,11 @@ import zenoh
 from pydantic import BaseModel
 
 from schemas.codec import DecodeError, decode, encode
-from schemas.messages import ParamReply, ServiceHealth
+from schemas.messages import LogLine, ParamReply, ServiceHealth
 from schemas.params import ParamError, Params
-from schemas.topics import Topic, alive_key, health_topic, params_key, params_state_key
+from schemas.topics import LOG_BURST, LOG_RATE_HZ, Topic, alive_key, health_topic, log_topic, params_key, params_state_key
 from services.runtime import supervision
+from services.runtime.logsend import LogSender
 from services.runtime.zenoh_config import ZenohSettings, listening_endpoints, open_session
 
 M = TypeVar("M", bound=BaseModel)
@@ -123,6 +124,10 @@ class Node(Generic[P]):
                  session: zenoh.Session | None = None) -> None:
         self.name = name
         self.car = settings.car
+        self._log_sender = LogSender(LOG_RATE_HZ, LOG_BURST)
+        """Lines printed with :meth:`log`, waiting for the service thread to send them on
+        ``log/<name>`` (rate-limited: services/runtime/logsend.py)."""
+        self._log_pub: Publisher | None = None
         self.settings = settings
         if params is not None:
             overrides = json.loads(os.environ.get("WF_PARAMS") or "{}").get(name)
@@ -191,6 +196,8 @@ class Node(Generic[P]):
         if watch is not None:
             self._declared.append(watch)
         self._health = Publisher(self, health_topic(name), mute_at=float("inf"))
+        self._log_pub = Publisher(self, log_topic(name), mute_at=float("inf"))
+        self.every(0.1, self._send_log)
         if params is not None:
             self._declared.append(self.session.declare_queryable(params_key(self.car, name), self._on_query))
             self._params_state = self.session.declare_publisher(params_state_key(self.car, name))
@@ -336,13 +343,28 @@ class Node(Generic[P]):
         self._timers.append(timer)
         return timer
 
-    def log(self, text: str) -> None:
-        """Print one line prefixed with the service's name.
+    def log(self, text: str, level: str = "info", publish: bool = True) -> None:
+        """Print one line prefixed with the service's name (the launcher writes it to the
+        service's log file) and, unless ``publish`` is False, send it on ``log/<name>`` within the
+        rate limit (from the service thread, within 0.1 s; callable from any thread).
 
         Args:
-            text: The line.
+            text: The line (every line of a multi-line text is printed; one message carries it).
+            level: "info", "warning" or "error" (``LogLine.level``).
+            publish: False for a line that must stay in the log file (a secret, e.g. the
+                dashboard's operator token).
         """
         print(f"[{self.name}] {text}", flush=True)
+        if publish:
+            self._log_sender.offer(text, level)
+
+    def _send_log(self) -> None:
+        """Send the lines printed since the last call (the service thread's 10 Hz timer)."""
+        if self._log_pub is None:
+            return
+        for p in self._log_sender.drain():
+            self._log_pub.put(LogLine(service=self.name, wall_time=p.wall_time, seq=p.seq, level=p.level,
+                                      text=p.text, suppressed=p.suppressed))
 
     def error(self, reason: str) -> None:
         """Record and log a fault that is not a refused input (health's ``last_error``, nothing
@@ -352,7 +374,7 @@ class Node(Generic[P]):
             reason: What went wrong.
         """
         self._last_error = reason
-        self.log(reason)
+        self.log(reason, level="error")
 
     def reject(self, reason: str) -> None:
         """Count and log an input that was refused; the service keeps its last good state.
@@ -363,7 +385,7 @@ class Node(Generic[P]):
         self._rejected += 1
         self._last_error = reason
         if self._rejected <= 20 or self._rejected % 100 == 0:
-            self.log(f"rejected input ({self._rejected} so far): {reason}")
+            self.log(f"rejected input ({self._rejected} so far): {reason}", level="warning")
 
     def set_params(self, change: dict[str, Any]) -> P:
         """Apply a change from inside the service (same validation and broadcast as a remote one).
@@ -485,6 +507,10 @@ class Node(Generic[P]):
         if self.trace is not None and self._trace_dir:
             self._write_trace()
         self.stop_event.set()
+        try:
+            self._send_log()  # the last lines (e.g. why it stops) before the session goes
+        except Exception:
+            pass
         try:
             self._token.undeclare()
             if not self._owns_session:
