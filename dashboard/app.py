@@ -31,15 +31,19 @@ import zenoh
 from dashboard import geometry as geo
 from dashboard import presets
 from dashboard.auth import Sessions, load_or_create_token, session_seconds
+from dashboard.console import ConsoleView
 from dashboard.controls import ParamPanel, control_specs
 from dashboard.scene import COLORS, LAYERS, SceneView, yaw_wxyz
+from dashboard.logbook import LogBook
 from dashboard.state import LiveState, Snapshot
+from dashboard.topic_stats import TopicStats
+from dashboard.topics_view import TopicsView
 from schemas.messages import DriveCommand, ParamReply
 from schemas.params import SERVICE_PARAMS, DashboardParams
 from schemas.scenario import Scenario, ScenarioError, load_scenario, scenario_params
 from schemas.topics import (
-    CONTROLLER_STATE, DRIVE_ESTOP, DRIVE_OUT, DRIVE_TELEOP, MUX_STATUS, SAFETY_STATUS, SCAN, TRUTH, WALLS,
-    alive_key, health_topic, params_state_key,
+    CONTROLLER_STATE, DRIVE_ESTOP, DRIVE_OUT, DRIVE_TELEOP, MUX_STATUS, SAFETY_STATUS, SCAN, TOPICS, TRUTH, WALLS,
+    alive_key, health_topic, log_topic, params_state_key,
 )
 from services.runtime.client import QUERY_TOTAL_S, query_params
 from services.runtime.observer import Observer
@@ -50,6 +54,10 @@ TUNED = ("perception", "controller", "safety", "mux", "sim_bridge", "dashboard")
 """Services whose parameters get a tab, in this order."""
 LATEST = {"scan": SCAN, "walls": WALLS, "safety": SAFETY_STATUS, "controller": CONTROLLER_STATE,
           "mux": MUX_STATUS, "truth": TRUTH, "drive_out": DRIVE_OUT}
+LOG_ALL = log_topic("*")
+"""Every service's printed lines (queued: the console shows every line that was sent)."""
+CONSOLE_S = 0.5
+"""The log console and the topic list are redrawn at most this often."""
 HEALTH_ALL = health_topic("*")
 """Every service's beat (subscribed with latest=False: one service's beat must not drop another's)."""
 QUERY_TIMEOUT_S = QUERY_TOTAL_S
@@ -148,6 +156,8 @@ class ClientGui:
     teleop_enable: Any = None
     teleop_buttons: list = field(default_factory=list)
     teleop_folder: Any = None
+    console: Any = None
+    topics: Any = None
 
 
 def shipped_maps() -> list[str]:
@@ -214,6 +224,8 @@ class Dashboard(Observer[DashboardParams]):
     def __init__(self, settings: ZenohSettings, params: DashboardParams | None = None) -> None:
         super().__init__("dashboard", settings, params or DashboardParams())
         self.state = LiveState()
+        self.logbook = LogBook()
+        self.topic_stats = TopicStats()
         self._requests: queue.Queue = queue.Queue()
         self._need_params: set[str] = set(TUNED)
         self._need_lock = threading.Lock()
@@ -236,6 +248,7 @@ class Dashboard(Observer[DashboardParams]):
         for name, topic in LATEST.items():
             self.node.subscribe(topic, lambda m, name=name: self.state.put(name, m))
         self.node.subscribe(HEALTH_ALL, self.state.put_health, latest=False)
+        self.node.subscribe(LOG_ALL, self.logbook.add, latest=False)
         self._estop_out = self.node.publisher(DRIVE_ESTOP)
         self._teleop_out = self.node.publisher(DRIVE_TELEOP)
         self._teleop_lock = threading.Lock()
@@ -248,6 +261,9 @@ class Dashboard(Observer[DashboardParams]):
         self._subs = [
             self.node.subscribe_raw(alive_key(self.car, "*"), self._on_alive, liveliness=True, history=True),
             self.node.subscribe_raw(params_state_key(self.car, "*"), self._on_params_state),
+            # the topic list: every topic's arrivals and sizes (the callback stores a time, a length, a reference)
+            *(self.node.subscribe_raw(t.key(self.car), lambda s, name=t.name: self.topic_stats.record(
+                name, s.payload.to_bytes(), time.monotonic())) for t in TOPICS),
         ]
 
         p = self.node.params
@@ -326,6 +342,8 @@ class Dashboard(Observer[DashboardParams]):
         cg.view.on_update(lambda _: self._view_changed(cg))
         cg.follow_height = g.add_slider("Follow height [m]", min=2.0, max=100.0, step=1.0, initial_value=FOLLOW_HEIGHT_M,
                                         order=6, hint="camera height above the car in follow mode")
+        cg.console = ConsoleView(g, self.logbook, order=62)
+        cg.topics = TopicsView(g, self.topic_stats, order=63)
         self._show_login(cg, "")
 
     def _on_disconnect(self, client: Any) -> None:
@@ -762,7 +780,7 @@ class Dashboard(Observer[DashboardParams]):
     # --- the render thread ------------------------------------------------------------------
 
     def _render_loop(self) -> None:
-        last_panel = last_health = last_follow = 0.0
+        last_panel = last_health = last_follow = last_console = 0.0
         seen_version = -1
         while not self.stop_event.is_set():
             started = time.monotonic()
@@ -779,6 +797,9 @@ class Dashboard(Observer[DashboardParams]):
                 if started - last_follow >= 0.2:
                     last_follow = started
                     self._follow(snap)
+                if started - last_console >= CONSOLE_S:
+                    last_console = started
+                    self._update_consoles(started)
                 if started - last_health >= 0.5:
                     last_health = started
                     self._update_health(snap)
@@ -879,6 +900,15 @@ class Dashboard(Observer[DashboardParams]):
             return
         t = h[:, 0] - h[-1, 0]
         self.plot.data = (t, h[:, 1], h[:, 2])
+
+    def _update_consoles(self, now: float) -> None:
+        """Every browser's log console and topic list (each shows what its own pick asks for)."""
+        alive = self.state.snapshot().alive
+        for cg in list(self._clients.values()):
+            if cg.console is not None:
+                cg.console.update(alive)
+            if cg.topics is not None:
+                cg.topics.update(now)
 
     def _update_health(self, snap: Snapshot) -> None:
         content = health_table(snap)

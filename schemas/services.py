@@ -89,7 +89,7 @@ SERVICES: tuple[ServiceSpec, ...] = (
     # may use them; the same holds for its keyboard teleop on drive/teleop (operator login only).
     ServiceSpec("dashboard", "dashboard.app", on_control_path=False, sets_params=True,
                 publishes=(DRIVE_ESTOP, DRIVE_TELEOP),
-                subscribes=(SCAN, WALLS, SAFETY_STATUS, CONTROLLER_STATE, MUX_STATUS, TRUTH, DRIVE_OUT)),
+                subscribes=TOPICS),  # every topic: its topic list measures them all
     # Foxglove's WebSocket server: its e-stop and Parameters panel, with the dashboard's rights;
     # it subscribes to wf/<car>/** and offers every topic.
     ServiceSpec("foxglove", "services.foxglove.service", on_control_path=False, default=False, sets_params=True,
