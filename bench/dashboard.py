@@ -9,6 +9,12 @@
    installed; their software WebGL then shares this machine's cores with the stack), and with the
    Foxglove server (``wallfollow up --foxglove``) and one Foxglove WebSocket client subscribed to
    every channel it advertises (needs ``websockets``: the test extra).
+3. estop: E-STOP clicked in a headless chromium page (an operator's, logged in) -> the first
+   drive/out with zero speed after it, over ``--estop-clicks`` clicks (released from the page
+   between them, the car driving again first), while a thread changes the controller's
+   parameters at ``--params-hz`` through its params queryable. One clock: this process's
+   monotonic clock, read just before playwright's mouse click and in a zenoh subscriber to
+   drive/out in this process. Goal: p99 <= 100 ms.
 """
 
 from __future__ import annotations
@@ -188,12 +194,159 @@ def bench_stack(seconds: float, browsers: int) -> dict:
     return results
 
 
+ESTOP_GOAL_P99_MS = 100.0
+
+
+def bench_estop(clicks: int, params_hz: float) -> dict:
+    """E-STOP click -> zero speed at drive/out, ``clicks`` times, parameters changing meanwhile."""
+    import secrets
+
+    from playwright.sync_api import sync_playwright
+
+    from schemas.topics import DRIVE_ESTOP, DRIVE_OUT
+    from services.runtime.client import StackClient
+    from services.runtime.launcher import Launcher
+    from services.runtime.zenoh_config import ZenohSettings
+
+    names = [*CONTROL, "dashboard"]
+    token = secrets.token_urlsafe(24)
+    port = free_loopback_port()
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    launcher = Launcher(names=names, endpoint=endpoint, overrides={"dashboard": {"port": port}}, quiet=True, ephemeral_state=True,
+                        extra_env={"WF_DASHBOARD_TOKEN": token})
+    launcher.start()
+    client = StackClient(ZenohSettings(mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"]))
+    outs: list[tuple[float, float, str]] = []
+    lock = threading.Lock()
+
+    def on_out(m) -> None:
+        now = time.monotonic()
+        with lock:
+            outs.append((now, m.speed, m.source))
+
+    presses: list[float] = []
+
+    def on_estop(_m) -> None:
+        now = time.monotonic()
+        with lock:
+            presses.append(now)
+
+    stop = threading.Event()
+    changes = {"sent": 0, "ok": 0}
+
+    def change_params() -> None:
+        period, i = 1.0 / params_hz, 0
+        while not stop.wait(period):
+            i += 1
+            # the look-ahead by 1 cm either side of its default: a real change through the whole
+            # parameter path (queryable, validation, params_state to every UI) that keeps the car on course
+            reply = client.set_params("controller", {"pursuit_lookahead": 0.45 + 0.01 * (i % 2)}, timeout=1.0)
+            changes["sent"] += 1
+            changes["ok"] += bool(reply.ok)
+
+    def since(t: float) -> list[tuple[float, float, str]]:
+        with lock:
+            return [o for o in outs[-400:] if o[0] >= t]
+
+    def first_press(t: float) -> float | None:
+        with lock:
+            return next((p for p in presses[-100:] if p >= t), None)
+
+    def driving(timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with lock:
+                last = outs[-3:]
+            if len(last) == 3 and all(speed > 0 for _, speed, _ in last):
+                return True
+            time.sleep(0.02)
+        return False
+
+    pw = browser = None
+    lat: list[float] = []
+    to_press: list[float] = []
+    press_to_zero: list[float] = []
+    resets = 0
+    sources: dict[str, int] = {}
+    skipped = missed = 0
+    changer = threading.Thread(target=change_params, daemon=True)
+    try:
+        missing = client.wait_alive(names, timeout=60)
+        if missing:
+            raise SystemExit(f"services did not come up: {missing}")
+        client.tap(DRIVE_OUT, on_out, maxlen=1)
+        client.tap(DRIVE_ESTOP, on_estop, maxlen=1)
+        pw = sync_playwright().start()
+        browser = pw.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
+        page = browser.new_page(viewport={"width": 1280, "height": 800})
+        page.goto(f"http://127.0.0.1:{port}")
+        page.get_by_role("button", name="Log in").wait_for(timeout=90_000)
+        page.locator("label", has_text="Operator token").first.locator(
+            "xpath=ancestor::div[contains(@class,'mantine-Flex-root')][1]").locator("input").first.fill(token)
+        page.get_by_role("button", name="Log in").click()
+        release = page.get_by_role("button", name="Release e-stop")
+        release.wait_for(timeout=90_000)
+        estop = page.get_by_role("button", name="E-STOP", exact=True)
+        estop.wait_for(timeout=30_000)
+        time.sleep(1.0)  # the page's script pins E-STOP to the lower left; take its place after that
+        box = estop.bounding_box()
+        x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+        changer.start()
+        for _ in range(clicks):
+            if not driving(5.0):
+                resets += 1  # stopped against a wall after a long page load, say: start the run again
+                reply = client.set_params("sim_bridge", {"reset": resets})
+                if not reply.ok:
+                    print(f"(sim_bridge refused the reset: {reply.reason})")
+            if not driving(15.0):
+                skipped += 1  # the car did not drive again (safety stopping it?): no honest measurement
+                with lock:
+                    print(f"(click skipped: the car is not driving; last drive/out {outs[-3:]}, {len(outs)} in all)")
+                release.click()
+                continue
+            t0 = time.monotonic()
+            page.mouse.click(x, y)
+            deadline = t0 + 2.0
+            zero = None
+            while zero is None and time.monotonic() < deadline:
+                zero = next((o for o in since(t0) if o[1] == 0.0), None)
+                if zero is None:
+                    time.sleep(0.002)
+            if zero is None:
+                missed += 1
+            else:
+                lat.append(zero[0] - t0)
+                press = first_press(t0)
+                if press is not None and press <= zero[0]:
+                    to_press.append(press - t0)
+                    press_to_zero.append(zero[0] - press)
+                sources[zero[2]] = sources.get(zero[2], 0) + 1
+            release.click()
+    finally:
+        stop.set()
+        if changer.is_alive():
+            changer.join(timeout=3)
+        if browser is not None:
+            browser.close()
+        if pw is not None:
+            pw.stop()
+        client.close()
+        launcher.stop()
+    figures = percentiles_ms(lat)
+    split = {"click_to_estop_topic": percentiles_ms(to_press), "estop_topic_to_zero": percentiles_ms(press_to_zero)}
+    return {**figures, **split, "sim_resets": resets, "clicks": clicks, "missed": missed, "skipped_not_driving": skipped, "zero_from": sources,
+            "params_hz": params_hz, "param_changes": changes["sent"], "param_changes_ok": changes["ok"],
+            "goal_p99_ms": ESTOP_GOAL_P99_MS, "goal_met": bool(figures["n"]) and figures["p99_ms"] <= ESTOP_GOAL_P99_MS and not missed}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--frames", type=int, default=300)
     p.add_argument("--seconds", type=float, default=10.0, help="measurement time per stack configuration")
     p.add_argument("--browsers", type=int, default=1, help="headless chromium pages watching the dashboard")
-    p.add_argument("--skip-stack", action="store_true", help="only the in-process render benchmark")
+    p.add_argument("--skip-stack", action="store_true", help="skip the control-loop latency configurations")
+    p.add_argument("--estop-clicks", type=int, default=50, help="E-STOP clicks in headless chromium (0: skip)")
+    p.add_argument("--params-hz", type=float, default=10.0, help="controller parameter changes per second during the clicks")
     args = p.parse_args(argv)
     figures = {"render": bench_render(args.frames)}
     r = figures["render"]
@@ -208,6 +361,15 @@ def main(argv: list[str] | None = None) -> int:
                         if fox else f"{s['browsers']} browsers")
             print(f"control loop scan -> drive/out, {label} ({watchers}): n {s['n']}, {s['rate_hz']:.1f} Hz, "
                   f"p50 {s['p50_ms']:.2f} ms, p99 {s['p99_ms']:.2f} ms, max {s['max_ms']:.2f} ms")
+    if args.estop_clicks > 0:
+        e = figures["estop"] = bench_estop(args.estop_clicks, args.params_hz)
+        print(f"E-STOP click -> zero speed at drive/out: n {e['n']} of {e['clicks']} clicks (missed {e['missed']}, "
+              f"skipped {e['skipped_not_driving']}), p50 {e['p50_ms']:.1f} ms, p99 {e['p99_ms']:.1f} ms, max {e['max_ms']:.1f} ms "
+              f"(goal p99 <= {e['goal_p99_ms']:.0f} ms: {'met' if e['goal_met'] else 'NOT met'}); zero from {e['zero_from']}; "
+              f"{e['param_changes_ok']}/{e['param_changes']} controller parameter changes at {e['params_hz']:g} Hz meanwhile")
+        a, b = e["click_to_estop_topic"], e["estop_topic_to_zero"]
+        print(f"  of which click -> drive/estop heard here (browser, viser, dashboard): p50 {a['p50_ms']:.1f} ms, p99 {a['p99_ms']:.1f} ms; "
+              f"drive/estop -> zero at drive/out (mux): p50 {b['p50_ms']:.1f} ms, p99 {b['p99_ms']:.1f} ms")
     write_json(args.json, figures)
     return 0
 
