@@ -200,6 +200,7 @@ ESTOP_GOAL_P99_MS = 100.0
 def bench_estop(clicks: int, params_hz: float) -> dict:
     """E-STOP click -> zero speed at drive/out, ``clicks`` times, parameters changing meanwhile."""
     import secrets
+    import tempfile
 
     from playwright.sync_api import sync_playwright
 
@@ -212,8 +213,9 @@ def bench_estop(clicks: int, params_hz: float) -> dict:
     token = secrets.token_urlsafe(24)
     port = free_loopback_port()
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    logs = tempfile.TemporaryDirectory(prefix="wf_bench_estop_")  # 10 parameter changes a second would fill the terminal
     launcher = Launcher(names=names, endpoint=endpoint, overrides={"dashboard": {"port": port}}, quiet=True, ephemeral_state=True,
-                        extra_env={"WF_DASHBOARD_TOKEN": token})
+                        extra_env={"WF_DASHBOARD_TOKEN": token}, log_dir=logs.name)
     launcher.start()
     client = StackClient(ZenohSettings(mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"]))
     outs: list[tuple[float, float, str]] = []
@@ -332,6 +334,7 @@ def bench_estop(clicks: int, params_hz: float) -> dict:
             pw.stop()
         client.close()
         launcher.stop()
+        logs.cleanup()
     figures = percentiles_ms(lat)
     split = {"click_to_estop_topic": percentiles_ms(to_press), "estop_topic_to_zero": percentiles_ms(press_to_zero)}
     return {**figures, **split, "sim_resets": resets, "clicks": clicks, "missed": missed, "skipped_not_driving": skipped, "zero_from": sources,
