@@ -268,6 +268,8 @@ def bench_estop(clicks: int, params_hz: float) -> dict:
     lat: list[float] = []
     to_press: list[float] = []
     press_to_zero: list[float] = []
+    in_browser: list[float] = []
+    in_server: list[float] = []
     resets = 0
     sources: dict[str, int] = {}
     skipped = missed = 0
@@ -293,6 +295,10 @@ def bench_estop(clicks: int, params_hz: float) -> dict:
         time.sleep(1.0)  # the page's script pins E-STOP to the lower left; take its place after that
         box = estop.bounding_box()
         x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+        # when the page's own event loop saw the click (wall clock, the one clock the browser and
+        # this process share): splits the browser's delay from viser's and the dashboard's
+        page.evaluate("window.__wfClicks=[];document.addEventListener('click',function(){"
+                      "window.__wfClicks.push(performance.timeOrigin+performance.now());},true);")
         changer.start()
         for _ in range(clicks):
             if not driving(5.0):
@@ -306,7 +312,7 @@ def bench_estop(clicks: int, params_hz: float) -> dict:
                     print(f"(click skipped: the car is not driving; last drive/out {outs[-3:]}, {len(outs)} in all)")
                 release.click()
                 continue
-            t0 = time.monotonic()
+            wall0, t0 = time.time(), time.monotonic()
             page.mouse.click(x, y)
             deadline = t0 + 2.0
             zero = None
@@ -322,6 +328,10 @@ def bench_estop(clicks: int, params_hz: float) -> dict:
                 if press is not None and press <= zero[0]:
                     to_press.append(press - t0)
                     press_to_zero.append(zero[0] - press)
+                    seen = page.evaluate("window.__wfClicks.length ? window.__wfClicks[window.__wfClicks.length-1] : 0") / 1e3
+                    if seen >= wall0 - 0.01:
+                        in_browser.append(max(0.0, seen - wall0))
+                        in_server.append(max(0.0, press - t0 - (seen - wall0)))
                 sources[zero[2]] = sources.get(zero[2], 0) + 1
             release.click()
     finally:
@@ -336,7 +346,8 @@ def bench_estop(clicks: int, params_hz: float) -> dict:
         launcher.stop()
         logs.cleanup()
     figures = percentiles_ms(lat)
-    split = {"click_to_estop_topic": percentiles_ms(to_press), "estop_topic_to_zero": percentiles_ms(press_to_zero)}
+    split = {"click_to_estop_topic": percentiles_ms(to_press), "estop_topic_to_zero": percentiles_ms(press_to_zero),
+             "click_to_page_event": percentiles_ms(in_browser), "page_event_to_estop_topic": percentiles_ms(in_server)}
     return {**figures, **split, "sim_resets": resets, "clicks": clicks, "missed": missed, "skipped_not_driving": skipped, "zero_from": sources,
             "params_hz": params_hz, "param_changes": changes["sent"], "param_changes_ok": changes["ok"],
             "goal_p99_ms": ESTOP_GOAL_P99_MS, "goal_met": bool(figures["n"]) and figures["p99_ms"] <= ESTOP_GOAL_P99_MS and not missed}
@@ -373,6 +384,9 @@ def main(argv: list[str] | None = None) -> int:
         a, b = e["click_to_estop_topic"], e["estop_topic_to_zero"]
         print(f"  of which click -> drive/estop heard here (browser, viser, dashboard): p50 {a['p50_ms']:.1f} ms, p99 {a['p99_ms']:.1f} ms; "
               f"drive/estop -> zero at drive/out (mux): p50 {b['p50_ms']:.1f} ms, p99 {b['p99_ms']:.1f} ms")
+        c, d = e["click_to_page_event"], e["page_event_to_estop_topic"]
+        print(f"  and click -> the page's click event (chromium; wall clock, ms resolution): p50 {c['p50_ms']:.1f} ms, p99 {c['p99_ms']:.1f} ms; "
+              f"page event -> drive/estop (websocket, viser, dashboard): p50 {d['p50_ms']:.1f} ms, p99 {d['p99_ms']:.1f} ms")
     write_json(args.json, figures)
     return 0
 
