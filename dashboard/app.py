@@ -35,9 +35,12 @@ from dashboard.console import ConsoleView
 from dashboard.controls import ParamPanel, control_specs
 from dashboard.scene import COLORS, LAYERS, SceneView, yaw_wxyz
 from dashboard.logbook import LogBook
+from dashboard.plot_view import PlotView
+from dashboard.plots import SeriesStore, numeric_fields
 from dashboard.state import LiveState, Snapshot
 from dashboard.topic_stats import TopicStats
 from dashboard.topics_view import TopicsView
+from schemas.codec import decode
 from schemas.messages import DriveCommand, ParamReply
 from schemas.params import SERVICE_PARAMS, DashboardParams
 from schemas.scenario import Scenario, ScenarioError, load_scenario, scenario_params
@@ -58,6 +61,9 @@ LOG_ALL = log_topic("*")
 """Every service's printed lines (queued: the console shows every line that was sent)."""
 CONSOLE_S = 0.5
 """The log console and the topic list are redrawn at most this often."""
+TOPIC_BY_NAME = {t.name: t for t in TOPICS}
+PLOT_FIELDS = {t.name: numeric_fields(t.message) for t in TOPICS}
+"""Per topic: the numeric fields a plot can show, with their units."""
 HEALTH_ALL = health_topic("*")
 """Every service's beat (subscribed with latest=False: one service's beat must not drop another's)."""
 QUERY_TIMEOUT_S = QUERY_TOTAL_S
@@ -158,6 +164,7 @@ class ClientGui:
     teleop_folder: Any = None
     console: Any = None
     topics: Any = None
+    plots: Any = None
 
 
 def shipped_maps() -> list[str]:
@@ -226,6 +233,7 @@ class Dashboard(Observer[DashboardParams]):
         self.state = LiveState()
         self.logbook = LogBook()
         self.topic_stats = TopicStats()
+        self.series = SeriesStore(self._plot_fields, lambda name, payload: decode(payload, TOPIC_BY_NAME[name].message))
         self._requests: queue.Queue = queue.Queue()
         self._need_params: set[str] = set(TUNED)
         self._need_lock = threading.Lock()
@@ -262,8 +270,7 @@ class Dashboard(Observer[DashboardParams]):
             self.node.subscribe_raw(alive_key(self.car, "*"), self._on_alive, liveliness=True, history=True),
             self.node.subscribe_raw(params_state_key(self.car, "*"), self._on_params_state),
             # the topic list: every topic's arrivals and sizes (the callback stores a time, a length, a reference)
-            *(self.node.subscribe_raw(t.key(self.car), lambda s, name=t.name: self.topic_stats.record(
-                name, s.payload.to_bytes(), time.monotonic())) for t in TOPICS),
+            *(self.node.subscribe_raw(t.key(self.car), lambda s, name=t.name: self._on_topic(name, s)) for t in TOPICS),
         ]
 
         p = self.node.params
@@ -290,6 +297,16 @@ class Dashboard(Observer[DashboardParams]):
         if up and name in TUNED:
             with self._need_lock:
                 self._need_params.add(name)  # a (re)started service may hold other values
+
+    def _on_topic(self, name: str, sample: zenoh.Sample) -> None:
+        """Any topic's sample: counted for the topic list, queued for the plots if plotted."""
+        payload, now = sample.payload.to_bytes(), time.monotonic()
+        self.topic_stats.record(name, payload, now)
+        self.series.offer(name, payload, now)
+
+    @staticmethod
+    def _plot_fields(name: str) -> list[tuple[str, str]]:
+        return PLOT_FIELDS[name]
 
     def _on_params_state(self, sample: zenoh.Sample) -> None:
         try:
@@ -319,9 +336,12 @@ class Dashboard(Observer[DashboardParams]):
             gui.add_markdown(LEGEND)
             self.plot = gui.add_uplot(
                 (np.array([-20.0, 0.0]), np.zeros(2), np.zeros(2)),
-                ({"label": "t [s]"}, {"label": "distance error [m]", "stroke": "#14aa3c", "width": 2},
-                 {"label": "steering [rad]", "stroke": "#2850e6", "width": 2}),
-                title="last 20 s", scales={"x": {"time": False, "range": [-20.0, 0.0]}}, aspect=1.6,
+                ({"label": "t [s]"}, {"label": "distance error [m]", "stroke": "#14aa3c", "width": 2, "scale": "m"},
+                 {"label": "steering [rad]", "stroke": "#2850e6", "width": 2, "scale": "rad"}),
+                title="last 20 s (more in Plots)", scales={"x": {"time": False, "range": [-20.0, 0.0]}, "m": {"auto": True}, "rad": {"auto": True}},
+                axes=({"label": "seconds before now"}, {"scale": "m", "label": "m", "side": 3},
+                      {"scale": "rad", "label": "rad", "side": 1, "grid": {"show": False}}),
+                aspect=1.6,
             )
         with gui.add_folder("Health", expand_by_default=True, order=61):
             self.health_md = gui.add_markdown("_no health reports yet_")
@@ -344,6 +364,7 @@ class Dashboard(Observer[DashboardParams]):
                                         order=6, hint="camera height above the car in follow mode")
         cg.console = ConsoleView(g, self.logbook, order=62)
         cg.topics = TopicsView(g, self.topic_stats, order=63)
+        cg.plots = PlotView(g, self.series, self._plot_fields, [t.name for t in TOPICS], order=64)
         self._show_login(cg, "")
 
     def _on_disconnect(self, client: Any) -> None:
@@ -904,7 +925,10 @@ class Dashboard(Observer[DashboardParams]):
     def _update_consoles(self, now: float) -> None:
         """Every browser's log console and topic list (each shows what its own pick asks for)."""
         alive = self.state.snapshot().alive
+        self.series.ingest()
         for cg in list(self._clients.values()):
+            if cg.plots is not None:
+                cg.plots.update(now)
             if cg.console is not None:
                 cg.console.update(alive)
             if cg.topics is not None:

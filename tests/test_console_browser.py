@@ -1,7 +1,8 @@
-"""The dashboard's log console and topic list in a real browser (headless Debian chromium via
-playwright) against the control path and the dashboard as processes of their own: a line a
-service prints reaches the page, one service's lines can be picked, and every topic shows its
-measured rate, size and age and, picked, its newest message decoded.
+"""The dashboard's log console, topic list and plots in a real browser (headless Debian chromium
+via playwright) against the control path and the dashboard as processes of their own: a line a
+service prints reaches the page, one service's lines can be picked; every topic shows its
+measured rate, size and age and, picked, its newest message decoded; a plot shows the picked
+fields with one labelled axis per unit, over the chosen window, and Pause freezes it.
 
 Needs ``apt-get install -y chromium`` and ``pip install playwright``; skips with the reason otherwise.
 """
@@ -9,6 +10,7 @@ Needs ``apt-get install -y chromium`` and ``pip install playwright``; skips with
 from __future__ import annotations
 
 import re
+import time
 
 import pytest
 
@@ -109,3 +111,57 @@ def test_the_topic_list_measures_every_topic_and_shows_the_newest_message(stack,
     assert wait_for(lambda: "values in all" in page.locator(".wf-raw").first.inner_text(), timeout=10)
     pick(page, "Raw message of", "drive/teleop")
     assert wait_for(lambda: "no sample of drive/teleop yet" in page.get_by_text("no sample of").first.inner_text(), timeout=10)
+
+
+def plot_titled(page, title: str):
+    return page.locator(".uplot", has=page.locator(".u-title", has_text=title)).first
+
+
+def axis_text(plot) -> tuple[bool, bool]:
+    """Whether the plot's canvas has axis text (dark grey pixels: not the coloured series, not
+    the light grid) in its left and right gutters: uPlot draws its axes on the canvas."""
+    from io import BytesIO
+
+    import numpy as np
+    from PIL import Image
+
+    png = plot.locator("canvas").first.screenshot()
+    img = np.asarray(Image.open(BytesIO(png)).convert("RGB"), dtype=np.int16)
+    dark = (img.max(axis=2) < 120) & (img.max(axis=2) - img.min(axis=2) < 30)
+    h, w = dark.shape
+    dark = dark[: int(h * 0.6)]  # the y axes' height, above the x axis' labels
+    return bool(dark[:, : w // 4].sum() > 20), bool(dark[:, 3 * w // 4:].sum() > 20)
+
+
+def test_a_plot_has_one_axis_per_unit_a_window_and_pause(stack, page):
+    page.get_by_text("Plots", exact=True).first.click()
+    plot = plot_titled(page, "controller/state, last 30 s")
+    plot.wait_for(timeout=30_000)
+    text = plot.inner_text()
+    assert "distance_error [m]" in text and "steering_angle [rad]" in text, text
+    assert axis_text(plot) == (True, True), "two units: a labelled y axis on each side"
+    # Pause freezes the picture; unpaused it moves on (the distance error is never quite constant)
+    pause = page.locator(f'[id="{page.get_by_text("Pause", exact=True).first.get_attribute("for")}"]')
+    pause.scroll_into_view_if_needed()
+    pause.check()
+    time.sleep(1.0)
+    frozen = plot.locator("canvas").first.screenshot()
+    time.sleep(1.5)
+    assert plot.locator("canvas").first.screenshot() == frozen, "the plot changed while paused"
+    pause.uncheck()
+    assert wait_for(lambda: plot.locator("canvas").first.screenshot() != frozen, timeout=10), "the plot did not resume"
+    # the window: its slider's top is 5 min
+    thumb = page.locator(f'[id="{page.get_by_text("Window [s]", exact=True).first.get_attribute("for")}"]').get_by_role("slider")
+    thumb.scroll_into_view_if_needed()
+    thumb.focus()
+    thumb.press("End")
+    plot_titled(page, "controller/state, last 300 s").wait_for(timeout=10_000)
+    # another topic: its own fields, two units, two axes
+    pick(page, "Plot topic", "drive/out")
+    out = plot_titled(page, "drive/out, last 300 s")
+    out.wait_for(timeout=20_000)
+    assert "speed [m/s]" in out.inner_text() and "steering_angle [rad]" in out.inner_text(), out.inner_text()
+    assert wait_for(lambda: axis_text(out) == (True, True), timeout=10), "m/s and rad: two axes"
+    pick(page, "Field 2", "—")  # speed alone: one unit, one axis (on the left)
+    assert wait_for(lambda: "steering_angle [rad]" not in plot_titled(page, "drive/out, last 300 s").inner_text(), timeout=10)
+    assert wait_for(lambda: axis_text(plot_titled(page, "drive/out, last 300 s")) == (True, False), timeout=10)
