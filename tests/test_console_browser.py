@@ -117,16 +117,43 @@ def plot_titled(page, title: str):
     return page.locator(".uplot", has=page.locator(".u-title", has_text=title)).first
 
 
-def axis_text(plot) -> tuple[bool, bool]:
-    """Whether the plot's canvas has axis text (dark grey pixels: not the coloured series, not
-    the light grid) in its left and right gutters: uPlot draws its axes on the canvas."""
+def pixels(plot):
+    """The plot's canvas as an RGB array (tried again when the page was just redrawing it)."""
     from io import BytesIO
 
     import numpy as np
     from PIL import Image
 
-    png = plot.locator("canvas").first.screenshot()
-    img = np.asarray(Image.open(BytesIO(png)).convert("RGB"), dtype=np.int16)
+    for attempt in range(5):
+        try:
+            return np.asarray(Image.open(BytesIO(plot.locator("canvas").first.screenshot(timeout=5_000))).convert("RGB"))
+        except sync_api.Error:
+            if attempt == 4:
+                raise
+            time.sleep(0.1)
+
+
+def same(a, b) -> bool:
+    """Two pictures of the plot are the same, but for a row or column the element's fractional
+    bounding box may add to one of them."""
+    h, w = min(a.shape[0], b.shape[0]) - 1, min(a.shape[1], b.shape[1]) - 1
+    return bool((a[:h, :w] == b[:h, :w]).all())
+
+
+def axes_of(page, title: str) -> tuple[bool, bool] | None:
+    """``axis_text`` of the plot with that title, None while it is being rebuilt (a new field)."""
+    try:
+        return axis_text(plot_titled(page, title))
+    except sync_api.Error:
+        return None
+
+
+def axis_text(plot) -> tuple[bool, bool]:
+    """Whether the plot's canvas has axis text (dark grey pixels: not the coloured series, not
+    the light grid) in its left and right gutters: uPlot draws its axes on the canvas."""
+    import numpy as np
+
+    img = pixels(plot).astype(np.int16)
     dark = (img.max(axis=2) < 120) & (img.max(axis=2) - img.min(axis=2) < 30)
     h, w = dark.shape
     dark = dark[: int(h * 0.6)]  # the y axes' height, above the x axis' labels
@@ -134,22 +161,31 @@ def axis_text(plot) -> tuple[bool, bool]:
 
 
 def test_a_plot_has_one_axis_per_unit_a_window_and_pause(stack, page):
+    for folder in ("Log console", "Topics"):  # folded: their updates would move the plot about the panel
+        page.get_by_text(folder, exact=True).first.click()
     page.get_by_text("Plots", exact=True).first.click()
     plot = plot_titled(page, "controller/state, last 30 s")
     plot.wait_for(timeout=30_000)
     text = plot.inner_text()
     assert "distance_error [m]" in text and "steering_angle [rad]" in text, text
-    assert axis_text(plot) == (True, True), "two units: a labelled y axis on each side"
+    assert wait_for(lambda: axes_of(page, "controller/state, last 30 s") == (True, True), timeout=10), \
+        "two units: a labelled y axis on each side"
     # Pause freezes the picture; unpaused it moves on (the distance error is never quite constant)
     pause = page.locator(f'[id="{page.get_by_text("Pause", exact=True).first.get_attribute("for")}"]')
     pause.scroll_into_view_if_needed()
     pause.check()
-    time.sleep(1.0)
-    frozen = plot.locator("canvas").first.screenshot()
-    time.sleep(1.5)
-    assert plot.locator("canvas").first.screenshot() == frozen, "the plot changed while paused"
+
+    def still() -> bool:  # two pictures 1.5 s apart are the same (a loaded machine: the pause may take a moment)
+        a = pixels(plot)
+        time.sleep(1.5)
+        return same(a, pixels(plot))
+
+    assert wait_for(still, timeout=15, interval=0.0), "the plot kept changing while paused"
+    frozen = pixels(plot)
+    time.sleep(2.0)
+    assert same(pixels(plot), frozen), "the plot changed while paused"
     pause.uncheck()
-    assert wait_for(lambda: plot.locator("canvas").first.screenshot() != frozen, timeout=10), "the plot did not resume"
+    assert wait_for(lambda: not same(pixels(plot), frozen), timeout=10), "the plot did not resume"
     # the window: its slider's top is 5 min
     thumb = page.locator(f'[id="{page.get_by_text("Window [s]", exact=True).first.get_attribute("for")}"]').get_by_role("slider")
     thumb.scroll_into_view_if_needed()
@@ -161,7 +197,7 @@ def test_a_plot_has_one_axis_per_unit_a_window_and_pause(stack, page):
     out = plot_titled(page, "drive/out, last 300 s")
     out.wait_for(timeout=20_000)
     assert "speed [m/s]" in out.inner_text() and "steering_angle [rad]" in out.inner_text(), out.inner_text()
-    assert wait_for(lambda: axis_text(out) == (True, True), timeout=10), "m/s and rad: two axes"
+    assert wait_for(lambda: axes_of(page, "drive/out, last 300 s") == (True, True), timeout=10), "m/s and rad: two axes"
     pick(page, "Field 2", "—")  # speed alone: one unit, one axis (on the left)
     assert wait_for(lambda: "steering_angle [rad]" not in plot_titled(page, "drive/out, last 300 s").inner_text(), timeout=10)
-    assert wait_for(lambda: axis_text(plot_titled(page, "drive/out, last 300 s")) == (True, False), timeout=10)
+    assert wait_for(lambda: axes_of(page, "drive/out, last 300 s") == (True, False), timeout=10), "m/s alone: one axis"
