@@ -820,7 +820,7 @@ class Dashboard(Observer[DashboardParams]):
                     self._follow(snap)
                 if started - last_console >= CONSOLE_S:
                     last_console = started
-                    self._update_consoles(started)
+                    self._update_consoles(time.monotonic())
                 if started - last_health >= 0.5:
                     last_health = started
                     self._update_health(snap)

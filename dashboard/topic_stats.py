@@ -69,7 +69,7 @@ class TopicStats:
             last_n = seen[-1][1]
         rate = (len(recent) - 1) / max(recent[-1][0] - recent[0][0], 1e-9) if len(recent) >= 2 else 0.0
         mean = float(np.mean([n for _, n in recent])) if recent else float(last_n)
-        return Summary(name, count, rate, mean, now - last_t)
+        return Summary(name, count, rate, mean, max(0.0, now - last_t))  # a sample may land after ``now`` was read
 
     def last_payload(self, name: str) -> tuple[float, bytes] | None:
         """(arrival time, payload) of the newest sample of ``name``, None when none came."""

@@ -24,14 +24,15 @@ def _age(age: float | None) -> str:
 
 
 def topics_table(stats: TopicStats, now: float) -> str:
-    """Markdown: topic, message, expected and measured Hz, mean bytes, age, count; stale marked."""
-    rows = ["| topic | message | want Hz | Hz | mean B | age | count |", "|---|---|---:|---:|---:|---:|---:|"]
+    """Markdown: topic, measured and expected Hz, mean bytes, age, count; stale marked (the
+    message type is in the raw view's heading)."""
+    rows = ["| topic | Hz | want | mean B | age | count |", "|---|---:|---:|---:|---:|---:|"]
     for t in TOPICS:
         s = stats.summary(t.name, now)
         want = f"{t.rate_hz:g}" if t.rate_hz > 0 else "on change"
         stale = " (stale)" if s.count and t.rate_hz > 0 and t.is_stale(s.age_s) else ""
         size = f"{s.mean_bytes:.0f}" if not math.isnan(s.mean_bytes) else "—"
-        rows.append(f"| `{t.name}`{stale} | {t.message.__name__} | {want} | {s.rate_hz:.1f} | {size} | {_age(s.age_s)} | {s.count} |")
+        rows.append(f"| `{t.name}`{stale} | {s.rate_hz:.1f} | {want} | {size} | {_age(s.age_s)} | {s.count} |")
     return "\n".join(rows)
 
 
@@ -46,7 +47,7 @@ def raw_html(stats: TopicStats, name: str, now: float) -> str:
         text = message_json(decode(payload, topic.message))
     except DecodeError as exc:
         text = f"does not decode as {topic.message.__name__}: {exc}"
-    head = f"{topic.message.__name__}, {len(payload)} bytes, {_age(now - received)} ago"
+    head = f"{topic.message.__name__}, {len(payload)} bytes, {_age(max(0.0, now - received))} ago"
     return (f'<small>{html.escape(head)}</small><pre class="wf-raw" style="max-height:320px;overflow:auto;font-size:11px;'
             f'margin:0;background:#f6f6f6;border:1px solid #ddd;padding:4px">{html.escape(text)}</pre>')
 

@@ -95,14 +95,14 @@ def test_the_topic_list_measures_every_topic_and_shows_the_newest_message(stack,
     assert wait_for(lambda: all(row_of(page, t.name) for t in TOPICS), timeout=20), [t.name for t in TOPICS if not row_of(page, t.name)]
 
     def scan_ok():
-        cells = row_of(page, "scan")  # topic, message, want Hz, Hz, mean B, age, count
-        return cells and 25.0 <= float(cells[3]) <= 55.0 and float(cells[4]) > 1000 and cells[5].endswith("ms")
+        cells = row_of(page, "scan")  # topic, Hz, want, mean B, age, count
+        return cells and 25.0 <= float(cells[1]) <= 55.0 and cells[2] == "40" and float(cells[3]) > 1000 and cells[4].endswith("ms")
 
     assert wait_for(scan_ok, timeout=30), row_of(page, "scan")
     out = row_of(page, "drive/out")
-    assert float(out[3]) > 20.0 and 20 < float(out[4]) < 400, out
+    assert float(out[1]) > 20.0 and 20 < float(out[3]) < 400 and not out[4].startswith("-"), out
     teleop = row_of(page, "drive/teleop")
-    assert teleop[5] == "never" and teleop[6] == "0", teleop  # nobody drives by hand here
+    assert teleop[4] == "never" and teleop[5] == "0", teleop  # nobody drives by hand here
     pick(page, "Raw message of", "drive/out")
     raw = page.locator(".wf-raw").first
     raw.wait_for(timeout=10_000)

@@ -79,6 +79,7 @@ def test_the_table_lists_every_topic_with_its_figures():
     table = topics_table(stats, 0.2)
     assert all(f"`{t.name}`" in table for t in TOPICS)
     row = next(r for r in table.splitlines() if r.startswith("| `drive/out`"))
-    assert "| 50.0 | 64 |" in row and "| 11 |" in row
+    assert "| 50.0 | 50 | 64 |" in row and "| 11 |" in row
+    assert stats.summary("drive/out", 0.1).age_s == 0.0  # a sample after the reading of "now" is not from the future
     assert "| never | 0 |" in next(r for r in table.splitlines() if r.startswith("| `odom`"))
     assert "(stale)" in topics_table(stats, 5.0)
