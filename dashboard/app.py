@@ -40,13 +40,13 @@ from dashboard.plots import SeriesStore, numeric_fields
 from dashboard.state import LiveState, Snapshot
 from dashboard.topic_stats import TopicStats
 from dashboard.topics_view import TopicsView
-from schemas.codec import decode
-from schemas.messages import DriveCommand, ParamReply
+from schemas.codec import DecodeError, decode
+from schemas.messages import DriveCommand, LogLine, ParamReply
 from schemas.params import SERVICE_PARAMS, DashboardParams
 from schemas.scenario import Scenario, ScenarioError, load_scenario, scenario_params
 from schemas.topics import (
     CONTROLLER_STATE, DRIVE_ESTOP, DRIVE_OUT, DRIVE_TELEOP, MUX_STATUS, SAFETY_STATUS, SCAN, TOPICS, TRUTH, WALLS,
-    alive_key, health_topic, log_topic, params_state_key,
+    alive_key, health_topic, log_key, log_topic, params_state_key,
 )
 from services.runtime.client import QUERY_TOTAL_S, query_params
 from services.runtime.observer import Observer
@@ -59,6 +59,9 @@ LATEST = {"scan": SCAN, "walls": WALLS, "safety": SAFETY_STATUS, "controller": C
           "mux": MUX_STATUS, "truth": TRUTH, "drive_out": DRIVE_OUT}
 LOG_ALL = log_topic("*")
 """Every service's printed lines (queued: the console shows every line that was sent)."""
+LOG_FETCH_AT_S = (1.0, 5.0)
+"""Seconds after start at which the recent lines of every service are asked for (``log/*``
+queries; repeated because a service's route may take a moment; duplicates are skipped)."""
 CONSOLE_S = 0.5
 """The log console and the topic list are redrawn at most this often."""
 TOPIC_BY_NAME = {t.name: t for t in TOPICS}
@@ -712,7 +715,15 @@ class Dashboard(Observer[DashboardParams]):
 
     def _request_loop(self) -> None:
         next_refresh = 0.0
+        started = time.monotonic()
+        fetches = list(LOG_FETCH_AT_S)
         while not self.stop_event.is_set():
+            if fetches and time.monotonic() - started >= fetches[0]:
+                fetches.pop(0)
+                try:
+                    self._fetch_logs()
+                except Exception as exc:
+                    self._log_once("logs", f"asking for the services' recent lines failed: {exc!r}")
             try:
                 item = self._requests.get(timeout=0.2)
             except queue.Empty:
@@ -783,6 +794,17 @@ class Dashboard(Observer[DashboardParams]):
             # A new value of the reset counter restarts the run from the start pose.
             self._handle_request(("set", "sim_bridge", {"reset": (int(sim.get("reset", 0)) + 1) % 2**31}, "sim_bridge"))
             self.state.clear_trail()
+
+    def _fetch_logs(self) -> None:
+        """The lines every service sent before this dashboard listened (each keeps its last 100)."""
+        # every reply counts: the default consolidation would keep one line per service (one key)
+        for reply in self.node.session.get(log_key(self.car, "*"), timeout=2.0, consolidation=zenoh.ConsolidationMode.NONE):
+            if reply.ok is None:
+                continue
+            try:
+                self.logbook.add(decode(reply.ok.payload.to_bytes(), LogLine))
+            except DecodeError:
+                pass
 
     def _is_alive(self, service: str) -> bool:
         return service in self.state.snapshot().alive

@@ -25,6 +25,7 @@ class Entry:
     level: str
     text: str
     suppressed: int
+    seq: int = 0
 
 
 class LogBook:
@@ -38,11 +39,28 @@ class LogBook:
         self.version = 0
 
     def add(self, m: LogLine) -> None:
-        e = Entry(m.wall_time, m.service, m.level, m.text, m.suppressed)
+        """A line, live or from a service's recent history (a query): a line already here is
+        skipped, an older one is put in its place by time, so the rings stay newest last."""
+        e = Entry(m.wall_time, m.service, m.level, m.text, m.suppressed, m.seq)
         with self._lock:
-            self._all.append(e)
-            self._by.setdefault(m.service, collections.deque(maxlen=self.keep)).append(e)
+            ring = self._by.setdefault(m.service, collections.deque(maxlen=self.keep))
+            if e in ring:
+                return
+            self._all = self._placed(self._all, e)
+            self._by[m.service] = self._placed(ring, e)
             self.version += 1
+
+    def _placed(self, ring: collections.deque, e: Entry) -> collections.deque:
+        if not ring or e.wall_time >= ring[-1].wall_time:
+            ring.append(e)
+            return ring
+        if len(ring) == self.keep and e.wall_time < ring[0].wall_time:
+            return ring  # older than everything kept
+        items = list(ring)
+        at = next(i for i in range(len(items) - 1, -1, -1) if items[i].wall_time <= e.wall_time) + 1 \
+            if items[0].wall_time <= e.wall_time else 0
+        items.insert(at, e)
+        return collections.deque(items[-self.keep:], maxlen=self.keep)
 
     def services(self) -> list[str]:
         """Services heard from, sorted."""

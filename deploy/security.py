@@ -26,7 +26,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from schemas.services import BRIDGES, IDENTITIES, SERVICES
+from schemas.services import BRIDGES, IDENTITIES, LOG_READERS, SERVICES
 from schemas.topics import DRIVE_ESTOP, Topic, alive_key, health_key, log_key, params_key, params_state_key
 
 REPO = Path(__file__).resolve().parents[1]
@@ -99,6 +99,7 @@ def acl_config(car: str = "*", roles: dict[str, Role] = ROLES) -> dict:
         _rule("deliver", ALL_MESSAGES, [everything], flows=("egress",)),
         _rule("read", ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"], [everything]),
         _rule("set_params", ["query"], [params_key(car, "**")]),
+        _rule("read_logs", ["query"], [log_key(car, "*")]),  # the recent lines of every service (schemas.services.LOG_READERS)
         _rule("estop_press", ["put"], [DRIVE_ESTOP.key(car)]),
     ]
     subjects, policies = [], []
@@ -109,12 +110,15 @@ def acl_config(car: str = "*", roles: dict[str, Role] = ROLES) -> dict:
             puts += [health_key(car, role.name), log_key(car, role.name), params_state_key(car, role.name)]
             rules.append(_rule(f"{role.name}/alive", ["liveliness_token"], [alive_key(car, role.name)]))
             rules.append(_rule(f"{role.name}/params", ["declare_queryable", "reply"], [params_key(car, role.name)]))
-            own += [f"{role.name}/alive", f"{role.name}/params"]
+            rules.append(_rule(f"{role.name}/log", ["declare_queryable", "reply"], [log_key(car, role.name)]))
+            own += [f"{role.name}/alive", f"{role.name}/params", f"{role.name}/log"]
         if puts:
             rules.append(_rule(f"{role.name}/publish", ["put", "delete"], puts))
             own.append(f"{role.name}/publish")
         if role.sets_params:
             own.append("set_params")
+        if role.name in LOG_READERS:
+            own.append("read_logs")
         subjects.append({"id": role.name, "usernames": [role.name]})
         policies.append({"id": role.name, "rules": ["deliver", *own], "subjects": [role.name]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}

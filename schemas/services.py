@@ -26,7 +26,7 @@ from pathlib import Path
 
 from schemas.topics import (
     CONTROLLER_STATE, DRIVE_AUTONOMY, DRIVE_ESTOP, DRIVE_INPUTS, DRIVE_OUT, DRIVE_SAFETY, DRIVE_TELEOP,
-    LOG_BURST, LOG_RATE_HZ, MUX_STATUS, ODOM, SAFETY_STATUS, SCAN, TOPICS, TRUTH, WALLS, Topic, health_topic,
+    LOG_BURST, LOG_HISTORY, LOG_RATE_HZ, MUX_STATUS, ODOM, SAFETY_STATUS, SCAN, TOPICS, TRUTH, WALLS, Topic, health_topic,
     log_topic,
 )
 
@@ -117,7 +117,8 @@ teleop, parameters, e-stop release), ``cli`` (parameters and release, as ``wallf
 and the ``launcher`` (reads; ``wallfollow up`` watching its services)."""
 LOG_READERS: tuple[str, ...] = ("dashboard", "foxglove")
 """Who follows every service's ``log/<service>`` (a Node-level key, like health: every Node
-publishes its own, and the ACL gives each identity exactly its own)."""
+publishes its own, and the ACL gives each identity exactly its own) and may query it for the last
+lines (the ACL's ``read_logs``)."""
 PEOPLE: tuple[Identity, ...] = tuple(i for i in IDENTITIES if i.person)
 
 
@@ -158,7 +159,8 @@ def topic_table() -> str:
         f"| `{health.name}` | `{health.message.__name__}`: rate, latency, rejected and dropped inputs, last error | "
         f"{_rate(health.rate_hz)} | {health.delivery} | {every} | launcher, dashboard, foxglove, `wallfollow status` |",
         f"| `{log.name}` | `{log.message.__name__}`: one line the service printed (`Node.log`), at most "
-        f"{LOG_RATE_HZ:g} a second (bursts of {LOG_BURST}; the rest counted in `suppressed`) | {_rate(log.rate_hz)} | "
+        f"{LOG_RATE_HZ:g} a second (bursts of {LOG_BURST}; the rest counted in `suppressed`); also a queryable answering "
+        f"the last {LOG_HISTORY} lines | {_rate(log.rate_hz)} | "
         f"{log.delivery} | {every} | {', '.join(LOG_READERS)} |",
         f"| `alive/<service>` | zenoh liveliness token | — | — | {every} | launcher, dashboard, foxglove, `wallfollow status` |",
         "| `params/<service>` | queryable: no payload → current values; a JSON object → a change, answered with the "

@@ -102,6 +102,9 @@ LOG_RATE_HZ = 20.0
 """The most lines a second one service sends on ``log/<service>`` (a burst of ``LOG_BURST`` is
 allowed); the rest are counted in the next line's ``suppressed`` (services/runtime/logsend.py)."""
 LOG_BURST = 50
+LOG_HISTORY = 100
+"""Lines each service keeps of what it sent: a query on ``log/<service>`` answers them, oldest
+first, so a dashboard that starts later still shows what happened before it."""
 
 
 def log_topic(service: str) -> Topic:

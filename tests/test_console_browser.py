@@ -201,3 +201,31 @@ def test_a_plot_has_one_axis_per_unit_a_window_and_pause(stack, page):
     pick(page, "Field 2", "—")  # speed alone: one unit, one axis (on the left)
     assert wait_for(lambda: "steering_angle [rad]" not in plot_titled(page, "drive/out, last 300 s").inner_text(), timeout=10)
     assert wait_for(lambda: axes_of(page, "drive/out, last 300 s") == (True, False), timeout=10), "m/s alone: one axis"
+
+
+def test_a_restarted_dashboard_still_shows_the_lines_printed_before_it_started(stack, page):
+    """Each service keeps its last 100 lines and answers a query for them: a dashboard SIGKILLed
+    and restarted (or started after the services, on another machine) shows them."""
+    import os
+    import signal
+
+    client, launcher = stack["client"], stack["launcher"]
+    before = client.get_params("controller").values["pursuit_lookahead"]
+    assert client.set_params("controller", {"pursuit_lookahead": 0.47}).ok
+    time.sleep(0.5)  # sent within 0.1 s
+    old = launcher.pid("dashboard")
+    os.kill(old, signal.SIGKILL)
+    assert wait_for(lambda: launcher.pid("dashboard") not in (None, old), timeout=15), "the dashboard was not restarted"
+    assert wait_for(lambda: "dashboard" in client.alive(), timeout=30), "the restarted dashboard never came up"
+    fresh = page.context.browser.new_page(viewport={"width": 1400, "height": 1000})
+    try:
+        fresh.goto(stack["url"])
+        fresh.get_by_text("Mux winner").first.wait_for(timeout=90_000)
+        fresh.get_by_text("Log console", exact=True).first.click()
+        fresh.locator(".wf-console").first.wait_for(timeout=20_000)
+        assert wait_for(lambda: "{'pursuit_lookahead': 0.47}" in console_text(fresh), timeout=20), console_text(fresh)[-1500:]
+        text = console_text(fresh)
+        assert text.index("{'pursuit_lookahead': 0.47}") < text.rindex("[dashboard] running"), "the old line sits before the new dashboard's start"
+    finally:
+        fresh.close()
+        assert client.set_params("controller", {"pursuit_lookahead": before}).ok

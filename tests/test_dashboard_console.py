@@ -83,3 +83,16 @@ def test_the_table_lists_every_topic_with_its_figures():
     assert stats.summary("drive/out", 0.1).age_s == 0.0  # a sample after the reading of "now" is not from the future
     assert "| never | 0 |" in next(r for r in table.splitlines() if r.startswith("| `odom`"))
     assert "(stale)" in topics_table(stats, 5.0)
+
+
+def test_history_lines_fall_into_place_and_duplicates_are_skipped():
+    book = LogBook(keep=4)
+    book.add(line("mux", 10))
+    book.add(line("mux", 12))
+    book.add(line("mux", 11))  # from the mux's history, older than the newest live line
+    book.add(line("mux", 12))  # the same line again (live and in the history)
+    assert [e.text for e in book.lines("mux")] == ["mux line 10", "mux line 11", "mux line 12"]
+    for i in (13, 14):
+        book.add(line("mux", i))
+    book.add(line("mux", 1))  # older than everything a full ring keeps: not shown
+    assert [e.text for e in book.lines(ALL)] == ["mux line 11", "mux line 12", "mux line 13", "mux line 14"]

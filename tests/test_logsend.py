@@ -3,7 +3,10 @@ Node.log sends its lines on log/<service> (the token line of the dashboard never
 
 from __future__ import annotations
 
+import threading
 import time
+
+import zenoh
 
 from schemas.codec import decode, encode
 from schemas.messages import LogLine
@@ -82,4 +85,39 @@ def test_node_log_goes_on_the_log_topic_and_publish_false_stays_local(capsys):
     finally:
         node.close()
         sub.undeclare()
+        session.close()
+
+
+def test_a_late_reader_gets_the_recent_lines_by_query():
+    from schemas.topics import LOG_HISTORY, log_key
+    from services.runtime.node import Node
+    from services.runtime.zenoh_config import ZenohSettings, open_session
+
+    session = open_session(ZenohSettings(connect=[], listen=[]))
+    node = Node("probe", ZenohSettings(connect=[], listen=[]), session=session)
+    try:
+        for i in range(LOG_HISTORY + 5):
+            node.log(f"early {i}")
+            if i % 40 == 0:
+                node._send_log()  # the rate limit's burst would keep some off otherwise
+                node._log_sender._tokens = 1e9
+        node._send_log()
+        got: list[LogLine] = []
+        done = threading.Event()
+
+        def ask() -> None:
+            for reply in session.get(log_key("car0", "*"), timeout=3.0, consolidation=zenoh.ConsolidationMode.NONE):
+                if reply.ok is not None:
+                    got.append(decode(reply.ok.payload.to_bytes(), LogLine))
+            done.set()
+
+        threading.Thread(target=ask, daemon=True).start()
+        deadline = time.monotonic() + 5
+        while not done.is_set() and time.monotonic() < deadline:
+            node.spin_once(0.05)  # the service thread answers
+        assert done.is_set()
+        texts = [m.text for m in got if m.service == "probe"]
+        assert texts == [f"early {i}" for i in range(5, LOG_HISTORY + 5)], texts[:3]
+    finally:
+        node.close()
         session.close()

@@ -26,7 +26,9 @@ from pydantic import BaseModel
 from schemas.codec import DecodeError, decode, encode
 from schemas.messages import LogLine, ParamReply, ServiceHealth
 from schemas.params import ParamError, Params
-from schemas.topics import LOG_BURST, LOG_RATE_HZ, Topic, alive_key, health_topic, log_topic, params_key, params_state_key
+from schemas.topics import (
+    LOG_BURST, LOG_HISTORY, LOG_RATE_HZ, Topic, alive_key, health_topic, log_key, log_topic, params_key, params_state_key,
+)
 from services.runtime import supervision
 from services.runtime.logsend import LogSender
 from services.runtime.zenoh_config import ZenohSettings, listening_endpoints, open_session
@@ -128,6 +130,9 @@ class Node(Generic[P]):
         """Lines printed with :meth:`log`, waiting for the service thread to send them on
         ``log/<name>`` (rate-limited: services/runtime/logsend.py)."""
         self._log_pub: Publisher | None = None
+        self._log_history: collections.deque[LogLine] = collections.deque(maxlen=LOG_HISTORY)
+        """The last lines sent, for a reader that starts later (a query on ``log/<name>``)."""
+        self._log_queries: collections.deque = collections.deque(maxlen=64)
         self.settings = settings
         if params is not None:
             overrides = json.loads(os.environ.get("WF_PARAMS") or "{}").get(name)
@@ -197,6 +202,7 @@ class Node(Generic[P]):
             self._declared.append(watch)
         self._health = Publisher(self, health_topic(name), mute_at=float("inf"))
         self._log_pub = Publisher(self, log_topic(name), mute_at=float("inf"))
+        self._declared.append(self.session.declare_queryable(log_key(self.car, name), self._on_log_query))
         self.every(0.1, self._send_log)
         if params is not None:
             self._declared.append(self.session.declare_queryable(params_key(self.car, name), self._on_query))
@@ -363,8 +369,25 @@ class Node(Generic[P]):
         if self._log_pub is None:
             return
         for p in self._log_sender.drain():
-            self._log_pub.put(LogLine(service=self.name, wall_time=p.wall_time, seq=p.seq, level=p.level,
-                                      text=p.text, suppressed=p.suppressed))
+            line = LogLine(service=self.name, wall_time=p.wall_time, seq=p.seq, level=p.level, text=p.text, suppressed=p.suppressed)
+            self._log_pub.put(line)
+            self._log_history.append(line)
+
+    def _on_log_query(self, query: zenoh.Query) -> None:
+        with self._wake:
+            self._log_queries.append(query)
+            self._wake.notify()
+
+    def _answer_log_query(self, query: zenoh.Query) -> None:
+        """A reader that started late asks for the recent lines: one reply per line, oldest first."""
+        key = log_key(self.car, self.name)
+        try:
+            for line in list(self._log_history):
+                query.reply(key, encode(line))
+        except Exception as exc:
+            self._last_error = f"log query failed: {exc!r}"
+        finally:
+            query.drop()
 
     def error(self, reason: str) -> None:
         """Record and log a fault that is not a refused input (health's ``last_error``, nothing
@@ -437,8 +460,12 @@ class Node(Generic[P]):
                 inbox.pending.clear()
             queries = list(self._queries)
             self._queries.clear()
+            log_queries = list(self._log_queries)
+            self._log_queries.clear()
         for query in queries:
             self._handle_query(query)
+        for query in log_queries:
+            self._answer_log_query(query)
         pending.sort(key=lambda item: (item[0], item[1]))
         for received, _, inbox, payload in pending:
             self._dispatch(inbox, payload, received)
@@ -453,7 +480,7 @@ class Node(Generic[P]):
                     self.log(self._last_error)
 
     def _has_pending(self) -> bool:
-        return bool(self._queries) or any(inbox.pending for inbox in self._inboxes)
+        return bool(self._queries) or bool(self._log_queries) or any(inbox.pending for inbox in self._inboxes)
 
     def _dispatch(self, inbox: _Inbox, payload: bytes, received: float) -> None:
         started = time.monotonic()
