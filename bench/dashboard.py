@@ -10,7 +10,8 @@
    Foxglove server (``wallfollow up --foxglove``) and one Foxglove WebSocket client subscribed to
    every channel it advertises (needs ``websockets``: the test extra).
 3. estop: E-STOP clicked in a headless chromium page (an operator's, logged in) -> the first
-   drive/out with zero speed after it, over ``--estop-clicks`` clicks (released from the page
+   drive/out with zero speed from the e-stop after it (source "estop"; who gave the first zero of
+   all is counted too: a safety stop may happen to come first), over ``--estop-clicks`` clicks (released from the page
    between them, the car driving again first), while a thread changes the controller's
    parameters at ``--params-hz`` through its params queryable. One clock: this process's
    monotonic clock, read just before playwright's mouse click and in a zenoh subscriber to
@@ -317,7 +318,9 @@ def bench_estop(clicks: int, params_hz: float) -> dict:
             deadline = t0 + 2.0
             zero = None
             while zero is None and time.monotonic() < deadline:
-                zero = next((o for o in since(t0) if o[1] == 0.0), None)
+                # the e-stop's zero (the mux's winner is then "estop"): a safety stop that happens to
+                # come first is counted in first_zero_from, not taken for the e-stop's
+                zero = next((o for o in since(t0) if o[1] == 0.0 and o[2] == "estop"), None)
                 if zero is None:
                     time.sleep(0.002)
             if zero is None:
@@ -332,7 +335,8 @@ def bench_estop(clicks: int, params_hz: float) -> dict:
                     if seen >= wall0 - 0.01:
                         in_browser.append(max(0.0, seen - wall0))
                         in_server.append(max(0.0, press - t0 - (seen - wall0)))
-                sources[zero[2]] = sources.get(zero[2], 0) + 1
+                first = next(o for o in since(t0) if o[1] == 0.0)
+                sources[first[2]] = sources.get(first[2], 0) + 1
             release.click()
     finally:
         stop.set()
@@ -348,7 +352,7 @@ def bench_estop(clicks: int, params_hz: float) -> dict:
     figures = percentiles_ms(lat)
     split = {"click_to_estop_topic": percentiles_ms(to_press), "estop_topic_to_zero": percentiles_ms(press_to_zero),
              "click_to_page_event": percentiles_ms(in_browser), "page_event_to_estop_topic": percentiles_ms(in_server)}
-    return {**figures, **split, "sim_resets": resets, "clicks": clicks, "missed": missed, "skipped_not_driving": skipped, "zero_from": sources,
+    return {**figures, **split, "sim_resets": resets, "clicks": clicks, "missed": missed, "skipped_not_driving": skipped, "first_zero_from": sources,
             "params_hz": params_hz, "param_changes": changes["sent"], "param_changes_ok": changes["ok"],
             "goal_p99_ms": ESTOP_GOAL_P99_MS, "goal_met": bool(figures["n"]) and figures["p99_ms"] <= ESTOP_GOAL_P99_MS and not missed}
 
@@ -379,7 +383,7 @@ def main(argv: list[str] | None = None) -> int:
         e = figures["estop"] = bench_estop(args.estop_clicks, args.params_hz)
         print(f"E-STOP click -> zero speed at drive/out: n {e['n']} of {e['clicks']} clicks (missed {e['missed']}, "
               f"skipped {e['skipped_not_driving']}), p50 {e['p50_ms']:.1f} ms, p99 {e['p99_ms']:.1f} ms, max {e['max_ms']:.1f} ms "
-              f"(goal p99 <= {e['goal_p99_ms']:.0f} ms: {'met' if e['goal_met'] else 'NOT met'}); zero from {e['zero_from']}; "
+              f"(goal p99 <= {e['goal_p99_ms']:.0f} ms: {'met' if e['goal_met'] else 'NOT met'}); first zero from {e['first_zero_from']}; "
               f"{e['param_changes_ok']}/{e['param_changes']} controller parameter changes at {e['params_hz']:g} Hz meanwhile")
         a, b = e["click_to_estop_topic"], e["estop_topic_to_zero"]
         print(f"  of which click -> drive/estop heard here (browser, viser, dashboard): p50 {a['p50_ms']:.1f} ms, p99 {a['p99_ms']:.1f} ms; "
