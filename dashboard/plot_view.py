@@ -30,6 +30,7 @@ class PlotView:
             self.seconds = gui.add_slider("Window [s]", min=MIN_WINDOW_S, max=MAX_WINDOW_S, step=10.0, initial_value=30.0,
                                           hint="how far back the plot reaches: 10 s to 5 min")
             self.pause = gui.add_checkbox("Pause", initial_value=False, hint="freeze the picture (data keeps being recorded)")
+            self.note = gui.add_markdown("_waiting for samples…_")
         self.plot = None
         self._shape: tuple = ()
         self.topic.on_update(lambda _: self._topic_changed())
@@ -54,11 +55,18 @@ class PlotView:
             return
         now = time.monotonic() if now is None else now
         chosen, seconds = self.chosen(), float(self.seconds.value)
-        if not chosen:
+        t, ys = self.store.window(self.topic.value, [p for p, _ in chosen], now, seconds) if chosen else (None, [])
+        note = ("_pick a field_" if not chosen else
+                f"_no samples of {self.topic.value} in the last {seconds:.0f} s_" if len(t) < 2 else "")
+        if note:  # never leave another topic's picture under this one's name
+            if self.plot is not None:
+                self.plot.remove()
+                self.plot, self._shape = None, ()
+            if self.note.content != note:
+                self.note.content = note
             return
-        t, ys = self.store.window(self.topic.value, [p for p, _ in chosen], now, seconds)
-        if len(t) < 2:
-            return
+        if self.note.content:
+            self.note.content = ""
         shape = (self.topic.value, tuple(chosen), seconds)
         if shape != self._shape or self.plot is None:
             self._shape = shape

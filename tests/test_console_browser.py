@@ -198,6 +198,11 @@ def test_a_plot_has_one_axis_per_unit_a_window_and_pause(stack, page):
     out.wait_for(timeout=20_000)
     assert "speed [m/s]" in out.inner_text() and "steering_angle [rad]" in out.inner_text(), out.inner_text()
     assert wait_for(lambda: axes_of(page, "drive/out, last 300 s") == (True, True), timeout=10), "m/s and rad: two axes"
+    pick(page, "Plot topic", "drive/teleop")  # never sent here: a note, not the last topic's picture
+    assert wait_for(lambda: page.get_by_text("no samples of drive/teleop in the last 300 s").count() > 0, timeout=10)
+    assert page.locator(".uplot", has=page.locator(".u-title", has_text="drive/out")).count() == 0
+    pick(page, "Plot topic", "drive/out")
+    plot_titled(page, "drive/out, last 300 s").wait_for(timeout=20_000)
     pick(page, "Field 2", "—")  # speed alone: one unit, one axis (on the left)
     assert wait_for(lambda: "steering_angle [rad]" not in plot_titled(page, "drive/out, last 300 s").inner_text(), timeout=10)
     assert wait_for(lambda: axes_of(page, "drive/out, last 300 s") == (True, False), timeout=10), "m/s alone: one axis"
