@@ -10,7 +10,9 @@ file, or a click lost while the router was down, is latched again within 0.1 s. 
 re-asserting, then asks the mux (which refuses while any e-stop source still asserts). So a slow
 browser or a slow answer never slows the control loop or the e-stop, and no zenoh call is made
 from inside a zenoh callback. Scene and widgets are server-wide: every
-browser sees the same state.
+browser sees the same state; the log console (dashboard/console.py), the topic list
+(dashboard/topics_view.py) and the plots (dashboard/plot_view.py) are per browser, each tab picking
+what it shows, redrawn by the render thread at most every ``CONSOLE_S``.
 """
 
 from __future__ import annotations
