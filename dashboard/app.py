@@ -10,7 +10,9 @@ file, or a click lost while the router was down, is latched again within 0.1 s. 
 re-asserting, then asks the mux (which refuses while any e-stop source still asserts). So a slow
 browser or a slow answer never slows the control loop or the e-stop, and no zenoh call is made
 from inside a zenoh callback. Scene and widgets are server-wide: every
-browser sees the same state.
+browser sees the same state; the log console (dashboard/console.py), the topic list
+(dashboard/topics_view.py) and the plots (dashboard/plot_view.py) are per browser, each tab picking
+what it shows, redrawn by the render thread at most every ``CONSOLE_S``.
 """
 
 from __future__ import annotations
@@ -31,15 +33,22 @@ import zenoh
 from dashboard import geometry as geo
 from dashboard import presets
 from dashboard.auth import Sessions, load_or_create_token, session_seconds
+from dashboard.console import ConsoleView
 from dashboard.controls import ParamPanel, control_specs
 from dashboard.scene import COLORS, LAYERS, SceneView, yaw_wxyz
+from dashboard.logbook import LogBook
+from dashboard.plot_view import PlotView
+from dashboard.plots import SeriesStore, numeric_fields
 from dashboard.state import LiveState, Snapshot
-from schemas.messages import DriveCommand, ParamReply
+from dashboard.topic_stats import TopicStats
+from dashboard.topics_view import TopicsView
+from schemas.codec import DecodeError, decode
+from schemas.messages import DriveCommand, LogLine, ParamReply
 from schemas.params import SERVICE_PARAMS, DashboardParams
 from schemas.scenario import Scenario, ScenarioError, load_scenario, scenario_params
 from schemas.topics import (
-    CONTROLLER_STATE, DRIVE_ESTOP, DRIVE_OUT, DRIVE_TELEOP, MUX_STATUS, RECOVERY_STATE, SAFETY_STATUS, SCAN, TRUTH, WALLS,
-    alive_key, health_topic, params_state_key,
+    CONTROLLER_STATE, DRIVE_ESTOP, DRIVE_OUT, DRIVE_TELEOP, MUX_STATUS, RECOVERY_STATE, SAFETY_STATUS, SCAN, TOPICS, TRUTH,
+    WALLS, alive_key, health_topic, log_key, log_topic, params_state_key,
 )
 from services.runtime.client import QUERY_TOTAL_S, query_params
 from services.runtime.observer import Observer
@@ -50,6 +59,16 @@ TUNED = ("perception", "controller", "safety", "recovery", "mux", "sim_bridge", 
 """Services whose parameters get a tab, in this order."""
 LATEST = {"scan": SCAN, "walls": WALLS, "safety": SAFETY_STATUS, "controller": CONTROLLER_STATE,
           "mux": MUX_STATUS, "recovery": RECOVERY_STATE, "truth": TRUTH, "drive_out": DRIVE_OUT}
+LOG_ALL = log_topic("*")
+"""Every service's printed lines (queued: the console shows every line that was sent)."""
+LOG_FETCH_AT_S = (1.0, 5.0)
+"""Seconds after start at which the recent lines of every service are asked for (``log/*``
+queries; repeated because a service's route may take a moment; duplicates are skipped)."""
+CONSOLE_S = 0.5
+"""The log console and the topic list are redrawn at most this often."""
+TOPIC_BY_NAME = {t.name: t for t in TOPICS}
+PLOT_FIELDS = {t.name: numeric_fields(t.message) for t in TOPICS}
+"""Per topic: the numeric fields a plot can show, with their units."""
 HEALTH_ALL = health_topic("*")
 """Every service's beat (subscribed with latest=False: one service's beat must not drop another's)."""
 QUERY_TIMEOUT_S = QUERY_TOTAL_S
@@ -148,6 +167,9 @@ class ClientGui:
     teleop_enable: Any = None
     teleop_buttons: list = field(default_factory=list)
     teleop_folder: Any = None
+    console: Any = None
+    topics: Any = None
+    plots: Any = None
 
 
 def shipped_maps() -> list[str]:
@@ -214,6 +236,9 @@ class Dashboard(Observer[DashboardParams]):
     def __init__(self, settings: ZenohSettings, params: DashboardParams | None = None) -> None:
         super().__init__("dashboard", settings, params or DashboardParams())
         self.state = LiveState()
+        self.logbook = LogBook()
+        self.topic_stats = TopicStats()
+        self.series = SeriesStore(self._plot_fields, lambda name, payload: decode(payload, TOPIC_BY_NAME[name].message))
         self._requests: queue.Queue = queue.Queue()
         self._need_params: set[str] = set(TUNED)
         self._need_lock = threading.Lock()
@@ -228,13 +253,15 @@ class Dashboard(Observer[DashboardParams]):
         token = load_or_create_token()
         self.sessions = Sessions(token.value, session_seconds())
         if token.created:
-            self.node.log(f"operator token (printed this once; kept mode 0600 in {token.source}): {token.value}")
+            # the log file only, never log/dashboard: every reader of the network would see it
+            self.node.log(f"operator token (printed this once; kept mode 0600 in {token.source}): {token.value}", publish=False)
         else:
             self.node.log(f"operator token from {token.source}")
 
         for name, topic in LATEST.items():
             self.node.subscribe(topic, lambda m, name=name: self.state.put(name, m))
         self.node.subscribe(HEALTH_ALL, self.state.put_health, latest=False)
+        self.node.subscribe(LOG_ALL, self.logbook.add, latest=False)
         self._estop_out = self.node.publisher(DRIVE_ESTOP)
         self._teleop_out = self.node.publisher(DRIVE_TELEOP)
         self._teleop_lock = threading.Lock()
@@ -247,6 +274,8 @@ class Dashboard(Observer[DashboardParams]):
         self._subs = [
             self.node.subscribe_raw(alive_key(self.car, "*"), self._on_alive, liveliness=True, history=True),
             self.node.subscribe_raw(params_state_key(self.car, "*"), self._on_params_state),
+            # the topic list: every topic's arrivals and sizes (the callback stores a time, a length, a reference)
+            *(self.node.subscribe_raw(t.key(self.car), lambda s, name=t.name: self._on_topic(name, s)) for t in TOPICS),
         ]
 
         p = self.node.params
@@ -273,6 +302,16 @@ class Dashboard(Observer[DashboardParams]):
         if up and name in TUNED:
             with self._need_lock:
                 self._need_params.add(name)  # a (re)started service may hold other values
+
+    def _on_topic(self, name: str, sample: zenoh.Sample) -> None:
+        """Any topic's sample: counted for the topic list, queued for the plots if plotted."""
+        payload, now = sample.payload.to_bytes(), time.monotonic()
+        self.topic_stats.record(name, payload, now)
+        self.series.offer(name, payload, now)
+
+    @staticmethod
+    def _plot_fields(name: str) -> list[tuple[str, str]]:
+        return PLOT_FIELDS[name]
 
     def _on_params_state(self, sample: zenoh.Sample) -> None:
         try:
@@ -302,9 +341,12 @@ class Dashboard(Observer[DashboardParams]):
             gui.add_markdown(LEGEND)
             self.plot = gui.add_uplot(
                 (np.array([-20.0, 0.0]), np.zeros(2), np.zeros(2)),
-                ({"label": "t [s]"}, {"label": "distance error [m]", "stroke": "#14aa3c", "width": 2},
-                 {"label": "steering [rad]", "stroke": "#2850e6", "width": 2}),
-                title="last 20 s", scales={"x": {"time": False, "range": [-20.0, 0.0]}}, aspect=1.6,
+                ({"label": "t [s]"}, {"label": "distance error [m]", "stroke": "#14aa3c", "width": 2, "scale": "m"},
+                 {"label": "steering [rad]", "stroke": "#2850e6", "width": 2, "scale": "rad"}),
+                title="last 20 s (more in Plots)", scales={"x": {"time": False, "range": [-20.0, 0.0]}, "m": {"auto": True}, "rad": {"auto": True}},
+                axes=({"label": "seconds before now"}, {"scale": "m", "label": "m", "side": 3},
+                      {"scale": "rad", "label": "rad", "side": 1, "grid": {"show": False}}),
+                aspect=1.6,
             )
         with gui.add_folder("Health", expand_by_default=True, order=61):
             self.health_md = gui.add_markdown("_no health reports yet_")
@@ -325,6 +367,9 @@ class Dashboard(Observer[DashboardParams]):
         cg.view.on_update(lambda _: self._view_changed(cg))
         cg.follow_height = g.add_slider("Follow height [m]", min=2.0, max=100.0, step=1.0, initial_value=FOLLOW_HEIGHT_M,
                                         order=6, hint="camera height above the car in follow mode")
+        cg.console = ConsoleView(g, self.logbook, order=62)
+        cg.topics = TopicsView(g, self.topic_stats, order=63)
+        cg.plots = PlotView(g, self.series, self._plot_fields, [t.name for t in TOPICS], order=64)
         self._show_login(cg, "")
 
     def _on_disconnect(self, client: Any) -> None:
@@ -672,7 +717,15 @@ class Dashboard(Observer[DashboardParams]):
 
     def _request_loop(self) -> None:
         next_refresh = 0.0
+        started = time.monotonic()
+        fetches = list(LOG_FETCH_AT_S)
         while not self.stop_event.is_set():
+            if fetches and time.monotonic() - started >= fetches[0]:
+                fetches.pop(0)
+                try:
+                    self._fetch_logs()
+                except Exception as exc:
+                    self._log_once("logs", f"asking for the services' recent lines failed: {exc!r}")
             try:
                 item = self._requests.get(timeout=0.2)
             except queue.Empty:
@@ -744,6 +797,17 @@ class Dashboard(Observer[DashboardParams]):
             self._handle_request(("set", "sim_bridge", {"reset": (int(sim.get("reset", 0)) + 1) % 2**31}, "sim_bridge"))
             self.state.clear_trail()
 
+    def _fetch_logs(self) -> None:
+        """The lines every service sent before this dashboard listened (each keeps its last 100)."""
+        # every reply counts: the default consolidation would keep one line per service (one key)
+        for reply in self.node.session.get(log_key(self.car, "*"), timeout=2.0, consolidation=zenoh.ConsolidationMode.NONE):
+            if reply.ok is None:
+                continue
+            try:
+                self.logbook.add(decode(reply.ok.payload.to_bytes(), LogLine))
+            except DecodeError:
+                pass
+
     def _is_alive(self, service: str) -> bool:
         return service in self.state.snapshot().alive
 
@@ -761,7 +825,7 @@ class Dashboard(Observer[DashboardParams]):
     # --- the render thread ------------------------------------------------------------------
 
     def _render_loop(self) -> None:
-        last_panel = last_health = last_follow = 0.0
+        last_panel = last_health = last_follow = last_console = 0.0
         seen_version = -1
         while not self.stop_event.is_set():
             started = time.monotonic()
@@ -778,6 +842,9 @@ class Dashboard(Observer[DashboardParams]):
                 if started - last_follow >= 0.2:
                     last_follow = started
                     self._follow(snap)
+                if started - last_console >= CONSOLE_S:
+                    last_console = started
+                    self._update_consoles(time.monotonic())
                 if started - last_health >= 0.5:
                     last_health = started
                     self._update_health(snap)
@@ -881,6 +948,18 @@ class Dashboard(Observer[DashboardParams]):
             return
         t = h[:, 0] - h[-1, 0]
         self.plot.data = (t, h[:, 1], h[:, 2])
+
+    def _update_consoles(self, now: float) -> None:
+        """Every browser's log console and topic list (each shows what its own pick asks for)."""
+        alive = self.state.snapshot().alive
+        self.series.ingest()
+        for cg in list(self._clients.values()):
+            if cg.plots is not None:
+                cg.plots.update(now)
+            if cg.console is not None:
+                cg.console.update(alive)
+            if cg.topics is not None:
+                cg.topics.update(now)
 
     def _update_health(self, snap: Snapshot) -> None:
         content = health_table(snap)

@@ -26,7 +26,8 @@ from pathlib import Path
 
 from schemas.topics import (
     CONTROLLER_STATE, DRIVE_AUTONOMY, DRIVE_ESTOP, DRIVE_INPUTS, DRIVE_OUT, DRIVE_RECOVERY, DRIVE_SAFETY, DRIVE_TELEOP,
-    MUX_STATUS, ODOM, RECOVERY_STATE, SAFETY_STATUS, SCAN, TOPICS, TRUTH, WALLS, Topic, health_topic,
+    LOG_BURST, LOG_HISTORY, LOG_RATE_HZ, MUX_STATUS, ODOM, RECOVERY_STATE, SAFETY_STATUS, SCAN, TOPICS, TRUTH, WALLS, Topic,
+    health_topic, log_topic,
 )
 
 
@@ -91,7 +92,7 @@ SERVICES: tuple[ServiceSpec, ...] = (
     # may use them; the same holds for its keyboard teleop on drive/teleop (operator login only).
     ServiceSpec("dashboard", "dashboard.app", on_control_path=False, sets_params=True,
                 publishes=(DRIVE_ESTOP, DRIVE_TELEOP),
-                subscribes=(SCAN, WALLS, SAFETY_STATUS, CONTROLLER_STATE, MUX_STATUS, RECOVERY_STATE, TRUTH, DRIVE_OUT)),
+                subscribes=TOPICS),  # every topic: its topic list measures them all
     # Foxglove's WebSocket server: its e-stop and Parameters panel, with the dashboard's rights;
     # it subscribes to wf/<car>/** and offers every topic.
     ServiceSpec("foxglove", "services.foxglove.service", on_control_path=False, default=False, sets_params=True,
@@ -117,6 +118,10 @@ IDENTITIES: tuple[Identity, ...] = (
 """The logins besides the services': ``viewer`` (reads, presses the e-stop), ``operator`` (also
 teleop, parameters, e-stop release), ``cli`` (parameters and release, as ``wallfollow params``)
 and the ``launcher`` (reads; ``wallfollow up`` watching its services)."""
+LOG_READERS: tuple[str, ...] = ("dashboard", "foxglove")
+"""Who follows every service's ``log/<service>`` (a Node-level key, like health: every Node
+publishes its own, and the ACL gives each identity exactly its own) and may query it for the last
+lines (the ACL's ``read_logs``)."""
 PEOPLE: tuple[Identity, ...] = tuple(i for i in IDENTITIES if i.person)
 
 
@@ -151,10 +156,15 @@ def topic_table() -> str:
         rows.append(f"| `{t.name}` | {message} | {_rate(t.rate_hz)} | {t.delivery} | "
                     f"{', '.join(publishers(t)) or '—'} | {', '.join(subscribers(t)) or '—'} |")
     health = health_topic("<service>")
+    log = log_topic("<service>")
     every = "every service"
     rows += [
         f"| `{health.name}` | `{health.message.__name__}`: rate, latency, rejected and dropped inputs, last error | "
         f"{_rate(health.rate_hz)} | {health.delivery} | {every} | launcher, dashboard, foxglove, `wallfollow status` |",
+        f"| `{log.name}` | `{log.message.__name__}`: one line the service printed (`Node.log`), at most "
+        f"{LOG_RATE_HZ:g} a second (bursts of {LOG_BURST}; the rest counted in `suppressed`); also a queryable answering "
+        f"the last {LOG_HISTORY} lines | {_rate(log.rate_hz)} | "
+        f"{log.delivery} | {every} | {', '.join(LOG_READERS)} |",
         f"| `alive/<service>` | zenoh liveliness token | — | — | {every} | launcher, dashboard, foxglove, `wallfollow status` |",
         "| `params/<service>` | queryable: no payload → current values; a JSON object → a change, answered with the "
         f"new values or the reason it was refused | — | query | {every} (answers) | "

@@ -24,10 +24,13 @@ import zenoh
 from pydantic import BaseModel
 
 from schemas.codec import DecodeError, decode, encode
-from schemas.messages import ParamReply, ServiceHealth
+from schemas.messages import LogLine, ParamReply, ServiceHealth
 from schemas.params import ParamError, Params
-from schemas.topics import Topic, alive_key, health_topic, params_key, params_state_key
+from schemas.topics import (
+    LOG_BURST, LOG_HISTORY, LOG_RATE_HZ, Topic, alive_key, health_topic, log_key, log_topic, params_key, params_state_key,
+)
 from services.runtime import supervision
+from services.runtime.logsend import LogSender
 from services.runtime.zenoh_config import ZenohSettings, listening_endpoints, open_session
 
 M = TypeVar("M", bound=BaseModel)
@@ -126,6 +129,13 @@ class Node(Generic[P]):
                  session: zenoh.Session | None = None, announce: bool = True) -> None:
         self.name = name
         self.car = settings.car
+        self._log_sender = LogSender(LOG_RATE_HZ, LOG_BURST)
+        """Lines printed with :meth:`log`, waiting for the service thread to send them on
+        ``log/<name>`` (rate-limited: services/runtime/logsend.py)."""
+        self._log_pub: Publisher | None = None
+        self._log_history: collections.deque[LogLine] = collections.deque(maxlen=LOG_HISTORY)
+        """The last lines sent, for a reader that starts later (a query on ``log/<name>``)."""
+        self._log_queries: collections.deque = collections.deque(maxlen=64)
         self.settings = settings
         if params is not None:
             overrides = json.loads(os.environ.get("WF_PARAMS") or "{}").get(name)
@@ -196,6 +206,9 @@ class Node(Generic[P]):
         if watch is not None:
             self._declared.append(watch)
         self._health = Publisher(self, health_topic(name), mute_at=float("inf"))
+        self._log_pub = Publisher(self, log_topic(name), mute_at=float("inf"))
+        self._declared.append(self.session.declare_queryable(log_key(self.car, name), self._on_log_query))
+        self.every(0.1, self._send_log)
         if params is not None:
             self._declared.append(self.session.declare_queryable(params_key(self.car, name), self._on_query))
             self._params_state = self.session.declare_publisher(params_state_key(self.car, name))
@@ -346,13 +359,45 @@ class Node(Generic[P]):
         if self._token is None:
             self._token = self.session.liveliness().declare_token(alive_key(self.car, self.name))
 
-    def log(self, text: str) -> None:
-        """Print one line prefixed with the service's name.
+    def log(self, text: str, level: str = "info", publish: bool = True) -> None:
+        """Print one line prefixed with the service's name (the launcher writes it to the
+        service's log file) and, unless ``publish`` is False, send it on ``log/<name>`` within the
+        rate limit (from the service thread, within 0.1 s; callable from any thread).
 
         Args:
-            text: The line.
+            text: The line (every line of a multi-line text is printed; one message carries it).
+            level: "info", "warning" or "error" (``LogLine.level``).
+            publish: False for a line that must stay in the log file (a secret, e.g. the
+                dashboard's operator token).
         """
         print(f"[{self.name}] {text}", flush=True)
+        if publish:
+            self._log_sender.offer(text, level)
+
+    def _send_log(self) -> None:
+        """Send the lines printed since the last call (the service thread's 10 Hz timer)."""
+        if self._log_pub is None:
+            return
+        for p in self._log_sender.drain():
+            line = LogLine(service=self.name, wall_time=p.wall_time, seq=p.seq, level=p.level, text=p.text, suppressed=p.suppressed)
+            self._log_pub.put(line)
+            self._log_history.append(line)
+
+    def _on_log_query(self, query: zenoh.Query) -> None:
+        with self._wake:
+            self._log_queries.append(query)
+            self._wake.notify()
+
+    def _answer_log_query(self, query: zenoh.Query) -> None:
+        """A reader that started late asks for the recent lines: one reply per line, oldest first."""
+        key = log_key(self.car, self.name)
+        try:
+            for line in list(self._log_history):
+                query.reply(key, encode(line))
+        except Exception as exc:
+            self._last_error = f"log query failed: {exc!r}"
+        finally:
+            query.drop()
 
     def error(self, reason: str) -> None:
         """Record and log a fault that is not a refused input (health's ``last_error``, nothing
@@ -362,7 +407,7 @@ class Node(Generic[P]):
             reason: What went wrong.
         """
         self._last_error = reason
-        self.log(reason)
+        self.log(reason, level="error")
 
     def reject(self, reason: str) -> None:
         """Count and log an input that was refused; the service keeps its last good state.
@@ -373,7 +418,7 @@ class Node(Generic[P]):
         self._rejected += 1
         self._last_error = reason
         if self._rejected <= 20 or self._rejected % 100 == 0:
-            self.log(f"rejected input ({self._rejected} so far): {reason}")
+            self.log(f"rejected input ({self._rejected} so far): {reason}", level="warning")
 
     def set_params(self, change: dict[str, Any]) -> P:
         """Apply a change from inside the service (same validation and broadcast as a remote one).
@@ -425,8 +470,12 @@ class Node(Generic[P]):
                 inbox.pending.clear()
             queries = list(self._queries)
             self._queries.clear()
+            log_queries = list(self._log_queries)
+            self._log_queries.clear()
         for query in queries:
             self._handle_query(query)
+        for query in log_queries:
+            self._answer_log_query(query)
         pending.sort(key=lambda item: (item[0], item[1]))
         for received, _, inbox, payload in pending:
             self._dispatch(inbox, payload, received)
@@ -441,7 +490,7 @@ class Node(Generic[P]):
                     self.log(self._last_error)
 
     def _has_pending(self) -> bool:
-        return bool(self._queries) or any(inbox.pending for inbox in self._inboxes)
+        return bool(self._queries) or bool(self._log_queries) or any(inbox.pending for inbox in self._inboxes)
 
     def _dispatch(self, inbox: _Inbox, payload: bytes, received: float) -> None:
         started = time.monotonic()
@@ -495,6 +544,10 @@ class Node(Generic[P]):
         if self.trace is not None and self._trace_dir:
             self._write_trace()
         self.stop_event.set()
+        try:
+            self._send_log()  # the last lines (e.g. why it stops) before the session goes
+        except Exception:
+            pass
         try:
             if self._token is not None:
                 self._token.undeclare()
