@@ -7,7 +7,9 @@ it reaches its end condition (or, where its suite says so, ends held by safety i
 obstacle), with no collision, no error (timeout, crash, lost ground truth), no dead service, no
 lockstep miss, truth known for all but ``max_unknown_truth`` of its samples, and a score at least
 its suite's ``floor``. Each suite folder declares these in ``suite.toml``; a scenario file outside
-any suite gets ``DEFAULT_SPEC``.
+any suite gets ``DEFAULT_SPEC``. A suite with ``[endurance]`` limits (scenarios/endurance) has runs
+with no goal: their end is the time limit, and they fail on a safety hold longer than ``max_hold_s``
+or on moving less than ``min_moving_share`` of the time (``scoring.endurance_metrics``).
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from evaluation.report_table import REPORT_SCORES
-from evaluation.scoring import mit_side_error, safety_stop_count, summarize_errors
+from evaluation.scoring import endurance_metrics, mit_side_error, safety_stop_count, summarize_errors
 from schemas.car import LIDAR_X_OFFSET_M
 from schemas.messages import LaserScan
 from schemas.params import ControllerParams, PerceptionParams, SafetyParams
@@ -35,7 +37,7 @@ from evaluation.harness import LOCKSTEP_TIMEOUT, StackRunError, Trajectory, run_
 from sim_bridge.occupancy_map import load_map
 
 SCENARIOS_DIR = Path(__file__).resolve().parent.parent / "scenarios"
-SUITES = ("report", "edge", "noise", "real", "recovery")
+SUITES = ("report", "edge", "noise", "real", "recovery", "endurance")
 _REPORT_NAME = re.compile(r"t(?P<task>[1-5])_.*_(?P<mph>[12])mph$")
 
 
@@ -53,6 +55,10 @@ class SuiteSpec:
     expect: dict[str, str] = field(default_factory=dict)
     """Scenario name -> "stop" for runs whose right outcome is to end held by safety in front of
     an obstacle; every other run must reach its end ("end")."""
+    endurance: dict[str, float] = field(default_factory=dict)
+    """Long runs with no goal (``[endurance]`` in suite.toml): the time limit is the run's end, and
+    the longest safety hold may last at most ``max_hold_s`` s and the car move at least
+    ``min_moving_share`` of the time (``endurance_failures``). Empty: an ordinary suite."""
 
 
 DEFAULT_SPEC = SuiteSpec()
@@ -66,7 +72,7 @@ def load_suite_spec(folder: Path) -> SuiteSpec:
         data = tomllib.loads(path.read_text())
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise SystemExit(f"{path}: not a suite file: {exc}") from None
-    unknown = set(data) - {"floor", "max_unknown_truth", "expect"}
+    unknown = set(data) - {"floor", "max_unknown_truth", "expect", "endurance"}
     floor, unknown_share, expect = data.get("floor", DEFAULT_SPEC.floor), data.get("max_unknown_truth", DEFAULT_SPEC.max_unknown_truth), data.get("expect", {})
     bad = [f"unknown keys {sorted(unknown)}"] if unknown else []
     if not isinstance(floor, (int, float)) or not 0.0 <= floor <= 1.0:
@@ -75,9 +81,28 @@ def load_suite_spec(folder: Path) -> SuiteSpec:
         bad.append(f"max_unknown_truth must be a number in [0, 1], got {unknown_share!r}")
     if not isinstance(expect, dict) or any(v not in ("end", "stop") for v in expect.values()):
         bad.append(f'expect maps scenario names to "end" or "stop", got {expect!r}')
+    endurance = data.get("endurance", {})
+    if not isinstance(endurance, dict) or set(endurance) - ENDURANCE_KEYS or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0 for v in endurance.values()):
+        bad.append(f"endurance maps {sorted(ENDURANCE_KEYS)} to numbers >= 0, got {endurance!r}")
+    elif not 0.0 <= endurance.get("min_moving_share", 0.0) <= 1.0:
+        bad.append(f"endurance.min_moving_share must be in [0, 1], got {endurance['min_moving_share']!r}")
     if bad:
         raise SystemExit(f"{path}: " + "; ".join(bad))
-    return SuiteSpec(float(floor), float(unknown_share), dict(expect))
+    return SuiteSpec(float(floor), float(unknown_share), dict(expect), {k: float(v) for k, v in endurance.items()})
+
+
+ENDURANCE_KEYS = frozenset({"max_hold_s", "min_moving_share"})
+
+
+def endurance_failures(s: ScenarioScore, limits: dict[str, float]) -> list[str]:
+    """Why a run breaks its suite's endurance limits (empty: it keeps them, or there are none)."""
+    out = []
+    if "max_hold_s" in limits and s.longest_hold > limits["max_hold_s"]:
+        out.append(f"longest hold {s.longest_hold:.1f} s > {limits['max_hold_s']:g} s (holds: {s.holds})")
+    if "min_moving_share" in limits and s.moving_share < limits["min_moving_share"]:
+        out.append(f"moving {s.moving_share:.1%} of the time < {limits['min_moving_share']:.0%}")
+    return out
 
 
 @dataclass
@@ -155,7 +180,10 @@ def score_run(run: ScenarioRun, traj: Trajectory, wall_time: float, alpha: float
     m = _REPORT_NAME.search(run.path.stem)
     if run.suite == "report" and m:
         report = REPORT_SCORES.get((int(m["task"]), int(m["mph"])))
-    reached = final is not None and final.finished and final.end_reason.startswith(("reached", "travelled"))
+    # an endurance run's end is its time limit (it has no goal)
+    ends = ("reached", "travelled") + (("time limit",) if run.spec.endurance else ())
+    reached = final is not None and final.finished and final.end_reason.startswith(ends)
+    long_run = endurance_metrics([t.stamp for t in truths], [t.speed for t in truths], [t.command_source for t in truths])
     score = ScenarioScore(
         scenario=sc.name or run.path.stem, suite=run.suite, controller=params.get("controller", {}).get("controller", ""),
         params=params, score=summary["score"], alpha=alpha, mean_abs_error=summary["mean_abs_error"],
@@ -165,6 +193,7 @@ def score_run(run: ScenarioRun, traj: Trajectory, wall_time: float, alpha: float
         distance_travelled=final.distance_travelled if final else 0.0, end_reason=final.end_reason if final else "",
         report_score=report, floor=run.spec.floor, expect=run.expect, samples=len(truths),
         unknown_truth=int(np.count_nonzero(~np.isfinite(errors))), error=error, restarts=dict(traj.restarts),
+        **long_run, endurance=dict(run.spec.endurance),
     )
     failures = judge(score, run.spec, held_by_safety=final is not None and final.command_source == "safety",
                      finished=final is not None and final.finished, lockstep_timeout=lockstep_timeout)
@@ -190,6 +219,7 @@ def judge(s: ScenarioScore, spec: SuiteSpec, held_by_safety: bool, finished: boo
     elif not s.reached_end and s.samples:
         why = s.end_reason or "no end condition met"
         out.append(f"held by safety: never reached its end ({why})" if held_by_safety else f"never reached its end ({why})")
+    out += endurance_failures(s, spec.endurance)
     if s.score < spec.floor:
         out.append(f"score {s.score:.4f} below the floor {spec.floor:.2f}")
     if s.lockstep_misses:

@@ -48,3 +48,37 @@ def summarize_errors(errors: np.ndarray, alpha: float = 1.0) -> dict[str, float]
         return {"mean_abs_error": math.inf, "max_abs_error": math.inf, "score": 0.0}
     mean = float(e.mean())
     return {"mean_abs_error": mean, "max_abs_error": float(e.max()), "score": report_score(mean, alpha)}
+
+
+MOVING_SPEED = 0.05
+"""|speed| (m/s) from which the car counts as moving (endurance_metrics)."""
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(first, last + 1) of every maximal run of True in ``mask``."""
+    m = np.concatenate(([False], np.asarray(mask, dtype=bool), [False]))
+    edges = np.flatnonzero(m[1:] != m[:-1])
+    return list(zip(edges[0::2].tolist(), edges[1::2].tolist()))
+
+
+def endurance_metrics(stamps, speeds, sources) -> dict[str, float]:
+    """What a long run did, from its ground truth at every scan (stamp s, true speed m/s, the mux
+    input the car was driving under):
+
+    - ``holds``: safety holds, i.e. runs of scans where the car stood still (|speed| <
+      ``MOVING_SPEED``) while safety's stop was the winning command; ``longest_hold``: the longest
+      in s of scan time, from its first scan to the first scan after it (the run's last stamp if it
+      never ended);
+    - ``recoveries``: recovery attempts, i.e. runs of scans driven under ``recovery``;
+    - ``moving_share``: the share of scans with |speed| >= ``MOVING_SPEED`` (0 without scans).
+    """
+    t = np.asarray(stamps, dtype=np.float64)
+    v = np.abs(np.asarray(speeds, dtype=np.float64))
+    src = np.asarray(sources, dtype=object)
+    if t.size == 0:
+        return {"holds": 0, "longest_hold": 0.0, "recoveries": 0, "moving_share": 0.0}
+    still = v < MOVING_SPEED
+    holds = _runs(still & (src == "safety"))
+    lengths = [float(t[b] if b < t.size else t[-1]) - float(t[a]) for a, b in holds]
+    return {"holds": len(holds), "longest_hold": max(lengths, default=0.0), "recoveries": len(_runs(src == "recovery")),
+            "moving_share": float(np.count_nonzero(~still)) / t.size}

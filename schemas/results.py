@@ -51,6 +51,13 @@ class ScenarioScore(BaseModel):
     recording: str = Field("", description="MCAP of the topics (--record), relative to results.json")
     recorded_scans: int | None = Field(None, description="--record: scans in the MCAP; fewer than ``samples`` when zenoh "
                                        "dropped some on the way to the recorder (the run itself is lockstep, the recording is not)")
+    # --- added in format 2 (older files load with the defaults) ---
+    holds: int = Field(0, description="safety holds: runs of scans standing still (|speed| < 0.05 m/s) under safety's stop")
+    longest_hold: float = Field(0.0, description="the longest safety hold, s of scan time")
+    recoveries: int = Field(0, description="recovery attempts: runs of scans driven under the recovery input")
+    moving_share: float = Field(0.0, description="share of the scans with |speed| >= 0.05 m/s")
+    endurance: dict[str, float] = Field(default_factory=dict, description="the suite's endurance limits the run was "
+                                        "judged on (max_hold_s, min_moving_share); empty: none")
 
 
 class EvalResults(BaseModel):
