@@ -11,7 +11,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from evaluation.runner import SUITES, ScenarioRun, collect, run_one, save_trajectory
-from evaluation.tables import compare_table, failures_list, goals, laws_table, results_table
+from evaluation.tables import compare_table, failures_list, goals, laws_table, results_table, with_endurance
 from schemas.results import FORMAT, EvalResults
 from schemas.topics import DEFAULT_CAR
 from evaluation.harness import LOCKSTEP_TIMEOUT
@@ -143,7 +143,7 @@ def eval_main(suites: list[str], files: list[str], in_process: bool, out: str | 
     bar.close()
     results = EvalResults(format=FORMAT, mode=mode, results=scores, wall_time=time.perf_counter() - t0,
                           lockstep_timeout=None if in_process else lockstep_timeout, jobs=jobs, laws=list(laws or []))
-    table = laws_table(scores, list(laws)) if laws else results_table(scores)
+    table = with_endurance(laws_table(scores, list(laws)) if laws else results_table(scores), scores)
     print(table)
     why = failures_list(scores, laws=bool(laws))
     if why:

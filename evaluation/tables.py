@@ -19,7 +19,7 @@ def _verdict(r: ScenarioScore) -> str:
 
 def _end(r: ScenarioScore) -> str:
     if r.reached_end:
-        return "reached"
+        return r.end_reason if r.endurance else "reached"  # an endurance run's end is its time limit
     text = r.end_reason or ("error" if r.error else "not reached")
     return f"{text} (stop expected)" if r.expect == "stop" else text
 
@@ -42,6 +42,26 @@ def results_table(results: list[ScenarioScore]) -> str:
             f"{r.wall_time:.1f} | {r.collisions} | {r.safety_stops} | {r.lockstep_misses} | {_unknown(r)} |"
         )
     return "\n".join(rows)
+
+
+def endurance_table(results: list[ScenarioScore]) -> str:
+    """Markdown table of the runs judged on endurance limits (empty when there are none): distance
+    driven, safety holds and the longest, recovery attempts, the share of time moving, collisions."""
+    runs = [r for r in results if r.endurance]
+    if not runs:
+        return ""
+    rows = ["| suite | scenario | pass | sim s | distance (m) | holds | longest hold (s) | recoveries | moving | collisions |",
+            "|" + "---|" * 10]
+    for r in runs:
+        rows.append(f"| {r.suite} | {r.scenario} | {_verdict(r)} | {r.sim_time:.1f} | {r.distance_travelled:.1f} | {r.holds} | "
+                    f"{r.longest_hold:.1f} | {r.recoveries} | {r.moving_share:.1%} | {r.collisions} |")
+    return "\n".join(rows)
+
+
+def with_endurance(table: str, results: list[ScenarioScore]) -> str:
+    """``table``, and the endurance table under it when some runs were judged on endurance limits."""
+    extra = endurance_table(results)
+    return f"{table}\n\n{extra}" if extra else table
 
 
 def _cell(r: ScenarioScore | None) -> str:
@@ -100,6 +120,15 @@ def goals(results: EvalResults) -> list[str]:
             wall = f"{sum(r.wall_time for r in report):.1f} s summed over its runs"
         jobs = f", {results.jobs} jobs" if results.jobs > 1 else ""
         lines.append(f"report suite wall clock: {wall} ({results.mode}{jobs}) — goal <= 20 s across processes")
+    long = [r for r in results.results if r.endurance]
+    if long:
+        kept = [r for r in long if r.passed]
+        lim = long[0].endurance
+        rule = ", ".join(([f"no hold over {lim['max_hold_s']:g} s"] if "max_hold_s" in lim else [])
+                         + ([f"moving >= {lim['min_moving_share']:.0%}"] if "min_moving_share" in lim else []))
+        lines.append(f"endurance (0 collisions, {rule}): {'met' if len(kept) == len(long) else 'NOT met'} "
+                     f"({len(kept)}/{len(long)} runs; longest hold {max(r.longest_hold for r in long):.1f} s, "
+                     f"least moving {min(r.moving_share for r in long):.1%})")
     collisions = sum(r.collisions for r in results.results)
     lines.append(f"collisions in all scenarios run: {collisions} — goal 0")
     misses = sum(r.lockstep_misses for r in results.results)
