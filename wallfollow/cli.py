@@ -433,8 +433,8 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument("name", nargs="?")
 
     ev = sub.add_parser("eval", help="run scenario suites through the stack, score them like the report and judge them")
-    ev.add_argument("--suite", action="extend", nargs="+", choices=["report", "edge", "noise", "real", "recovery"], metavar="SUITE",
-                    help="suite folder under scenarios/: report, edge, noise, real, recovery (several, or repeat the flag; default report)")
+    ev.add_argument("--suite", action="extend", nargs="+", choices=["report", "edge", "noise", "real", "recovery", "endurance"], metavar="SUITE",
+                    help="suite folder under scenarios/: report, edge, noise, real, recovery, endurance (several, or repeat the flag; default report)")
     ev.add_argument("--laws", type=lambda s: [x.strip() for x in s.split(",") if x.strip()], metavar="LAW,LAW",
                     help="run every scenario once per control law (e.g. pursuit,dual_mode,lookahead_pid,corner_cut); one column per law")
     ev.add_argument("--scenario", action="extend", nargs="+", default=[], metavar="FILE",
