@@ -23,10 +23,13 @@ SCENARIOS = {
     "foot_into_car": {**CORRIDOR, "speed": 1.0, "end": {"distance": 4.0, "time_limit": 8.0},
                       "obstacles": [{"kind": "moving", "name": "foot", "start": [3.0, 1.3], "end": [3.0, 2.9], "speed": 5.0,
                                      "at_distance": 1.0, "radius": 0.06}]},
-    # The foot lands 0.5 m ahead of the bumper and stays: safety stops the car short of the goal.
+    # The foot lands 0.5 m ahead of the bumper and stays: safety stops the car short of the goal. Recovery
+    # off: with it the car backs out after 1 s held and ends the 6 s under autonomy (a hold it recovers
+    # from is scenarios/recovery's case); this run is about the verdict on a run held by safety.
     "foot_stays": {**CORRIDOR, "speed": 1.0, "end": {"reach": {"x": 8.0, "y": 2.4}, "time_limit": 6.0},
                    "obstacles": [{"kind": "moving", "name": "foot", "start": [3.74, 1.2], "end": [3.74, 2.4], "speed": 4.0,
-                                  "at_distance": 1.0, "radius": 0.06}]},
+                                  "at_distance": 1.0, "radius": 0.06}],
+                   "params": {"recovery": {"enabled": False}}},
 }
 
 
