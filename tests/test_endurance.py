@@ -135,3 +135,14 @@ def test_a_short_endurance_run_through_eval_check(tmp_path, capsys):
     res = json.loads((out / "results.json").read_text())["results"][0]
     assert rc == 1 and not res["passed"] and res["failures"][0].startswith("moving ") and res["failures"][0].endswith("< 100%")
     assert not math.isnan(res["moving_share"]) and res["moving_share"] < 1.0  # it starts from rest
+
+
+def test_eval_lists_the_endurance_suite_and_the_cli_knows_every_suite(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["eval", "--help"])
+    assert exc.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert all(name in text for name in SUITES) and "recovery, endurance" in text
+    with pytest.raises(SystemExit) as exc:  # argparse refuses a suite it does not know
+        main(["eval", "--suite", "endurances"])
+    assert exc.value.code == 2
