@@ -568,6 +568,9 @@ class ControllerState(Message):
     arc's centre); NaN when none."""
     target_y: float = math.nan
     """y of the law's aim point, m, laser frame (> 0 left); NaN when none."""
+    straight_on: bool = False
+    """True: recovery asked it to drive straight on (RecoveryState.straight_on), so the law saw no
+    corner and no wall end on the followed side."""
 
 
 class MuxStatus(Message):
@@ -609,6 +612,12 @@ class RecoveryState(Message):
     """Distance reversed in this attempt, m (odometry)."""
     reason: str = ""
     """Why it is in this mode (text)."""
+    straight_on: bool = False
+    """True: the controller is asked to drive on along the followed wall, turning at no corner and
+    no opening of the followed side (services/controller/autonomy.py), because turning there ended
+    in a hold that a plain retry did not clear. Set when an attempt hands back (``commit_after``),
+    cleared once the car has got ``progress_distance`` past the hold, at the next attempt or on
+    giving up. The controller reads the state of the scan before its walls."""
 
 
 class ServiceHealth(Message):

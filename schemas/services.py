@@ -77,7 +77,7 @@ SERVICES: tuple[ServiceSpec, ...] = (
     ServiceSpec("perception", "services.perception.service", inputs=("scan",), outputs=("walls",),
                 publishes=(WALLS,), subscribes=(SCAN,)),
     ServiceSpec("controller", "services.controller.service", inputs=("walls",), outputs=("drive/autonomy", "controller/state"),
-                publishes=(DRIVE_AUTONOMY, CONTROLLER_STATE), subscribes=(WALLS,)),
+                publishes=(DRIVE_AUTONOMY, CONTROLLER_STATE), subscribes=(WALLS, RECOVERY_STATE)),
     ServiceSpec("safety", "services.safety.service", inputs=("scan",), outputs=("safety/status", "drive/safety"),
                 publishes=(DRIVE_SAFETY, SAFETY_STATUS), subscribes=(SCAN, DRIVE_OUT)),
     # Recovery answers every safety status; odometry (not every bridge has it) is read, not answered.

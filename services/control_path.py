@@ -3,7 +3,8 @@
 The order is the one the lockstep protocol imposes (services/runtime/lockstep.py). Every step
 is the call its service makes:
 - perception: ``extract_walls`` with the stream's ``SceneTracker``;
-- controller: ``Autonomy.update``;
+- controller: ``Autonomy.update``, with recovery's state of the previous scan (the newest the
+  controller service has when the walls arrive: recovery answers a scan after perception);
 - safety: ``SafetyCore.judge``, against the previous drive/out;
 - recovery: ``RecoveryCore.update`` on safety's status and the scan's odometry;
 - mux: ``answer_scan``, then the car's limits (``Limiter``), timed on the data clock.
@@ -100,6 +101,7 @@ class ControlPath:
         scan = self._hop(scan)
         names = {i.name for i in self.mux.inputs}
         got: dict = {}
+        before = self.recovery_state  # the controller reads recovery's state of the scan before
         if "safety" in names:
             last = self.out
             status, stop = self.safety_core.judge(scan, last.speed if last else 0.0, self.safety, last.steering_angle if last else 0.0)
@@ -115,7 +117,7 @@ class ControlPath:
                     got["recovery"] = self._hop(command)
         if "autonomy" in names:
             self.walls = self._hop(extract_walls(scan, self.perception, self.tracker))
-            command, state = self.autonomy.update(self.walls, self.controller)
+            command, state = self.autonomy.update(self.walls, self.controller, before)
             got["autonomy"], self.state = self._hop(command), state
         answer = answer_scan(self.mux, scan.seq, got, self.estop_teleop, scan.stamp)
         self.winner = answer.winner

@@ -297,3 +297,25 @@ def test_an_acute_corner_is_found_beyond_a_wall_cut_short() -> None:
     assert found is not None and found.corner == pytest.approx(corner)
     assert math.degrees(found.turn) == pytest.approx(-135.0)
     assert steer("pursuit", w)[1] == "concave"
+
+
+# --- recovery's straight_on ----------------------------------------------------------------------
+
+def test_straight_on_hides_the_followed_sides_corner_and_end_from_the_law() -> None:
+    """RecoveryState.straight_on (services/controller/autonomy.py): the law sees the followed wall
+    without its corner or end and follows its line; without the flag the same walls turn."""
+    from schemas.messages import RecoveryState
+    from services.controller.autonomy import Autonomy, straight_on_walls
+
+    p = ControllerParams()
+    asked = RecoveryState(stamp=0.9, straight_on=True)
+    for w, turn in ((walls([seg(-1.0, 0.6, 2.0, 0.6), seg(2.0, 0.6, 2.0, -4.0)], left=0, front=2.0), "concave"),
+                    (walls([seg(-1.0, 0.6, 0.3, 0.6)], left=0), "convex")):
+        command, state = Autonomy(p).update(w, p)
+        assert state.mode == turn and not state.straight_on
+        for recovery in (None, RecoveryState(stamp=0.9, straight_on=False)):
+            assert Autonomy(p).update(w, p, recovery)[1].mode == turn
+        command, state = Autonomy(p).update(w, p, asked)
+        assert state.mode == "follow" and state.straight_on and command.steering_angle == pytest.approx(0.0, abs=1e-6)
+        stripped = straight_on_walls(w, "left").scene("left")
+        assert stripped.corner is None and stripped.end is None and stripped.segment == scene_of(w, "left").segment

@@ -533,3 +533,67 @@ def test_in_real_time_a_dead_recovery_service_does_not_disturb_the_driving_car(s
     after = [m for t, m in list(truth.samples) if t > killed]
     assert after and not [m.speed for m in after if m.speed < 0.9 * speed]
     assert not any(m.collision for m in after)
+
+
+def test_a_car_that_keeps_turning_into_the_same_hold_is_sent_straight_on_past_it():
+    """recovery/stata_junction: the follower takes a wall ahead for a corner and turns into it,
+    and backing out restores the heading it came with. Without the commitment (commit_after 20:
+    never) every retry is the same hold, however far it backs, and recovery gives up; with it the
+    second attempt hands back with straight_on, the controller drives on along the followed wall,
+    and the car gets past the place to the goal, without a collision."""
+    scenario, same = _run("stata_junction", commit_after=20)
+    assert not any(t.collision for t in same.truths)
+    assert not same.final.end_reason.startswith("reached") and same.commands[-1].source == "safety"
+
+    scenario, run = _run("stata_junction")
+    assert not any(t.collision for t in run.truths)
+    assert run.final.end_reason.startswith("reached"), run.final.end_reason
+    sources = [c.source for c in run.commands]
+    starts = [i for i, (a, b) in enumerate(zip(sources, sources[1:]), 1) if b == "recovery" and a != "recovery"]
+    assert len(starts) == RecoveryParams().commit_after  # the plain retry, then the one sent straight on
+    assert all(c.speed <= 0.0 for c in run.commands if c.source == "recovery")
+    held_x = min(t.pose.x for t in run.truths[:starts[-1]])
+    assert run.final.pose.x < held_x - 3.0  # well past the place where it was held
+
+
+def _clear(core: RecoveryCore, vehicle: _Car, p: RecoveryParams) -> RecoveryState:
+    """One scan with safety clear and the car standing; the state."""
+    vehicle.speed = 0.0
+    vehicle.t += DT
+    vehicle.seq += 1
+    state, command = core.update(_status(vehicle.t, False, "turn", vehicle.seq), vehicle.odom(), p)
+    assert command is None
+    return state
+
+
+def test_straight_on_alternates_from_commit_after_and_ends_past_the_hold():
+    """The commitment in the core: attempt 1 hands back as before; attempt 2 (commit_after) asks
+    for straight_on, attempt 3 does not (the turn may have been right: a real corner); it is off
+    while backing, and driving progress_distance past the hold clears it."""
+    p = RecoveryParams()
+    core, vehicle = RecoveryCore(), _Car()
+    asked = []
+    for attempt in range(1, 4):
+        _drive(core, vehicle, p, 2.5, 0.0)
+        state, first = _held(core, vehicle, p, p.trigger_after + 0.1)
+        assert state.mode == "backing" and state.attempts == attempt and not state.straight_on
+        _back(core, vehicle, p, first)
+        state = _clear(core, vehicle, p)
+        assert state.mode == "cooldown"
+        asked.append(state.straight_on)
+        assert ("straight on" in state.reason) == state.straight_on
+    assert asked == [False, True, False]
+
+    core, vehicle = RecoveryCore(), _Car()
+    for _ in range(2):
+        _drive(core, vehicle, p, 2.5, 0.0)
+        _, first = _held(core, vehicle, p, p.trigger_after + 0.1)
+        _back(core, vehicle, p, first)
+    state = _clear(core, vehicle, p)
+    assert state.straight_on and state.attempts == 2
+    _drive(core, vehicle, p, state.backed + 0.5 * p.progress_distance, 0.0)
+    state = _clear(core, vehicle, p)
+    assert state.straight_on  # not past the place yet
+    _drive(core, vehicle, p, p.progress_distance, 0.0)
+    state = _clear(core, vehicle, p)
+    assert not state.straight_on and state.attempts == 0

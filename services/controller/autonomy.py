@@ -7,6 +7,13 @@ the selected law, behind two rules no law may skip.
 - **steering rate**: the command's steering moves at most ``MAX_STEERING_RATE_RADPS`` (the car's
   servo) times the time since the last command (scan stamps), so no law asks the wheels for a jump
   they cannot make, and a one-scan glitch in the walls moves the wheels by at most that much.
+- **straight on** (recovery's commitment, ``RecoveryState.straight_on``): after a hold that a
+  plain retry did not clear, recovery asks the controller to drive on past the place where it
+  turned into the hold. The law then sees the followed side's wall scene without its corner and its
+  wall end (``straight_on_walls``), so a law that plans on the scene (pursuit, corner_cut) follows
+  the followed wall's line straight past the corner or opening it turned at. Recovery decides when
+  (services/recovery/core.py) and for how long; the laws only see fewer events. Safety still judges
+  every command, so driving straight at a real dead end ends in a stop, not a collision.
 - **walls_timeout**: when the walls' stamps jump by more than ``walls_timeout`` (perception
   stalled or scans were lost), the law's memory (derivative, integral, held corners) describes a
   world that is gone, so the law starts afresh instead of differentiating across the gap.
@@ -15,9 +22,19 @@ the selected law, behind two rules no law may skip.
 from __future__ import annotations
 
 from schemas import car
-from schemas.messages import ControllerState, DriveCommand, Walls
+from schemas.messages import ControllerState, DriveCommand, RecoveryState, Walls
 from schemas.params import ControllerParams
 from services.controller.laws import ControlLaw, make_controller
+from services.perception.scene import scene_of
+
+
+def straight_on_walls(walls: Walls, side: str) -> Walls:
+    """``walls`` with the scene on ``side`` stripped of its corner and its wall end (the followed
+    wall stays): what the law sees while recovery asks it to drive straight on."""
+    scene = scene_of(walls, side)
+    if scene is None or (scene.corner is None and scene.end is None):
+        return walls
+    return walls.model_copy(update={f"scene_{side}": scene.model_copy(update={"corner": None, "end": None})})
 
 
 class Autonomy:
@@ -29,8 +46,9 @@ class Autonomy:
         self.resets = 0
         """Times the law was restarted after a gap longer than walls_timeout."""
 
-    def update(self, walls: Walls, p: ControllerParams) -> tuple[DriveCommand, ControllerState]:
-        """The command (source "autonomy") and state answering ``walls``."""
+    def update(self, walls: Walls, p: ControllerParams, recovery: RecoveryState | None = None) -> tuple[DriveCommand, ControllerState]:
+        """The command (source "autonomy") and state answering ``walls``; ``recovery``: the
+        recovery's latest state before these walls (its ``straight_on``), None without one."""
         if (p.controller, p.side) != self._law_key:
             self.law, self._law_key = make_controller(p.controller), (p.controller, p.side)
         elif self._last_stamp is not None and not 0.0 <= walls.stamp - self._last_stamp <= p.walls_timeout:
@@ -45,7 +63,10 @@ class Autonomy:
                                     desired_distance=p.desired_distance)
             self._last_steering = 0.0
             return command, state
-        command, state = self.law.update(walls, p)
+        straight_on = recovery is not None and recovery.straight_on
+        command, state = self.law.update(straight_on_walls(walls, p.side) if straight_on else walls, p)
+        if straight_on:
+            state = state.model_copy(update={"straight_on": True})
         if dt is not None and 0.0 < dt <= p.walls_timeout:
             step = car.MAX_STEERING_RATE_RADPS * dt
             limited = min(self._last_steering + step, max(self._last_steering - step, command.steering_angle))

@@ -26,6 +26,19 @@ One ``update`` per safety status (the scan's stamp is the clock; the wall clock 
   obstacle now beyond the box, and safety judges it as always.
 - **gave_up**: silent; safety keeps the car stopped. Reason in the state.
 
+**A different choice** (``straight_on``): backing out restores the heading the car had, and the
+follower, being deterministic, then makes the same turn into the same hold (the demo in the Stata
+basement takes a wall ahead for a corner and turns into it, three times). A longer run-up alone
+does not change that choice, so from attempt ``commit_after`` on the attempts alternate: the first
+of them hands back with ``RecoveryState.straight_on`` set, and the controller drives on along the
+followed wall past the corner or opening it turned at (services/controller/autonomy.py: the law
+sees no corner and no wall end on the followed side); the next hands back without (the turn was
+right after all: a real corner, now with a longer run-up); and so on. ``straight_on`` is cleared
+once the car has got ``progress_distance`` past the place it was held (the place is passed),
+when the next attempt starts, and on giving up. It is the only thing recovery tells the controller,
+and the controller's only say is fewer scene events: recovery does not steer autonomy's way, and
+safety still judges every command, so straight on into a dead end ends in the next hold.
+
 Attempts reset once the car has driven ``progress_distance`` forward past the place where it was
 last held (driving back in after backing out is no progress).
 The command goes to the mux's ``recovery`` input, which outranks safety's stop but lets only a
@@ -93,6 +106,8 @@ class RecoveryCore:
         self.last_stamp: float | None = None
         self.reason = ""
         self.steering = 0.0
+        self.straight_on = False
+        """The controller is asked to drive straight on past the place of the last hold."""
 
     def reset(self) -> None:
         self.__init__()
@@ -144,7 +159,7 @@ class RecoveryCore:
         command = self._step(status, odom, p, stamp)
         state = RecoveryState(stamp=stamp, seq=status.seq, mode=self.mode, active=command is not None, attempts=self.attempts,
                               held=0.0 if self.held_since is None else stamp - self.held_since,
-                              trail=trail_length(self.trail), backed=self.backed, reason=self.reason)
+                              trail=trail_length(self.trail), backed=self.backed, reason=self.reason, straight_on=self.straight_on)
         return state, command
 
     def _step(self, status: SafetyStatus, odom: Odometry | None, p: RecoveryParams, stamp: float) -> DriveCommand | None:
@@ -177,7 +192,9 @@ class RecoveryCore:
             return self._command(status, -p.reverse_speed)
         if self.mode == "settling":
             if standing or stamp - self.mode_since >= SETTLE_MAX_S:
-                self._set("cooldown", stamp, f"{self.reason}; handed back to autonomy")
+                self.straight_on = self.attempts >= p.commit_after and (self.attempts - p.commit_after) % 2 == 0
+                ask = "; straight on past where it turned" if self.straight_on else ""
+                self._set("cooldown", stamp, f"{self.reason}; handed back to autonomy{ask}")
                 # Progress counts from the place it was held: back there first. (The trail left,
                 # older and still driven-free ground, ends where the car stands.)
                 self.progress = -self.backed
@@ -192,6 +209,7 @@ class RecoveryCore:
             self.trail.clear()  # someone else reverses: what is behind is no longer the trail
         if self.progress >= p.progress_distance and (self.attempts or self.mode == "gave_up"):
             self.attempts = 0
+            self.straight_on = False
             if self.mode == "gave_up":
                 self._set("idle", stamp, f"drove {self.progress:.1f} m on: attempts reset")
         if self.mode == "cooldown" and stamp - self.mode_since >= p.cooldown:
@@ -208,13 +226,16 @@ class RecoveryCore:
             self.reason = "held by safety; recovery disabled"
             return None
         if self.attempts >= p.max_attempts:
+            self.straight_on = False
             self._set("gave_up", stamp, f"still held after {self.attempts} recoveries; safety keeps the car stopped "
                       f"until it has got {p.progress_distance:.1f} m past where it was held")
             return None
         if trail_length(self.trail) < p.min_back:
+            self.straight_on = False
             self._set("gave_up", stamp, f"no trail to back along ({trail_length(self.trail):.2f} m < {p.min_back:.2f} m)")
             return None
         self.attempts += 1
+        self.straight_on = False
         self.backed = 0.0
         self.target = min(self.attempts * p.back_distance, p.max_back_distance)
         self._set("backing", stamp, f"held {stamp - self.held_since:.1f} s by safety ({status.rule}): attempt {self.attempts}, "
