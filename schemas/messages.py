@@ -536,6 +536,10 @@ class GroundTruth(Message):
     ("autonomy", "safety", ...), "timeout" (no command: stopped), "miss" (lockstep), "" before any."""
 
 
+RecoveryChoice = Literal["", "pass_corner", "pass_end", "other_side"]
+"""A different choice recovery asks of the controller after a hold (RecoveryState.choice)."""
+
+
 class ControllerState(Message):
     """What the control law did with one Walls message (``controller/state``), laser frame."""
 
@@ -568,9 +572,10 @@ class ControllerState(Message):
     arc's centre); NaN when none."""
     target_y: float = math.nan
     """y of the law's aim point, m, laser frame (> 0 left); NaN when none."""
-    straight_on: bool = False
-    """True: recovery asked it to drive straight on (RecoveryState.straight_on), so the law saw no
-    corner and no wall end on the followed side."""
+    choice: RecoveryChoice = ""
+    """What recovery asked of it (RecoveryState.choice): "" nothing; straight_on: the law saw no
+    corner and no wall end on the followed side; other_side: it followed the other wall (``side``
+    says which)."""
 
 
 class MuxStatus(Message):
@@ -612,12 +617,14 @@ class RecoveryState(Message):
     """Distance reversed in this attempt, m (odometry)."""
     reason: str = ""
     """Why it is in this mode (text)."""
-    straight_on: bool = False
-    """True: the controller is asked to drive on along the followed wall, turning at no corner and
-    no opening of the followed side (services/controller/autonomy.py), because turning there ended
-    in a hold that a plain retry did not clear. Set when an attempt hands back (``commit_after``),
-    cleared once the car has got ``progress_distance`` past the hold, at the next attempt or on
-    giving up. The controller reads the state of the scan before its walls."""
+    choice: RecoveryChoice = ""
+    """What the controller is asked to do differently past the place of the last hold (enum;
+    services/controller/autonomy.py), because the choice it made there ended in a hold that a plain
+    retry did not clear: "" nothing; straight_on: drive on along the followed wall, turning at no
+    corner and no opening of the followed side; other_side: follow the other wall. Set when an
+    attempt hands back (from ``commit_after`` on), cleared once the car has got
+    ``progress_distance`` past the hold, at the next attempt or on giving up. The controller reads
+    the state of the scan before its walls."""
 
 
 class ServiceHealth(Message):

@@ -299,23 +299,33 @@ def test_an_acute_corner_is_found_beyond_a_wall_cut_short() -> None:
     assert steer("pursuit", w)[1] == "concave"
 
 
-# --- recovery's straight_on ----------------------------------------------------------------------
+# --- recovery's choice ----------------------------------------------------------------------------
 
-def test_straight_on_hides_the_followed_sides_corner_and_end_from_the_law() -> None:
-    """RecoveryState.straight_on (services/controller/autonomy.py): the law sees the followed wall
-    without its corner or end and follows its line; without the flag the same walls turn."""
+def test_recovery_choices_change_what_the_law_sees_and_nothing_else() -> None:
+    """RecoveryState.choice (services/controller/autonomy.py): pass_corner / pass_end show the law
+    the followed wall without its corner / its end, so it follows the wall's line past it;
+    other_side follows the other wall; without a choice the same walls turn as always."""
     from schemas.messages import RecoveryState
-    from services.controller.autonomy import Autonomy, straight_on_walls
+    from services.controller.autonomy import Autonomy, without
 
     p = ControllerParams()
-    asked = RecoveryState(stamp=0.9, straight_on=True)
-    for w, turn in ((walls([seg(-1.0, 0.6, 2.0, 0.6), seg(2.0, 0.6, 2.0, -4.0)], left=0, front=2.0), "concave"),
-                    (walls([seg(-1.0, 0.6, 0.3, 0.6)], left=0), "convex")):
-        command, state = Autonomy(p).update(w, p)
-        assert state.mode == turn and not state.straight_on
-        for recovery in (None, RecoveryState(stamp=0.9, straight_on=False)):
-            assert Autonomy(p).update(w, p, recovery)[1].mode == turn
-        command, state = Autonomy(p).update(w, p, asked)
-        assert state.mode == "follow" and state.straight_on and command.steering_angle == pytest.approx(0.0, abs=1e-6)
-        stripped = straight_on_walls(w, "left").scene("left")
-        assert stripped.corner is None and stripped.end is None and stripped.segment == scene_of(w, "left").segment
+    for w, turn, event in ((walls([seg(-1.0, 0.6, 2.0, 0.6), seg(2.0, 0.6, 2.0, -4.0)], left=0, front=2.0), "concave", "corner"),
+                           (walls([seg(-1.0, 0.6, 0.3, 0.6)], left=0), "convex", "end")):
+        alone = Autonomy(p).update(w, p)
+        assert alone[1].mode == turn and alone[1].choice == ""
+        for recovery in (None, RecoveryState(stamp=0.9)):
+            assert Autonomy(p).update(w, p, recovery) == alone
+        choice = f"pass_{event}"
+        command, state = Autonomy(p).update(w, p, RecoveryState(stamp=0.9, choice=choice))
+        assert state.mode != turn and state.choice == choice and state.side == "left"
+        stripped, scene = without(w, "left", event).scene("left"), scene_of(w, "left")
+        assert getattr(stripped, event) is None and stripped.segment == scene.segment
+        other = "end" if event == "corner" else "corner"
+        assert getattr(stripped, other) == getattr(scene, other)  # only the one event is passed
+
+    # other_side: a wall on each side, 0.6 m left and 1.0 m right; following the right one at 0.6
+    # m steers right, toward it
+    w = walls([seg(-1.0, 0.6, 6.0, 0.6), seg(-1.0, -1.0, 6.0, -1.0)], left=0, right=1)
+    assert abs(Autonomy(p).update(w, p)[0].steering_angle) < 1e-6
+    command, state = Autonomy(p).update(w, p, RecoveryState(stamp=0.9, choice="other_side"))
+    assert state.side == "right" and state.choice == "other_side" and command.steering_angle < -0.01

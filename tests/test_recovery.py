@@ -535,12 +535,13 @@ def test_in_real_time_a_dead_recovery_service_does_not_disturb_the_driving_car(s
     assert not any(m.collision for m in after)
 
 
-def test_a_car_that_keeps_turning_into_the_same_hold_is_sent_straight_on_past_it():
+def test_a_car_that_keeps_turning_into_the_same_hold_is_sent_on_past_it():
     """recovery/stata_junction: the follower takes a wall ahead for a corner and turns into it,
-    and backing out restores the heading it came with. Without the commitment (commit_after 20:
-    never) every retry is the same hold, however far it backs, and recovery gives up; with it the
-    second attempt hands back with straight_on, the controller drives on along the followed wall,
-    and the car gets past the place to the goal, without a collision."""
+    and backing out restores the heading it came with. Without a different choice (commit_after
+    20: never) every retry is the same hold, however far it backs, and recovery gives up; with it
+    the second attempt hands back with choice pass_corner, the controller drives on along the
+    followed wall past the corner it turned at, and the car gets past the place to the goal,
+    without a collision."""
     scenario, same = _run("stata_junction", commit_after=20)
     assert not any(t.collision for t in same.truths)
     assert not same.final.end_reason.startswith("reached") and same.commands[-1].source == "safety"
@@ -550,7 +551,7 @@ def test_a_car_that_keeps_turning_into_the_same_hold_is_sent_straight_on_past_it
     assert run.final.end_reason.startswith("reached"), run.final.end_reason
     sources = [c.source for c in run.commands]
     starts = [i for i, (a, b) in enumerate(zip(sources, sources[1:]), 1) if b == "recovery" and a != "recovery"]
-    assert len(starts) == RecoveryParams().commit_after  # the plain retry, then the one sent straight on
+    assert len(starts) == RecoveryParams().commit_after  # the plain retry, then the one sent past the corner
     assert all(c.speed <= 0.0 for c in run.commands if c.source == "recovery")
     held_x = min(t.pose.x for t in run.truths[:starts[-1]])
     assert run.final.pose.x < held_x - 3.0  # well past the place where it was held
@@ -566,34 +567,37 @@ def _clear(core: RecoveryCore, vehicle: _Car, p: RecoveryParams) -> RecoveryStat
     return state
 
 
-def test_straight_on_alternates_from_commit_after_and_ends_past_the_hold():
-    """The commitment in the core: attempt 1 hands back as before; attempt 2 (commit_after) asks
-    for straight_on, attempt 3 does not (the turn may have been right: a real corner); it is off
-    while backing, and driving progress_distance past the hold clears it."""
-    p = RecoveryParams()
-    core, vehicle = RecoveryCore(), _Car()
-    asked = []
-    for attempt in range(1, 4):
+def _attempts(p: RecoveryParams, n: int) -> tuple[RecoveryCore, _Car, list[RecoveryState]]:
+    """n holds of a car that drives 2.5 m (less than progress_distance past the hold) between them;
+    the state after each hand-back."""
+    core, vehicle, handed = RecoveryCore(), _Car(), []
+    for attempt in range(1, n + 1):
         _drive(core, vehicle, p, 2.5, 0.0)
         state, first = _held(core, vehicle, p, p.trigger_after + 0.1)
-        assert state.mode == "backing" and state.attempts == attempt and not state.straight_on
+        assert state.mode == "backing" and state.attempts == attempt and state.choice == ""
         _back(core, vehicle, p, first)
-        state = _clear(core, vehicle, p)
-        assert state.mode == "cooldown"
-        asked.append(state.straight_on)
-        assert ("straight on" in state.reason) == state.straight_on
-    assert asked == [False, True, False]
+        handed.append(_clear(core, vehicle, p))
+        assert handed[-1].mode == "cooldown"
+    return core, vehicle, handed
 
-    core, vehicle = RecoveryCore(), _Car()
-    for _ in range(2):
-        _drive(core, vehicle, p, 2.5, 0.0)
-        _, first = _held(core, vehicle, p, p.trigger_after + 0.1)
-        _back(core, vehicle, p, first)
-    state = _clear(core, vehicle, p)
-    assert state.straight_on and state.attempts == 2
+
+def test_from_commit_after_each_attempt_asks_for_a_different_choice_until_past_the_hold():
+    """The choices in the core: attempt 1 hands back as before, attempt 2 (commit_after) asks to
+    pass the corner, attempt 3 to pass the wall end, 4 to follow the other side, 5 for nothing
+    (the turn was right: a real corner) and round again; the reason says so; driving
+    progress_distance past the hold clears it (and the attempts)."""
+    p = RecoveryParams(max_attempts=7)
+    _, _, handed = _attempts(p, 7)
+    assert [s.choice for s in handed] == ["", "pass_corner", "pass_end", "other_side", "", "pass_corner", "pass_end"]
+    assert all(("asked for" in s.reason) == bool(s.choice) for s in handed)
+    assert [s.choice for s in _attempts(p.merged({"commit_after": 1}), 2)[2]] == ["pass_corner", "pass_end"]
+    assert all(s.choice == "" for s in _attempts(p.merged({"commit_after": 20}), 3)[2])
+
+    core, vehicle, handed = _attempts(p, 2)
+    state = handed[-1]
+    assert state.choice == "pass_corner" and state.attempts == 2
     _drive(core, vehicle, p, state.backed + 0.5 * p.progress_distance, 0.0)
-    state = _clear(core, vehicle, p)
-    assert state.straight_on  # not past the place yet
+    assert _clear(core, vehicle, p).choice == "pass_corner"  # not past the place yet
     _drive(core, vehicle, p, p.progress_distance, 0.0)
     state = _clear(core, vehicle, p)
-    assert not state.straight_on and state.attempts == 0
+    assert state.choice == "" and state.attempts == 0

@@ -7,13 +7,14 @@ the selected law, behind two rules no law may skip.
 - **steering rate**: the command's steering moves at most ``MAX_STEERING_RATE_RADPS`` (the car's
   servo) times the time since the last command (scan stamps), so no law asks the wheels for a jump
   they cannot make, and a one-scan glitch in the walls moves the wheels by at most that much.
-- **straight on** (recovery's commitment, ``RecoveryState.straight_on``): after a hold that a
-  plain retry did not clear, recovery asks the controller to drive on past the place where it
-  turned into the hold. The law then sees the followed side's wall scene without its corner and its
-  wall end (``straight_on_walls``), so a law that plans on the scene (pursuit, corner_cut) follows
-  the followed wall's line straight past the corner or opening it turned at. Recovery decides when
-  (services/recovery/core.py) and for how long; the laws only see fewer events. Safety still judges
-  every command, so driving straight at a real dead end ends in a stop, not a collision.
+- **recovery's choice** (``RecoveryState.choice``): after a hold that a plain retry did not clear,
+  recovery asks for a different choice past the place (services/recovery/core.py decides which,
+  when and for how long). ``straight_on``: the law sees the followed side's wall scene without its
+  corner and its wall end (``straight_on_walls``), so a law that plans on the scene (pursuit,
+  corner_cut) follows the followed wall's line straight past the corner or opening it turned at.
+  ``other_side``: the law follows the other wall (``ControllerParams.side`` flipped; the law
+  starts afresh on the switch and on the switch back). The laws themselves know nothing of it.
+  Safety still judges every command, so a choice that leads at a wall ends in a stop.
 - **walls_timeout**: when the walls' stamps jump by more than ``walls_timeout`` (perception
   stalled or scans were lost), the law's memory (derivative, integral, held corners) describes a
   world that is gone, so the law starts afresh instead of differentiating across the gap.
@@ -28,13 +29,13 @@ from services.controller.laws import ControlLaw, make_controller
 from services.perception.scene import scene_of
 
 
-def straight_on_walls(walls: Walls, side: str) -> Walls:
-    """``walls`` with the scene on ``side`` stripped of its corner and its wall end (the followed
-    wall stays): what the law sees while recovery asks it to drive straight on."""
+def without(walls: Walls, side: str, event: str) -> Walls:
+    """``walls`` with the scene on ``side`` stripped of its ``event`` ("corner" or "end"; the
+    followed wall stays): what the law sees while recovery asks it to pass that event."""
     scene = scene_of(walls, side)
-    if scene is None or (scene.corner is None and scene.end is None):
+    if scene is None or getattr(scene, event) is None:
         return walls
-    return walls.model_copy(update={f"scene_{side}": scene.model_copy(update={"corner": None, "end": None})})
+    return walls.model_copy(update={f"scene_{side}": scene.model_copy(update={event: None})})
 
 
 class Autonomy:
@@ -48,7 +49,10 @@ class Autonomy:
 
     def update(self, walls: Walls, p: ControllerParams, recovery: RecoveryState | None = None) -> tuple[DriveCommand, ControllerState]:
         """The command (source "autonomy") and state answering ``walls``; ``recovery``: the
-        recovery's latest state before these walls (its ``straight_on``), None without one."""
+        recovery's latest state before these walls (its ``choice``), None without one."""
+        choice = recovery.choice if recovery is not None else ""
+        if choice == "other_side":
+            p = p.model_copy(update={"side": "right" if p.side == "left" else "left"})
         if (p.controller, p.side) != self._law_key:
             self.law, self._law_key = make_controller(p.controller), (p.controller, p.side)
         elif self._last_stamp is not None and not 0.0 <= walls.stamp - self._last_stamp <= p.walls_timeout:
@@ -63,10 +67,10 @@ class Autonomy:
                                     desired_distance=p.desired_distance)
             self._last_steering = 0.0
             return command, state
-        straight_on = recovery is not None and recovery.straight_on
-        command, state = self.law.update(straight_on_walls(walls, p.side) if straight_on else walls, p)
-        if straight_on:
-            state = state.model_copy(update={"straight_on": True})
+        seen = without(walls, p.side, choice[len("pass_"):]) if choice.startswith("pass_") else walls
+        command, state = self.law.update(seen, p)
+        if choice:
+            state = state.model_copy(update={"choice": choice})
         if dt is not None and 0.0 < dt <= p.walls_timeout:
             step = car.MAX_STEERING_RATE_RADPS * dt
             limited = min(self._last_steering + step, max(self._last_steering - step, command.steering_angle))

@@ -4,7 +4,7 @@ It answers each Walls message (services.controller.autonomy: the law, zero speed
 scan); when walls stop arriving it stops commanding, so the mux times the autonomy input out and
 sends zero speed (never a stale command).
 
-It also follows ``recovery/state`` for one flag, ``straight_on`` (services/recovery/core.py): the
+It also follows ``recovery/state`` for one field, ``choice`` (services/recovery/core.py): the
 walls of a scan are answered with recovery's state of the scan before (recovery answers a scan
 only after safety, and the in-process control path passes the same one), so a run in one process
 and across processes agree.
@@ -32,7 +32,7 @@ class ControllerShell:
         self.state_out = node.publisher(CONTROLLER_STATE)
         self.core = Autonomy(node.params)
         self.recovery: deque[RecoveryState] = deque(maxlen=RECOVERY_KEEP)
-        """The latest recovery states (their straight_on is the one thing the controller takes)."""
+        """The latest recovery states (their choice is the one thing the controller takes)."""
 
     def on_recovery(self, state: RecoveryState) -> None:
         if self.recovery and state.stamp < self.recovery[-1].stamp:
@@ -54,7 +54,7 @@ class ControllerShell:
 def build(settings: ZenohSettings) -> Node:
     node = Node("controller", settings, ControllerParams())
     shell = ControllerShell(node)
-    node.subscribe(RECOVERY_STATE, shell.on_recovery)  # straight_on: recovery's one request to the controller
+    node.subscribe(RECOVERY_STATE, shell.on_recovery)  # choice: recovery's one request to the controller
     node.subscribe(WALLS, shell.on_walls)
     node.shell = shell
     return node

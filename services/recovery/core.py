@@ -26,18 +26,23 @@ One ``update`` per safety status (the scan's stamp is the clock; the wall clock 
   obstacle now beyond the box, and safety judges it as always.
 - **gave_up**: silent; safety keeps the car stopped. Reason in the state.
 
-**A different choice** (``straight_on``): backing out restores the heading the car had, and the
-follower, being deterministic, then makes the same turn into the same hold (the demo in the Stata
-basement takes a wall ahead for a corner and turns into it, three times). A longer run-up alone
-does not change that choice, so from attempt ``commit_after`` on the attempts alternate: the first
-of them hands back with ``RecoveryState.straight_on`` set, and the controller drives on along the
-followed wall past the corner or opening it turned at (services/controller/autonomy.py: the law
-sees no corner and no wall end on the followed side); the next hands back without (the turn was
-right after all: a real corner, now with a longer run-up); and so on. ``straight_on`` is cleared
-once the car has got ``progress_distance`` past the place it was held (the place is passed),
-when the next attempt starts, and on giving up. It is the only thing recovery tells the controller,
-and the controller's only say is fewer scene events: recovery does not steer autonomy's way, and
-safety still judges every command, so straight on into a dead end ends in the next hold.
+**A different choice** (``RecoveryState.choice``): backing out restores the heading the car had,
+and the follower, being deterministic, then makes the same turn into the same hold (the demo in the
+Stata basement takes a wall ahead for a corner and turns into it, three times; at the corridor's
+west end it turns too late, three times). A longer run-up alone does not change that choice, so
+from attempt ``commit_after`` on each attempt hands back asking the controller for a different one,
+in turn (``CHOICES``):
+
+- ``straight_on``: drive on along the followed wall past the corner or opening it turned at (the law
+  sees no corner and no wall end on the followed side);
+- ``other_side``: follow the other wall (every corner and opening is judged afresh from it);
+- ``""``: as it chose (a real corner after all, now with the longest run-up).
+
+The choice is cleared once the car has got ``progress_distance`` past the place it was held (the
+place is passed), when the next attempt starts, and on giving up. It is the only thing recovery
+tells the controller (services/controller/autonomy.py applies it, whatever the law); recovery
+never steers autonomy's way itself, and safety still judges every command, so a choice that leads
+into a wall ends in the next hold, not a collision.
 
 Attempts reset once the car has driven ``progress_distance`` forward past the place where it was
 last held (driving back in after backing out is no progress).
@@ -57,6 +62,8 @@ from schemas.params import RecoveryParams
 OBSTACLE_RULES = ("box", "ttc", "too_close")
 """Safety rules that mean something is in the way (SafetyStatus.rule); the others doubt the sensor."""
 SENSOR_RULES = ("stale", "geometry", "blind")
+CHOICES = ("pass_corner", "pass_end", "other_side", "")
+"""The choices asked of the controller on attempts commit_after, commit_after + 1, ... (cycling)."""
 SETTLE_MAX_S = 1.0
 """Longest settling, s of scan time: odometry that never reads a standstill cannot keep the car
 under recovery's zero command."""
@@ -106,8 +113,8 @@ class RecoveryCore:
         self.last_stamp: float | None = None
         self.reason = ""
         self.steering = 0.0
-        self.straight_on = False
-        """The controller is asked to drive straight on past the place of the last hold."""
+        self.choice = ""
+        """What the controller is asked to do differently past the place of the last hold."""
 
     def reset(self) -> None:
         self.__init__()
@@ -159,7 +166,7 @@ class RecoveryCore:
         command = self._step(status, odom, p, stamp)
         state = RecoveryState(stamp=stamp, seq=status.seq, mode=self.mode, active=command is not None, attempts=self.attempts,
                               held=0.0 if self.held_since is None else stamp - self.held_since,
-                              trail=trail_length(self.trail), backed=self.backed, reason=self.reason, straight_on=self.straight_on)
+                              trail=trail_length(self.trail), backed=self.backed, reason=self.reason, choice=self.choice)
         return state, command
 
     def _step(self, status: SafetyStatus, odom: Odometry | None, p: RecoveryParams, stamp: float) -> DriveCommand | None:
@@ -192,8 +199,8 @@ class RecoveryCore:
             return self._command(status, -p.reverse_speed)
         if self.mode == "settling":
             if standing or stamp - self.mode_since >= SETTLE_MAX_S:
-                self.straight_on = self.attempts >= p.commit_after and (self.attempts - p.commit_after) % 2 == 0
-                ask = "; straight on past where it turned" if self.straight_on else ""
+                self.choice = CHOICES[(self.attempts - p.commit_after) % len(CHOICES)] if self.attempts >= p.commit_after else ""
+                ask = f"; asked for {self.choice.replace('_', ' ')}" if self.choice else ""
                 self._set("cooldown", stamp, f"{self.reason}; handed back to autonomy{ask}")
                 # Progress counts from the place it was held: back there first. (The trail left,
                 # older and still driven-free ground, ends where the car stands.)
@@ -209,7 +216,7 @@ class RecoveryCore:
             self.trail.clear()  # someone else reverses: what is behind is no longer the trail
         if self.progress >= p.progress_distance and (self.attempts or self.mode == "gave_up"):
             self.attempts = 0
-            self.straight_on = False
+            self.choice = ""
             if self.mode == "gave_up":
                 self._set("idle", stamp, f"drove {self.progress:.1f} m on: attempts reset")
         if self.mode == "cooldown" and stamp - self.mode_since >= p.cooldown:
@@ -226,16 +233,16 @@ class RecoveryCore:
             self.reason = "held by safety; recovery disabled"
             return None
         if self.attempts >= p.max_attempts:
-            self.straight_on = False
+            self.choice = ""
             self._set("gave_up", stamp, f"still held after {self.attempts} recoveries; safety keeps the car stopped "
                       f"until it has got {p.progress_distance:.1f} m past where it was held")
             return None
         if trail_length(self.trail) < p.min_back:
-            self.straight_on = False
+            self.choice = ""
             self._set("gave_up", stamp, f"no trail to back along ({trail_length(self.trail):.2f} m < {p.min_back:.2f} m)")
             return None
         self.attempts += 1
-        self.straight_on = False
+        self.choice = ""
         self.backed = 0.0
         self.target = min(self.attempts * p.back_distance, p.max_back_distance)
         self._set("backing", stamp, f"held {stamp - self.held_since:.1f} s by safety ({status.rule}): attempt {self.attempts}, "
