@@ -573,9 +573,9 @@ class ControllerState(Message):
     target_y: float = math.nan
     """y of the law's aim point, m, laser frame (> 0 left); NaN when none."""
     choice: RecoveryChoice = ""
-    """What recovery asked of it (RecoveryState.choice): "" nothing; straight_on: the law saw no
-    corner and no wall end on the followed side; other_side: it followed the other wall (``side``
-    says which)."""
+    """What recovery asked of it (RecoveryState.choice): "" nothing; pass_corner / pass_end: the law
+    saw no corner / no wall end on the followed side; other_side: it followed the other wall
+    (``side`` says which)."""
 
 
 class MuxStatus(Message):
@@ -620,8 +620,9 @@ class RecoveryState(Message):
     choice: RecoveryChoice = ""
     """What the controller is asked to do differently past the place of the last hold (enum;
     services/controller/autonomy.py), because the choice it made there ended in a hold that a plain
-    retry did not clear: "" nothing; straight_on: drive on along the followed wall, turning at no
-    corner and no opening of the followed side; other_side: follow the other wall. Set when an
+    retry did not clear: "" nothing; pass_corner: follow the followed wall past the corner ahead
+    (turn at no corner of the followed side); pass_end: drive past the wall's end (turn into no
+    opening of the followed side); other_side: follow the other wall. Set when an
     attempt hands back (from ``commit_after`` on), cleared once the car has got
     ``progress_distance`` past the hold, at the next attempt or on giving up. The controller reads
     the state of the scan before its walls."""

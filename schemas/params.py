@@ -307,9 +307,9 @@ class RecoveryParams(Params):
     ``reverse_speed``, stop, and hand back to autonomy; give up after ``max_attempts`` until the car
     has driven ``progress_distance`` forward. A retry that made the same choice would end in the same
     hold, so attempts from ``commit_after`` on hand back asking the controller for a different one
-    (``RecoveryState.choice``), in turn: straight_on (drive on along the followed wall past the
-    corner or opening it turned at), other_side (follow the other wall), then none (a plain retry
-    with a longer run-up), and so on."""
+    (``RecoveryState.choice``), in turn: pass_corner (follow the wall past the corner it turned
+    at), pass_end (drive past the wall's end, the opening, instead of turning into it), other_side
+    (follow the other wall), then none (a plain retry with a longer run-up), and so on."""
 
     enabled: bool = param(True, doc="false: never drive (the state still says what it would do)")
     trigger_after: float = param(1.0, 0.2, 30.0, "s", "safety has held the car at a standstill this long (scan time): back out")
@@ -326,8 +326,8 @@ class RecoveryParams(Params):
     max_attempts: int = param(3, 1, 20, "", "give up after this many recoveries without progress")
     progress_distance: float = param(3.0, 0.5, 50.0, "m", "driving this far forward past the place of the last hold counts as progress (attempts reset)")
     odom_timeout: float = param(0.25, 0.05, 2.0, "s", "odometry older than this (against the scan's stamp) is stale: do not drive")
-    commit_after: int = param(2, 1, 20, "", "attempt k >= this hands back with a different choice (straight_on, other_side, none, in turn "
-                              "from this attempt) until progress_distance past the hold; 20: never")
+    commit_after: int = param(2, 1, 20, "", "attempt k >= this hands back with a different choice (pass_corner, pass_end, other_side, none, "
+                              "in turn from this attempt) until progress_distance past the hold; 20: never")
 
 
 class SimParams(Params):

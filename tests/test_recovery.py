@@ -535,18 +535,24 @@ def test_in_real_time_a_dead_recovery_service_does_not_disturb_the_driving_car(s
     assert not any(m.collision for m in after)
 
 
+def _demo(name: str, **recovery):
+    scenario = load(SCENARIOS_DIR / "demo" / f"{name}.yaml")
+    return scenario, run_in_process(scenario, extra_overrides={"recovery": recovery} if recovery else None)
+
+
 def test_a_car_that_keeps_turning_into_the_same_hold_is_sent_on_past_it():
-    """recovery/stata_junction: the follower takes a wall ahead for a corner and turns into it,
+    """demo/stata_junction (not a suite run: the followed wall is 3.6 m away, so its score means
+    nothing): the follower takes a wall ahead for a corner and turns into it,
     and backing out restores the heading it came with. Without a different choice (commit_after
     20: never) every retry is the same hold, however far it backs, and recovery gives up; with it
     the second attempt hands back with choice pass_corner, the controller drives on along the
     followed wall past the corner it turned at, and the car gets past the place to the goal,
     without a collision."""
-    scenario, same = _run("stata_junction", commit_after=20)
+    scenario, same = _demo("stata_junction", commit_after=20)
     assert not any(t.collision for t in same.truths)
     assert not same.final.end_reason.startswith("reached") and same.commands[-1].source == "safety"
 
-    scenario, run = _run("stata_junction")
+    scenario, run = _demo("stata_junction")
     assert not any(t.collision for t in run.truths)
     assert run.final.end_reason.startswith("reached"), run.final.end_reason
     sources = [c.source for c in run.commands]

@@ -9,9 +9,10 @@ the selected law, behind two rules no law may skip.
   they cannot make, and a one-scan glitch in the walls moves the wheels by at most that much.
 - **recovery's choice** (``RecoveryState.choice``): after a hold that a plain retry did not clear,
   recovery asks for a different choice past the place (services/recovery/core.py decides which,
-  when and for how long). ``straight_on``: the law sees the followed side's wall scene without its
-  corner and its wall end (``straight_on_walls``), so a law that plans on the scene (pursuit,
-  corner_cut) follows the followed wall's line straight past the corner or opening it turned at.
+  when and for how long). ``pass_corner`` / ``pass_end``: the law sees the followed side's wall
+  scene without its corner / its wall end (``without``), so a law that plans on the scene
+  (pursuit; corner_cut for corners) follows the followed wall's line past the corner it turned at,
+  or past the opening it turned into. Laws that do not read the scene are not affected by these.
   ``other_side``: the law follows the other wall (``ControllerParams.side`` flipped; the law
   starts afresh on the switch and on the switch back). The laws themselves know nothing of it.
   Safety still judges every command, so a choice that leads at a wall ends in a stop.

@@ -29,12 +29,13 @@ One ``update`` per safety status (the scan's stamp is the clock; the wall clock 
 **A different choice** (``RecoveryState.choice``): backing out restores the heading the car had,
 and the follower, being deterministic, then makes the same turn into the same hold (the demo in the
 Stata basement takes a wall ahead for a corner and turns into it, three times; at the corridor's
-west end it turns too late, three times). A longer run-up alone does not change that choice, so
+west end it turns too late, three times: no choice below gets it round there). A longer run-up alone does not change that choice, so
 from attempt ``commit_after`` on each attempt hands back asking the controller for a different one,
 in turn (``CHOICES``):
 
-- ``straight_on``: drive on along the followed wall past the corner or opening it turned at (the law
-  sees no corner and no wall end on the followed side);
+- ``pass_corner``: follow the followed wall past the corner it turned at (the law sees no corner on
+  the followed side);
+- ``pass_end``: drive past the wall's end, the opening it turned into (the law sees no wall end);
 - ``other_side``: follow the other wall (every corner and opening is judged afresh from it);
 - ``""``: as it chose (a real corner after all, now with the longest run-up).
 

@@ -5,10 +5,10 @@
 # wall (the live demo's hold at ~104 s, scenarios/demo/demo_stata.yaml). Backing out restores the
 # heading it came with, so a plain retry makes the same turn into the same hold, however far it
 # backs (1, 2, 3 m: held three times, then recovery gives up). The second attempt hands back with
-# straight_on: autonomy drives on along the south wall past the place, and reaches the goal west
-# of it.
+# choice pass_corner: autonomy follows the south wall past the place, and reaches the goal west of
+# it.
 name: stata_junction
-description: the follower keeps turning into the same wall; after a plain retry, recovery asks it to drive straight on past it
+description: the follower keeps turning into the same wall; after a plain retry, recovery asks it to pass the corner
 map: stata_basement
 start: {x: 4.0, y: -0.9, yaw: -2.93}
 side: left
