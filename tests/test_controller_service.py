@@ -113,3 +113,40 @@ def test_safety_stops_for_a_wall_ahead_and_when_scans_stop() -> None:
         assert wait_for(lambda: sum(m.rule == "scan_timeout" for _, m in list(statuses.samples)) >= 3, timeout=0.5)
     finally:
         served.close()
+
+
+def test_the_controller_service_takes_recoverys_choice_from_the_state_of_the_scan_before() -> None:
+    """recovery/state over zenoh: a choice answering an earlier scan applies to the walls (here
+    other_side: the controller follows the right wall), one stamped with the walls' own scan or a
+    later one does not yet, as the in-process control path passes it (services/control_path.py)."""
+    from schemas.messages import RecoveryState
+    from schemas.topics import RECOVERY_STATE
+
+    served = _Served(build_controller)
+    try:
+        c = served.client
+        assert c.wait_alive(["controller"], timeout=20) == []
+        states = c.tap(CONTROLLER_STATE)
+        send, tell = c.publisher(WALLS), c.publisher(RECOVERY_STATE)
+        shell = served.node.shell
+        seq = [0]
+
+        def answer(choice: str, ahead: int):
+            """Recovery's state for scan seq + ahead, then the walls of scan seq; the answer."""
+            seq[0] += 1
+            n = seq[0]
+            tell(RecoveryState(stamp=(n + ahead) * 0.025, seq=n + ahead, choice=choice))
+            assert wait_for(lambda: shell.recovery and shell.recovery[-1].seq == n + ahead, timeout=10, interval=0.01)
+            send(_walls(n))
+            assert wait_for(lambda: states.latest is not None and states.latest.seq == n, timeout=10, interval=0.01)
+            return states.latest
+
+        assert answer("", 0).side == "left"
+        for ahead in (1, 0):  # the state of a later scan, of the walls' own: not yet
+            same = answer("other_side", ahead)
+            assert same.side == "left" and same.choice == ""
+        before = answer("other_side", -1)
+        assert before.side == "right" and before.choice == "other_side"
+        assert answer("", -1).side == "left"
+    finally:
+        served.close()
