@@ -29,9 +29,9 @@ One ``update`` per safety status (the scan's stamp is the clock; the wall clock 
 **A different choice** (``RecoveryState.choice``): backing out restores the heading the car had,
 and the follower, being deterministic, then makes the same turn into the same hold (the demo in the
 Stata basement takes a wall ahead for a corner and turns into it, three times; at the corridor's
-west end it turns too late, three times: no choice below gets it round there). A longer run-up alone does not change that choice, so
-from attempt ``commit_after`` on each attempt hands back asking the controller for a different one,
-in turn (``CHOICES``):
+west end it turns too late, three times: no choice below gets it round there). A longer run-up
+alone does not change that choice, so from attempt ``commit_after`` on each attempt hands back
+asking the controller for a different one, in turn (``CHOICES``):
 
 - ``pass_corner``: follow the followed wall past the corner it turned at (the law sees no corner on
   the followed side);
@@ -41,7 +41,7 @@ in turn (``CHOICES``):
 
 The choice is cleared once the car has got ``progress_distance`` past the place it was held (the
 place is passed), when the next attempt starts, and on giving up. It is the only thing recovery
-tells the controller (services/controller/autonomy.py applies it, whatever the law); recovery
+tells the controller (services/controller/autonomy.py applies it, around the law); recovery
 never steers autonomy's way itself, and safety still judges every command, so a choice that leads
 into a wall ends in the next hold, not a collision.
 
