@@ -533,3 +533,77 @@ def test_in_real_time_a_dead_recovery_service_does_not_disturb_the_driving_car(s
     after = [m for t, m in list(truth.samples) if t > killed]
     assert after and not [m.speed for m in after if m.speed < 0.9 * speed]
     assert not any(m.collision for m in after)
+
+
+def _demo(name: str, **recovery):
+    scenario = load(SCENARIOS_DIR / "demo" / f"{name}.yaml")
+    return scenario, run_in_process(scenario, extra_overrides={"recovery": recovery} if recovery else None)
+
+
+def test_a_car_that_keeps_turning_into_the_same_hold_is_sent_on_past_it():
+    """demo/stata_junction (not a suite run: the followed wall is 3.6 m away, so its score means
+    nothing): the follower takes a wall ahead for a corner and turns into it,
+    and backing out restores the heading it came with. Without a different choice (commit_after
+    20: never) every retry is the same hold, however far it backs, and recovery gives up; with it
+    the second attempt hands back with choice pass_corner, the controller drives on along the
+    followed wall past the corner it turned at, and the car gets past the place to the goal,
+    without a collision."""
+    scenario, same = _demo("stata_junction", commit_after=20)
+    assert not any(t.collision for t in same.truths)
+    assert not same.final.end_reason.startswith("reached") and same.commands[-1].source == "safety"
+
+    scenario, run = _demo("stata_junction")
+    assert not any(t.collision for t in run.truths)
+    assert run.final.end_reason.startswith("reached"), run.final.end_reason
+    sources = [c.source for c in run.commands]
+    starts = [i for i, (a, b) in enumerate(zip(sources, sources[1:]), 1) if b == "recovery" and a != "recovery"]
+    assert len(starts) == RecoveryParams().commit_after  # the plain retry, then the one sent past the corner
+    assert all(c.speed <= 0.0 for c in run.commands if c.source == "recovery")
+    held_x = min(t.pose.x for t in run.truths[:starts[-1]])
+    assert run.final.pose.x < held_x - 3.0  # well past the place where it was held
+
+
+def _clear(core: RecoveryCore, vehicle: _Car, p: RecoveryParams) -> RecoveryState:
+    """One scan with safety clear and the car standing; the state."""
+    vehicle.speed = 0.0
+    vehicle.t += DT
+    vehicle.seq += 1
+    state, command = core.update(_status(vehicle.t, False, "turn", vehicle.seq), vehicle.odom(), p)
+    assert command is None
+    return state
+
+
+def _attempts(p: RecoveryParams, n: int) -> tuple[RecoveryCore, _Car, list[RecoveryState]]:
+    """n holds of a car that drives 2.5 m (less than progress_distance past the hold) between them;
+    the state after each hand-back."""
+    core, vehicle, handed = RecoveryCore(), _Car(), []
+    for attempt in range(1, n + 1):
+        _drive(core, vehicle, p, 2.5, 0.0)
+        state, first = _held(core, vehicle, p, p.trigger_after + 0.1)
+        assert state.mode == "backing" and state.attempts == attempt and state.choice == ""
+        _back(core, vehicle, p, first)
+        handed.append(_clear(core, vehicle, p))
+        assert handed[-1].mode == "cooldown"
+    return core, vehicle, handed
+
+
+def test_from_commit_after_each_attempt_asks_for_a_different_choice_until_past_the_hold():
+    """The choices in the core: attempt 1 hands back as before, attempt 2 (commit_after) asks to
+    pass the corner, attempt 3 to pass the wall end, 4 to follow the other side, 5 for nothing
+    (the turn was right: a real corner) and round again; the reason says so; driving
+    progress_distance past the hold clears it (and the attempts)."""
+    p = RecoveryParams(max_attempts=7)
+    _, _, handed = _attempts(p, 7)
+    assert [s.choice for s in handed] == ["", "pass_corner", "pass_end", "other_side", "", "pass_corner", "pass_end"]
+    assert all(("asked for" in s.reason) == bool(s.choice) for s in handed)
+    assert [s.choice for s in _attempts(p.merged({"commit_after": 1}), 2)[2]] == ["pass_corner", "pass_end"]
+    assert all(s.choice == "" for s in _attempts(p.merged({"commit_after": 20}), 3)[2])
+
+    core, vehicle, handed = _attempts(p, 2)
+    state = handed[-1]
+    assert state.choice == "pass_corner" and state.attempts == 2
+    _drive(core, vehicle, p, state.backed + 0.5 * p.progress_distance, 0.0)
+    assert _clear(core, vehicle, p).choice == "pass_corner"  # not past the place yet
+    _drive(core, vehicle, p, p.progress_distance, 0.0)
+    state = _clear(core, vehicle, p)
+    assert state.choice == "" and state.attempts == 0
