@@ -98,7 +98,7 @@ def test_record_a_running_stack_then_replay_it_into_the_services(stack_factory, 
     walls = services.client.tap(WALLS)
     autonomy = services.client.tap(DRIVE_AUTONOMY)
     settings = ZenohSettings(mode="peer", connect=[services.endpoint], listen=["tcp/127.0.0.1:0"])
-    assert wait_for(lambda: len(services.client.alive()) == 4, 10)
+    assert wait_for(lambda: set(services.client.alive()) >= set(ANSWERING), 10), services.client.alive()
     result = replay(settings, path, speed=0.0, topics={"scan"}, answer_timeout=1.0)
     assert result.published == {"scan": n_scans}
     assert result.answered >= 0.9 * n_scans, (result.answered, result.unanswered)
