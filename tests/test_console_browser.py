@@ -175,15 +175,19 @@ def test_a_plot_has_one_axis_per_unit_a_window_and_pause(stack, page):
     pause.scroll_into_view_if_needed()
     pause.check()
 
-    def still() -> bool:  # two pictures 1.5 s apart are the same (a loaded machine: the pause may take a moment)
-        a = pixels(plot)
-        time.sleep(1.5)
-        return same(a, pixels(plot))
+    frozen = None
 
-    assert wait_for(still, timeout=15, interval=0.0), "the plot kept changing while paused"
-    frozen = pixels(plot)
-    time.sleep(2.0)
-    assert same(pixels(plot), frozen), "the plot changed while paused"
+    def still() -> bool:
+        """Two pictures 2 s apart are the same. Unpaused the plot moves at every redraw (0.5 s),
+        so this never holds; paused it does, though the panel's own re-layout on a loaded machine
+        (a full test run saw one) may redraw the canvas once, hence a window, not one pair."""
+        nonlocal frozen
+        a = pixels(plot)
+        time.sleep(2.0)
+        frozen = pixels(plot)
+        return same(a, frozen)
+
+    assert wait_for(still, timeout=20, interval=0.0), "the plot kept changing while paused"
     pause.uncheck()
     assert wait_for(lambda: not same(pixels(plot), frozen), timeout=10), "the plot did not resume"
     # the window: its slider's top is 5 min

@@ -319,7 +319,9 @@ def test_two_workers_on_one_study_in_postgresql(postgres, tmp_path, tiny):
     try:
         assert waiting.wait(90), "".join(lines)
         # this test process is the other worker: it creates the study the joiner is waiting for
-        rc = tune_cli.tune_main([], [tiny], ["controller.pursuit_lookahead"], None, None, trials=4, jobs=1, in_process=True,
+        # 10 trials, not 4: the joiner polls for the study every 0.5 s and then starts its worker
+        # process, and a loaded machine once saw this process finish 4 tiny trials before that.
+        rc = tune_cli.tune_main([], [tiny], ["controller.pursuit_lookahead"], None, None, trials=10, jobs=1, in_process=True,
                                 sampler="tpe", storage=postgres, study_name="pg", out=str(tmp_path / "owner"), sets={}, seed=1,
                                 final_eval=False)
         joiner.wait(timeout=60)
@@ -332,7 +334,7 @@ def test_two_workers_on_one_study_in_postgresql(postgres, tmp_path, tiny):
     assert joiner.returncode == 0, "".join(lines)
     study = _study(postgres, "pg")
     done = core.counted(study.trials)
-    assert len(done) >= 4 and all(t.state == optuna.trial.TrialState.COMPLETE for t in done)
+    assert len(done) >= 10 and all(t.state == optuna.trial.TrialState.COMPLETE for t in done)
     workers = {t.user_attrs["worker"] for t in done}
     assert len(workers) == 2, workers  # both processes ran trials of the one study
     assert f":{joiner.pid}" in " ".join(workers)
