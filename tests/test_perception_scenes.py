@@ -15,7 +15,7 @@ def cast(walls: list[tuple[float, float, float, float]], angles: np.ndarray, ran
     w = np.asarray(walls, dtype=np.float64)
     ax, ay, ex, ey = w[:, 0], w[:, 1], w[:, 2] - w[:, 0], w[:, 3] - w[:, 1]
     den = dx * ey - dy * ex  # ray x (wall direction)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # parallel or huge walls: no hit, masked below
         t = (ax * ey - ay * ex) / den  # distance along the ray
         u = (ax * dy - ay * dx) / den  # position along the wall, 0..1
     hit = (np.abs(den) > 1e-12) & (t > 0) & (u >= 0) & (u <= 1)
