@@ -1,6 +1,6 @@
 """Take the README's dashboard screenshots: the whole stack on the Stata demo, headless Chromium.
 
-    PYTHONPATH=. python docs/screenshots.py        # writes docs/dashboard_{viewer,operator,phone}.png
+    PYTHONPATH=. python docs/screenshots.py        # writes docs/dashboard_{viewer,operator,console,phone}.png
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ def main() -> None:
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             for name, viewport, operator in (("viewer", (1280, 800), False), ("operator", (1280, 800), True),
-                                             ("phone", (390, 844), False)):
+                                             ("console", (1280, 800), False), ("phone", (390, 844), False)):
                 page = browser.new_page(viewport={"width": viewport[0], "height": viewport[1]})
                 page.goto(f"http://127.0.0.1:{port}")
                 page.get_by_text("Mux winner").first.wait_for(timeout=120_000)
@@ -59,6 +59,17 @@ def main() -> None:
                     except Exception:
                         pass
                 time.sleep(8)  # let the car drive and the scene fill in
+                if name == "console":  # the log console, unfolded
+                    page.get_by_text("Log console", exact=True).first.click()
+                    time.sleep(3)
+                    page.get_by_text("Log console", exact=True).first.scroll_into_view_if_needed()
+                # viser's "software WebGL" notice is about this headless browser, not the page
+                for close in page.locator('[role="alert"] button').all():
+                    try:
+                        close.click(timeout=1000)
+                    except Exception:
+                        pass
+                time.sleep(1)
                 page.screenshot(path=str(DOCS / f"dashboard_{name}.png"))
                 print("wrote", DOCS / f"dashboard_{name}.png")
                 page.close()
