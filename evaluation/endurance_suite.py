@@ -12,20 +12,14 @@ Regenerate with ``python -m evaluation.endurance_suite``.
 
 from __future__ import annotations
 
-import math
 import sys
 from dataclasses import dataclass
 
-import numpy as np
-
-from evaluation.real_suite import MAX_START_WALL_M, VEHICLE
-from evaluation.runner import SCENARIOS_DIR
-from evaluation.suites import write_generated
+from evaluation.real_suite import VEHICLE, start_problems, write_suite
 
 DURATION = 600.0
 """Simulated seconds of every endurance run (the issue's 10 minutes)."""
 SPEED = 1.0
-MIN_CLEARANCE_M = 0.3
 
 
 @dataclass(frozen=True)
@@ -51,22 +45,10 @@ STARTS = [
 
 
 def check(start: Start) -> list[str]:
-    """What is wrong with a start on its map (empty: fine): as ``real_suite.check`` for a route's start."""
-    from sim_bridge.lidar import cast_beams
-    from sim_bridge.occupancy_map import load_map
-
-    grid = load_map(start.map)
+    """What is wrong with a start on its map (empty: fine): the real suite's start checks, the
+    followed wall taken perpendicular to the start's own heading."""
     x, y, yaw = start.pose
-    bad = []
-    if grid.clearance(x, y) < MIN_CLEARANCE_M:
-        bad.append(f"start only {grid.clearance(x, y):.2f} m from a wall")
-    normal = math.radians(yaw + (90.0 if start.side == "left" else -90.0))
-    wall = float(cast_beams(grid, x, y, 0.0, np.array([math.cos(normal)]), np.array([math.sin(normal)]), 20.0, None, None)[0])
-    if not wall <= MAX_START_WALL_M:
-        bad.append(f"start {wall:.2f} m from the {start.side} wall (> {MAX_START_WALL_M} m)")
-    if start.distance < 0.5 or start.distance > 1.2:
-        bad.append(f"desired distance {start.distance} outside 0.5..1.2 m")
-    return bad
+    return start_problems(start.map, x, y, yaw, start.side, start.distance)
 
 
 def scenario(start: Start, duration: float = DURATION) -> dict:
@@ -87,14 +69,7 @@ def scenario(start: Start, duration: float = DURATION) -> dict:
 
 
 def build() -> list[str]:
-    folder = SCENARIOS_DIR / "endurance"
-    folder.mkdir(exist_ok=True)
-    problems = {s.name: check(s) for s in STARTS}
-    problems = {k: v for k, v in problems.items() if v}
-    if problems:
-        raise SystemExit("starts that do not fit their maps:\n" + "\n".join(f"  {k}: {'; '.join(v)}" for k, v in problems.items()))
-    return [write_generated(folder / f"{s.name}.yaml", scenario(s), "evaluation.endurance_suite (evaluation/endurance_suite.py)")
-            for s in STARTS]
+    return write_suite("endurance", STARTS, check, scenario, "starts", "evaluation.endurance_suite")
 
 
 if __name__ == "__main__":

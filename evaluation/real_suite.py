@@ -30,6 +30,7 @@ braking, less than the f1tenth profile's, so the envelope stays on the safe side
 
 MIN_ROUTE_M = 8.0
 MAX_START_WALL_M = 2.0
+MIN_START_CLEARANCE_M = 0.3
 MAX_START_ANGLE_DEG = 45.0
 
 
@@ -111,12 +112,28 @@ ROUTES = [
 ]
 
 
-def check(route: Route) -> list[str]:
-    """What is wrong with a route on its map (empty: fine)."""
+def start_problems(map_name: str, x: float, y: float, wall_heading: float, side: str, distance: float) -> list[str]:
+    """What is wrong with a start on its map (empty: fine), for every generated suite: at least
+    MIN_START_CLEARANCE_M from any wall, the followed wall (perpendicular to ``wall_heading``, deg,
+    on ``side``) within MAX_START_WALL_M, a desired distance in 0.5..1.2 m."""
     from sim_bridge.lidar import cast_beams
     from sim_bridge.occupancy_map import load_map
 
-    grid = load_map(route.map)
+    grid = load_map(map_name)
+    bad = []
+    if grid.clearance(x, y) < MIN_START_CLEARANCE_M:
+        bad.append(f"start only {grid.clearance(x, y):.2f} m from a wall")
+    normal = math.radians(wall_heading + (90.0 if side == "left" else -90.0))
+    wall = float(cast_beams(grid, x, y, 0.0, np.array([math.cos(normal)]), np.array([math.sin(normal)]), 20.0, None, None)[0])
+    if not wall <= MAX_START_WALL_M:
+        bad.append(f"start {wall:.2f} m from the {side} wall (> {MAX_START_WALL_M} m)")
+    if distance < 0.5 or distance > 1.2:
+        bad.append(f"desired distance {distance} outside 0.5..1.2 m")
+    return bad
+
+
+def check(route: Route) -> list[str]:
+    """What is wrong with a route on its map (empty: fine)."""
     x, y, yaw = route.start
     bad = []
     length = math.hypot(route.goal[0] - x, route.goal[1] - y)
@@ -125,15 +142,7 @@ def check(route: Route) -> list[str]:
     off = abs(math.remainder(math.radians(yaw - route.heading), 2 * math.pi))
     if math.degrees(off) > MAX_START_ANGLE_DEG + 1e-9:
         bad.append(f"start turned {math.degrees(off):.0f} deg from the route")
-    if grid.clearance(x, y) < 0.3:
-        bad.append(f"start only {grid.clearance(x, y):.2f} m from a wall")
-    normal = math.radians(route.heading + (90.0 if route.side == "left" else -90.0))
-    wall = float(cast_beams(grid, x, y, 0.0, np.array([math.cos(normal)]), np.array([math.sin(normal)]), 20.0, None, None)[0])
-    if not wall <= MAX_START_WALL_M:
-        bad.append(f"start {wall:.2f} m from the {route.side} wall (> {MAX_START_WALL_M} m)")
-    if route.distance < 0.5 or route.distance > 1.2:
-        bad.append(f"desired distance {route.distance} outside 0.5..1.2 m")
-    return bad
+    return bad + start_problems(route.map, x, y, route.heading, route.side, route.distance)
 
 
 def scenario(route: Route) -> dict:
@@ -156,14 +165,20 @@ def scenario(route: Route) -> dict:
     }
 
 
-def build() -> list[str]:
-    folder = SCENARIOS_DIR / "real"
+def write_suite(folder_name: str, items: list, check, scenario, what: str, module: str) -> list[str]:
+    """Check every item (route, start) on its map, then write one scenario YAML each into
+    ``scenarios/<folder_name>/``; refuse (naming the problems) before writing any if one fails."""
+    folder = SCENARIOS_DIR / folder_name
     folder.mkdir(exist_ok=True)
-    problems = {r.name: check(r) for r in ROUTES}
+    problems = {i.name: check(i) for i in items}
     problems = {k: v for k, v in problems.items() if v}
     if problems:
-        raise SystemExit("routes that do not fit their maps:\n" + "\n".join(f"  {k}: {'; '.join(v)}" for k, v in problems.items()))
-    return [write_generated(folder / f"{r.name}.yaml", scenario(r), "evaluation.real_suite (evaluation/real_suite.py)") for r in ROUTES]
+        raise SystemExit(f"{what} that do not fit their maps:\n" + "\n".join(f"  {k}: {'; '.join(v)}" for k, v in problems.items()))
+    return [write_generated(folder / f"{i.name}.yaml", scenario(i), f"{module} ({module.replace('.', '/')}.py)") for i in items]
+
+
+def build() -> list[str]:
+    return write_suite("real", ROUTES, check, scenario, "routes", "evaluation.real_suite")
 
 
 if __name__ == "__main__":
