@@ -132,6 +132,16 @@ def _read_foxglove(ws, stop: threading.Event, counts: dict) -> None:
                 ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
 
 
+def _close_stack(browser, pw, client, launcher) -> None:
+    """Close what a benchmark opened, the page first and the stack last (browser and pw may be None)."""
+    if browser is not None:
+        browser.close()
+    if pw is not None:
+        pw.stop()
+    client.close()
+    launcher.stop()
+
+
 def bench_stack(seconds: float, browsers: int) -> dict:
     from services.runtime.launcher import Launcher
     from services.runtime.client import StackClient
@@ -186,12 +196,7 @@ def bench_stack(seconds: float, browsers: int) -> dict:
             watch_stop.set()
             if watcher is not None:
                 watcher.join(timeout=5)
-            if browser is not None:
-                browser.close()
-            if pw is not None:
-                pw.stop()
-            client.close()
-            launcher.stop()
+            _close_stack(browser, pw, client, launcher)
     return results
 
 
@@ -342,12 +347,7 @@ def bench_estop(clicks: int, params_hz: float) -> dict:
         stop.set()
         if changer.is_alive():
             changer.join(timeout=3)
-        if browser is not None:
-            browser.close()
-        if pw is not None:
-            pw.stop()
-        client.close()
-        launcher.stop()
+        _close_stack(browser, pw, client, launcher)
         logs.cleanup()
     figures = percentiles_ms(lat)
     split = {"click_to_estop_topic": percentiles_ms(to_press), "estop_topic_to_zero": percentiles_ms(press_to_zero),
