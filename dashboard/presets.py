@@ -2,8 +2,8 @@
 
 A preset is ``{service: {param: value}}`` saved under ``<state dir>/presets/<name>.json`` (the
 state dir of services/mux/latch.py: ``$WF_STATE_DIR``, else ``~/.local/state/wallfollow``). What
-is left out: values that are not tuning — the e-stop latch, the mux's start-time settings (a
-running mux refuses them), the dashboard's host and port (read at start) and the simulator's reset
+is left out: values that are not tuning — the e-stop latch, every service's start-time settings
+(a running service refuses them), the dashboard's host and port (read at start) and the simulator's reset
 counter. Loading sends each service only the fields that differ from its current values; every
 service still validates and may refuse, and the page shows why. Pure file and dict work, no zenoh.
 """
@@ -16,14 +16,14 @@ import re
 from pathlib import Path
 from typing import Any
 
-from schemas.params import SERVICE_PARAMS, MuxParams
+from schemas.params import SERVICE_PARAMS
 from services.mux.latch import state_dir
 
 NOT_TUNING: dict[str, tuple[str, ...]] = {
-    "mux": (*MuxParams.START_TIME, "estop_latched"),
-    "dashboard": ("host", "port"),
-    "sim_bridge": ("reset",),
+    service: (*model.START_TIME, *{"mux": ("estop_latched",), "dashboard": ("host", "port"), "sim_bridge": ("reset",)}.get(service, ()))
+    for service, model in SERVICE_PARAMS.items()
 }
+"""Per service: its start-time settings (a running service refuses them) and what is not tuning."""
 NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_. -]{0,63}$")
 
 

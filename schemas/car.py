@@ -22,6 +22,8 @@ COMMAND_LATENCY_S = 0.02
 """From a command leaving the stack to the actuators acting on it, s (VESC + servo)."""
 LIDAR_X_OFFSET_M = 0.275
 """The LiDAR sits this far ahead of the rear axle, on the car's centre line."""
+LIDAR_ACCURACY_M = 0.04
+"""Range accuracy class of the car's LiDAR (Hokuyo UST-10LX datasheet: +-40 mm), m."""
 CAR_WIDTH_M = 0.28
 """Vehicle width used by the safety box (the report)."""
 CAR_LENGTH_M = 0.55

@@ -15,9 +15,24 @@ autonomy's speed at or below the speed whose d(v) fits in what the sensor can se
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from schemas import car
+
+MARGIN_OVER_ACCURACY_M = 0.01
+"""Clearance kept beyond the sensor's range accuracy once stopped, m."""
+
+
+RANGE_ACCURACY_MIN_M = 0.01
+"""The best range accuracy safety may be told its LiDAR has, m: below it the stopping margin would
+rest on a sensor better than any 2D LiDAR sold for these cars."""
+
+
+def range_accuracy(datasheet: float, noise_std: float) -> float:
+    """A LiDAR's range accuracy class, +- m: its datasheet's, or 2 sigma of its Gaussian range
+    noise (95 % of readings within it, the datasheet convention), whichever is larger, and never
+    below ``RANGE_ACCURACY_MIN_M``."""
+    return max(datasheet, 2.0 * noise_std, RANGE_ACCURACY_MIN_M)
 
 
 @dataclass(frozen=True)
@@ -30,9 +45,15 @@ class StoppingEnvelope:
     """Worst-case age of what the sensor shows, s (one scan period of the UST-10LX)."""
     processing: float = 0.01
     """Scan -> stop command out of the mux, s (the stack's p99 with room to spare)."""
-    margin: float = 0.05
-    """Clearance left between the bumper and the obstacle once stopped, m (covers range noise of a
-    few centimetres: the UST-10LX is +-40 mm)."""
+    margin: float = car.LIDAR_ACCURACY_M + MARGIN_OVER_ACCURACY_M
+    """Clearance planned between the bumper and the obstacle once stopped, m: the LiDAR's range
+    accuracy (the obstacle may be that much nearer than measured) plus a centimetre
+    (``for_accuracy``; 0.05 for the UST-10LX's +-40 mm)."""
+
+    def for_accuracy(self, accuracy: float) -> "StoppingEnvelope":
+        """This envelope for a LiDAR whose ranges are right within +-``accuracy`` m."""
+        margin = accuracy + MARGIN_OVER_ACCURACY_M
+        return self if margin == self.margin else replace(self, margin=margin)
 
     @property
     def reaction_time(self) -> float:

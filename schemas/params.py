@@ -14,6 +14,7 @@ from typing import Any, ClassVar, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from schemas import car
+from schemas.envelope import RANGE_ACCURACY_MIN_M
 from schemas.scenario import EndCondition, LidarFault, Obstacle
 from schemas.validation import format_validation_error
 
@@ -57,8 +58,25 @@ def used_by(model: type[BaseModel]) -> dict[str, tuple[str, ...]]:
     return out
 
 
+START_TIME_SETTING = "start-time setting: pass --set at start"
+"""The reason a running service gives when asked to change one of its ``START_TIME`` settings
+(SECURITY.md)."""
+
+
 class Params(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+    START_TIME: ClassVar[tuple[str, ...]] = ()
+    """Settings a running service refuses to change (SECURITY.md): set with ``--set`` at start."""
+
+    @classmethod
+    def live_change_refusal(cls, old: "Params", new: "Params") -> str | None:
+        """Why a running service refuses to go from ``old`` to ``new`` (None: it may). Sending a
+        start-time setting's current value back (a UI that submits everything) is no change."""
+        changed = [name for name in cls.START_TIME if getattr(old, name) != getattr(new, name)]
+        if changed:
+            return f"{', '.join(changed)}: {START_TIME_SETTING}"
+        return None
 
     def merged(self, change: dict[str, Any]) -> "Params":
         """Return a validated copy with ``change`` applied; raise ParamError with the reason."""
@@ -179,7 +197,8 @@ class SafetyParams(Params):
     """Every accepted value can still stop the car: the rules never look nearer than the stopping
     envelope (schemas/envelope.py) and the bounds below refuse the values that would switch a rule
     off (a box narrower than the car, a share or point count no obstacle reaches, a blind rule that
-    accepts a mostly unmeasured sector)."""
+    accepts a mostly unmeasured sector). ``range_accuracy`` sets the envelope's margin, so it is a
+    start-time setting: a running safety service refuses to change it."""
 
     rule: Literal["turn", "friction"] = param("turn", doc="box length: R_turn - c, or v^2 / (2 mu g); never shorter than the stopping envelope")
     width: float = param(car.CAR_WIDTH_M, car.CAR_WIDTH_M, 2.0, "m", "box and corridor width: at least the car's width (report: 0.28)")
@@ -198,6 +217,11 @@ class SafetyParams(Params):
     ttc_min_points: int = param(2, 1, 10, "beams", "ttc: this many returns within the stopping distance make a stop (a 2 cm post is hit by >= 2 beams within 2.3 m; at 0.25 deg, scaled to the sensor)")
     min_valid_share: float = param(0.5, 0.5, 1.0, "", "blind: stop when fewer of the beams in the sector the car can reach carry a measurement "
                                    "(NaN, 0 and out-of-range readings do not; +inf and -inf do)")
+    range_accuracy: float = param(car.LIDAR_ACCURACY_M, RANGE_ACCURACY_MIN_M, 0.2, "m",
+                                  "the LiDAR's range accuracy class, +- (UST-10LX 0.04; a simulated sensor: 2 sigma of its noise); the "
+                                  "stopping envelope's margin is this plus 1 cm (start-time setting)")
+
+    START_TIME: ClassVar[tuple[str, ...]] = ("range_accuracy",)
 
 
 MUX_TIMEOUT_MIN_S = 0.05
@@ -226,8 +250,6 @@ def _default_inputs() -> list[MuxInput]:
     ]
 
 
-START_TIME_SETTING = "start-time setting: pass --set at start"
-"""The reason a running mux gives when asked to change one of ``MuxParams.START_TIME`` (SECURITY.md)."""
 
 
 class MuxParams(Params):
@@ -284,14 +306,6 @@ class MuxParams(Params):
             if teleop is not None and recovery.priority >= teleop.priority:
                 raise ValueError(f"teleop must outrank recovery, got teleop {teleop.priority} <= recovery {recovery.priority}")
         return self
-
-    @classmethod
-    def live_change_refusal(cls, old: "MuxParams", new: "MuxParams") -> str | None:
-        """Why a running mux refuses to go from ``old`` to ``new`` (None: it may)."""
-        changed = [name for name in cls.START_TIME if getattr(old, name) != getattr(new, name)]
-        if changed:
-            return f"{', '.join(changed)}: {START_TIME_SETTING} (e.g. --set mux.{changed[0]}=...)"
-        return None
 
 
 RECOVERY_MAX_REVERSE_MPS = 1.0

@@ -17,6 +17,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from schemas import car
+from schemas.envelope import range_accuracy
 from schemas.validation import format_validation_error
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
@@ -212,9 +213,12 @@ class Scenario(_Strict):
         }
         sim["noise_std"] = self.lidar.noise_std if self.lidar.noise_std is not None else (0.01 if self.lidar.profile == "mit_sim" else 0.0)
         sim["lidar_rate"] = 50.0 if self.lidar.profile == "mit_sim" else 40.0
+        datasheet = car.LIDAR_ACCURACY_M if self.lidar.profile == "ust10lx" else 0.0
         out: dict[str, dict[str, Any]] = {
             "sim_bridge": sim,
             "controller": {"side": self.side, "desired_distance": self.desired_distance, "speed": self.speed},
+            # Safety plans its stopping margin on the simulated sensor's accuracy.
+            "safety": {"range_accuracy": range_accuracy(datasheet, sim["noise_std"])},
         }
         for service, values in self.params.items():
             out.setdefault(service, {}).update(values)

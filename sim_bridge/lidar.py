@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from schemas import car
 from sim_bridge.occupancy_map import OccupancyMap
 
 @dataclass(frozen=True)
@@ -77,7 +78,7 @@ class LidarProfile:
 
 
 PROFILES = {
-    "ust10lx": LidarProfile("ust10lx", beams=1081, fov=math.radians(270.0), rate_hz=40.0, range_min=0.06, range_max=10.0, accuracy=0.04),
+    "ust10lx": LidarProfile("ust10lx", beams=1081, fov=math.radians(270.0), rate_hz=40.0, range_min=0.06, range_max=10.0, accuracy=car.LIDAR_ACCURACY_M),
     "mit_sim": LidarProfile("mit_sim", beams=100, fov=4.71, rate_hz=50.0, range_min=0.0, range_max=10.0, noise_std=0.01),
 }
 """``ust10lx``: Hokuyo UST-10LX datasheet (0.25 deg steps, accuracy +-40 mm). ``mit_sim``: the MIT

@@ -14,11 +14,14 @@ from hypothesis import strategies as st
 from schemas import car
 from schemas.envelope import ENVELOPE, detection_range
 from schemas.messages import LaserScan, Walls
-from schemas.params import ControllerParams, ParamError, PerceptionParams, SafetyParams
+from schemas.params import START_TIME_SETTING, ControllerParams, ParamError, PerceptionParams, SafetyParams
+from schemas.scenario import Scenario, scenario_params
 from services.controller.autonomy import Autonomy
 from services.perception.core import extract_walls
 from services.safety.core import SafetyCore, scaled_points
 from services.safety.ttc import corridor_distance
+from services.runtime.node import Node
+from services.runtime.zenoh_config import ZenohSettings, open_session
 
 PROFILES = {"ust10lx": (1081, math.radians(270.0), 0.06, 10.0), "mit_sim": (100, 4.71, 0.0, 10.0), "one_deg": (360, math.radians(359.0), 0.1, 12.0)}
 
@@ -100,16 +103,61 @@ def test_an_empty_scan_and_one_with_no_forward_beam_are_blind() -> None:
 def test_open_space_is_not_blind_and_the_governor_caps_the_speed_by_what_the_sensor_can_see(profile) -> None:
     n, fov, rmin, rmax = PROFILES[profile]
     scan = make_scan(np.full(n, np.inf), fov, rmin, rmax)
-    p = SafetyParams()
+    p = SafetyParams(range_accuracy=ACCURACY[profile])
     status = SafetyCore().update(scan, 4.0, p)
     assert not status.stop
     k = scaled_points(p.ttc_min_points, scan.angle_increment)
     reach = min(rmax, detection_range(scan.angle_increment, k))
-    assert status.speed_limit == pytest.approx(ENVELOPE.max_speed(reach))
-    # The issue's goal is 80 % of a perfect stop. The 100-beam MIT-sim LiDAR sees a 2 cm post only
-    # within 0.42 m, where the 45 ms reaction and the 5 cm margin weigh most: 77 %, not met.
-    goal = 0.75 if profile == "mit_sim" else 0.8
-    assert status.speed_limit >= goal * ENVELOPE.ideal_speed(reach)
+    envelope = ENVELOPE.for_accuracy(p.range_accuracy)
+    assert status.speed_limit == pytest.approx(envelope.max_speed(reach))
+    # The issue's goal: 80 % of a perfect stop (no delay, no margin) from the same reach. The
+    # 100-beam MIT-sim LiDAR sees a 2 cm post only within 0.42 m, where the reaction time and the
+    # margin weigh most: its 1 cm noise (+-2 cm) leaves 82 %; a +-4 cm margin there would leave 78 %.
+    assert status.speed_limit >= 0.8 * ENVELOPE.ideal_speed(reach)
+
+
+ACCURACY = {"ust10lx": 0.04, "mit_sim": 0.02, "one_deg": 0.04}
+"""Range accuracy class per test profile, m: the UST-10LX datasheet, 2 sigma of the MIT
+simulator's 1 cm noise, and a typical 1-degree LiDAR's."""
+
+
+def test_the_stopping_margin_is_the_sensors_range_accuracy_plus_a_centimetre() -> None:
+    """A better sensor may drive faster in the same open space; every accuracy still plans the stop
+    that many centimetres plus one short of what it saw."""
+    n, fov, rmin, rmax = PROFILES["mit_sim"]
+    scan = make_scan(np.full(n, np.inf), fov, rmin, rmax)
+    limits = {a: SafetyCore().update(scan, 4.0, SafetyParams(range_accuracy=a)).speed_limit for a in (0.01, 0.02, 0.04, 0.1)}
+    assert limits[0.01] > limits[0.02] > limits[0.04] > limits[0.1] > 0.0
+    reach = detection_range(scan.angle_increment, scaled_points(SafetyParams().ttc_min_points, scan.angle_increment))
+    for accuracy, limit in limits.items():
+        stop = ENVELOPE.stopping_distance(limit) - ENVELOPE.margin  # travel before standstill, no margin
+        assert reach - car.LIDAR_TO_FRONT_M - stop == pytest.approx(accuracy + 0.01, abs=1e-9)
+    with pytest.raises(ParamError, match="range_accuracy"):
+        SafetyParams().merged({"range_accuracy": 0.005})
+
+
+@pytest.mark.parametrize(("lidar", "accuracy"), [({}, 0.04), ({"profile": "mit_sim"}, 0.02),
+                                                 ({"noise_std": 0.05}, 0.1), ({"profile": "mit_sim", "noise_std": 0.0}, 0.01)])
+def test_a_scenario_tells_safety_the_accuracy_of_its_simulated_sensor(lidar, accuracy) -> None:
+    scenario = Scenario.model_validate({"map": "x.yaml", "start": {"x": 0.0, "y": 0.0}, "lidar": lidar})
+    values = scenario_params(scenario)["safety"]
+    assert values["range_accuracy"] == pytest.approx(accuracy)
+    assert SafetyParams().merged(values).range_accuracy == pytest.approx(accuracy)
+
+
+def test_a_running_safety_service_refuses_to_change_its_range_accuracy() -> None:
+    """The margin it plans with is a start-time setting (SECURITY.md): refused live from anyone,
+    nothing changes; the same value sent back, and any other change, are accepted."""
+    session = open_session(ZenohSettings(connect=[], listen=[]))
+    node = Node("safety", ZenohSettings(connect=[], listen=[]), SafetyParams(), session=session)
+    try:
+        with pytest.raises(ParamError, match=f"{START_TIME_SETTING}.*--set safety.range_accuracy"):
+            node.set_params({"range_accuracy": 0.02})
+        assert node.params == SafetyParams()
+        assert node.set_params({"range_accuracy": SafetyParams().range_accuracy, "hold_time": 1.0}).hold_time == 1.0
+    finally:
+        node.close()
+        session.close()
 
 
 @settings(max_examples=80, deadline=None)
@@ -216,6 +264,7 @@ HOSTILE = st.fixed_dictionaries({}, optional={
     "hold_time": st.floats(-1.0, 20.0), "scan_timeout": st.floats(-1.0, 20.0), "method": st.sampled_from(["box", "ttc", "box+ttc", "none"]),
     "ttc_threshold": st.floats(-1.0, 10.0), "ttc_min_points": st.integers(-5, 500), "min_valid_share": st.floats(-0.5, 1.5),
     "rule": st.sampled_from(["turn", "friction", "off"]), "max_steering": st.floats(-1.0, 2.0), "wheelbase": st.floats(-1.0, 3.0),
+    "range_accuracy": st.floats(-1.0, 1.0),
 })
 
 
@@ -234,7 +283,7 @@ def test_any_accepted_safety_parameters_still_stop_for_a_2cm_post(change, speed,
     n, fov, rmin, rmax = PROFILES["ust10lx"]
     r = add_post(corridor(n, fov, 1.0), fov, x, 0.0, 0.01)
     status = SafetyCore().update(make_scan(r, fov, rmin, rmax), speed, p)
-    assert status.stop or ENVELOPE.reach_needed(status.speed_limit) <= x + 1e-6, (change, status)
+    assert status.stop or ENVELOPE.for_accuracy(p.range_accuracy).reach_needed(status.speed_limit) <= x + 1e-6, (change, status)
 
 
 def test_the_controller_restarts_its_law_after_a_gap_longer_than_walls_timeout() -> None:

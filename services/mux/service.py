@@ -214,9 +214,6 @@ class MuxShell:
         self.lockstep = clock == "lockstep"
 
     def on_params(self, old: MuxParams, new: MuxParams) -> None:
-        refusal = MuxParams.live_change_refusal(old, new)
-        if refusal:
-            raise ParamError(refusal)
         if old.estop_latched and not new.estop_latched:
             now = time.monotonic()
             asserting = [n for n in self.arbiter.live(old, now) if any(i.name == n and i.latched for i in old.inputs)]

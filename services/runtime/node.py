@@ -434,6 +434,10 @@ class Node(Generic[P]):
         """
         assert self.params is not None
         old, new = self.params, self.params.merged(change)
+        refusal = type(new).live_change_refusal(old, new)
+        if refusal:
+            first = next(name for name in new.START_TIME if getattr(old, name) != getattr(new, name))
+            raise ParamError(f"{refusal} (e.g. --set {self.name}.{first}=...)")
         if self.on_params:
             # The service applies the change first: if it cannot (a ValueError, e.g. a start pose
             # inside a wall), the change is refused with that reason and nothing changes.
