@@ -20,7 +20,7 @@ highest speed the governor let the car reach, ``ideal`` the speed a perfect stop
 margin) from the sensor's reach for a 2 cm obstacle would allow.
 
     wallfollow bench safety [--speeds 0.5,1,...] [--obstacles posts,brick,...] [--rules box/turn,...]
-                            [--profiles ust10lx,mit_sim] [--json PATH]
+                            [--profiles ust10lx,mit_sim] [--lidar-latency S] [--json PATH]
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ import numpy as np
 from schemas import car
 from schemas.envelope import ENVELOPE, detection_range
 from schemas.params import SafetyParams
-from schemas.scenario import Scenario
+from schemas.scenario import Scenario, scenario_params
 from services.safety.core import scaled_points
 from sim_bridge.lidar import PROFILES
 from evaluation.harness import run_in_process
@@ -69,10 +69,10 @@ def _safety_params(rule: str) -> dict:
     return {"method": rule}
 
 
-def scenario(obstacle: str, speed: float, profile: str) -> Scenario:
+def scenario(obstacle: str, speed: float, profile: str, latency: float = 0.0) -> Scenario:
     base = {
         "name": f"{obstacle}@{speed}", "map": "generated/straight_corridor", "side": "left", "desired_distance": 0.6,
-        "speed": speed, "start": {"x": START_X, "y": LANE_Y, "yaw": 0.0}, "lidar": {"profile": profile},
+        "speed": speed, "start": {"x": START_X, "y": LANE_Y, "yaw": 0.0}, "lidar": {"profile": profile, "latency": latency},
         "end": {"reach": {"x": 15.5, "y": LANE_Y, "radius": 0.6}, "time_limit": 14.0},
     }
     if obstacle == "posts":
@@ -105,8 +105,8 @@ def ideal_speed(profile: str, rule: str) -> float:
     return ENVELOPE.ideal_speed(min(lidar.range_max, detection_range(lidar.angle_increment, k)))
 
 
-def run_cell(profile: str, rule: str, obstacle: str, speed: float) -> Cell:
-    s = scenario(obstacle, speed, profile)
+def run_cell(profile: str, rule: str, obstacle: str, speed: float, latency: float = 0.0) -> Cell:
+    s = scenario(obstacle, speed, profile, latency)
     traj = run_in_process(s, extra_overrides={"safety": _safety_params(rule)})
     truths = traj.truths
     final = truths[-1]
@@ -118,7 +118,9 @@ def run_cell(profile: str, rule: str, obstacle: str, speed: float) -> Cell:
     outcome = "stop"
     if obstacle.startswith("foot"):
         at = next((t for t in truths if t.distance_travelled >= FOOT_TRIGGER_M), final)
-        need = ENVELOPE.stopping_distance(at.speed) - ENVELOPE.margin
+        told = scenario_params(s)["safety"]  # the sensor facts safety plans with
+        envelope = ENVELOPE.for_sensor(told["range_accuracy"], told["sensor_latency"])
+        need = envelope.stopping_distance(at.speed) - envelope.margin
         if collided and need > float(obstacle[4:]):
             outcome = "late"
     if collided and outcome != "late":
@@ -156,6 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--obstacles", default=",".join(OBSTACLES))
     ap.add_argument("--rules", default=",".join(RULES))
     ap.add_argument("--profiles", default=",".join(PROFILE_NAMES))
+    ap.add_argument("--lidar-latency", type=float, default=0.0, help="s from a scan's stamp to the stack (scenario lidar.latency; safety is told)")
     ap.add_argument("--json", help="write every cell here")
     args = ap.parse_args(argv)
     speeds = [float(v) for v in args.speeds.split(",")]
@@ -165,9 +168,10 @@ def main(argv: list[str] | None = None) -> int:
         for rule in args.rules.split(","):
             for obstacle in args.obstacles.split(","):
                 for v in speeds:
-                    cells.append(run_cell(profile, rule, obstacle, v))
+                    cells.append(run_cell(profile, rule, obstacle, v, args.lidar_latency))
     wall = time.perf_counter() - t0
-    print(f"bench safety: {len(cells)} runs in lockstep (in-process pipeline, finite braking) in {wall:.0f} s\n")
+    print(f"bench safety: {len(cells)} runs in lockstep (in-process pipeline, finite braking, scans {args.lidar_latency * 1e3:g} ms late) "
+          f"in {wall:.0f} s\n")
     for profile in args.profiles.split(","):
         for rule in args.rules.split(","):
             rows = [c for c in cells if c.profile == profile and c.rule == rule]

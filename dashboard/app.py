@@ -186,10 +186,26 @@ def scenario_requests(scenario: Scenario) -> list[tuple[str, dict]]:
     """The parameter changes that load ``scenario`` into a running stack, in the order they are
     sent: every service the scenario sets (``scenario_params``, on the real-time clock: a person
     is watching), the controller first and the simulator last, so the car restarts only once every
-    other service has its settings."""
+    other service has its settings. Start-time settings are left out (a running service refuses
+    them): ``start_time_mismatches`` names those the scenario wants otherwise."""
     over = scenario_params(scenario, clock="realtime")
     order = sorted(over, key=lambda s: (s != "controller", s == "sim_bridge"))
-    return [(service, over[service]) for service in order]
+    fixed = {service: SERVICE_PARAMS[service].START_TIME for service in over if service in SERVICE_PARAMS}
+    return [(service, {k: v for k, v in over[service].items() if k not in fixed.get(service, ())}) for service in order]
+
+
+def start_time_mismatches(scenario: Scenario, running: dict[str, dict | None]) -> dict[str, str]:
+    """Per service: the scenario's start-time settings that differ from the running values, as a
+    message for the page (they take a restart with ``wallfollow up --scenario``)."""
+    over = scenario_params(scenario, clock="realtime")
+    out: dict[str, str] = {}
+    for service, values in over.items():
+        now = running.get(service) or {}
+        wanted = {k: v for k, v in values.items() if k in getattr(SERVICE_PARAMS.get(service), "START_TIME", ()) and k in now and now[k] != v}
+        if wanted:
+            names = ", ".join(f"{k}={v} (running {now[k]})" for k, v in sorted(wanted.items()))
+            out[service] = f"the scenario's {names}: start-time setting; start with wallfollow up --scenario FILE for it"
+    return out
 
 
 def ground_hit(origin, direction) -> tuple[float, float] | None:
@@ -787,6 +803,9 @@ class Dashboard(Observer[DashboardParams]):
                 return
             for service, values in scenario_requests(scenario):
                 self._handle_request(("set", service, values, "sim_bridge"))
+            running = {service: self.state.params(service) for service in SERVICE_PARAMS}
+            for service, why in start_time_mismatches(scenario, running).items():
+                self.state.set_param_error(service, why)
             self.state.clear_trail()
         elif kind == "reset":
             sim = self.state.params("sim_bridge")

@@ -64,13 +64,13 @@ LABELS = {
     "rule": "Box length rule", "width": "Box width", "margin": "Box margin", "c": "Turn rule c", "mu": "Friction μ",
     "min_length": "Min box length", "threshold": "Stop share", "box_min_points": "Box min returns", "hold_time": "Hold stop for",
     "scan_timeout": "Scan timeout", "ttc_threshold": "Time to collision", "ttc_min_points": "TTC min returns",
-    "min_valid_share": "Min valid share",
+    "min_valid_share": "Min valid share", "range_accuracy": "LiDAR accuracy ±", "sensor_latency": "Scan delivery delay",
     # mux, sim, dashboard
     "output_rate": "Output rate", "estop_latched": "E-stop latched", "map": "Map", "start_x": "Start x", "start_y": "Start y",
     "start_yaw": "Start yaw", "clock": "Clock", "lidar_rate": "LiDAR rate", "noise_std": "Range noise σ",
     "command_timeout": "Command timeout", "lockstep_timeout": "Lockstep timeout", "seed": "Seed", "lidar_profile": "LiDAR",
     "dropout": "Beam dropout", "realism": "Realistic vehicle", "max_accel": "Max accel", "max_steering_rate": "Max steering rate",
-    "command_latency": "Command latency", "auto_reset": "Auto reset after", "rate": "Scene refresh",
+    "command_latency": "Command latency", "lidar_latency": "Scan delivery delay", "auto_reset": "Auto reset after", "rate": "Scene refresh",
 }
 """Short human labels (the unit is appended in brackets); other fields get their name in words."""
 

@@ -24,6 +24,10 @@ LIDAR_X_OFFSET_M = 0.275
 """The LiDAR sits this far ahead of the rear axle, on the car's centre line."""
 LIDAR_ACCURACY_M = 0.04
 """Range accuracy class of the car's LiDAR (Hokuyo UST-10LX datasheet: +-40 mm), m."""
+LIDAR_LATENCY_S = 0.0
+"""A scan's stamp -> the scan at the stack, s, as the stopping envelope assumes by default: the
+simulator's default, not measured on the car. On a car, measure it (stamp against arrival on the
+car's one clock) and start safety with ``--set safety.sensor_latency=...``."""
 CAR_WIDTH_M = 0.28
 """Vehicle width used by the safety box (the report)."""
 CAR_LENGTH_M = 0.55

@@ -1,11 +1,12 @@
 """How the car stops: one model used by the safety rules, the speed governor, the parameter
 bounds and ``wallfollow bench safety``.
 
-An obstacle that appears just after a scan is seen one scan period later; the stop command then
-needs ``processing`` to leave the stack and ``latency`` to reach the actuators; only then does the
-car brake at ``decel``. Until then it keeps its speed. So from speed v it travels
+An obstacle that appears just after a scan is seen one scan period later; that scan needs
+``sensor_latency`` to reach the stack, the stop command then needs ``processing`` to leave the
+stack and ``latency`` to reach the actuators; only then does the car brake at ``decel``. Until then
+it keeps its speed. So from speed v it travels
 
-    d(v) = v * (scan_period + processing + latency) + v^2 / (2 decel) + margin
+    d(v) = v * (scan_period + sensor_latency + processing + latency) + v^2 / (2 decel) + margin
 
 before it stands still, measured from the front bumper. The safety rules stop the car when
 anything in its driven corridor is nearer than d(v) ahead of the bumper, and the governor keeps
@@ -23,6 +24,8 @@ MARGIN_OVER_ACCURACY_M = 0.01
 """Clearance kept beyond the sensor's range accuracy once stopped, m."""
 
 
+LIDAR_LATENCY_MAX_S = 0.1
+"""The longest scan delivery delay the stack is told of, s: four scans of a 40 Hz LiDAR."""
 RANGE_ACCURACY_MIN_M = 0.01
 """The best range accuracy safety may be told its LiDAR has, m: below it the stopping margin would
 rest on a sensor better than any 2D LiDAR sold for these cars."""
@@ -43,22 +46,27 @@ class StoppingEnvelope:
     """Command leaves the stack -> actuators act, s."""
     scan_period: float = 1.0 / 40.0
     """Worst-case age of what the sensor shows, s (one scan period of the UST-10LX)."""
+    sensor_latency: float = 0.0
+    """A scan's stamp -> the scan at the stack (the LiDAR's driver and link), s."""
     processing: float = 0.01
     """Scan -> stop command out of the mux, s (the stack's p99 with room to spare)."""
     margin: float = car.LIDAR_ACCURACY_M + MARGIN_OVER_ACCURACY_M
     """Clearance planned between the bumper and the obstacle once stopped, m: the LiDAR's range
     accuracy (the obstacle may be that much nearer than measured) plus a centimetre
-    (``for_accuracy``; 0.05 for the UST-10LX's +-40 mm)."""
+    (``for_sensor``; 0.05 for the UST-10LX's +-40 mm)."""
 
-    def for_accuracy(self, accuracy: float) -> "StoppingEnvelope":
-        """This envelope for a LiDAR whose ranges are right within +-``accuracy`` m."""
+    def for_sensor(self, accuracy: float, latency: float) -> "StoppingEnvelope":
+        """This envelope for a LiDAR whose ranges are right within +-``accuracy`` m and whose scans
+        reach the stack ``latency`` s after their stamp."""
         margin = accuracy + MARGIN_OVER_ACCURACY_M
-        return self if margin == self.margin else replace(self, margin=margin)
+        if margin == self.margin and latency == self.sensor_latency:
+            return self
+        return replace(self, margin=margin, sensor_latency=latency)
 
     @property
     def reaction_time(self) -> float:
         """Seconds at full speed before braking starts."""
-        return self.scan_period + self.processing + self.latency
+        return self.scan_period + self.sensor_latency + self.processing + self.latency
 
     def stopping_distance(self, speed: float) -> float:
         """Bumper travel from |speed| (m/s) to standstill, plus the margin, m."""

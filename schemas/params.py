@@ -14,7 +14,7 @@ from typing import Any, ClassVar, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from schemas import car
-from schemas.envelope import RANGE_ACCURACY_MIN_M
+from schemas.envelope import LIDAR_LATENCY_MAX_S, RANGE_ACCURACY_MIN_M
 from schemas.scenario import EndCondition, LidarFault, Obstacle
 from schemas.validation import format_validation_error
 
@@ -197,8 +197,9 @@ class SafetyParams(Params):
     """Every accepted value can still stop the car: the rules never look nearer than the stopping
     envelope (schemas/envelope.py) and the bounds below refuse the values that would switch a rule
     off (a box narrower than the car, a share or point count no obstacle reaches, a blind rule that
-    accepts a mostly unmeasured sector). ``range_accuracy`` sets the envelope's margin, so it is a
-    start-time setting: a running safety service refuses to change it."""
+    accepts a mostly unmeasured sector). ``range_accuracy`` and ``sensor_latency`` are the sensor's
+    facts the envelope is planned on, so they are start-time settings: a running safety service
+    refuses to change them."""
 
     rule: Literal["turn", "friction"] = param("turn", doc="box length: R_turn - c, or v^2 / (2 mu g); never shorter than the stopping envelope")
     width: float = param(car.CAR_WIDTH_M, car.CAR_WIDTH_M, 2.0, "m", "box and corridor width: at least the car's width (report: 0.28)")
@@ -220,8 +221,11 @@ class SafetyParams(Params):
     range_accuracy: float = param(car.LIDAR_ACCURACY_M, RANGE_ACCURACY_MIN_M, 0.2, "m",
                                   "the LiDAR's range accuracy class, +- (UST-10LX 0.04; a simulated sensor: 2 sigma of its noise); the "
                                   "stopping envelope's margin is this plus 1 cm (start-time setting)")
+    sensor_latency: float = param(car.LIDAR_LATENCY_S, 0.0, LIDAR_LATENCY_MAX_S, "s",
+                                  "a scan's stamp -> the scan here (the LiDAR's driver and link): added to the stopping envelope's "
+                                  "reaction time (start-time setting)")
 
-    START_TIME: ClassVar[tuple[str, ...]] = ("range_accuracy",)
+    START_TIME: ClassVar[tuple[str, ...]] = ("range_accuracy", "sensor_latency")
 
 
 MUX_TIMEOUT_MIN_S = 0.05
@@ -345,6 +349,10 @@ class RecoveryParams(Params):
 
 
 class SimParams(Params):
+    START_TIME: ClassVar[tuple[str, ...]] = ("lidar_latency",)
+    """The sensor's delivery delay is a fact safety plans its stops with (``safety.sensor_latency``,
+    also a start-time setting): changing it live in the world only would make safety's plan wrong."""
+
     map: str = param("building_31", doc="map name (sim_bridge/maps) or path to a map_server YAML")
     start_x: float = param(6.0, doc="m, map frame (default: the long south wall of building 31's big room)")
     start_y: float = param(-5.35, doc="m, map frame")
@@ -374,6 +382,8 @@ class SimParams(Params):
     max_decel: float = param(car.MAX_DECEL_MPS2, 0.1, 50.0, "m/s^2", "realism: braking, |speed| shrinks at most this fast")
     max_steering_rate: float = param(car.MAX_STEERING_RATE_RADPS, 0.1, 50.0, "rad/s", "realism: steering angle changes at most this fast")
     command_latency: float = param(car.COMMAND_LATENCY_S, 0.0, 0.5, "s", "realism: the car acts on a command this long after it arrives")
+    lidar_latency: float = param(0.0, 0.0, LIDAR_LATENCY_MAX_S, "s", "a scan reaches the stack this long after its stamp (driver and "
+                                 "link): the car acts on the answer that much later (start-time setting: safety is told it at start)")
     side: Literal["left", "right"] = param("left", doc="followed wall, for the ground-truth distance")
     obstacles: list[Obstacle] = Field(default_factory=list, description="boxes, posts and moving obstacles (schemas/scenario.py)")
     end: EndCondition | None = Field(None, description="when set, the car is held still once the run has ended")

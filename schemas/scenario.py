@@ -17,7 +17,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from schemas import car
-from schemas.envelope import range_accuracy
+from schemas.envelope import LIDAR_LATENCY_MAX_S, range_accuracy
 from schemas.validation import format_validation_error
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
@@ -142,6 +142,9 @@ class LidarSpec(_Strict):
     burst_length: Annotated[float, Field(ge=1.0, le=500.0)] = 8.0
     """Mean beams per burst."""
     faults: list[LidarFault] = Field(default_factory=list)
+    latency: Annotated[float, Field(ge=0.0, le=LIDAR_LATENCY_MAX_S)] = 0.0
+    """s from a scan's stamp to its arrival at the stack (driver, link); safety is told it
+    (``safety.sensor_latency``) and plans its stops with it."""
     outside: Literal["map", "wall", "no_return"] = "map"
     """What the LiDAR sees in unknown and off-map cells: the map's setting
     (``sim_bridge.occupancy_map.LIDAR_OUTSIDE_DEFAULTS`` or its YAML's ``lidar_outside``), a wall, or no return."""
@@ -203,7 +206,7 @@ class Scenario(_Strict):
             "map": self.map, "start_x": self.start.x, "start_y": self.start.y, "start_yaw": self.start.yaw,
             "clock": self.clock, "lidar_profile": self.lidar.profile, "dropout": self.lidar.dropout,
             "motion_distortion": self.lidar.motion_distortion, "datasheet_noise": self.lidar.datasheet_noise,
-            "burst_rate": self.lidar.burst_rate, "burst_length": self.lidar.burst_length,
+            "burst_rate": self.lidar.burst_rate, "burst_length": self.lidar.burst_length, "lidar_latency": self.lidar.latency,
             "lidar_faults": [f.model_dump() for f in self.lidar.faults], "lidar_outside": self.lidar.outside,
             "realism": self.vehicle.realism, "vehicle_model": self.vehicle.model, "vehicle_profile": self.vehicle.profile,
             "max_accel": self.vehicle.max_accel, "max_decel": self.vehicle.max_decel,
@@ -217,8 +220,8 @@ class Scenario(_Strict):
         out: dict[str, dict[str, Any]] = {
             "sim_bridge": sim,
             "controller": {"side": self.side, "desired_distance": self.desired_distance, "speed": self.speed},
-            # Safety plans its stopping margin on the simulated sensor's accuracy.
-            "safety": {"range_accuracy": range_accuracy(datasheet, sim["noise_std"])},
+            # Safety plans its stops on the simulated sensor's accuracy and delivery delay.
+            "safety": {"range_accuracy": range_accuracy(datasheet, sim["noise_std"]), "sensor_latency": self.lidar.latency},
         }
         for service, values in self.params.items():
             out.setdefault(service, {}).update(values)

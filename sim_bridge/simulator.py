@@ -59,6 +59,7 @@ class Simulator:
         seed: int = 0,
         obstacles: list[Obstacle] = (),
         command_latency: float = car.COMMAND_LATENCY_S,
+        lidar_latency: float = 0.0,
         side: str = "left",
         end: EndCondition | None = None,
         odom_noise: bool = True,
@@ -71,6 +72,10 @@ class Simulator:
         self.seed = seed
         self.obstacle_specs = list(obstacles)
         self.command_latency = command_latency
+        self.lidar_latency = lidar_latency
+        """s from a scan's stamp to its arrival at the stack. The stack answers a scan as soon as it
+        has it, so a scan that arrives L late is an answer that acts L late: the simulator adds it
+        to the command's delay (the scan keeps its stamp, the time it was taken)."""
         self.side = side
         self.end = end
         angles = lidar.angles()
@@ -199,14 +204,15 @@ class Simulator:
     def advance(self, speed: float, steering: float, dt: float) -> None:
         """Receive the command (speed, steering) now and move for ``dt`` seconds of sim time.
 
-        With ``command_latency`` > 0 the car acts on the command that many seconds later; until
-        then the previous one holds. A collision stops the car where it was; once the end
+        The car acts on the command ``lidar_latency + command_latency`` seconds later (the scan it
+        answers reached the stack late, and the actuators act late); until then the previous one
+        holds. A collision stops the car where it was; once the end
         condition is met the car is held still.
         """
         t_end = self.time + dt
         before = (self.state.x, self.state.y, self.state.yaw)
         speed, steering = clip_command(speed, steering, self.limits)
-        self._pending.append((self.time + self.command_latency, speed, steering))
+        self._pending.append((self.time + self.lidar_latency + self.command_latency, speed, steering))
         while self.time < t_end - 1e-12:
             while self._pending and self._pending[0][0] <= self.time + 1e-12:
                 _, v, s = self._pending.popleft()
@@ -347,5 +353,6 @@ def make_simulator(p: SimParams) -> Simulator:
         grid.lidar_outside = p.lidar_outside
     return Simulator(
         grid, Pose(x=p.start_x, y=p.start_y, yaw=p.start_yaw), lidar, limits, seed=p.seed,
-        obstacles=p.obstacles, command_latency=p.command_latency if p.realism else 0.0, side=p.side, end=p.end,
+        obstacles=p.obstacles, command_latency=p.command_latency if p.realism else 0.0, lidar_latency=p.lidar_latency,
+        side=p.side, end=p.end,
     )

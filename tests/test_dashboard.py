@@ -422,6 +422,24 @@ def test_loading_a_scenario_sets_every_service_it_names_on_the_real_time_clock()
     assert sent["perception"] == {"method": "ransac"} and sent["safety"] == {"margin": 0.1}
     assert sent["controller"]["speed"] == 1.2
     assert sent["sim_bridge"]["clock"] == "realtime" and sent["sim_bridge"]["auto_reset"] == 5.0
+    assert "range_accuracy" not in sent["safety"] and "lidar_latency" not in sent["sim_bridge"], "start-time settings are not sent"
+
+
+def test_a_scenario_whose_sensor_facts_differ_from_the_running_stack_says_they_need_a_restart():
+    """A running safety refuses to change the sensor facts it plans with: the page names the ones a
+    loaded scenario wants otherwise instead of sending them and failing the whole change."""
+    from dashboard.app import start_time_mismatches
+    from schemas.params import SafetyParams, SimParams
+    from schemas.scenario import parse_scenario
+
+    running = {"safety": SafetyParams().model_dump(), "sim_bridge": SimParams().model_dump(), "controller": None}
+    same = parse_scenario({"map": "building_31", "start": {"x": 0.0, "y": 0.0}})
+    assert start_time_mismatches(same, running) == {}
+    other = parse_scenario({"map": "building_31", "start": {"x": 0.0, "y": 0.0}, "lidar": {"profile": "mit_sim", "latency": 0.03}})
+    notes = start_time_mismatches(other, running)
+    assert set(notes) == {"safety", "sim_bridge"}
+    assert "range_accuracy=0.02 (running 0.04)" in notes["safety"] and "sensor_latency=0.03 (running 0.0)" in notes["safety"]
+    assert "lidar_latency=0.03" in notes["sim_bridge"] and "wallfollow up --scenario" in notes["sim_bridge"]
 
 
 def test_the_health_table_shows_where_each_service_listens_and_marks_stale_reports():

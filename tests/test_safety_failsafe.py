@@ -108,7 +108,7 @@ def test_open_space_is_not_blind_and_the_governor_caps_the_speed_by_what_the_sen
     assert not status.stop
     k = scaled_points(p.ttc_min_points, scan.angle_increment)
     reach = min(rmax, detection_range(scan.angle_increment, k))
-    envelope = ENVELOPE.for_accuracy(p.range_accuracy)
+    envelope = ENVELOPE.for_sensor(p.range_accuracy, p.sensor_latency)
     assert status.speed_limit == pytest.approx(envelope.max_speed(reach))
     # The issue's goal: 80 % of a perfect stop (no delay, no margin) from the same reach. The
     # 100-beam MIT-sim LiDAR sees a 2 cm post only within 0.42 m, where the reaction time and the
@@ -136,23 +136,46 @@ def test_the_stopping_margin_is_the_sensors_range_accuracy_plus_a_centimetre() -
         SafetyParams().merged({"range_accuracy": 0.005})
 
 
+def test_a_scan_that_arrives_late_slows_the_car_by_exactly_its_delay() -> None:
+    """Sensor latency is reaction time: the governed speed is the envelope's with it added, and a
+    latency beyond what the stack may be told is refused."""
+    n, fov, rmin, rmax = PROFILES["ust10lx"]
+    scan = make_scan(np.full(n, np.inf), fov, rmin, rmax)
+    limits = {L: SafetyCore().update(scan, 4.0, SafetyParams(sensor_latency=L)).speed_limit for L in (0.0, 0.025, 0.1)}
+    assert limits[0.0] > limits[0.025] > limits[0.1] > 0.0
+    reach = detection_range(scan.angle_increment, scaled_points(SafetyParams().ttc_min_points, scan.angle_increment))
+    for latency, limit in limits.items():
+        late = ENVELOPE.for_sensor(ENVELOPE.margin - 0.01, latency)
+        assert late.reaction_time == pytest.approx(ENVELOPE.reaction_time + latency)
+        assert limit == pytest.approx(late.max_speed(reach))
+        assert late.reach_needed(limit) == pytest.approx(reach)
+    with pytest.raises(ParamError, match="sensor_latency"):
+        SafetyParams().merged({"sensor_latency": 0.2})
+
+
 @pytest.mark.parametrize(("lidar", "accuracy"), [({}, 0.04), ({"profile": "mit_sim"}, 0.02),
                                                  ({"noise_std": 0.05}, 0.1), ({"profile": "mit_sim", "noise_std": 0.0}, 0.01)])
-def test_a_scenario_tells_safety_the_accuracy_of_its_simulated_sensor(lidar, accuracy) -> None:
-    scenario = Scenario.model_validate({"map": "x.yaml", "start": {"x": 0.0, "y": 0.0}, "lidar": lidar})
-    values = scenario_params(scenario)["safety"]
-    assert values["range_accuracy"] == pytest.approx(accuracy)
-    assert SafetyParams().merged(values).range_accuracy == pytest.approx(accuracy)
+@pytest.mark.parametrize("latency", [0.0, 0.03])
+def test_a_scenario_tells_safety_the_accuracy_and_delay_of_its_simulated_sensor(lidar, accuracy, latency) -> None:
+    scenario = Scenario.model_validate({"map": "x.yaml", "start": {"x": 0.0, "y": 0.0}, "lidar": {**lidar, "latency": latency}})
+    over = scenario_params(scenario)
+    values = over["safety"]
+    assert values["range_accuracy"] == pytest.approx(accuracy) and values["sensor_latency"] == latency
+    assert over["sim_bridge"]["lidar_latency"] == latency
+    p = SafetyParams().merged(values)
+    assert (p.range_accuracy, p.sensor_latency) == (pytest.approx(accuracy), latency)
 
 
-def test_a_running_safety_service_refuses_to_change_its_range_accuracy() -> None:
-    """The margin it plans with is a start-time setting (SECURITY.md): refused live from anyone,
+def test_a_running_safety_service_refuses_to_change_its_sensor_facts() -> None:
+    """The accuracy and delay it plans its stops with are start-time settings (SECURITY.md): refused live from anyone,
     nothing changes; the same value sent back, and any other change, are accepted."""
     session = open_session(ZenohSettings(connect=[], listen=[]))
     node = Node("safety", ZenohSettings(connect=[], listen=[]), SafetyParams(), session=session)
     try:
         with pytest.raises(ParamError, match=f"{START_TIME_SETTING}.*--set safety.range_accuracy"):
             node.set_params({"range_accuracy": 0.02})
+        with pytest.raises(ParamError, match=f"sensor_latency: {START_TIME_SETTING}"):
+            node.set_params({"sensor_latency": 0.05, "hold_time": 1.0})
         assert node.params == SafetyParams()
         assert node.set_params({"range_accuracy": SafetyParams().range_accuracy, "hold_time": 1.0}).hold_time == 1.0
     finally:
@@ -283,7 +306,7 @@ def test_any_accepted_safety_parameters_still_stop_for_a_2cm_post(change, speed,
     n, fov, rmin, rmax = PROFILES["ust10lx"]
     r = add_post(corridor(n, fov, 1.0), fov, x, 0.0, 0.01)
     status = SafetyCore().update(make_scan(r, fov, rmin, rmax), speed, p)
-    assert status.stop or ENVELOPE.for_accuracy(p.range_accuracy).reach_needed(status.speed_limit) <= x + 1e-6, (change, status)
+    assert status.stop or ENVELOPE.for_sensor(p.range_accuracy, p.sensor_latency).reach_needed(status.speed_limit) <= x + 1e-6, (change, status)
 
 
 def test_the_controller_restarts_its_law_after_a_gap_longer_than_walls_timeout() -> None:

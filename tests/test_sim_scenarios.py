@@ -93,7 +93,7 @@ def test_service_params_in_a_scenario_are_checked_and_applied():
         scenarios.check(parse_scenario({**BASE, "params": {"radar": {"x": 1}}}))
     s = scenarios.check(parse_scenario({**BASE, "speed": 1.0, "params": {"controller": {"speed": 0.5}, "safety": {"margin": 0.05}}}))
     over = s.overrides()
-    assert over["controller"]["speed"] == 0.5 and over["safety"] == {"range_accuracy": 0.04, "margin": 0.05}
+    assert over["controller"]["speed"] == 0.5 and over["safety"] == {"range_accuracy": 0.04, "sensor_latency": 0.0, "margin": 0.05}
 
 
 def test_scenario_params_puts_extra_on_top_and_forces_the_clock_last():
@@ -104,7 +104,7 @@ def test_scenario_params_puts_extra_on_top_and_forces_the_clock_last():
     assert plain == s.overrides() and plain["sim_bridge"]["clock"] == "realtime"
     over = scenario_params(s, {"perception": {"method": "hough"}, "safety": {"margin": 0.1}, "sim_bridge": {"clock": "realtime"}},
                            clock="lockstep")
-    assert over["perception"] == {"method": "hough"} and over["safety"] == {"range_accuracy": 0.04, "margin": 0.1}
+    assert over["perception"] == {"method": "hough"} and over["safety"] == {"range_accuracy": 0.04, "sensor_latency": 0.0, "margin": 0.1}
     assert over["sim_bridge"]["clock"] == "lockstep", "the clock wins over extra"
     over["controller"]["speed"] = 9.0
     assert scenario_params(s)["controller"]["speed"] == s.speed, "fresh dicts every call"

@@ -60,6 +60,28 @@ def test_command_latency_delays_the_car():
     assert sim.travelled == pytest.approx(0.05)
 
 
+def test_a_scan_that_reaches_the_stack_late_is_an_answer_that_acts_late():
+    """Scan latency L and actuator latency A: the car moves exactly as with actuator latency L + A
+    (the same states at every step, turning and braking included, to 0.1 mm), and not before L + A has passed;
+    the scans keep the stamp of the time they were taken."""
+    late = Simulator(open_room(), Pose(x=5.0, y=5.0, yaw=0.0), lidar_latency=0.05, command_latency=0.02)
+    same = Simulator(open_room(), Pose(x=5.0, y=5.0, yaw=0.0), lidar_latency=0.0, command_latency=0.07)
+    dt = 0.025
+    for k in range(80):
+        command = (2.0, 0.3) if k < 40 else (0.0, -0.2)
+        scan = late.scan()
+        assert scan.stamp == pytest.approx(k * dt)
+        same.scan()
+        late.advance(*command, dt)
+        same.advance(*command, dt)
+        if late.time < 0.07 - 1e-9:
+            assert late.state.x == 5.0 and late.state.speed == 0.0
+        # the same up to where floating point puts the sub-step boundaries (0.05 + 0.02 != 0.07)
+        assert (late.state.x, late.state.y, late.state.yaw) == pytest.approx((same.state.x, same.state.y, same.state.yaw), abs=1e-4)
+        assert late.state.speed == pytest.approx(same.state.speed, abs=1e-9)
+    assert late.travelled > 1.0
+
+
 def test_driving_into_a_wall_stops_the_car_at_the_footprint():
     grid = open_room()
     sim = Simulator(grid, Pose(x=18.0, y=10.0, yaw=0.0))

@@ -109,7 +109,7 @@ class SafetyCore:
             judged = False
         self._geometry = geometry
 
-        env, v = self._envelope_for(scan).for_accuracy(p.range_accuracy), abs(speed)
+        env, v = self._envelope_for(scan).for_sensor(p.range_accuracy, p.sensor_latency), abs(speed)
         need = env.reach_needed(v)
         half_width = p.width / 2.0 + p.margin
         classes = classify(scan)
