@@ -261,12 +261,13 @@ def draw_panel(scan: LaserScan, walls: Walls, size: int, extent: float, title: s
     for i, s in enumerate(walls.segments):
         width = 4 if (walls.left and walls.left.segment == i) or (walls.right and walls.right.segment == i) else 2
         d.line([px(s.x0, s.y0), px(s.x1, s.y1)], fill=COLOURS[i % len(COLOURS)], width=width)
-    if walls.corner is not None:
-        u, v = px(walls.corner.x, walls.corner.y)
-        d.ellipse([u - 5, v - 5, u + 5, v + 5], outline=(220, 0, 0), width=2)
-    if walls.wall_end is not None:
-        u, v = px(walls.wall_end.x, walls.wall_end.y)
-        d.rectangle([u - 4, v - 4, u + 4, v + 4], outline=(255, 140, 0), width=2)
+    for scene in (walls.scene_left, walls.scene_right):  # the wall scene's corner (circle) and end (square), both sides
+        if scene is not None and scene.corner is not None:
+            u, v = px(scene.corner.x, scene.corner.y)
+            d.ellipse([u - 5, v - 5, u + 5, v + 5], outline=(220, 0, 0), width=2)
+        if scene is not None and scene.end is not None:
+            u, v = px(scene.end.x, scene.end.y)
+            d.rectangle([u - 4, v - 4, u + 4, v + 4], outline=(255, 140, 0), width=2)
     u, v = px(0.0, 0.0)
     d.polygon([(u, v - 7), (u - 4, v + 4), (u + 4, v + 4)], fill=(0, 0, 0))
     d.text((4, 2), title, fill=(0, 0, 0))

@@ -147,7 +147,7 @@ PLACE_CHECK_S = 2.0
 
 LEGEND = ("<small>scene: red scan points · green followed wall (light green: desired distance) · blue other side · "
           "orange front wall · grey other walls · yellow safety box (red when it fires) · black car, blue heading · "
-          "cyan steering arc · purple trail · magenta corner / wall end</small>")
+          "cyan steering arc · purple trail · magenta corner / wall end / doorway the car acts on (pale: not yet confirmed)</small>")
 
 
 @dataclass(eq=False)

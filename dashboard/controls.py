@@ -57,8 +57,8 @@ LABELS = {
     "hough_theta_res": "θ cell", "hough_r_res": "r cell", "hough_merge_angle": "Merge lines within", "hough_min_votes": "Min votes",
     "recursion_r2": "Straightness", "split_distance": "Split distance", "split_min_points": "Min points per wall",
     "split_min_length": "Min wall length", "ransac_threshold": "Inlier distance", "ransac_hypotheses": "Hypotheses per line",
-    "ransac_max_lines": "Max lines", "ransac_seed": "Sampler seed", "corner_join": "Corner join distance",
-    "corner_tolerance": "Right-corner tolerance", "wall_end_beams": "Wall-end gap", "merge_angle": "Merge angle",
+    "ransac_max_lines": "Max lines", "ransac_seed": "Sampler seed",
+    "wall_end_beams": "Wall-end gap", "merge_angle": "Merge angle",
     "max_gap": "Max point gap", "max_range": "Max range", "front_width": "Front corridor width", "side_window": "Side window",
     # safety
     "rule": "Box length rule", "width": "Box width", "margin": "Box margin", "c": "Turn rule c", "mu": "Friction μ",

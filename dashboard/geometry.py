@@ -8,6 +8,7 @@ schema objects, no viser and no zenoh, so it is tested on its own.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -97,6 +98,36 @@ def segment_roles(walls: Walls, side: str, front_width: float = car.CAR_WIDTH_M)
         if wall is not None and 0 <= wall.segment < len(roles):
             roles[wall.segment] = "followed" if wall.side == side else "other_side"
     return roles
+
+
+@dataclass(frozen=True)
+class SceneMark:
+    """One marker of the wall scene: what the laws that plan round corners act on once confirmed."""
+
+    slot: str
+    """"corner" (a concave corner ahead) or "wall_end" (the followed wall's end: convex or doorway)."""
+    x: float
+    """x of the corner point or the wall's end, m, laser frame."""
+    y: float
+    """y of that point, m, laser frame."""
+    kind: str
+    """The event's kind: concave, convex or doorway."""
+    confirmed: bool
+    label: str
+    """Kind and persistence, e.g. "doorway 3 scans 75%" or "concave confirmed"."""
+
+
+def scene_marks(walls: Walls, side: str) -> list[SceneMark]:
+    """The followed side's scene events (Walls.scene_left/right), the markers both UIs draw: the
+    scene is the one owner of corners, wall ends and doorways, so the page shows what the car acts on."""
+    scene = walls.scene(side)  # type: ignore[arg-type]
+    marks = []
+    for slot, event in (("corner", None if scene is None else scene.corner), ("wall_end", None if scene is None else scene.end)):
+        if event is None:
+            continue
+        persisted = "confirmed" if event.confirmed else f"{event.scans} scans {event.confidence:.0%}"
+        marks.append(SceneMark(slot, float(event.x), float(event.y), event.kind, bool(event.confirmed), f"{event.kind} {persisted}"))
+    return marks
 
 
 def desired_line(walls: Walls, side: str, desired: float) -> np.ndarray | None:

@@ -31,6 +31,7 @@ COLORS = {
     "trail": (150, 60, 200),
     "arc": (0, 170, 200),
     "corner": (220, 0, 200),
+    "tentative": (235, 170, 230),
     "start": (0, 120, 255),
     "obstacle": (140, 80, 20),
     "moving": (255, 60, 160),
@@ -121,6 +122,7 @@ class SceneView:
         self.scan_xy: np.ndarray = np.zeros((0, 2))
         """Map-frame scan points of the last frame (what the scan node shows)."""
         self._markers: dict[str, Any] = {}
+        self._labels: dict[str, Any] = {}
         self.map_name: str | None = None
         self.map_view: tuple[float, float, float] | None = None
         """(centre x, centre y, size) of the whole-map view."""
@@ -162,17 +164,34 @@ class SceneView:
     def _polyline(self, name: str, points: np.ndarray, color, thickness: float, z: float) -> None:
         self._line(name, geo.polyline_segments(points, z), color, thickness)
 
-    def _marker(self, name: str, xy: tuple[float, float] | None, color, radius: float) -> None:
+    def _marker(self, name: str, xy: tuple[float, float] | None, color, radius: float, label: str = "") -> None:
+        """A sphere at ``xy`` (None: hidden), recoloured in place, with an optional text label."""
         handle = self._markers.get(name)
-        if xy is None or not self.layers.get(layer_of(name), True):
+        text = self._labels.get(name)
+        shown = xy is not None and self.layers.get(layer_of(name), True)
+        if not shown or not label:
+            if text is not None and text.visible:
+                text.visible = False
+        if not shown:
             if handle is not None and handle.visible:
                 handle.visible = False
             return
         if handle is None:
             handle = self._markers[name] = self.server.scene.add_icosphere(f"/live/{name}", radius=radius, color=color, subdivisions=2)
+        elif tuple(handle.color) != tuple(color):
+            handle.color = color
         handle.position = (float(xy[0]), float(xy[1]), 0.03)
         if not handle.visible:
             handle.visible = True
+        if label:
+            position = (float(xy[0]), float(xy[1]), 0.25)
+            if text is None:
+                text = self._labels[name] = self.server.scene.add_label(f"/live/{name}_label", label, position=position)
+            elif text.text != label:
+                text.text = label
+            text.position = position
+            if not text.visible:
+                text.visible = True
 
     # --- the map --------------------------------------------------------------------------
 
@@ -277,9 +296,11 @@ class SceneView:
                     self._points.points = xyz
                 self.scan_xy = pts
 
-            # walls by role, the desired-distance line, corner and wall end
+            # walls by role, the desired-distance line, and the scene's corner and wall end / doorway
+            # on the followed side (magenta once confirmed, pale while still persisting)
             by_role: dict[str, list] = {"followed": [], "other_side": [], "front": [], "other": []}
-            desired_xy = corner = wall_end = None
+            desired_xy = None
+            marks: dict[str, geo.SceneMark] = {}
             if walls is not None:
                 roles = geo.segment_roles(walls, side, perception_params.get("front_width", car.CAR_WIDTH_M))
                 for seg, role in zip(walls.segments, roles):
@@ -287,10 +308,7 @@ class SceneView:
                 line = geo.desired_line(walls, side, desired)
                 if line is not None:
                     desired_xy = np.stack(geo.laser_to_display(line[:, 0], line[:, 1], pose), axis=1)
-                if walls.corner is not None:
-                    corner = tuple(float(v[0]) for v in geo.laser_to_display([walls.corner.x], [walls.corner.y], pose))
-                if walls.wall_end is not None:
-                    wall_end = tuple(float(v[0]) for v in geo.laser_to_display([walls.wall_end.x], [walls.wall_end.y], pose))
+                marks = {m.slot: m for m in geo.scene_marks(walls, side)}
             for role, segs in by_role.items():
                 out = np.zeros((len(segs), 2, 3), dtype=np.float32)
                 if segs:
@@ -299,8 +317,10 @@ class SceneView:
                     out[..., 0], out[..., 1], out[..., 2] = x, y, 0.03
                 self._line(f"walls_{role}", out, COLORS[role], 0.06 if role == "followed" else 0.04)
             self._polyline("desired", desired_xy if desired_xy is not None else np.zeros((0, 2)), COLORS["desired"], 0.025, 0.025)
-            self._marker("corner", corner, COLORS["corner"], 0.09)
-            self._marker("wall_end", wall_end, COLORS["corner"], 0.06)
+            for slot, radius in (("corner", 0.09), ("wall_end", 0.06)):
+                m = marks.get(slot)
+                xy = None if m is None else tuple(float(v[0]) for v in geo.laser_to_display([m.x], [m.y], pose))
+                self._marker(slot, xy, COLORS["corner" if m is None or m.confirmed else "tentative"], radius, "" if m is None else m.label)
 
             # safety box in the laser frame
             if safety is not None and safety.box_length > 0:

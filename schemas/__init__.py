@@ -5,7 +5,6 @@ scans follow sensor_msgs/LaserScan semantics with REP 117 invalid readings.
 """
 
 from schemas.messages import (  # noqa: F401
-    Corner,
     ControllerState,
     DriveCommand,
     FollowedWall,
@@ -16,7 +15,6 @@ from schemas.messages import (  # noqa: F401
     Pose,
     SafetyStatus,
     ServiceHealth,
-    WallEnd,
     Walls,
     WallSegment,
 )

@@ -17,7 +17,6 @@ from pydantic import BaseModel, ValidationError
 
 from schemas.messages import (
     ControllerState,
-    Corner,
     DriveCommand,
     FollowedWall,
     GroundTruth,
@@ -29,7 +28,6 @@ from schemas.messages import (
     RecoveryState,
     SafetyStatus,
     ServiceHealth,
-    WallEnd,
     SceneEvent,
     Walls,
     WallScene,
@@ -135,11 +133,16 @@ def _decode_scan(payload: memoryview, offset: int) -> LaserScan:
 # --- Walls -----------------------------------------------------------------------------------
 
 _WALLS = struct.Struct("<dQdB")
+"""stamp, seq, front_distance, flags: bit 0 left, bit 1 right wall, bits 2-3 see _RETIRED, bit 4
+blind, bit 5 left, bit 6 right scene."""
 _FOLLOWED = struct.Struct("<ddi")
-_CORNER = struct.Struct("<dddB")
-_POINT = struct.Struct("<dd")
+_RETIRED = ((4, struct.Struct("<dddB"), "corner"), (8, struct.Struct("<dd"), "wall_end"))
+"""Flags bits 2 and 3: Walls.corner (x, y, angle, kind) and Walls.wall_end (x, y), perception's
+old detector beside the wall scene, which decided nothing the car did. They are no longer
+written; payloads from before (recordings) still carry them, and the decoder reads past them.
+The layout is unchanged otherwise, so no new schema version: older decoders read new payloads
+(the bits are clear) and this one reads old payloads (without those two fields)."""
 _SEGMENT_FIELDS = ("x0", "y0", "x1", "y1", "r", "theta", "n_points", "residual")
-_CORNER_KINDS = ("acute", "right", "obtuse")
 _SCENE = struct.Struct("<iB")
 """A side's WallScene (flags bit 5 left, bit 6 right): segment index, then bit 0 corner, bit 1 end present."""
 _EVENT = struct.Struct("<BddiIddB")
@@ -163,17 +166,13 @@ def _unpack_event(payload: memoryview, offset: int, what: str) -> tuple[SceneEve
 
 
 def _encode_walls(m: Walls) -> bytes:
-    flags = ((m.left is not None) | (m.right is not None) << 1 | (m.corner is not None) << 2 | (m.wall_end is not None) << 3
-             | bool(m.blind) << 4 | (m.scene_left is not None) << 5 | (m.scene_right is not None) << 6)
+    flags = ((m.left is not None) | (m.right is not None) << 1 | bool(m.blind) << 4
+             | (m.scene_left is not None) << 5 | (m.scene_right is not None) << 6)
     parts = [_WALLS.pack(m.stamp, m.seq, m.front_distance, flags), _pack_str(m.frame_id), _pack_str(m.method)]
     for wall in (m.left, m.right):
         if wall is not None:
             parts.append(_FOLLOWED.pack(wall.distance, wall.angle, wall.segment))
-    if m.corner is not None:
-        parts.append(_CORNER.pack(m.corner.x, m.corner.y, m.corner.angle, _CORNER_KINDS.index(m.corner.kind)))
-    if m.wall_end is not None:
-        parts.append(_POINT.pack(m.wall_end.x, m.wall_end.y))
-    for scene in (m.scene_left, m.scene_right):  # after the old fields: older decoders' layout is unchanged up to here
+    for scene in (m.scene_left, m.scene_right):  # where older decoders look for them
         if scene is not None:
             parts.append(_SCENE.pack(scene.segment, (scene.corner is not None) | (scene.end is not None) << 1))
             parts += [_pack_event(e) for e in (scene.corner, scene.end) if e is not None]
@@ -202,19 +201,10 @@ def _decode_walls(payload: memoryview, offset: int) -> Walls:
             offset += _FOLLOWED.size
             _check_finite(f"{side} wall distance/angle", distance, angle)
             followed[side] = FollowedWall.model_construct(side=side, distance=distance, angle=angle, segment=segment)
-    corner = wall_end = None
-    if flags & 4:
-        x, y, angle, kind = _unpack(_CORNER, payload, offset, "corner")
-        offset += _CORNER.size
-        _check_finite("corner", x, y, angle)
-        if kind >= len(_CORNER_KINDS):
-            raise DecodeError(f"corner kind {kind} is unknown")
-        corner = Corner.model_construct(x=x, y=y, angle=angle, kind=_CORNER_KINDS[kind])
-    if flags & 8:
-        x, y = _unpack(_POINT, payload, offset, "wall_end")
-        offset += _POINT.size
-        _check_finite("wall_end", x, y)
-        wall_end = WallEnd.model_construct(x=x, y=y)
+    for bit, layout, what in _RETIRED:
+        if flags & bit:  # an old payload's retired field: checked for length, dropped
+            _unpack(layout, payload, offset, what)
+            offset += layout.size
     scenes: dict[str, WallScene | None] = {"left": None, "right": None}
     for bit, side in ((32, "left"), (64, "right")):
         if flags & bit:
@@ -255,7 +245,7 @@ def _decode_walls(payload: memoryview, offset: int) -> Walls:
                     raise DecodeError(f"{side} scene event names segment {e.other}, there are {n}")
     return Walls.model_construct(
         stamp=stamp, seq=seq, frame_id=frame_id, method=method, segments=segments,
-        left=followed["left"], right=followed["right"], front_distance=front, corner=corner, wall_end=wall_end,
+        left=followed["left"], right=followed["right"], front_distance=front,
         blind=bool(flags & 16), scene_left=scenes["left"], scene_right=scenes["right"],
     )
 

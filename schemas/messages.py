@@ -252,29 +252,6 @@ class FollowedWall(Message):
     """Index into Walls.segments."""
 
 
-class Corner(Message):
-    """Where the followed-side wall meets the wall ahead."""
-
-    x: float
-    """x of the point where the two wall lines meet, m, laser frame (> 0: ahead)."""
-    y: float
-    """y of that point, m, laser frame (> 0: left)."""
-    angle: float
-    """Interior angle between the two walls (rad, 0 to pi)."""
-    kind: Literal["acute", "right", "obtuse"]
-    """The interior angle, classified (enum): right within PerceptionParams.corner_tolerance of
-    pi/2, else acute (smaller) or obtuse (larger)."""
-
-
-class WallEnd(Message):
-    """The followed wall stops (doorway or convex corner) at this point."""
-
-    x: float
-    """x of the wall's end, m, laser frame (> 0: ahead)."""
-    y: float
-    """y of the wall's end, m, laser frame (> 0: left; its sign tells the side)."""
-
-
 class SceneEvent(Message):
     """Something on one side that changes the path (services/perception/scene.py): a concave corner
     (a wall ahead meets the followed wall), a convex corner (the followed wall ends and turns away)
@@ -336,12 +313,6 @@ class Walls(Message):
     """The wall a right-wall follower tracks (y < 0); None when there is none."""
     front_distance: float = math.inf
     """Distance to the nearest wall point straight ahead within the car's width (m, inf if none)."""
-    corner: Corner | None = None
-    """The corner ahead, of the side whose corner is nearest the car (its side is the sign of
-    ``corner.y``); None when none."""
-    wall_end: WallEnd | None = None
-    """Where a side wall ends ahead, of the side whose end is nearest (sign of ``wall_end.y``);
-    None when none."""
     blind: bool = False
     """The scan these walls came from is blind: too few beams ahead carry a measurement
     (services/scan_health.py), so no wall here can be trusted and the controller stops commanding."""
@@ -349,8 +320,9 @@ class Walls(Message):
     """The wall scene of the left side (services/perception/scene.py); None: no usable wall there
     (or walls from before the scene existed)."""
     scene_right: WallScene | None = None
-    """The wall scene of the right side; None: no usable wall there. The two scenes are what every
-    control law decides on."""
+    """The wall scene of the right side; None: no usable wall there. The two scenes are the one
+    place corners, wall ends and doorways are decided: the laws that plan round them (pursuit,
+    corner_cut) read them, and the dashboard and Foxglove draw them."""
 
     @model_validator(mode="after")
     def _stamp(self) -> "Walls":

@@ -126,8 +126,6 @@ class PerceptionParams(Params):
     ransac_hypotheses: int = param(48, 4, 512, "", "ransac: candidate lines tried per extracted line", used_by=('ransac',))
     ransac_max_lines: int = param(12, 1, 64, "", "ransac: stop after this many lines", used_by=('ransac',))
     ransac_seed: int = param(0, 0, 2**31 - 1, "", "ransac: seed of the sampler (results repeat for a given scan)", used_by=('ransac',))
-    corner_join: float = param(0.5, 0.0, 3.0, "m", "a corner needs both walls to reach within this of their intersection")
-    corner_tolerance: float = param(0.26, 0.0, 0.78, "rad", "corners within this of 90 deg are 'right'")
     wall_end_beams: int = param(8, 1, 200, "beams", "a side wall ends when more beams than this beyond its end are missing, or the next return jumps away (at 0.25 deg)")
     merge_angle: float = param(0.2, 0.0, 1.0, "rad", "merge consecutive pieces whose directions differ less")
     max_gap: float = param(0.6, 0.05, 5.0, "m", "consecutive samples farther apart do not form a wall")

@@ -73,7 +73,8 @@ class Topic:
 
 SCAN = Topic("scan", LaserScan, 40.0, doc="sensor_msgs/LaserScan fields, REP 117 invalid readings")
 WALLS = Topic("walls", Walls, 40.0, doc="segments with endpoints, (r, θ), points, residual; left/right followed wall; "
-              "front distance; corner; wall end")
+              "front distance; blind; per side the wall scene (followed wall, corner, wall end / doorway, "
+              "with persistence and confirmed)")
 DRIVE_AUTONOMY = Topic("drive/autonomy", DriveCommand, 40.0, doc="AckermannDrive + stamp, seq, source: the wall follower's command")
 DRIVE_SAFETY = Topic("drive/safety", DriveCommand, 40.0, doc="AckermannDrive + stamp, seq, source: the safety controller's stop")
 DRIVE_TELEOP = Topic("drive/teleop", DriveCommand, 20.0, doc="AckermannDrive + stamp, seq, source: a person driving")

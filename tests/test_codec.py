@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from schemas import (
-    ControllerState, Corner, DecodeError, DriveCommand, FollowedWall, GroundTruth, LaserScan, MuxStatus,
+    ControllerState, DecodeError, DriveCommand, FollowedWall, GroundTruth, LaserScan, MuxStatus,
     ParamReply, Pose, SafetyStatus, ServiceHealth, Walls, WallSegment, decode, encode,
 )
 from schemas.codec import SCHEMA_VERSION
@@ -255,16 +255,38 @@ def _scene_walls(**extra) -> Walls:
     return Walls(stamp=3.0, seq=9, method="downsample", segments=segs, scene_left=left, scene_right=right, blind=True, **extra)
 
 
+def _old_walls_payload(segments: list[WallSegment], scene: bytes = b"", scene_flags: int = 0) -> bytes:
+    """A Walls payload as builds before the scene owned corners wrote it, by hand from the layout
+    (header, stamp/seq/front/flags, frame_id, method, left wall, then Walls.corner and Walls.wall_end
+    in flags bits 2 and 3, [scene], segments): not from our encoder."""
+    flags = 0b1 | 0b100 | 0b1000 | scene_flags
+    text = lambda t: struct.pack("<H", len(t)) + t
+    body = [b"WF", bytes([SCHEMA_VERSION, 2]), struct.pack("<dQdB", 1.0, 2, math.inf, flags), text(b"laser"), text(b"downsample"),
+            struct.pack("<ddi", 0.6, 0.0, 0),            # left wall
+            struct.pack("<dddB", 3.0, 0.6, 1.57, 1),      # the old corner: x, y, angle, kind "right"
+            struct.pack("<dd", 2.5, 0.6),                 # the old wall_end
+            scene, struct.pack("<I", len(segments))]
+    body += [struct.pack("<8d", s.x0, s.y0, s.x1, s.y1, s.r, s.theta, s.n_points, s.residual) for s in segments]
+    return b"".join(body)
+
+
 def test_walls_scene_round_trips_and_old_payloads_still_decode():
     walls = _scene_walls(left=FollowedWall(side="left", distance=0.6, angle=0.0, segment=0))
     back = decode(encode(walls), Walls)
     assert back.model_dump() == walls.model_dump()
     assert back.scene_left.corner.confirmed and not back.scene_left.end.confirmed and back.blind
-    # a payload written before the scene existed (flags <= 0b11111, nothing after wall_end) decodes, without a scene
-    old = Walls(stamp=1.0, seq=2, segments=walls.segments, left=walls.left, corner=Corner(x=3.0, y=0.6, angle=1.57, kind="right"))
-    raw = encode(old)
-    assert raw[4 + 24] <= 0b11111  # the flags byte after the magic/version/kind header and stamp, seq, front
-    assert decode(raw, Walls).model_dump() == old.model_dump() and decode(raw, Walls).scene_left is None
+    assert encode(walls)[4 + 24] & 0b1100 == 0  # the retired corner / wall_end bits are never written
+    # a payload written before the scene existed (corner and wall_end, no scene) decodes: the old
+    # fields are read past and dropped, everything else is kept
+    old = decode(_old_walls_payload(walls.segments), Walls)
+    assert old.left == walls.left and old.segments == walls.segments and old.scene_left is None and old.scene_right is None
+    assert "corner" not in Walls.model_fields and "wall_end" not in Walls.model_fields
+    # ... and one written with both the old fields and the scene after them
+    scene = struct.pack("<iB", 0, 1) + struct.pack("<BddiIddB", 0, 3.0, 0.6, 1, 5, 0.3, 1.0, 1)
+    both = decode(_old_walls_payload(walls.segments, scene, scene_flags=32), Walls)
+    assert both.scene_left.corner.model_dump() == walls.scene_left.corner.model_dump() and both.scene_left.end is None
+    with pytest.raises(DecodeError, match="wall_end: truncated"):
+        decode(_old_walls_payload(walls.segments)[:4 + 25 + 7 + 12 + 20 + 25 + 10], Walls)
 
 
 def test_walls_scene_naming_a_missing_segment_or_kind_is_refused():

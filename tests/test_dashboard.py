@@ -446,3 +446,43 @@ def test_the_health_table_shows_where_each_service_listens_and_marks_stale_repor
     assert perception.endswith("| - |") and "**no**" in perception
     later = dataclasses.replace(snap, now=snap.now + 3.5)  # health is 1 Hz: 3 s without a report is stale
     assert "| mux (stale) |" in health_table(later)
+
+
+def test_the_markers_are_the_wall_scenes_events_pale_until_confirmed():
+    """The corner / wall-end markers are the scene's events on the followed side (what pursuit and
+    corner_cut act on), pale while they persist and magenta once confirmed, labelled so."""
+    import viser
+
+    import test_perception_scenes as ps
+    from dashboard.scene import COLORS, SceneView
+    from schemas.params import PerceptionParams
+    from services.perception.core import extract_walls
+    from services.perception.scene import SceneTracker
+    from tests.conftest import free_port
+
+    tracker, p = SceneTracker(), PerceptionParams()
+    scan = ps.scan(ps.DOORWAY, noise=0.0)
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        view = SceneView(server)
+        seen = []
+        for k in range(p.scene_persist_scans):
+            walls = extract_walls(scan.model_copy(update={"stamp": 1.0 + 0.025 * k, "seq": k}), p, tracker)
+            state = LiveState()
+            state.put("walls", walls)
+            view.update(state.snapshot())
+            marks = geo.scene_marks(walls, "left")
+            end = walls.scene_left.end
+            assert [(m.slot, m.kind, m.x, m.y, m.confirmed) for m in marks] == [("wall_end", "doorway", end.x, end.y, end.confirmed)]
+            handle = view._markers["wall_end"]
+            assert handle.visible and tuple(handle.position[:2]) == pytest.approx([float(v[0]) for v in geo.laser_to_display([end.x], [end.y], geo.ORIGIN)], abs=1e-6)
+            seen.append((end.confirmed, tuple(handle.color), view._labels["wall_end"].text))
+        assert seen[0] == (False, COLORS["tentative"], "doorway 1 scans 25%")
+        assert seen[-1] == (True, COLORS["corner"], "doorway confirmed")
+        assert geo.scene_marks(walls, "right") == []  # only the followed side is drawn
+        state = LiveState()
+        state.put("walls", Walls(stamp=2.0, seq=9))  # nothing ahead: the markers go
+        view.update(state.snapshot())
+        assert not view._markers["wall_end"].visible and not view._labels["wall_end"].visible
+    finally:
+        server.stop()

@@ -86,6 +86,24 @@ def test_every_derived_message_validates_against_the_foxglove_schema_it_is_sent_
     convert.FOXGLOVE_MODELS["foxglove.Log"].model_validate(line)
 
 
+def test_the_walls_scene_draws_the_wall_scenes_events_on_the_followed_side():
+    """Spheres and labels at the scene's corner and doorway (what the car acts on), magenta once
+    confirmed and pale before; the other side's events are not drawn."""
+    from schemas.messages import SceneEvent, WallScene
+
+    walls = _walls().model_copy(update={
+        "scene_left": WallScene(side="left", segment=0, corner=SceneEvent(kind="concave", x=3.0, y=0.8, other=0, scans=6, confidence=1.0, confirmed=True),
+                                end=SceneEvent(kind="doorway", x=1.5, y=0.8, scans=2, confidence=0.5)),
+        "scene_right": WallScene(side="right", segment=0, end=SceneEvent(kind="convex", x=1.0, y=-1.0, confirmed=True, confidence=1.0))})
+    doc = convert.walls_scene(walls, "left", 0.5)
+    convert.FOXGLOVE_MODELS["foxglove.SceneUpdate"].model_validate(doc)
+    ent = doc["entities"][0]
+    assert [(s["pose"]["position"]["x"], s["color"]) for s in ent["spheres"]] == [
+        (3.0, convert.color(convert.COLORS["corner"])), (1.5, convert.color(convert.COLORS["tentative"]))]
+    assert [t["text"] for t in ent["texts"]] == ["concave confirmed", "doorway 2 scans 50%"]
+    assert convert.walls_scene(walls.model_copy(update={"scene_left": None, "scene_right": None}), "left", 0.5)["entities"][0]["spheres"] == []
+
+
 def test_the_map_grid_has_one_byte_per_cell_in_rows_from_the_bottom():
     from sim_bridge.occupancy_map import OccupancyMap
 

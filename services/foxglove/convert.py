@@ -282,7 +282,7 @@ def color(hex_rgb: str, a: float = 1.0) -> dict:
 COLORS = {  # the dashboard's scene colours (dashboard/scene.py's legend)
     "followed": "#14aa3c", "desired": "#8ce0a0", "other_side": "#2850e6", "front": "#f08c00", "other": "#8c8c8c",
     "box": "#e6c800", "box_stop": "#e61e1e", "car": "#202020", "heading": "#2850e6", "arc": "#00b4c8",
-    "corner": "#d200d2",
+    "corner": "#d200d2", "tentative": "#ebaae6",
 }
 
 
@@ -369,7 +369,9 @@ def frame_transforms(stamp: float, base_pose: tuple[float, float, float] | None)
 
 
 def walls_scene(walls: Walls, side: str, desired: float) -> dict:
-    """The walls by role (green: followed), the desired-distance line, corner and wall end (frame laser)."""
+    """The walls by role (green: followed), the desired-distance line, and the wall scene's corner and
+    wall end / doorway on the followed side, labelled with their persistence (magenta once confirmed:
+    what the car acts on; pale before), as the dashboard draws them (frame laser)."""
     lines = []
     roles = geo.segment_roles(walls, side)
     for s, role in zip(walls.segments, roles):
@@ -377,11 +379,14 @@ def walls_scene(walls: Walls, side: str, desired: float) -> dict:
     desired_pts = geo.desired_line(walls, side, desired)
     if desired_pts is not None:
         lines.append(line(desired_pts, COLORS["desired"], 0.02))
-    spheres = []
-    for mark in (walls.corner, walls.wall_end):
-        if mark is not None:
-            spheres.append({"pose": pose(mark.x, mark.y), "size": {"x": 0.15, "y": 0.15, "z": 0.15}, "color": color(COLORS["corner"])})
-    return {"deletions": [], "entities": [entity(walls.stamp, LASER_FRAME, "walls", lines=lines, spheres=spheres)]}
+    spheres, texts = [], []
+    for mark in geo.scene_marks(walls, side):
+        hue = color(COLORS["corner" if mark.confirmed else "tentative"])
+        size = 0.15 if mark.slot == "corner" else 0.1
+        spheres.append({"pose": pose(mark.x, mark.y), "size": {"x": size, "y": size, "z": size}, "color": hue})
+        texts.append({"pose": pose(mark.x, mark.y, z=0.25), "billboard": True, "font_size": 12.0, "scale_invariant": True,
+                      "color": hue, "text": mark.label})
+    return {"deletions": [], "entities": [entity(walls.stamp, LASER_FRAME, "walls", lines=lines, spheres=spheres, texts=texts)]}
 
 
 def safety_scene(status: SafetyStatus) -> dict:

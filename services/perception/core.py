@@ -1,9 +1,9 @@
 """Perception core: LaserScan -> Walls with the method named in the parameters. No zenoh here.
 
 Each method lives in its own module and returns runs (inclusive index ranges into the scan's
-ordered valid points); ``geometry.fit_runs`` fits them all at once and ``walls_from_fits.describe`` turns
-the fits into Walls (side walls, front distance, corner, wall end). ``METHODS`` gives each method
-as points -> list[WallSegment] for callers that only want segments.
+ordered valid points); ``geometry.fit_runs`` fits them all at once, ``walls_from_fits.describe`` turns
+the fits into Walls (side walls, front distance) and the ``SceneTracker`` adds the wall scene.
+``METHODS`` gives each method as points -> list[WallSegment] for callers that only want segments.
 """
 
 from __future__ import annotations
@@ -50,8 +50,8 @@ METHODS: dict[str, Method] = {name: _as_method(find) for name, find in RUNS.item
 
 
 def extract_walls(scan: LaserScan, params: PerceptionParams, tracker: SceneTracker | None = None) -> Walls:
-    """Find the walls in one scan: segments, the side-wall candidates, the front distance, a
-    corner, a wall end and the wall scene per side (scene.py).
+    """Find the walls in one scan: segments, the side-wall candidates, the front distance and the
+    wall scene per side (scene.py: the followed wall, a corner ahead, its end or a doorway).
 
     Args:
         scan: The scan (laser frame; REP 117 invalid readings are skipped).
@@ -74,7 +74,7 @@ def extract_walls(scan: LaserScan, params: PerceptionParams, tracker: SceneTrack
     good = fits.residual <= REJECT_RESIDUAL_FACTOR * params.max_residual
     if not good.all():
         fits = fits.select(good)
-    walls = describe(scan, params.method, fits, points, beam_index, params)
+    walls = describe(scan, params.method, fits, points, params)
     raw_ends = {}
     for side in ("left", "right"):
         k = side_wall(walls, side, params.side_window)

@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from schemas.messages import SceneEvent, WallEnd, Walls, WallScene
+from schemas.messages import SceneEvent, Walls, WallScene
 from schemas.params import PerceptionParams
 from services.wall_geometry import (
     angle_between, closest_point, distance, dot, endpoints, forward_end, intersect, norm, normal, point_segment_distance,
@@ -184,9 +184,9 @@ def _outgoing(walls: Walls, followed: int, side: str, end: tuple[float, float]) 
 
 
 def evidence(walls: Walls, side: str, followed: int, params: PerceptionParams,
-             raw_end: WallEnd | None | bool = True) -> tuple[tuple | None, tuple | None]:
+             raw_end: tuple[float, float] | None | bool = True) -> tuple[tuple | None, tuple | None]:
     """One scan's (corner, end) on ``side`` as (kind, x, y, other) tuples, None where there is none.
-    ``raw_end``: perception's raw-point end of the followed wall (WallEnd or None), or True to take
+    ``raw_end``: perception's raw-point end (x, y) of the followed wall or None, or True to take
     the segment's end as it is (walls without their scan)."""
     s = walls.segments[followed]
     corner = None
@@ -205,7 +205,7 @@ def evidence(walls: Walls, side: str, followed: int, params: PerceptionParams,
     e = forward_end(s, side)
     if usable(s) and dot(e, travel(s, side)) > -BEHIND_END_M:
         door = continuation(walls, followed, side, params.door_gap)
-        raw_ok = raw_end is True or (isinstance(raw_end, WallEnd) and math.hypot(raw_end.x - e[0], raw_end.y - e[1]) <= RAW_END_MATCH_M)
+        raw_ok = raw_end is True or (isinstance(raw_end, tuple) and math.hypot(raw_end[0] - e[0], raw_end[1] - e[1]) <= RAW_END_MATCH_M)
         if door is not None:
             end = ("doorway", e[0], e[1], door)
         elif raw_ok:
@@ -276,9 +276,9 @@ class SceneTracker:
         return SceneEvent.model_construct(kind=t.kind, x=t.x, y=t.y, other=t.other, scans=t.scans, travelled=t.travelled,
                                           confidence=confidence, confirmed=confirmed)
 
-    def update(self, walls: Walls, params: PerceptionParams, raw_ends: dict[str, WallEnd | None] | None = None) -> Walls:
+    def update(self, walls: Walls, params: PerceptionParams, raw_ends: dict[str, tuple[float, float] | None] | None = None) -> Walls:
         """``walls`` with scene_left / scene_right filled in. ``raw_ends``: per side, perception's
-        raw-point end of the wall ``side_wall`` picks (``raw_end_for``); None: no raw check."""
+        raw-point end (x, y) of the wall ``side_wall`` picks (``walls_from_fits.wall_end``); None: no raw check."""
         if self.last_stamp is not None and not 0.0 < walls.stamp - self.last_stamp <= GAP_S:
             self.reset()  # a gap, a repeat or a jump back (a reset simulator): what was tracked is gone
         self.last_stamp = walls.stamp

@@ -1,9 +1,8 @@
-"""From segments to what the controller needs: the followed-wall candidates on both sides, the front
-wall distance, a corner ahead and the point where a side wall ends.
+"""From segments to Walls: the followed-wall candidates on both sides, the front distance, and the
+raw-point check of where a side wall really ends (``wall_end``, which the wall scene uses).
 
 Perception does not know which side the controller follows, so both ``left`` and ``right`` are
-reported; for the corner and the wall end (single fields in ``Walls``) the side whose event is
-nearest the car wins — its side is the sign of the point's ``y`` (REP 103: +y is left).
+reported. Corners, wall ends and doorways are the wall scene's (scene.py), not decided here.
 """
 
 from __future__ import annotations
@@ -12,22 +11,19 @@ import math
 
 import numpy as np
 
-from schemas.messages import Corner, FollowedWall, LaserScan, WallEnd, Walls
+from schemas.messages import FollowedWall, LaserScan, Walls
 from services.scan_health import forward_blind
 from schemas.params import PerceptionParams
 from services.perception.geometry import Fits, construct, fold_direction, to_segments
 
 MIN_WALL_LENGTH_M = 0.25
-"""Shorter segments are kept in Walls.segments but never chosen as the followed or front wall."""
+"""Shorter segments are kept in Walls.segments but never chosen as a followed wall."""
 EDGE_ON_RATIO = 0.3
 """A segment whose line passes the laser nearer than this share of its closest point's distance is
 seen edge-on."""
 SAME_WALL_M = 0.15
 """Side-wall candidates this much farther than the nearest still compete: the longest one wins."""
-FRONT_MIN_ANGLE_RAD = math.radians(20.0)
-"""A front wall crosses the car's heading at least this steeply (a side wall ahead is not a front wall)."""
-CORNER_MIN_ANGLE_RAD = math.radians(20.0)
-"""Two walls meeting at less than this (or more than pi minus this) are one wall, not a corner."""
+
 
 
 def side_indices(f: Fits, window: float) -> tuple[int | None, int | None]:
@@ -65,72 +61,6 @@ def side_indices(f: Fits, window: float) -> tuple[int | None, int | None]:
     return out[0], out[1]
 
 
-def front_index(f: Fits, width: float) -> int | None:
-    """The nearest long, steep segment crossing the strip of the car's width straight ahead."""
-    half = width / 2.0
-    steep = math.tan(FRONT_MIN_ANGLE_RAD)
-    best, best_x = None, math.inf
-    for k, (x0, y0, x1, y1) in enumerate(zip(f.x0.tolist(), f.y0.tolist(), f.x1.tolist(), f.y1.tolist())):
-        dx, dy = x1 - x0, y1 - y0
-        ylo, yhi = min(y0, y1), max(y0, y1)
-        if ylo > half or yhi < -half or abs(dy) < abs(dx) * steep or dx * dx + dy * dy < MIN_WALL_LENGTH_M**2:
-            continue
-        y_at = min(max(0.0, max(ylo, -half)), min(yhi, half))
-        x_at = x0 + (y_at - y0) * dx / dy
-        if 0 < x_at < best_x:
-            best, best_x = k, x_at
-    return best
-
-
-def _intersection(f: Fits, i: int, j: int) -> tuple[float, float] | None:
-    """Where the lines of segments i and j cross (None when they are nearly parallel). Plain floats
-    throughout, so the Corner holds Python floats like a validated message."""
-    t1, t2 = float(f.theta[i]), float(f.theta[j])
-    det = math.sin(t2 - t1)
-    if abs(det) < math.sin(CORNER_MIN_ANGLE_RAD):
-        return None
-    r1, r2 = float(f.r[i]), float(f.r[j])
-    x = (r1 * math.sin(t2) - r2 * math.sin(t1)) / det
-    y = (r2 * math.cos(t1) - r1 * math.cos(t2)) / det
-    return x, y
-
-
-def _far_end(f: Fits, k: int, x: float, y: float) -> tuple[float, float]:
-    a, b = (float(f.x0[k]), float(f.y0[k])), (float(f.x1[k]), float(f.y1[k]))
-    return a if math.hypot(a[0] - x, a[1] - y) >= math.hypot(b[0] - x, b[1] - y) else b
-
-
-def _distance_to_segment(f: Fits, k: int, x: float, y: float) -> float:
-    ax, ay, bx, by = float(f.x0[k]), float(f.y0[k]), float(f.x1[k]), float(f.y1[k])
-    dx, dy = bx - ax, by - ay
-    l2 = dx * dx + dy * dy
-    t = 0.0 if l2 == 0 else min(1.0, max(0.0, ((x - ax) * dx + (y - ay) * dy) / l2))
-    return math.hypot(ax + t * dx - x, ay + t * dy - y)
-
-
-def corner(f: Fits, side_k: int, front_k: int, params: PerceptionParams) -> Corner | None:
-    """Where the side wall's line meets the front wall's line, if both segments reach that point."""
-    if side_k == front_k:
-        return None
-    p = _intersection(f, side_k, front_k)
-    if p is None:
-        return None
-    x, y = p
-    if x <= 0 or _distance_to_segment(f, side_k, x, y) > params.corner_join or _distance_to_segment(f, front_k, x, y) > params.corner_join:
-        return None
-    u, v = _far_end(f, side_k, x, y), _far_end(f, front_k, x, y)
-    ux, uy, vx, vy = u[0] - x, u[1] - y, v[0] - x, v[1] - y
-    norm = math.hypot(ux, uy) * math.hypot(vx, vy)
-    if norm == 0:
-        return None
-    angle = math.acos(max(-1.0, min(1.0, (ux * vx + uy * vy) / norm)))
-    if abs(angle - math.pi / 2) <= params.corner_tolerance:
-        kind = "right"
-    else:
-        kind = "acute" if angle < math.pi / 2 else "obtuse"
-    return construct(Corner, {"x": x, "y": y, "angle": angle, "kind": kind})
-
-
 WALL_END_LOOKAHEAD = 64
 """Points examined beyond a segment's end to find where its surface really stops."""
 
@@ -161,8 +91,8 @@ def follow_surface(points: np.ndarray, beam_index: np.ndarray, end_i: int, step:
     return None
 
 
-def wall_end(f: Fits, k: int, side: str, points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -> WallEnd | None:
-    """The forward end of the side wall, when the wall really stops there.
+def wall_end(f: Fits, k: int, side: str, points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -> tuple[float, float] | None:
+    """The forward end (x, y) of the side wall, on its line, when the wall really stops there.
 
     The forward end is the run's first point on the left (beams sweep counter-clockwise) and its last
     point on the right. Methods trim runs (downsampling ends on a sample), so the surface is first
@@ -196,7 +126,7 @@ def wall_end(f: Fits, k: int, side: str, points: np.ndarray, beam_index: np.ndar
         if math.hypot(qx - ex, qy - ey) <= params.max_gap:
             return None  # the surface goes on (a concave bend, not an end)
     d = ex * nx + ey * ny - r  # report the end on the wall's line
-    return construct(WallEnd, {"x": ex - d * nx, "y": ey - d * ny})
+    return ex - d * nx, ey - d * ny
 
 
 def corridor_width(walls: Walls, min_length: float = 2.0, max_angle: float = math.radians(5.0)) -> float | None:
@@ -226,12 +156,9 @@ def front_distance(points: np.ndarray, width: float) -> float:
     return float(np.min(x, where=ahead, initial=math.inf))
 
 
-def describe(scan: LaserScan, method: str, fits: Fits, points: np.ndarray, beam_index: np.ndarray, params: PerceptionParams) -> Walls:
-    """Wrap a method's fits into Walls: both side walls, the front distance, corner and wall end."""
+def describe(scan: LaserScan, method: str, fits: Fits, points: np.ndarray, params: PerceptionParams) -> Walls:
+    """Wrap a method's fits into Walls: both side walls and the front distance."""
     sides: dict[str, FollowedWall | None] = {}
-    corners: list[tuple[float, Corner]] = []
-    ends: list[tuple[float, WallEnd]] = []
-    front_k = front_index(fits, params.front_width)
     for side, k in zip(("left", "right"), side_indices(fits, params.side_window)):
         if k is None:
             sides[side] = None
@@ -239,17 +166,8 @@ def describe(scan: LaserScan, method: str, fits: Fits, points: np.ndarray, beam_
         x0, y0, x1, y1 = float(fits.x0[k]), float(fits.y0[k]), float(fits.x1[k]), float(fits.y1[k])
         direction = math.atan2(y1 - y0, x1 - x0)
         sides[side] = construct(FollowedWall, {"side": side, "distance": float(fits.r[k]), "angle": fold_direction(direction), "segment": k})
-        c = corner(fits, k, front_k, params) if front_k is not None else None
-        if c is not None:
-            corners.append((math.hypot(c.x, c.y), c))
-            continue
-        e = wall_end(fits, k, side, points, beam_index, params)
-        if e is not None:
-            ends.append((math.hypot(e.x, e.y), e))
     return construct(Walls, {
         "stamp": scan.stamp, "seq": scan.seq, "frame_id": scan.frame_id, "method": method, "segments": to_segments(fits),
         "left": sides["left"], "right": sides["right"], "front_distance": front_distance(points, params.front_width),
-        "corner": min(corners, key=lambda t: t[0])[1] if corners else None,
-        "wall_end": min(ends, key=lambda t: t[0])[1] if ends else None,
         "blind": forward_blind(scan),
     })
