@@ -238,7 +238,10 @@ class WallSegment(Message):
 
 
 class FollowedWall(Message):
-    """The wall on one side: what the controller tracks."""
+    """The wall on one side as perception's side-wall pick (walls_from_fits.side_indices) measures
+    it: what the report's laws (lookahead_pid, dual_mode, corner_cut before its arc) steer on. The
+    wall scene picks its own (WallScene.segment), which pursuit follows; on ragged real walls the two
+    differ, and moving the report's laws onto the scene's changes their runs (issue 16, not done)."""
 
     side: Side
     """Which side of the car the wall is on: left (y > 0) or right (y < 0)."""
@@ -250,29 +253,6 @@ class FollowedWall(Message):
     to the left of the wall's direction (the wall appears rotated clockwise)."""
     segment: int
     """Index into Walls.segments."""
-
-
-class Corner(Message):
-    """Where the followed-side wall meets the wall ahead."""
-
-    x: float
-    """x of the point where the two wall lines meet, m, laser frame (> 0: ahead)."""
-    y: float
-    """y of that point, m, laser frame (> 0: left)."""
-    angle: float
-    """Interior angle between the two walls (rad, 0 to pi)."""
-    kind: Literal["acute", "right", "obtuse"]
-    """The interior angle, classified (enum): right within PerceptionParams.corner_tolerance of
-    pi/2, else acute (smaller) or obtuse (larger)."""
-
-
-class WallEnd(Message):
-    """The followed wall stops (doorway or convex corner) at this point."""
-
-    x: float
-    """x of the wall's end, m, laser frame (> 0: ahead)."""
-    y: float
-    """y of the wall's end, m, laser frame (> 0: left; its sign tells the side)."""
 
 
 class SceneEvent(Message):
@@ -308,8 +288,9 @@ class WallScene(Message):
     side: Side
     """The side this scene is for: left (y > 0) or right (y < 0)."""
     segment: int
-    """Index into Walls.segments of the wall to follow on this side (the nearest well-fitted one,
-    a wall turned across the car counting as farther)."""
+    """Index into Walls.segments of the wall the scene's events are on and pursuit follows on this
+    side (the nearest well-fitted one, a wall turned across the car counting as farther; not
+    always Walls.left/right's segment, see FollowedWall)."""
     corner: SceneEvent | None = None
     """A concave corner ahead on this side."""
     end: SceneEvent | None = None
@@ -331,17 +312,11 @@ class Walls(Message):
     segments: list[WallSegment] = Field(default_factory=list)
     """Every wall piece found, in beam order (right to left for a CCW scan)."""
     left: FollowedWall | None = None
-    """The wall a left-wall follower tracks (y > 0); None when there is none."""
+    """Perception's side-wall pick on the left (y > 0), which the report's laws track; None when there is none."""
     right: FollowedWall | None = None
-    """The wall a right-wall follower tracks (y < 0); None when there is none."""
+    """Perception's side-wall pick on the right (y < 0); None when there is none."""
     front_distance: float = math.inf
     """Distance to the nearest wall point straight ahead within the car's width (m, inf if none)."""
-    corner: Corner | None = None
-    """The corner ahead, of the side whose corner is nearest the car (its side is the sign of
-    ``corner.y``); None when none."""
-    wall_end: WallEnd | None = None
-    """Where a side wall ends ahead, of the side whose end is nearest (sign of ``wall_end.y``);
-    None when none."""
     blind: bool = False
     """The scan these walls came from is blind: too few beams ahead carry a measurement
     (services/scan_health.py), so no wall here can be trusted and the controller stops commanding."""
@@ -349,8 +324,9 @@ class Walls(Message):
     """The wall scene of the left side (services/perception/scene.py); None: no usable wall there
     (or walls from before the scene existed)."""
     scene_right: WallScene | None = None
-    """The wall scene of the right side; None: no usable wall there. The two scenes are what every
-    control law decides on."""
+    """The wall scene of the right side; None: no usable wall there. The two scenes are the one
+    place corners, wall ends and doorways are decided: the laws that plan round them (pursuit,
+    corner_cut) read them, and the dashboard and Foxglove draw them."""
 
     @model_validator(mode="after")
     def _stamp(self) -> "Walls":
