@@ -17,7 +17,7 @@ from typing import Any
 from schemas.messages import DriveCommand, Pose
 from schemas.params import SIM_REBUILD, SimParams
 from schemas.topics import DRIVE_OUT, ODOM, SCAN, TRUTH, alive_key
-from services.runtime.lockstep import LOCKSTEP_PEERS, WARMUP_GRACE_S, WARMUP_WAIT_S
+from services.runtime.lockstep import LOCKSTEP_PEERS, WARMUP_GRACE_S, WARMUP_RESEND_S, WARMUP_WAIT_S
 from services.runtime.node import Node
 from services.runtime.zenoh_config import ZenohSettings
 from sim_bridge.simulator import make_simulator
@@ -191,7 +191,7 @@ class SimBridge:
             self.scan_out.put(scan)
             self.truth_out.put(truth)
         self.waiting, self.answer = scan.seq, None
-        deadline = time.monotonic() + p.lockstep_timeout
+        deadline = time.monotonic() + (p.lockstep_timeout if self.answered else min(p.lockstep_timeout, WARMUP_RESEND_S))
         while self.answer is None and not node.stop_event.is_set() and node.params.clock == "lockstep":
             left = deadline - time.monotonic()
             if left <= 0:

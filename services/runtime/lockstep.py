@@ -7,8 +7,8 @@ scenario and a seed give the same trajectory on every run, in one process or acr
    miss (``GroundTruth.lockstep_misses``) and the car keeps its previous command for that period.
 2. **Warm-up**: until the first answer ever arrives, the first scan waits for ``LOCKSTEP_PEERS``
    to be alive (at most ``WARMUP_WAIT_S``, then ``WARMUP_GRACE_S`` for their subscriptions to
-   reach the simulator); then the same scan is re-sent until answered, and the clock does not
-   move, so a slow start cannot change the trajectory.
+   reach the simulator); then the same scan is re-sent every ``WARMUP_RESEND_S`` until answered,
+   and the clock does not move, so a slow start cannot change the trajectory.
 3. **The mux** (services/mux/service.py) holds back: it releases one drive/out for scan N only
    once ``LockstepGate`` says every input of ``PER_SCAN_INPUTS`` has spoken for N -- autonomy's
    command, and safety's SafetyStatus (published for every scan), plus safety's stop command when
@@ -32,8 +32,12 @@ LOCKSTEP_PEERS: tuple[str, ...] = ANSWERING
 """The services that answer every scan: the first scan waits until these are alive."""
 WARMUP_WAIT_S = 30.0
 """Longest wait (s, wall clock) for ``LOCKSTEP_PEERS`` before the first scan goes out anyway."""
-WARMUP_GRACE_S = 0.5
-"""After the peers are alive: time (s) for their subscriptions to reach the simulator."""
+WARMUP_GRACE_S = 0.1
+"""After the peers are alive: time (s) for their subscriptions to reach the simulator. Short,
+because a first scan that some subscriber missed is simply sent again (``WARMUP_RESEND_S``)."""
+WARMUP_RESEND_S = 0.2
+"""Warm-up: the first scan is sent again when it has had no answer for this long (s, wall
+clock), instead of waiting out ``lockstep_timeout`` for a scan a subscriber may never have seen."""
 PER_SCAN_INPUTS = ("autonomy", "safety", "recovery")
 """Mux inputs that answer every scan (safety through its SafetyStatus, recovery through its
 RecoveryState); the mux waits for these."""
