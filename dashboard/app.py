@@ -12,7 +12,8 @@ browser or a slow answer never slows the control loop or the e-stop, and no zeno
 from inside a zenoh callback. Scene and widgets are server-wide: every
 browser sees the same state; the log console (dashboard/console.py), the topic list
 (dashboard/topics_view.py) and the plots (dashboard/plot_view.py) are per browser, each tab picking
-what it shows, redrawn by the render thread at most every ``CONSOLE_S``.
+what it shows, redrawn by the render thread at most every ``CONSOLE_S``. The measuring click
+(dashboard/measure.py) is per browser too, drawn in that tab's own scene.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from dashboard.console import ConsoleView
 from dashboard.controls import ParamPanel, control_specs
 from dashboard.scene import COLORS, LAYERS, SceneView, yaw_wxyz
 from dashboard.logbook import LogBook
+from dashboard.measure import MeasureError, Measurement
 from dashboard.plot_view import PlotView
 from dashboard.plots import SeriesStore, numeric_fields
 from dashboard.state import LiveState, Snapshot
@@ -170,6 +172,11 @@ class ClientGui:
     console: Any = None
     topics: Any = None
     plots: Any = None
+    measure: Measurement = field(default_factory=Measurement)
+    measure_md: Any = None
+    measure_click: Any = None
+    """The scene click callback registered on this tab's scene while measuring (None: off)."""
+    measure_nodes: list = field(default_factory=list)
 
 
 def shipped_maps() -> list[str]:
@@ -190,15 +197,6 @@ def scenario_requests(scenario: Scenario) -> list[tuple[str, dict]]:
     over = scenario_params(scenario, clock="realtime")
     order = sorted(over, key=lambda s: (s != "controller", s == "sim_bridge"))
     return [(service, over[service]) for service in order]
-
-
-def ground_hit(origin, direction) -> tuple[float, float] | None:
-    """Where a view ray meets the ground plane z = 0 (None if it points away from it)."""
-    oz, dz = float(origin[2]), float(direction[2])
-    if abs(dz) < 1e-9 or -oz / dz <= 0:
-        return None
-    t = -oz / dz
-    return float(origin[0]) + t * float(direction[0]), float(origin[1]) + t * float(direction[1])
 
 
 def quat_yaw(wxyz: np.ndarray) -> float:
@@ -367,6 +365,12 @@ class Dashboard(Observer[DashboardParams]):
         cg.view.on_update(lambda _: self._view_changed(cg))
         cg.follow_height = g.add_slider("Follow height [m]", min=2.0, max=100.0, step=1.0, initial_value=FOLLOW_HEIGHT_M,
                                         order=6, hint="camera height above the car in follow mode")
+        with g.add_folder("Measure", expand_by_default=False, order=7):
+            measuring = g.add_checkbox("Measure distance", initial_value=False,
+                                       hint="click two points on the ground: the line and its length (m, map frame); "
+                                            "a third click starts again; off removes the line")
+            cg.measure_md = g.add_markdown("<small>measuring is off</small>")
+        measuring.on_update(lambda e: self._set_measuring(cg, bool(e.target.value)))
         cg.console = ConsoleView(g, self.logbook, order=62)
         cg.topics = TopicsView(g, self.topic_stats, order=63)
         cg.plots = PlotView(g, self.series, self._plot_fields, [t.name for t in TOPICS], order=64)
@@ -630,11 +634,64 @@ class Dashboard(Observer[DashboardParams]):
         reset.on_click(on_reset)
         diff.on_click(on_diff)
 
+    # --- measuring (every tab, its own line) -------------------------------------------------
+
+    def _set_measuring(self, cg: "ClientGui", on: bool) -> None:
+        """On: this tab's plain clicks on the scene measure (a click that drags the camera is no
+        click); off: the callback and the drawn line go."""
+        scene = cg.client.scene
+        if on and cg.measure_click is None:
+            cg.measure_click = scene.on_click()(lambda event: self._on_measure_click(cg, event))
+            cg.measure = Measurement()
+            cg.measure_md.content = cg.measure.markdown()
+        elif not on and cg.measure_click is not None:
+            scene.remove_click_callback(cg.measure_click)
+            cg.measure_click = None
+            cg.measure = Measurement()
+            self._draw_measure(cg)
+            cg.measure_md.content = "<small>measuring is off</small>"
+
+    def _restart_measures(self) -> None:
+        """Another map: points measured on the old one mean nothing on it."""
+        for cg in list(self._clients.values()):
+            if cg.measure_click is not None and cg.measure.points:
+                cg.measure = Measurement()
+                self._draw_measure(cg)
+                cg.measure_md.content = cg.measure.markdown()
+
+    def _on_measure_click(self, cg: "ClientGui", event: Any) -> None:
+        hit = geo.ground_hit(event.ray_origin, event.ray_direction)
+        if hit is None:
+            cg.measure_md.content = "**⚠ that click is not on the ground** (the view ray does not meet it)"
+            return
+        try:
+            cg.measure = cg.measure.add(hit[0], hit[1], self.scene.frame or "car")
+        except MeasureError as exc:
+            cg.measure_md.content = f"**⚠ {exc}**"
+            return
+        self._draw_measure(cg)
+        cg.measure_md.content = cg.measure.markdown()
+
+    def _draw_measure(self, cg: "ClientGui") -> None:
+        """This tab's measurement in its own scene: a marker per point, the line and its label."""
+        for handle in cg.measure_nodes:
+            handle.remove()
+        cg.measure_nodes = []
+        scene, m = cg.client.scene, cg.measure
+        for i, (x, y) in enumerate(m.points):
+            cg.measure_nodes.append(scene.add_icosphere(f"/measure/p{i}", radius=0.08, color=COLORS["measure"],
+                                                        position=(x, y, 0.04), subdivisions=2))
+        if m.complete:
+            cg.measure_nodes.append(scene.add_line_segments("/measure/line", m.segments(0.04), COLORS["measure"],
+                                                                 thickness=4.0, thickness_units="screen"))
+            mx, my = m.midpoint()
+            cg.measure_nodes.append(scene.add_label("/measure/label", m.label(), position=(mx, my, 0.1), anchor="bottom-center"))
+
     def _on_shift_click(self, event: Any) -> None:
         """Shift+click on the ground: restart the simulated car there, keeping its start heading."""
         if event.client is None or not self.sessions.is_operator(event.client.client_id):
             return  # viewers may look, not place
-        hit = ground_hit(event.ray_origin, event.ray_direction)
+        hit = geo.ground_hit(event.ray_origin, event.ray_direction)
         if hit is None:
             return
         self._place(hit[0], hit[1], None)
@@ -890,6 +947,8 @@ class Dashboard(Observer[DashboardParams]):
                 self._map_param = sim.get("map")
                 try:
                     self.scene.show_map(load_map(self._map_param))
+                    self._followed.clear()  # show_map framed the whole map: follow views take the car again
+                    self._restart_measures()
                     self._set_sim_text(f"map **{self._map_param}**. Place the car: drag the blue start-pose gizmo "
                                        "(release restarts there) or shift+click the map")
                 except (MapError, OSError, ValueError) as exc:

@@ -17,6 +17,16 @@ from schemas.messages import LaserScan, Pose, Walls, WallSegment
 ORIGIN = Pose(x=0.0, y=0.0, yaw=0.0)
 
 
+def ground_hit(origin, direction) -> tuple[float, float] | None:
+    """Where a view ray (a click's, in the display frame) meets the ground plane z = 0: the
+    display-frame point (x, y) m the page draws there; None if the ray points away from it."""
+    oz, dz = float(origin[2]), float(direction[2])
+    if abs(dz) < 1e-9 or -oz / dz <= 0:
+        return None
+    t = -oz / dz
+    return float(origin[0]) + t * float(direction[0]), float(origin[1]) + t * float(direction[1])
+
+
 def laser_pose(pose: Pose) -> tuple[float, float, float]:
     """Pose of the laser (x, y, yaw) given the pose of the rear axle: it sits LIDAR_X_OFFSET_M ahead."""
     return (

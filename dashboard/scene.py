@@ -34,6 +34,7 @@ COLORS = {
     "start": (0, 120, 255),
     "obstacle": (140, 80, 20),
     "moving": (255, 60, 160),
+    "measure": (255, 0, 255),
 }
 MAX_MAP_PIXELS = 1600
 """The map is downsampled so its longest side has at most this many cells."""

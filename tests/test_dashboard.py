@@ -282,7 +282,7 @@ def test_gizmo_yaw_from_quaternion():
 
 
 def test_ground_hit():
-    from dashboard.app import ground_hit
+    from dashboard.geometry import ground_hit
 
     assert ground_hit((1.0, 2.0, 10.0), (0.0, 0.0, -1.0)) == pytest.approx((1.0, 2.0))
     assert ground_hit((0.0, 0.0, 10.0), (1.0, 0.0, -1.0)) == pytest.approx((10.0, 0.0))
