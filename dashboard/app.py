@@ -13,7 +13,8 @@ from inside a zenoh callback. Scene and widgets are server-wide: every
 browser sees the same state; the log console (dashboard/console.py), the topic list
 (dashboard/topics_view.py) and the plots (dashboard/plot_view.py) are per browser, each tab picking
 what it shows, redrawn by the render thread at most every ``CONSOLE_S``. The measuring click
-(dashboard/measure.py) is per browser too, drawn in that tab's own scene.
+(dashboard/measure.py) is per browser too, drawn in that tab's own scene. Recording from the page
+(dashboard/recording.py) runs the project's recorder on a thread and zenoh session of its own.
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ from dashboard.logbook import LogBook
 from dashboard.measure import MeasureError, Measurement
 from dashboard.plot_view import PlotView
 from dashboard.plots import SeriesStore, numeric_fields
+from dashboard.recording import PageRecorder, RecordingError, recordings_dir
 from dashboard.state import LiveState, Snapshot
 from dashboard.topic_stats import TopicStats
 from dashboard.topics_view import TopicsView
@@ -177,6 +179,10 @@ class ClientGui:
     measure_click: Any = None
     """The scene click callback registered on this tab's scene while measuring (None: off)."""
     measure_nodes: list = field(default_factory=list)
+    record_md: Any = None
+    record_shown: str = ""
+    """The recording status last written to ``record_md`` (a refusal stays until the status changes)."""
+    record_buttons: dict = field(default_factory=dict)
 
 
 def shipped_maps() -> list[str]:
@@ -282,6 +288,7 @@ class Dashboard(Observer[DashboardParams]):
         if self.server.get_port() != p.port:
             self.node.log(f"port {p.port} is busy; serving on {self.server.get_port()} instead")
         self.scene = SceneView(self.server)
+        self.recorder = PageRecorder(self.node.settings, recordings_dir())
         self._build_gui()
         self.banner = f"dashboard on {self.url}"
         self.threads = [
@@ -462,6 +469,9 @@ class Dashboard(Observer[DashboardParams]):
                     self._gizmo_visibility()
 
             place.on_update(placing)
+        with g.add_folder("Record", expand_by_default=False, order=32) as rec:
+            h.append(rec)
+            self._build_record(cg, allowed)
         with g.add_folder("Presets", expand_by_default=False, order=31) as pre:
             h.append(pre)
             self._build_presets(cg, allowed)
@@ -556,6 +566,7 @@ class Dashboard(Observer[DashboardParams]):
             except Exception:
                 pass
         cg.operator, cg.panels, cg.sim_md, cg.session_md = [], {}, None, None
+        cg.record_md, cg.record_shown, cg.record_buttons = None, "", {}
         if not cg.login:
             self._show_login(cg, f"_{why}: viewing only_")
 
@@ -686,6 +697,81 @@ class Dashboard(Observer[DashboardParams]):
                                                                  thickness=4.0, thickness_units="screen"))
             mx, my = m.midpoint()
             cg.measure_nodes.append(scene.add_label("/measure/label", m.label(), position=(mx, my, 0.1), anchor="bottom-center"))
+
+    # --- recording (operators) ------------------------------------------------------------
+
+    def _build_record(self, cg: "ClientGui", allowed: Callable[[], bool]) -> None:
+        g = cg.client.gui
+        g.add_markdown(f"<small>every wf/{self.car}/** topic into an MCAP file (as `wallfollow record`), "
+                       f"in {self.recorder.directory}</small>")
+        start = g.add_button("Start recording", color="red", icon=viser.Icon.PLAYER_RECORD)
+        stop = g.add_button("Stop recording", icon=viser.Icon.PLAYER_STOP, disabled=True)
+        download = g.add_button("Download recording", icon=viser.Icon.DOWNLOAD, disabled=True,
+                                hint="sends the last finished recording to this browser")
+        cg.record_shown = self.recorder.status().markdown()
+        cg.record_md = g.add_markdown(cg.record_shown)
+        cg.record_buttons = {"start": start, "stop": stop, "download": download}
+
+        def refused(exc: Exception) -> None:
+            if cg.record_md is not None:
+                cg.record_md.content = f"**⚠ {exc}**"
+
+        def on_start(_: Any) -> None:
+            if not allowed():
+                return
+            try:
+                path = self.recorder.start()
+            except RecordingError as exc:
+                refused(exc)
+                return
+            self.node.log(f"recording into {path} (started from the page)")
+            self._update_recording()
+
+        def on_stop(_: Any) -> None:
+            if not allowed():
+                return
+            try:
+                path = self.recorder.stop()
+            except RecordingError as exc:
+                refused(exc)
+                return
+            status = self.recorder.status()
+            self.node.log(f"recorded {sum(status.counts.values())} messages in {status.elapsed_s:.1f} s -> {path}")
+            self._update_recording()
+
+        def on_download(_: Any) -> None:
+            if not allowed():
+                return
+            try:
+                name, content = self.recorder.download()
+            except RecordingError as exc:
+                refused(exc)
+                return
+            cg.client.send_file_download(name, content, save_immediately=True)
+
+        start.on_click(on_start)
+        stop.on_click(on_stop)
+        download.on_click(on_download)
+
+    def _update_recording(self) -> None:
+        """Every operator's record panel: elapsed time and message count, which buttons apply."""
+        status = self.recorder.status()
+        text = status.markdown()
+        finished = not status.running and status.path is not None and not status.error
+        for cg in self._operators():
+            if cg.record_md is None:
+                continue
+            if text != cg.record_shown:
+                cg.record_shown = cg.record_md.content = text
+            want = {"start": status.running, "stop": not status.running, "download": not finished}
+            for key, disabled in want.items():
+                if cg.record_buttons[key].disabled != disabled:
+                    cg.record_buttons[key].disabled = disabled
+
+    def close(self) -> None:
+        """A running recording is ended first, so its file is complete."""
+        self.recorder.close()
+        super().close()
 
     def _on_shift_click(self, event: Any) -> None:
         """Shift+click on the ground: restart the simulated car there, keeping its start heading."""
@@ -902,6 +988,7 @@ class Dashboard(Observer[DashboardParams]):
                 if started - last_console >= CONSOLE_S:
                     last_console = started
                     self._update_consoles(time.monotonic())
+                    self._update_recording()
                 if started - last_health >= 0.5:
                     last_health = started
                     self._update_health(snap)

@@ -18,7 +18,7 @@ MAY_IMPORT: dict[str, tuple[str, ...]] = {
     "sim_bridge": ("services.runtime",),
     "car_bridge": ("services.runtime", "services.mux.limits"),
     "replay_bridge": ("services.runtime", "car_bridge.ros_msgs"),
-    "dashboard": ("services.runtime", "services.mux.latch", "sim_bridge.occupancy_map"),
+    "dashboard": ("services.runtime", "services.mux.latch", "services.recorder.record", "sim_bridge.occupancy_map"),
     "services.foxglove": ("services.runtime", "services.recorder", "dashboard.geometry", "sim_bridge.occupancy_map"),
     "services.recorder": ("services.runtime", "services.foxglove"),
     "deploy": (),

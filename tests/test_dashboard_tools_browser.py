@@ -1,10 +1,11 @@
-"""The page's measuring click in a real browser (headless Debian chromium
+"""The page's measuring click and its MCAP recording in a real browser (headless Debian chromium
 via playwright) against the whole stack on the simulator, each service its own process.
 
 Measuring: in follow view the camera is straight above the held car at a known height, so a
 pixel offset from the canvas centre is a known map offset from the car's ground-truth pose; the
 panel must give the clicked points' map coordinates and their distance within 5 cm, on building_31
 (origin yaw 0) and on the Stata basement (origin yaw 3.14, the map the page once drew mirrored).
+Recording: Start / Stop on the operator's page, then the file is read with the mcap reader.
 
 Needs ``apt-get install -y chromium`` and ``pip install playwright``; skips with the reason otherwise.
 """
@@ -18,7 +19,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 
+from schemas.codec import decode
+from schemas.messages import DriveCommand, LaserScan
 from schemas.scenario import load_scenario
 from schemas.services import CONTROL_PATH
 from schemas.topics import TRUTH
@@ -41,7 +45,9 @@ POINT = re.compile(r"([AB]) \((-?\d+\.\d+), (-?\d+\.\d+)\) m")
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
-    with dashboard_stack(NAMES, tmp_path_factory, "tools") as running:
+    records = tmp_path_factory.mktemp("page_recordings")
+    with dashboard_stack(NAMES, tmp_path_factory, "tools", extra_env={"WF_RECORD_DIR": str(records)}) as running:
+        running["records"] = records
         yield running
 
 
@@ -55,7 +61,7 @@ def browser(stack):
 
 @pytest.fixture(scope="module")
 def page(stack, browser):
-    page = browser.new_page(viewport={"width": 1400, "height": 900})
+    page = browser.new_page(viewport={"width": 1400, "height": 900}, accept_downloads=True)
     page.goto(stack["url"])
     page.get_by_text("Mux winner").first.wait_for(timeout=30_000)
     login(page)
@@ -165,12 +171,62 @@ def test_measure_gives_map_distances_on_building_31_and_on_the_stata_basement(st
         client.set_params("controller", {"speed": 1.0})
 
 
-def test_a_viewer_may_measure(stack, browser):
-    """Measuring changes nothing on the car: a tab that is not logged in has it too."""
+def test_record_from_the_page_writes_an_mcap_of_the_cars_topics(stack, page):
+    car = stack["client"].car
+    open_folder(page, "Record")
+    start = page.get_by_role("button", name="Start recording")
+    start.click()
+    progress = page.get_by_text(re.compile(r"● recording"))
+    progress.first.wait_for(timeout=15_000)
+
+    def counted() -> int:
+        m = re.search(r"(\d+) messages", progress.first.locator("xpath=ancestor-or-self::p[1]").inner_text())
+        return int(m.group(1)) if m else 0
+
+    assert wait_for(lambda: counted() > 100, timeout=20), progress.first.inner_text()
+    assert page.get_by_role("button", name="Start recording").is_disabled()
+    time.sleep(1.5)
+    page.get_by_role("button", name="Stop recording").click()
+    done = page.get_by_text(re.compile(r"^recorded \d+ messages"))
+    done.first.wait_for(timeout=15_000)
+    text = done.first.locator("xpath=ancestor-or-self::p[1]").inner_text()
+    path = Path(re.search(r"(/\S+\.mcap)", text).group(1))
+    assert path.parent == stack["records"].resolve() and path.is_file(), text
+
+    stamps: dict[str, list[tuple[int, float]]] = {"scan": [], "drive/out": []}
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(topics=[f"wf/{car}/scan", f"wf/{car}/drive/out"]):
+            kind = channel.topic.removeprefix(f"wf/{car}/")
+            stamp = decode(message.data, LaserScan if kind == "scan" else DriveCommand).stamp
+            stamps[kind].append((message.log_time, stamp))
+    for kind, seen in stamps.items():
+        assert len(seen) >= 10, (kind, len(seen))
+        log_times = np.array([t for t, _ in seen])
+        assert (np.diff(log_times) > 0).all(), f"{kind}: log times not increasing"
+    scan_stamps = np.array([s for _, s in stamps["scan"]])
+    assert (np.diff(scan_stamps) > 0).all(), "scan stamps not increasing"
+    total = int(re.search(r"recorded (\d+) messages", text).group(1))
+    assert total >= len(stamps["scan"]) + len(stamps["drive/out"])
+
+    # the link: the file comes to this browser as it is on disk
+    with page.expect_download(timeout=30_000) as got:
+        page.get_by_role("button", name="Download recording").click()
+    download = got.value
+    assert download.suggested_filename == path.name
+    assert Path(download.path()).read_bytes() == path.read_bytes()
+    assert page.get_by_role("button", name="Start recording").is_enabled()
+
+
+def test_a_viewer_has_no_record_buttons_but_may_measure(stack, browser):
     viewer = browser.new_page(viewport={"width": 1280, "height": 800})
     try:
         viewer.goto(stack["url"])
+        viewer.get_by_text("Mux winner").first.wait_for(timeout=30_000)
         viewer.get_by_role("button", name="Log in").wait_for(timeout=30_000)
+        assert viewer.get_by_text("Record", exact=True).count() == 0
+        for name in ("Start recording", "Stop recording", "Download recording"):
+            assert viewer.get_by_role("button", name=name).count() == 0, name
+        # measuring changes nothing on the car: a viewer may measure too
         open_folder(viewer, "Measure")
         viewer.get_by_text("Measure distance", exact=True).first.click()
         viewer.get_by_text("click a first point on the ground").first.wait_for(timeout=10_000)
