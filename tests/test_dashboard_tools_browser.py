@@ -152,9 +152,12 @@ def test_measure_gives_map_distances_on_building_31_and_on_the_stata_basement(st
         assert page.get_by_text(re.compile(r"^distance \d")).count() == 0
 
         # the Stata basement: its map origin has yaw 3.14
-        for service, values in scenario_requests(load_scenario(str(STATA_DEMO))):
-            assert client.set_params(service, values).ok, service
-        assert wait_for(lambda: truth.latest.pose.x < -15.0 and truth.latest.stamp < 5.0, timeout=30), truth.latest
+        scenario = load_scenario(str(STATA_DEMO))
+        for service, values in scenario_requests(scenario):
+            held = {**values, "speed": 0.0} if service == "controller" else values  # the car stays at the start
+            assert client.set_params(service, held).ok, service
+        start = (scenario.start.x, scenario.start.y)
+        assert wait_for(lambda: math.dist((truth.latest.pose.x, truth.latest.pose.y), start) < 0.3, timeout=30), truth.latest
         # the half-done measurement was on the other map: it is gone
         page.get_by_text("click a first point on the ground").first.wait_for(timeout=20_000)
         truth = hold_car(stack)
