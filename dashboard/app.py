@@ -12,7 +12,9 @@ browser or a slow answer never slows the control loop or the e-stop, and no zeno
 from inside a zenoh callback. Scene and widgets are server-wide: every
 browser sees the same state; the log console (dashboard/console.py), the topic list
 (dashboard/topics_view.py) and the plots (dashboard/plot_view.py) are per browser, each tab picking
-what it shows, redrawn by the render thread at most every ``CONSOLE_S``.
+what it shows, redrawn by the render thread at most every ``CONSOLE_S``. The measuring click
+(dashboard/measure.py) is per browser too, drawn in that tab's own scene. Recording from the page
+(dashboard/recording.py) runs the project's recorder on a thread and zenoh session of its own.
 """
 
 from __future__ import annotations
@@ -37,8 +39,10 @@ from dashboard.console import ConsoleView
 from dashboard.controls import ParamPanel, control_specs
 from dashboard.scene import COLORS, LAYERS, SceneView, yaw_wxyz
 from dashboard.logbook import LogBook
+from dashboard.measure import MeasureError, Measurement
 from dashboard.plot_view import PlotView
 from dashboard.plots import SeriesStore, numeric_fields
+from dashboard.recording import PageRecorder, RecordingError, recordings_dir
 from dashboard.state import LiveState, Snapshot
 from dashboard.topic_stats import TopicStats
 from dashboard.topics_view import TopicsView
@@ -170,6 +174,15 @@ class ClientGui:
     console: Any = None
     topics: Any = None
     plots: Any = None
+    measure: Measurement = field(default_factory=Measurement)
+    measure_md: Any = None
+    measure_click: Any = None
+    """The scene click callback registered on this tab's scene while measuring (None: off)."""
+    measure_nodes: list = field(default_factory=list)
+    record_md: Any = None
+    record_shown: str = ""
+    """The recording status last written to ``record_md`` (a refusal stays until the status changes)."""
+    record_buttons: dict = field(default_factory=dict)
 
 
 def shipped_maps() -> list[str]:
@@ -206,15 +219,6 @@ def start_time_mismatches(scenario: Scenario, running: dict[str, dict | None]) -
             names = ", ".join(f"{k}={v} (running {now[k]})" for k, v in sorted(wanted.items()))
             out[service] = f"the scenario's {names}: start-time setting; start with wallfollow up --scenario FILE for it"
     return out
-
-
-def ground_hit(origin, direction) -> tuple[float, float] | None:
-    """Where a view ray meets the ground plane z = 0 (None if it points away from it)."""
-    oz, dz = float(origin[2]), float(direction[2])
-    if abs(dz) < 1e-9 or -oz / dz <= 0:
-        return None
-    t = -oz / dz
-    return float(origin[0]) + t * float(direction[0]), float(origin[1]) + t * float(direction[1])
 
 
 def quat_yaw(wxyz: np.ndarray) -> float:
@@ -300,6 +304,7 @@ class Dashboard(Observer[DashboardParams]):
         if self.server.get_port() != p.port:
             self.node.log(f"port {p.port} is busy; serving on {self.server.get_port()} instead")
         self.scene = SceneView(self.server)
+        self.recorder = PageRecorder(self.node.settings, recordings_dir())
         self._build_gui()
         self.banner = f"dashboard on {self.url}"
         self.threads = [
@@ -383,6 +388,12 @@ class Dashboard(Observer[DashboardParams]):
         cg.view.on_update(lambda _: self._view_changed(cg))
         cg.follow_height = g.add_slider("Follow height [m]", min=2.0, max=100.0, step=1.0, initial_value=FOLLOW_HEIGHT_M,
                                         order=6, hint="camera height above the car in follow mode")
+        with g.add_folder("Measure", expand_by_default=False, order=7):
+            measuring = g.add_checkbox("Measure distance", initial_value=False,
+                                       hint="click two points on the ground: the line and its length (m, map frame); "
+                                            "a third click starts again; off removes the line")
+            cg.measure_md = g.add_markdown("<small>measuring is off</small>")
+        measuring.on_update(lambda e: self._set_measuring(cg, bool(e.target.value)))
         cg.console = ConsoleView(g, self.logbook, order=62)
         cg.topics = TopicsView(g, self.topic_stats, order=63)
         cg.plots = PlotView(g, self.series, self._plot_fields, [t.name for t in TOPICS], order=64)
@@ -474,6 +485,9 @@ class Dashboard(Observer[DashboardParams]):
                     self._gizmo_visibility()
 
             place.on_update(placing)
+        with g.add_folder("Record", expand_by_default=False, order=32) as rec:
+            h.append(rec)
+            self._build_record(cg, allowed)
         with g.add_folder("Presets", expand_by_default=False, order=31) as pre:
             h.append(pre)
             self._build_presets(cg, allowed)
@@ -568,6 +582,7 @@ class Dashboard(Observer[DashboardParams]):
             except Exception:
                 pass
         cg.operator, cg.panels, cg.sim_md, cg.session_md = [], {}, None, None
+        cg.record_md, cg.record_shown, cg.record_buttons = None, "", {}
         if not cg.login:
             self._show_login(cg, f"_{why}: viewing only_")
 
@@ -646,11 +661,139 @@ class Dashboard(Observer[DashboardParams]):
         reset.on_click(on_reset)
         diff.on_click(on_diff)
 
+    # --- measuring (every tab, its own line) -------------------------------------------------
+
+    def _set_measuring(self, cg: "ClientGui", on: bool) -> None:
+        """On: this tab's plain clicks on the scene measure (a click that drags the camera is no
+        click); off: the callback and the drawn line go."""
+        scene = cg.client.scene
+        if on and cg.measure_click is None:
+            cg.measure_click = scene.on_click()(lambda event: self._on_measure_click(cg, event))
+            cg.measure = Measurement()
+            cg.measure_md.content = cg.measure.markdown()
+        elif not on and cg.measure_click is not None:
+            scene.remove_click_callback(cg.measure_click)
+            cg.measure_click = None
+            cg.measure = Measurement()
+            self._draw_measure(cg)
+            cg.measure_md.content = "<small>measuring is off</small>"
+
+    def _restart_measures(self) -> None:
+        """Another map: points measured on the old one mean nothing on it."""
+        for cg in list(self._clients.values()):
+            if cg.measure_click is not None and cg.measure.points:
+                cg.measure = Measurement()
+                self._draw_measure(cg)
+                cg.measure_md.content = cg.measure.markdown()
+
+    def _on_measure_click(self, cg: "ClientGui", event: Any) -> None:
+        hit = geo.ground_hit(event.ray_origin, event.ray_direction)
+        if hit is None:
+            cg.measure_md.content = "**⚠ that click is not on the ground** (the view ray does not meet it)"
+            return
+        try:
+            cg.measure = cg.measure.add(hit[0], hit[1], self.scene.frame or "car")
+        except MeasureError as exc:
+            cg.measure_md.content = f"**⚠ {exc}**"
+            return
+        self._draw_measure(cg)
+        cg.measure_md.content = cg.measure.markdown()
+
+    def _draw_measure(self, cg: "ClientGui") -> None:
+        """This tab's measurement in its own scene: a marker per point, the line and its label."""
+        for handle in cg.measure_nodes:
+            handle.remove()
+        cg.measure_nodes = []
+        scene, m = cg.client.scene, cg.measure
+        for i, (x, y) in enumerate(m.points):
+            cg.measure_nodes.append(scene.add_icosphere(f"/measure/p{i}", radius=0.08, color=COLORS["measure"],
+                                                        position=(x, y, 0.04), subdivisions=2))
+        if m.complete:
+            cg.measure_nodes.append(scene.add_line_segments("/measure/line", m.segments(0.04), COLORS["measure"],
+                                                                 thickness=4.0, thickness_units="screen"))
+            mx, my = m.midpoint()
+            cg.measure_nodes.append(scene.add_label("/measure/label", m.label(), position=(mx, my, 0.1), anchor="bottom-center"))
+
+    # --- recording (operators) ------------------------------------------------------------
+
+    def _build_record(self, cg: "ClientGui", allowed: Callable[[], bool]) -> None:
+        g = cg.client.gui
+        g.add_markdown(f"<small>every wf/{self.car}/** topic into an MCAP file (as `wallfollow record`), "
+                       f"in {self.recorder.directory}</small>")
+        start = g.add_button("Start recording", color="red", icon=viser.Icon.PLAYER_RECORD)
+        stop = g.add_button("Stop recording", icon=viser.Icon.PLAYER_STOP, disabled=True)
+        download = g.add_button("Download recording", icon=viser.Icon.DOWNLOAD, disabled=True,
+                                hint="sends the last finished recording to this browser")
+        cg.record_shown = self.recorder.status().markdown()
+        cg.record_md = g.add_markdown(cg.record_shown)
+        cg.record_buttons = {"start": start, "stop": stop, "download": download}
+
+        def refused(exc: Exception) -> None:
+            if cg.record_md is not None:
+                cg.record_md.content = f"**⚠ {exc}**"
+
+        def on_start(_: Any) -> None:
+            if not allowed():
+                return
+            try:
+                path = self.recorder.start()
+            except RecordingError as exc:
+                refused(exc)
+                return
+            self.node.log(f"recording into {path} (started from the page)")
+            self._update_recording()
+
+        def on_stop(_: Any) -> None:
+            if not allowed():
+                return
+            try:
+                path = self.recorder.stop()
+            except RecordingError as exc:
+                refused(exc)
+                return
+            status = self.recorder.status()
+            self.node.log(f"recorded {sum(status.counts.values())} messages in {status.elapsed_s:.1f} s -> {path}")
+            self._update_recording()
+
+        def on_download(_: Any) -> None:
+            if not allowed():
+                return
+            try:
+                name, content = self.recorder.download()
+            except RecordingError as exc:
+                refused(exc)
+                return
+            cg.client.send_file_download(name, content, save_immediately=True)
+
+        start.on_click(on_start)
+        stop.on_click(on_stop)
+        download.on_click(on_download)
+
+    def _update_recording(self) -> None:
+        """Every operator's record panel: elapsed time and message count, which buttons apply."""
+        status = self.recorder.status()
+        text = status.markdown()
+        finished = not status.running and status.path is not None and not status.error
+        for cg in self._operators():
+            if cg.record_md is None:
+                continue
+            if text != cg.record_shown:
+                cg.record_shown = cg.record_md.content = text
+            want = {"start": status.running, "stop": not status.running, "download": not finished}
+            for key, disabled in want.items():
+                if cg.record_buttons[key].disabled != disabled:
+                    cg.record_buttons[key].disabled = disabled
+
+    def close(self) -> None:
+        """A running recording is ended first, so its file is complete."""
+        self.recorder.close()
+        super().close()
+
     def _on_shift_click(self, event: Any) -> None:
         """Shift+click on the ground: restart the simulated car there, keeping its start heading."""
         if event.client is None or not self.sessions.is_operator(event.client.client_id):
             return  # viewers may look, not place
-        hit = ground_hit(event.ray_origin, event.ray_direction)
+        hit = geo.ground_hit(event.ray_origin, event.ray_direction)
         if hit is None:
             return
         self._place(hit[0], hit[1], None)
@@ -864,6 +1007,7 @@ class Dashboard(Observer[DashboardParams]):
                 if started - last_console >= CONSOLE_S:
                     last_console = started
                     self._update_consoles(time.monotonic())
+                    self._update_recording()
                 if started - last_health >= 0.5:
                     last_health = started
                     self._update_health(snap)
@@ -909,6 +1053,8 @@ class Dashboard(Observer[DashboardParams]):
                 self._map_param = sim.get("map")
                 try:
                     self.scene.show_map(load_map(self._map_param))
+                    self._followed.clear()  # show_map framed the whole map: follow views take the car again
+                    self._restart_measures()
                     self._set_sim_text(f"map **{self._map_param}**. Place the car: drag the blue start-pose gizmo "
                                        "(release restarts there) or shift+click the map")
                 except (MapError, OSError, ValueError) as exc:
