@@ -144,7 +144,12 @@ services:
       WF_ZENOH_USER: dashboard
       WF_ZENOH_PASSWORD_FILE: /etc/wallfollow/zenoh/credentials/dashboard.env
       WF_PARAMS: '{"dashboard": {"host": "0.0.0.0", "port": 8080}}'
+      WF_RECORD_DIR: /var/lib/wallfollow/recordings
+    volumes:
+      - zenoh-secrets:/etc/wallfollow/zenoh:ro
+      - recordings:/var/lib/wallfollow/recordings   # recordings made from the page outlive the container
 
 volumes:
   zenoh-secrets: {}
   mux-state: {}
+  recordings: {}
