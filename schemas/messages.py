@@ -238,10 +238,9 @@ class WallSegment(Message):
 
 
 class FollowedWall(Message):
-    """The wall on one side as perception's side-wall pick (walls_from_fits.side_indices) measures
-    it: what the report's laws (lookahead_pid, dual_mode, corner_cut before its arc) steer on. The
-    wall scene picks its own (WallScene.segment), which pursuit follows; on ragged real walls the two
-    differ, and moving the report's laws onto the scene's changes their runs (issue 16, not done)."""
+    """The wall followed on one side: the wall scene's pick (WallScene.segment), measured. Every law
+    steers on this one wall (lookahead_pid, dual_mode and corner_cut through it, pursuit through
+    the scene), and the dashboard draws it."""
 
     side: Side
     """Which side of the car the wall is on: left (y > 0) or right (y < 0)."""
@@ -288,9 +287,8 @@ class WallScene(Message):
     side: Side
     """The side this scene is for: left (y > 0) or right (y < 0)."""
     segment: int
-    """Index into Walls.segments of the wall the scene's events are on and pursuit follows on this
-    side (the nearest well-fitted one, a wall turned across the car counting as farther; not
-    always Walls.left/right's segment, see FollowedWall)."""
+    """Index into Walls.segments of the wall to follow on this side (the nearest well-fitted one,
+    a wall turned across the car counting as farther; Walls.left/right is this segment)."""
     corner: SceneEvent | None = None
     """A concave corner ahead on this side."""
     end: SceneEvent | None = None
@@ -312,9 +310,9 @@ class Walls(Message):
     segments: list[WallSegment] = Field(default_factory=list)
     """Every wall piece found, in beam order (right to left for a CCW scan)."""
     left: FollowedWall | None = None
-    """Perception's side-wall pick on the left (y > 0), which the report's laws track; None when there is none."""
+    """The followed wall on the left (y > 0), the scene's pick; None when there is none."""
     right: FollowedWall | None = None
-    """Perception's side-wall pick on the right (y < 0); None when there is none."""
+    """The followed wall on the right (y < 0), the scene's pick; None when there is none."""
     front_distance: float = math.inf
     """Distance to the nearest wall point straight ahead within the car's width (m, inf if none)."""
     blind: bool = False

@@ -22,8 +22,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from schemas.messages import SceneEvent, Walls, WallScene
+from schemas.messages import FollowedWall, SceneEvent, Walls, WallScene
 from schemas.params import PerceptionParams
+from services.perception.geometry import fold_direction
 from services.wall_geometry import (
     angle_between, closest_point, distance, dot, endpoints, forward_end, intersect, norm, normal, point_segment_distance,
     rear_end, sub, travel, usable,
@@ -277,12 +278,15 @@ class SceneTracker:
                                           confidence=confidence, confirmed=confirmed)
 
     def update(self, walls: Walls, params: PerceptionParams, raw_ends: dict[str, tuple[float, float] | None] | None = None) -> Walls:
-        """``walls`` with scene_left / scene_right filled in. ``raw_ends``: per side, perception's
-        raw-point end (x, y) of the wall ``side_wall`` picks (``walls_from_fits.wall_end``); None: no raw check."""
+        """``walls`` with scene_left / scene_right filled in, and left / right set to the same
+        picks: the side wall is decided here once, for every law and every view. ``raw_ends``: per
+        side, perception's raw-point end (x, y) of the wall ``side_wall`` picks
+        (``walls_from_fits.wall_end``); None: no raw check."""
         if self.last_stamp is not None and not 0.0 < walls.stamp - self.last_stamp <= GAP_S:
             self.reset()  # a gap, a repeat or a jump back (a reset simulator): what was tracked is gone
         self.last_stamp = walls.stamp
         scenes: dict[str, WallScene | None] = {}
+        followed: dict[str, FollowedWall | None] = {}
         for side in ("left", "right"):
             k = side_wall(walls, side, params.side_window)
             if k is None and walls.followed(side) is not None:
@@ -290,12 +294,22 @@ class SceneTracker:
             if k is None:
                 for slot in ("corner", "end"):
                     self._step((side, slot), None, params, walls)
-                scenes[side] = None
+                scenes[side] = followed[side] = None
                 continue
+            followed[side] = _followed(walls, side, k)
             corner, end = evidence(walls, side, k, params, True if raw_ends is None else raw_ends.get(side))
             scenes[side] = WallScene.model_construct(side=side, segment=k, corner=self._step((side, "corner"), corner, params, walls),
                                                      end=self._step((side, "end"), end, params, walls))
-        return walls.model_copy(update={"scene_left": scenes["left"], "scene_right": scenes["right"]})
+        return walls.model_copy(update={"scene_left": scenes["left"], "scene_right": scenes["right"],
+                                        "left": followed["left"], "right": followed["right"]})
+
+
+def _followed(walls: Walls, side: str, k: int) -> FollowedWall:
+    """Segment ``k`` as the followed wall on ``side``: its distance (m) and direction (rad)."""
+    seg = walls.segments[k]
+    if walls.followed(side) is not None and walls.followed(side).segment == k:
+        return walls.followed(side)
+    return FollowedWall.model_construct(side=side, distance=seg.r, angle=fold_direction(math.atan2(seg.y1 - seg.y0, seg.x1 - seg.x0)), segment=k)
 
 
 def _on_line(t: "_Tracked", segs) -> int:

@@ -27,7 +27,9 @@ SAME_WALL_M = 0.15
 
 
 def side_indices(f: Fits, window: float) -> tuple[int | None, int | None]:
-    """Per side, the wall to follow: of the segments at least MIN_WALL_LENGTH_M long whose point
+    """Per side, the fallback candidate for the scene's side-wall pick (scene.side_wall, which
+    makes the decision; this one is taken only when no usable segment lies on that side): of the
+    segments at least MIN_WALL_LENGTH_M long whose point
     closest to the laser lies within ``window`` of +-90 deg, the longest of those within SAME_WALL_M
     of the nearest. Segments seen edge-on (their line passes the laser nearer than EDGE_ON_RATIO of
     their closest point's distance: mixed pixels at a range jump, a surface pointing at the car) are
@@ -157,7 +159,8 @@ def front_distance(points: np.ndarray, width: float) -> float:
 
 
 def describe(scan: LaserScan, method: str, fits: Fits, points: np.ndarray, params: PerceptionParams) -> Walls:
-    """Wrap a method's fits into Walls: both side walls and the front distance."""
+    """Wrap a method's fits into Walls: segments, the front distance and the side-wall fallbacks
+    (``side_indices``; the scene tracker then sets left/right to its own pick)."""
     sides: dict[str, FollowedWall | None] = {}
     for side, k in zip(("left", "right"), side_indices(fits, params.side_window)):
         if k is None:
