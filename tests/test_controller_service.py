@@ -52,15 +52,21 @@ def test_controller_answers_every_walls_and_switches_law_live() -> None:
             return s is not None and s.controller == expected
 
         assert wait_for(lambda: latest("pursuit"), timeout=20, interval=0.05)  # the default law
-        s, d = states.latest, drives.latest
+        s = states.latest
+        assert wait_for(lambda: any(m.stamp == s.stamp for m in drives.messages()), timeout=10)
+        d = next(m for m in drives.messages() if m.stamp == s.stamp)
         assert s.mode == "follow" and math.isfinite(s.target_x) and abs(s.distance_error + 0.2) < 1e-6
         assert d.steering_angle > 0 and d.source == "autonomy" and d.stamp == s.stamp  # 0.2 m too far: toward the wall
 
         reply = c.set_params("controller", {"controller": "dual_mode", "speed": 2.0})
         assert reply.ok, reply.reason
         assert wait_for(lambda: latest("dual_mode"), timeout=10, interval=0.05)
-        assert states.latest.mode == "distance" and abs(states.latest.distance_error + 0.2) < 1e-9
-        assert drives.latest.speed == 2.0 and drives.latest.steering_angle > 0
+        state = states.latest
+        assert state.mode == "distance" and abs(state.distance_error + 0.2) < 1e-9
+        # the command answering the same walls (it may arrive a moment after the state)
+        assert wait_for(lambda: any(m.stamp == state.stamp for m in drives.messages()), timeout=10)
+        drive = next(m for m in drives.messages() if m.stamp == state.stamp)
+        assert drive.speed == 2.0 and drive.steering_angle > 0
 
         refused = c.set_params("controller", {"speed": 9.0})
         assert not refused.ok and "speed" in refused.reason

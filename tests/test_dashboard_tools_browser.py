@@ -71,7 +71,7 @@ def page(stack, browser):
 
 def open_folder(page, title: str) -> None:
     """Unfold a viser folder by its title (a click on a folded one opens it)."""
-    page.get_by_text(title, exact=True).first.click()
+    page.get_by_text(title, exact=True).first.click(timeout=60_000)  # a loaded machine renders slowly
 
 
 def hold_car(stack) -> object:

@@ -362,6 +362,54 @@ def test_a_service_that_beats_but_stops_answering_its_inputs_is_restarted(stack_
     assert wait_for(lambda: (p := stack.launcher.pid("perception")) not in (None, old) and p, 20), "no new perception process"
 
 
+def _catches_sigterm(pid: int) -> bool:
+    """The process has a handler for SIGTERM (its SigCgt mask in /proc), i.e. will not die of it."""
+    try:
+        for line in open(f"/proc/{pid}/status"):
+            if line.startswith("SigCgt:"):
+                return bool(int(line.split()[1], 16) & (1 << (signal.SIGTERM - 1)))
+    except OSError:
+        pass
+    return False
+
+
+def _listening(port: int) -> bool:
+    import socket
+
+    with socket.socket() as sock:
+        return sock.connect_ex(("127.0.0.1", port)) == 0
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/<pid>/status")
+def test_a_stop_signal_while_a_service_starts_up_is_a_clean_stop(tmp_path):
+    """A service catches SIGTERM before it opens its zenoh session (so before its token exists, the
+    window a launcher's stop or a burst of signals hit: the full suite once saw a mux killed by
+    the signal, status -15), and a SIGTERM taken then ends it with its clean stop, status 0."""
+    port = free_port()
+    name, endpoint = "sup_early", f"tcp/127.0.0.1:{port}"
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "WF_CAR": name, "WF_ZENOH_MODE": "peer", "WF_CONNECT": "", "WF_LISTEN": endpoint}
+    log = open(tmp_path / "mux.log", "wb")
+    mux = subprocess.Popen([sys.executable, "-m", "wallfollow.cli", "service", "mux"], cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        first: dict[str, bool] = {}
+
+        def either() -> bool:
+            caught, listening = _catches_sigterm(mux.pid), _listening(port)
+            if caught or listening or mux.poll() is not None:
+                first.update(caught=caught, listening=listening)
+                return True
+            return False
+
+        assert wait_for(either, timeout=60, interval=0.001)
+        assert first == {"caught": True, "listening": False}, f"SIGTERM not caught before the session opened: {first}"
+        os.kill(mux.pid, signal.SIGTERM)
+        assert mux.wait(timeout=30) == 0, (tmp_path / "mux.log").read_text()
+    finally:
+        if mux.poll() is None:
+            mux.kill()
+            mux.wait()
+
+
 def test_a_burst_of_stop_signals_does_not_deadlock_a_service(tmp_path):
     """A second SIGTERM used to interrupt the first one's handler inside Event.set() and wait
     forever on the lock it held (found as a safety process left running after a launcher's SIGKILL).

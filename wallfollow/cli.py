@@ -111,8 +111,9 @@ def cmd_up(args: argparse.Namespace) -> int:
 
 
 def cmd_service(args: argparse.Namespace) -> int:
-    from services.runtime.supervision import die_with_launcher
+    from services.runtime.supervision import die_with_launcher, hold_stop_signals
 
+    hold_stop_signals()  # a stop while starting up is kept, not a kill without the clean stop
     die_with_launcher()  # first: a service never outlives the `wallfollow up` that started it
     from services.runtime.factory import build
 
