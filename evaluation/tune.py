@@ -40,6 +40,10 @@ import yaml
 from schemas.params import LAW_PARAMS, SERVICE_PARAMS, ParamError
 from schemas.results import ScenarioScore
 
+SAMPLERS = ("tpe", "cmaes")
+"""Optuna samplers ``wallfollow tune --sampler`` offers (here, not in tune_cli, so that building
+the command line does not import optuna, numba and the simulator into every service process)."""
+
 TIE_DIGITS = 4
 """Mean scores equal to this many decimals (the tables' precision) are a tie, broken by time."""
 

@@ -35,7 +35,7 @@ from schemas.params import ParamError
 from evaluation.harness import LOCKSTEP_TIMEOUT
 
 REPO = SCENARIOS_DIR.parent
-SAMPLERS = ("tpe", "cmaes")
+SAMPLERS = core.SAMPLERS
 
 
 class TrialFailed(Exception):

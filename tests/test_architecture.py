@@ -166,3 +166,17 @@ def test_the_rule_catches_a_forbidden_import(tmp_path):
     assert _imports(sub) == {"dashboard.geometry", "services.perception.core"}
     assert _room("schemas.bad") == "schemas" and not any(_inside("services.runtime.node", a) for a in ("schemas", *MAY_IMPORT["schemas"]))
     assert collections.Counter(_room(m) for m in MODULES)["services.runtime"] >= 5
+
+
+def test_the_command_line_starts_a_service_without_the_simulator_or_the_optimiser():
+    """Every service process builds the whole ``wallfollow`` parser before it starts; that parser
+    must not import numba, scipy, optuna or the evaluation runner (it once did through ``tune``'s
+    options: about 0.25 s of CPU in each of a stack's six processes, for every scenario run)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, wallfollow.cli as cli\n"
+            "try:\n    cli.main(['service', '--help'])\nexcept SystemExit:\n    pass\n"
+            "print(sorted(m for m in ('numba', 'scipy', 'optuna', 'sim_bridge.lidar', 'evaluation.runner') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1], check=True)
+    assert out.stdout.strip().splitlines()[-1] == "[]", out.stdout

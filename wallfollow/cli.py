@@ -322,7 +322,7 @@ def cmd_bench(args: argparse.Namespace, rest: list[str]) -> int:
 
 
 def _tune_args(p: argparse.ArgumentParser) -> None:
-    from evaluation.tune_cli import SAMPLERS
+    from evaluation.tune import SAMPLERS  # light: the parser is built in every service process
 
     p.add_argument("--suite", action="extend", nargs="+", default=[], metavar="SUITE",
                    help="suite folders under scenarios/ to tune on (any name, e.g. report, real; default report)")
