@@ -91,7 +91,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     if args.dashboard_host:
         overrides.setdefault("dashboard", {})["host"] = args.dashboard_host
     compose = [n for n in (getattr(args, "compose", None) or "").split(",") if n]
-    launcher = Launcher(names=names, endpoint=args.endpoint, router=args.router, car=args.car or DEFAULT_CAR, overrides=overrides,
+    launcher = Launcher(names=names, endpoint=args.endpoint, router=args.router, join=args.join, car=args.car or DEFAULT_CAR, overrides=overrides,
                         log_dir=args.log_dir, secure_dir=args.secure, compose=compose, compose_session=getattr(args, "compose_session", "shared"),
                         expose=args.expose)
     if "dashboard" in names:
@@ -370,6 +370,8 @@ def main(argv: list[str] | None = None) -> int:
 
     up = sub.add_parser("up", help="run the whole stack, each service its own process")
     up.add_argument("--router", action="store_true", help="start a zenoh router; services connect as clients")
+    up.add_argument("--join", action="store_true", help="join the router another car's stack runs on --endpoint (started with "
+                    "--router); services connect as its clients, no router is started (a second --car on one network)")
     up.add_argument("--secure", metavar="DIR", help="a directory from `python -m deploy.security init DIR`: TLS router with "
                     "logins and the access-control list, each service as its own user (implies --router; SECURITY.md)")
     up.add_argument("--endpoint", default=DEFAULT_ENDPOINT, help="where the stack meets (default %(default)s; loopback unless --expose)")

@@ -189,6 +189,8 @@ class Launcher:
         endpoint: Where the stack meets (zenoh locator; loopback unless ``expose``).
         router: Run a zenoh router there and make every service its client (default: the
             launcher's own peer listens there and the services are peers).
+        join: The endpoint is a router that already runs (another car's stack started with
+            ``router``): every service is its client and no router is started (implies ``router``).
         car: The car whose keys (``wf/<car>/...``) the services use.
         overrides: Initial parameter values per service (``WF_PARAMS``).
         extra_env: More environment for every child process.
@@ -209,6 +211,8 @@ class Launcher:
     names: list[str]
     endpoint: str = "tcp/127.0.0.1:7447"
     router: bool = False
+    join: bool = False
+    """Join the router another stack runs on ``endpoint`` (a second car on one network)."""
     car: str = DEFAULT_CAR
     overrides: dict[str, dict] = field(default_factory=dict)
     """Initial parameter values per service (WF_PARAMS), e.g. {"sim_bridge": {"start_x": 1}}."""
@@ -235,6 +239,8 @@ class Launcher:
         if not self.expose and not is_loopback(self.endpoint):
             raise SystemExit(f"{self.endpoint} is not a loopback address: the stack listens on loopback only unless "
                              "--expose says otherwise (and without --secure anyone who reaches it can drive the car)")
+        if self.join:
+            self.router = True
         if self.secure_dir:
             self.router = True
             scheme, _, address = self.endpoint.partition("/")
@@ -331,7 +337,11 @@ class Launcher:
                      "any local process can drive the car -- use --secure DIR for anything else (SECURITY.md)")
         if self.overrides:
             env_base["WF_PARAMS"] = json.dumps(self.overrides)
-        if self.router:
+        if self.router and self.join:
+            own = self.service_settings()
+            if self.secure_dir:  # the launcher watches liveliness as the cli user
+                own.user, own.password = self._identity("cli")
+        elif self.router:
             argv = [sys.executable, "-m", "wallfollow.cli", "router", "--listen", self.endpoint]
             if self.secure_dir:
                 argv += ["--zenoh-config", os.path.join(self.secure_dir, "router-secure.json5")]

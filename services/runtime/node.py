@@ -56,10 +56,10 @@ class _Timer:
 class Publisher(Generic[M]):
     """Typed publisher: encodes with the wire codec (made by :meth:`Node.publisher`)."""
 
-    def __init__(self, node: "Node", topic: Topic, mute_at: float | None = None) -> None:
+    def __init__(self, node: "Node", topic: Topic, mute_at: float | None = None, car: str | None = None) -> None:
         self.topic = topic
         self._pub = node.session.declare_publisher(
-            topic.key(node.car), congestion_control=zenoh.CongestionControl.DROP, express=True
+            topic.key(car or node.car), congestion_control=zenoh.CongestionControl.DROP, express=True
         )
         self._mute_at = node._mute_at if mute_at is None else mute_at
         self._counts = node._output_counts if mute_at is None else None  # health counts what went out (not itself)
@@ -75,6 +75,13 @@ class Publisher(Generic[M]):
         self._pub.put(encode(message))
         if self._counts is not None:
             self._counts[self.topic.name] = self._counts.get(self.topic.name, 0) + 1
+
+    def close(self) -> None:
+        """Undeclare it (a publisher for another car that is no longer watched)."""
+        try:
+            self._pub.undeclare()
+        except Exception:
+            pass  # undeclared already, or the session is gone
 
 
 class SharedSession:
@@ -159,6 +166,8 @@ class Node(Generic[P]):
         self.stop_event = threading.Event()
         self._wake = threading.Condition()
         self._inboxes: list[_Inbox] = []
+        self._inbox_of: dict[int, _Inbox] = {}
+        """id(zenoh subscriber) -> its inbox (for :meth:`unsubscribe`)."""
         self._timers: list[_Timer] = []
         self._queries: collections.deque = collections.deque(maxlen=256)
         self._started = time.monotonic()
@@ -217,7 +226,7 @@ class Node(Generic[P]):
     # --- declarations ---------------------------------------------------------------------
 
     def subscribe(self, topic: Topic, handler: Callable[[M], None], latest: bool | None = None,
-                  decoder: Callable[[bytes], Any] | None = None) -> None:
+                  decoder: Callable[[bytes], Any] | None = None, car: str | None = None) -> Any:
         """Call ``handler(message)`` on the service thread for every sample of ``topic``.
 
         State topics keep only the newest sample (older unprocessed ones count as dropped); event
@@ -231,6 +240,10 @@ class Node(Generic[P]):
                 ``delivery``.
             decoder: Replaces the wire codec (e.g. the JSON of ``params_state``); a payload it
                 refuses (ValueError) is rejected like a malformed message.
+            car: Another car's key instead of this Node's (an observer watching several cars).
+
+        Returns:
+            The zenoh subscriber (give it to :meth:`unsubscribe` to stop).
         """
         inbox = _Inbox(topic, handler, topic.delivery == "latest" if latest is None else latest, decoder=decoder)
         self._inboxes.append(inbox)
@@ -245,7 +258,27 @@ class Node(Generic[P]):
                 inbox.pending.append((payload, arrived))
                 self._wake.notify()
 
-        self._declared.append(self.session.declare_subscriber(topic.key(self.car), on_sample))
+        sub = self.session.declare_subscriber(topic.key(car or self.car), on_sample)
+        self._declared.append(sub)
+        self._inbox_of[id(sub)] = inbox
+        return sub
+
+    def unsubscribe(self, sub: Any) -> None:
+        """Undeclare a subscriber of :meth:`subscribe` or :meth:`subscribe_raw` and drop its
+        inbox with anything still pending in it (an observer switching to another car).
+
+        Args:
+            sub: What ``subscribe`` or ``subscribe_raw`` returned.
+        """
+        try:
+            sub.undeclare()
+        except Exception:
+            pass  # undeclared already
+        self._declared = [d for d in self._declared if d is not sub]
+        inbox = self._inbox_of.pop(id(sub), None)
+        if inbox is not None:
+            with self._wake:
+                self._inboxes = [i for i in self._inboxes if i is not inbox]
 
     def subscribe_raw(self, key: str, callback: Callable[[zenoh.Sample], None], *, liveliness: bool = False,
                       history: bool = False) -> Any:
@@ -329,16 +362,17 @@ class Node(Generic[P]):
             raise ValueError(f"{self.name} does not subscribe to {topic.name}")
         return topic
 
-    def publisher(self, topic: Topic) -> Publisher:
+    def publisher(self, topic: Topic, car: str | None = None) -> Publisher:
         """A typed publisher on ``topic``; what it sends counts in this Node's health ``outputs``.
 
         Args:
             topic: The topic (its key under this Node's car).
+            car: Another car's key instead (an observer's e-stop for the car it watches).
 
         Returns:
             The publisher.
         """
-        return Publisher(self, topic)
+        return Publisher(self, topic, car=car)
 
     def every(self, period: float, fn: Callable[[], None]) -> _Timer:
         """Call ``fn`` on the service thread every ``period`` seconds.
