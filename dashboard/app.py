@@ -19,6 +19,7 @@ what it shows, redrawn by the render thread at most every ``CONSOLE_S``. The mea
 
 from __future__ import annotations
 
+import html
 import math
 import queue
 import threading
@@ -35,6 +36,7 @@ import zenoh
 from dashboard import geometry as geo
 from dashboard import presets
 from dashboard.auth import Sessions, load_or_create_token, session_seconds
+from dashboard.cars import OVERVIEW, CarDirectory, CarError, check_car, overview_markdown, row_from
 from dashboard.console import ConsoleView
 from dashboard.controls import ParamPanel, control_specs
 from dashboard.scene import COLORS, LAYERS, SceneView, yaw_wxyz
@@ -51,10 +53,11 @@ from schemas.messages import DriveCommand, LogLine, ParamReply
 from schemas.params import SERVICE_PARAMS, DashboardParams
 from schemas.scenario import Scenario, ScenarioError, load_scenario, scenario_params
 from schemas.topics import (
-    CONTROLLER_STATE, DRIVE_ESTOP, DRIVE_OUT, DRIVE_TELEOP, MUX_STATUS, RECOVERY_STATE, SAFETY_STATUS, SCAN, TOPICS, TRUTH,
+    CONTROLLER_STATE, DRIVE_ESTOP, DRIVE_OUT, DRIVE_TELEOP, MUX_STATUS, RECOVERY_STATE, ROOT, SAFETY_STATUS, SCAN, TOPICS, TRUTH,
     WALLS, alive_key, health_topic, log_key, log_topic, params_state_key,
 )
 from services.runtime.client import QUERY_TOTAL_S, query_params
+from services.runtime.node import Publisher
 from services.runtime.observer import Observer
 from services.runtime.zenoh_config import ZenohSettings
 from sim_bridge.occupancy_map import MAPS_DIR, MapError, load_map
@@ -69,6 +72,8 @@ LOG_FETCH_AT_S = (1.0, 5.0)
 """Seconds after start at which the recent lines of every service are asked for (``log/*``
 queries; repeated because a service's route may take a moment; duplicates are skipped)."""
 CONSOLE_S = 0.5
+CARS_S = 0.5
+"""The car overview and the selector's choices are redrawn at most this often."""
 """The log console and the topic list are redrawn at most this often."""
 TOPIC_BY_NAME = {t.name: t for t in TOPICS}
 PLOT_FIELDS = {t.name: numeric_fields(t.message) for t in TOPICS}
@@ -144,6 +149,17 @@ TELEOP_KEY_HTML = (
     "window.addEventListener('blur',function(){for(const k in held)delete held[k];const s=btn('teleop stop');if(s)s.click();});}"
     '"><small>teleop (operator, when enabled): arrow keys / WASD, release to stop</small>'
 )
+ESTOP_CAR_ID = "wf-estop-car"
+
+
+def estop_car_html(car: str) -> str:
+    """The selected car's name, fixed on screen beside E-STOP (which stops that car only)."""
+    return (f'<div id="{ESTOP_CAR_ID}" style="position:fixed;bottom:126px;left:10px;max-width:170px;overflow:hidden;'
+            'z-index:2147483647;padding:4px 10px;background:#fff;border:3px solid #e03131;white-space:nowrap;text-overflow:ellipsis;'
+            'border-radius:6px;font-weight:700;font-size:16px;box-shadow:0 2px 8px rgba(0,0,0,.4)">'
+            f'stops {html.escape(car)}</div>')
+
+
 FOLLOW_HEIGHT_M = 14.0
 PLACE_CHECK_S = 2.0
 """A placed car must appear at its new pose within this long, or the page says it did not."""
@@ -278,25 +294,36 @@ class Dashboard(Observer[DashboardParams]):
         else:
             self.node.log(f"operator token from {token.source}")
 
-        for name, topic in LATEST.items():
-            self.node.subscribe(topic, lambda m, name=name: self.state.put(name, m))
-        self.node.subscribe(HEALTH_ALL, self.state.put_health, latest=False)
-        self.node.subscribe(LOG_ALL, self.logbook.add, latest=False)
-        self._estop_out = self.node.publisher(DRIVE_ESTOP)
-        self._teleop_out = self.node.publisher(DRIVE_TELEOP)
+        self.selected = self.car
+        """The car the page shows and acts on (every tab: scene, parameters, E-STOP); the
+        dashboard's own car (``settings.car``, its liveliness token and health) by default."""
+        self._gen = 0
+        """Bumped at every switch: a sample or reply of the previous car is dropped, not stored."""
+        self._switch_lock = threading.Lock()
+        self.cars = CarDirectory()
+        self._car_subs: list = []
+        self._estop_outs: dict[str, Publisher] = {}
+        """One drive/estop publisher per car this page ever stopped (kept: its re-asserts go on)."""
+        self._estop_cars: set[str] = set()
+        """The cars this dashboard's E-STOP was pressed for and not yet released: each re-asserted."""
+        self._estop_lock = threading.Lock()
         self._teleop_lock = threading.Lock()
         self._teleop_owner: int | None = None
         """The client whose operator enabled teleop (one at a time), None = teleop off."""
         self._teleop_seen: dict[str, float] = {}
-        self._estop_pressed = threading.Event()
-        """Set by this dashboard's E-STOP, cleared by its Release: while set, re-asserted."""
-        self._estop_lock = threading.Lock()
-        self._subs = [
-            self.node.subscribe_raw(alive_key(self.car, "*"), self._on_alive, liveliness=True, history=True),
-            self.node.subscribe_raw(params_state_key(self.car, "*"), self._on_params_state),
-            # the topic list: every topic's arrivals and sizes (the callback stores a time, a length, a reference)
-            *(self.node.subscribe_raw(t.key(self.car), lambda s, name=t.name: self._on_topic(name, s)) for t in TOPICS),
-        ]
+        self._teleop_out = self.node.publisher(DRIVE_TELEOP, car=self.selected)
+        self._estop_publisher(self.selected)
+        # Discovery: every car's liveliness tokens and its overview topics (under an ACL confined
+        # to one car the router refuses these; the overview then has the selected car's own).
+        self._wide_subs = []
+        try:
+            self._wide_subs.append(self.node.subscribe_raw(f"{ROOT}/*/alive/*", self._on_any_alive, liveliness=True, history=True))
+            for topic in OVERVIEW.values():
+                self._wide_subs.append(self.node.subscribe_raw(f"{ROOT}/*/{topic.name}", self._on_overview))
+        except Exception as exc:  # a refused declaration: show what the car subscriptions give
+            self.node.log(f"car discovery unavailable ({exc!r}); the page shows car {self.car} only")
+        self._fetch_logs_due = [time.monotonic() + d for d in LOG_FETCH_AT_S]
+        self._car_subs = self._bind(self.selected, self._gen)
 
         p = self.node.params
         self.server = viser.ViserServer(host=p.host, port=p.port, label="wallfollow", verbose=False)
@@ -314,7 +341,79 @@ class Dashboard(Observer[DashboardParams]):
             threading.Thread(target=self._teleop_loop, name="dashboard-teleop", daemon=True),
         ]
 
+    # --- the selected car: its subscriptions, and switching --------------------------------
+
+    def _bind(self, car: str, gen: int) -> list:
+        """Subscribe to everything the page shows of ``car``; a handler stores only while ``gen``
+        is still the current generation (a late sample of the previous car is dropped)."""
+        live = lambda: gen == self._gen  # noqa: E731
+        node = self.node
+        subs = [node.subscribe(topic, lambda m, name=name: self.state.put(name, m) if live() else None, car=car)
+                for name, topic in LATEST.items()]
+        subs.append(node.subscribe(HEALTH_ALL, lambda h: self.state.put_health(h) if live() else None, latest=False, car=car))
+        subs.append(node.subscribe(LOG_ALL, lambda m: self.logbook.add(m) if live() else None, latest=False, car=car))
+        subs.append(node.subscribe_raw(alive_key(car, "*"), lambda s: self._on_alive(s) if live() else None,
+                                       liveliness=True, history=True))
+        subs.append(node.subscribe_raw(params_state_key(car, "*"), lambda s: self._on_params_state(s) if live() else None))
+        # the topic list: every topic's arrivals and sizes (the callback stores a time, a length, a reference)
+        subs += [node.subscribe_raw(t.key(car), lambda s, name=t.name: self._on_topic(name, s) if live() else None) for t in TOPICS]
+        return subs
+
+    def select_car(self, car: str) -> None:
+        """Show and act on ``car`` from now on: the previous car's subscriptions end, everything
+        the page knew of it is cleared, teleop stops, parameters are asked of the new car. An
+        e-stop pressed for the previous car stays latched and re-asserted (Release it from there).
+
+        Raises:
+            CarError: for a name that cannot be a car namespace.
+        """
+        check_car(car)
+        with self._switch_lock:
+            if car == self.selected:
+                return
+            self._gen += 1
+            for sub in self._car_subs:
+                self.node.unsubscribe(sub)
+            with self._teleop_lock:
+                self._teleop_owner = None
+                self._teleop_seen.clear()
+            old_teleop, self._teleop_out = self._teleop_out, self.node.publisher(DRIVE_TELEOP, car=car)
+            old_teleop.close()
+            self._estop_publisher(car)
+            self.selected = car
+            self.state.clear()
+            self.logbook.clear()
+            self.topic_stats.clear()
+            self.series.clear()
+            with self._need_lock:
+                self._need_params = set(TUNED)
+            self._map_param = None
+            self._placing = None
+            self._followed.clear()
+            self._fetch_logs_due = [time.monotonic() + d for d in LOG_FETCH_AT_S]
+            self._car_subs = self._bind(car, self._gen)
+        for cg in list(self._clients.values()):
+            if cg.teleop_md is not None:
+                cg.teleop_enable.value = False
+                self._set_teleop(cg, False)
+        self._restart_measures()
+        self.node.log(f"page switched to car {car}")
+        self._update_car_badge()
+
+    def _estop_publisher(self, car: str) -> Publisher:
+        with self._estop_lock:
+            pub = self._estop_outs.get(car)
+            if pub is None:
+                pub = self._estop_outs[car] = self.node.publisher(DRIVE_ESTOP, car=car)
+            return pub
+
     # --- zenoh callbacks: store only --------------------------------------------------------
+
+    def _on_any_alive(self, sample: zenoh.Sample) -> None:
+        self.cars.set_alive(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+
+    def _on_overview(self, sample: zenoh.Sample) -> None:
+        self.cars.offer(str(sample.key_expr), sample.payload.to_bytes())
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         name = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -352,11 +451,19 @@ class Dashboard(Observer[DashboardParams]):
         gui.configure_theme(control_width="large", dark_mode=False, show_share_button=False)
         self.estop_button = gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP, order=0,
                                            hint="zero speed at the mux's top priority, latched until released (space bar)")
+        self.estop_car = gui.add_html(estop_car_html(self.selected), order=0.5)
         self.estop_md = gui.add_markdown("", order=1)
         gui.add_html(ESTOP_KEY_HTML, order=2)
         gui.add_html(PAGE_JS_HTML, order=3)
         gui.add_html(TELEOP_KEY_HTML, order=4)
         self.estop_button.on_click(lambda _: self.press_estop())
+        with gui.add_folder("Cars", order=8):
+            self.car_pick = gui.add_dropdown("Car", options=[self.selected], initial_value=self.selected,
+                                             hint="the car this page shows and acts on, for every tab: scene, parameters, "
+                                                  "health, plots, E-STOP (operators switch; the list is every car alive on the network)")
+            self.car_note = gui.add_markdown("")
+            self.cars_md = gui.add_markdown("_looking for cars…_")
+        self.car_pick.on_update(self._on_car_pick)
         with gui.add_folder("Status", order=60):
             self.status_md = gui.add_markdown("_waiting for the stack…_")
             gui.add_markdown(LEGEND)
@@ -468,7 +575,7 @@ class Dashboard(Observer[DashboardParams]):
             h.append(sim)
             cg.sim_md = g.add_markdown(self._sim_text)
             reset = g.add_button("Reset car to start pose")
-            reset.on_click(lambda _: self._requests.put(("reset",)) if allowed() else None)
+            reset.on_click(lambda _: self._requests.put(("reset", self.selected)) if allowed() else None)
             found = scenario_files()
             scenario_text = g.add_text("Scenario", initial_value=found[0] if found else "",
                                        hint="a scenario YAML (schemas/scenario.py): map, start pose, obstacles, side, speed")
@@ -476,7 +583,7 @@ class Dashboard(Observer[DashboardParams]):
                 pick = g.add_dropdown("Known scenarios", options=found, initial_value=found[0])
                 pick.on_update(lambda e: setattr(scenario_text, "value", e.target.value) if e.client is not None else None)
             load = g.add_button("Load scenario")
-            load.on_click(lambda _: self._requests.put(("scenario", scenario_text.value)) if allowed() else None)
+            load.on_click(lambda _: self._requests.put(("scenario", scenario_text.value, self._gen, self.selected)) if allowed() else None)
             place = g.add_checkbox("Drag to place (start-pose gizmo)", initial_value=self._place_enabled)
 
             def placing(e: Any) -> None:
@@ -718,7 +825,7 @@ class Dashboard(Observer[DashboardParams]):
 
     def _build_record(self, cg: "ClientGui", allowed: Callable[[], bool]) -> None:
         g = cg.client.gui
-        g.add_markdown(f"<small>every wf/{self.car}/** topic into an MCAP file (as `wallfollow record`), "
+        g.add_markdown("<small>every wf/&lt;selected car&gt;/** topic into an MCAP file (as `wallfollow record`), "
                        f"in {self.recorder.directory}</small>")
         start = g.add_button("Start recording", color="red", icon=viser.Icon.PLAYER_RECORD)
         stop = g.add_button("Stop recording", icon=viser.Icon.PLAYER_STOP, disabled=True)
@@ -736,7 +843,7 @@ class Dashboard(Observer[DashboardParams]):
             if not allowed():
                 return
             try:
-                path = self.recorder.start()
+                path = self.recorder.start(self.selected)
             except RecordingError as exc:
                 refused(exc)
                 return
@@ -799,7 +906,8 @@ class Dashboard(Observer[DashboardParams]):
         self._place(hit[0], hit[1], None)
 
     def _request_change(self, service: str, change: dict) -> None:
-        self._requests.put(("set", service, change, service))
+        """A parameter change for the selected car (the car is fixed now, at the click)."""
+        self._requests.put(("set", service, change, service, self.selected))
 
     def _gizmo_visibility(self) -> None:
         if self.gizmo is not None:
@@ -840,47 +948,61 @@ class Dashboard(Observer[DashboardParams]):
         if yaw is not None:
             change["start_yaw"] = round(yaw, 4)
         self._placing = (change["start_x"], change["start_y"], time.monotonic() + PLACE_CHECK_S)
-        self._requests.put(("set", "sim_bridge", change, "sim_bridge"))
+        self._requests.put(("set", "sim_bridge", change, "sim_bridge", self.selected))
 
     # --- the e-stop -------------------------------------------------------------------------
 
-    def _send_estop(self) -> None:
-        stamp = max((getattr(m, "stamp", 0.0) for m in (self.state.get("scan"), self.state.get("drive_out")) if m is not None), default=0.0)
+    def _send_estop(self, car: str) -> None:
+        stamp = 0.0
+        if car == self.selected:
+            stamp = max((getattr(m, "stamp", 0.0) for m in (self.state.get("scan"), self.state.get("drive_out")) if m is not None), default=0.0)
+        pub = self._estop_publisher(car)
         with self._estop_lock:  # one zenoh put at a time from the click and the e-stop thread
-            self._estop_out.put(DriveCommand(stamp=stamp, seq=0, source="dashboard", speed=0.0, steering_angle=0.0))
+            pub.put(DriveCommand(stamp=stamp, seq=0, source="dashboard", speed=0.0, steering_angle=0.0))
 
     def press_estop(self) -> None:
-        """E-STOP (button or space bar): published from the caller's thread at once, then
-        re-asserted by the e-stop thread until ``release_estop``."""
-        self._estop_pressed.set()
-        self._send_estop()
+        """E-STOP (button or space bar) for the selected car, and only that one: published from
+        the caller's thread at once, then re-asserted by the e-stop thread until ``release_estop``
+        (for that car; switching the page to another car keeps re-asserting it)."""
+        car = self.selected  # read once: the press goes to the car named beside the button now
+        with self._estop_lock:
+            self._estop_cars.add(car)
+        self._send_estop(car)
         self.state.set_param_error("estop", "")
         with self._need_lock:
             self._need_params.add("mux")
 
     def release_estop(self) -> None:
-        """Stop re-asserting, then ask the mux to release (through the request thread)."""
-        self._estop_pressed.clear()
-        self._requests.put(("release",))
+        """For the selected car: stop re-asserting, then ask its mux to release (through the
+        request thread)."""
+        car = self.selected
+        with self._estop_lock:
+            self._estop_cars.discard(car)
+        self._requests.put(("release", car))
+
+    def _estop_pressed(self, car: str) -> bool:
+        with self._estop_lock:
+            return car in self._estop_cars
 
     def _estop_loop(self) -> None:
         period = 1.0 / ESTOP_REASSERT_HZ
         while not self.stop_event.wait(period):
-            if self._estop_pressed.is_set():
+            with self._estop_lock:
+                cars = sorted(self._estop_cars)
+            for car in cars:
                 try:
-                    self._send_estop()
+                    self._send_estop(car)
                 except Exception as exc:  # keep re-asserting; the log says what went wrong
-                    self._log_once("estop", f"e-stop re-assert failed: {exc!r}")
+                    self._log_once("estop", f"e-stop re-assert failed ({car}): {exc!r}")
 
     # --- the request thread -----------------------------------------------------------------
 
     def _request_loop(self) -> None:
         next_refresh = 0.0
-        started = time.monotonic()
-        fetches = list(LOG_FETCH_AT_S)
         while not self.stop_event.is_set():
-            if fetches and time.monotonic() - started >= fetches[0]:
-                fetches.pop(0)
+            due = self._fetch_logs_due
+            if due and time.monotonic() >= due[0]:
+                due.pop(0)
                 try:
                     self._fetch_logs()
                 except Exception as exc:
@@ -905,17 +1027,28 @@ class Dashboard(Observer[DashboardParams]):
                 nxt = self._requests.queue[0]
             except IndexError:
                 break
-            if nxt[0] != "set" or nxt[1] != item[1] or nxt[3] != item[3]:
+            if nxt[0] != "set" or nxt[1] != item[1] or nxt[3] != item[3] or nxt[4] != item[4]:
                 break
             self._requests.get_nowait()
-            item = ("set", item[1], {**item[2], **nxt[2]}, item[3])
+            item = ("set", item[1], {**item[2], **nxt[2]}, item[3], item[4])
         return item
 
     def _handle_request(self, item: tuple) -> None:
         kind = item[0]
+        car = item[-1]
+        if car != self.selected:
+            # asked while another car was shown: a change goes to the car it was asked for, but
+            # nothing of it is shown on this car's page (a release is made all the same)
+            if kind == "set":
+                query_params(self.node.session, car, item[1], item[2], QUERY_TIMEOUT_S)
+            elif kind == "release":
+                query_params(self.node.session, car, "mux", {"estop_latched": False}, QUERY_TIMEOUT_S)
+            return
         if kind == "set":
-            _, service, change, where = item
-            reply = query_params(self.node.session, self.car, service, change, QUERY_TIMEOUT_S, alive=lambda: self._is_alive(service))
+            _, service, change, where, _car = item
+            reply = query_params(self.node.session, car, service, change, QUERY_TIMEOUT_S, alive=lambda: self._is_alive(service))
+            if car != self.selected:
+                return
             if reply.ok:
                 self.state.set_params(service, reply.values)
                 self.state.set_param_error(where, "")
@@ -926,11 +1059,13 @@ class Dashboard(Observer[DashboardParams]):
         elif kind == "release":
             deadline = time.monotonic() + RELEASE_TRIES_S
             while True:
-                reply = query_params(self.node.session, self.car, "mux", {"estop_latched": False}, QUERY_TIMEOUT_S)
+                reply = query_params(self.node.session, car, "mux", {"estop_latched": False}, QUERY_TIMEOUT_S)
                 if reply.ok or "still being asserted" not in (reply.reason or "") or time.monotonic() > deadline \
-                        or self._estop_pressed.is_set():
+                        or self._estop_pressed(car):
                     break
                 time.sleep(0.1)  # our last re-assert is still within the mux's e-stop timeout
+            if car != self.selected:
+                return
             if reply.ok:
                 self.state.set_params("mux", reply.values)
                 self.state.set_param_error("estop", "")
@@ -939,13 +1074,15 @@ class Dashboard(Observer[DashboardParams]):
                 if reply.values:
                     self.state.set_params("mux", reply.values)
         elif kind == "scenario":
+            if self._gen != item[2]:
+                return
             try:
                 scenario = load_scenario(item[1].strip())
             except ScenarioError as exc:
                 self.state.set_param_error("sim_bridge", str(exc))
                 return
             for service, values in scenario_requests(scenario):
-                self._handle_request(("set", service, values, "sim_bridge"))
+                self._handle_request(("set", service, values, "sim_bridge", car))
             running = {service: self.state.params(service) for service in SERVICE_PARAMS}
             for service, why in start_time_mismatches(scenario, running).items():
                 self.state.set_param_error(service, why)
@@ -956,14 +1093,15 @@ class Dashboard(Observer[DashboardParams]):
                 self.state.set_param_error("sim_bridge", "no simulator parameters known (is sim_bridge running?)")
                 return
             # A new value of the reset counter restarts the run from the start pose.
-            self._handle_request(("set", "sim_bridge", {"reset": (int(sim.get("reset", 0)) + 1) % 2**31}, "sim_bridge"))
+            self._handle_request(("set", "sim_bridge", {"reset": (int(sim.get("reset", 0)) + 1) % 2**31}, "sim_bridge", car))
             self.state.clear_trail()
 
     def _fetch_logs(self) -> None:
         """The lines every service sent before this dashboard listened (each keeps its last 100)."""
         # every reply counts: the default consolidation would keep one line per service (one key)
-        for reply in self.node.session.get(log_key(self.car, "*"), timeout=2.0, consolidation=zenoh.ConsolidationMode.NONE):
-            if reply.ok is None:
+        car, gen = self.selected, self._gen
+        for reply in self.node.session.get(log_key(car, "*"), timeout=2.0, consolidation=zenoh.ConsolidationMode.NONE):
+            if reply.ok is None or gen != self._gen:
                 continue
             try:
                 self.logbook.add(decode(reply.ok.payload.to_bytes(), LogLine))
@@ -975,10 +1113,13 @@ class Dashboard(Observer[DashboardParams]):
 
     def _refresh_params(self) -> None:
         alive = self.state.snapshot().alive
+        car, gen = self.selected, self._gen
         with self._need_lock:
             wanted = [s for s in TUNED if s in self._need_params and s in alive]
         for service in wanted:
-            reply = query_params(self.node.session, self.car, service, None, REFRESH_TIMEOUT_S, alive=lambda: self._is_alive(service))
+            reply = query_params(self.node.session, car, service, None, REFRESH_TIMEOUT_S, alive=lambda: self._is_alive(service))
+            if gen != self._gen:
+                return  # the page switched car while asking
             if reply.ok:
                 self.state.set_params(service, reply.values)
                 with self._need_lock:
@@ -1008,6 +1149,7 @@ class Dashboard(Observer[DashboardParams]):
                     last_console = started
                     self._update_consoles(time.monotonic())
                     self._update_recording()
+                    self._update_cars(snap)
                 if started - last_health >= 0.5:
                     last_health = started
                     self._update_health(snap)
@@ -1016,6 +1158,43 @@ class Dashboard(Observer[DashboardParams]):
                 self._log_once("render", f"render failed: {exc!r}\n{traceback.format_exc()}")
             period = 1.0 / self.node.params.rate
             self.stop_event.wait(max(0.0, period - (time.monotonic() - started)))
+
+    def _on_car_pick(self, event: Any) -> None:
+        """An operator picked a car: the page switches; anyone else's pick snaps back."""
+        wanted = str(event.target.value)
+        if event.client is None or wanted == self.selected:
+            return
+        if not self.sessions.is_operator(event.client.client_id):
+            self.car_pick.value = self.selected
+            self.car_note.content = "**⚠ only a logged-in operator switches the car** (it switches every tab)"
+            return
+        try:
+            self.select_car(wanted)
+        except CarError as exc:
+            self.car_pick.value = self.selected
+            self.car_note.content = f"**⚠ {exc}**"
+            return
+        self.car_note.content = f"<small>switched to **{wanted}**</small>"
+
+    def _update_car_badge(self) -> None:
+        html = estop_car_html(self.selected)
+        if self.estop_car.content != html:
+            self.estop_car.content = html
+        if self.car_pick.value != self.selected:
+            self.car_pick.value = self.selected
+
+    def _update_cars(self, snap: Snapshot) -> None:
+        """The overview table and the selector's choices (every car alive, the default and the
+        selected one always)."""
+        known = {self.selected: row_from(self.selected, snap.alive, snap.latest)}
+        rows = self.cars.rows(known, always=(self.car, self.selected))
+        text = overview_markdown(rows, self.selected)
+        if text and text != self.cars_md.content:
+            self.cars_md.content = text
+        options = tuple(r.car for r in rows)
+        if tuple(self.car_pick.options) != options:
+            self.car_pick.options = options
+        self._update_car_badge()
 
     def _view_changed(self, cg: ClientGui) -> None:
         self._followed.pop(cg.client.client_id, None)
@@ -1105,7 +1284,8 @@ class Dashboard(Observer[DashboardParams]):
         self.status_md.content = "  \n".join(lines)
         latched = (mux is not None and mux.estop_latched) or bool(snap.params.get("mux", {}).get("estop_latched"))
         if not snap.param_errors.get("estop"):
-            self.estop_md.content = "**🛑 E-STOP LATCHED** (zero speed until released)" if latched else "e-stop: released"
+            self.estop_md.content = (f"**🛑 E-STOP LATCHED** on **{self.selected}** (zero speed until released)" if latched
+                                     else f"e-stop of **{self.selected}**: released")
 
     def _update_plot(self, snap: Snapshot) -> None:
         h = snap.history

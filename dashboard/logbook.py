@@ -62,6 +62,13 @@ class LogBook:
         items.insert(at, e)
         return collections.deque(items[-self.keep:], maxlen=self.keep)
 
+    def clear(self) -> None:
+        """Forget every line (the page now shows another car)."""
+        with self._lock:
+            self._all = collections.deque(maxlen=self.keep)
+            self._by = {}
+            self.version += 1
+
     def services(self) -> list[str]:
         """Services heard from, sorted."""
         with self._lock:

@@ -96,6 +96,13 @@ class SeriesStore:
         if name in self._watched:  # a set lookup without the lock: a new watch may miss one sample
             self._pending.append((name, payload, now))
 
+    def clear(self) -> None:
+        """Forget every series and what is queued (the page now shows another car); the watched
+        topics stay watched."""
+        with self._lock:
+            self._pending.clear()
+            self._rows = {}
+
     def ingest(self) -> None:
         while True:
             try:

@@ -98,8 +98,10 @@ class PageRecorder:
         self._done: Path | None = None
         """The last recording that finished without error."""
 
-    def start(self) -> Path:
-        """Start recording into a new file; RecordingError while one runs or the folder cannot be made."""
+    def start(self, car: str | None = None) -> Path:
+        """Start recording ``car`` (default: the settings' car) into a new file; RecordingError
+        while one runs or the folder cannot be made."""
+        settings = self.settings if car is None else dataclasses.replace(self.settings, car=car)
         with self._lock:
             if self._thread is not None and self._thread.is_alive():
                 raise RecordingError(f"already recording into {self._path}")
@@ -107,18 +109,18 @@ class PageRecorder:
                 self.directory.mkdir(parents=True, exist_ok=True)
             except OSError as exc:
                 raise RecordingError(f"cannot create {self.directory}: {exc}") from None
-            path = self.directory / recording_name(self.settings.car, time.time())
+            path = self.directory / recording_name(settings.car, time.time())
             n = 1
             while path.exists():
                 path = path.with_name(f"{path.stem.rsplit('~', 1)[0]}~{n}.mcap")
                 n += 1
             self._path, self._started, self._ended, self._counts, self._error = path.resolve(), None, None, {}, ""
             self._stop = threading.Event()
-            self._thread = threading.Thread(target=self._run, args=(self._path, self._stop), name="dashboard-record", daemon=True)
+            self._thread = threading.Thread(target=self._run, args=(settings, self._path, self._stop), name="dashboard-record", daemon=True)
             self._thread.start()
             return self._path
 
-    def _run(self, path: Path, stop: threading.Event) -> None:
+    def _run(self, settings: ZenohSettings, path: Path, stop: threading.Event) -> None:
         def seen(counts: dict[str, int]) -> bool:
             snapshot = dict(counts)  # the recorder's thread owns the dict; copy it here, on that thread
             with self._lock:
@@ -130,7 +132,7 @@ class PageRecorder:
                 self._started = self._clock()
 
         try:
-            stats = self._record(self.settings, str(path), stop=stop, until=seen, on_start=started)
+            stats = self._record(settings, str(path), stop=stop, until=seen, on_start=started)
             with self._lock:
                 self._counts = dict(stats.counts)
                 self._done = path

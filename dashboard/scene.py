@@ -296,6 +296,10 @@ class SceneView:
                 else:
                     self._points.points = xyz
                 self.scan_xy = pts
+            elif self._points is not None and len(self.scan_xy):
+                # no scan (the page switched car, or the source went): none of the old one stays drawn
+                self._points.points = np.zeros((1, 3), dtype=np.float32) + np.float32(1e6)
+                self.scan_xy = np.zeros((0, 2))
 
             # walls by role, the desired-distance line, and the scene's corner and wall end / doorway
             # on the followed side (magenta once confirmed, pale while still persisting)

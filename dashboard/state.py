@@ -111,6 +111,21 @@ class LiveState:
             self._param_error_fields[service] = tuple(fields) if reason else ()
             self._params_version += 1
 
+    def clear(self) -> None:
+        """Forget everything (the page now shows another car); the version moves on, so every
+        control is synced again."""
+        with self._lock:
+            self._latest.clear()
+            self._received.clear()
+            self._health.clear()
+            self._alive.clear()
+            self._params.clear()
+            self._param_errors.clear()
+            self._param_error_fields.clear()
+            self._history.clear()
+            self._trail.clear()
+            self._params_version += 1
+
     def clear_trail(self) -> None:
         with self._lock:
             self._trail.clear()

@@ -57,6 +57,13 @@ class TopicStats:
             self._count[name] = self._count.get(name, 0) + 1
             self._last[name] = (now, payload)
 
+    def clear(self) -> None:
+        """Forget every topic's samples (the page now shows another car)."""
+        with self._lock:
+            self._seen.clear()
+            self._count.clear()
+            self._last.clear()
+
     def summary(self, name: str, now: float) -> Summary:
         with self._lock:
             seen = self._seen.get(name)
