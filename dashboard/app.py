@@ -15,6 +15,11 @@ browser sees the same state; the log console (dashboard/console.py), the topic l
 what it shows, redrawn by the render thread at most every ``CONSOLE_S``. The measuring click
 (dashboard/measure.py) is per browser too, drawn in that tab's own scene. Recording from the page
 (dashboard/recording.py) runs the project's recorder on a thread and zenoh session of its own.
+
+Several cars (dashboard/cars.py): the page discovers every car on the network and shows one, the
+selected car, for every tab; switching undeclares the old car's subscriptions, clears the state and
+declares the new car's (a generation counter drops late samples of the old car). E-STOP, Release
+and parameter calls carry the car they were made for; E-STOP is re-asserted per car until released.
 """
 
 from __future__ import annotations
@@ -121,6 +126,48 @@ PAGE_JS_HTML = (
     "const r=l.closest('.mantine-Flex-root');const i=r&&r.querySelector('input');"
     "if(i&&i.type!=='password'){i.type='password';i.autocomplete='current-password';}}});};"
     "fix();new MutationObserver(fix).observe(document.body,{childList:true,subtree:true});}"
+    '">'
+)
+PHONE_BREAKPOINT = "36em"
+"""viser's mobile breakpoint (Mantine xs): narrower than this its control panel is a bottom sheet."""
+PHONE_JS_HTML = (
+    # The phone layout (viewport narrower than PHONE_BREAKPOINT, where viser shows its control
+    # panel as a bottom sheet): the sheet is a drawer, closed at load and at most 45% of the height
+    # (so the car, which the follow view keeps at the centre, stays in sight with it open); its
+    # title bar is the button that opens and closes it ("Open controls" / "Close controls"). The
+    # E-STOP button lives in the sheet, so it sits just above the open drawer, and while the drawer
+    # is closed (the sheet's content is not displayed) a copy outside the sheet, with the selected
+    # car's name, clicks it. On a phone it is 130 px wide, clear of the car at the centre. Same onerror trick as ESTOP_KEY_HTML; a 0.2 s timer follows the sheet.
+    '<img src="data:image/gif;base64,x" alt="" style="display:none" onerror="'
+    "if(!window.__wfPhone){window.__wfPhone=1;"
+    f"const narrow=function(){{return window.matchMedia('(max-width: {PHONE_BREAKPOINT})').matches;}};"
+    "const st=document.createElement('style');"
+    f"st.textContent='@media (max-width: {PHONE_BREAKPOINT}){{.wf-sheet{{max-height:45% !important;}}}}';"
+    "document.head.appendChild(st);"
+    "const proxy=document.createElement('button');proxy.type='button';proxy.textContent='E-STOP';proxy.id='wf-estop-proxy';"
+    "proxy.style.cssText='position:fixed;left:10px;bottom:64px;width:130px;height:56px;font-size:20px;font-weight:600;"
+    "z-index:2147483647;background:#fa5252;color:#fff;border:0;border-radius:4px;box-shadow:0 2px 8px rgba(0,0,0,.4);display:none';"
+    "const tag=document.createElement('div');tag.id='wf-estop-proxy-car';"
+    "tag.style.cssText='position:fixed;left:10px;bottom:126px;z-index:2147483647;display:none;padding:4px 10px;background:#fff;"
+    "border:3px solid #e03131;border-radius:6px;font-weight:700;font-size:16px;box-shadow:0 2px 8px rgba(0,0,0,.4)';"
+    "document.body.appendChild(proxy);document.body.appendChild(tag);"
+    "const real=function(){return Array.from(document.querySelectorAll('button')).find(function(b){return b!==proxy&&b.textContent.trim()==='E-STOP';});};"
+    "proxy.addEventListener('click',function(){const b=real();if(b)b.click();});"
+    "let closed=false;"
+    "const tick=function(){const b=real();if(!b)return;const badge=document.getElementById('wf-estop-car');"
+    "let sheet=b.parentElement;while(sheet&&!(sheet.classList.contains('mantine-Paper-root')&&getComputedStyle(sheet).position==='fixed'))sheet=sheet.parentElement;"
+    "const shown=b.getBoundingClientRect().width>0;"
+    "if(!narrow()||!sheet){proxy.style.display='none';tag.style.display='none';b.style.bottom='64px';b.style.width='170px';"
+    "if(badge)badge.style.bottom='126px';return;}"
+    "sheet.classList.add('wf-sheet');b.style.width='130px';"
+    "const handle=Array.from(sheet.querySelectorAll('div')).find(function(d){return d.style.cursor==='pointer'&&d.style.height==='3.5em';});"
+    "if(handle){if(!closed){closed=true;if(shown){handle.click();return;}}"
+    "handle.setAttribute('role','button');handle.setAttribute('aria-label',shown?'Close controls':'Open controls');}"
+    "if(shown){const bottom=Math.round(window.innerHeight-sheet.getBoundingClientRect().top+8);b.style.bottom=bottom+'px';"
+    "if(badge)badge.style.bottom=(bottom+62)+'px';}"
+    "proxy.style.display=shown?'none':'block';tag.style.display=shown||!badge?'none':'block';"
+    "if(badge&&tag.textContent!==badge.textContent)tag.textContent=badge.textContent;};"
+    "setInterval(tick,200);}"
     '">'
 )
 TELEOP_BUTTONS = {"up": "teleop ↑", "down": "teleop ↓", "left": "teleop ←", "right": "teleop →"}
@@ -313,8 +360,8 @@ class Dashboard(Observer[DashboardParams]):
         self._teleop_seen: dict[str, float] = {}
         self._teleop_out = self.node.publisher(DRIVE_TELEOP, car=self.selected)
         self._estop_publisher(self.selected)
-        # Discovery: every car's liveliness tokens and its overview topics (under an ACL confined
-        # to one car the router refuses these; the overview then has the selected car's own).
+        # Discovery: every car's liveliness tokens and its overview topics (should a router's ACL
+        # refuse these, the overview still has the selected car's own subscriptions).
         self._wide_subs = []
         try:
             self._wide_subs.append(self.node.subscribe_raw(f"{ROOT}/*/alive/*", self._on_any_alive, liveliness=True, history=True))
@@ -455,6 +502,7 @@ class Dashboard(Observer[DashboardParams]):
         self.estop_md = gui.add_markdown("", order=1)
         gui.add_html(ESTOP_KEY_HTML, order=2)
         gui.add_html(PAGE_JS_HTML, order=3)
+        gui.add_html(PHONE_JS_HTML, order=3.5)
         gui.add_html(TELEOP_KEY_HTML, order=4)
         self.estop_button.on_click(lambda _: self.press_estop())
         with gui.add_folder("Cars", order=8):

@@ -1,6 +1,6 @@
 """Take the README's dashboard screenshots: the whole stack on the Stata demo, headless Chromium.
 
-    PYTHONPATH=. python docs/screenshots.py        # writes docs/dashboard_{viewer,operator,console,phone}.png
+    PYTHONPATH=. python docs/screenshots.py        # writes docs/dashboard_{viewer,operator,console,phone,phone_open}.png
 """
 
 from __future__ import annotations
@@ -46,10 +46,15 @@ def main() -> None:
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             for name, viewport, operator in (("viewer", (1280, 800), False), ("operator", (1280, 800), True),
-                                             ("console", (1280, 800), False), ("phone", (390, 844), False)):
+                                             ("console", (1280, 800), False), ("phone", (390, 844), False),
+                                             ("phone_open", (390, 844), False)):
                 page = browser.new_page(viewport={"width": viewport[0], "height": viewport[1]})
                 page.goto(f"http://127.0.0.1:{port}")
-                page.get_by_text("Mux winner").first.wait_for(timeout=120_000)
+                if name.startswith("phone"):  # the drawer is closed at load
+                    page.get_by_role("button", name="Open controls").wait_for(timeout=120_000)
+                    if name == "phone_open":
+                        page.get_by_role("button", name="Open controls").click()
+                page.get_by_text("Mux winner").first.wait_for(timeout=120_000, state="attached")
                 if operator:
                     login(page)
                     page.get_by_role("tab", name="controller").click()

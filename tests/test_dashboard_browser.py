@@ -13,6 +13,7 @@ import time
 import numpy as np
 import pytest
 
+from dashboard.scene import COLORS
 from schemas.messages import DriveCommand
 from schemas.topics import CONTROLLER_STATE, DRIVE_OUT, DRIVE_TELEOP, SCAN, TRUTH
 from schemas.services import CONTROL_PATH
@@ -308,3 +309,84 @@ def test_teleop_keys_drive_the_simulated_car_and_release_stops_it(stack, page):
         assert wait_for(lambda: all(m.source != "teleop" for m in out.messages()[-5:]), timeout=10)
     finally:
         client.set_params("controller", {"speed": 1.0})
+
+
+PHONE = {"width": 390, "height": 844}
+
+
+def covered_at(pg, x: float, y: float) -> str:
+    """'' when the canvas is what shows at (x, y) of the viewport, else the element on top."""
+    return pg.evaluate("([x, y]) => { const e = document.elementFromPoint(x, y); return e && e.tagName === 'CANVAS' ? '' : "
+                       "(e ? e.outerHTML.slice(0, 120) : 'nothing'); }", [x, y])
+
+
+def car_pixels_near(png: bytes, x: float, y: float, radius: int = 25) -> int:
+    """Pixels of the car's outline (black) and heading line (blue) within ``radius`` px of (x, y)."""
+    from io import BytesIO
+
+    from PIL import Image
+
+    img = np.asarray(Image.open(BytesIO(png)).convert("RGB"), dtype=np.int16)
+    crop = img[int(y) - radius:int(y) + radius, int(x) - radius:int(x) + radius]
+    near = lambda rgb, tol: int((np.abs(crop - np.array(rgb)).max(axis=2) <= tol).sum())  # noqa: E731
+    return near(COLORS["car"], 25) + near(COLORS["heading"], 40)
+
+
+def in_view(box: dict | None) -> bool:
+    return box is not None and box["width"] > 0 and box["x"] >= 0 and box["y"] >= 0 \
+        and box["x"] + box["width"] <= PHONE["width"] and box["y"] + box["height"] <= PHONE["height"]
+
+
+def test_the_phone_layout_shows_the_car_with_the_panel_a_drawer(stack, page):
+    """At 390x844 the panel is a drawer, closed at load: the follow view keeps the car at the
+    canvas centre, uncovered, with the drawer closed and open; the drawer's button opens it onto
+    the parameters; E-STOP is on screen and stops the car in both states."""
+    client = stack["client"]
+    truth = client.tap(TRUTH)
+    assert truth.event.wait(10)
+    phone = page.context.browser.new_page(viewport=PHONE)
+    try:
+        phone.goto(stack["url"])
+        opener = phone.get_by_role("button", name="Open controls")
+        opener.wait_for(timeout=60_000)
+        estop = phone.get_by_role("button", name="E-STOP", exact=True)
+        badge = phone.locator("#wf-estop-car:visible, #wf-estop-proxy-car:visible")  # the car E-STOP stops, on screen
+        assert wait_for(lambda: badge.count() == 1 and badge.inner_text() == "stops car0", timeout=10)
+        assert in_view(badge.bounding_box()), badge.bounding_box()
+        assert in_view(estop.bounding_box()), estop.bounding_box()
+        assert not phone.get_by_text("Operator token", exact=True).first.is_visible()  # the drawer is closed
+        canvas = phone.locator("canvas").first.bounding_box()
+        cx, cy = canvas["x"] + canvas["width"] / 2, canvas["y"] + canvas["height"] / 2
+        assert 0 < cx < PHONE["width"] and 0 < cy < PHONE["height"], canvas
+        assert covered_at(phone, cx, cy) == "", covered_at(phone, cx, cy)
+        # the follow view puts the car at the centre: its blue heading line is drawn there
+        assert wait_for(lambda: car_pixels_near(phone.screenshot(), cx, cy) > 10, timeout=30), "no car at the canvas centre"
+
+        # closed: E-STOP latches the mux
+        estop.click()
+        assert wait_for(lambda: client.get_params("mux").values.get("estop_latched") is True, timeout=10)
+
+        opener.click()
+        phone.get_by_role("button", name="Close controls").wait_for(timeout=10_000)
+        login(phone)
+        phone.get_by_text("Parameters").first.scroll_into_view_if_needed()
+        phone.get_by_role("tab", name="controller").click()
+        phone.get_by_text("Wall distance [m]", exact=True).first.scroll_into_view_if_needed()
+        assert phone.get_by_text("Wall distance [m]", exact=True).first.is_visible()
+        assert wait_for(lambda: in_view(estop.bounding_box()), timeout=5), estop.bounding_box()
+        assert badge.count() == 1 and badge.inner_text() == "stops car0" and in_view(badge.bounding_box())
+        assert covered_at(phone, cx, cy) == "", covered_at(phone, cx, cy)
+        assert wait_for(lambda: car_pixels_near(phone.screenshot(), cx, cy) > 10, timeout=30), "the open drawer hides the car"
+
+        # open: Release (in the drawer), then E-STOP again from the open drawer
+        phone.get_by_role("button", name="Release e-stop").click()
+        assert wait_for(lambda: client.get_params("mux").values.get("estop_latched") is False, timeout=15)
+        estop.click()
+        assert wait_for(lambda: client.get_params("mux").values.get("estop_latched") is True, timeout=10)
+        phone.get_by_role("button", name="Release e-stop").click()
+        assert wait_for(lambda: client.get_params("mux").values.get("estop_latched") is False, timeout=15)
+        phone.get_by_role("button", name="Close controls").click()
+        opener.wait_for(timeout=10_000)
+        assert in_view(estop.bounding_box())
+    finally:
+        phone.close()
