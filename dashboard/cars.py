@@ -6,8 +6,8 @@ topics (the mux status for the e-stop latch, the controller state for its mode, 
 commanded speed), stored by zenoh callbacks and decoded only when the overview is drawn. Pure: no
 viser, no zenoh, so the parsing and the rows are unit-tested without a network.
 
-Under an access-control list confined to one car the wide subscriptions see nothing: the overview
-then shows what the page's own (selected) car subscriptions give, and nothing else.
+Should a router's access-control list refuse the wide (``wf/*/...``) subscriptions, they see
+nothing: the overview then shows what the page's own (selected car) subscriptions give.
 """
 
 from __future__ import annotations

@@ -76,3 +76,46 @@ def test_the_overview_marks_the_selected_car():
     assert "| car0 | 1: mux | 0.70 | pursuit | released |" in text
     assert "| **▶ car1** | **none** |  |  | **LATCHED** |" in text
     assert overview_markdown([], "car0") == ""
+
+
+def test_under_an_acl_confined_to_one_car_the_overview_shows_that_car_and_nothing_breaks(tmp_path):
+    """A router with logins and the ACL of ``security init --car car0`` (only car0's keys may be
+    declared, so no other car can be there): the dashboard, logged in as itself, lists car0 with
+    the services alive on it, offers only car0, and its render thread and health report no failure."""
+    import json
+    import threading
+
+    import zenoh
+
+    from dashboard.app import build
+    from deploy import security
+    from schemas.params import DashboardParams
+    from services.runtime.node import Node
+    from services.runtime.zenoh_config import ZenohSettings
+    from tests.conftest import free_port, wait_for
+
+    creds = security.init(tmp_path / "sec", car="car0")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    config = zenoh.Config.from_file(str(tmp_path / "sec" / "router-acl.json5"))
+    config.insert_json5("listen/endpoints", json.dumps([endpoint]))
+    router = zenoh.open(config)
+
+    def as_user(user: str) -> ZenohSettings:
+        return ZenohSettings(mode="client", connect=[endpoint], config_file=str(tmp_path / "sec" / "client-auth.json5"),
+                             car="car0", user=user, password=creds[user])
+
+    mux = Node("mux", as_user("mux"))
+    dash = build(as_user("dashboard"), DashboardParams(port=free_port()))
+    runner = threading.Thread(target=dash.run, daemon=True)
+    runner.start()
+    try:
+        own_row = lambda: next((line for line in dash.cars_md.content.splitlines() if "▶ car0" in line), "")  # noqa: E731
+        assert wait_for(lambda: "mux" in own_row(), timeout=20), dash.cars_md.content
+        assert dash.car_pick.options == ("car0",)
+        assert dash.node.health().last_error == "", dash.node.health().last_error
+        assert "render" not in dash._log_times  # the render thread never failed
+    finally:
+        dash.stop_event.set()
+        runner.join(timeout=10)
+        mux.close()
+        router.close()
