@@ -263,3 +263,33 @@ def test_an_observer_announces_when_it_serves_not_when_it_is_made(session, monke
     obs.node.announce, real_announce = (lambda: (seen.append(True), real_announce())), obs.node.announce
     obs.run()
     assert seen == [True]
+
+
+def test_another_cars_keys_and_unsubscribe_stop_delivery_and_drop_what_is_pending(session) -> None:
+    """An observer watching another car: ``subscribe(car=...)`` and ``publisher(car=...)`` use
+    that car's keys; ``unsubscribe`` ends delivery, and a sample already queued but not yet
+    handled is dropped with the inbox (a switched page never sees the old car again)."""
+    node = Node("n_watch", PORTLESS, session=session)
+    other = Node("n_other", ZenohSettings(connect=[], listen=[], car="car1"), session=session)
+    got: list[int] = []
+    try:
+        sub = node.subscribe(DRIVE_OUT, lambda m: got.append(m.seq), car="car1")
+        mine = node.publisher(DRIVE_OUT)  # node's own car: not car1's topic
+        theirs = other.publisher(DRIVE_OUT)
+        to_car1 = node.publisher(DRIVE_OUT, car="car1")
+        mine.put(cmd(1))
+        theirs.put(cmd(2))
+        assert spin_until(node, lambda: got == [2]), got  # drive/out keeps the newest: one at a time
+        to_car1.put(cmd(3))
+        assert spin_until(node, lambda: got == [2, 3]), got
+        theirs.put(cmd(4))
+        time.sleep(0.2)  # queued in the inbox, not yet handled
+        node.unsubscribe(sub)
+        theirs.put(cmd(5))
+        node.spin_once(0.2)
+        assert got == [2, 3]
+        to_car1.close()
+        to_car1.close()  # twice is harmless
+    finally:
+        other.close()
+        node.close()

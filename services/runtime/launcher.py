@@ -331,6 +331,8 @@ class Launcher:
         if self.secure_dir:
             self.say(f"secured topology: TLS router on {self.endpoint} with logins and the access-control list; "
                      f"every service logs in as itself ({self.secure_dir}/credentials)")
+        elif self.join:
+            self.say(f"joining the router on {self.endpoint} as car {self.car!r} (open topology: no login, no access control)")
         else:
             where = "loopback only" if is_loopback(self.endpoint) else "NOT loopback (--expose)"
             self.say(f"open topology: no login, no access control; the stack listens on {self.endpoint} ({where}); "
