@@ -110,8 +110,10 @@ def march_table(grid: OccupancyMap) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
-def _march(table, ox, oy, dx, dy, limit, unknown, wall_outside):
-    """Cells from grid point (ox, oy) along unit (dx, dy) to the first blocked cell; inf past limit.
+def _march(table, ox, oy, dx, dy, t, limit, unknown, wall_outside):
+    """Cells from grid point (ox, oy) along unit (dx, dy) to the first blocked cell, from distance t
+    on (t = 0 or a point in open space); inf past limit. One beam alone: ``_march_all`` does the
+    same for many beams at once, and calls this for the rare beam that starts off the map or in a wall.
     Off the map is a wall with ``wall_outside``, else no return (inf); so is a blocked cell marked
     in ``unknown`` (a (rows, cols) bool array, or (0, 0) when every blocked cell is a wall)."""
     check_unknown = unknown.shape[0] > 0
@@ -120,7 +122,6 @@ def _march(table, ox, oy, dx, dy, limit, unknown, wall_outside):
     step_r = 1 if dy > 0.0 else -1
     dtc = 1.0 / abs(dx) if dx != 0.0 else np.inf
     dtr = 1.0 / abs(dy) if dy != 0.0 else np.inf
-    t = 0.0
     while t <= limit:
         px = ox + t * dx
         py = oy + t * dy
@@ -174,61 +175,200 @@ def _march(table, ox, oy, dx, dy, limit, unknown, wall_outside):
 
 
 @numba.njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
-def _cast(table, ox, oy, yaw, cos_a, sin_a, limit, circles, segments, wx, wy, map_yaw, res, out, unknown, wall_outside):
-    """All beams (beam i at grid heading yaw + a_i): grid march, then the analytic obstacle hits
-    in the map frame (metres)."""
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    cw, sw = math.cos(yaw + map_yaw), math.sin(yaw + map_yaw)
-    for i in range(cos_a.size):
-        dx = cy * cos_a[i] - sy * sin_a[i]
-        dy = sy * cos_a[i] + cy * sin_a[i]
-        r = _march(table, ox, oy, dx, dy, limit, unknown, wall_outside) * res
-        # map-frame direction of this beam
-        ux = cw * cos_a[i] - sw * sin_a[i]
-        uy = sw * cos_a[i] + cw * sin_a[i]
-        for k in range(circles.shape[0]):
-            cx = circles[k, 0] - wx
-            cyk = circles[k, 1] - wy
-            rad = circles[k, 2]
-            b = cx * ux + cyk * uy
-            c = cx * cx + cyk * cyk - rad * rad
-            if c <= 0.0:
-                r = 0.0  # the laser is inside the post
-                continue
-            disc = b * b - c
-            if disc >= 0.0 and b > 0.0:
-                hit = b - math.sqrt(disc)
-                if hit < r:
+def _march_all(table, oxs, oys, s, dxs, dys, limit, unknown, wall_outside, out, ts, tmcs, tmrs, cells, jl, wl, sl):
+    """Grid distance (cells) of every beam i from grid point (oxs[i * s], oys[i * s]) (s = 0: one
+    origin for all) along unit
+    (dxs[i], dys[i]) to the first blocked cell it enters; inf past ``limit``. Off the map is a wall
+    with ``wall_outside``, else no return (inf); so is a blocked cell marked in ``unknown`` (a
+    (rows, cols) bool array, or (0, 0) when every blocked cell is a wall).
+
+    Breadth first: each pass moves every beam that is in open space by one jump, then every beam
+    that is near a wall by one cell, so the beams' table look-ups are independent of each other
+    and overlap in the CPU (one beam's march is a chain of dependent memory reads). ``ts``,
+    ``tmcs``, ``tmrs`` (float), ``cells`` ((n, 2) int) and ``jl``, ``wl``, ``sl`` (int) are scratch
+    of at least n entries."""
+    n = dxs.size
+    check_unknown = unknown.shape[0] > 0
+    rows, cols = table.shape
+    for i in range(n):
+        ts[i] = 0.0
+        jl[i] = i
+    mj = n  # beams in open space: jump by the cell's free radius
+    mw = 0  # beams near a wall: exact cell-by-cell traversal (Amanatides-Woo)
+    ms = 0  # a start off the map or in a wall: the rest of the beam alone
+    while mj > 0 or mw > 0:
+        while mj > 0:
+            w = 0
+            for j in range(mj):
+                i = jl[j]
+                t = ts[i]
+                dx = dxs[i]
+                dy = dys[i]
+                px = oxs[i * s] + t * dx
+                py = oys[i * s] + t * dy
+                col = int(px)
+                row = int(py)
+                if px >= 0.0 and py >= 0.0 and col < cols and row < rows:
+                    v = table[row, col]
+                    if v >= 2:
+                        t += (v - 2) * (1.0 / _STEPS_PER_CELL)
+                        ts[i] = t
+                        if t <= limit:
+                            jl[w] = i
+                            w += 1
+                        else:
+                            out[i] = np.inf
+                        continue
+                    if v == _WALK:
+                        # integer cell indices from here on, so a point on a cell boundary can
+                        # never stall the walk
+                        if dx > 0.0:
+                            tmcs[i] = t + (col + 1 - px) / dx
+                        elif dx < 0.0:
+                            tmcs[i] = t + (col - px) / dx
+                        else:
+                            tmcs[i] = np.inf
+                        if dy > 0.0:
+                            tmrs[i] = t + (row + 1 - py) / dy
+                        elif dy < 0.0:
+                            tmrs[i] = t + (row - py) / dy
+                        else:
+                            tmrs[i] = np.inf
+                        cells[i, 0] = col
+                        cells[i, 1] = row
+                        wl[mw] = i
+                        mw += 1
+                        continue
+                sl[ms] = i
+                ms += 1
+            mj = w
+        w = 0
+        for j in range(mw):
+            i = wl[j]
+            col = cells[i, 0]
+            row = cells[i, 1]
+            tmc = tmcs[i]
+            tmr = tmrs[i]
+            if tmc < tmr:
+                t = tmc
+                col += 1 if dxs[i] > 0.0 else -1
+                tmcs[i] = tmc + 1.0 / abs(dxs[i])
+            else:
+                t = tmr
+                row += 1 if dys[i] > 0.0 else -1
+                tmrs[i] = tmr + 1.0 / abs(dys[i])
+            if t > limit:
+                out[i] = np.inf
+            elif col < 0 or col >= cols or row < 0 or row >= rows:
+                out[i] = t if wall_outside else np.inf
+            else:
+                v = table[row, col]
+                if v == _BLOCKED:
+                    out[i] = np.inf if check_unknown and unknown[row, col] else t
+                elif v == _WALK:
+                    cells[i, 0] = col
+                    cells[i, 1] = row
+                    wl[w] = i
+                    w += 1
+                else:
+                    # open space again: jump from this cell (its radius holds on its boundary too)
+                    t += (v - 2) * (1.0 / _STEPS_PER_CELL)
+                    ts[i] = t
+                    if t <= limit:
+                        jl[mj] = i
+                        mj += 1
+                    else:
+                        out[i] = np.inf
+        mw = w
+    for j in range(ms):
+        i = sl[j]
+        out[i] = _march(table, oxs[i * s], oys[i * s], dxs[i], dys[i], ts[i], limit, unknown, wall_outside)
+
+
+@numba.njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
+def _scratch(n):
+    return (np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty((n, 2), np.int64),
+            np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64))
+
+
+@numba.njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
+def _cast(table, oxs, oys, yaws, cos_a, sin_a, limit, max_range, circles, segments, wxs, wys, map_yaw, res, out, unknown,
+          wall_outside, scratch):
+    """All beams (beam i from grid origin (oxs[i], oys[i]) at grid heading yaws[i] + a_i, or from
+    the one origin and heading in length-1 arrays): grid march, then the analytic obstacle hits in
+    the map frame (metres, from map-frame (wxs[i], wys[i])); ranges past max_range are inf."""
+    n = cos_a.size
+    s = 1 if oxs.size > 1 else 0
+    dxs, dys, ts, tmcs, tmrs, cells, jl, wl, sl = scratch
+    if s == 0:
+        cy, sy = math.cos(yaws[0]), math.sin(yaws[0])
+        for i in range(n):
+            dxs[i] = cy * cos_a[i] - sy * sin_a[i]
+            dys[i] = sy * cos_a[i] + cy * sin_a[i]
+    else:
+        for i in range(n):
+            cy, sy = math.cos(yaws[i]), math.sin(yaws[i])
+            dxs[i] = cy * cos_a[i] - sy * sin_a[i]
+            dys[i] = sy * cos_a[i] + cy * sin_a[i]
+    _march_all(table, oxs, oys, s, dxs, dys, limit, unknown, wall_outside, out, ts, tmcs, tmrs, cells, jl, wl, sl)
+    obstacles = circles.shape[0] > 0 or segments.shape[0] > 0
+    cw, sw = math.cos(yaws[0] + map_yaw), math.sin(yaws[0] + map_yaw)
+    for i in range(n):
+        r = out[i] * res
+        if obstacles:
+            if s == 1:
+                cw, sw = math.cos(yaws[i] + map_yaw), math.sin(yaws[i] + map_yaw)
+            wx = wxs[i * s]
+            wy = wys[i * s]
+            # map-frame direction of this beam
+            ux = cw * cos_a[i] - sw * sin_a[i]
+            uy = sw * cos_a[i] + cw * sin_a[i]
+            for k in range(circles.shape[0]):
+                cx = circles[k, 0] - wx
+                cyk = circles[k, 1] - wy
+                rad = circles[k, 2]
+                b = cx * ux + cyk * uy
+                c = cx * cx + cyk * cyk - rad * rad
+                if c <= 0.0:
+                    r = 0.0  # the laser is inside the post
+                    continue
+                disc = b * b - c
+                if disc >= 0.0 and b > 0.0:
+                    hit = b - math.sqrt(disc)
+                    if hit < r:
+                        r = hit
+            for k in range(segments.shape[0]):
+                ax = segments[k, 0] - wx
+                ay = segments[k, 1] - wy
+                ex = segments[k, 2] - segments[k, 0]
+                ey = segments[k, 3] - segments[k, 1]
+                den = ux * ey - uy * ex
+                if den == 0.0:
+                    continue
+                hit = (ax * ey - ay * ex) / den
+                s_ = (ax * uy - ay * ux) / den
+                if hit >= 0.0 and 0.0 <= s_ <= 1.0 and hit < r:
                     r = hit
-        for k in range(segments.shape[0]):
-            ax = segments[k, 0] - wx
-            ay = segments[k, 1] - wy
-            ex = segments[k, 2] - segments[k, 0]
-            ey = segments[k, 3] - segments[k, 1]
-            den = ux * ey - uy * ex
-            if den == 0.0:
-                continue
-            hit = (ax * ey - ay * ex) / den
-            s = (ax * uy - ay * ux) / den
-            if hit >= 0.0 and 0.0 <= s <= 1.0 and hit < r:
-                r = hit
-        out[i] = r
+        out[i] = np.inf if r > max_range else r
 
 
 @numba.njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
-def _cast_each(table, oxs, oys, yaws, cos_a, sin_a, limit, circles, segments, wxs, wys, map_yaw, res, out, unknown, wall_outside):
-    """Beam i from its own origin (oxs[i], oys[i]) and heading yaws[i]: a scan taken while moving."""
-    for i in range(cos_a.size):
-        _cast(table, oxs[i], oys[i], yaws[i], cos_a[i:i + 1], sin_a[i:i + 1], limit, circles, segments,
-              wxs[i], wys[i], map_yaw, res, out[i:i + 1], unknown, wall_outside)
+def _cast_one(table, gx, gy, yaw, cos_a, sin_a, limit, max_range, circles, segments, wx, wy, map_yaw, res, unknown, wall_outside):
+    """One scan from one pose (scalars): the hot path of ``cast_beams``."""
+    out = np.empty(cos_a.size)
+    _cast(table, np.array([gx]), np.array([gy]), np.array([yaw]), cos_a, sin_a, limit, max_range, circles, segments,
+          np.array([wx]), np.array([wy]), map_yaw, res, out, unknown, wall_outside, _scratch(cos_a.size))
+    return out
 
 
 @numba.njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
-def _cast_poses(table, gxs, gys, yaws, cos_a, sin_a, limit, circles, segments, wxs, wys, map_yaw, res, out, unknown, wall_outside):
+def _cast_poses(table, gxs, gys, yaws, cos_a, sin_a, limit, max_range, circles, segments, wxs, wys, map_yaw, res, out, unknown,
+                wall_outside):
     """One whole scan per pose: row k of ``out`` from grid origin (gxs[k], gys[k]), heading yaws[k]."""
+    scratch = _scratch(cos_a.size)
     for k in range(gxs.size):
-        _cast(table, gxs[k], gys[k], yaws[k], cos_a, sin_a, limit, circles, segments,
-              wxs[k], wys[k], map_yaw, res, out[k], unknown, wall_outside)
+        _cast(table, gxs[k:k + 1], gys[k:k + 1], yaws[k:k + 1], cos_a, sin_a, limit, max_range, circles, segments,
+              wxs[k:k + 1], wys[k:k + 1], map_yaw, res, out[k], unknown, wall_outside, scratch)
 
 
 _NO_UNKNOWN = np.zeros((0, 0), dtype=np.bool_)
@@ -260,22 +400,30 @@ def cast_rays(
     return cast_beams(grid, x, y, yaw, np.cos(angles), np.sin(angles), max_range, circles, segments)
 
 
+def _obstacles(circles, segments):
+    return (_NO_CIRCLES if circles is None else np.ascontiguousarray(circles, dtype=np.float64),
+            _NO_SEGMENTS if segments is None else np.ascontiguousarray(segments, dtype=np.float64))
+
+
 def cast_beams(
     grid: OccupancyMap, x: float, y: float, yaw: float, cos_a: np.ndarray, sin_a: np.ndarray,
     max_range: float, circles: np.ndarray | None = None, segments: np.ndarray | None = None,
 ) -> np.ndarray:
-    """``cast_rays`` with precomputed cos/sin of the beam angles (the hot path)."""
-    gx, gy = grid.world_to_grid(x, y)
-    out = np.empty(cos_a.shape, dtype=np.float64)
-    _cast(
-        march_table(grid), float(gx), float(gy), float(yaw) - grid.origin[2], cos_a, sin_a,
-        max_range / grid.resolution,
+    """``cast_rays`` with precomputed cos/sin of the beam angles (the hot path: scalar arithmetic
+    here, everything else in one compiled call)."""
+    x, y = float(x), float(y)
+    ox, oy, map_yaw = grid.origin
+    dx, dy = x - ox, y - oy
+    res = grid.resolution
+    gx = (grid._cos * dx + grid._sin * dy) / res  # grid.world_to_grid, as scalars
+    gy = (-grid._sin * dx + grid._cos * dy) / res
+    table = grid._march_table if hasattr(grid, "_march_table") else march_table(grid)
+    return _cast_one(
+        table, gx, gy, float(yaw) - map_yaw, cos_a, sin_a, max_range / res, float(max_range),
         _NO_CIRCLES if circles is None else np.ascontiguousarray(circles, dtype=np.float64),
         _NO_SEGMENTS if segments is None else np.ascontiguousarray(segments, dtype=np.float64),
-        float(x), float(y), grid.origin[2], grid.resolution, out, *_outside(grid),
+        x, y, map_yaw, res, *_outside(grid),
     )
-    out[out > max_range] = np.inf
-    return out
 
 
 def cast_beams_moving(
@@ -286,14 +434,11 @@ def cast_beams_moving(
     xs, ys, yaws = (np.ascontiguousarray(a, dtype=np.float64) for a in (xs, ys, yaws))
     gx, gy = grid.world_to_grid(xs, ys)
     out = np.empty(cos_a.shape, dtype=np.float64)
-    _cast_each(
+    _cast(
         march_table(grid), np.ascontiguousarray(gx, dtype=np.float64), np.ascontiguousarray(gy, dtype=np.float64),
-        yaws - grid.origin[2], cos_a, sin_a, max_range / grid.resolution,
-        _NO_CIRCLES if circles is None else np.ascontiguousarray(circles, dtype=np.float64),
-        _NO_SEGMENTS if segments is None else np.ascontiguousarray(segments, dtype=np.float64),
-        xs, ys, grid.origin[2], grid.resolution, out, *_outside(grid),
+        yaws - grid.origin[2], cos_a, sin_a, max_range / grid.resolution, float(max_range), *_obstacles(circles, segments),
+        xs, ys, grid.origin[2], grid.resolution, out, *_outside(grid), _scratch(cos_a.size),
     )
-    out[out > max_range] = np.inf
     return out
 
 
@@ -317,14 +462,13 @@ def cast_batch(
     yaws = np.ascontiguousarray(poses[:, 2] - grid.origin[2])
     wx, wy = np.ascontiguousarray(poses[:, 0]), np.ascontiguousarray(poses[:, 1])
     table = march_table(grid)
-    obstacles = (_NO_CIRCLES if circles is None else np.ascontiguousarray(circles, dtype=np.float64),
-                 _NO_SEGMENTS if segments is None else np.ascontiguousarray(segments, dtype=np.float64))
+    obstacles = _obstacles(circles, segments)
     outside = _outside(grid)
     cos_a, sin_a = np.ascontiguousarray(cos_a, dtype=np.float64), np.ascontiguousarray(sin_a, dtype=np.float64)
 
     def run(lo: int, hi: int) -> None:
-        _cast_poses(table, gx[lo:hi], gy[lo:hi], yaws[lo:hi], cos_a, sin_a, max_range / grid.resolution, *obstacles,
-                    wx[lo:hi], wy[lo:hi], grid.origin[2], grid.resolution, out[lo:hi], *outside)
+        _cast_poses(table, gx[lo:hi], gy[lo:hi], yaws[lo:hi], cos_a, sin_a, max_range / grid.resolution, float(max_range),
+                    *obstacles, wx[lo:hi], wy[lo:hi], grid.origin[2], grid.resolution, out[lo:hi], *outside)
 
     workers = max(1, min(n, threads or len(os.sched_getaffinity(0))))
     bounds = np.linspace(0, n, workers + 1).astype(int)
@@ -333,7 +477,6 @@ def cast_batch(
     else:
         with concurrent.futures.ThreadPoolExecutor(workers) as pool:
             list(pool.map(run, bounds[:-1], bounds[1:]))
-    out[out > max_range] = np.inf
     return out
 
 
