@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+from scipy.ndimage import binary_dilation, distance_transform_edt
 
 from schemas import car
 from sim_bridge.occupancy_map import OccupancyMap
@@ -93,15 +94,21 @@ _WALK, _BLOCKED = 1, 0
 def march_table(grid: OccupancyMap) -> np.ndarray:
     """uint8 per cell: 0 blocked, 1 "walk cell by cell", v >= 2 "jump (v - 2) / 4 cells".
 
-    The jump is the conservative free radius ``d - sqrt(2)`` (``d`` is centre-to-centre, so any
-    point of the cell is at least that far from every blocked square), rounded down to a quarter
-    cell and capped at 63 cells. One byte a cell keeps the table in cache: the march is bound by
-    memory latency, and this measured about 10 % faster than reading the float32 field.
-    Computed once per map and kept on it.
+    The jump is the cell's free radius: the distance from the cell (any point of it) to the nearest
+    blocked cell, off-map cells counted as blocked, measured square to square. That is the
+    centre-to-centre distance transform of the blocked cells grown by one cell on every side
+    (the gap between two unit squares whose centres are (dx, dy) apart is
+    hypot(max(|dx| - 1, 0), max(|dy| - 1, 0))), rounded down to a quarter cell and capped at 63
+    cells; 1 cell more than the centre distance to a wall straight ahead, where ``d - sqrt(2)``
+    gave 0.6 of that. Cells whose radius is under half a cell walk. One byte a cell keeps the
+    table in cache: the march is bound by memory latency, and this measured about 10 % faster than
+    reading the float32 field. Computed once per map and kept on it.
     """
     table = getattr(grid, "_march_table", None)
     if table is None:
-        q = np.floor(_STEPS_PER_CELL * (grid.distance.astype(np.float64) - math.sqrt(2.0) - 1e-6))
+        grown = binary_dilation(np.pad(grid.blocked, 1, constant_values=True), np.ones((3, 3), dtype=bool))
+        free_radius = distance_transform_edt(~grown)[1:-1, 1:-1]
+        q = np.floor(_STEPS_PER_CELL * (free_radius - 1e-6))
         q = np.clip(q, 0, 253)
         table = np.where(grid.blocked, _BLOCKED, np.where(q >= _STEPS_PER_CELL // 2, q + 2, _WALK)).astype(np.uint8)
         table = np.ascontiguousarray(table)

@@ -115,3 +115,22 @@ def test_a_batch_of_poses_gives_exactly_the_scans_cast_one_by_one(outside):
         np.testing.assert_array_equal(batch, one)
     assert np.isfinite(one).mean() > 0.5 and not np.isfinite(one).all()  # walls and open beams both
     assert cast_batch(grid, np.zeros((0, 3)), cos_a, sin_a, lidar.range_max).shape == (0, lidar.beams)
+
+
+def test_march_table_jumps_never_reach_a_blocked_cell():
+    """Every jump in the march table is at most the free radius of its cell: the distance from any
+    point of the cell to the nearest blocked (or off-map) cell, square to square, by brute force."""
+    from sim_bridge.lidar import march_table
+
+    rng = np.random.default_rng(11)
+    blocked = rng.random((70, 90)) < 0.01
+    blocked[30:33, 10:60] = True
+    grid = OccupancyMap("sparse", 0.05, (0.0, 0.0, 0.0), blocked)
+    table = march_table(grid)
+    rows, cols = blocked.shape
+    walls = np.argwhere(np.pad(blocked, 1, constant_values=True)) - 1  # the off-map ring counts
+    for row, col in np.argwhere(table >= 2):
+        gap_r = np.maximum(np.abs(walls[:, 0] - row) - 1, 0)
+        gap_c = np.maximum(np.abs(walls[:, 1] - col) - 1, 0)
+        assert (table[row, col] - 2) / 4 <= np.hypot(gap_r, gap_c).min()
+    assert (table >= 2).mean() > 0.5 and (table[table >= 2] - 2).max() / 4 >= 10  # real jumps were checked
