@@ -197,8 +197,16 @@ def _march_all(table, oxs, oys, s, dxs, dys, limit, unknown, wall_outside, out, 
     n = dxs.size
     check_unknown = unknown.shape[0] > 0
     rows, cols = table.shape
+    t0 = 0.0
+    if s == 0 and 0.0 <= oxs[0] < cols and 0.0 <= oys[0] < rows and table[int(oys[0]), int(oxs[0])] >= 2:
+        # one origin: every beam's first jump is the same
+        t0 = (table[int(oys[0]), int(oxs[0])] - 2) * (1.0 / _STEPS_PER_CELL)
+    if t0 > limit:
+        for i in range(n):
+            out[i] = np.inf
+        return
     for i in range(n):
-        ts[i] = 0.0
+        ts[i] = t0
         jl[i] = i
     mj = n  # beams in open space: jump by the cell's free radius
     mw = 0  # beams near a wall: exact cell-by-cell traversal (Amanatides-Woo)
