@@ -205,9 +205,18 @@ def _march_all(table, oxs, oys, s, dxs, dys, limit, unknown, wall_outside, out, 
         for i in range(n):
             out[i] = np.inf
         return
+    # the beams in open space, compacted after every pass: t, direction and beam index side by
+    # side, so a pass reads them in order
+    jt, jdx, jdy = ts, tmcs, tmrs
     for i in range(n):
-        ts[i] = t0
+        jt[i] = t0
+        jdx[i] = dxs[i]
+        jdy[i] = dys[i]
         jl[i] = i
+    tc = np.empty(n)  # walk state of beam i: next column / row boundary
+    tr = np.empty(n)
+    ox = oxs[0]
+    oy = oys[0]
     mj = n  # beams in open space: jump by the cell's free radius
     mw = 0  # beams near a wall: exact cell-by-cell traversal (Amanatides-Woo)
     ms = 0  # a start off the map or in a wall: the rest of the beam alone
@@ -216,19 +225,24 @@ def _march_all(table, oxs, oys, s, dxs, dys, limit, unknown, wall_outside, out, 
             w = 0
             for j in range(mj):
                 i = jl[j]
-                t = ts[i]
-                dx = dxs[i]
-                dy = dys[i]
-                px = oxs[i * s] + t * dx
-                py = oys[i * s] + t * dy
+                t = jt[j]
+                dx = jdx[j]
+                dy = jdy[j]
+                if s:
+                    ox = oxs[i]
+                    oy = oys[i]
+                px = ox + t * dx
+                py = oy + t * dy
                 col = int(px)
                 row = int(py)
                 if px >= 0.0 and py >= 0.0 and col < cols and row < rows:
                     v = table[row, col]
                     if v >= 2:
                         t += (v - 2) * (1.0 / _STEPS_PER_CELL)
-                        ts[i] = t
                         if t <= limit:
+                            jt[w] = t
+                            jdx[w] = dx
+                            jdy[w] = dy
                             jl[w] = i
                             w += 1
                         else:
@@ -238,22 +252,23 @@ def _march_all(table, oxs, oys, s, dxs, dys, limit, unknown, wall_outside, out, 
                         # integer cell indices from here on, so a point on a cell boundary can
                         # never stall the walk
                         if dx > 0.0:
-                            tmcs[i] = t + (col + 1 - px) / dx
+                            tc[i] = t + (col + 1 - px) / dx
                         elif dx < 0.0:
-                            tmcs[i] = t + (col - px) / dx
+                            tc[i] = t + (col - px) / dx
                         else:
-                            tmcs[i] = np.inf
+                            tc[i] = np.inf
                         if dy > 0.0:
-                            tmrs[i] = t + (row + 1 - py) / dy
+                            tr[i] = t + (row + 1 - py) / dy
                         elif dy < 0.0:
-                            tmrs[i] = t + (row - py) / dy
+                            tr[i] = t + (row - py) / dy
                         else:
-                            tmrs[i] = np.inf
+                            tr[i] = np.inf
                         cells[i, 0] = col
                         cells[i, 1] = row
                         wl[mw] = i
                         mw += 1
                         continue
+                out[i] = t  # the start of the rest of this beam, alone
                 sl[ms] = i
                 ms += 1
             mj = w
@@ -262,16 +277,16 @@ def _march_all(table, oxs, oys, s, dxs, dys, limit, unknown, wall_outside, out, 
             i = wl[j]
             col = cells[i, 0]
             row = cells[i, 1]
-            tmc = tmcs[i]
-            tmr = tmrs[i]
+            tmc = tc[i]
+            tmr = tr[i]
             if tmc < tmr:
                 t = tmc
                 col += 1 if dxs[i] > 0.0 else -1
-                tmcs[i] = tmc + 1.0 / abs(dxs[i])
+                tc[i] = tmc + 1.0 / abs(dxs[i])
             else:
                 t = tmr
                 row += 1 if dys[i] > 0.0 else -1
-                tmrs[i] = tmr + 1.0 / abs(dys[i])
+                tr[i] = tmr + 1.0 / abs(dys[i])
             if t > limit:
                 out[i] = np.inf
             elif col < 0 or col >= cols or row < 0 or row >= rows:
@@ -288,8 +303,10 @@ def _march_all(table, oxs, oys, s, dxs, dys, limit, unknown, wall_outside, out, 
                 else:
                     # open space again: jump from this cell (its radius holds on its boundary too)
                     t += (v - 2) * (1.0 / _STEPS_PER_CELL)
-                    ts[i] = t
                     if t <= limit:
+                        jt[mj] = t
+                        jdx[mj] = dxs[i]
+                        jdy[mj] = dys[i]
                         jl[mj] = i
                         mj += 1
                     else:
@@ -297,7 +314,7 @@ def _march_all(table, oxs, oys, s, dxs, dys, limit, unknown, wall_outside, out, 
         mw = w
     for j in range(ms):
         i = sl[j]
-        out[i] = _march(table, oxs[i * s], oys[i * s], dxs[i], dys[i], ts[i], limit, unknown, wall_outside)
+        out[i] = _march(table, oxs[i * s], oys[i * s], dxs[i], dys[i], out[i], limit, unknown, wall_outside)
 
 
 @numba.njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
