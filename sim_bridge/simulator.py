@@ -47,6 +47,8 @@ ODOM_HEADING_SIGMA_PER_M = 0.01
 steering angle, no gyro): the odom frame drifts from the map as a real car's does."""
 _SIDE_FAN = np.radians(np.linspace(30.0, 150.0, 241))
 _SIDE_COS, _SIDE_SIN = np.cos(_SIDE_FAN), np.sin(_SIDE_FAN)
+_SIDES_COS, _SIDES_SIN = np.concatenate([_SIDE_COS, _SIDE_COS]), np.concatenate([_SIDE_SIN, -_SIDE_SIN])
+"""Both fans, left then right, for one cast."""
 
 
 class Simulator:
@@ -319,9 +321,15 @@ class Simulator:
         sin = _SIDE_SIN if side == "left" else -_SIDE_SIN
         return float(np.min(cast_beams(self.grid, lx, ly, self.state.yaw, _SIDE_COS, sin, 20.0)))
 
+    def side_distances(self) -> tuple[float, float]:
+        """(left, right) ``side_distance``, both fans in one cast (the same rays, so the same values)."""
+        lx, ly = self.laser_position()
+        ranges = cast_beams(self.grid, lx, ly, self.state.yaw, _SIDES_COS, _SIDES_SIN, 20.0)
+        return float(np.min(ranges[:_SIDE_COS.size])), float(np.min(ranges[_SIDE_COS.size:]))
+
     def truth(self, command_age: float = 0.0, lockstep_misses: int = 0, command_source: str = "") -> GroundTruth:
         s = self.state
-        left, right = self.side_distance("left"), self.side_distance("right")
+        left, right = self.side_distances()
         return GroundTruth(
             stamp=self.time, seq=self.seq, pose=Pose(x=s.x, y=s.y, yaw=s.yaw), speed=s.speed,
             steering_angle=s.steering, wall_distance_left=left, wall_distance_right=right,
