@@ -481,9 +481,9 @@ def cast_batch(
     """Scans from many laser poses in one call: (n, 3) map-frame x, y, yaw -> (n, beams) ranges,
     each row equal to ``cast_beams`` at that pose.
 
-    For evaluation throughput (many cars, many candidate poses): the poses are split into one
-    chunk per thread (default: every core this process may use), and the numba caster releases the
-    GIL, so the chunks run on the cores at once."""
+    For evaluation throughput (many cars, many candidate poses): the poses are split into chunks
+    that ``threads`` threads (default: every core this process may use) take in turn, and the
+    numba caster releases the GIL, so the chunks run on the cores at once."""
     poses = np.ascontiguousarray(poses, dtype=np.float64).reshape(-1, 3)
     n = poses.shape[0]
     out = np.empty((n, cos_a.size), dtype=np.float64)
@@ -503,10 +503,12 @@ def cast_batch(
                     *obstacles, wx[lo:hi], wy[lo:hi], grid.origin[2], grid.resolution, out[lo:hi], *outside)
 
     workers = max(1, min(n, threads or len(os.sched_getaffinity(0))))
-    bounds = np.linspace(0, n, workers + 1).astype(int)
     if workers == 1:
         run(0, n)
     else:
+        # eight chunks a thread, taken in turn: a thread whose core is busy with something else
+        # takes fewer, instead of the whole batch waiting for its one half
+        bounds = np.linspace(0, n, min(n, 8 * workers) + 1).astype(int)
         with concurrent.futures.ThreadPoolExecutor(workers) as pool:
             list(pool.map(run, bounds[:-1], bounds[1:]))
     return out
