@@ -1,16 +1,23 @@
 """Simulated 2D LiDAR: sensor profiles and a fast, exact ray caster over the occupancy grid.
 
-Why this method (chosen by measurement, see ``wallfollow bench sim``): a numba-compiled per-beam
-loop that sphere-traces through open space on the map's Euclidean distance transform and switches
-to exact grid traversal (Amanatides-Woo) near walls. Far from walls a beam jumps by the
-conservative free radius ``d - sqrt(2)`` cells (the distance field is measured between cell
-centres, so the true free radius around any point of the current cell is at least that); where
-that jump would be under half a cell (about two cells from a wall) it walks cell boundary by
-cell boundary. The result is the distance to the
+Why this method (chosen by measurement, see ``wallfollow bench sim``): a numba-compiled march that
+sphere-traces through open space and switches to exact grid traversal (Amanatides-Woo) near
+walls. Far from walls a beam jumps by its cell's free radius, the square-to-square distance from
+the cell to the nearest blocked cell (``march_table``: one byte a cell); in a cell that touches a
+blocked one (radius 0) it walks cell boundary by cell boundary. The result is the distance to the
 first blocked cell the beam enters -- the same as the slow exact reference ``cast_rays_exact`` --
-so no beam can graze past a corner. Measured (``wallfollow bench sim``): about 0.12-0.14 ms per
-1081-beam scan (7,000-8,000 scans/s on one core) against 1-1.5 ms for the vectorised numpy
-sphere tracer this replaced, with no error against the exact reference beyond float rounding.
+so no beam can graze past a corner.
+
+The beams of a scan march breadth first (``_march_all``): every pass moves each beam in open space
+by one jump, then each beam near a wall by one cell. One beam's march is a chain of dependent
+table reads, so marching beams one after the other waits on memory at every step; a pass's reads
+are independent and overlap in the CPU. That and the square-to-square radius made the caster
+about 2.1x faster than the one-beam-at-a-time loop with a ``d - sqrt(2)`` radius it replaced.
+Measured side by side with f1tenth_gym's ``ScanSimulator2D`` in one process (building_31, 1081
+beams, 270 deg, 10 m, 2,000 free poses, the same walls; its code is not part of this project):
+23.0 k scans/s against its 13.2 k (1.75x) on one core, 45.4 k with ``cast_batch`` on both cores
+(3.45x its one core); ``wallfollow bench sim``: 0.041-0.045 ms median a scan on the three maps,
+no error against the exact reference beyond float rounding (1e-13 m).
 
 Obstacles (boxes, thin posts, a moving foot) are not rasterised: every beam is intersected
 analytically with their circles and segments, so a 2 cm chair leg on a 5 cm map is still seen.
@@ -558,6 +565,9 @@ def warm_up() -> float:
     cast_rays(grid, 0.25, 0.25, np.linspace(-1.0, 1.0, 5), 10.0, circles=np.array([[0.4, 0.25, 0.01]]),
               segments=np.array([[0.1, 0.1, 0.2, 0.2]]))
     cast_rays(grid, 0.25, 0.25, np.linspace(-1.0, 1.0, 5), 10.0)
+    a = np.linspace(-1.0, 1.0, 5)
+    cast_batch(grid, np.array([[0.25, 0.25, 0.0], [0.3, 0.2, 1.0]]), np.cos(a), np.sin(a), 10.0, threads=1)
+    cast_beams_moving(grid, np.full(5, 0.25), np.full(5, 0.25), np.zeros(5), np.cos(a), np.sin(a), 10.0)
     return time.perf_counter() - t
 
 
