@@ -218,6 +218,6 @@ def main(argv: list[str] | None = None) -> int:
     lockstep = bench_lockstep(args.lockstep, args.stack, args.endpoint) if args.lockstep else {}
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"benchmark": "sim", "lidar": "ust10lx", "method": "numba sphere tracing + exact cell walk",
+            json.dump({"benchmark": "sim", "lidar": "ust10lx", "method": "numba breadth-first sphere tracing (square-to-square free radius) + exact cell walk",
                        "maps": results, "step": step, "advance": advance, "lockstep": lockstep}, f, indent=2)
     return 0
