@@ -182,13 +182,27 @@ def run_worker(url: str, study_name: str, index: int, out: str = "out/tune") -> 
             study.stop()
 
     try:
-        if not _target_reached(study, cfg["trials"]):
-            study.optimize(objective, catch=(TrialFailed,), callbacks=[after], gc_after_trial=False)
+        optimize_until_done(study, objective, after, lambda: _target_reached(study, cfg["trials"]))
     finally:
         bar.close()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return ran
+
+
+def optimize_until_done(study, objective, after, done) -> None:
+    """``study.optimize`` until ``done()``, surviving a trial that another worker's stale check
+    failed while it still ran (optuna then refuses the result, "Cannot tell a FAIL trial"; seen
+    once on a loaded machine with two SQLite workers, as optuna/optuna#4234 reports): that trial's
+    result is lost (it does not count, the retry callback runs it again) and this worker goes on."""
+    while not done():
+        try:
+            study.optimize(objective, catch=(TrialFailed,), callbacks=[after], gc_after_trial=False)
+            return
+        except ValueError as exc:
+            if not str(exc).startswith("Cannot tell a"):
+                raise
+            tqdm.write(f"a trial of this worker was failed as stale by another while it ran ({exc}); its result is lost, going on")
 
 
 def _worker_entry(url: str, study_name: str, index: int, out: str) -> None:

@@ -339,3 +339,29 @@ def test_two_workers_on_one_study_in_postgresql(postgres, tmp_path, tiny):
     assert len(workers) == 2, workers  # both processes ran trials of the one study
     assert f":{joiner.pid}" in " ".join(workers)
     assert (tmp_path / "owner" / "best_preset.json").exists() and not (tmp_path / "owner" / "study.db").exists()
+
+
+def test_a_worker_goes_on_when_another_marked_its_running_trial_stale():
+    """optuna refuses the result of a trial another worker's stale check failed while it ran
+    ("Cannot tell a FAIL trial"); the worker loses that result and goes on instead of dying. Any
+    other error still ends it."""
+    from evaluation.tune_cli import optimize_until_done
+
+    class Study:
+        def __init__(self, errors):
+            self.errors, self.calls = list(errors), 0
+
+        def optimize(self, *args, **kwargs):
+            self.calls += 1
+            if self.errors:
+                raise self.errors.pop(0)
+
+    study = Study([ValueError("Cannot tell a FAIL trial.")])
+    optimize_until_done(study, None, None, lambda: study.calls >= 2)
+    assert study.calls == 2
+    broken = Study([ValueError("something else")])
+    with pytest.raises(ValueError, match="something else"):
+        optimize_until_done(broken, None, None, lambda: False)
+    finished = Study([])
+    optimize_until_done(finished, None, None, lambda: True)
+    assert finished.calls == 0
