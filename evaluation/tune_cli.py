@@ -191,10 +191,10 @@ def run_worker(url: str, study_name: str, index: int, out: str = "out/tune") -> 
 
 
 def optimize_until_done(study, objective, after, done) -> None:
-    """``study.optimize`` until ``done()``, surviving a trial that another worker's stale check
-    failed while it still ran (optuna then refuses the result, "Cannot tell a FAIL trial"; seen
-    once on a loaded machine with two SQLite workers, as optuna/optuna#4234 reports): that trial's
-    result is lost (it does not count, the retry callback runs it again) and this worker goes on."""
+    """``study.optimize`` until ``done()``, surviving a trial whose result optuna refuses because
+    the trial already finished elsewhere ("Cannot tell a COMPLETE/FAIL trial": another worker ran
+    the same queued trial, see ``_wait_for_queued_trials``, or failed it as stale while it still
+    ran, optuna/optuna#4234): that result is lost and this worker goes on."""
     while not done():
         try:
             study.optimize(objective, catch=(TrialFailed,), callbacks=[after], gc_after_trial=False)
@@ -202,7 +202,7 @@ def optimize_until_done(study, objective, after, done) -> None:
         except ValueError as exc:
             if not str(exc).startswith("Cannot tell a"):
                 raise
-            tqdm.write(f"a trial of this worker was failed as stale by another while it ran ({exc}); its result is lost, going on")
+            tqdm.write(f"a trial of this worker had already finished elsewhere ({exc}); its result is dropped, going on")
 
 
 def _worker_entry(url: str, study_name: str, index: int, out: str) -> None:
@@ -228,6 +228,22 @@ def _requeue_interrupted(study) -> int:
     return n
 
 
+def _wait_for_queued_trials(url: str, study_name: str, first, timeout: float = 120.0) -> None:
+    """Until the first worker has taken every enqueued trial (the defaults, reruns of interrupted
+    ones): with SQLite two workers started together can both take one queued trial (optuna pops it
+    with SELECT ... FOR UPDATE, which SQLite ignores), run it twice and the second is refused
+    ("Cannot tell a COMPLETE trial"). PostgreSQL locks the row; this only costs a moment there."""
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.ERROR)
+    study = optuna.load_study(study_name=study_name, storage=open_storage(url))
+    deadline = time.monotonic() + timeout
+    while first.is_alive() and time.monotonic() < deadline:
+        if not study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.WAITING,)):
+            return
+        time.sleep(0.2)
+
+
 def _run_workers(url: str, study_name: str, jobs: int, out: str) -> bool:
     """``jobs`` workers on the study (this process for one); False when stopped by Ctrl-C. A worker
     that crashed is a SystemExit with its exit code (the study keeps what it did)."""
@@ -239,25 +255,29 @@ def _run_workers(url: str, study_name: str, jobs: int, out: str) -> bool:
             return False
     ctx = multiprocessing.get_context("spawn")
     procs = [ctx.Process(target=_worker_entry, args=(url, study_name, i, out), name=f"tune-worker-{i}") for i in range(jobs)]
-    for p in procs:
-        p.start()
     interrupted = False
     try:
+        procs[0].start()
+        _wait_for_queued_trials(url, study_name, procs[0])
+        for p in procs[1:]:
+            p.start()
         for p in procs:
             p.join()
     except KeyboardInterrupt:
         interrupted = True
         for p in procs:  # they got the Ctrl-C too; send it to any that did not (a signal to this process only)
-            if p.is_alive():
+            if p.pid is not None and p.is_alive():
                 os.kill(p.pid, signal.SIGINT)
         for p in procs:
+            if p.pid is None:
+                continue  # never started
             p.join(timeout=30)
             if p.is_alive():
                 p.terminate()
                 p.join(5)
     if interrupted or any(p.exitcode == 130 for p in procs):
         return False
-    crashed = [f"{p.name} (exit code {p.exitcode})" for p in procs if p.exitcode != 0]
+    crashed = [f"{p.name} (exit code {p.exitcode})" for p in procs if p.pid is not None and p.exitcode != 0]
     if crashed:
         raise SystemExit(f"tune: {', '.join(crashed)} failed (its traceback is above); the study keeps its trials, "
                          "the same command resumes it")

@@ -341,7 +341,7 @@ def test_two_workers_on_one_study_in_postgresql(postgres, tmp_path, tiny):
     assert (tmp_path / "owner" / "best_preset.json").exists() and not (tmp_path / "owner" / "study.db").exists()
 
 
-def test_a_worker_goes_on_when_another_marked_its_running_trial_stale():
+def test_a_worker_goes_on_when_a_trial_of_its_finished_elsewhere():
     """optuna refuses the result of a trial another worker's stale check failed while it ran
     ("Cannot tell a FAIL trial"); the worker loses that result and goes on instead of dying. Any
     other error still ends it."""
