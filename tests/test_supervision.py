@@ -362,6 +362,36 @@ def test_a_service_that_beats_but_stops_answering_its_inputs_is_restarted(stack_
     assert wait_for(lambda: (p := stack.launcher.pid("perception")) not in (None, old) and p, 20), "no new perception process"
 
 
+def test_a_paused_scan_stream_is_not_a_perception_stall_but_a_hung_perception_is():
+    """Scans are counted from the health of whoever sends or handles them (1 Hz). The beat after a
+    pause reports the last second's scans, which perception answered before the pause: they are no
+    evidence of a stall. (Counting them restarted perception after every 5 s pause of
+    ``bench latency``, 4 times a run.) Scans reported over a whole beat after its last walls are."""
+    from schemas.messages import ServiceHealth
+    from services.runtime.launcher import HEALTH_PERIOD_S, INPUT_FRESH_S, Launcher, Managed
+
+    def beat(launcher, t: float, scans: int) -> None:
+        h = ServiceHealth(service="sim_bridge", pid=1, host="h", wall_time=0.0, uptime=t, outputs={"scan": scans})
+        launcher._count_from_health(h, t)
+
+    for hung in (False, True):
+        launcher = Launcher(names=["perception"], endpoint="tcp/127.0.0.1:7447", quiet=True)
+        m = Managed("perception", [], {}, spec=BY_NAME["perception"])
+        launcher._via_health = {"scan": [m]}  # as _watch_topics sets it up
+        m.fresh_s["scan"] = INPUT_FRESH_S + HEALTH_PERIOD_S
+        m.healthy_at = m.ready_at = 1.0
+        beat(launcher, 9.9, 300)
+        m.output_at = 10.0  # the last walls: scans stop (paused) or perception hangs here
+        for k, t in enumerate((10.9, 11.9)):  # the first beat reports the 0.9 s of scans before the last walls
+            beat(launcher, t, 336 + (40 * k if hung else 0))
+            m.healthy_at = t
+        why = m.stalled(12.15, others_beat_at=11.9)
+        if hung:
+            assert why is not None and "no walls" in why, m.watch_state(12.15)
+        else:
+            assert why is None, why
+
+
 def _catches_sigterm(pid: int) -> bool:
     """The process has a handler for SIGTERM (its SigCgt mask in /proc), i.e. will not die of it."""
     try:

@@ -277,8 +277,8 @@ class Launcher:
         self._declared: list = []
         self._via_health: dict[str, list[Managed]] = {}
         """Inputs learned from health instead of a subscription (scans): topic -> its consumers."""
-        self._reported: dict[tuple[str, str, int], int] = {}
-        """(topic, service, pid) -> the count in that process's last health."""
+        self._reported: dict[tuple[str, str, int], tuple[int, float]] = {}
+        """(topic, reporter, pid) -> (its last reported count, when that beat arrived)."""
 
     def say(self, text: str) -> None:
         """Print ``[up] text`` unless ``quiet``."""
@@ -465,17 +465,22 @@ class Launcher:
 
     def _count_from_health(self, h: ServiceHealth, now: float) -> None:
         """Scans handled or sent since the reporter's previous beat count as inputs of their consumers
-        (under self._lock)."""
+        (under self._lock), unless that previous beat came before a consumer's last output: the
+        scans of such an interval may all have come before that output and been answered by it.
+        (Counting them anyway read a scan stream that paused for a few seconds as a perception
+        stall: the beat after the pause reported the last second's scans, answered before it.)"""
         for path, consumers in self._via_health.items():
             count = h.inputs.get(path, h.outputs.get(path))
             if count is None:
                 continue
             key = (path, h.service, h.pid)
-            prev = self._reported.get(key)
-            self._reported[key] = count
+            prev, prev_at = self._reported.get(key, (None, None))
+            self._reported[key] = (count, now)
             if prev is None or count <= prev:
                 continue
             for m in consumers:
+                if prev_at < m.output_at:
+                    continue  # the interval straddles its last output
                 per = m.counted.setdefault(path, {})
                 per[(h.service, h.pid)] = per.get((h.service, h.pid), 0) + count - prev
                 m.unanswered[path] = max(per.values())
