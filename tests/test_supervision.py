@@ -414,7 +414,7 @@ def _listening(port: int) -> bool:
 def test_a_stop_signal_while_a_service_starts_up_is_a_clean_stop(tmp_path):
     """A service catches SIGTERM before it opens its zenoh session (so before its token exists, the
     window a launcher's stop or a burst of signals hit: the full suite once saw a mux killed by
-    the signal, status -15), and a SIGTERM taken then ends it with its clean stop, status 0."""
+    the signal, status -15), and a SIGTERM taken then ends it at once with status 0."""
     port = free_port()
     name, endpoint = "sup_early", f"tcp/127.0.0.1:{port}"
     env = {**os.environ, "PYTHONPATH": str(ROOT), "WF_CAR": name, "WF_ZENOH_MODE": "peer", "WF_CONNECT": "", "WF_LISTEN": endpoint}

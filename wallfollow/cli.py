@@ -113,7 +113,7 @@ def cmd_up(args: argparse.Namespace) -> int:
 def cmd_service(args: argparse.Namespace) -> int:
     from services.runtime.supervision import die_with_launcher, hold_stop_signals
 
-    hold_stop_signals()  # a stop while starting up is kept, not a kill without the clean stop
+    hold_stop_signals()  # a stop while starting up ends it with status 0, not the signal's death
     die_with_launcher()  # first: a service never outlives the `wallfollow up` that started it
     from services.runtime.factory import build
 

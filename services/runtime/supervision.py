@@ -98,17 +98,14 @@ def arm_orphan_deadline(log: Callable[[str], None] = print) -> None:
     timer.start()
 
 
-_early_signals: list[int] = []
-"""Stop signals caught by ``hold_stop_signals`` before ``on_signals`` took over."""
-
-
 def hold_stop_signals() -> None:
     """Call first thing in a service process (main thread): a SIGINT or SIGTERM that arrives while
-    it starts up (imports, session, liveliness token) is kept and handed to the first
-    ``on_signals`` callback, instead of killing the process without its clean stop (a bridge
-    sends zero speed on its way out). The handler only appends to a list: no lock to deadlock on."""
+    it starts up (imports, session, liveliness token; until ``on_signals`` takes over) ends it at
+    once with status 0, a stop as asked, instead of the signal's default death (status -15: it
+    read as a crash) or a KeyboardInterrupt traceback. Nothing needs a clean stop yet: a service
+    has sent nothing before it serves. ``os._exit`` in the handler: no unwinding, no lock taken."""
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, _frame: _early_signals.append(signum))
+        signal.signal(sig, lambda _signum, _frame: os._exit(0))
 
 
 def on_signals(signals: tuple[int, ...], callback: Callable[[int], None]) -> None:
@@ -127,10 +124,6 @@ def on_signals(signals: tuple[int, ...], callback: Callable[[int], None]) -> Non
         signal.signal(sig, lambda *_: None)  # caught (so the wakeup fd hears it), nothing else here
 
     def pump() -> None:
-        early = [s for s in _early_signals if s in wanted]
-        if early:
-            _early_signals.clear()
-            callback(early[0])  # one stop asked for while starting: stop now
         while True:
             for signum in os.read(read_fd, 64):
                 if signum in wanted:
