@@ -29,6 +29,17 @@ if not (os.path.exists(CHROMIUM) or shutil.which("chromium")):
 
 
 @contextlib.contextmanager
+def chromium() -> Iterator:
+    """Debian chromium launched headless by playwright (software WebGL), closed afterwards."""
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        try:
+            yield browser
+        finally:
+            browser.close()
+
+
+@contextlib.contextmanager
 def dashboard_stack(names: list[str], tmp_path_factory, label: str, extra_env: dict[str, str] | None = None) -> Iterator[dict]:
     """``names`` (the dashboard among them) as processes on a free port, the operator token in
     their environment, their state in a directory of their own; yields ``url``, ``client``,

@@ -16,7 +16,7 @@ import pytest
 
 from schemas.services import CONTROL_PATH
 from schemas.topics import TOPICS
-from tests.browser import CHROMIUM, CHROMIUM_ARGS, dashboard_stack, sync_api
+from tests.browser import chromium, dashboard_stack, sync_api
 from tests.conftest import wait_for
 from tests.dashboard_login import TOKEN
 
@@ -32,13 +32,11 @@ def stack(tmp_path_factory):
 @pytest.fixture(scope="module")
 def page(stack):
     """A viewer's page (no login: watching the logs and topics needs none)."""
-    with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+    with chromium() as browser:
         page = browser.new_page(viewport={"width": 1400, "height": 1000})
         page.goto(stack["url"])
         page.get_by_text("Mux winner").first.wait_for(timeout=90_000)
         yield page
-        browser.close()
 
 
 def pick(page, label: str, option: str) -> None:

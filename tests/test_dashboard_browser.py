@@ -18,7 +18,7 @@ from schemas.messages import DriveCommand
 from schemas.topics import CONTROLLER_STATE, DRIVE_OUT, DRIVE_TELEOP, SCAN, TRUTH
 from schemas.services import CONTROL_PATH
 from sim_bridge.occupancy_map import load_map
-from tests.browser import CHROMIUM, CHROMIUM_ARGS, dashboard_stack, sync_api
+from tests.browser import chromium, dashboard_stack
 from tests.dashboard_login import login
 
 NAMES = [*CONTROL_PATH, "dashboard"]
@@ -43,14 +43,12 @@ def stack(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def page(stack):
-    with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+    with chromium() as browser:
         page = browser.new_page(viewport={"width": 1400, "height": 900})
         page.goto(stack["url"])
         page.get_by_text("Mux winner").first.wait_for(timeout=30_000)
         login(page)
         yield page
-        browser.close()
 
 
 def control_for(page, label: str):

@@ -9,6 +9,7 @@ so its controller state and parameters differ from car0's.
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 
@@ -18,7 +19,8 @@ from schemas.services import CONTROL_PATH
 from services.runtime.client import StackClient
 from services.runtime.launcher import Launcher
 from services.runtime.zenoh_config import ZenohSettings
-from tests.browser import CHROMIUM, CHROMIUM_ARGS, sync_api
+from tests.browser import chromium
+from tests import conftest
 from tests.conftest import free_port
 from tests.dashboard_login import ENV, login
 
@@ -26,13 +28,8 @@ CAR1_DISTANCE_M = 0.85
 """car1's desired wall distance (car0 keeps the default, 0.6 m)."""
 
 
-def wait_for(predicate, timeout: float = 30.0, interval: float = 0.2):
-    deadline = time.monotonic() + timeout
-    value = predicate()
-    while not value and time.monotonic() < deadline:
-        time.sleep(interval)
-        value = predicate()
-    return value
+wait_for = functools.partial(conftest.wait_for, interval=0.2)
+"""Poll the page and the services at 5 Hz (tests/conftest.py's wait_for)."""
 
 
 @pytest.fixture(scope="module")
@@ -73,14 +70,12 @@ def cars(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def page(cars):
-    with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+    with chromium() as browser:
         page = browser.new_page(viewport={"width": 1400, "height": 900})
         page.goto(cars["url"])
         page.get_by_text("Mux winner").first.wait_for(timeout=90_000)
         login(page)
         yield page
-        browser.close()
 
 
 def latched(cars, car: str) -> bool | None:

@@ -10,7 +10,7 @@ import pytest
 
 from schemas.messages import ServiceHealth
 from schemas.topics import Topic
-from tests.browser import CHROMIUM, CHROMIUM_ARGS, dashboard_stack, sync_api
+from tests.browser import chromium, dashboard_stack
 from tests.conftest import wait_for
 from tests.dashboard_login import TOKEN, login, token_box
 
@@ -27,10 +27,8 @@ def stack(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def browser():
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        yield b
-        b.close()
+    with chromium() as browser:
+        yield browser
 
 
 def buttons(page) -> set[str]:

@@ -28,7 +28,7 @@ from schemas.services import CONTROL_PATH
 from schemas.topics import TRUTH
 from dashboard.app import scenario_requests
 from dashboard.scene import COLORS
-from tests.browser import CHROMIUM, CHROMIUM_ARGS, dashboard_stack, sync_api
+from tests.browser import chromium, dashboard_stack
 from tests.dashboard_login import login
 from tests.test_dashboard_browser import wait_for
 
@@ -53,10 +53,8 @@ def stack(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def browser(stack):
-    with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+    with chromium() as browser:
         yield browser
-        browser.close()
 
 
 @pytest.fixture(scope="module")

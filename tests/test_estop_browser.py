@@ -17,7 +17,7 @@ import pytest
 
 from schemas.messages import DriveCommand
 from schemas.topics import DRIVE_OUT, DRIVE_TELEOP
-from tests.browser import CHROMIUM, CHROMIUM_ARGS, dashboard_stack, sync_api  # skips the module without chromium
+from tests.browser import chromium, dashboard_stack  # skips the module without chromium
 from tests.conftest import wait_for
 from tests.dashboard_login import login
 
@@ -46,10 +46,8 @@ def stack(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def browser(stack):
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        yield b
-        b.close()
+    with chromium() as browser:
+        yield browser
 
 
 def open_page(browser, stack, operator: bool = True):

@@ -27,7 +27,7 @@ from schemas.params import PerceptionParams
 from services.perception.geometry import fold_direction
 from services.wall_geometry import (
     angle_between, closest_point, distance, dot, endpoints, forward_end, intersect, norm, normal, point_segment_distance,
-    rear_end, sub, travel, usable,
+    rear_end, sub, travel, usable, Vec,
 )
 
 ALONG_WEIGHT = 0.5
