@@ -143,9 +143,9 @@ class RmwZenohLink(CarLink):
         self.log(f"odom <- {odom_key}")
         self.fallback_key = keys.rmw_zenoh_key(p.domain_id, p.drive_topic, ros_msgs.ACKERMANN_DRIVE_STAMPED,
                                                keys.type_hash_for(ros_msgs.ACKERMANN_DRIVE_STAMPED, p.ros_distro))
-        self._declared.append(self.session.liveliness().declare_subscriber(keys.discovery_key(p.domain_id), self._on_token, history=True))
         zid = str(self.session.info.zid())
-        self._zid = zid
+        self._zid = zid  # set before the token subscriber: its history arrives on another thread at once
+        self._declared.append(self.session.liveliness().declare_subscriber(keys.discovery_key(p.domain_id), self._on_token, history=True))
         self._tokens: list = [self.session.liveliness().declare_token(
             "/".join([keys.LIVELINESS_PREFIX, str(p.domain_id), zid, "0", "0", "NN", "%", "%", ROS_NODE_NAME]))]
         self._tokens.append(self.session.liveliness().declare_token(keys.liveliness_token(

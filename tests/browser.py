@@ -68,3 +68,25 @@ def dashboard_stack(names: list[str], tmp_path_factory, label: str, extra_env: d
         client.close()
         stop.set()
         launcher.stop()
+
+
+def pick(page, label: str, option: str, tries: int = 3) -> None:
+    """Choose ``option`` in the viser dropdown labelled ``label``.
+
+    The page re-renders its tables every tick; on a loaded machine that can close an open list
+    under the click, so a list that has closed is opened again (``tries`` times) rather than
+    waiting on an option that is no longer shown.
+    """
+    row = page.get_by_text(label, exact=True).first.locator("xpath=ancestor::div[.//input][1]")
+    box = row.locator("input:not([type=hidden])").first
+    wanted = page.get_by_role("option", name=option, exact=True).locator("visible=true").first
+    for attempt in range(tries):
+        box.scroll_into_view_if_needed()
+        box.click()
+        try:
+            wanted.click(timeout=10_000)
+            return
+        except sync_api.TimeoutError:
+            if attempt == tries - 1:
+                raise
+            page.keyboard.press("Escape")

@@ -16,7 +16,7 @@ import pytest
 
 from schemas.services import CONTROL_PATH
 from schemas.topics import TOPICS
-from tests.browser import chromium, dashboard_stack, sync_api
+from tests.browser import chromium, dashboard_stack, pick, sync_api
 from tests.conftest import wait_for
 from tests.dashboard_login import TOKEN
 
@@ -37,15 +37,6 @@ def page(stack):
         page.goto(stack["url"])
         page.get_by_text("Mux winner").first.wait_for(timeout=90_000)
         yield page
-
-
-def pick(page, label: str, option: str) -> None:
-    """Choose ``option`` in the viser dropdown labelled ``label``."""
-    row = page.get_by_text(label, exact=True).first.locator("xpath=ancestor::div[.//input][1]")
-    box = row.locator("input:not([type=hidden])").first
-    box.scroll_into_view_if_needed()
-    box.click()
-    page.get_by_role("option", name=option, exact=True).first.click()
 
 
 def console_text(page) -> str:

@@ -19,7 +19,7 @@ from schemas.services import CONTROL_PATH
 from services.runtime.client import StackClient
 from services.runtime.launcher import Launcher
 from services.runtime.zenoh_config import ZenohSettings
-from tests.browser import chromium
+from tests.browser import chromium, pick
 from tests import conftest
 from tests.conftest import free_port
 from tests.dashboard_login import ENV, login
@@ -88,11 +88,7 @@ def text(page) -> str:
 
 
 def pick_car(page, car: str) -> None:
-    row = page.get_by_text("Car", exact=True).first.locator("xpath=ancestor::div[.//input][1]")
-    box = row.locator("input:not([type=hidden])").first
-    box.scroll_into_view_if_needed()
-    box.click()
-    page.get_by_role("option", name=car, exact=True).first.click()
+    pick(page, "Car", car)
 
 
 def overview_row(page, car: str) -> str:
