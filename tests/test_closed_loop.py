@@ -173,6 +173,40 @@ def _doorway_map(door: float = 0.9) -> OccupancyMap:
     return OccupancyMap("doorway", RES, grid.origin, blocked)
 
 
+def _pocket_map(width: float, depth: float, angle_deg: float = 90.0) -> OccupancyMap:
+    """A straight corridor with a dead-end bay ``width`` wide and ``depth`` deep opening in its
+    north wall at x = 6 m, its axis ``angle_deg`` from the corridor's (90: square to it, 45: slanted
+    forward): a niche, an alcove, a parking bay. Nothing to turn into."""
+    grid = corridor_map("straight", [((0.0, 0.0), (14.0, 0.0))])
+    x0, y0 = grid.origin[0], grid.origin[1]
+    rows, cols = grid.blocked.shape
+    X, Y = np.meshgrid(x0 + (np.arange(cols) + 0.5) * RES, y0 + (np.arange(rows) + 0.5) * RES)
+    a = math.radians(angle_deg)
+    axis, across = (math.cos(a), math.sin(a)), (math.sin(a), -math.cos(a))
+    mouth = (6.0 + width / (2 * math.sin(a)), WIDTH / 2)  # the centre of the opening in the wall
+    along = (X - mouth[0]) * axis[0] + (Y - mouth[1]) * axis[1]
+    side_off = (X - mouth[0]) * across[0] + (Y - mouth[1]) * across[1]
+    bay = (Y >= WIDTH / 2 - 0.05) & (along <= depth) & (np.abs(side_off) <= width / 2)
+    return OccupancyMap("pocket", RES, grid.origin, grid.blocked & ~bay)
+
+
+def _mirrored(g: OccupancyMap) -> OccupancyMap:
+    """``g`` mirrored across y = 0 (a feature in the north wall moves to the south wall)."""
+    return OccupancyMap(g.name, RES, (g.origin[0], -g.origin[1] - g.blocked.shape[0] * RES, 0.0), g.blocked[::-1].copy())
+
+
+def pocket_cases(side: str) -> list[Case]:
+    """Dead-end bays in the followed wall of a straight corridor: square and slanted, as on the
+    real maps (basement_hallways' slanted niche, building 31's bays between office blocks)."""
+    s = 1.0 if side == "left" else -1.0
+    off = WIDTH / 2 - 0.6
+    out = []
+    for name, (width, depth, angle) in {"niche": (1.8, 1.2, 90.0), "slanted_niche": (1.6, 2.0, 45.0)}.items():
+        g = _pocket_map(width, depth, angle)
+        out.append(Case(name, g if side == "left" else _mirrored(g), Pose(x=1.0, y=s * off, yaw=0.0), side, 12.0, goal=(12.5, s * off)))
+    return out
+
+
 def edge_cases(side: str) -> list[Case]:
     """Acute (45 deg) and obtuse (135 deg) bends and a doorway, for ``side``."""
     s = 1.0 if side == "left" else -1.0
@@ -182,11 +216,7 @@ def edge_cases(side: str) -> list[Case]:
         a = -math.radians(180.0 - interior)
         end = (9.0 + 6.5 * math.cos(a), 6.5 * math.sin(a))
         out.append(Case(f"bend{interior:g}", _bend(interior), Pose(x=2.0, y=s * off, yaw=0.0), side, 15.0, goal=end))
-    if side == "left":
-        door = _doorway_map()
-    else:  # the door on the right-hand wall: mirror the map
-        g = _doorway_map()
-        door = OccupancyMap("doorway", RES, (g.origin[0], -g.origin[1] - g.blocked.shape[0] * RES, 0.0), g.blocked[::-1].copy())
+    door = _doorway_map() if side == "left" else _mirrored(_doorway_map())  # the door on the followed wall
     out.append(Case("doorway", door, Pose(x=1.0, y=s * off, yaw=0.0), side, 12.0, goal=(12.5, s * off)))
     return out
 
@@ -225,7 +255,7 @@ SIDES = ("left", "right")
 
 
 def _case(side: str, name: str) -> Case:
-    return next(c for c in cases(side) + edge_cases(side) if c.name == name)
+    return next(c for c in cases(side) + edge_cases(side) + pocket_cases(side) if c.name == name)
 
 
 def _check(r: Result, mean: float = 0.25, peak: float = 0.7) -> None:
@@ -270,6 +300,16 @@ def test_lap(side: str) -> None:
 @pytest.mark.parametrize("name", ["bend135", "doorway"])
 def test_obtuse_corner_and_doorway(name: str, side: str, speed: float) -> None:
     _check(run(_case(side, name), CONTROLLER, speed), mean=0.2, peak=0.7)
+
+
+@pytest.mark.parametrize("side", SIDES)
+@pytest.mark.parametrize("speed", (1.0, 2.0, 3.0))
+@pytest.mark.parametrize("name", ["niche", "slanted_niche"])
+def test_a_dead_end_bay_in_the_followed_wall_is_driven_past(name: str, side: str, speed: float) -> None:
+    """The followed wall ends at a bay too shallow to turn into: the car drives on past it, parallel
+    to the far wall, and picks up its wall again beyond. Turning in (as round a corner) ends in
+    front of the bay's back wall, held by safety."""
+    _check(run(_case(side, name), CONTROLLER, speed), mean=0.15, peak=1.0)
 
 
 @pytest.mark.parametrize("side", SIDES)

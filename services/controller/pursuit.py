@@ -41,6 +41,8 @@ ARC_FACTOR = 1.15
 ARC_SPEED = 2.0
 """Above this speed (m/s) the arcs widen in proportion: pure pursuit enters an arc late by about
 the same distance at any speed, so a faster car needs a gentler arc (at 3 m/s, 1.5x)."""
+TURN_MARGIN_M = 0.15
+"""Room (m) left beside the car's half width along a turn toward the followed side."""
 HOLD_S = 0.3
 """A followed wall missing for up to this long (scan clock) keeps the last steering."""
 BEHIND_M = 3.0
@@ -117,6 +119,22 @@ def build_path(walls: Walls, scene: WallScene, p: ControllerParams) -> tuple[lis
     return poly, mode, (lengths[1], lengths[-2])
 
 
+def clearance(poly: list[Vec], walls: Walls, s_from: float, length: float, step: float = 0.1) -> float:
+    """Smallest distance (m) from the path between arc lengths ``s_from`` and ``s_from + length``
+    to any segment of the scan, clutter included: how much room the car has along it."""
+    if not walls.segments:
+        return math.inf
+    best = math.inf
+    n = max(1, int(length / step))
+    for k in range(n + 1):
+        q = point_at(poly, s_from + k * step)
+        for seg in walls.segments:
+            d = wg.point_segment_distance(q, seg)
+            if d < best:
+                best = d
+    return best
+
+
 def project(poly: list[Vec], point: Vec) -> tuple[float, Vec, Vec]:
     """(arc length, closest point, unit tangent) of the polyline point nearest ``point``.
 
@@ -150,6 +168,33 @@ def point_at(poly: list[Vec], s: float) -> Vec:
         k -= 1
     u = wg.scale(1.0 / max(seg[k], 1e-12), wg.sub(poly[k + 1], poly[k]))
     return wg.along(poly[k], s - cum[k], u)
+
+
+def _turns_toward(poly: list[Vec], side: str, s_from: float, length: float, min_turn: float = math.radians(30.0)) -> bool:
+    """Some piece of the path between arc lengths ``s_from`` and ``s_from + length`` heads at
+    least ``min_turn`` toward the followed side of the car's heading."""
+    sign = 1.0 if side == "left" else -1.0
+    cum = cumulative_lengths(poly)
+    for (ax, ay), (bx, by), c0, c1 in zip(poly, poly[1:], cum, cum[1:]):
+        if c1 < s_from or c0 > s_from + length or c1 - c0 < 1e-9:
+            continue
+        if sign * math.atan2(by - ay, bx - ax) >= min_turn:
+            return True
+    return False
+
+
+def _straight_on(walls: Walls, side: str) -> list[Vec]:
+    """The path past an opening: through the laser, parallel to the wall on the other side when
+    one is seen within 45 degrees of the car's heading (the corridor's direction), else straight
+    ahead."""
+    other = "right" if side == "left" else "left"
+    u: Vec = (1.0, 0.0)
+    scene = walls.scene(other)
+    if scene is not None and 0 <= scene.segment < len(walls.segments) and wg.usable(walls.segments[scene.segment]):
+        t = wg.travel(walls.segments[scene.segment], other)
+        if t[0] > math.cos(math.radians(45.0)):
+            u = t
+    return [wg.scale(-BEHIND_M, u), wg.scale(AHEAD_M, u)]
 
 
 class PursuitController:
@@ -186,6 +231,18 @@ class PursuitController:
         lookahead = min(p.pursuit_lookahead + p.speed * p.pursuit_lookahead_time, p.pursuit_lookahead_max)
         rear = (-car.LIDAR_X_OFFSET_M, 0.0)
         s_rear, _, _ = project(poly, rear)
+        beyond = (max(arc_end - s_rear, lookahead) if math.isfinite(arc_end) else lookahead) + p.turn_room
+        if p.turn_room > 0 and _turns_toward(poly, p.side, s_rear, beyond):
+            # A path heading toward the followed side goes into whatever the wall's end opens
+            # onto: a corridor, or a niche, a pocket, a cluttered room. Take it only where the
+            # car fits along the turn and ``turn_room`` beyond it; else drive on past the opening,
+            # parallel to the wall across the way.
+            room = 0.5 * car.CAR_WIDTH_M + TURN_MARGIN_M
+            if clearance(poly, walls, max(0.0, s_rear), beyond) < room:
+                straight = _straight_on(walls, p.side)
+                if clearance(straight, walls, BEHIND_M, lookahead + p.turn_room) >= room:
+                    poly, mode, (arc_start, arc_end) = straight, "pass", (math.inf, math.inf)
+                    s_rear, _, _ = project(poly, rear)
         in_turn = s_rear + lookahead >= arc_start and s_rear <= arc_end
         if in_turn and p.pursuit_corner_lookahead > 0:
             lookahead = min(lookahead, p.pursuit_corner_lookahead)
