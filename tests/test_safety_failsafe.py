@@ -153,6 +153,34 @@ def test_a_scan_that_arrives_late_slows_the_car_by_exactly_its_delay() -> None:
         SafetyParams().merged({"sensor_latency": 0.2})
 
 
+def test_a_command_that_drops_faster_than_the_car_brakes_is_judged_at_the_speed_the_car_still_has() -> None:
+    """The governor or a law may cut the command from 3 to 0.7 m/s in one scan; the car brakes at
+    3.5 m/s^2 from the moment the new command reaches it. Safety judges each scan at the fastest the
+    car can still be going, so a post the told speed could stop for, but the real one cannot, is a stop."""
+    n, fov, rmin, rmax = PROFILES["ust10lx"]
+    period = 1.0 / 40.0
+    core = SafetyCore()
+    told = [3.0, 3.0, 0.7, 0.7, 0.7, 0.7]
+    bounds = [core.speed_bound(1.0 + k * period, v, ENVELOPE) for k, v in enumerate(told)]
+    lag = ENVELOPE.latency + ENVELOPE.processing
+    for k, bound in enumerate(bounds[2:], start=2):
+        assert bound == pytest.approx(max(0.7, 3.0 - ENVELOPE.decel * max(0.0, (k - 1) * period - lag)))
+    assert bounds[2] == pytest.approx(3.0) and bounds[-1] < 3.0
+    # A wall 1.2 m ahead: no stop at 0.7 m/s from standstill, a stop right after 3 m/s was told.
+    wall = 1.2
+    assert ENVELOPE.reach_needed(0.7) < wall - 0.2 < wall < ENVELOPE.reach_needed(2.9)
+    a = -fov / 2 + np.arange(n) * fov / (n - 1)
+    ranges = np.where(np.abs(a) < math.radians(60.0), wall / np.cos(a), np.inf)
+    calm = SafetyCore()
+    assert not calm.update(make_scan(ranges, fov, rmin, rmax, stamp=1.0, seq=1), 0.7, SafetyParams()).stop
+    braking = SafetyCore()
+    braking.update(make_scan(np.full(n, np.inf), fov, rmin, rmax, stamp=1.0, seq=1), 3.0, SafetyParams())
+    status = braking.update(make_scan(ranges, fov, rmin, rmax, stamp=1.0 + period, seq=2), 0.7, SafetyParams())
+    assert status.stop and "at 3.00 m/s" in status.reason, status.reason
+    # A clock that went back starts afresh: the told speed again.
+    assert braking.speed_bound(0.5, 0.7, ENVELOPE) == pytest.approx(0.7)
+
+
 @pytest.mark.parametrize(("lidar", "accuracy"), [({}, 0.04), ({"profile": "mit_sim"}, 0.02),
                                                  ({"noise_std": 0.05}, 0.1), ({"profile": "mit_sim", "noise_std": 0.0}, 0.01)])
 @pytest.mark.parametrize("latency", [0.0, 0.03])

@@ -82,9 +82,12 @@ class SafetyCore:
         """Seconds between the last two fresh scans: the envelope's scan period."""
         self.stop_steering = 0.0
         """Steering of the stop command (rad): the freest arc of the last judged scan."""
+        self._moving: tuple[float, float] | None = None
+        """(stamp, m/s) of the last scan judged at its commanded speed: ``speed_bound`` brakes from it."""
 
     def update(self, scan: LaserScan, speed: float, p: SafetyParams, steering: float = 0.0) -> SafetyStatus:
-        """Judge ``scan`` while the car is told ``speed`` (m/s) and ``steering`` (rad) (drive/out)."""
+        """Judge ``scan`` while the car is told ``speed`` (m/s) and ``steering`` (rad) (drive/out);
+        the rules take the speed the car can still have (``speed_bound``), not only the one told."""
         key = (scan.seq, scan.stamp)
         if self._last_status is not None and key == self._last_key and scan.seq > 0:
             return self._last_status  # the same scan again (lockstep re-send): the same answer
@@ -109,7 +112,8 @@ class SafetyCore:
             judged = False
         self._geometry = geometry
 
-        env, v = self._envelope_for(scan).for_sensor(p.range_accuracy, p.sensor_latency), abs(speed)
+        env = self._envelope_for(scan).for_sensor(p.range_accuracy, p.sensor_latency)
+        v = self.speed_bound(scan.stamp, abs(speed), env)
         need = env.reach_needed(v)
         half_width = p.width / 2.0 + p.margin
         classes = classify(scan)
@@ -185,6 +189,24 @@ class SafetyCore:
         )
         self._last_status = status
         return status
+
+    def speed_bound(self, stamp: float, commanded: float, env: StoppingEnvelope) -> float:
+        """The fastest the car can be going at ``stamp`` (m/s): the commanded speed, or what the
+        last faster command leaves after braking at the envelope's ``decel`` since, whichever is larger.
+
+        A command drops at once (the governor, a law slowing for a corner), the car does not: a
+        car told 0.7 m/s one scan after 3 m/s is still doing nearly 3, and its stopping distance is
+        that of 3. The car keeps the faster command until the next one reaches it (the command
+        latency and processing) and only then brakes. On the scan clock; a stamp that went back
+        starts afresh."""
+        lag = env.latency + env.processing
+        if self._moving is not None and stamp >= self._moving[0]:
+            t0, v0 = self._moving
+            left = v0 - env.decel * max(0.0, stamp - t0 - lag)
+            if left > commanded:
+                return left
+        self._moving = (stamp, commanded)
+        return commanded
 
     def _envelope_for(self, scan: LaserScan) -> StoppingEnvelope:
         """The envelope with this sensor's scan period: the larger of what the scan says
