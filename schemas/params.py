@@ -133,6 +133,7 @@ class PerceptionParams(Params):
     front_width: float = param(car.CAR_WIDTH_M, 0.05, 2.0, "m", "corridor width in which the front wall is measured")
     side_window: float = param(1.2, 0.1, 1.57, "rad", "half-width of the angular window around +-90 deg that selects the side wall")
     door_gap: float = param(1.2, 0.0, 5.0, "m", "scene: a gap in the followed wall up to this wide is a doorway (driven past), wider is the wall's end")
+    jog_depth: float = param(0.4, 0.0, 2.0, "m", "scene: a wall across the followed one that reaches in less than this from its line is a step in the wall (a jog), followed past, not a corner to turn at")
     scene_persist_scans: int = param(4, 1, 20, "scans", "scene: a corner, wall end or doorway is acted on once seen this many scans running ...")
     scene_persist_distance: float = param(0.25, 0.0, 2.0, "m", "scene: ... or once the car has closed this far on it (at speed, fewer scans; 0 = scans only)")
     scene_coast_scans: int = param(2, 0, 10, "scans", "scene: an event missing for up to this many scans keeps its count (one dropped scan restarts nothing)")

@@ -113,6 +113,8 @@ class Result:
     settled_max_error: float
     stops: int
     time: float
+    max_heading: float = 0.0
+    """Largest |yaw - start yaw| after the settling time (rad): how far the car swung off its course."""
 
     @property
     def score(self) -> float:
@@ -125,7 +127,7 @@ def run(case: Case, controller: str, speed: float, d: float = 0.6, settle: float
     cp = ControllerParams(controller=controller, side=case.side, desired_distance=d, speed=speed, **gains)
     path = ControlPath(PerceptionParams(method=perception or PERCEPTION), cp, SafetyParams(), MuxParams())
     dt = 1.0 / sim.lidar.rate_hz
-    errors, settled, stops, reached, travelled = [], [], 0, False, 0.0
+    errors, settled, stops, reached, travelled, heading = [], [], 0, False, 0.0, 0.0
     duration = case.route / max(speed, 0.1) + 6.0
     while sim.time < duration and not sim.collided:
         out = path.answer(sim.scan())
@@ -135,6 +137,8 @@ def run(case: Case, controller: str, speed: float, d: float = 0.6, settle: float
             errors.append(abs(err))
             if sim.time >= settle:
                 settled.append(abs(err))
+        if sim.time >= settle:
+            heading = max(heading, abs(math.remainder(sim.state.yaw - case.start.yaw, 2 * math.pi)))
         before = sim.laser_position()
         sim.advance(out.speed, out.steering_angle, dt)
         travelled += math.dist(before, sim.laser_position())
@@ -146,7 +150,7 @@ def run(case: Case, controller: str, speed: float, d: float = 0.6, settle: float
             break
     return Result(
         case.name, controller, speed, sim.collided, reached or (case.goal is None and case.distance is None),
-        float(np.mean(errors)) if errors else math.inf, float(max(settled)) if settled else math.inf, stops, sim.time,
+        float(np.mean(errors)) if errors else math.inf, float(max(settled)) if settled else math.inf, stops, sim.time, heading,
     )
 
 
@@ -193,6 +197,27 @@ def _pocket_map(width: float, depth: float, angle_deg: float = 90.0) -> Occupanc
 def _mirrored(g: OccupancyMap) -> OccupancyMap:
     """``g`` mirrored across y = 0 (a feature in the north wall moves to the south wall)."""
     return OccupancyMap(g.name, RES, (g.origin[0], -g.origin[1] - g.blocked.shape[0] * RES, 0.0), g.blocked[::-1].copy())
+
+
+def _jog_map(depth: float) -> OccupancyMap:
+    """A straight corridor whose north wall steps ``depth`` in toward the car at x = 6 m and runs on."""
+    grid = corridor_map("straight", [((0.0, 0.0), (14.0, 0.0))])
+    x0, y0 = grid.origin[0], grid.origin[1]
+    blocked = grid.blocked.copy()
+    blocked[int((WIDTH / 2 - depth - y0) / RES):, int((6.0 - x0) / RES):] = True
+    return OccupancyMap("jog", RES, grid.origin, blocked)
+
+
+def jog_cases(side: str) -> list[Case]:
+    """Steps of 0.3 m (shallower than a corner) and 0.5 m in the followed wall; the goal is on the
+    line ``d`` from the wall beyond the step."""
+    s = 1.0 if side == "left" else -1.0
+    out = []
+    for depth in (0.3, 0.5):
+        g = _jog_map(depth)
+        out.append(Case(f"jog{depth:g}", g if side == "left" else _mirrored(g), Pose(x=1.0, y=s * (WIDTH / 2 - 0.6), yaw=0.0),
+                        side, 12.0, goal=(12.5, s * (WIDTH / 2 - depth - 0.6))))
+    return out
 
 
 def pocket_cases(side: str) -> list[Case]:
@@ -255,7 +280,7 @@ SIDES = ("left", "right")
 
 
 def _case(side: str, name: str) -> Case:
-    return next(c for c in cases(side) + edge_cases(side) + pocket_cases(side) if c.name == name)
+    return next(c for c in cases(side) + edge_cases(side) + pocket_cases(side) + jog_cases(side) if c.name == name)
 
 
 def _check(r: Result, mean: float = 0.25, peak: float = 0.7) -> None:
@@ -310,6 +335,18 @@ def test_a_dead_end_bay_in_the_followed_wall_is_driven_past(name: str, side: str
     to the far wall, and picks up its wall again beyond. Turning in (as round a corner) ends in
     front of the bay's back wall, held by safety."""
     _check(run(_case(side, name), CONTROLLER, speed), mean=0.15, peak=1.0)
+
+
+@pytest.mark.parametrize("side", SIDES)
+@pytest.mark.parametrize("speed", (1.0, 2.0, 3.0))
+@pytest.mark.parametrize("name", ["jog0.3", "jog0.5"])
+def test_a_step_in_the_followed_wall_is_a_lane_change_not_a_corner(name: str, side: str, speed: float) -> None:
+    """The wall steps in toward the car and runs on: the car moves over to its new line at a
+    shallow angle. Taken for a concave corner, the step's face would swing the car round toward
+    the far wall (45 degrees and more on the Stata basement's 0.7 m jog)."""
+    r = run(_case(side, name), CONTROLLER, speed)
+    _check(r, mean=0.2, peak=0.7)
+    assert r.max_heading < math.radians(30.0), r
 
 
 @pytest.mark.parametrize("side", SIDES)

@@ -43,6 +43,9 @@ ARC_SPEED = 2.0
 the same distance at any speed, so a faster car needs a gentler arc (at 3 m/s, 1.5x)."""
 TURN_MARGIN_M = 0.15
 """Room (m) left beside the car's half width along a turn toward the followed side."""
+PASS_HYSTERESIS_M = 0.1
+"""Once driving on past an opening, the turn into it needs this much more room (m): a clearance
+near the bound does not flip the plan scan to scan."""
 HOLD_S = 0.3
 """A followed wall missing for up to this long (scan clock) keeps the last steering."""
 BEHIND_M = 3.0
@@ -67,6 +70,47 @@ def seek_target(walls: Walls, side: str) -> int | None:
         if best is None or key < best:
             best = key
     return None if best is None else best[2]
+
+
+JOG_MAX_M = 1.5
+"""A wall ahead no longer than this (m) from which a wall parallel to the followed one runs on is
+the face of a step in the wall (a jog): the car moves over to the new wall's line, it does not
+turn a corner onto the face's line."""
+JOG_SLOPE = 0.4
+"""Lateral metres per metre travelled while moving over at a jog (about 22 degrees)."""
+
+
+def _jog(walls: Walls, followed: int, front: int, side: str, d: float, corner: Vec) -> tuple[list[Vec], str, tuple[float, float]] | None:
+    """The path across a step in the followed wall toward the car, or None when ``front`` is a
+    real wall ahead. A step: a wall ahead at most JOG_MAX_M long from whose far end a wall parallel
+    to the followed one runs on (within 15 degrees, starting within 0.4 m of it), or, with that wall
+    not seen, whose far end stays beside the car's line (less than ``d`` in from the wall's).
+    The path runs along the old wall's offset line, then over to the new wall's, reaching it at the step."""
+    s, t = walls.segments[followed], walls.segments[front]
+    if t.length() > JOG_MAX_M:
+        return None
+    u, n = wg.travel(s, side), wg.normal(s)
+    far = max(wg.endpoints(t), key=lambda q: wg.distance(q, corner))
+    resumes = any(
+        i not in (followed, front) and wg.usable(w) and abs(wg.angle_between(u, wg.travel(w, side))) <= math.radians(15.0)
+        and wg.distance(wg.rear_end(w, side), far) <= 0.4 for i, w in enumerate(walls.segments))
+    depth = s.r - wg.dot(far, n)
+    if not resumes and depth >= d:
+        return None
+    # The new wall's line: parallel to the old one through the face's far end (the short piece
+    # seen of the new wall says little about its direction; the old wall's is well measured).
+    foot, foot2, u2 = wg.scale(s.r - d, n), wg.scale(s.r - depth - d, n), u
+    shift = abs(wg.dot(wg.sub(foot2, foot), n))
+    if abs(wg.dot(foot2, n)) <= abs(wg.dot(foot, n)):
+        # The car is already nearer the new wall's line than the old one's (it starts beside the
+        # step, or is moving over): that line is the path.
+        return [wg.along(foot2, -BEHIND_M, u2), wg.along(foot2, AHEAD_M, u2)], "jog", (math.inf, math.inf)
+    at = wg.dot(corner, u)
+    p1 = wg.along(foot, at - wg.dot(foot, u) - max(0.5, shift / JOG_SLOPE), u)
+    p2 = wg.along(foot2, at - wg.dot(foot2, u2), u2)
+    poly = [wg.along(foot, -BEHIND_M, u), p1, p2, wg.along(p2, AHEAD_M, u2)]
+    lengths = cumulative_lengths(poly)
+    return poly, "jog", (lengths[1], lengths[2])
 
 
 def cumulative_lengths(poly: list[Vec]) -> list[float]:
@@ -98,6 +142,9 @@ def build_path(walls: Walls, scene: WallScene, p: ControllerParams) -> tuple[lis
     pivot, u_out, mode = None, None, "follow"
     if corner is not None and 0 <= corner.other < len(walls.segments) and (not wall_ends or wg.dot((corner.x, corner.y), u) <= wg.dot(end, u) + 1.0):
         t = walls.segments[corner.other]
+        jog = _jog(walls, scene.segment, corner.other, side, d, (corner.x, corner.y))
+        if jog is not None:
+            return jog
         pivot = wg.intersect(n, s.r - d, wg.normal(t), t.r - d)
         u_out, mode = wg.travel(t, side), "concave"
     elif wall_ends and end_event.kind == "doorway":
@@ -206,6 +253,8 @@ class PursuitController:
     def reset(self) -> None:
         self._last: tuple[float, float] | None = None
         """(stamp, steering) of the last cycle that had a wall on the followed side."""
+        self._passing = False
+        """The last cycle drove on past an opening: a turn toward it now needs PASS_HYSTERESIS_M more room."""
 
     def update(self, walls: Walls, p: ControllerParams) -> tuple[DriveCommand, ControllerState]:
         scene = scene_of(walls, p.side)
@@ -232,17 +281,20 @@ class PursuitController:
         rear = (-car.LIDAR_X_OFFSET_M, 0.0)
         s_rear, _, _ = project(poly, rear)
         beyond = (max(arc_end - s_rear, lookahead) if math.isfinite(arc_end) else lookahead) + p.turn_room
-        if p.turn_room > 0 and _turns_toward(poly, p.side, s_rear, beyond):
+        toward = p.turn_room > 0 and _turns_toward(poly, p.side, s_rear, beyond)
+        passing, self._passing = self._passing and toward, False
+        if toward:
             # A path heading toward the followed side goes into whatever the wall's end opens
             # onto: a corridor, or a niche, a pocket, a cluttered room. Take it only where the
             # car fits along the turn and ``turn_room`` beyond it; else drive on past the opening,
             # parallel to the wall across the way.
             room = 0.5 * car.CAR_WIDTH_M + TURN_MARGIN_M
-            if clearance(poly, walls, max(0.0, s_rear), beyond) < room:
+            if clearance(poly, walls, max(0.0, s_rear), beyond) < room + (PASS_HYSTERESIS_M if passing else 0.0):
                 straight = _straight_on(walls, p.side)
                 if clearance(straight, walls, BEHIND_M, lookahead + p.turn_room) >= room:
                     poly, mode, (arc_start, arc_end) = straight, "pass", (math.inf, math.inf)
                     s_rear, _, _ = project(poly, rear)
+                    self._passing = True
         in_turn = s_rear + lookahead >= arc_start and s_rear <= arc_end
         if in_turn and p.pursuit_corner_lookahead > 0:
             lookahead = min(lookahead, p.pursuit_corner_lookahead)

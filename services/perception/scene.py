@@ -79,10 +79,12 @@ class Concave:
     """Signed turning angle from the followed wall's travel direction to the front wall's (rad)."""
 
 
-def concave_corner(walls: Walls, followed: int, side: str, tolerance: float = 0.6, end_tolerance: float = 1.0) -> Concave | None:
+def concave_corner(walls: Walls, followed: int, side: str, tolerance: float = 0.6, end_tolerance: float = 1.0,
+                   min_depth: float = 0.0) -> Concave | None:
     """The nearest wall ahead that meets the followed wall in a concave corner.
 
-    A candidate turns away from the followed side by 20..170 degrees, and the lines' meeting point
+    A candidate turns away from the followed side by 20..170 degrees, reaches at least ``min_depth``
+    in from the followed wall's line toward the car (less is a step in the wall), and the lines' meeting point
     lies ahead of the car, within ``end_tolerance`` of the followed wall's *forward* end (perception
     often stops a wall short of an acute corner) and within ``tolerance`` of the candidate segment (so a far wall that only its infinite line would reach is not a corner, nor
     is the jamb of a door the car has just passed, which meets the wall at its rear end).
@@ -106,6 +108,8 @@ def concave_corner(walls: Walls, followed: int, side: str, tolerance: float = 0.
         far = max(endpoints(t), key=lambda q: distance(q, c))
         if dot(far, n_s) > s.r - 0.1:
             continue  # it runs from the wall line away from the car: a door jamb, not a wall ahead
+        if s.r - dot(far, n_s) < min_depth:
+            continue  # it reaches in less than min_depth from the wall's line: a step (jog) in the wall, not a wall ahead
         if best is None or dot(c, u_s) < dot(best.corner, u_s):
             best = Concave(front=i, corner=c, turn=turn)
     return best
@@ -197,7 +201,7 @@ def evidence(walls: Walls, side: str, followed: int, params: PerceptionParams,
         best = None
         u = travel(s, side)
         for i in pieces(walls, followed):
-            c = concave_corner(walls, i, side)
+            c = concave_corner(walls, i, side, min_depth=params.jog_depth)
             if c is not None and c.front not in pieces(walls, followed) and (best is None or dot(c.corner, u) < dot(best.corner, u)):
                 best = c
         if best is not None:
