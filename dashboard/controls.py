@@ -49,7 +49,7 @@ LABELS = {
     "arc_radius": "Arc radius", "arc_kp": "Arc Kp", "arc_kd": "Arc Kd",
     "pursuit_lookahead": "Look-ahead", "pursuit_lookahead_time": "Look-ahead per speed", "pursuit_lookahead_max": "Look-ahead max",
     "pursuit_corner_lookahead": "Corner look-ahead", "pursuit_angle_kp": "Heading Kp", "door_gap": "Doorway gap", "jog_depth": "Wall step depth",
-    "convex_range": "Convex corner range", "turn_room": "Room to turn into", "corner_speed": "Corner speed", "max_steering": "Steering limit",
+    "convex_range": "Convex corner range", "turn_room": "Room to turn into", "avoid_shift": "Sidestep clutter by", "step_slope": "Wall step slope", "corner_speed": "Corner speed", "max_steering": "Steering limit",
     "wheelbase": "Wheelbase", "corner_turn": "Hard turn at corners", "walls_timeout": "No-walls timeout",
     # perception
     "method": "Method", "scale_to_sensor": "Scale counts to sensor", "downsample_n": "Keep every n-th beam",

@@ -166,6 +166,8 @@ class ControllerParams(Params):
     pursuit_corner_lookahead: float = param(1.0, 0.0, 5.0, "m", "pursuit: look-ahead ceiling while a corner arc is within reach (0 = none); keeps fast turns on the arc", used_by=('pursuit',))
     pursuit_angle_kp: float = param(0.0, 0.0, 5.0, "rad/rad", "pursuit: extra steering on the heading error to the path", used_by=('pursuit',))
     convex_range: float = param(3.0, 0.5, 10.0, "m", "pursuit: a followed-wall end nearer than this is a convex corner to turn around", used_by=('pursuit',))
+    step_slope: float = param(0.4, 0.0, 1.0, "m/m", "pursuit: a step in the followed wall toward the car is crossed by moving over to the new line at this many metres per metre travelled (0.4: about 22 degrees; 0 = turn at the step as at a corner)", used_by=('pursuit',))
+    avoid_shift: float = param(0.6, 0.0, 1.5, "m", "pursuit: clutter standing in the path within the look-ahead moves the path away from the wall by up to this much, in 0.15 m steps (0 = never; safety stops the car either way)", used_by=('pursuit',))
     turn_room: float = param(2.0, 0.0, 10.0, "m", "pursuit: a turn toward the followed side (round a wall's end, or onto a wall turned that way) is taken only if the car fits along it and this far beyond; else it drives on straight past the opening (0 = always turn)", used_by=('pursuit',))
     corner_speed: float = param(0.0, 0.0, car.MAX_SPEED_MPS, "m/s", "pursuit: speed limit while turning (0 = no limit)", used_by=('pursuit',))
     max_steering: float = param(car.MAX_STEERING_RAD, 0.05, 0.6, "rad", "steering limit")
@@ -181,7 +183,7 @@ LAW_PARAMS: dict[str, tuple[str, ...]] = {
     "corner_cut": ("arc_radius", "arc_kp", "arc_kd", "mode_threshold", "distance_kp", "distance_kd", "distance_ki",
                    "angle_kp", "angle_kd", "angle_ki", "integral_limit"),
     "pursuit": ("pursuit_lookahead", "pursuit_lookahead_time", "pursuit_lookahead_max", "pursuit_corner_lookahead",
-                "pursuit_angle_kp", "convex_range", "corner_speed", "turn_room"),
+                "pursuit_angle_kp", "convex_range", "corner_speed", "turn_room", "avoid_shift", "step_slope"),
 }
 """The ControllerParams fields each control law (``ControllerParams.controller``) reads besides the
 ones every law shares (``LAW_SHARED``): its gains and shape, what ``wallfollow tune --law`` searches.

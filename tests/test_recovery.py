@@ -287,13 +287,23 @@ def test_lockstep_waits_for_the_recovery_state_and_its_command_when_active():
     assert gate.complete(1, need) is not None
 
 
+TURNS_IN = {"controller": {"turn_room": 0.0, "avoid_shift": 0.0, "step_slope": 0.0}, "perception": {"jog_depth": 0.0}}
+"""Pursuit without what keeps it out of pockets today (the room check before turning toward the
+wall, the sidestep round clutter, the lane change at a step): the law these scenarios were built
+on, which turns into their holds. What these tests test is recovery from a hold, not the law."""
+
+
+def _overrides(**recovery) -> dict:
+    return {**TURNS_IN, **({"recovery": recovery} if recovery else {})}
+
+
 def test_an_estop_during_backing_stops_the_car_in_the_control_path():
     scenario = load(SCENARIOS_DIR / "recovery" / "bin_pocket.yaml")
     from sim_bridge.scenarios import sim_params
     from sim_bridge.simulator import make_simulator
     from schemas.scenario import scenario_params
 
-    path = ControlPath.from_overrides(scenario_params(scenario, None, clock="lockstep"))
+    path = ControlPath.from_overrides(scenario_params(scenario, TURNS_IN, clock="lockstep"))
     sim = make_simulator(sim_params(scenario))
     pressed = None
     for _ in range(int(40 / DT)):
@@ -315,7 +325,7 @@ def test_an_estop_during_backing_stops_the_car_in_the_control_path():
 
 def _run(name: str, **recovery):
     scenario = load(SCENARIOS_DIR / "recovery" / f"{name}.yaml")
-    run = run_in_process(scenario, extra_overrides={"recovery": recovery} if recovery else None)
+    run = run_in_process(scenario, extra_overrides=_overrides(**recovery))
     return scenario, run
 
 
@@ -537,7 +547,7 @@ def test_in_real_time_a_dead_recovery_service_does_not_disturb_the_driving_car(s
 
 def _demo(name: str, **recovery):
     scenario = load(SCENARIOS_DIR / "demo" / f"{name}.yaml")
-    return scenario, run_in_process(scenario, extra_overrides={"recovery": recovery} if recovery else None)
+    return scenario, run_in_process(scenario, extra_overrides=_overrides(**recovery))
 
 
 def test_a_car_that_keeps_turning_into_the_same_hold_is_sent_on_past_it():

@@ -28,7 +28,10 @@ from __future__ import annotations
 import bisect
 import math
 
+import numpy as np
+
 from schemas import car
+from schemas.envelope import ENVELOPE
 from schemas.messages import ControllerState, DriveCommand, Walls, WallScene
 from schemas.params import ControllerParams
 from services import wall_geometry as wg
@@ -76,16 +79,15 @@ JOG_MAX_M = 1.5
 """A wall ahead no longer than this (m) from which a wall parallel to the followed one runs on is
 the face of a step in the wall (a jog): the car moves over to the new wall's line, it does not
 turn a corner onto the face's line."""
-JOG_SLOPE = 0.4
-"""Lateral metres per metre travelled while moving over at a jog (about 22 degrees)."""
 
 
-def _jog(walls: Walls, followed: int, front: int, side: str, d: float, corner: Vec) -> tuple[list[Vec], str, tuple[float, float]] | None:
+def _jog(walls: Walls, followed: int, front: int, side: str, d: float, corner: Vec, slope: float) -> tuple[list[Vec], str, tuple[float, float]] | None:
     """The path across a step in the followed wall toward the car, or None when ``front`` is a
     real wall ahead. A step: a wall ahead at most JOG_MAX_M long from whose far end a wall parallel
     to the followed one runs on (within 15 degrees, starting within 0.4 m of it), or, with that wall
     not seen, whose far end stays beside the car's line (less than ``d`` in from the wall's).
-    The path runs along the old wall's offset line, then over to the new wall's, reaching it at the step."""
+    The path runs along the old wall's offset line, then over to the new wall's at ``slope``
+    lateral metres per metre (ControllerParams.step_slope), reaching it at the step."""
     s, t = walls.segments[followed], walls.segments[front]
     if t.length() > JOG_MAX_M:
         return None
@@ -106,7 +108,7 @@ def _jog(walls: Walls, followed: int, front: int, side: str, d: float, corner: V
         # step, or is moving over): that line is the path.
         return [wg.along(foot2, -BEHIND_M, u2), wg.along(foot2, AHEAD_M, u2)], "jog", (math.inf, math.inf)
     at = wg.dot(corner, u)
-    p1 = wg.along(foot, at - wg.dot(foot, u) - max(0.5, shift / JOG_SLOPE), u)
+    p1 = wg.along(foot, at - wg.dot(foot, u) - max(0.5, shift / slope), u)
     p2 = wg.along(foot2, at - wg.dot(foot2, u2), u2)
     poly = [wg.along(foot, -BEHIND_M, u), p1, p2, wg.along(p2, AHEAD_M, u2)]
     lengths = cumulative_lengths(poly)
@@ -142,7 +144,7 @@ def build_path(walls: Walls, scene: WallScene, p: ControllerParams) -> tuple[lis
     pivot, u_out, mode = None, None, "follow"
     if corner is not None and 0 <= corner.other < len(walls.segments) and (not wall_ends or wg.dot((corner.x, corner.y), u) <= wg.dot(end, u) + 1.0):
         t = walls.segments[corner.other]
-        jog = _jog(walls, scene.segment, corner.other, side, d, (corner.x, corner.y))
+        jog = _jog(walls, scene.segment, corner.other, side, d, (corner.x, corner.y), p.step_slope) if p.step_slope > 0 else None
         if jog is not None:
             return jog
         pivot = wg.intersect(n, s.r - d, wg.normal(t), t.r - d)
@@ -168,18 +170,30 @@ def build_path(walls: Walls, scene: WallScene, p: ControllerParams) -> tuple[lis
 
 def clearance(poly: list[Vec], walls: Walls, s_from: float, length: float, step: float = 0.1) -> float:
     """Smallest distance (m) from the path between arc lengths ``s_from`` and ``s_from + length``
-    to any segment of the scan, clutter included: how much room the car has along it."""
+    (sampled every ``step``) to any segment of the scan, clutter included: how much room the car
+    has along it."""
+    return float(clearances(poly, walls, s_from, length, step).min())
+
+
+def clearances(poly: list[Vec], walls: Walls, s_from: float, length: float, step: float = 0.1) -> np.ndarray:
+    """Distance (m) from each path sample (every ``step`` from ``s_from``) to the nearest segment
+    of the scan. One numpy pass over samples x segments: it runs a few times per scan."""
     if not walls.segments:
-        return math.inf
-    best = math.inf
-    n = max(1, int(length / step))
-    for k in range(n + 1):
-        q = point_at(poly, s_from + k * step)
-        for seg in walls.segments:
-            d = wg.point_segment_distance(q, seg)
-            if d < best:
-                best = d
-    return best
+        return np.full(max(1, int(length / step)) + 1, math.inf)
+    cum = np.asarray(cumulative_lengths(poly))
+    pts = np.asarray(poly, dtype=float)
+    s = s_from + step * np.arange(max(1, int(length / step)) + 1)
+    k = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(cum) - 2)
+    seg_len = np.maximum(cum[k + 1] - cum[k], 1e-12)
+    t = ((s - cum[k]) / seg_len)[:, None]  # beyond the end: extrapolated along the last piece
+    q = pts[k] + t * (pts[k + 1] - pts[k])  # (samples, 2)
+    a = np.array([(g.x0, g.y0) for g in walls.segments])
+    ab = np.array([(g.x1 - g.x0, g.y1 - g.y0) for g in walls.segments])
+    l2 = np.maximum((ab * ab).sum(axis=1), 1e-12)
+    rel = q[:, None, :] - a[None, :, :]  # (samples, segments, 2)
+    u = np.clip((rel * ab[None]).sum(axis=2) / l2, 0.0, 1.0)
+    gap = rel - u[..., None] * ab[None]
+    return np.sqrt((gap * gap).sum(axis=2).min(axis=1))
 
 
 def project(poly: list[Vec], point: Vec) -> tuple[float, Vec, Vec]:
@@ -244,6 +258,43 @@ def _straight_on(walls: Walls, side: str) -> list[Vec]:
     return [wg.scale(-BEHIND_M, u), wg.scale(AHEAD_M, u)]
 
 
+CLEARANCE_STEP_M = 0.1
+"""Spacing (m) of the path samples ``clearances`` measures."""
+NUDGE_STEP_M = 0.15
+"""Lateral steps (m) tried when clutter stands in the path."""
+
+
+def _around_clutter(poly: list[Vec], walls: Walls, p: ControllerParams, s_rear: float, lookahead: float,
+                    scene: WallScene) -> tuple[list[Vec], float] | None:
+    """The path moved sideways, away from the followed wall, by the least multiple of
+    NUDGE_STEP_M (at most ``avoid_shift``) that clears what stands in it within the look-ahead
+    and a car length: (path, shift), or None when the path is clear or no shift clears it.
+
+    Real walls have things standing out of them (bins, bike racks, cabinets, a trolley): a path
+    at d_t from the wall's line runs into them, and safety would hold the car there for good. The
+    shift is re-chosen every scan, so the car comes back to its line once past. Only what is
+    seen farther than the car's stopping distance (plus a car length) is driven round: something
+    that appears nearer is for safety to stop for, not for a last-moment swerve."""
+    room = 0.5 * car.CAR_WIDTH_M + TURN_MARGIN_M
+    horizon = lookahead + car.CAR_LENGTH_M
+    start = max(0.0, s_rear)
+    gaps = clearances(poly, walls, start, horizon)
+    blocked = np.flatnonzero(gaps < room)
+    if blocked.size == 0:
+        return None
+    if blocked[0] * CLEARANCE_STEP_M < ENVELOPE.stopping_distance(p.speed) + car.CAR_LENGTH_M:
+        return None  # nearer than the car could stop: something that stepped in (a foot), safety's to stop for, not to swerve round
+    n = wg.normal(walls.segments[scene.segment]) if 0 <= scene.segment < len(walls.segments) else (0.0, 1.0 if p.side == "left" else -1.0)
+    k = 1
+    while k * NUDGE_STEP_M <= p.avoid_shift + 1e-9:
+        shift = k * NUDGE_STEP_M
+        moved = [wg.sub(q, wg.scale(shift, n)) for q in poly]
+        if clearance(moved, walls, start, horizon) >= room:
+            return moved, shift
+        k += 1
+    return None
+
+
 class PursuitController:
     name = "pursuit"
 
@@ -295,6 +346,12 @@ class PursuitController:
                     poly, mode, (arc_start, arc_end) = straight, "pass", (math.inf, math.inf)
                     s_rear, _, _ = project(poly, rear)
                     self._passing = True
+        planned = poly
+        if p.avoid_shift > 0 and mode not in ("seek",):
+            nudged = _around_clutter(poly, walls, p, s_rear, lookahead, scene)
+            if nudged is not None:
+                poly, shift = nudged
+                mode = f"{mode}+nudge"
         in_turn = s_rear + lookahead >= arc_start and s_rear <= arc_end
         if in_turn and p.pursuit_corner_lookahead > 0:
             lookahead = min(lookahead, p.pursuit_corner_lookahead)
@@ -304,6 +361,8 @@ class PursuitController:
         _, closest, tangent = project(poly, (0.0, 0.0))
         heading_error = math.atan2(tangent[1], tangent[0])
         steering = math.atan(p.wheelbase * curvature) + p.pursuit_angle_kp * heading_error
+        if planned is not poly:
+            _, closest, tangent = project(planned, (0.0, 0.0))  # the error is to the wall's line, not the nudged one
         lateral = -wg.cross(tangent, closest)  # > 0: the laser is left of the path
         distance_error = lateral if p.side == "left" else -lateral
         if not seeking:
