@@ -20,6 +20,7 @@ import collections
 import math
 from dataclasses import replace
 
+import numba
 import numpy as np
 
 from schemas import car
@@ -29,7 +30,7 @@ from schemas.scenario import EndCondition, Obstacle
 from sim_bridge.lidar import LidarProfile, PROFILES, cast_beams, cast_beams_moving
 from sim_bridge.obstacles import ObstacleField
 from sim_bridge.occupancy_map import OccupancyMap, load_map
-from sim_bridge.vehicle import IDEAL, VehicleLimits, VehicleState, clip_command, limits_for, step
+from sim_bridge.vehicle import IDEAL, VehicleLimits, VehicleState, _step_compiled, clip_command, compiled_params, limits_for, step
 
 FOOTPRINT_LENGTH_M = car.CAR_LENGTH_M
 FOOTPRINT_REAR_M = car.CAR_REAR_OVERHANG_M
@@ -49,6 +50,45 @@ _SIDE_FAN = np.radians(np.linspace(30.0, 150.0, 241))
 _SIDE_COS, _SIDE_SIN = np.cos(_SIDE_FAN), np.sin(_SIDE_FAN)
 _SIDES_COS, _SIDES_SIN = np.concatenate([_SIDE_COS, _SIDE_COS]), np.concatenate([_SIDE_SIN, -_SIDE_SIN])
 """Both fans, left then right, for one cast."""
+
+
+@numba.njit(cache=True, nogil=True)
+def _map_hit(x: float, y: float, yaw: float, m, free_clearance: float, distance, blocked, foot_x, foot_y) -> bool:
+    """The map part of ``Simulator.footprint_hit``, compiled with the same arithmetic: ``m`` is
+    origin x, y, the map yaw's cos, sin, the resolution and the footprint centre's offset."""
+    ox, oy, mc, ms, res = m[0], m[1], m[2], m[3], m[4]
+    rows, cols = blocked.shape
+    c, sn = math.cos(yaw), math.sin(yaw)
+    dx, dy = x + c * m[5] - ox, y + sn * m[5] - oy
+    col = math.floor((mc * dx + ms * dy) / res)
+    row = math.floor((-ms * dx + mc * dy) / res)
+    clearance = float(distance[row, col]) * res if 0 <= col < cols and 0 <= row < rows else 0.0
+    if clearance > free_clearance:
+        return False
+    for k in range(foot_x.size):
+        dx = x + c * foot_x[k] - sn * foot_y[k] - ox
+        dy = y + sn * foot_x[k] + c * foot_y[k] - oy
+        col = math.floor((mc * dx + ms * dy) / res)
+        row = math.floor((-ms * dx + mc * dy) / res)
+        if not (0 <= col < cols and 0 <= row < rows) or blocked[row, col]:
+            return True
+    return False
+
+
+@numba.njit(cache=True, nogil=True)
+def _free_moves(n: int, h: float, x: float, y: float, yaw: float, v: float, delta: float, r: float, beta: float, travelled: float,
+                target_v: float, target_d: float, single_track: bool, p, m, free_clearance: float, distance, blocked,
+                foot_x, foot_y) -> tuple:
+    """``Simulator._move``'s sub-step loop for a world without obstacles, compiled: ``n`` steps of
+    ``h`` s, each checked against the map; stops before the first step whose footprint hits it.
+    Returns the last free state, the distance travelled and the number of free steps."""
+    for i in range(n):
+        nx, ny, nyaw, nv, nd, nr, nb = _step_compiled(single_track, h, x, y, yaw, v, delta, r, beta, target_v, target_d, p)
+        if _map_hit(nx, ny, nyaw, m, free_clearance, distance, blocked, foot_x, foot_y):
+            return x, y, yaw, v, delta, r, beta, travelled, i
+        travelled += abs(nv) * h  # step() moves along the arc at the new speed
+        x, y, yaw, v, delta, r, beta = nx, ny, nyaw, nv, nd, nr, nb
+    return x, y, yaw, v, delta, r, beta, travelled, n
 
 
 class Simulator:
@@ -93,6 +133,9 @@ class Simulator:
         """Clearance (m, cell centre to wall-cell centre) beyond which no footprint point can be in
         a wall cell: the circumscribed radius plus a cell diagonal (half for the centre's own cell,
         half for the wall cell's extent)."""
+        self._compiled = compiled_params(limits)
+        self._map_consts = np.array([grid.origin[0], grid.origin[1], grid._cos, grid._sin, grid.resolution, self._foot_centre])
+        self._single_track = limits.model == "single_track"
         self.reset(start)
 
     def reset(self, start: Pose) -> None:
@@ -268,6 +311,19 @@ class Simulator:
         reach = min(max(abs(self.state.speed), abs(speed)), self.limits.max_speed) * dt
         n = max(1, int(math.ceil(reach / MAX_SUBSTEP_M)))
         h = dt / n
+        if not self.obstacles and (self.limits.tyres is not None or not self._single_track) and type(self).footprint_hit is Simulator.footprint_hit:
+            # no obstacle to place or test: the whole loop in one compiled call, the same arithmetic
+            st, g = self.state, self.grid
+            x, y, yaw, v, d, r, b, self.travelled, free = _free_moves(
+                n, h, float(st.x), float(st.y), float(st.yaw), float(st.speed), float(st.steering), float(st.yaw_rate),
+                float(st.slip), float(self.travelled), float(speed), float(steering), self._single_track, self._compiled,
+                self._map_consts, float(self.map_free_clearance), g.distance, g.blocked, self._foot_x, self._foot_y)
+            if free:
+                self.state = VehicleState(x=x, y=y, yaw=yaw, speed=v, steering=d, yaw_rate=r, slip=b)
+            if free < n:
+                self.collided, self.collision_with = True, "map"
+                self.state.speed = self.state.yaw_rate = self.state.slip = 0.0
+            return
         for i in range(n):
             self.obstacles.update(self.time + i * h, self.travelled)
             nxt = step(self.state, speed, steering, h, self.limits)

@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass
 
 import numba
+import numpy as np
 
 from schemas import car
 
@@ -254,6 +255,43 @@ def _single_track_steps(n: int, h: float, X: float, Y: float, yaw: float, v: flo
         if v == target_v or abs(v - target_v) < 1e-12:
             v = target_v
     return X, Y, yaw, v, delta, r, beta
+
+
+@numba.njit(cache=True, nogil=True)
+def _step_compiled(single_track: bool, dt: float, x: float, y: float, yaw: float, v: float, delta: float, r: float, beta: float,
+                   target_v: float, target_d: float, p) -> tuple:
+    """``step`` for an already clipped command, compiled (the same arithmetic in the same order, so
+    the same floats): the simulator's sub-step loop calls it without a Python call a sub-step.
+    ``p`` is ``compiled_params(limits)``; returns x, y, yaw (wrapped), speed, steering, yaw rate, slip."""
+    if single_track:
+        lr = p[8]
+        n = max(1, int(math.ceil(dt / ST_STEP_S - 1e-9)))
+        X, Y, yaw, v, delta, r, beta = _single_track_steps(n, dt / n, x + lr * math.cos(yaw), y + lr * math.sin(yaw), yaw, v, delta,
+                                                           r, beta, target_v, target_d, p[1], p[2], p[3], p[4], p[5], p[6], p[7],
+                                                           lr, p[9], p[10], p[11], p[12])
+        return X - lr * math.cos(yaw), Y - lr * math.sin(yaw), (yaw + math.pi) % (2.0 * math.pi) - math.pi, v, delta, r, beta
+    speed = _approach(v, target_v, dt, p[1], p[2])
+    ds = p[3] * dt
+    steering = min(max(target_d, delta - ds), delta + ds)
+    distance = speed * dt
+    curvature = math.tan(steering) / p[0]
+    if abs(curvature * distance) < 1e-9:
+        nx = x + distance * math.cos(yaw)
+        ny = y + distance * math.sin(yaw)
+        nyaw = yaw + curvature * distance
+    else:
+        nyaw = yaw + curvature * distance
+        nx = x + (math.sin(nyaw) - math.sin(yaw)) / curvature
+        ny = y - (math.cos(nyaw) - math.cos(yaw)) / curvature
+    return nx, ny, (nyaw + math.pi) % (2.0 * math.pi) - math.pi, speed, steering, 0.0, 0.0
+
+
+def compiled_params(limits: VehicleLimits) -> np.ndarray:
+    """The limits as ``_step_compiled`` reads them: wheelbase, max_accel, max_decel,
+    max_steering_rate, then the tyres' mu, C_Sf, C_Sr, lf, lr, h, m, I, v_switch (0 without tyres)."""
+    t = limits.tyres
+    tyres = (t.mu, t.C_Sf, t.C_Sr, t.lf, t.lr, t.h, t.m, t.I, t.v_switch) if t is not None else (0.0,) * 9
+    return np.array([limits.wheelbase, limits.max_accel, limits.max_decel, limits.max_steering_rate, *tyres], dtype=np.float64)
 
 
 def step_single_track(state: VehicleState, speed_cmd: float, steering_cmd: float, dt: float,
