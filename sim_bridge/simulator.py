@@ -24,7 +24,7 @@ import numba
 import numpy as np
 
 from schemas import car
-from schemas.messages import GroundTruth, LaserScan, Odometry, Pose
+from schemas.messages import GroundTruth, LaserScan, Odometry, Pose, stamp_problem
 from schemas.params import SimParams
 from schemas.scenario import EndCondition, Obstacle
 from sim_bridge.lidar import LidarProfile, PROFILES, cast_beams, cast_beams_moving
@@ -50,6 +50,17 @@ _SIDE_FAN = np.radians(np.linspace(30.0, 150.0, 241))
 _SIDE_COS, _SIDE_SIN = np.cos(_SIDE_FAN), np.sin(_SIDE_FAN)
 _SIDES_COS, _SIDES_SIN = np.concatenate([_SIDE_COS, _SIDE_COS]), np.concatenate([_SIDE_SIN, -_SIDE_SIN])
 """Both fans, left then right, for one cast."""
+
+
+@numba.njit(cache=True, nogil=True)
+def _range_limits(ranges, range_min: float, range_max: float) -> None:
+    """In place: readings below range_min become -inf, above range_max +inf (NaN stays)."""
+    for i in range(ranges.size):
+        r = ranges[i]
+        if r < range_min:
+            ranges[i] = -np.inf
+        elif r > range_max:
+            ranges[i] = np.inf
 
 
 @numba.njit(cache=True, nogil=True)
@@ -153,6 +164,8 @@ class Simulator:
         self._pending: collections.deque[tuple[float, float, float]] = collections.deque()
         self._active = (0.0, self.state.steering)
         self._last_scan: LaserScan | None = None
+        self._first_scan: LaserScan | None = None
+        """The first scan of the run, validated: the later ones are copies of it (``scan``)."""
         # Wheel odometry: the odom frame starts at the start pose; its own random stream, so the
         # LiDAR's noise (and every trajectory) is the same with or without it.
         self._odom_rng = np.random.default_rng([self.seed, 105])
@@ -226,8 +239,7 @@ class Simulator:
             ranges[finite] += self.rng.normal(0.0, p.noise_std, int(finite.sum()))
         if p.dropout > 0:
             ranges[self.rng.random(ranges.size) < p.dropout] = np.inf
-        ranges[ranges < p.range_min] = -np.inf  # REP 117: closer than the sensor can measure
-        ranges[ranges > p.range_max] = np.inf
+        _range_limits(ranges, p.range_min, p.range_max)  # REP 117: -inf closer than the sensor can measure, +inf beyond
         if p.burst_rate > 0:
             for _ in range(int(self.rng.poisson(p.burst_rate))):
                 start = int(self.rng.integers(p.beams))
@@ -235,12 +247,22 @@ class Simulator:
         if fault == "blind":
             ranges[:] = np.nan  # REP 117: NaN, an invalid measurement
         self.seq += 1
-        out = LaserScan(
-            stamp=self.time, seq=self.seq, frame_id="laser", angle_min=p.angle_min,
-            angle_max=p.angle_min + (p.beams - 1) * p.angle_increment, angle_increment=p.angle_increment,
-            time_increment=p.time_increment, scan_time=1.0 / p.rate_hz, range_min=p.range_min, range_max=p.range_max,
-            ranges=ranges.astype(np.float32),
-        )
+        first = self._first_scan
+        if first is None or stamp_problem(self.time):
+            out = LaserScan(
+                stamp=self.time, seq=self.seq, frame_id="laser", angle_min=p.angle_min,
+                angle_max=p.angle_min + (p.beams - 1) * p.angle_increment, angle_increment=p.angle_increment,
+                time_increment=p.time_increment, scan_time=1.0 / p.rate_hz, range_min=p.range_min, range_max=p.range_max,
+                ranges=ranges.astype(np.float32),
+            )
+            if first is None:
+                self._first_scan = out
+        else:
+            # The first scan was validated; every later one has its geometry, a stamp that
+            # stamp_problem passed, and ranges the limits above keep valid (finite readings in
+            # [range_min, range_max]): a copy with those three replaced is the scan the validating
+            # constructor would build, at a quarter of its cost.
+            out = first.model_copy(update={"stamp": self.time, "seq": self.seq, "ranges": ranges.astype(np.float32)})
         self._last_scan = out
         return out
 
