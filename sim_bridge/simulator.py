@@ -50,6 +50,11 @@ _SIDE_FAN = np.radians(np.linspace(30.0, 150.0, 241))
 _SIDE_COS, _SIDE_SIN = np.cos(_SIDE_FAN), np.sin(_SIDE_FAN)
 _SIDES_COS, _SIDES_SIN = np.concatenate([_SIDE_COS, _SIDE_COS]), np.concatenate([_SIDE_SIN, -_SIDE_SIN])
 """Both fans, left then right, for one cast."""
+SIDE_RANGE_M = 20.0
+"""The side fans' range: a wall farther away than this on one side is at inf."""
+SIDE_MARGIN_M = 0.5
+"""``side_distances`` first casts to the farther side's last distance plus this (at most
+SIDE_RANGE_M); one step moves the laser at most 0.1 m (4 m/s at 40 Hz)."""
 
 
 @numba.njit(cache=True, nogil=True)
@@ -173,6 +178,8 @@ class Simulator:
         self.odom_pose = [0.0, 0.0, 0.0]
         """Odometry's pose estimate in its odom frame: x, y (m), yaw (rad)."""
         self._odom_seq = 0
+        self._side_bound = SIDE_RANGE_M
+        """m: how far ``side_distances`` casts first (it gives the same values whatever this is)."""
         if self.footprint_hit(self.state):
             raise ValueError(f"start pose ({start.x:.2f}, {start.y:.2f}, {start.yaw:.2f}) puts the car inside {self.footprint_hit(self.state)}")
 
@@ -406,10 +413,28 @@ class Simulator:
         return float(np.min(cast_beams(self.grid, lx, ly, self.state.yaw, _SIDE_COS, sin, 20.0)))
 
     def side_distances(self) -> tuple[float, float]:
-        """(left, right) ``side_distance``, both fans in one cast (the same rays, so the same values)."""
+        """(left, right) ``side_distance``, both fans in one cast (the same rays, so the same values).
+
+        The cast first reaches only ``_side_bound`` (the farther side's last answer plus
+        SIDE_MARGIN_M), so the rays along a corridor stop there instead of marching on for 20 m. That
+        gives the same minimum whenever it is below 0.99 of the bound: a ray's march does not
+        depend on the range limit until it passes it (its distance only grows), so every ray that
+        hits within the bound returns exactly what the 20 m cast returns and the others return inf,
+        never less; the ray at the true minimum is one that hits within the bound (the 1 % keeps
+        float rounding of the limit in cells away from it). A side whose minimum is not below it is
+        cast again to SIDE_RANGE_M."""
         lx, ly = self.laser_position()
-        ranges = cast_beams(self.grid, lx, ly, self.state.yaw, _SIDES_COS, _SIDES_SIN, 20.0)
-        return float(np.min(ranges[:_SIDE_COS.size])), float(np.min(ranges[_SIDE_COS.size:]))
+        yaw, n, bound = self.state.yaw, _SIDE_COS.size, self._side_bound
+        ranges = cast_beams(self.grid, lx, ly, yaw, _SIDES_COS, _SIDES_SIN, bound)
+        left, right = float(np.min(ranges[:n])), float(np.min(ranges[n:]))
+        if bound < SIDE_RANGE_M:
+            sure = 0.99 * bound
+            if not left < sure:
+                left = float(np.min(cast_beams(self.grid, lx, ly, yaw, _SIDES_COS[:n], _SIDES_SIN[:n], SIDE_RANGE_M)))
+            if not right < sure:
+                right = float(np.min(cast_beams(self.grid, lx, ly, yaw, _SIDES_COS[n:], _SIDES_SIN[n:], SIDE_RANGE_M)))
+        self._side_bound = min(SIDE_RANGE_M, max(left, right) + SIDE_MARGIN_M)
+        return left, right
 
     def truth(self, command_age: float = 0.0, lockstep_misses: int = 0, command_source: str = "") -> GroundTruth:
         s = self.state
