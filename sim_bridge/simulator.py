@@ -30,7 +30,7 @@ from schemas.scenario import EndCondition, Obstacle
 from sim_bridge.lidar import LidarProfile, PROFILES, cast_beams, cast_beams_moving
 from sim_bridge.obstacles import ObstacleField
 from sim_bridge.occupancy_map import OccupancyMap, load_map
-from sim_bridge.vehicle import IDEAL, VehicleLimits, VehicleState, _step_compiled, clip_command, compiled_params, limits_for, step
+from sim_bridge.vehicle import IDEAL, VehicleLimits, VehicleState, clip_command, compiled_params, free_moves, limits_for, step
 
 FOOTPRINT_LENGTH_M = car.CAR_LENGTH_M
 FOOTPRINT_REAR_M = car.CAR_REAR_OVERHANG_M
@@ -66,45 +66,6 @@ def _range_limits(ranges, range_min: float, range_max: float) -> None:
             ranges[i] = -np.inf
         elif r > range_max:
             ranges[i] = np.inf
-
-
-@numba.njit(cache=True, nogil=True)
-def _map_hit(x: float, y: float, yaw: float, m, free_clearance: float, distance, blocked, foot_x, foot_y) -> bool:
-    """The map part of ``Simulator.footprint_hit``, compiled with the same arithmetic: ``m`` is
-    origin x, y, the map yaw's cos, sin, the resolution and the footprint centre's offset."""
-    ox, oy, mc, ms, res = m[0], m[1], m[2], m[3], m[4]
-    rows, cols = blocked.shape
-    c, sn = math.cos(yaw), math.sin(yaw)
-    dx, dy = x + c * m[5] - ox, y + sn * m[5] - oy
-    col = math.floor((mc * dx + ms * dy) / res)
-    row = math.floor((-ms * dx + mc * dy) / res)
-    clearance = float(distance[row, col]) * res if 0 <= col < cols and 0 <= row < rows else 0.0
-    if clearance > free_clearance:
-        return False
-    for k in range(foot_x.size):
-        dx = x + c * foot_x[k] - sn * foot_y[k] - ox
-        dy = y + sn * foot_x[k] + c * foot_y[k] - oy
-        col = math.floor((mc * dx + ms * dy) / res)
-        row = math.floor((-ms * dx + mc * dy) / res)
-        if not (0 <= col < cols and 0 <= row < rows) or blocked[row, col]:
-            return True
-    return False
-
-
-@numba.njit(cache=True, nogil=True)
-def _free_moves(n: int, h: float, x: float, y: float, yaw: float, v: float, delta: float, r: float, beta: float, travelled: float,
-                target_v: float, target_d: float, single_track: bool, p, m, free_clearance: float, distance, blocked,
-                foot_x, foot_y) -> tuple:
-    """``Simulator._move``'s sub-step loop for a world without obstacles, compiled: ``n`` steps of
-    ``h`` s, each checked against the map; stops before the first step whose footprint hits it.
-    Returns the last free state, the distance travelled and the number of free steps."""
-    for i in range(n):
-        nx, ny, nyaw, nv, nd, nr, nb = _step_compiled(single_track, h, x, y, yaw, v, delta, r, beta, target_v, target_d, p)
-        if _map_hit(nx, ny, nyaw, m, free_clearance, distance, blocked, foot_x, foot_y):
-            return x, y, yaw, v, delta, r, beta, travelled, i
-        travelled += abs(nv) * h  # step() moves along the arc at the new speed
-        x, y, yaw, v, delta, r, beta = nx, ny, nyaw, nv, nd, nr, nb
-    return x, y, yaw, v, delta, r, beta, travelled, n
 
 
 class Simulator:
@@ -343,7 +304,7 @@ class Simulator:
         if not self.obstacles and (self.limits.tyres is not None or not self._single_track) and type(self).footprint_hit is Simulator.footprint_hit:
             # no obstacle to place or test: the whole loop in one compiled call, the same arithmetic
             st, g = self.state, self.grid
-            x, y, yaw, v, d, r, b, self.travelled, free = _free_moves(
+            x, y, yaw, v, d, r, b, self.travelled, free = free_moves(
                 n, h, float(st.x), float(st.y), float(st.yaw), float(st.speed), float(st.steering), float(st.yaw_rate),
                 float(st.slip), float(self.travelled), float(speed), float(steering), self._single_track, self._compiled,
                 self._map_consts, float(self.map_free_clearance), g.distance, g.blocked, self._foot_x, self._foot_y)

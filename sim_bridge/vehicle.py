@@ -286,6 +286,49 @@ def _step_compiled(single_track: bool, dt: float, x: float, y: float, yaw: float
     return nx, ny, (nyaw + math.pi) % (2.0 * math.pi) - math.pi, speed, steering, 0.0, 0.0
 
 
+@numba.njit(cache=True, nogil=True)
+def _map_hit(x: float, y: float, yaw: float, m, free_clearance: float, distance, blocked, foot_x, foot_y) -> bool:
+    """The map part of ``Simulator.footprint_hit``, compiled with the same arithmetic: ``m`` is
+    origin x, y, the map yaw's cos, sin, the resolution and the footprint centre's offset."""
+    ox, oy, mc, ms, res = m[0], m[1], m[2], m[3], m[4]
+    rows, cols = blocked.shape
+    c, sn = math.cos(yaw), math.sin(yaw)
+    dx, dy = x + c * m[5] - ox, y + sn * m[5] - oy
+    col = math.floor((mc * dx + ms * dy) / res)
+    row = math.floor((-ms * dx + mc * dy) / res)
+    clearance = float(distance[row, col]) * res if 0 <= col < cols and 0 <= row < rows else 0.0
+    if clearance > free_clearance:
+        return False
+    for k in range(foot_x.size):
+        dx = x + c * foot_x[k] - sn * foot_y[k] - ox
+        dy = y + sn * foot_x[k] + c * foot_y[k] - oy
+        col = math.floor((mc * dx + ms * dy) / res)
+        row = math.floor((-ms * dx + mc * dy) / res)
+        if not (0 <= col < cols and 0 <= row < rows) or blocked[row, col]:
+            return True
+    return False
+
+
+@numba.njit(cache=True, nogil=True)
+def free_moves(n: int, h: float, x: float, y: float, yaw: float, v: float, delta: float, r: float, beta: float, travelled: float,
+                target_v: float, target_d: float, single_track: bool, p, m, free_clearance: float, distance, blocked,
+                foot_x, foot_y) -> tuple:
+    """``Simulator._move``'s sub-step loop for a world without obstacles, compiled: ``n`` steps of
+    ``h`` s, each checked against the map; stops before the first step whose footprint hits it.
+    Returns the last free state, the distance travelled and the number of free steps.
+
+    It lives here, with every compiled function it calls, because numba's cache (``cache=True``)
+    is invalidated only by a change to the file of the function it compiled: a loop in
+    simulator.py would go on running the cached copy of a model changed here."""
+    for i in range(n):
+        nx, ny, nyaw, nv, nd, nr, nb = _step_compiled(single_track, h, x, y, yaw, v, delta, r, beta, target_v, target_d, p)
+        if _map_hit(nx, ny, nyaw, m, free_clearance, distance, blocked, foot_x, foot_y):
+            return x, y, yaw, v, delta, r, beta, travelled, i
+        travelled += abs(nv) * h  # step() moves along the arc at the new speed
+        x, y, yaw, v, delta, r, beta = nx, ny, nyaw, nv, nd, nr, nb
+    return x, y, yaw, v, delta, r, beta, travelled, n
+
+
 def compiled_params(limits: VehicleLimits) -> np.ndarray:
     """The limits as ``_step_compiled`` reads them: wheelbase, max_accel, max_decel,
     max_steering_rate, then the tyres' mu, C_Sf, C_Sr, lf, lr, h, m, I, v_switch (0 without tyres)."""
