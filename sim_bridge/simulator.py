@@ -30,7 +30,7 @@ from schemas.scenario import EndCondition, Obstacle
 from sim_bridge.lidar import LidarProfile, PROFILES, cast_beams, cast_beams_moving
 from sim_bridge.obstacles import ObstacleField
 from sim_bridge.occupancy_map import OccupancyMap, load_map
-from sim_bridge.vehicle import IDEAL, VehicleLimits, VehicleState, clip_command, compiled_params, free_moves, limits_for, step
+from sim_bridge.vehicle import IDEAL, VehicleLimits, VehicleState, clip_command, compiled_params, free_segments, limits_for, step
 
 FOOTPRINT_LENGTH_M = car.CAR_LENGTH_M
 FOOTPRINT_REAR_M = car.CAR_REAR_OVERHANG_M
@@ -111,6 +111,8 @@ class Simulator:
         a wall cell: the circumscribed radius plus a cell diagonal (half for the centre's own cell,
         half for the wall cell's extent)."""
         self._compiled = compiled_params(limits)
+        self._segments = np.empty((4, 3))
+        """advance's (speed, steering, dt) stretches for free_segments (grown when needed)."""
         self._map_consts = np.array([grid.origin[0], grid.origin[1], grid._cos, grid._sin, grid.resolution, self._foot_centre])
         self._single_track = limits.model == "single_track"
         self.reset(start)
@@ -245,16 +247,39 @@ class Simulator:
         condition is met the car is held still.
         """
         t_end = self.time + dt
-        before = (self.state.x, self.state.y, self.state.yaw)
+        st = self.state
+        before = (st.x, st.y, st.yaw)
         speed, steering = clip_command(speed, steering, self.limits)
-        self._pending.append((self.time + self.lidar_latency + self.command_latency, speed, steering))
+        pending = self._pending
+        pending.append((self.time + self.lidar_latency + self.command_latency, speed, steering))
+        compiled = self._compiled_loop()
+        segments, k = self._segments, 0
         while self.time < t_end - 1e-12:
-            while self._pending and self._pending[0][0] <= self.time + 1e-12:
-                _, v, s = self._pending.popleft()
+            while pending and pending[0][0] <= self.time + 1e-12:
+                _, v, s = pending.popleft()
                 self._active = (v, s)
-            nxt = min(t_end, self._pending[0][0]) if self._pending else t_end
-            self._move(*self._active, nxt - self.time)
+            nxt = min(t_end, pending[0][0]) if pending else t_end
+            if compiled:  # collected, then moved in one compiled call below
+                if k == len(segments):
+                    segments = self._segments = np.concatenate([segments, segments])
+                segments[k] = (*self._active, nxt - self.time)
+                k += 1
+            else:
+                self._move(*self._active, nxt - self.time)
             self.time = nxt
+        if k:
+            g = self.grid
+            x, y, yaw, v, d, r, b, self.travelled, collided, moved = free_segments(
+                segments, k, float(self.limits.max_speed), MAX_SUBSTEP_M, float(st.x), float(st.y), float(st.yaw),
+                float(st.speed), float(st.steering), float(st.yaw_rate), float(st.slip), float(self.travelled), self.collided,
+                self.finished, self._single_track, self._compiled, self._map_consts, float(self.map_free_clearance),
+                g.distance, g.blocked, self._foot_x, self._foot_y)
+            if moved:
+                self.state = VehicleState(x=x, y=y, yaw=yaw, speed=v, steering=d, yaw_rate=r, slip=b)
+            else:  # stood still (or hit at its first sub-step): as _move, the speeds set on the same state
+                st.speed, st.yaw_rate, st.slip = v, r, b
+            if collided and not self.collided:
+                self.collided, self.collision_with = True, "map"
         self._integrate_odometry(before)
         self.obstacles.update(self.time, self.travelled)
         self._check_end()
@@ -288,6 +313,13 @@ class Simulator:
         return Odometry(stamp=self.time, seq=self._odom_seq, x=x, y=y, yaw=yaw, speed=vx * self._odom_scale,
                         lateral_speed=vy, yaw_rate=w, source="sim")
 
+    def _compiled_loop(self) -> bool:
+        """Whether ``advance`` moves the car with ``vehicle.free_segments``: in a world without
+        obstacles (nothing to place or test per sub-step), unless a subclass checks the footprint
+        its own way. The same arithmetic as ``_move``, so the same states."""
+        return (not self.obstacles and (self.limits.tyres is not None or not self._single_track)
+                and type(self).footprint_hit is Simulator.footprint_hit)
+
     def _move(self, speed: float, steering: float, dt: float) -> None:
         if dt <= 0:
             return
@@ -301,19 +333,6 @@ class Simulator:
         reach = min(max(abs(self.state.speed), abs(speed)), self.limits.max_speed) * dt
         n = max(1, int(math.ceil(reach / MAX_SUBSTEP_M)))
         h = dt / n
-        if not self.obstacles and (self.limits.tyres is not None or not self._single_track) and type(self).footprint_hit is Simulator.footprint_hit:
-            # no obstacle to place or test: the whole loop in one compiled call, the same arithmetic
-            st, g = self.state, self.grid
-            x, y, yaw, v, d, r, b, self.travelled, free = free_moves(
-                n, h, float(st.x), float(st.y), float(st.yaw), float(st.speed), float(st.steering), float(st.yaw_rate),
-                float(st.slip), float(self.travelled), float(speed), float(steering), self._single_track, self._compiled,
-                self._map_consts, float(self.map_free_clearance), g.distance, g.blocked, self._foot_x, self._foot_y)
-            if free:
-                self.state = VehicleState(x=x, y=y, yaw=yaw, speed=v, steering=d, yaw_rate=r, slip=b)
-            if free < n:
-                self.collided, self.collision_with = True, "map"
-                self.state.speed = self.state.yaw_rate = self.state.slip = 0.0
-            return
         for i in range(n):
             self.obstacles.update(self.time + i * h, self.travelled)
             nxt = step(self.state, speed, steering, h, self.limits)

@@ -329,6 +329,35 @@ def free_moves(n: int, h: float, x: float, y: float, yaw: float, v: float, delta
     return x, y, yaw, v, delta, r, beta, travelled, n
 
 
+@numba.njit(cache=True, nogil=True)
+def free_segments(segments, k: int, max_speed: float, max_substep: float, x: float, y: float, yaw: float, v: float, delta: float,
+                  r: float, beta: float, travelled: float, collided: bool, held: bool, single_track: bool, p, m,
+                  free_clearance: float, distance, blocked, foot_x, foot_y) -> tuple:
+    """``Simulator.advance``'s moves for a world without obstacles, compiled: the first ``k`` rows of
+    ``segments`` are (speed, steering, dt) of each stretch under one (clipped) command, each cut
+    into sub-steps as ``Simulator._move`` cuts it and run by ``free_moves``. A car that has collided
+    or is ``held`` (the run has ended) stands still. Returns the state, the distance travelled,
+    whether the car has collided and whether it moved."""
+    moved = False
+    for j in range(k):
+        speed, steering, dt = segments[j, 0], segments[j, 1], segments[j, 2]
+        if dt <= 0:
+            continue
+        if collided or held:
+            v = r = beta = 0.0
+            continue
+        reach = min(max(abs(v), abs(speed)), max_speed) * dt
+        n = max(1, int(math.ceil(reach / max_substep)))
+        x, y, yaw, v, delta, r, beta, travelled, free = free_moves(n, dt / n, x, y, yaw, v, delta, r, beta, travelled, speed,
+                                                                   steering, single_track, p, m, free_clearance, distance,
+                                                                   blocked, foot_x, foot_y)
+        moved = moved or free > 0
+        if free < n:
+            collided = True
+            v = r = beta = 0.0
+    return x, y, yaw, v, delta, r, beta, travelled, collided, moved
+
+
 def compiled_params(limits: VehicleLimits) -> np.ndarray:
     """The limits as ``_step_compiled`` reads them: wheelbase, max_accel, max_decel,
     max_steering_rate, then the tyres' mu, C_Sf, C_Sr, lf, lr, h, m, I, v_switch (0 without tyres)."""

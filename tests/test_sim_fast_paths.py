@@ -65,6 +65,21 @@ def test_the_compiled_sub_step_loop_moves_the_car_exactly_as_the_python_loop(wor
     assert collisions >= 2 or fast.finished  # the walls stopped the car: the hit branch ran too
 
 
+def test_many_commands_taking_effect_within_one_step_move_the_car_as_the_python_loop():
+    """Ten commands queued by short steps all take effect in the next long one: eleven stretches,
+    more than the compiled path's first buffer holds."""
+    p = SimParams(vehicle_model="single_track", vehicle_profile="f1tenth", lidar_latency=0.05)
+    fast, slow = make_simulator(p), make_simulator(p)
+    slow.__class__ = PythonLoop
+    for k in range(30):
+        for sim in (fast, slow):
+            for i in range(10):
+                sim.advance(1.0 + 0.2 * i, 0.03 * (i - 5), 0.001)
+            sim.advance(2.0, -0.1, 0.2 if k % 2 else 0.05)
+        assert fast.state == slow.state and fast.time == slow.time and fast.travelled == slow.travelled, k
+    assert len(fast._segments) > 8 and fast.travelled > 1.0
+
+
 def test_a_later_scan_is_the_message_the_validating_constructor_builds():
     sim = make_simulator(SimParams(vehicle_model="single_track", vehicle_profile="f1tenth", datasheet_noise=True))
     sim.scan()
