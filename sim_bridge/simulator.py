@@ -8,6 +8,9 @@ map's distance field proves it free: while the clearance at the footprint's cent
 circumscribed radius plus one cell diagonal, no sample point can lie in a wall cell, and one
 lookup replaces the ~200 points (the answer is the same either way) -- and against obstacles exactly; the motion is cut into sub-steps of at most ``MAX_SUBSTEP_M`` so a fast car
 cannot jump over a thin post. A collision stops the car at its last free pose and is reported.
+In a world without obstacles a step's sub-steps run in one compiled call
+(``vehicle.free_segments``: the models and the map check with the same arithmetic, so the same
+states; tests/test_sim_fast_paths.py holds them to the Python loop's).
 
 Commands are clipped to the car's limits when they arrive (``vehicle.clip_command``), before
 anything is sized from them: the number of sub-steps follows the speed the car can reach, at most
