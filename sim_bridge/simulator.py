@@ -8,6 +8,9 @@ map's distance field proves it free: while the clearance at the footprint's cent
 circumscribed radius plus one cell diagonal, no sample point can lie in a wall cell, and one
 lookup replaces the ~200 points (the answer is the same either way) -- and against obstacles exactly; the motion is cut into sub-steps of at most ``MAX_SUBSTEP_M`` so a fast car
 cannot jump over a thin post. A collision stops the car at its last free pose and is reported.
+In a world without obstacles a step's sub-steps run in one compiled call
+(``vehicle.free_segments``: the models and the map check with the same arithmetic, so the same
+states; tests/test_sim_fast_paths.py holds them to the Python loop's).
 
 Commands are clipped to the car's limits when they arrive (``vehicle.clip_command``), before
 anything is sized from them: the number of sub-steps follows the speed the car can reach, at most
@@ -20,16 +23,17 @@ import collections
 import math
 from dataclasses import replace
 
+import numba
 import numpy as np
 
 from schemas import car
-from schemas.messages import GroundTruth, LaserScan, Odometry, Pose
+from schemas.messages import GroundTruth, LaserScan, Odometry, Pose, stamp_problem
 from schemas.params import SimParams
 from schemas.scenario import EndCondition, Obstacle
 from sim_bridge.lidar import LidarProfile, PROFILES, cast_beams, cast_beams_moving
 from sim_bridge.obstacles import ObstacleField
 from sim_bridge.occupancy_map import OccupancyMap, load_map
-from sim_bridge.vehicle import IDEAL, VehicleLimits, VehicleState, clip_command, limits_for, step
+from sim_bridge.vehicle import IDEAL, VehicleLimits, VehicleState, clip_command, compiled_params, free_segments, limits_for, step
 
 FOOTPRINT_LENGTH_M = car.CAR_LENGTH_M
 FOOTPRINT_REAR_M = car.CAR_REAR_OVERHANG_M
@@ -49,6 +53,22 @@ _SIDE_FAN = np.radians(np.linspace(30.0, 150.0, 241))
 _SIDE_COS, _SIDE_SIN = np.cos(_SIDE_FAN), np.sin(_SIDE_FAN)
 _SIDES_COS, _SIDES_SIN = np.concatenate([_SIDE_COS, _SIDE_COS]), np.concatenate([_SIDE_SIN, -_SIDE_SIN])
 """Both fans, left then right, for one cast."""
+SIDE_RANGE_M = 20.0
+"""The side fans' range: a wall farther away than this on one side is at inf."""
+SIDE_MARGIN_M = 0.5
+"""``side_distances`` first casts to the farther side's last distance plus this (at most
+SIDE_RANGE_M); one step moves the laser at most 0.1 m (4 m/s at 40 Hz)."""
+
+
+@numba.njit(cache=True, nogil=True)
+def _range_limits(ranges, range_min: float, range_max: float) -> None:
+    """In place: readings below range_min become -inf, above range_max +inf (NaN stays)."""
+    for i in range(ranges.size):
+        r = ranges[i]
+        if r < range_min:
+            ranges[i] = -np.inf
+        elif r > range_max:
+            ranges[i] = np.inf
 
 
 class Simulator:
@@ -93,6 +113,11 @@ class Simulator:
         """Clearance (m, cell centre to wall-cell centre) beyond which no footprint point can be in
         a wall cell: the circumscribed radius plus a cell diagonal (half for the centre's own cell,
         half for the wall cell's extent)."""
+        self._compiled = compiled_params(limits)
+        self._segments = np.empty((4, 3))
+        """advance's (speed, steering, dt) stretches for free_segments (grown when needed)."""
+        self._map_consts = np.array([grid.origin[0], grid.origin[1], grid._cos, grid._sin, grid.resolution, self._foot_centre])
+        self._single_track = limits.model == "single_track"
         self.reset(start)
 
     def reset(self, start: Pose) -> None:
@@ -110,6 +135,8 @@ class Simulator:
         self._pending: collections.deque[tuple[float, float, float]] = collections.deque()
         self._active = (0.0, self.state.steering)
         self._last_scan: LaserScan | None = None
+        self._first_scan: LaserScan | None = None
+        """The first scan of the run, validated: the later ones are copies of it (``scan``)."""
         # Wheel odometry: the odom frame starts at the start pose; its own random stream, so the
         # LiDAR's noise (and every trajectory) is the same with or without it.
         self._odom_rng = np.random.default_rng([self.seed, 105])
@@ -117,6 +144,8 @@ class Simulator:
         self.odom_pose = [0.0, 0.0, 0.0]
         """Odometry's pose estimate in its odom frame: x, y (m), yaw (rad)."""
         self._odom_seq = 0
+        self._side_bound = SIDE_RANGE_M
+        """m: how far ``side_distances`` casts first (it gives the same values whatever this is)."""
         if self.footprint_hit(self.state):
             raise ValueError(f"start pose ({start.x:.2f}, {start.y:.2f}, {start.yaw:.2f}) puts the car inside {self.footprint_hit(self.state)}")
 
@@ -183,8 +212,7 @@ class Simulator:
             ranges[finite] += self.rng.normal(0.0, p.noise_std, int(finite.sum()))
         if p.dropout > 0:
             ranges[self.rng.random(ranges.size) < p.dropout] = np.inf
-        ranges[ranges < p.range_min] = -np.inf  # REP 117: closer than the sensor can measure
-        ranges[ranges > p.range_max] = np.inf
+        _range_limits(ranges, p.range_min, p.range_max)  # REP 117: -inf closer than the sensor can measure, +inf beyond
         if p.burst_rate > 0:
             for _ in range(int(self.rng.poisson(p.burst_rate))):
                 start = int(self.rng.integers(p.beams))
@@ -192,12 +220,22 @@ class Simulator:
         if fault == "blind":
             ranges[:] = np.nan  # REP 117: NaN, an invalid measurement
         self.seq += 1
-        out = LaserScan(
-            stamp=self.time, seq=self.seq, frame_id="laser", angle_min=p.angle_min,
-            angle_max=p.angle_min + (p.beams - 1) * p.angle_increment, angle_increment=p.angle_increment,
-            time_increment=p.time_increment, scan_time=1.0 / p.rate_hz, range_min=p.range_min, range_max=p.range_max,
-            ranges=ranges.astype(np.float32),
-        )
+        first = self._first_scan
+        if first is None or stamp_problem(self.time):
+            out = LaserScan(
+                stamp=self.time, seq=self.seq, frame_id="laser", angle_min=p.angle_min,
+                angle_max=p.angle_min + (p.beams - 1) * p.angle_increment, angle_increment=p.angle_increment,
+                time_increment=p.time_increment, scan_time=1.0 / p.rate_hz, range_min=p.range_min, range_max=p.range_max,
+                ranges=ranges.astype(np.float32),
+            )
+            if first is None:
+                self._first_scan = out
+        else:
+            # The first scan was validated; every later one has its geometry, a stamp that
+            # stamp_problem passed, and ranges the limits above keep valid (finite readings in
+            # [range_min, range_max]): a copy with those three replaced is the scan the validating
+            # constructor would build, at a quarter of its cost.
+            out = first.model_copy(update={"stamp": self.time, "seq": self.seq, "ranges": ranges.astype(np.float32)})
         self._last_scan = out
         return out
 
@@ -212,16 +250,39 @@ class Simulator:
         condition is met the car is held still.
         """
         t_end = self.time + dt
-        before = (self.state.x, self.state.y, self.state.yaw)
+        st = self.state
+        before = (st.x, st.y, st.yaw)
         speed, steering = clip_command(speed, steering, self.limits)
-        self._pending.append((self.time + self.lidar_latency + self.command_latency, speed, steering))
+        pending = self._pending
+        pending.append((self.time + self.lidar_latency + self.command_latency, speed, steering))
+        compiled = self._compiled_loop()
+        segments, k = self._segments, 0
         while self.time < t_end - 1e-12:
-            while self._pending and self._pending[0][0] <= self.time + 1e-12:
-                _, v, s = self._pending.popleft()
+            while pending and pending[0][0] <= self.time + 1e-12:
+                _, v, s = pending.popleft()
                 self._active = (v, s)
-            nxt = min(t_end, self._pending[0][0]) if self._pending else t_end
-            self._move(*self._active, nxt - self.time)
+            nxt = min(t_end, pending[0][0]) if pending else t_end
+            if compiled:  # collected, then moved in one compiled call below
+                if k == len(segments):
+                    segments = self._segments = np.concatenate([segments, segments])
+                segments[k] = (*self._active, nxt - self.time)
+                k += 1
+            else:
+                self._move(*self._active, nxt - self.time)
             self.time = nxt
+        if k:
+            g = self.grid
+            x, y, yaw, v, d, r, b, self.travelled, collided, moved = free_segments(
+                segments, k, float(self.limits.max_speed), MAX_SUBSTEP_M, float(st.x), float(st.y), float(st.yaw),
+                float(st.speed), float(st.steering), float(st.yaw_rate), float(st.slip), float(self.travelled), self.collided,
+                self.finished, self._single_track, self._compiled, self._map_consts, float(self.map_free_clearance),
+                g.distance, g.blocked, self._foot_x, self._foot_y)
+            if moved:
+                self.state = VehicleState(x=x, y=y, yaw=yaw, speed=v, steering=d, yaw_rate=r, slip=b)
+            else:  # stood still (or hit at its first sub-step): as _move, the speeds set on the same state
+                st.speed, st.yaw_rate, st.slip = v, r, b
+            if collided and not self.collided:
+                self.collided, self.collision_with = True, "map"
         self._integrate_odometry(before)
         self.obstacles.update(self.time, self.travelled)
         self._check_end()
@@ -254,6 +315,13 @@ class Simulator:
         x, y, yaw = self.odom_pose
         return Odometry(stamp=self.time, seq=self._odom_seq, x=x, y=y, yaw=yaw, speed=vx * self._odom_scale,
                         lateral_speed=vy, yaw_rate=w, source="sim")
+
+    def _compiled_loop(self) -> bool:
+        """Whether ``advance`` moves the car with ``vehicle.free_segments``: in a world without
+        obstacles (nothing to place or test per sub-step), unless a subclass checks the footprint
+        its own way. The same arithmetic as ``_move``, so the same states."""
+        return (not self.obstacles and (self.limits.tyres is not None or not self._single_track)
+                and type(self).footprint_hit is Simulator.footprint_hit)
 
     def _move(self, speed: float, steering: float, dt: float) -> None:
         if dt <= 0:
@@ -328,10 +396,28 @@ class Simulator:
         return float(np.min(cast_beams(self.grid, lx, ly, self.state.yaw, _SIDE_COS, sin, 20.0)))
 
     def side_distances(self) -> tuple[float, float]:
-        """(left, right) ``side_distance``, both fans in one cast (the same rays, so the same values)."""
+        """(left, right) ``side_distance``, both fans in one cast (the same rays, so the same values).
+
+        The cast first reaches only ``_side_bound`` (the farther side's last answer plus
+        SIDE_MARGIN_M), so the rays along a corridor stop there instead of marching on for 20 m. That
+        gives the same minimum whenever it is below 0.99 of the bound: a ray's march does not
+        depend on the range limit until it passes it (its distance only grows), so every ray that
+        hits within the bound returns exactly what the 20 m cast returns and the others return inf,
+        never less; the ray at the true minimum is one that hits within the bound (the 1 % keeps
+        float rounding of the limit in cells away from it). A side whose minimum is not below it is
+        cast again to SIDE_RANGE_M."""
         lx, ly = self.laser_position()
-        ranges = cast_beams(self.grid, lx, ly, self.state.yaw, _SIDES_COS, _SIDES_SIN, 20.0)
-        return float(np.min(ranges[:_SIDE_COS.size])), float(np.min(ranges[_SIDE_COS.size:]))
+        yaw, n, bound = self.state.yaw, _SIDE_COS.size, self._side_bound
+        ranges = cast_beams(self.grid, lx, ly, yaw, _SIDES_COS, _SIDES_SIN, bound)
+        left, right = float(np.min(ranges[:n])), float(np.min(ranges[n:]))
+        if bound < SIDE_RANGE_M:
+            sure = 0.99 * bound
+            if not left < sure:
+                left = float(np.min(cast_beams(self.grid, lx, ly, yaw, _SIDES_COS[:n], _SIDES_SIN[:n], SIDE_RANGE_M)))
+            if not right < sure:
+                right = float(np.min(cast_beams(self.grid, lx, ly, yaw, _SIDES_COS[n:], _SIDES_SIN[n:], SIDE_RANGE_M)))
+        self._side_bound = min(SIDE_RANGE_M, max(left, right) + SIDE_MARGIN_M)
+        return left, right
 
     def truth(self, command_age: float = 0.0, lockstep_misses: int = 0, command_source: str = "") -> GroundTruth:
         s = self.state

@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass
 
 import numba
+import numpy as np
 
 from schemas import car
 
@@ -254,6 +255,115 @@ def _single_track_steps(n: int, h: float, X: float, Y: float, yaw: float, v: flo
         if v == target_v or abs(v - target_v) < 1e-12:
             v = target_v
     return X, Y, yaw, v, delta, r, beta
+
+
+@numba.njit(cache=True, nogil=True)
+def _step_compiled(single_track: bool, dt: float, x: float, y: float, yaw: float, v: float, delta: float, r: float, beta: float,
+                   target_v: float, target_d: float, p) -> tuple:
+    """``step`` for an already clipped command, compiled (the same arithmetic in the same order, so
+    the same floats): the simulator's sub-step loop calls it without a Python call a sub-step.
+    ``p`` is ``compiled_params(limits)``; returns x, y, yaw (wrapped), speed, steering, yaw rate, slip."""
+    if single_track:
+        lr = p[8]
+        n = max(1, int(math.ceil(dt / ST_STEP_S - 1e-9)))
+        X, Y, yaw, v, delta, r, beta = _single_track_steps(n, dt / n, x + lr * math.cos(yaw), y + lr * math.sin(yaw), yaw, v, delta,
+                                                           r, beta, target_v, target_d, p[1], p[2], p[3], p[4], p[5], p[6], p[7],
+                                                           lr, p[9], p[10], p[11], p[12])
+        return X - lr * math.cos(yaw), Y - lr * math.sin(yaw), (yaw + math.pi) % (2.0 * math.pi) - math.pi, v, delta, r, beta
+    speed = _approach(v, target_v, dt, p[1], p[2])
+    ds = p[3] * dt
+    steering = min(max(target_d, delta - ds), delta + ds)
+    distance = speed * dt
+    curvature = math.tan(steering) / p[0]
+    if abs(curvature * distance) < 1e-9:
+        nx = x + distance * math.cos(yaw)
+        ny = y + distance * math.sin(yaw)
+        nyaw = yaw + curvature * distance
+    else:
+        nyaw = yaw + curvature * distance
+        nx = x + (math.sin(nyaw) - math.sin(yaw)) / curvature
+        ny = y - (math.cos(nyaw) - math.cos(yaw)) / curvature
+    return nx, ny, (nyaw + math.pi) % (2.0 * math.pi) - math.pi, speed, steering, 0.0, 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _map_hit(x: float, y: float, yaw: float, m, free_clearance: float, distance, blocked, foot_x, foot_y) -> bool:
+    """The map part of ``Simulator.footprint_hit``, compiled with the same arithmetic: ``m`` is
+    origin x, y, the map yaw's cos, sin, the resolution and the footprint centre's offset."""
+    ox, oy, mc, ms, res = m[0], m[1], m[2], m[3], m[4]
+    rows, cols = blocked.shape
+    c, sn = math.cos(yaw), math.sin(yaw)
+    dx, dy = x + c * m[5] - ox, y + sn * m[5] - oy
+    col = math.floor((mc * dx + ms * dy) / res)
+    row = math.floor((-ms * dx + mc * dy) / res)
+    clearance = float(distance[row, col]) * res if 0 <= col < cols and 0 <= row < rows else 0.0
+    if clearance > free_clearance:
+        return False
+    for k in range(foot_x.size):
+        dx = x + c * foot_x[k] - sn * foot_y[k] - ox
+        dy = y + sn * foot_x[k] + c * foot_y[k] - oy
+        col = math.floor((mc * dx + ms * dy) / res)
+        row = math.floor((-ms * dx + mc * dy) / res)
+        if not (0 <= col < cols and 0 <= row < rows) or blocked[row, col]:
+            return True
+    return False
+
+
+@numba.njit(cache=True, nogil=True)
+def free_moves(n: int, h: float, x: float, y: float, yaw: float, v: float, delta: float, r: float, beta: float, travelled: float,
+                target_v: float, target_d: float, single_track: bool, p, m, free_clearance: float, distance, blocked,
+                foot_x, foot_y) -> tuple:
+    """``Simulator._move``'s sub-step loop for a world without obstacles, compiled: ``n`` steps of
+    ``h`` s, each checked against the map; stops before the first step whose footprint hits it.
+    Returns the last free state, the distance travelled and the number of free steps.
+
+    It lives here, with every compiled function it calls, because numba's cache (``cache=True``)
+    is invalidated only by a change to the file of the function it compiled: a loop in
+    simulator.py would go on running the cached copy of a model changed here."""
+    for i in range(n):
+        nx, ny, nyaw, nv, nd, nr, nb = _step_compiled(single_track, h, x, y, yaw, v, delta, r, beta, target_v, target_d, p)
+        if _map_hit(nx, ny, nyaw, m, free_clearance, distance, blocked, foot_x, foot_y):
+            return x, y, yaw, v, delta, r, beta, travelled, i
+        travelled += abs(nv) * h  # step() moves along the arc at the new speed
+        x, y, yaw, v, delta, r, beta = nx, ny, nyaw, nv, nd, nr, nb
+    return x, y, yaw, v, delta, r, beta, travelled, n
+
+
+@numba.njit(cache=True, nogil=True)
+def free_segments(segments, k: int, max_speed: float, max_substep: float, x: float, y: float, yaw: float, v: float, delta: float,
+                  r: float, beta: float, travelled: float, collided: bool, held: bool, single_track: bool, p, m,
+                  free_clearance: float, distance, blocked, foot_x, foot_y) -> tuple:
+    """``Simulator.advance``'s moves for a world without obstacles, compiled: the first ``k`` rows of
+    ``segments`` are (speed, steering, dt) of each stretch under one (clipped) command, each cut
+    into sub-steps as ``Simulator._move`` cuts it and run by ``free_moves``. A car that has collided
+    or is ``held`` (the run has ended) stands still. Returns the state, the distance travelled,
+    whether the car has collided and whether it moved."""
+    moved = False
+    for j in range(k):
+        speed, steering, dt = segments[j, 0], segments[j, 1], segments[j, 2]
+        if dt <= 0:
+            continue
+        if collided or held:
+            v = r = beta = 0.0
+            continue
+        reach = min(max(abs(v), abs(speed)), max_speed) * dt
+        n = max(1, int(math.ceil(reach / max_substep)))
+        x, y, yaw, v, delta, r, beta, travelled, free = free_moves(n, dt / n, x, y, yaw, v, delta, r, beta, travelled, speed,
+                                                                   steering, single_track, p, m, free_clearance, distance,
+                                                                   blocked, foot_x, foot_y)
+        moved = moved or free > 0
+        if free < n:
+            collided = True
+            v = r = beta = 0.0
+    return x, y, yaw, v, delta, r, beta, travelled, collided, moved
+
+
+def compiled_params(limits: VehicleLimits) -> np.ndarray:
+    """The limits as ``_step_compiled`` reads them: wheelbase, max_accel, max_decel,
+    max_steering_rate, then the tyres' mu, C_Sf, C_Sr, lf, lr, h, m, I, v_switch (0 without tyres)."""
+    t = limits.tyres
+    tyres = (t.mu, t.C_Sf, t.C_Sr, t.lf, t.lr, t.h, t.m, t.I, t.v_switch) if t is not None else (0.0,) * 9
+    return np.array([limits.wheelbase, limits.max_accel, limits.max_decel, limits.max_steering_rate, *tyres], dtype=np.float64)
 
 
 def step_single_track(state: VehicleState, speed_cmd: float, steering_cmd: float, dt: float,
