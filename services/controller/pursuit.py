@@ -10,12 +10,20 @@ perception's wall scene (``Walls.scene_left/right``, services/perception/scene.p
     left turn while following the left wall) joins it, with the same arc, to the offset of the wall
     that starts at the end, or to a perpendicular one when that wall is not seen yet;
   * a doorway (the scene's end of kind doorway) is driven straight past;
+  * a step in the followed wall toward the car (a short face from which the wall runs on) is
+    crossed by moving over to the new line at ``step_slope`` (mode ``jog``), not turned at;
   * no followed wall: if it was there less than HOLD_S ago, keep the last steering (perception
     flickers at corners; a wall missing for one scan never gives full lock);
   * no followed wall for longer, but a wall nearer ahead than R_turn + d_t: the report's hard
     turn (it needs only Walls.front_distance, so it survives perception losing a corner's walls);
   * else seek the nearest wall not behind the car (on the followed side
     first) by following its offset line; nothing at all in view: drive straight (no spiralling).
+Two checks on the path's room (its distance to every segment of the scan, clutter included):
+a path heading toward the followed side (round a wall's end, along a wall turned that way) is
+taken only if the car fits along it and ``turn_room`` beyond, else the car drives on past the
+opening parallel to the wall across the way (mode ``pass``): niches, bays and cluttered side
+openings are no corners; and clutter standing in the path beyond the stopping distance moves the
+path away from the wall by up to ``avoid_shift`` (mode ``...+nudge``).
 The rear axle then pursues the point one look-ahead L = L0 + v * T (at most L_max) along that
 path: curvature 2 y / |g|^2 in the rear-axle frame. While a corner arc is within reach the
 look-ahead is capped (``pursuit_corner_lookahead``): a long look-ahead cuts the arc, which at a
@@ -350,7 +358,7 @@ class PursuitController:
         if p.avoid_shift > 0 and mode not in ("seek",):
             nudged = _around_clutter(poly, walls, p, s_rear, lookahead, scene)
             if nudged is not None:
-                poly, shift = nudged
+                poly, _ = nudged
                 mode = f"{mode}+nudge"
         in_turn = s_rear + lookahead >= arc_start and s_rear <= arc_end
         if in_turn and p.pursuit_corner_lookahead > 0:
