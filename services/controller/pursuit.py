@@ -54,6 +54,8 @@ ARC_SPEED = 2.0
 the same distance at any speed, so a faster car needs a gentler arc (at 3 m/s, 1.5x)."""
 TURN_MARGIN_M = 0.15
 """Room (m) left beside the car's half width along a turn toward the followed side."""
+ROOM_M = 0.5 * car.CAR_WIDTH_M + TURN_MARGIN_M
+"""How near (m) to the path's centre line nothing may be: the turn check's and the sidestep's bound."""
 PASS_HYSTERESIS_M = 0.1
 """Once driving on past an opening, the turn into it needs this much more room (m): a clearance
 near the bound does not flip the plan scan to scan."""
@@ -191,17 +193,16 @@ def clearances(poly: list[Vec], walls: Walls, s_from: float, length: float, step
     cum = np.asarray(cumulative_lengths(poly))
     pts = np.asarray(poly, dtype=float)
     s = s_from + step * np.arange(max(1, int(length / step)) + 1)
-    k = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(cum) - 2)
-    seg_len = np.maximum(cum[k + 1] - cum[k], 1e-12)
-    t = ((s - cum[k]) / seg_len)[:, None]  # beyond the end: extrapolated along the last piece
-    q = pts[k] + t * (pts[k + 1] - pts[k])  # (samples, 2)
-    a = np.array([(g.x0, g.y0) for g in walls.segments])
-    ab = np.array([(g.x1 - g.x0, g.y1 - g.y0) for g in walls.segments])
-    l2 = np.maximum((ab * ab).sum(axis=1), 1e-12)
-    rel = q[:, None, :] - a[None, :, :]  # (samples, segments, 2)
-    u = np.clip((rel * ab[None]).sum(axis=2) / l2, 0.0, 1.0)
-    gap = rel - u[..., None] * ab[None]
-    return np.sqrt((gap * gap).sum(axis=2).min(axis=1))
+    k = np.minimum(np.maximum(np.searchsorted(cum, s, side="right") - 1, 0), len(cum) - 2)
+    t = (s - cum[k]) / np.maximum(cum[k + 1] - cum[k], 1e-12)  # beyond the end: extrapolated along the last piece
+    qx = (pts[k, 0] + t * (pts[k + 1, 0] - pts[k, 0]))[:, None]  # samples down, segments across
+    qy = (pts[k, 1] + t * (pts[k + 1, 1] - pts[k, 1]))[:, None]
+    g = np.array([(w.x0, w.y0, w.x1 - w.x0, w.y1 - w.y0) for w in walls.segments]).T
+    ax, ay, bx, by = g[0], g[1], g[2], g[3]
+    rx, ry = qx - ax, qy - ay
+    u = np.minimum(np.maximum((rx * bx + ry * by) / np.maximum(bx * bx + by * by, 1e-12), 0.0), 1.0)
+    gx, gy = rx - u * bx, ry - u * by
+    return np.sqrt((gx * gx + gy * gy).min(axis=1))
 
 
 def project(poly: list[Vec], point: Vec) -> tuple[float, Vec, Vec]:
@@ -283,11 +284,10 @@ def _around_clutter(poly: list[Vec], walls: Walls, p: ControllerParams, s_rear: 
     shift is re-chosen every scan, so the car comes back to its line once past. Only what is
     seen farther than the car's stopping distance (plus a car length) is driven round: something
     that appears nearer is for safety to stop for, not for a last-moment swerve."""
-    room = 0.5 * car.CAR_WIDTH_M + TURN_MARGIN_M
     horizon = lookahead + car.CAR_LENGTH_M
     start = max(0.0, s_rear)
     gaps = clearances(poly, walls, start, horizon)
-    blocked = np.flatnonzero(gaps < room)
+    blocked = np.flatnonzero(gaps < ROOM_M)
     if blocked.size == 0:
         return None
     if blocked[0] * CLEARANCE_STEP_M < ENVELOPE.stopping_distance(p.speed) + car.CAR_LENGTH_M:
@@ -297,7 +297,7 @@ def _around_clutter(poly: list[Vec], walls: Walls, p: ControllerParams, s_rear: 
     while k * NUDGE_STEP_M <= p.avoid_shift + 1e-9:
         shift = k * NUDGE_STEP_M
         moved = [wg.sub(q, wg.scale(shift, n)) for q in poly]
-        if clearance(moved, walls, start, horizon) >= room:
+        if clearance(moved, walls, start, horizon) >= ROOM_M:
             return moved, shift
         k += 1
     return None
@@ -347,10 +347,9 @@ class PursuitController:
             # onto: a corridor, or a niche, a pocket, a cluttered room. Take it only where the
             # car fits along the turn and ``turn_room`` beyond it; else drive on past the opening,
             # parallel to the wall across the way.
-            room = 0.5 * car.CAR_WIDTH_M + TURN_MARGIN_M
-            if clearance(poly, walls, max(0.0, s_rear), beyond) < room + (PASS_HYSTERESIS_M if passing else 0.0):
+            if clearance(poly, walls, max(0.0, s_rear), beyond) < ROOM_M + (PASS_HYSTERESIS_M if passing else 0.0):
                 straight = _straight_on(walls, p.side)
-                if clearance(straight, walls, BEHIND_M, lookahead + p.turn_room) >= room:
+                if clearance(straight, walls, BEHIND_M, lookahead + p.turn_room) >= ROOM_M:
                     poly, mode, (arc_start, arc_end) = straight, "pass", (math.inf, math.inf)
                     s_rear, _, _ = project(poly, rear)
                     self._passing = True
