@@ -575,12 +575,13 @@ class RecoveryState(Message):
     """Stamp of the safety status (and scan) it answered, s (data clock)."""
     seq: int = 0
     """Sequence number of that scan (a count)."""
-    mode: Literal["idle", "backing", "settling", "cooldown", "gave_up"] = "idle"
+    mode: Literal["idle", "backing", "settling", "cooldown", "turning", "gave_up"] = "idle"
     """idle: watching (recording the trail); backing: reversing along the trail; settling: zero
-    speed until the car stands; cooldown: handed back to autonomy, not triggering; gave_up: no more
-    attempts until the car has driven on (safety keeps it stopped)."""
+    speed until the car stands; cooldown: handed back to autonomy, not triggering; turning: turning
+    round at full lock on ground seen free, every attempt having failed (services/recovery/turn.py);
+    gave_up: no more attempts until the car has driven on (safety keeps it stopped)."""
     active: bool = False
-    """True: a drive/recovery command answers this scan (backing or settling)."""
+    """True: a drive/recovery command answers this scan (backing, settling or turning)."""
     attempts: int = 0
     """Recoveries started since the car last made progress (a count)."""
     held: float = 0.0

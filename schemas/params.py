@@ -329,7 +329,9 @@ class RecoveryParams(Params):
     hold, so attempts from ``commit_after`` on hand back asking the controller for a different one
     (``RecoveryState.choice``), in turn: pass_corner (follow the wall past the corner it turned
     at), pass_end (drive past the wall's end, the opening, instead of turning into it), other_side
-    (follow the other wall), then none (a plain retry with a longer run-up), and so on."""
+    (follow the other wall), then none (a plain retry with a longer run-up), and so on. When
+    ``max_attempts`` have failed it turns round (``turn_around``, services/recovery/turn.py) and
+    hands back heading the way it came; only if there is no room for that does it give up."""
 
     enabled: bool = param(True, doc="false: never drive (the state still says what it would do)")
     trigger_after: float = param(1.0, 0.2, 30.0, "s", "safety has held the car at a standstill this long (scan time): back out")
@@ -348,6 +350,10 @@ class RecoveryParams(Params):
     odom_timeout: float = param(0.25, 0.05, 2.0, "s", "odometry older than this (against the scan's stamp) is stale: do not drive")
     commit_after: int = param(2, 1, 20, "", "attempt k >= this hands back with a different choice (pass_corner, pass_end, other_side, none, "
                               "in turn from this attempt) until progress_distance past the hold; 20: never")
+    turn_around: bool = param(True, doc="after max_attempts, turn round (full-lock legs on ground the LiDAR has seen free) and "
+                              "follow the wall across the way back, instead of giving up")
+    turn_clearance: float = param(0.1, 0.05, 0.5, "m", "turning round: the car's outline keeps this from anything seen, on ground seen free")
+    turn_max_legs: int = param(7, 2, 15, "legs", "turning round: no plan of more reverse/forward legs than this (else give up)")
 
 
 class SimParams(Params):

@@ -81,9 +81,10 @@ SERVICES: tuple[ServiceSpec, ...] = (
                 publishes=(DRIVE_AUTONOMY, CONTROLLER_STATE), subscribes=(WALLS, RECOVERY_STATE)),
     ServiceSpec("safety", "services.safety.service", inputs=("scan",), outputs=("safety/status", "drive/safety"),
                 publishes=(DRIVE_SAFETY, SAFETY_STATUS), subscribes=(SCAN, DRIVE_OUT)),
-    # Recovery answers every safety status; odometry (not every bridge has it) is read, not answered.
+    # Recovery answers every safety status; odometry (not every bridge has it) and the scans (the
+    # ground seen free it may turn round on) are read, not answered.
     ServiceSpec("recovery", "services.recovery.service", inputs=("safety/status",), outputs=("recovery/state",),
-                publishes=(DRIVE_RECOVERY, RECOVERY_STATE), subscribes=(SAFETY_STATUS, ODOM)),
+                publishes=(DRIVE_RECOVERY, RECOVERY_STATE), subscribes=(SAFETY_STATUS, ODOM, SCAN)),
     # The mux also follows params_state/sim_bridge (the simulator's clock), a Node-level key.
     ServiceSpec("mux", "services.mux.service", inputs=("safety/status", "drive/autonomy"), outputs=("drive/out",),
                 publishes=(DRIVE_OUT, MUX_STATUS), subscribes=(*DRIVE_INPUTS.values(), SAFETY_STATUS, RECOVERY_STATE)),

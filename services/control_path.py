@@ -6,7 +6,7 @@ is the call its service makes:
 - controller: ``Autonomy.update``, with recovery's state of the previous scan (the newest the
   controller service has when the walls arrive: recovery answers a scan after perception);
 - safety: ``SafetyCore.judge``, against the previous drive/out;
-- recovery: ``RecoveryCore.update`` on safety's status and the scan's odometry;
+- recovery: ``RecoveryCore.update`` on safety's status, the scan's odometry and the scan;
 - mux: ``answer_scan``, then the car's limits (``Limiter``), timed on the data clock.
 
 With ``wire=True`` (the default) every message also goes through the wire codec on its way, as
@@ -111,7 +111,7 @@ class ControlPath:
             if "recovery" in names:
                 if odom is not None:
                     self.odom = self._hop(odom)
-                state, command = self.recovery_core.update(self.status, self.odom, self.recovery)
+                state, command = self.recovery_core.update(self.status, self.odom, self.recovery, scan)
                 self.recovery_state = got["recovery_state"] = self._hop(state)
                 if command is not None:
                     got["recovery"] = self._hop(command)

@@ -358,7 +358,8 @@ def test_pocket_is_backed_out_of_and_the_car_follows_the_wall_on_to_the_goal():
 
 
 def test_a_dead_end_is_tried_max_attempts_times_then_given_up_without_a_collision():
-    scenario, run = _run("cart_dead_end")
+    scenario, run = _run("cart_dead_end")  # turn_around off (the scenario's recovery params)
+    assert scenario.params["recovery"]["turn_around"] is False
     assert not any(t.collision for t in run.truths)
     sources = [c.source for c in run.commands]
     starts = sum(1 for a, b in zip(sources, sources[1:]) if b == "recovery" and a != "recovery")
@@ -366,6 +367,31 @@ def test_a_dead_end_is_tried_max_attempts_times_then_given_up_without_a_collisio
     assert all(c.speed <= 0.0 for c in run.commands if c.source == "recovery")
     assert not run.final.end_reason.startswith("reached") and sources[-1] == "safety"
     assert all(abs(t.speed) < 1e-3 for t in run.truths[-40:])  # given up: held still
+
+
+def test_after_max_attempts_it_turns_round_on_seen_ground_and_follows_the_other_wall_back():
+    """cart_dead_end's world with recovery's defaults: three recoveries, then a turn round in
+    full-lock legs (reverse ones through safety's stop, forward ones judged by safety like
+    autonomy's), then autonomy follows the wall across the way back to the goal near the start."""
+    scenario, run = _run("cart_turn_round")
+    assert not any(t.collision for t in run.truths), f"hit {next(t.collision_with for t in run.truths if t.collision)}"
+    assert run.final.end_reason.startswith("reached"), run.final.end_reason
+    sources = [c.source for c in run.commands]
+    starts = [i for i, (a, b) in enumerate(zip(sources, sources[1:]), 1) if b == "recovery" and a != "recovery"]
+    assert len(starts) == RecoveryParams().max_attempts + 1  # three backings, then the turn round
+    turn_from = starts[-1]
+    turn_to = next(i for i in range(turn_from, len(sources)) if sources[i] != "recovery")
+    turning = run.commands[turn_from:turn_to]
+    assert {c.speed > 0 for c in turning} == {True, False}, "a turn round drives forward and reverse legs"
+    assert all(abs(c.speed) <= RecoveryParams().reverse_speed + 1e-9 for c in turning)
+    assert {round(abs(c.steering_angle), 2) for c in turning if c.speed != 0.0} == {round(car.MAX_STEERING_RAD, 2)}  # full lock
+    before = run.truths[turn_from].pose.yaw
+    after = run.truths[turn_to].pose.yaw
+    assert abs(math.remainder(after - before, math.tau)) >= math.radians(140.0)
+    # then autonomy alone, heading back west along the other wall
+    assert set(sources[turn_to:]) == {"autonomy"}
+    back = run.truths[turn_to:]
+    assert back[0].pose.x - run.final.pose.x > 2.5 and abs(run.final.pose.yaw) > math.radians(135.0)
 
 
 def test_across_processes_the_recovery_service_backs_out_of_a_hold(tmp_path):
@@ -387,6 +413,22 @@ def test_across_processes_the_recovery_service_backs_out_of_a_hold(tmp_path):
     backing = [t for t in run.truths[1:] if t.command_source == "recovery"]
     assert all(t.speed <= 1e-6 for t in backing) and min(t.speed for t in backing) < -0.3
     assert sources[-1] == "autonomy"  # handed back
+
+
+def test_across_processes_the_recovery_service_turns_round_on_the_scans_it_hears(tmp_path):
+    """cart_turn_round over zenoh: the recovery service matches each status with its scan and its
+    odometry, keeps the ground seen free from them, and turns the car round as in one process."""
+    from evaluation.harness import run_stack
+
+    scenario = load(SCENARIOS_DIR / "recovery" / "cart_turn_round.yaml")
+    run = run_stack(scenario, log_dir=str(tmp_path / "logs"))
+    assert run.final.lockstep_misses == 0
+    assert not any(t.collision for t in run.truths)
+    sources = [t.command_source for t in run.truths]
+    forward = [t for t in run.truths if t.command_source == "recovery" and t.speed > 0.05]
+    assert forward, "no forward leg: the car never turned round"
+    assert run.final.end_reason.startswith("reached"), run.final.end_reason
+    assert sources[-1] == "autonomy" and abs(run.final.pose.yaw) > math.radians(135.0)
 
 
 def test_in_real_time_the_mux_shell_applies_the_same_rule_and_the_safety_watchdog(tmp_path, monkeypatch):
@@ -486,8 +528,8 @@ def test_a_status_waits_for_the_odometry_of_its_scan(tmp_path, monkeypatch):
     try:
         shell = node.shell
         seen = []
-        shell.core.update = lambda status, odom, p: (seen.append((status.stamp, odom and odom.stamp)),
-                                                     (RecoveryState(stamp=status.stamp, seq=status.seq), None))[1]
+        shell.core.update = lambda status, odom, p, scan: (seen.append((status.stamp, odom and odom.stamp)),
+                                                           (RecoveryState(stamp=status.stamp, seq=status.seq), None))[1]
         shell.on_odom(Odometry(stamp=0.025, seq=1))
         shell.on_status(_status(0.025, False, seq=1))
         shell.on_status(_status(0.05, False, seq=2))  # before its odometry
@@ -504,13 +546,38 @@ def test_a_status_waits_for_the_odometry_of_its_scan(tmp_path, monkeypatch):
         node.close()
 
 
+def test_a_status_waits_for_its_scan_and_is_answered_with_it(tmp_path, monkeypatch):
+    """The ground seen free grows from the scan each status judged: a status that arrives before
+    its scan waits for it (as for its odometry), then goes out with it."""
+    from services.recovery.service import build
+    from services.runtime.zenoh_config import ZenohSettings
+    from tests.test_recovery_turn import scan_at
+
+    monkeypatch.setenv("WF_STATE_DIR", str(tmp_path))
+    node = build(ZenohSettings(connect=[], listen=[]))
+    try:
+        shell = node.shell
+        seen = []
+        shell.core.update = lambda status, odom, p, scan: (seen.append((status.stamp, scan and scan.stamp)),
+                                                           (RecoveryState(stamp=status.stamp, seq=status.seq), None))[1]
+        shell.on_odom(Odometry(stamp=0.05, seq=2))
+        shell.on_scan(scan_at([], (0.0, 0.0, 0.0), stamp=0.025))
+        shell.on_status(_status(0.025, False, seq=1))
+        shell.on_status(_status(0.05, False, seq=2))  # its odometry is in, its scan is not
+        assert seen == [(0.025, 0.025)]
+        shell.on_scan(scan_at([], (0.0, 0.0, 0.0), stamp=0.05))
+        assert seen[-1] == (0.05, 0.05)
+    finally:
+        node.close()
+
+
 def test_each_attempt_backs_out_farther_so_a_retry_is_not_the_hold_again():
     """edge/open_space_start: after seeking a wall from the middle of a room the car is held at a
     corner. Backing 1 m every time gives the wall follower the same run-up and the same hold three
     times (then recovery gives up); backing 1, 2, then 3 m gives it room to settle on the wall, and
     it gets through."""
     scenario = load(SCENARIOS_DIR / "edge" / "open_space_start.yaml")
-    same = run_in_process(scenario, extra_overrides={"recovery": {"max_back_distance": 1.0}})
+    same = run_in_process(scenario, extra_overrides={"recovery": {"max_back_distance": 1.0, "turn_around": False}})
     assert not same.final.end_reason.startswith("travelled") and same.commands[-1].source == "safety"
     run = run_in_process(scenario)
     assert not any(t.collision for t in run.truths)
@@ -558,7 +625,7 @@ def test_a_car_that_keeps_turning_into_the_same_hold_is_sent_on_past_it():
     the second attempt hands back with choice pass_corner, the controller drives on along the
     followed wall past the corner it turned at, and the car gets past the place to the goal,
     without a collision."""
-    scenario, same = _demo("stata_junction", commit_after=20)
+    scenario, same = _demo("stata_junction", commit_after=20, turn_around=False)
     assert not any(t.collision for t in same.truths)
     assert not same.final.end_reason.startswith("reached") and same.commands[-1].source == "safety"
 

@@ -3,7 +3,8 @@
 # the wall follower cannot thread (it turns along the cart's face into the right wall). Safety
 # holds it; recovery backs out (1, 2, then 3 m), autonomy drives into the same pocket again each
 # time, and after max_attempts (3) recovery gives up (at 31.9 s) and says why: the car stays held,
-# without a collision.
+# without a collision. Turning round is switched off here (recovery.turn_around: false); with it on,
+# the same world is cart_turn_round.yaml.
 name: cart_dead_end
 description: a cart leaving a gap too narrow for the wall follower; recovery tries three times, then gives up
 map: generated/straight_corridor
@@ -16,4 +17,6 @@ end:
   time_limit: 40.0
 obstacles:
   - {kind: box, name: cart, x: 8.0, y: 2.5, length: 0.6, width: 1.0}
+params:
+  recovery: {turn_around: false}
 seed: 0

@@ -57,8 +57,11 @@ from __future__ import annotations
 import math
 from collections import deque
 
-from schemas.messages import DriveCommand, Odometry, RecoveryState, SafetyStatus
+from schemas import car
+from schemas.messages import DriveCommand, LaserScan, Odometry, RecoveryState, SafetyStatus
 from schemas.params import RecoveryParams
+from services.recovery import turn
+from services.recovery.seen import SeenGround
 
 OBSTACLE_RULES = ("box", "ttc", "too_close")
 """Safety rules that mean something is in the way (SafetyStatus.rule); the others doubt the sensor."""
@@ -68,6 +71,11 @@ CHOICES = ("pass_corner", "pass_end", "other_side", "")
 SETTLE_MAX_S = 1.0
 """Longest settling, s of scan time: odometry that never reads a standstill cannot keep the car
 under recovery's zero command."""
+STEER_S = 2.0 * car.MAX_STEERING_RAD / car.MAX_STEERING_RATE_RADPS + 0.1
+"""Turning round: each leg first turns the wheels lock to lock at a standstill, s of scan time (the
+steering rate limit, plus a scan or so), so the car drives the arc that was planned."""
+LOOK_M = 0.15
+"""Turning round: a reverse leg stops when this much more of its arc is not seen free, m."""
 
 
 def _rules(status: SafetyStatus) -> set[str]:
@@ -116,6 +124,24 @@ class RecoveryCore:
         self.steering = 0.0
         self.choice = ""
         """What the controller is asked to do differently past the place of the last hold."""
+        self.seen = SeenGround()
+        """Keyframes of the last metres: the ground a turn round may sweep."""
+        self.leg: turn.Leg | None = None
+        """Turning round: the leg being driven."""
+        self.legs_done = 0
+        self.leg_moved = 0.0
+        self.steered = False
+        """Turning round: the wheels have reached the leg's lock (its STEER_S is over)."""
+        self.turn_sign = 0
+        self.turned = 0.0
+        """Turning round: heading turned so far toward ``turn_sign``, rad (odometry)."""
+        self.last_yaw: float | None = None
+        self.turned_round = False
+        """The settling now ends a turn round (attempts start afresh), not a backing out."""
+        self.clearance = 0.0
+        """Turning round: the clearance its plan keeps, m."""
+        self.turn_failed = ""
+        """Why the last turn round could not start ("" when it could)."""
 
     def reset(self) -> None:
         self.__init__()
@@ -150,13 +176,15 @@ class RecoveryCore:
     def _set(self, mode: str, stamp: float, reason: str) -> None:
         self.mode, self.mode_since, self.reason = mode, stamp, reason
 
-    def update(self, status: SafetyStatus, odom: Odometry | None, p: RecoveryParams) -> tuple[RecoveryState, DriveCommand | None]:
+    def update(self, status: SafetyStatus, odom: Odometry | None, p: RecoveryParams,
+               scan: LaserScan | None = None) -> tuple[RecoveryState, DriveCommand | None]:
         """Answer one safety status with the odometry in force.
 
         Args:
             status: safety's status for the scan (its stamp is the clock).
             odom: the latest odometry (None: none yet).
             p: the parameters.
+            scan: the scan the status judged (None: none; the ground seen free then grows no more).
 
         Returns:
             (state, command): the command (source "recovery") while backing or settling, else None."""
@@ -164,6 +192,8 @@ class RecoveryCore:
         if self.last_stamp is not None and stamp < self.last_stamp:
             self.reset()  # the clock went back (the simulator restarted its run)
         self.last_stamp = stamp
+        if scan is not None and odom is not None and scan.stamp == stamp and stamp - odom.stamp <= p.odom_timeout:
+            self.seen.add(scan, odom)
         command = self._step(status, odom, p, stamp)
         state = RecoveryState(stamp=stamp, seq=status.seq, mode=self.mode, active=command is not None, attempts=self.attempts,
                               held=0.0 if self.held_since is None else stamp - self.held_since,
@@ -174,8 +204,8 @@ class RecoveryCore:
         fresh = odom is not None and stamp - odom.stamp <= p.odom_timeout
         if not fresh:
             self.held_since, self.last_xy = None, None
-            if self.mode in ("backing", "settling"):
-                self._set("cooldown", stamp, "odometry stale: stopped backing")
+            if self.mode in ("backing", "settling", "turning"):
+                self._set("cooldown", stamp, f"odometry stale: stopped {'turning' if self.mode == 'turning' else 'backing'}")
                 return self._command(status, 0.0)
             if self.mode == "idle":
                 self.reason = "no odometry" if odom is None else f"odometry stale ({stamp - odom.stamp:.2f} s old)"
@@ -198,6 +228,16 @@ class RecoveryCore:
                 return self._command(status, 0.0)
             self.steering = pursuit_steering((odom.x, odom.y, odom.yaw), goal, p.wheelbase, p.max_steering)
             return self._command(status, -p.reverse_speed)
+        if self.mode == "turning":
+            return self._turning(status, odom, p, stamp, moved, rules)
+        if self.mode == "settling" and self.turned_round:
+            if standing or stamp - self.mode_since >= SETTLE_MAX_S:
+                self.turned_round = False
+                self.attempts, self.choice, self.progress = 0, "", 0.0
+                self.trail.clear()  # the trail lies ahead now
+                self._set("cooldown", stamp, f"{self.reason}; handed back to autonomy")
+                return None
+            return self._command(status, 0.0)
         if self.mode == "settling":
             if standing or stamp - self.mode_since >= SETTLE_MAX_S:
                 self.choice = CHOICES[(self.attempts - p.commit_after) % len(CHOICES)] if self.attempts >= p.commit_after else ""
@@ -235,12 +275,16 @@ class RecoveryCore:
             return None
         if self.attempts >= p.max_attempts:
             self.choice = ""
-            self._set("gave_up", stamp, f"still held after {self.attempts} recoveries; safety keeps the car stopped "
-                      f"until it has got {p.progress_distance:.1f} m past where it was held")
+            if p.turn_around and (command := self._start_turn(status, odom, p, stamp)) is not None:
+                return command
+            self._set("gave_up", stamp, f"still held after {self.attempts} recoveries{self._and_no_turn(p)}; safety keeps the car "
+                      f"stopped until it has got {p.progress_distance:.1f} m past where it was held")
             return None
         if trail_length(self.trail) < p.min_back:
             self.choice = ""
-            self._set("gave_up", stamp, f"no trail to back along ({trail_length(self.trail):.2f} m < {p.min_back:.2f} m)")
+            if p.turn_around and (command := self._start_turn(status, odom, p, stamp)) is not None:
+                return command
+            self._set("gave_up", stamp, f"no trail to back along ({trail_length(self.trail):.2f} m < {p.min_back:.2f} m){self._and_no_turn(p)}")
             return None
         self.attempts += 1
         self.choice = ""
@@ -255,6 +299,73 @@ class RecoveryCore:
             return self._command(status, 0.0)
         self.steering = pursuit_steering((odom.x, odom.y, odom.yaw), goal, p.wheelbase, p.max_steering)
         return self._command(status, -p.reverse_speed)
+
+    # --- turning round ---------------------------------------------------------------------
+
+    def _and_no_turn(self, p: RecoveryParams) -> str:
+        return f" and {self.turn_failed}" if p.turn_around and self.turn_failed else ""
+
+    def _start_turn(self, status: SafetyStatus, odom: Odometry, p: RecoveryParams, stamp: float) -> DriveCommand | None:
+        """Plan a turn round from where the car stands; None (and the reason) when there is no room."""
+        pose = (odom.x, odom.y, odom.yaw)
+        found = turn.best_plan(self.seen, pose, p.turn_clearance, p.turn_max_legs)
+        if found is None:
+            self.turn_failed = f"no room to turn round in {p.turn_max_legs} legs on ground seen free"
+            return None
+        legs, self.clearance = found
+        self.turn_failed = ""
+        first = legs[0]
+        self.turn_sign = 1 if first.yaw_rate_per_m > 0 else -1
+        self.turned, self.last_yaw, self.legs_done = 0.0, odom.yaw, 0
+        self._begin_leg(first, stamp)
+        self._set("turning", stamp, f"held after {self.attempts} recoveries: turning round "
+                  f"{'left' if self.turn_sign > 0 else 'right'} in {len(legs)} legs, {100 * self.clearance:.0f} cm clear")
+        self.held_since = None
+        return self._command(status, 0.0)
+
+    def _begin_leg(self, leg: turn.Leg, stamp: float) -> None:
+        self.leg, self.leg_moved, self.steered = leg, 0.0, False
+        self.steering = leg.steering
+        self.mode_since = stamp
+
+    def _turning(self, status: SafetyStatus, odom: Odometry, p: RecoveryParams, stamp: float, moved: float,
+                 rules: set[str]) -> DriveCommand | None:
+        """One status while turning round: steer at a standstill, drive the leg, plan the next."""
+        self.turned += self.turn_sign * math.remainder(odom.yaw - self.last_yaw, math.tau)
+        self.last_yaw = odom.yaw
+        if rules & set(SENSOR_RULES):
+            self._set("settling", stamp, f"scan in doubt ({status.rule}): stopped turning round")
+            return self._command(status, 0.0)
+        if self.turned >= turn.TURN_TARGET_RAD - turn.TURN_TOLERANCE_RAD:
+            self.turned_round = True
+            self._set("settling", stamp, f"turned round {math.degrees(self.turned):.0f} deg in {self.legs_done + 1} legs")
+            return self._command(status, 0.0)
+        leg = self.leg
+        if not self.steered:
+            if stamp - self.mode_since < STEER_S:
+                return self._command(status, 0.0)
+            self.steered = True
+        self.leg_moved += moved
+        pose = (odom.x, odom.y, odom.yaw)
+        left = leg.length - self.leg_moved
+        if leg.direction > 0:
+            ended = left <= 0.0 or (status.stop and bool(rules & set(OBSTACLE_RULES)))
+        else:
+            look = min(LOOK_M, left)
+            ended = left <= 0.0 or turn.leg_room(self.seen, pose, -1, leg.steering, self.clearance, look) < look - 1e-9
+        if not ended:
+            return self._command(status, leg.direction * p.reverse_speed)
+        self.legs_done += 1
+        legs = turn.plan(self.seen, pose, self.turn_sign, -leg.direction, self.clearance,
+                         p.turn_max_legs - self.legs_done, turn.TURN_TARGET_RAD - self.turned)
+        if not legs:
+            self.turned_round = False
+            self.trail.clear()
+            self._set("gave_up", stamp, f"turning round: no room for leg {self.legs_done + 1} after "
+                      f"{math.degrees(self.turned):.0f} deg; safety keeps the car stopped")
+            return None
+        self._begin_leg(legs[0], stamp)
+        return self._command(status, 0.0)
 
     def _command(self, status: SafetyStatus, speed: float) -> DriveCommand:
         return DriveCommand(stamp=status.stamp, seq=status.seq, source="recovery", speed=speed, steering_angle=self.steering)
