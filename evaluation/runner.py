@@ -53,8 +53,10 @@ class SuiteSpec:
     max_unknown_truth: float = 0.05
     """Largest share of samples whose true wall distance may be unknown (they are not scored)."""
     expect: dict[str, str] = field(default_factory=dict)
-    """Scenario name -> "stop" for runs whose right outcome is to end held by safety in front of
-    an obstacle; every other run must reach its end ("end")."""
+    """Scenario name -> "stop" for runs whose right outcome is that safety stops the car in front of
+    an obstacle it cannot pass: it never reaches its end, never collides, and safety stops it at
+    least once (then it stays held, or recovery turns it round); every other run must reach its
+    end ("end")."""
     endurance: dict[str, float] = field(default_factory=dict)
     """Long runs with no goal (``[endurance]`` in suite.toml): the time limit is the run's end, and
     the longest safety hold may last at most ``max_hold_s`` s and the car move at least
@@ -212,10 +214,11 @@ def judge(s: ScenarioScore, spec: SuiteSpec, held_by_safety: bool, finished: boo
         out.append(s.end_reason if s.end_reason.startswith("collision") else "collision")
     elif s.expect == "stop":
         if s.reached_end:
-            out.append(f"expected to end held by safety in front of the obstacle, but {s.end_reason}")
-        elif not (finished and held_by_safety):
-            out.append(f"expected to end held by safety, but it ended under {'another input' if finished else 'no end condition'}"
-                       + (f" ({s.end_reason})" if s.end_reason else ""))
+            out.append(f"expected safety to stop the car in front of the obstacle, but {s.end_reason}")
+        elif not finished:
+            out.append("expected safety to stop the car, but the run met no end condition" + (f" ({s.end_reason})" if s.end_reason else ""))
+        elif not s.safety_stops:
+            out.append(f"expected safety to stop the car in front of the obstacle, but it never stopped ({s.end_reason})")
     elif not s.reached_end and s.samples:
         why = s.end_reason or "no end condition met"
         out.append(f"held by safety: never reached its end ({why})" if held_by_safety else f"never reached its end ({why})")

@@ -193,20 +193,24 @@ def test_unknown_truth_samples_are_counted_reported_and_fail_beyond_the_suite_sh
     assert s.failures == ["truth unknown for 6/100 samples (more than 5%; they are not scored)"]
 
 
-def test_expected_stop_passes_only_when_held_by_safety_without_collision():
+def test_expected_stop_passes_only_when_safety_stopped_the_car_and_it_never_reached_its_end():
     path = SCENARIOS_DIR / "edge" / "chair_legs_in_path.yaml"
     run = ScenarioRun(path, "edge", load_scenario(path), load_suite_spec(path.parent))
     assert run.expect == "stop" and run.spec.floor == 0.90
 
-    def judged(last_source: str, end: str) -> ScenarioScore:
-        truths = [_truth(i, 0.6, command_source="autonomy") for i in range(99)]
-        truths.append(_truth(99, 0.6, command_source=last_source, finished=True, end_reason=end))
+    def judged(sources: list[str], end: str, collision: bool = False) -> ScenarioScore:
+        truths = [_truth(i, 0.6, command_source=sources[i * len(sources) // 100]) for i in range(99)]
+        truths.append(_truth(99, 0.6, command_source=sources[-1], finished=True, end_reason=end, collision=collision))
         return score_run(run, Trajectory("t", truths=truths), 1.0, 1.0, {}, np.array([t.command_source == "safety" for t in truths]))
 
-    assert judged("safety", "time limit 15.0 s").passed
-    s = judged("autonomy", "reached (15.00, 2.40)")
-    assert not s.passed and s.failures[0].startswith("expected to end held by safety in front of the obstacle")
-    assert not judged("autonomy", "time limit 15.0 s").passed
+    assert judged(["autonomy", "safety"], "time limit 15.0 s").passed  # held by safety at the end
+    # stopped by safety, then turned round by recovery and driving away: still the right outcome
+    assert judged(["autonomy", "safety", "recovery", "autonomy"], "time limit 15.0 s").passed
+    s = judged(["autonomy"], "reached (15.00, 2.40)")
+    assert not s.passed and s.failures[0].startswith("expected safety to stop the car in front of the obstacle, but reached")
+    s = judged(["autonomy"], "time limit 15.0 s")
+    assert not s.passed and "never stopped" in s.failures[0]
+    assert not judged(["autonomy", "safety"], "collision with chair", collision=True).passed
 
 
 def test_suite_files_declare_floors_and_bad_ones_are_refused(tmp_path):
