@@ -31,6 +31,7 @@ from __future__ import annotations
 import concurrent.futures
 import math
 import os
+import threading
 from dataclasses import dataclass
 
 import numba
@@ -481,6 +482,34 @@ def cast_beams_moving(
     return out
 
 
+_POOL: concurrent.futures.ThreadPoolExecutor | None = None
+_POOL_SIZE = 0
+_POOL_LOCK = threading.Lock()
+
+
+def _pool(size: int) -> concurrent.futures.ThreadPoolExecutor:
+    """``cast_batch``'s helper threads: one pool for the process, grown when a call asks for more,
+    instead of a pool started and joined on every call (~0.1-0.3 ms a call, as long as a few
+    scans). A forked child starts without it (its threads do not survive the fork)."""
+    global _POOL, _POOL_SIZE
+    with _POOL_LOCK:
+        if _POOL is None or _POOL_SIZE < size:
+            old = _POOL
+            _POOL = concurrent.futures.ThreadPoolExecutor(size, thread_name_prefix="cast_batch")
+            _POOL_SIZE = size
+            if old is not None:
+                old.shutdown(wait=False)
+        return _POOL
+
+
+def _forget_pool() -> None:
+    global _POOL, _POOL_SIZE, _POOL_LOCK
+    _POOL, _POOL_SIZE, _POOL_LOCK = None, 0, threading.Lock()
+
+
+os.register_at_fork(after_in_child=_forget_pool)
+
+
 def cast_batch(
     grid: OccupancyMap, poses: np.ndarray, cos_a: np.ndarray, sin_a: np.ndarray, max_range: float,
     circles: np.ndarray | None = None, segments: np.ndarray | None = None, threads: int | None = None,
@@ -516,8 +545,22 @@ def cast_batch(
         # eight chunks a thread, taken in turn: a thread whose core is busy with something else
         # takes fewer, instead of the whole batch waiting for its one half
         bounds = np.linspace(0, n, min(n, 8 * workers) + 1).astype(int)
-        with concurrent.futures.ThreadPoolExecutor(workers) as pool:
-            list(pool.map(run, bounds[:-1], bounds[1:]))
+        chunks = iter(zip(bounds[:-1].tolist(), bounds[1:].tolist()))
+        lock = threading.Lock()
+
+        def take() -> None:
+            while True:
+                with lock:
+                    chunk = next(chunks, None)
+                if chunk is None:
+                    return
+                run(*chunk)
+
+        # this thread is one of the workers; the others come from a pool kept for the process
+        futures = [f for f in (_pool(workers - 1).submit(take) for _ in range(workers - 1))]
+        take()
+        for f in futures:
+            f.result()
     return out
 
 

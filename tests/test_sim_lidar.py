@@ -134,3 +134,37 @@ def test_march_table_jumps_never_reach_a_blocked_cell():
         gap_c = np.maximum(np.abs(walls[:, 1] - col) - 1, 0)
         assert (table[row, col] - 2) / 4 <= np.hypot(gap_r, gap_c).min()
     assert (table >= 2).mean() > 0.5 and (table[table >= 2] - 2).max() / 4 >= 10  # real jumps were checked
+
+
+def _batch_in_child(conn):
+    from sim_bridge.lidar import cast_batch
+
+    grid = load_map("building_31")
+    a = PROFILES["ust10lx"].angles()
+    conn.send(cast_batch(grid, free_poses(grid, 6, 0.3, 4), np.cos(a), np.sin(a), 10.0, threads=2))
+    conn.close()
+
+
+def test_cast_batch_keeps_its_threads_and_still_works_in_a_forked_child():
+    """The helper threads are one pool for the process (not one per call); a child forked after
+    the parent used them (their threads are not copied) makes its own instead of waiting on them."""
+    import multiprocessing
+
+    from sim_bridge import lidar
+
+    grid = load_map("building_31")
+    a = PROFILES["ust10lx"].angles()
+    poses = free_poses(grid, 6, 0.3, 4)
+    first = lidar.cast_batch(grid, poses, np.cos(a), np.sin(a), 10.0, threads=2)
+    pool = lidar._POOL
+    assert pool is not None
+    np.testing.assert_array_equal(lidar.cast_batch(grid, poses, np.cos(a), np.sin(a), 10.0, threads=2), first)
+    assert lidar._POOL is pool
+    ctx = multiprocessing.get_context("fork")
+    here, there = ctx.Pipe()
+    child = ctx.Process(target=_batch_in_child, args=(there,))
+    child.start()
+    assert here.poll(60), "the forked child's cast_batch did not answer"
+    np.testing.assert_array_equal(here.recv(), first)
+    child.join(10)
+    assert child.exitcode == 0
