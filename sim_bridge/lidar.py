@@ -488,17 +488,17 @@ _POOL_LOCK = threading.Lock()
 
 
 def _pool(size: int) -> concurrent.futures.ThreadPoolExecutor:
-    """``cast_batch``'s helper threads: one pool for the process, grown when a call asks for more,
-    instead of a pool started and joined on every call (~0.1-0.3 ms a call, as long as a few
-    scans). A forked child starts without it (its threads do not survive the fork)."""
+    """``cast_batch``'s helper threads: one pool for the process instead of a pool started and
+    joined on every call (measured 2.7 ms against 0.2 ms for a 2-pose call on both cores, loaded
+    machine). Its threads start only as calls need them, so the cap is generous; a call asking for
+    more than the cap replaces the pool without shutting the old one, which a concurrent call may
+    still be submitting to (its idle threads end when it is collected). A forked child starts
+    without it (its threads do not survive the fork)."""
     global _POOL, _POOL_SIZE
     with _POOL_LOCK:
         if _POOL is None or _POOL_SIZE < size:
-            old = _POOL
-            _POOL = concurrent.futures.ThreadPoolExecutor(size, thread_name_prefix="cast_batch")
-            _POOL_SIZE = size
-            if old is not None:
-                old.shutdown(wait=False)
+            _POOL_SIZE = max(size, 32)
+            _POOL = concurrent.futures.ThreadPoolExecutor(_POOL_SIZE, thread_name_prefix="cast_batch")
         return _POOL
 
 
