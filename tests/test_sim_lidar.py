@@ -160,8 +160,9 @@ def test_cast_batch_keeps_its_threads_and_still_works_in_a_forked_child():
     assert pool is not None
     np.testing.assert_array_equal(lidar.cast_batch(grid, poses, np.cos(a), np.sin(a), 10.0, threads=2), first)
     assert lidar._POOL is pool
-    many = lidar.cast_batch(grid, poses, np.cos(a), np.sin(a), 10.0, threads=lidar._POOL_SIZE + 5)  # outgrows the pool
-    np.testing.assert_array_equal(many, first)
+    more = free_poses(grid, lidar._POOL_SIZE + 5, 0.3, 5)
+    many = lidar.cast_batch(grid, more, np.cos(a), np.sin(a), 10.0, threads=more.shape[0])  # outgrows the pool
+    np.testing.assert_array_equal(many, lidar.cast_batch(grid, more, np.cos(a), np.sin(a), 10.0, threads=1))
     assert lidar._POOL is not pool
     assert pool.submit(int, 7).result(timeout=10) == 7  # a concurrent call holding the old pool can still use it
     ctx = multiprocessing.get_context("fork")
