@@ -31,6 +31,7 @@ from __future__ import annotations
 import concurrent.futures
 import math
 import os
+import threading
 from dataclasses import dataclass
 
 import numba
@@ -481,6 +482,34 @@ def cast_beams_moving(
     return out
 
 
+_POOL: concurrent.futures.ThreadPoolExecutor | None = None
+_POOL_SIZE = 0
+_POOL_LOCK = threading.Lock()
+
+
+def _pool(size: int) -> concurrent.futures.ThreadPoolExecutor:
+    """``cast_batch``'s helper threads: one pool for the process instead of a pool started and
+    joined on every call (measured 2.7 ms against 0.2 ms for a 2-pose call on both cores, loaded
+    machine). Its threads start only as calls need them, so the cap is generous; a call asking for
+    more than the cap replaces the pool without shutting the old one, which a concurrent call may
+    still be submitting to (its idle threads end when it is collected). A forked child starts
+    without it (its threads do not survive the fork)."""
+    global _POOL, _POOL_SIZE
+    with _POOL_LOCK:
+        if _POOL is None or _POOL_SIZE < size:
+            _POOL_SIZE = max(size, 32)
+            _POOL = concurrent.futures.ThreadPoolExecutor(_POOL_SIZE, thread_name_prefix="cast_batch")
+        return _POOL
+
+
+def _forget_pool() -> None:
+    global _POOL, _POOL_SIZE, _POOL_LOCK
+    _POOL, _POOL_SIZE, _POOL_LOCK = None, 0, threading.Lock()
+
+
+os.register_at_fork(after_in_child=_forget_pool)
+
+
 def cast_batch(
     grid: OccupancyMap, poses: np.ndarray, cos_a: np.ndarray, sin_a: np.ndarray, max_range: float,
     circles: np.ndarray | None = None, segments: np.ndarray | None = None, threads: int | None = None,
@@ -516,8 +545,22 @@ def cast_batch(
         # eight chunks a thread, taken in turn: a thread whose core is busy with something else
         # takes fewer, instead of the whole batch waiting for its one half
         bounds = np.linspace(0, n, min(n, 8 * workers) + 1).astype(int)
-        with concurrent.futures.ThreadPoolExecutor(workers) as pool:
-            list(pool.map(run, bounds[:-1], bounds[1:]))
+        chunks = iter(zip(bounds[:-1].tolist(), bounds[1:].tolist()))
+        lock = threading.Lock()
+
+        def take() -> None:
+            while True:
+                with lock:
+                    chunk = next(chunks, None)
+                if chunk is None:
+                    return
+                run(*chunk)
+
+        # this thread is one of the workers; the others come from a pool kept for the process
+        futures = [f for f in (_pool(workers - 1).submit(take) for _ in range(workers - 1))]
+        take()
+        for f in futures:
+            f.result()
     return out
 
 
