@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import multiprocessing
+import queue
 import time
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from pathlib import Path
@@ -15,6 +16,7 @@ from evaluation.tables import compare_table, failures_list, goals, laws_table, r
 from schemas.results import FORMAT, EvalResults
 from schemas.topics import DEFAULT_CAR
 from evaluation.harness import LOCKSTEP_TIMEOUT
+from services.runtime.warm import WarmPool
 
 
 def _recorded_scans(path: Path) -> int:
@@ -53,13 +55,16 @@ def with_laws(runs: list[ScenarioRun], overrides: dict[str, dict], laws: list[st
 
 def eval_main(suites: list[str], files: list[str], in_process: bool, out: str | None, alpha: float,
               overrides: dict[str, dict], pictures: bool = True, check: bool = False, record: bool = False,
-              jobs: int = 1, laws: list[str] | None = None) -> int:
+              jobs: int = 1, laws: list[str] | None = None, fresh: bool = False) -> int:
     """Run, score and judge; with ``check``, 1 when any run failed. ``out`` gets results.json,
     results.md, trajectories/<run>.csv, logs/<run>/<service>.log (across processes), a PNG per
     run and, with ``record``, recordings/<run>.mcap. ``jobs`` runs that many scenarios at once:
     across processes each its own stack on its own port and car namespace; in-process each in its
     own worker process. Results keep the order of the runs. ``laws``: every run once per control
-    law (``with_laws``), and the table gets one column per law."""
+    law (``with_laws``), and the table gets one column per law. Across processes every job keeps
+    one warm process per service for all its runs (services/runtime/warm.py: a fresh Node each
+    run, in a process that has imported everything already); ``fresh`` starts new processes for
+    every run instead."""
     runs = collect(suites or ([] if files else ["report"]), files)
     if not runs:
         raise SystemExit("no scenarios to run")
@@ -86,6 +91,21 @@ def eval_main(suites: list[str], files: list[str], in_process: bool, out: str | 
             record_path.parent.mkdir(parents=True, exist_ok=True)
         return log_dir, record_path
 
+    warm: queue.Queue[WarmPool] = queue.Queue()
+    """One pool of warm service processes per job: a run takes one, and gives it back after."""
+    pools: list[WarmPool] = [] if in_process or fresh else [WarmPool() for _ in range(jobs)]
+    for p in pools:
+        warm.put(p)
+
+    def run_warm(*args, **kw):
+        if not pools:
+            return run_one(*args, **kw)
+        p = warm.get()
+        try:
+            return run_one(*args, pool=p, **kw)
+        finally:
+            warm.put(p)
+
     def start(pool, i: int, run: ScenarioRun):
         if in_process:
             return pool.submit(_in_process_job, run, run_overrides[i], alpha) if pool else None
@@ -93,7 +113,7 @@ def eval_main(suites: list[str], files: list[str], in_process: bool, out: str | 
         args = (run, False, run_overrides[i], alpha)
         kw = dict(log_dir=str(log_dir) if log_dir else None, record_path=str(record_path) if record_path else None,
                   lockstep_timeout=lockstep_timeout, car=DEFAULT_CAR if jobs == 1 else f"car{i}")
-        return pool.submit(run_one, *args, **kw) if pool else (args, kw)
+        return pool.submit(run_warm, *args, **kw) if pool else (args, kw)
 
     def finish(run: ScenarioRun, score, traj, stops):
         log_dir, record_path = paths(run)
@@ -118,28 +138,32 @@ def eval_main(suites: list[str], files: list[str], in_process: bool, out: str | 
     scores: list = [None] * len(runs)
     t0 = time.perf_counter()
     bar = tqdm(total=len(runs), unit="scenario", desc=f"eval ({mode}{f', {jobs} jobs' if jobs > 1 else ''})")
-    if jobs == 1:
-        for i, run in enumerate(runs):
-            bar.set_postfix_str(f"{run.suite}/{run.path.stem}")
-            if in_process:
-                result = run_one(run, True, run_overrides[i], alpha)
-            else:
-                args, kw = start(None, i, run)
-                result = run_one(*args, **kw)
-            scores[i] = finish(run, *result)
-            bar.update()
-    else:
-        if in_process:
-            pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
-        else:
-            pool = ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="eval")
-        with pool:
-            futures = {start(pool, i, run): i for i, run in enumerate(runs)}
-            for future in as_completed(futures):
-                i = futures[future]
-                scores[i] = finish(runs[i], *future.result())
-                bar.set_postfix_str(f"{runs[i].suite}/{runs[i].path.stem}")
+    try:
+        if jobs == 1:
+            for i, run in enumerate(runs):
+                bar.set_postfix_str(f"{run.suite}/{run.path.stem}")
+                if in_process:
+                    result = run_one(run, True, run_overrides[i], alpha)
+                else:
+                    args, kw = start(None, i, run)
+                    result = run_warm(*args, **kw)
+                scores[i] = finish(run, *result)
                 bar.update()
+        else:
+            if in_process:
+                pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+            else:
+                pool = ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="eval")
+            with pool:
+                futures = {start(pool, i, run): i for i, run in enumerate(runs)}
+                for future in as_completed(futures):
+                    i = futures[future]
+                    scores[i] = finish(runs[i], *future.result())
+                    bar.set_postfix_str(f"{runs[i].suite}/{runs[i].path.stem}")
+                    bar.update()
+    finally:
+        for p in pools:
+            p.close()
     bar.close()
     results = EvalResults(format=FORMAT, mode=mode, results=scores, wall_time=time.perf_counter() - t0,
                           lockstep_timeout=None if in_process else lockstep_timeout, jobs=jobs, laws=list(laws or []))

@@ -106,9 +106,13 @@ class StackRunError(RuntimeError):
 
 def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | None = None,
               log_dir: str | None = None, startup_timeout: float = 60.0, lockstep_timeout: float | None = None,
-              extra_overrides: dict[str, dict] | None = None, record_path: str | None = None, car: str = DEFAULT_CAR) -> Trajectory:
+              extra_overrides: dict[str, dict] | None = None, record_path: str | None = None, car: str = DEFAULT_CAR,
+              pool=None) -> Trajectory:
     """The scenario on the real services, each its own process, lockstep over zenoh on ``endpoint``
     (default: a free loopback port). Stops everything it started before returning.
+
+    ``pool`` (a ``services.runtime.warm.WarmPool``): run the services in its warm processes, each
+    a fresh Node for this run, and give them back at the end (the pool stays open for the next).
 
     ``lockstep_timeout`` (s) bounds the wait for each answer: default ``LOCKSTEP_TIMEOUT``, unless
     ``extra_overrides`` sets ``sim_bridge.lockstep_timeout``. ``record_path``: also record every
@@ -130,7 +134,7 @@ def run_stack(scenario: Scenario, endpoint: str | None = None, timeout: float | 
     else:
         over["sim_bridge"].setdefault("lockstep_timeout", LOCKSTEP_TIMEOUT)
     launcher = Launcher(names=list(CONTROL_PATH), endpoint=endpoint, overrides=over, quiet=True, log_dir=log_dir, car=car,
-                        ephemeral_state=True)
+                        ephemeral_state=True, pool=pool)
     truths: dict[int, GroundTruth] = {}
     done = threading.Event()
 

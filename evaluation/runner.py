@@ -269,10 +269,11 @@ def effective_params(scenario: Scenario, extra: dict[str, dict]) -> dict:
 
 def run_one(run: ScenarioRun, in_process: bool, extra: dict[str, dict], alpha: float,
             log_dir: str | None = None, record_path: str | None = None,
-            lockstep_timeout: float = LOCKSTEP_TIMEOUT, car: str = DEFAULT_CAR) -> tuple[ScenarioScore, Trajectory, np.ndarray]:
+            lockstep_timeout: float = LOCKSTEP_TIMEOUT, car: str = DEFAULT_CAR, pool=None) -> tuple[ScenarioScore, Trajectory, np.ndarray]:
     """Run one scenario; return its judged score, trajectory and, per step, whether safety was
     stopping (the ground truth names the mux input the car drove under). A run that raises
-    (timeout, crash, services not up) is scored on the ground truth it produced and fails."""
+    (timeout, crash, services not up) is scored on the ground truth it produced and fails.
+    ``pool``: across processes, the warm service processes to run it in (``run_stack``)."""
     scenario = run.scenario
     params = effective_params(scenario, extra)
     error = ""
@@ -282,7 +283,7 @@ def run_one(run: ScenarioRun, in_process: bool, extra: dict[str, dict], alpha: f
             traj = run_in_process(scenario, extra_overrides=extra)
         else:
             traj = run_stack(scenario, log_dir=log_dir, extra_overrides=extra, record_path=record_path,
-                             lockstep_timeout=lockstep_timeout, car=car)
+                             lockstep_timeout=lockstep_timeout, car=car, pool=pool)
     except StackRunError as exc:
         traj, error = exc.trajectory, str(exc)
     except Exception as exc:  # a crash of a core in-process, or of the harness: the run fails, the others go on

@@ -448,6 +448,8 @@ def main(argv: list[str] | None = None) -> int:
     ev.add_argument("--record", action="store_true", help="also record every topic of each run to OUT/recordings/<scenario>.mcap")
     ev.add_argument("--jobs", "-j", type=int, default=1, metavar="N",
                     help="run N scenarios at once (across processes: one stack each, own port and car namespace)")
+    ev.add_argument("--fresh-stacks", action="store_true",
+                    help="across processes: start new service processes for every scenario (default: each job reuses warm ones, a fresh Node per scenario)")
     ev.add_argument("--alpha", type=float, default=1.0, help="score = 1 / (1 + (alpha * l)^2) (default 1)")
     ev.add_argument("--set", action="append", help="service parameter for every scenario, e.g. controller.controller=dual_mode")
     ev.add_argument("--no-pictures", action="store_true")
@@ -482,7 +484,8 @@ def main(argv: list[str] | None = None) -> int:
         raise_on_stop_signals()  # SIGINT/SIGTERM/SIGHUP: the running scenario's services are stopped on the way out
         try:
             return eval_main(args.suite or [], args.scenario, args.in_process, args.out, args.alpha, _parse_sets(args.set),
-                             not args.no_pictures, check=args.check, record=args.record, jobs=args.jobs, laws=args.laws)
+                             not args.no_pictures, check=args.check, record=args.record, jobs=args.jobs, laws=args.laws,
+                             fresh=args.fresh_stacks)
         except Interrupted as stop:
             print(f"[eval] stopped by {stop}; the running scenario's services are stopped", file=sys.stderr, flush=True)
             return 128 + stop.signum

@@ -35,6 +35,7 @@ from schemas.messages import LaserScan, ServiceHealth
 from schemas.topics import DEFAULT_CAR, ROOT, TOPICS, alive_key, health_key
 from schemas.services import BY_NAME, SERVICES, ServiceSpec
 from services.runtime.supervision import on_signals
+from services.runtime.warm import WarmPool
 from services.runtime.zenoh_config import ZenohSettings, open_session
 
 STOP_GRACE_S = 5.0
@@ -231,6 +232,11 @@ class Launcher:
     """The services keep their state (the mux's e-stop latch) in a temporary directory removed at
     stop, not in ``$WF_STATE_DIR``: for a run that must neither inherit nor leave a latch (an
     evaluation, a benchmark on a free port that an earlier stack may have latched)."""
+    pool: "WarmPool | None" = None
+    """Take the service processes from this pool of warm workers (services/runtime/warm.py) instead
+    of starting new ones, and hand them back at :meth:`stop`: each still runs a fresh Node, from
+    the environment a new process would get. Only for the plain topology (no router, secure
+    directory or composed processes); the caller owns the pool and closes it."""
     expose: bool = False
     """Allow a stack endpoint off loopback. Without it the open topology (no login, no ACL) and
     the secured one both refuse to listen anywhere but loopback."""
@@ -241,6 +247,8 @@ class Launcher:
                              "--expose says otherwise (and without --secure anyone who reaches it can drive the car)")
         if self.join:
             self.router = True
+        if self.pool is not None and (self.router or self.secure_dir or self.compose):
+            raise SystemExit("a warm pool runs plain service processes: not with a router, --secure or --compose")
         if self.secure_dir:
             self.router = True
             scheme, _, address = self.endpoint.partition("/")
@@ -526,15 +534,22 @@ class Launcher:
         """A process's name: its services joined by "+" (one name unless composed)."""
         return "+".join(m.name for m in unit)
 
+    def _pooled(self, unit: list[Managed]) -> bool:
+        return self.pool is not None and len(unit) == 1 and unit[0].name in self.pool.names
+
     def _spawn(self, unit: list[Managed]) -> None:
         m, name = unit[0], self.unit_name(unit)
         out = None
         if self.log_dir:
             os.makedirs(self.log_dir, exist_ok=True)
             m.log = os.path.join(self.log_dir, f"{name}.log")
-            out = open(m.log, "ab")
+            if not self._pooled(unit):
+                out = open(m.log, "ab")
         with self._lock:
-            process = subprocess.Popen(m.argv, env=m.env, stdout=out, stderr=subprocess.STDOUT if out else None, start_new_session=True)
+            if self._pooled(unit):
+                process = self.pool.take(m.name, m.env, m.log)
+            else:
+                process = subprocess.Popen(m.argv, env=m.env, stdout=out, stderr=subprocess.STDOUT if out else None, start_new_session=True)
             self._ours.add(process.pid)
             for member in unit:
                 member.process, member.log = process, m.log
@@ -622,7 +637,14 @@ class Launcher:
         (the services whose launcher token goes stop too) and remove an ephemeral state directory.
         Safe to call twice."""
         self.stop_event.set()
-        procs = [u[0].process for u in reversed(self.units) if u[0].process is not None and u[0].process.poll() is None]
+        live = [u for u in reversed(self.units) if u[0].process is not None and u[0].process.poll() is None]
+        procs = [u[0].process for u in live if not self._pooled(u)]
+        if self.pool is not None:
+            pooled = [u for u in live if self._pooled(u)]
+            self.pool.release([u[0].process for u in pooled], STOP_GRACE_S)
+            for u in pooled:  # back in the pool (or killed): no longer ours, a second stop must not touch it
+                for member in u:
+                    member.process = None
         for p in procs:
             try:
                 p.send_signal(signal.SIGINT)
