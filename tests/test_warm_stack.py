@@ -66,6 +66,6 @@ def _running_pids(log_dir, k: int) -> dict[str, int]:
 def _not_warm_worker(pid: int) -> bool:
     try:
         with open(f"/proc/{pid}/cmdline", "rb") as f:
-            return b"services.runtime.warm" not in f.read()
+            return b"--warm" not in f.read()
     except OSError:
         return True

@@ -111,6 +111,10 @@ def cmd_up(args: argparse.Namespace) -> int:
 
 
 def cmd_service(args: argparse.Namespace) -> int:
+    if args.warm:  # a pooled process of `wallfollow eval`: one fresh Node per run, told by its pool
+        from services.runtime.warm import serve
+
+        serve(args.name)
     from services.runtime.supervision import die_with_launcher, hold_stop_signals
 
     hold_stop_signals()  # a stop while starting up ends it with status 0, not the signal's death
@@ -396,6 +400,7 @@ def main(argv: list[str] | None = None) -> int:
     svc = sub.add_parser("service", help="run one service (e.g. on another machine)")
     svc.add_argument("name", help="a service, or several comma-separated to compose them in this process (WF_COMPOSE_SESSION=shared|own)")
     svc.add_argument("--set", action="append", help="initial parameter, service.name=value")
+    svc.add_argument("--warm", action="store_true", help=argparse.SUPPRESS)  # a WarmPool's worker (services/runtime/warm.py)
     _zenoh_args(svc)
 
     router = sub.add_parser("router", help="run a zenoh router")

@@ -63,7 +63,7 @@ class WarmPool:
         read_fd, write_fd = os.pipe()
         env = {**os.environ, "PYTHONUNBUFFERED": "1", "WF_LAUNCHER_PID": str(os.getpid()), "WF_WARM_REPLY_FD": str(write_fd)}
         env.pop("WF_LAUNCHER_KEY", None)
-        p = subprocess.Popen([sys.executable, "-m", "services.runtime.warm", name], env=env, stdin=subprocess.PIPE,
+        p = subprocess.Popen([sys.executable, "-m", "wallfollow.cli", "service", name, "--warm"], env=env, stdin=subprocess.PIPE,
                              stdout=subprocess.DEVNULL, stderr=None, pass_fds=(write_fd,), start_new_session=True)
         os.close(write_fd)
         self._reply[p.pid] = read_fd
@@ -127,7 +127,7 @@ class WarmPool:
                 ok = line.strip() == DONE.encode()
             with self._lock:
                 if ok and p.poll() is None:
-                    self.idle.setdefault(p.args[-1], []).append(p)
+                    self.idle.setdefault(p.args[-2], []).append(p)
                     continue
             if p.poll() is None:
                 p.kill()
@@ -273,7 +273,3 @@ def serve(name: str) -> None:
         supervision.exit_if_orphaned()
         reply.write(f"{DONE}\n")
     supervision.exit_now()
-
-
-if __name__ == "__main__":
-    serve(sys.argv[1])
