@@ -293,3 +293,33 @@ def test_another_cars_keys_and_unsubscribe_stop_delivery_and_drop_what_is_pendin
     finally:
         other.close()
         node.close()
+
+
+def test_own_listening_endpoints_asked_of_the_sockets_equal_the_proc_table() -> None:
+    """Health's ``listening`` comes from the process's own sockets (cheap); /proc/net/tcp says the same."""
+    import socket
+
+    from services.runtime.zenoh_config import _table_listeners
+
+    socks = []
+    try:
+        for family, host in ((socket.AF_INET, "127.0.0.1"), (socket.AF_INET, "0.0.0.0"), (socket.AF_INET6, "::1")):
+            s = socket.socket(family, socket.SOCK_STREAM)
+            socks.append(s)
+            s.bind((host, 0))
+            s.listen()
+        unlistened = socket.socket()
+        socks.append(unlistened)
+        unlistened.bind(("127.0.0.1", 0))  # bound, not listening: not an endpoint
+        udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        socks.append(udp)
+        udp.bind(("127.0.0.1", 0))
+        own = listening_endpoints()
+        assert own == _table_listeners("self")
+        for s in socks[:3]:
+            host, port = s.getsockname()[:2]
+            assert f"tcp/{f'[{host}]' if s.family == socket.AF_INET6 else host}:{port}" in own
+        assert not any(e.endswith(f":{unlistened.getsockname()[1]}") for e in own)
+    finally:
+        for s in socks:
+            s.close()

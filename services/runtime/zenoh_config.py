@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import socket
 import threading
 import time
 from dataclasses import dataclass, field
@@ -131,10 +132,51 @@ def _proc_listeners() -> dict[int, str]:
     return out
 
 
+def _own_listeners(fds: list[str]) -> list[str]:
+    """The listening TCP sockets among this process's ``fds``, asked of each socket itself
+    (getsockname on a duplicate of the fd): a few system calls per socket, where reading
+    /proc/net/tcp walks the whole host's socket table (20-70 ms per read on the loaded 2-core
+    machine, and every Node's health did it once a second)."""
+    found: set[str] = set()
+    for fd in fds:
+        try:
+            if not os.readlink(f"/proc/self/fd/{fd}").startswith("socket:["):
+                continue
+            dup = os.dup(int(fd))
+        except (OSError, ValueError):
+            continue
+        try:
+            sock = socket.socket(fileno=dup)
+        except OSError:
+            os.close(dup)
+            continue
+        try:
+            if sock.family in (socket.AF_INET, socket.AF_INET6) and sock.type == socket.SOCK_STREAM \
+                    and sock.getsockopt(socket.SOL_SOCKET, socket.SO_ACCEPTCONN):
+                host, port = sock.getsockname()[:2]
+                found.add(f"tcp/{f'[{host}]' if sock.family == socket.AF_INET6 else host}:{port}")
+        except OSError:
+            pass
+        finally:
+            sock.close()  # the duplicate only
+    return sorted(found)
+
+
 def listening_endpoints(pid: int | str = "self") -> list[str]:
     """The TCP endpoints process ``pid`` listens on, from /proc (its socket file descriptors matched
-    against /proc/net/tcp{,6}): what it really binds, zenoh's and any other listener (the dashboard's
-    web server). Empty where /proc is not readable."""
+    against /proc/net/tcp{,6}; for this process, asked of the sockets themselves): what it really
+    binds, zenoh's and any other listener (the dashboard's web server). Empty where /proc is not
+    readable."""
+    if pid == "self" or pid == os.getpid():
+        try:
+            return _own_listeners(os.listdir("/proc/self/fd"))
+        except OSError:
+            return []
+    return _table_listeners(pid)
+
+
+def _table_listeners(pid: int | str) -> list[str]:
+    """``listening_endpoints`` from /proc/net/tcp{,6}: works for any process we may read."""
     listeners = _proc_listeners()
     found: set[str] = set()
     try:
