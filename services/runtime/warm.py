@@ -53,6 +53,8 @@ class WarmPool:
         self.idle: dict[str, list[subprocess.Popen]] = {}
         self._reply: dict[int, int] = {}
         """pid -> read end of its reply pipe."""
+        self._all: dict[int, subprocess.Popen] = {}
+        """Every worker not yet forgotten, idle or serving a run (a killed one is reaped at close)."""
         self.started = 0
         """Workers started (cold), for tests and benchmarks."""
         self.reused = 0
@@ -67,6 +69,7 @@ class WarmPool:
                              stdout=subprocess.DEVNULL, stderr=None, pass_fds=(write_fd,), start_new_session=True)
         os.close(write_fd)
         self._reply[p.pid] = read_fd
+        self._all[p.pid] = p
         self.started += 1
         return p
 
@@ -136,6 +139,7 @@ class WarmPool:
                 self._forget(p)
 
     def _forget(self, p: subprocess.Popen) -> None:
+        self._all.pop(p.pid, None)
         fd = self._reply.pop(p.pid, None)
         if fd is not None:
             os.close(fd)
@@ -146,9 +150,10 @@ class WarmPool:
                 pass
 
     def close(self, timeout: float = 5.0) -> None:
-        """End every idle worker (end of file on its stdin), SIGKILL after ``timeout`` s."""
+        """End every worker (end of file on its stdin: a worker still in a run ends it first),
+        SIGKILL after ``timeout`` s; reap the ones that died in a run."""
         with self._lock:
-            procs = [p for ps in self.idle.values() for p in ps]
+            procs = list(self._all.values())
             self.idle = {}
         for p in procs:
             try:
