@@ -282,3 +282,40 @@ def test_the_mux_shell_answers_a_lockstep_scan_once_every_per_scan_input_spoke(t
         assert health.governed == 1 and health.clamped == shell.limiter.clamped
     finally:
         node.close()
+
+
+def test_a_clear_status_for_a_later_scan_ends_safetys_held_stop_at_once(tmp_path, monkeypatch):
+    """Real time, in process: safety's stop (its watchdog's, during a pause in the scans) is held
+    by the mux only until safety's status for a later scan says clear -- then the scan's autonomy
+    command goes out with its seq, whether it came before or after that status -- not for the
+    safety input's whole timeout. A clear status that is not later than the stop (out of order,
+    or a restarted clock) leaves the stop in force."""
+    from services.mux.service import MuxShell, build
+    from services.runtime.zenoh_config import ZenohSettings
+
+    monkeypatch.setenv("WF_STATE_DIR", str(tmp_path))
+    monkeypatch.delenv("WF_PARAMS", raising=False)
+    node = build(ZenohSettings(connect=[], listen=[]))
+    try:
+        shell = node.shell
+        assert isinstance(shell, MuxShell) and not shell.lockstep
+        shell.on_safety_status(SafetyStatus(stamp=1.0, seq=40, stop=True, speed_limit=0.0))
+        shell.on_input("safety", DriveCommand(stamp=1.0, seq=0, source="safety", speed=0.0))
+        assert shell.winner == "safety"
+        # Autonomy's command for scan 41 comes before safety's clear status for it: held, then sent.
+        shell.on_input("autonomy", DriveCommand(stamp=1.025, seq=41, source="controller", speed=1.0))
+        assert shell.winner == "safety" and shell.sent.source == "safety"
+        shell.on_safety_status(SafetyStatus(stamp=1.025, seq=41, stop=False, speed_limit=4.0))
+        assert (shell.winner, shell.sent.seq) == ("autonomy", 41)
+        # A new stop; a clear status not later than it (stamp went back) leaves it in force.
+        shell.on_input("safety", DriveCommand(stamp=1.05, seq=42, source="safety", speed=0.0))
+        assert shell.winner == "safety"
+        shell.on_safety_status(SafetyStatus(stamp=0.025, seq=1, stop=False, speed_limit=4.0))
+        shell.on_input("autonomy", DriveCommand(stamp=0.025, seq=1, source="controller", speed=1.0))
+        assert shell.winner == "safety" and shell.sent.seq == 42
+        # Autonomy's command after the clear status goes out at once.
+        shell.on_safety_status(SafetyStatus(stamp=1.075, seq=43, stop=False, speed_limit=4.0))
+        shell.on_input("autonomy", DriveCommand(stamp=1.075, seq=43, source="controller", speed=1.0))
+        assert (shell.winner, shell.sent.seq) == ("autonomy", 43)
+    finally:
+        node.close()

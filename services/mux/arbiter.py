@@ -42,6 +42,15 @@ class Arbiter:
         self._last[name] = _Last(command, received)
         self._last_stamp = command.stamp  # the newest data clock (it restarts when the sim resets)
 
+    def last(self, name: str) -> DriveCommand | None:
+        """An input's latest command (None if it never spoke or was withdrawn)."""
+        held = self._last.get(name)
+        return None if held is None else held.command
+
+    def withdraw(self, name: str) -> None:
+        """Forget an input's latest command: it is no longer live (its source said it is over)."""
+        self._last.pop(name, None)
+
     def live(self, p: MuxParams, now: float) -> list[str]:
         """Configured inputs whose last command is younger than their timeout, by priority."""
         specs = sorted(p.inputs, key=lambda i: -i.priority)

@@ -196,9 +196,27 @@ class MuxShell:
     def on_safety_status(self, status: SafetyStatus) -> None:
         self.safety_at = time.monotonic()
         self.safety_status = status
+        if not self.lockstep and not status.stop:
+            self.release_safety(status)
         if self.lockstep and status.seq > 0:
             self.gate.note(status.seq, "status", status)
             self.release(status.seq)
+
+    def release_safety(self, status: SafetyStatus) -> None:
+        """Real time: a clear status for a later scan than safety's held stop ends that stop at
+        once, as in lockstep (where safety's stop counts only for a scan its status stops). Safety
+        holds a stop itself (``hold_time``) and says so in every status while it holds; without
+        this the mux kept its last stop for the input's whole timeout (0.2 s) after safety had
+        cleared the car, and the scans of that time -- the first ~8 after every pause in the scan
+        stream, since safety's watchdog stops the car in a pause -- went unanswered. A status whose
+        stamp is not later (out of order, or a clock that restarted) changes nothing: the stop then
+        ends with its timeout, as before."""
+        held = self.arbiter.last("safety")
+        if held is None or status.stamp <= held.stamp:
+            return
+        self.arbiter.withdraw("safety")
+        if self.winner == "safety":
+            self.publish()  # the input now winning (autonomy's command for this scan, if it came first)
 
     def on_recovery_state(self, state: RecoveryState) -> None:
         """Lockstep: recovery's answer to a scan (its command, if any, comes on drive/recovery)."""
