@@ -131,26 +131,42 @@ def _proc_listeners() -> dict[int, str]:
     return out
 
 
+_LISTENING: dict[str, tuple[frozenset[int], list[str]]] = {}
+"""Per pid: (its socket inodes, what of them listens) when last read from /proc/net."""
+
+
 def listening_endpoints(pid: int | str = "self") -> list[str]:
     """The TCP endpoints process ``pid`` listens on, from /proc (its socket file descriptors matched
     against /proc/net/tcp{,6}): what it really binds, zenoh's and any other listener (the dashboard's
-    web server). Empty where /proc is not readable."""
-    listeners = _proc_listeners()
-    found: set[str] = set()
+    web server). Empty where /proc is not readable.
+
+    /proc/net/tcp{,6} are read only when the process's set of sockets changed since the last call:
+    the kernel builds those tables from every socket of the host's namespace, which took 30-40 ms
+    per call on a machine running several stacks -- on the service thread, in every health beat
+    (once a second), so each service skipped one or two 40 Hz scans a second. Listing the process's
+    own fds costs ~0.1 ms. (A socket that starts listening after it was first seen, with no other
+    socket opened or closed since, is found at the next change: a listener is bound and listens
+    when it is opened.)"""
     try:
         fds = os.listdir(f"/proc/{pid}/fd")
     except OSError:
         return []
+    sockets: set[int] = set()
     for fd in fds:
         try:
             target = os.readlink(f"/proc/{pid}/fd/{fd}")
         except OSError:
             continue
         if target.startswith("socket:["):
-            inode = int(target[8:-1])
-            if inode in listeners:
-                found.add(listeners[inode])
-    return sorted(found)
+            sockets.add(int(target[8:-1]))
+    key = str(pid)
+    cached = _LISTENING.get(key)
+    if cached is not None and cached[0] == sockets:
+        return list(cached[1])
+    listeners = _proc_listeners()
+    found = sorted({listeners[inode] for inode in sockets if inode in listeners})
+    _LISTENING[key] = (frozenset(sockets), found)
+    return list(found)
 
 
 def open_session(settings: ZenohSettings, stop: "threading.Event | None" = None, log=print) -> zenoh.Session:
