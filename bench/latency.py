@@ -313,9 +313,10 @@ class Bridge:
 
 
 def measure(endpoint: str, car: str, rates: list[float], seconds: float, segment: float, late_ms: float | None,
-            compose: list[str], compose_session: str, trace_dir: Path) -> dict:
+            compose: list[str], compose_session: str, trace_dir: Path, compose_threads: str = "each") -> dict:
     env = {"WF_TRACE_DIR": str(trace_dir)}
-    launcher = Launcher(names=SERVICES, endpoint=endpoint, car=car, quiet=True, extra_env=env, compose=compose, compose_session=compose_session, ephemeral_state=True)
+    launcher = Launcher(names=SERVICES, endpoint=endpoint, car=car, quiet=True, extra_env=env, compose=compose, compose_session=compose_session,
+                        compose_threads=compose_threads, ephemeral_state=True)
     launcher.start()
     stop = threading.Event()
 
@@ -467,7 +468,7 @@ class Observer:
         self.session.close()
 
 
-def cold_start(compose: list[str], compose_session: str, restart: list[str], log_dir: Path) -> dict:
+def cold_start(compose: list[str], compose_session: str, restart: list[str], log_dir: Path, compose_threads: str = "each") -> dict:
     endpoint, car = f"tcp/127.0.0.1:{free_loopback_port()}", f"cold{os.getpid()}"
     names = ["sim_bridge", *SERVICES]
     outputs = {n: BY_NAME[n].outputs for n in SERVICES}
@@ -475,7 +476,7 @@ def cold_start(compose: list[str], compose_session: str, restart: list[str], log
     argv = [sys.executable, "-m", "wallfollow.cli", "up", "--endpoint", endpoint, "--car", car, "--only", ",".join(names),
             "--set", "sim_bridge.auto_reset=2"]
     if compose:
-        argv += ["--compose", ",".join(compose), "--compose-session", compose_session]
+        argv += ["--compose", ",".join(compose), "--compose-session", compose_session, "--compose-threads", compose_threads]
     log = open(log_dir / "cold_up.log", "wb")
     observer = Observer(endpoint, car, topics)
     started = time.monotonic()
@@ -562,6 +563,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--late-ms", type=float, help="an answer later than this is 'late' (default: one scan period)")
     p.add_argument("--compose", metavar="A,B,...", help="run these services composed in one process (wallfollow up --compose)")
     p.add_argument("--compose-session", choices=["shared", "own"], default="shared")
+    p.add_argument("--compose-threads", choices=["each", "one"], default="each",
+                   help="--compose: a thread per node, or one serving them all in the --compose order")
     p.add_argument("--no-cold-start", action="store_true", help="skip the cold-start and restart figures")
     p.add_argument("--restart", default=",".join(SERVICES), help="services to SIGKILL for the restart figures")
     p.add_argument("--relay-hop", type=int, help="internal: run one relay of the floor")
@@ -577,14 +580,17 @@ def main(argv: list[str] | None = None) -> int:
     car = f"bench{os.getpid()}"
     with tempfile.TemporaryDirectory(prefix="wf-trace-") as trace_dir:
         figures = measure(f"tcp/127.0.0.1:{free_loopback_port()}", car, rates, args.seconds, args.segment, args.late_ms, compose,
-                          args.compose_session, Path(trace_dir))
-        figures["what"] = (f"composed {'+'.join(compose)} ({args.compose_session} session)" if compose else "each service its own process")
+                          args.compose_session, Path(trace_dir), args.compose_threads)
+        figures["what"] = (f"composed {'+'.join(compose)} ({args.compose_session} session, threads {args.compose_threads})" if compose
+                           else "each service its own process")
         figures["compose"] = compose
         figures["compose_session"] = args.compose_session if compose else None
+        figures["compose_threads"] = args.compose_threads if compose else None
         figures["seconds_per_path"], figures["segment_s"] = args.seconds, args.segment
         figures["keep_warm_ms"] = os.environ.get("WF_KEEP_WARM_MS", "")  # the services inherit it (Node)
         if not args.no_cold_start:
-            figures["cold_start"] = cold_start(compose, args.compose_session, [n for n in args.restart.split(",") if n], Path(trace_dir))
+            figures["cold_start"] = cold_start(compose, args.compose_session, [n for n in args.restart.split(",") if n], Path(trace_dir),
+                                               args.compose_threads)
     _print(figures)
     print("\n(timing figures are only meaningful on a quiet machine)")
     write_json(args.json, figures)

@@ -38,10 +38,12 @@ class RunningStack:
     """A Launcher running in a background thread plus a StackClient on the same endpoint."""
 
     def __init__(self, names: list[str], overrides: dict | None = None, router: bool = False, log_dir: str | None = None,
-                 extra_env: dict[str, str] | None = None, compose: list[str] | None = None, compose_session: str = "shared") -> None:
+                 extra_env: dict[str, str] | None = None, compose: list[str] | None = None, compose_session: str = "shared",
+                 compose_threads: str = "each") -> None:
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.launcher = Launcher(names=names, endpoint=self.endpoint, router=router, overrides=overrides or {}, log_dir=log_dir,
-                                 quiet=True, extra_env=extra_env or {}, compose=list(compose or []), compose_session=compose_session)
+                                 quiet=True, extra_env=extra_env or {}, compose=list(compose or []), compose_session=compose_session,
+                                 compose_threads=compose_threads)
         self.launcher.start()
         self._thread = threading.Thread(target=self._reconcile, daemon=True)
         self._thread.start()
@@ -66,9 +68,10 @@ class RunningStack:
 def stack_factory(tmp_path):
     stacks: list[RunningStack] = []
 
-    def make(names=CONTROL_PATH, overrides=None, router=False, extra_env=None, compose=None, compose_session="shared") -> RunningStack:
+    def make(names=CONTROL_PATH, overrides=None, router=False, extra_env=None, compose=None, compose_session="shared",
+             compose_threads="each") -> RunningStack:
         stack = RunningStack(list(names), overrides, router, log_dir=str(tmp_path / "logs"), extra_env=extra_env, compose=compose,
-                             compose_session=compose_session)
+                             compose_session=compose_session, compose_threads=compose_threads)
         stacks.append(stack)
         return stack
 

@@ -29,9 +29,9 @@ def _drives(out, truth, since: tuple[int, int] = (0, 0), metres: float = 0.5) ->
     return bool(wait_for(lambda: any(m.source == "autonomy" and m.speed > 0 for m in out.messages()[since[0]:]) and moved(), 90))
 
 
-@pytest.mark.parametrize("session", ["shared", "own"])
-def test_a_composed_stack_drives_the_simulated_car(stack_factory, session):
-    stack = stack_factory(CONTROL_PATH, compose=COMPOSED, compose_session=session)
+@pytest.mark.parametrize("session,threads", [("shared", "each"), ("own", "each"), ("shared", "one")])
+def test_a_composed_stack_drives_the_simulated_car(stack_factory, session, threads):
+    stack = stack_factory(CONTROL_PATH, compose=COMPOSED, compose_session=session, compose_threads=threads)
     out, truth = stack.client.tap(DRIVE_OUT), stack.client.tap(TRUTH)
     assert _drives(out, truth), f"the composed stack never drove the car; drive/out {out.latest}, truth {truth.latest}"
     pids = _pids(stack)

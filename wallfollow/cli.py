@@ -93,6 +93,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     compose = [n for n in (getattr(args, "compose", None) or "").split(",") if n]
     launcher = Launcher(names=names, endpoint=args.endpoint, router=args.router, join=args.join, car=args.car or DEFAULT_CAR, overrides=overrides,
                         log_dir=args.log_dir, secure_dir=args.secure, compose=compose, compose_session=getattr(args, "compose_session", "shared"),
+                        compose_threads=getattr(args, "compose_threads", "each"),
                         expose=args.expose)
     if "dashboard" in names:
         host = overrides.get("dashboard", {}).get("host", "127.0.0.1")
@@ -382,6 +383,9 @@ def main(argv: list[str] | None = None) -> int:
                     "topics (like a ROS 2 component container); supervised as one process")
     up.add_argument("--compose-session", choices=["shared", "own"], default="shared",
                     help="--compose: the nodes share one zenoh session (in-process delivery, default) or open one each")
+    up.add_argument("--compose-threads", choices=["each", "one"], default="each",
+                    help="--compose: a thread per node (default), or one thread serving them all in the --compose order "
+                         "(list the control path first: a node's output is handled at once by the next, no thread to wake)")
     up.add_argument("--no-dashboard", action="store_true")
     up.add_argument("--foxglove", action="store_true", help="also run the Foxglove WebSocket server (ws://127.0.0.1:8765; --set foxglove.port=N)")
     up.add_argument("--dashboard-port", type=int)
@@ -394,7 +398,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="what feeds scans and takes drive/out: the simulator, a real ROS 2 car (car_bridge), or a recording (replay_bridge)")
 
     svc = sub.add_parser("service", help="run one service (e.g. on another machine)")
-    svc.add_argument("name", help="a service, or several comma-separated to compose them in this process (WF_COMPOSE_SESSION=shared|own)")
+    svc.add_argument("name", help="a service, or several comma-separated to compose them in this process (WF_COMPOSE_SESSION=shared|own, WF_COMPOSE_THREADS=each|one)")
     svc.add_argument("--set", action="append", help="initial parameter, service.name=value")
     _zenoh_args(svc)
 

@@ -200,6 +200,7 @@ class Launcher:
         secure_dir: A ``deploy.security init`` directory: TLS router, logins and access control.
         compose: Services run together in one process.
         compose_session: With ``compose``: "shared" or "own" zenoh sessions.
+        compose_threads: With ``compose``: "each" (a thread per node) or "one" thread for all.
         ephemeral_state: Keep service state in a temporary directory removed at stop.
         expose: Allow an endpoint off loopback.
 
@@ -227,6 +228,9 @@ class Launcher:
     thread (services/runtime/compose.py); the process is supervised as one unit."""
     compose_session: str = "shared"
     """``compose``: "shared" (one zenoh session, in-process delivery) or "own" (one per node)."""
+    compose_threads: str = "each"
+    """``compose``: "each" (a thread per node) or "one" (one thread serves them all, in the
+    composition's order of priority: services/runtime/compose.py)."""
     ephemeral_state: bool = False
     """The services keep their state (the mux's e-stop latch) in a temporary directory removed at
     stop, not in ``$WF_STATE_DIR``: for a run that must neither inherit nor leave a latch (an
@@ -369,7 +373,7 @@ class Launcher:
             group = [next(m for m in self.managed if m.name == n) for n in self.compose]
             argv = _service_argv(",".join(self.compose))
             for m in group:
-                m.argv, m.env = argv, {**m.env, "WF_COMPOSE_SESSION": self.compose_session}
+                m.argv, m.env = argv, {**m.env, "WF_COMPOSE_SESSION": self.compose_session, "WF_COMPOSE_THREADS": self.compose_threads}
             self.units.append(group)
         for unit in self.units:
             if unit[0].name == "router":

@@ -114,6 +114,10 @@ shared_session: SharedSession | None = None
 """Set by services.runtime.compose before it builds the nodes of a composed process that share
 one session; None (the default) gives every Node its own session."""
 
+shared_wake: threading.Condition | None = None
+"""Set by services.runtime.compose before it builds nodes that one thread serves (``WF_COMPOSE_THREADS=one``):
+their callbacks all wake that thread; None (the default) gives every Node its own."""
+
 
 class Node(Generic[P]):
     """One service: its zenoh session, inputs, outputs, timers, parameters, liveliness and health.
@@ -164,7 +168,7 @@ class Node(Generic[P]):
         ...), set by the service's ``build``: tests and benchmarks look inside through it. None for
         a Node that no service built."""
         self.stop_event = threading.Event()
-        self._wake = threading.Condition()
+        self._wake = shared_wake if shared_wake is not None else threading.Condition()
         self._inboxes: list[_Inbox] = []
         self._inbox_of: dict[int, _Inbox] = {}
         """id(zenoh subscriber) -> its inbox (for :meth:`unsubscribe`)."""
@@ -526,6 +530,14 @@ class Node(Generic[P]):
                 except Exception as exc:  # a bad timer must not kill the service
                     self._last_error = f"timer {getattr(timer.fn, '__name__', timer.fn)}: {exc!r}"
                     self.log(self._last_error)
+
+    def next_due(self) -> float:
+        """When this Node's next timer is due (monotonic s; inf without timers)."""
+        return min((t.due for t in self._timers), default=float("inf"))
+
+    def has_pending(self) -> bool:
+        """Input, a query or a timer waiting to be handled now (a thread serving several Nodes)."""
+        return self._has_pending() or time.monotonic() >= self.next_due()
 
     def _has_pending(self) -> bool:
         return bool(self._queries) or bool(self._log_queries) or any(inbox.pending for inbox in self._inboxes)
