@@ -36,6 +36,7 @@ from schemas.messages import (
     ranges_problem,
     scan_problem,
     stamp_problem,
+    trusted,
 )
 from schemas.validation import format_validation_error
 
@@ -123,7 +124,7 @@ def _decode_scan(payload: memoryview, offset: int) -> LaserScan:
     if problem:
         raise DecodeError(problem)
     # Ranges may hold +inf / -inf / NaN: REP 117 invalid readings are data, not errors.
-    return LaserScan.model_construct(
+    return trusted(LaserScan,
         stamp=stamp, frame_id=frame_id, seq=seq, angle_min=a_min, angle_max=a_max,
         angle_increment=a_inc, time_increment=t_inc, scan_time=scan_time, range_min=r_min,
         range_max=r_max, ranges=ranges, intensities=intensities,
@@ -161,7 +162,7 @@ def _unpack_event(payload: memoryview, offset: int, what: str) -> tuple[SceneEve
         raise DecodeError(f"{what}: kind {kind} is unknown")
     if confirmed > 1:
         raise DecodeError(f"{what}: confirmed is {confirmed}, must be 0 or 1")
-    return SceneEvent.model_construct(kind=_EVENT_KINDS[kind], x=x, y=y, other=other, scans=scans, travelled=travelled,
+    return trusted(SceneEvent, kind=_EVENT_KINDS[kind], x=x, y=y, other=other, scans=scans, travelled=travelled,
                                       confidence=confidence, confirmed=bool(confirmed)), offset + _EVENT.size
 
 
@@ -200,7 +201,7 @@ def _decode_walls(payload: memoryview, offset: int) -> Walls:
             distance, angle, segment = _unpack(_FOLLOWED, payload, offset, f"{side} wall")
             offset += _FOLLOWED.size
             _check_finite(f"{side} wall distance/angle", distance, angle)
-            followed[side] = FollowedWall.model_construct(side=side, distance=distance, angle=angle, segment=segment)
+            followed[side] = trusted(FollowedWall, side=side, distance=distance, angle=angle, segment=segment)
     for bit, layout, what in _RETIRED:
         if flags & bit:  # an old payload's retired field: checked for length, dropped
             _unpack(layout, payload, offset, what)
@@ -217,7 +218,7 @@ def _decode_walls(payload: memoryview, offset: int) -> Walls:
                 corner_e, offset = _unpack_event(payload, offset, f"{side} scene corner")
             if present & 2:
                 end_e, offset = _unpack_event(payload, offset, f"{side} scene end")
-            scenes[side] = WallScene.model_construct(side=side, segment=segment, corner=corner_e, end=end_e)
+            scenes[side] = trusted(WallScene, side=side, segment=segment, corner=corner_e, end=end_e)
     (n,) = _unpack(struct.Struct("<I"), payload, offset, "segment count")
     offset += 4
     if n > MAX_SEGMENTS:
@@ -229,7 +230,7 @@ def _decode_walls(payload: memoryview, offset: int) -> Walls:
     if not np.isfinite(rows).all():
         raise DecodeError("segments contain NaN or inf")
     segments = [
-        WallSegment.model_construct(x0=r[0], y0=r[1], x1=r[2], y1=r[3], r=r[4], theta=r[5], n_points=int(r[6]), residual=r[7])
+        trusted(WallSegment, x0=r[0], y0=r[1], x1=r[2], y1=r[3], r=r[4], theta=r[5], n_points=int(r[6]), residual=r[7])
         for r in rows.tolist()
     ]
     for side in ("left", "right"):
@@ -243,7 +244,7 @@ def _decode_walls(payload: memoryview, offset: int) -> Walls:
             for e in (scene.corner, scene.end):
                 if e is not None and not -1 <= e.other < n:
                     raise DecodeError(f"{side} scene event names segment {e.other}, there are {n}")
-    return Walls.model_construct(
+    return trusted(Walls,
         stamp=stamp, seq=seq, frame_id=frame_id, method=method, segments=segments,
         left=followed["left"], right=followed["right"], front_distance=front,
         blind=bool(flags & 16), scene_left=scenes["left"], scene_right=scenes["right"],
@@ -268,7 +269,7 @@ def _decode_drive(payload: memoryview, offset: int) -> DriveCommand:
     source, offset = _read_str(payload, offset, "source")
     if offset != len(payload):
         raise DecodeError(f"{len(payload) - offset} trailing bytes after DriveCommand")
-    return DriveCommand.model_construct(
+    return trusted(DriveCommand,
         stamp=stamp, seq=seq, source=source, speed=speed, steering_angle=steer,
         acceleration=accel, jerk=jerk, steering_angle_velocity=sav,
     )

@@ -8,7 +8,7 @@ than real time gives the same result as real time.
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal, TypeVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, PlainValidator, model_validator
@@ -150,6 +150,31 @@ class Message(BaseModel):
 
     model_config = ConfigDict(arbitrary_types_allowed=True, extra="forbid", ser_json_inf_nan="constants",
                               use_attribute_docstrings=True)
+
+
+MessageT = TypeVar("MessageT", bound=Message)
+_ALL_FIELDS: dict[type, frozenset[str] | None] = {}
+
+
+def trusted(cls: type[MessageT], **values: Any) -> MessageT:
+    """``cls.model_construct(**values)`` -- a message from values already checked (the wire codec's
+    decoders), no validation -- at a quarter of its cost when ``values`` gives every field of a model
+    without private attributes or ``model_post_init`` (the same object: fields, fields set, no
+    extra); otherwise it is ``model_construct``. model_construct costs ~6 us a call (pydantic 2.14),
+    more than validating the model; a Walls payload decodes into ~10 models, so this took ~65 % of
+    its decode."""
+    fields = _ALL_FIELDS.get(cls, ...)
+    if fields is ...:
+        plain = not cls.__private_attributes__ and not cls.__pydantic_post_init__
+        fields = _ALL_FIELDS[cls] = frozenset(cls.model_fields) if plain else None
+    if fields is None or values.keys() != fields:
+        return cls.model_construct(**values)
+    obj = cls.__new__(cls)
+    object.__setattr__(obj, "__dict__", values)
+    object.__setattr__(obj, "__pydantic_fields_set__", set(values))
+    object.__setattr__(obj, "__pydantic_extra__", None)
+    object.__setattr__(obj, "__pydantic_private__", None)
+    return obj
 
 
 class LaserScan(Message):

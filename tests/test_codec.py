@@ -357,3 +357,23 @@ def test_a_clashing_kind_table_is_refused(table, words):
 
     with pytest.raises(ValueError, match=words):
         _pin(table)
+
+
+def test_trusted_builds_what_model_construct_builds():
+    """The decoders' ``trusted``: with every field given, the same object as model_construct
+    (values, fields set, no extra) without its cost; with some missing, model_construct itself
+    (the defaults filled in)."""
+    from schemas.messages import DriveCommand, WallSegment, trusted
+
+    values = dict(x0=1.0, y0=2.0, x1=3.0, y1=4.0, r=1.0, theta=0.1, n_points=10, residual=0.01)
+    fast, slow = trusted(WallSegment, **values), WallSegment.model_construct(**values)
+    assert type(fast) is WallSegment and fast == slow
+    assert fast.__pydantic_fields_set__ == slow.__pydantic_fields_set__ == set(values)
+    assert fast.__pydantic_extra__ is None and fast.__pydantic_private__ is None
+    assert fast.model_dump() == slow.model_dump() and fast.length() == slow.length()
+    part = trusted(DriveCommand, stamp=1.0, seq=3, speed=0.5)
+    assert part == DriveCommand.model_construct(stamp=1.0, seq=3, speed=0.5)
+    assert part.steering_angle == 0.0 and part.__pydantic_fields_set__ == {"stamp", "seq", "speed"}
+    cmd = DriveCommand(stamp=1.0, seq=3, source="autonomy", speed=0.5, steering_angle=0.1)
+    back = decode(encode(cmd), DriveCommand)
+    assert back == cmd and back.__pydantic_fields_set__ == set(DriveCommand.model_fields)
