@@ -144,6 +144,8 @@ written; payloads from before (recordings) still carry them, and the decoder rea
 The layout is unchanged otherwise, so no new schema version: older decoders read new payloads
 (the bits are clear) and this one reads old payloads (without those two fields)."""
 _SEGMENT_FIELDS = ("x0", "y0", "x1", "y1", "r", "theta", "n_points", "residual")
+_SEGMENT = struct.Struct("<8d")
+"""One WallSegment on the wire: its fields in _SEGMENT_FIELDS order, float64 each."""
 _SCENE = struct.Struct("<iB")
 """A side's WallScene (flags bit 5 left, bit 6 right): segment index, then bit 0 corner, bit 1 end present."""
 _EVENT = struct.Struct("<BddiIddB")
@@ -177,9 +179,9 @@ def _encode_walls(m: Walls) -> bytes:
         if scene is not None:
             parts.append(_SCENE.pack(scene.segment, (scene.corner is not None) | (scene.end is not None) << 1))
             parts += [_pack_event(e) for e in (scene.corner, scene.end) if e is not None]
-    seg = np.array([[getattr(s, f) for f in _SEGMENT_FIELDS] for s in m.segments], dtype="<f8").reshape(-1, 8)
     parts.append(struct.pack("<I", len(m.segments)))
-    parts.append(seg.tobytes())
+    pack = _SEGMENT.pack  # float64 each, as numpy's "<f8" array of the fields was (the same bytes, a third of the time)
+    parts += [pack(s.x0, s.y0, s.x1, s.y1, s.r, s.theta, s.n_points, s.residual) for s in m.segments]
     return b"".join(parts)
 
 
