@@ -2,7 +2,8 @@
 
 **The stack.** The real sim bridge runs inside this process (so one clock reads both ends);
 perception, controller, safety and mux run as the launcher's processes (or, with ``--compose``,
-as Nodes of one composed process). The control path is four transmissions: bridge -> perception
+as Nodes of one composed process, a thread each or with ``--compose-threads one`` all on one
+thread in the ``--compose`` order). The control path is four transmissions: bridge -> perception
 (the scan), perception -> controller (walls), controller -> mux (drive/autonomy), mux -> bridge
 (drive/out).
 
