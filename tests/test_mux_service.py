@@ -319,3 +319,30 @@ def test_a_clear_status_for_a_later_scan_ends_safetys_held_stop_at_once(tmp_path
         assert (shell.winner, shell.sent.seq) == ("autonomy", 43)
     finally:
         node.close()
+
+
+def test_an_inactive_recovery_state_for_a_later_scan_ends_recoverys_held_command_at_once(tmp_path, monkeypatch):
+    """Real time, in process: when recovery hands back (its state for a later scan is inactive),
+    its last command no longer outranks autonomy for the input's timeout: the scan's autonomy
+    command goes out with its seq. An active state keeps recovery's command in force."""
+    from schemas.messages import RecoveryState
+    from services.mux.service import MuxShell, build
+    from services.runtime.zenoh_config import ZenohSettings
+
+    monkeypatch.setenv("WF_STATE_DIR", str(tmp_path))
+    monkeypatch.delenv("WF_PARAMS", raising=False)
+    node = build(ZenohSettings(connect=[], listen=[]))
+    try:
+        shell = node.shell
+        assert isinstance(shell, MuxShell) and not shell.lockstep
+        shell.on_safety_status(SafetyStatus(stamp=2.0, seq=80, stop=False, speed_limit=4.0))
+        shell.on_input("recovery", DriveCommand(stamp=2.0, seq=80, source="recovery", speed=0.0))
+        shell.on_recovery_state(RecoveryState(stamp=2.0, seq=80, mode="settling", active=True))
+        assert shell.winner == "recovery"
+        shell.on_safety_status(SafetyStatus(stamp=2.025, seq=81, stop=False, speed_limit=4.0))
+        shell.on_input("autonomy", DriveCommand(stamp=2.025, seq=81, source="controller", speed=1.0))
+        assert shell.winner == "recovery"  # recovery has not said it is done
+        shell.on_recovery_state(RecoveryState(stamp=2.025, seq=81, mode="cooldown", active=False))
+        assert (shell.winner, shell.sent.seq, shell.sent.source) == ("autonomy", 81, "autonomy")
+    finally:
+        node.close()

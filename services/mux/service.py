@@ -211,15 +211,26 @@ class MuxShell:
         stream, since safety's watchdog stops the car in a pause -- went unanswered. A status whose
         stamp is not later (out of order, or a clock that restarted) changes nothing: the stop then
         ends with its timeout, as before."""
-        held = self.arbiter.last("safety")
-        if held is None or status.stamp <= held.stamp:
+        self._withdraw_before("safety", status.stamp)
+
+    def _withdraw_before(self, name: str, stamp: float) -> None:
+        """Forget input ``name``'s held command if it is older (data clock) than ``stamp``, the
+        stamp of its source's word that it is over; send what wins now if it had won."""
+        held = self.arbiter.last(name)
+        if held is None or stamp <= held.stamp:
             return
-        self.arbiter.withdraw("safety")
-        if self.winner == "safety":
+        self.arbiter.withdraw(name)
+        if self.winner == name:
             self.publish()  # the input now winning (autonomy's command for this scan, if it came first)
 
     def on_recovery_state(self, state: RecoveryState) -> None:
-        """Lockstep: recovery's answer to a scan (its command, if any, comes on drive/recovery)."""
+        """Recovery's answer to a scan (its command, if any, comes on drive/recovery). Lockstep:
+        part of the scan's answer. Real time: an inactive state for a later scan than recovery's
+        held command ends that command at once, as ``release_safety`` does for safety's stop
+        (recovery hands back to autonomy; the mux held its last command for the input's 0.2 s
+        timeout, ~7 scans at 40 Hz without an answer)."""
+        if not self.lockstep and not state.active:
+            self._withdraw_before("recovery", state.stamp)
         if self.lockstep and state.seq > 0:
             self.gate.note(state.seq, "recovery_state", state)
             self.release(state.seq)
