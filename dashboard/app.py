@@ -137,7 +137,7 @@ PHONE_JS_HTML = (
     # title bar is the button that opens and closes it ("Open controls" / "Close controls"). The
     # E-STOP button lives in the sheet, so it sits just above the open drawer, and while the drawer
     # is closed (the sheet's content is not displayed) a copy outside the sheet, with the selected
-    # car's name, clicks it. On a phone it is 130 px wide, clear of the car at the centre. Same onerror trick as ESTOP_KEY_HTML; a 0.2 s timer follows the sheet.
+    # car's name, clicks it (at pointerdown; a keyboard's click, detail 0, too). On a phone it is 130 px wide, clear of the car at the centre. Same onerror trick as ESTOP_KEY_HTML; a 0.2 s timer follows the sheet.
     '<img src="data:image/gif;base64,x" alt="" style="display:none" onerror="'
     "if(!window.__wfPhone){window.__wfPhone=1;"
     f"const narrow=function(){{return window.matchMedia('(max-width: {PHONE_BREAKPOINT})').matches;}};"
@@ -152,7 +152,8 @@ PHONE_JS_HTML = (
     "border:3px solid #e03131;border-radius:6px;font-weight:700;font-size:16px;box-shadow:0 2px 8px rgba(0,0,0,.4)';"
     "document.body.appendChild(proxy);document.body.appendChild(tag);"
     "const real=function(){return Array.from(document.querySelectorAll('button')).find(function(b){return b!==proxy&&b.textContent.trim()==='E-STOP';});};"
-    "proxy.addEventListener('click',function(){const b=real();if(b)b.click();});"
+    "proxy.addEventListener('pointerdown',function(e){if(e.button!==0)return;const b=real();if(b)b.click();});"
+    "proxy.addEventListener('click',function(e){if(e.detail!==0)return;const b=real();if(b)b.click();});"
     "let closed=false;"
     "const tick=function(){const b=real();if(!b)return;const badge=document.getElementById('wf-estop-car');"
     "let sheet=b.parentElement;while(sheet&&!(sheet.classList.contains('mantine-Paper-root')&&getComputedStyle(sheet).position==='fixed'))sheet=sheet.parentElement;"
@@ -504,6 +505,11 @@ class Dashboard(Observer[DashboardParams]):
         gui.add_html(PAGE_JS_HTML, order=3)
         gui.add_html(PHONE_JS_HTML, order=3.5)
         gui.add_html(TELEOP_KEY_HTML, order=4)
+        # pressed at pointerdown (viser's hold callback is sent at once on pointerdown, and again
+        # at ESTOP_REASSERT_HZ while held), not only at the click, which waits for the release
+        # (a person's press and release are ~0.1 s apart); the click still presses it too (the
+        # space bar and the phone's copy click it, as does a keyboard's Enter)
+        self.estop_button.on_hold(lambda _: self.press_estop(), callback_hz=ESTOP_REASSERT_HZ)
         self.estop_button.on_click(lambda _: self.press_estop())
         with gui.add_folder("Cars", order=8):
             self.car_pick = gui.add_dropdown("Car", options=[self.selected], initial_value=self.selected,

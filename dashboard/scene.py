@@ -2,6 +2,12 @@
 
 Scene nodes live on the server (not per client), so every browser sees the same picture. Each
 frame replaces only the geometry of existing nodes; nothing here talks to zenoh.
+
+What the browser pays for: a line node whose segment count changes is a new node (a new mesh and
+two materials mounted in the page), so line buffers are padded to a capacity (the next power of
+two) with segments far off the map, and the trail is drawn in chunks of ``TRAIL_CHUNK`` points of
+which only the newest one changes (the whole trail, up to 4000 points, was re-sent and rebuilt
+at every frame). A frame whose inputs are the ones already drawn sends nothing.
 """
 
 from __future__ import annotations
@@ -41,6 +47,10 @@ MAX_MAP_PIXELS = 1600
 """The map is downsampled so its longest side has at most this many cells."""
 MAX_MAP_POINTS = 150_000
 """At most this many wall cells are drawn (coarser cells beyond)."""
+TRAIL_CHUNK = 128
+"""Trail points per scene node: older chunks stay as they are, only the newest one is re-sent."""
+PAD_SEGMENT = np.array([[1e5, 1e5, 0.0], [1e5 + 1e-3, 1e5, 0.0]], dtype=np.float32)
+"""Padding of a line buffer beyond its real segments: far off any map, out of every view."""
 LAYERS = ("map", "scan", "walls", "box", "trail", "car")
 """What the layer toggles show or hide; every scene node belongs to one."""
 
@@ -50,11 +60,24 @@ def layer_of(name: str) -> str:
         return "walls"
     if name.startswith("safety_box"):
         return "box"
-    if name in ("trail",):
+    if name == "trail" or name.startswith("trail_"):
         return "trail"
     if name in ("obstacles", "moving_obstacles"):
         return "map"
     return "car"
+
+
+def capacity(n: int) -> int:
+    """The buffer size a line node with ``n`` segments gets: the next power of two (at least 4)."""
+    return max(4, 1 << (max(int(n), 1) - 1).bit_length())
+
+
+def padded(segments: np.ndarray) -> np.ndarray:
+    """(N, 2, 3) segments in a (capacity(N), 2, 3) float32 buffer, the rest ``PAD_SEGMENT``."""
+    out = np.empty((capacity(len(segments)), 2, 3), dtype=np.float32)
+    out[: len(segments)] = segments
+    out[len(segments):] = PAD_SEGMENT
+    return out
 
 
 def yaw_wxyz(yaw: float) -> tuple[float, float, float, float]:
@@ -119,6 +142,11 @@ class SceneView:
         scene.configure_environment_map(None)
         scene.world_axes.visible = False
         self._lines: dict[str, Any] = {}
+        self._real: dict[str, int] = {}
+        """Per line node: how many of its segments are real (the rest is padding)."""
+        self._trail_drawn: dict[int, tuple] = {}
+        """Trail chunk index -> (epoch, first, last absolute point index) it shows."""
+        self._drawn_key: tuple | None = None
         self._points: Any = None
         self.scan_xy: np.ndarray = np.zeros((0, 2))
         """Map-frame scan points of the last frame (what the scan node shows)."""
@@ -138,9 +166,17 @@ class SceneView:
                                           plane="xy", position=(0.0, 0.0, -0.03))
         self._scale_bar: Any = None
 
+    def drawn(self, name: str) -> np.ndarray:
+        """The real segments line node ``name`` shows now ((N, 2, 3); its padding left out)."""
+        handle = self._lines.get(name)
+        if handle is None or not handle.visible:
+            return np.zeros((0, 2, 3), dtype=np.float32)
+        return np.asarray(handle.points)[: self._real.get(name, 0)]
+
     def set_layer(self, layer: str, shown: bool) -> None:
         """Show or hide a layer (the next frame applies it to live nodes)."""
         self.layers[layer] = bool(shown)
+        self._drawn_key = None
         if layer == "map" and self.map_handle is not None:
             self.map_handle.visible = bool(shown)
         if layer == "scan" and self._points is not None:
@@ -154,11 +190,13 @@ class SceneView:
             if handle is not None and handle.visible:
                 handle.visible = False
             return
-        segments = np.asarray(segments, dtype=np.float32)
-        if handle is None or handle.points.shape != segments.shape:
-            self._lines[name] = self.server.scene.add_line_segments(f"/live/{name}", segments, color, thickness=thickness)
+        buffer = padded(np.asarray(segments, dtype=np.float32))
+        self._real[name] = len(segments)
+        if handle is None or handle.points.shape != buffer.shape:
+            # a new node only when the count outgrows (or shrinks well below) the buffer
+            self._lines[name] = self.server.scene.add_line_segments(f"/live/{name}", buffer, color, thickness=thickness)
             return
-        handle.points = segments
+        handle.points = buffer
         if not handle.visible:
             handle.visible = True
 
@@ -263,6 +301,13 @@ class SceneView:
 
     def update(self, snap: Snapshot) -> None:
         latest = snap.latest
+        # the inputs themselves (compared by identity, held so that no id is reused meanwhile)
+        key = (*(latest.get(n) for n in ("truth", "scan", "walls", "safety", "controller", "mux")),
+               snap.params_version, len(snap.trail), getattr(snap, "trail_start", 0), getattr(snap, "trail_epoch", 0))
+        last = self._drawn_key
+        if last is not None and all(a is b or (type(a) is int and a == b) for a, b in zip(key, last)):
+            return  # nothing new since the last frame: the page has it already
+        self._drawn_key = key
         truth: GroundTruth | None = latest.get("truth")
         scan: LaserScan | None = latest.get("scan")
         walls: Walls | None = latest.get("walls")
@@ -364,5 +409,27 @@ class SceneView:
                 ])
             self._line("moving_obstacles", moving, COLORS["moving"], 0.04)
 
-            # trail (map frame only)
-            self._polyline("trail", snap.trail if frame == "map" else np.zeros((0, 2)), COLORS["trail"], 0.02, 0.005)
+            # trail (map frame only), in chunks: only the newest one changes from frame to frame
+            self._trail(snap.trail if frame == "map" else np.zeros((0, 2)), getattr(snap, "trail_start", 0), getattr(snap, "trail_epoch", 0))
+
+    def _trail(self, trail: np.ndarray, start: int, epoch: int) -> None:
+        """The trail's points, absolute indices ``start`` .. ``start + len - 1`` since the trail
+        (``epoch``) began: chunk k draws points k*TRAIL_CHUNK .. (k+1)*TRAIL_CHUNK (sharing its
+        last point with the next chunk) and is re-sent only when what it covers changed."""
+        wanted: dict[int, tuple[int, int]] = {}
+        if len(trail) >= 2 and self.layers.get("trail", True):
+            end = start + len(trail) - 1
+            for k in range(start // TRAIL_CHUNK, (end - 1) // TRAIL_CHUNK + 1):
+                wanted[k] = (max(k * TRAIL_CHUNK, start), min((k + 1) * TRAIL_CHUNK, end))
+        for k in list(self._trail_drawn):
+            if k not in wanted:  # rolled off the trail's start, or a new trail: the node goes
+                del self._trail_drawn[k]
+                self._real.pop(f"trail_{k}", None)
+                handle = self._lines.pop(f"trail_{k}", None)
+                if handle is not None:
+                    handle.remove()
+        for k, (lo, hi) in wanted.items():
+            if self._trail_drawn.get(k) == (epoch, lo, hi):
+                continue
+            self._trail_drawn[k] = (epoch, lo, hi)
+            self._polyline(f"trail_{k}", trail[lo - start: hi - start + 1], COLORS["trail"], 0.02, 0.005)

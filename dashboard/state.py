@@ -38,6 +38,10 @@ class Snapshot:
     trail: np.ndarray
     """(N, 2) rear-axle positions in the map frame."""
     params_version: int
+    trail_start: int = 0
+    """How many points of this trail (``trail_epoch``) came before ``trail[0]`` (dropped off its start)."""
+    trail_epoch: int = 0
+    """Bumped whenever the trail starts again (a jump, a reset, another car)."""
     now: float = field(default_factory=time.monotonic)
 
 
@@ -55,6 +59,8 @@ class LiveState:
         self._params_version = 0
         self._history: collections.deque = collections.deque()
         self._trail: collections.deque = collections.deque(maxlen=4000)
+        self._trail_added = 0
+        self._trail_epoch = 0
 
     # --- writers --------------------------------------------------------------------------
 
@@ -81,10 +87,16 @@ class LiveState:
             px, py = self._trail[-1]
             d = math.hypot(x - px, y - py)
             if d > TRAIL_JUMP_M:
-                self._trail.clear()
+                self._restart_trail()
             elif d < TRAIL_STEP_M:
                 return
         self._trail.append((x, y))
+        self._trail_added += 1
+
+    def _restart_trail(self) -> None:
+        self._trail.clear()
+        self._trail_added = 0
+        self._trail_epoch += 1
 
     def put_health(self, h: ServiceHealth) -> None:
         with self._lock:
@@ -123,12 +135,12 @@ class LiveState:
             self._param_errors.clear()
             self._param_error_fields.clear()
             self._history.clear()
-            self._trail.clear()
+            self._restart_trail()
             self._params_version += 1
 
     def clear_trail(self) -> None:
         with self._lock:
-            self._trail.clear()
+            self._restart_trail()
 
     # --- readers --------------------------------------------------------------------------
 
@@ -154,4 +166,6 @@ class LiveState:
                 history=np.array(self._history, dtype=np.float64).reshape(-1, 3),
                 trail=np.array(self._trail, dtype=np.float64).reshape(-1, 2),
                 params_version=self._params_version,
+                trail_start=self._trail_added - len(self._trail),
+                trail_epoch=self._trail_epoch,
             )

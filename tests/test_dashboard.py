@@ -345,12 +345,70 @@ def test_scene_draws_moving_obstacles_where_the_truth_says():
             pytest.skip("GroundTruth has no moving_obstacles in this checkout")
         state.put("truth", truth.model_copy(update={"moving_obstacles": [(2.0, 1.0, 0.06)]}))
         view.update(state.snapshot())
-        pts = view._lines["moving_obstacles"].points
+        pts = view.drawn("moving_obstacles")
         centre = pts[:, :, :2].reshape(-1, 2).mean(axis=0)
         np.testing.assert_allclose(centre, [2.0, 1.0], atol=0.01)
         state.put("truth", truth)
         view.update(state.snapshot())
-        assert not view._lines["moving_obstacles"].visible
+        assert not view._lines["moving_obstacles"].visible and len(view.drawn("moving_obstacles")) == 0
+    finally:
+        server.stop()
+
+
+def test_the_scene_sends_the_browser_only_what_changed():
+    """What the page must redraw each frame: the trail in chunks of which only the newest changes
+    (older ones are not re-sent), line nodes kept while their segment count varies (no node
+    re-created), and nothing at all for a frame with no new inputs. The trail drawn is still the
+    whole trail, point for point, and a trail that starts again drops the old chunks."""
+    import viser
+
+    from dashboard.scene import TRAIL_CHUNK, SceneView
+    from tests.conftest import free_port
+
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    sent: list = []
+    queue = server.scene._queue_scene_message
+    server.scene._queue_scene_message = lambda m: (sent.append(m), queue(m))[1]
+    try:
+        view = SceneView(server)
+        state = LiveState()
+        step = 0.05
+        n = 2 * TRAIL_CHUNK + 40
+        for i in range(n):
+            state.put("truth", GroundTruth(stamp=i * 0.05, pose=Pose(x=i * step, y=0.0, yaw=0.0)))
+        view.update(state.snapshot())
+        chunks = sorted(int(k.split("_")[1]) for k in view._lines if k.startswith("trail_"))
+        assert chunks == [0, 1, 2]
+        drawn = np.concatenate([view.drawn(f"trail_{k}") for k in chunks])
+        assert len(drawn) == n - 1
+        np.testing.assert_allclose(drawn[:, 0, 0], np.arange(n - 1) * step, atol=1e-4)
+        np.testing.assert_allclose(drawn[:, 1, 0], np.arange(1, n) * step, atol=1e-4)
+        handles = dict(view._lines)
+
+        sent.clear()
+        state.put("truth", GroundTruth(stamp=n * 0.05, pose=Pose(x=n * step, y=0.0, yaw=0.0)))
+        view.update(state.snapshot())
+        touched = {m.name for m in sent}
+        assert "/live/trail_2" in touched and not {"/live/trail_0", "/live/trail_1"} & touched, touched
+        assert all(view._lines[k] is h for k, h in handles.items()), "a line node was re-created"
+        assert len(view.drawn("trail_2")) == n - 2 * TRAIL_CHUNK
+
+        sent.clear()
+        view.update(state.snapshot())  # the same inputs again
+        assert sent == []
+
+        # walls whose count changes within the buffer's capacity: the same node, updated
+        walls = lambda k: Walls(stamp=1.0, segments=[seg(1.0, y, 2.0, y) for y in np.linspace(0.5, 1.5, k)])  # noqa: E731
+        state.put("walls", walls(3))
+        view.update(state.snapshot())
+        node = view._lines["walls_other"]
+        state.put("walls", walls(2))
+        view.update(state.snapshot())
+        assert view._lines["walls_other"] is node and len(view.drawn("walls_other")) == 2
+
+        state.put("truth", GroundTruth(stamp=99.0, pose=Pose(x=50.0, y=50.0, yaw=0.0)))  # a jump: a new trail
+        view.update(state.snapshot())
+        assert not [k for k in view._lines if k.startswith("trail_")]
     finally:
         server.stop()
 
@@ -395,7 +453,7 @@ def test_scan_points_land_on_the_drawn_walls_of_every_shipped_map(map_name):
                 mirrored = drawn * [1.0, -1.0] + [0.0, drawn[:, 1].min() + drawn[:, 1].max()]
                 wrong.append(float(np.isfinite(cKDTree(mirrored).query(pts, distance_upper_bound=1.5 * grid.resolution + 0.02)[0]).mean()))
             # the car is drawn at the truth pose
-            car_pts = view._lines["car"].points[:, :, :2].reshape(-1, 2)
+            car_pts = view.drawn("car")[:, :, :2].reshape(-1, 2)
             assert np.linalg.norm(car_pts.mean(axis=0) - [x, y]) < car.CAR_LENGTH_M
         assert min(shares) >= 0.95, f"{map_name}: share of scan points on drawn walls per pose {shares}"
         assert not wrong or np.mean(wrong) < 0.6, f"{map_name}: a mirrored drawing would pass too: {wrong}"
