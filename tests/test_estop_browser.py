@@ -124,6 +124,26 @@ def test_estop_click_zeros_drive_out_while_parameter_calls_wait(stack, browser):
     page.close()
 
 
+def test_estop_latches_at_the_press_before_the_button_is_let_go(stack, browser):
+    """E-STOP goes out at pointerdown, not at the click (which waits for the release): with the
+    mouse button held down on it, the mux latches and drive/out is zero; Release still works
+    once the button is let go."""
+    page = open_page(browser, stack)
+    try:
+        assert wait_for(lambda: driving(stack), timeout=15)
+        box = page.get_by_role("button", name="E-STOP", exact=True).bounding_box()
+        page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+        page.mouse.down()
+        try:
+            assert wait_for(lambda: latched(stack), timeout=10), "E-STOP held down did not latch the mux"
+            all_zero_from_estop(stack, 0.5)
+        finally:
+            page.mouse.up()
+        release(stack, page)
+    finally:
+        page.close()
+
+
 def test_the_space_bar_presses_estop_and_never_release(stack, browser):
     page = open_page(browser, stack)
     assert wait_for(lambda: driving(stack), timeout=15)
