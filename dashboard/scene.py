@@ -47,7 +47,7 @@ MAX_MAP_PIXELS = 1600
 """The map is downsampled so its longest side has at most this many cells."""
 MAX_MAP_POINTS = 150_000
 """At most this many wall cells are drawn (coarser cells beyond)."""
-TRAIL_CHUNK = 128
+TRAIL_CHUNK = 512
 """Trail points per scene node: older chunks stay as they are, only the newest one is re-sent."""
 PAD_SEGMENT = np.array([[1e5, 1e5, 0.0], [1e5 + 1e-3, 1e5, 0.0]], dtype=np.float32)
 """Padding of a line buffer beyond its real segments: far off any map, out of every view."""
