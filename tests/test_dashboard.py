@@ -14,7 +14,7 @@ from dashboard.controls import control_specs, nice_step, parse_assignment, same_
 from dashboard.scene import map_image
 from dashboard.state import LiveState
 from schemas import car
-from schemas.messages import ControllerState, FollowedWall, GroundTruth, LaserScan, Pose, Walls, WallSegment
+from schemas.messages import ControllerState, FollowedWall, GroundTruth, LaserScan, Pose, SafetyStatus, Walls, WallSegment
 from schemas.params import SERVICE_PARAMS, ControllerParams, DashboardParams, ParamError, SimParams
 from sim_bridge.occupancy_map import load_map
 
@@ -409,6 +409,60 @@ def test_the_scene_sends_the_browser_only_what_changed():
         state.put("truth", GroundTruth(stamp=99.0, pose=Pose(x=50.0, y=50.0, yaw=0.0)))  # a jump: a new trail
         view.update(state.snapshot())
         assert not [k for k in view._lines if k.startswith("trail_")]
+    finally:
+        server.stop()
+
+
+def test_layer_toggles_hide_and_show_their_nodes_and_the_grid_and_scale_bar_are_metres():
+    """Each layer toggle hides exactly its own nodes (and shows them again); the grid has 1 m cells
+    and 5 m sections over the whole map, and the scale bar is 5 m long."""
+    import viser
+
+    from dashboard.scene import LAYERS, SceneView, layer_of
+    from sim_bridge.simulator import Simulator
+    from tests.conftest import free_port
+
+    grid = load_map("building_31")
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        view = SceneView(server)
+        view.show_map(grid)
+        g = view.grid_handle
+        assert (g.cell_size, g.section_size) == (1.0, 5.0)
+        lo, hi = view.map_points.min(axis=0), view.map_points.max(axis=0)
+        assert g.width >= hi[0] - lo[0] and g.height >= hi[1] - lo[1]
+        bar = np.asarray(view._scale_bar.points)
+        assert abs(abs(bar[0, 1, 0] - bar[0, 0, 0]) - 5.0) < 1e-6 and bar[0, 0, 1] == bar[0, 1, 1]
+        free_r, free_c = np.nonzero(grid.distance * grid.resolution > 0.8)
+        x, y = grid.grid_to_world(free_c[0] + 0.5, free_r[0] + 0.5)
+        sim = Simulator(grid, Pose(x=float(x), y=float(y), yaw=0.0))
+        state = LiveState()
+        for _ in range(3):
+            sim.advance(0.5, 0.0, 0.05)
+            state.put("scan", sim.scan())
+            state.put("truth", sim.truth())
+            state.put("walls", Walls(stamp=1.0, segments=[seg(0.5, 1.0, 2.0, 1.0)]))
+            state.put("safety", SafetyStatus(stamp=1.0, stop=False, box_length=0.67, box_width=0.28))
+        view.update(state.snapshot())
+
+        def shown(layer: str) -> dict[str, bool]:
+            nodes = {name: h.visible for name, h in view._lines.items() if layer_of(name) == layer}
+            if layer == "scan":
+                nodes["scan"] = view._points.visible
+            if layer == "map":
+                nodes["map"] = view.map_handle.visible
+            return nodes
+
+        for layer in LAYERS:
+            before = {other: shown(other) for other in LAYERS}
+            assert any(before[layer].values()), f"nothing of layer {layer} drawn to toggle"
+            view.set_layer(layer, False)
+            view.update(state.snapshot())
+            assert not any(shown(layer).values()), f"{layer} still shown: {shown(layer)}"
+            assert all(shown(other) == before[other] for other in LAYERS if other != layer), f"hiding {layer} changed another layer"
+            view.set_layer(layer, True)
+            view.update(state.snapshot())
+            assert shown(layer) == before[layer], f"{layer} not shown again"
     finally:
         server.stop()
 
