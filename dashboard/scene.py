@@ -49,8 +49,9 @@ MAX_MAP_POINTS = 150_000
 """At most this many wall cells are drawn (coarser cells beyond)."""
 TRAIL_CHUNK = 512
 """Trail points per scene node: older chunks stay as they are, only the newest one is re-sent."""
-PAD_SEGMENT = np.array([[1e5, 1e5, 0.0], [1e5 + 1e-3, 1e5, 0.0]], dtype=np.float32)
-"""Padding of a line buffer beyond its real segments: far off any map, out of every view."""
+PAD_SEGMENT = np.array([[1e5, 1e5, 0.0], [1e5 + 1.0, 1e5, 0.0]], dtype=np.float32)
+"""Padding of a line buffer beyond its real segments: far off any map, out of every view, 1 m long
+(a shorter one is zero-length in float32 out there, and a line shader normalises its direction)."""
 LAYERS = ("map", "scan", "walls", "box", "trail", "car")
 """What the layer toggles show or hide; every scene node belongs to one."""
 

@@ -405,6 +405,9 @@ def test_the_scene_sends_the_browser_only_what_changed():
         state.put("walls", walls(2))
         view.update(state.snapshot())
         assert view._lines["walls_other"] is node and len(view.drawn("walls_other")) == 2
+        # the padding is out of every view and no zero-length segment (a line shader normalises it)
+        pad = np.asarray(node.points)[2:]
+        assert len(pad) and np.all(np.abs(pad[..., :2]) > 1e4) and np.all(np.linalg.norm(pad[:, 1] - pad[:, 0], axis=1) > 0.5)
 
         state.put("truth", GroundTruth(stamp=99.0, pose=Pose(x=50.0, y=50.0, yaw=0.0)))  # a jump: a new trail
         view.update(state.snapshot())
