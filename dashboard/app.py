@@ -113,14 +113,18 @@ ESTOP_KEY_HTML = (
 )
 PAGE_JS_HTML = (
     # Keeps E-STOP on screen whatever is scrolled or folded (fixed at the lower left of the window,
-    # clear of the notifications at the top left and the axes at the bottom),
+    # clear of the notifications at the top left and the axes at the bottom), presses it at
+    # pointerdown (a click waits for the button's release, ~0.1 s after a person's press; viser's
+    # hold callback was tried and left out: its 10 Hz repeats can outlive the press),
     # and masks the operator-token field. Same onerror trick as ESTOP_KEY_HTML; a MutationObserver
     # re-applies both when viser re-renders the panel.
     '<img src="data:image/gif;base64,x" alt="" style="display:none" onerror="'
     "if(!window.__wfPage){window.__wfPage=1;"
     "const fix=function(){"
     "const b=Array.from(document.querySelectorAll('button')).find(function(b){return b.textContent.trim()==='E-STOP';});"
-    "if(b&&b.dataset.wfFixed!=='1'){b.dataset.wfFixed='1';b.style.position='fixed';b.style.bottom='64px';b.style.left='10px';"
+    "if(b&&b.dataset.wfFixed!=='1'){b.dataset.wfFixed='1';"
+    "b.addEventListener('pointerdown',function(e){if(e.button===0&&!b.disabled)b.click();},true);"
+    "b.style.position='fixed';b.style.bottom='64px';b.style.left='10px';"
     "b.style.zIndex='2147483647';b.style.width='170px';b.style.height='56px';b.style.fontSize='20px';b.style.boxShadow='0 2px 8px rgba(0,0,0,.4)';}"
     "document.querySelectorAll('label').forEach(function(l){if(l.textContent.trim()==='Operator token'){"
     "const r=l.closest('.mantine-Flex-root');const i=r&&r.querySelector('input');"
@@ -505,11 +509,8 @@ class Dashboard(Observer[DashboardParams]):
         gui.add_html(PAGE_JS_HTML, order=3)
         gui.add_html(PHONE_JS_HTML, order=3.5)
         gui.add_html(TELEOP_KEY_HTML, order=4)
-        # pressed at pointerdown (viser's hold callback is sent at once on pointerdown, and again
-        # at ESTOP_REASSERT_HZ while held), not only at the click, which waits for the release
-        # (a person's press and release are ~0.1 s apart); the click still presses it too (the
-        # space bar and the phone's copy click it, as does a keyboard's Enter)
-        self.estop_button.on_hold(lambda _: self.press_estop(), callback_hz=ESTOP_REASSERT_HZ)
+        # the page's script (PAGE_JS_HTML) clicks it at pointerdown already, not only at the click
+        # that comes with the release; a second press is harmless
         self.estop_button.on_click(lambda _: self.press_estop())
         with gui.add_folder("Cars", order=8):
             self.car_pick = gui.add_dropdown("Car", options=[self.selected], initial_value=self.selected,
