@@ -362,7 +362,7 @@ class RecoveryCore:
             self.turned_round = False
             self.trail.clear()
             self._set("gave_up", stamp, f"turning round: no room for leg {self.legs_done + 1} after "
-                      f"{math.degrees(self.turned):.0f} deg; safety keeps the car stopped")
+                      f"{math.degrees(self.turned):.0f} deg; autonomy drives from here, judged by safety")
             return None
         self._begin_leg(legs[0], stamp)
         return self._command(status, 0.0)
