@@ -199,16 +199,6 @@ def fit_runs(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, sums: PrefixSum
 _SEGMENT_FIELDS = ("x0", "y0", "x1", "y1", "r", "theta", "n_points", "residual")
 
 
-def construct(cls, values: dict):
-    """A pydantic model from trusted values without validation: what ``model_construct`` does for
-    a model with every field given, at a third of its cost (it is the hot path: one per segment)."""
-    obj = cls.__new__(cls)
-    object.__setattr__(obj, "__dict__", values)
-    object.__setattr__(obj, "__pydantic_fields_set__", set(values))
-    object.__setattr__(obj, "__pydantic_extra__", None)
-    object.__setattr__(obj, "__pydantic_private__", None)
-    return obj
-
 
 def to_segments(fits: Fits) -> list[WallSegment]:
     """Fits as WallSegment messages (built without re-validation: every value is a float from numpy)."""

@@ -11,10 +11,10 @@ import math
 
 import numpy as np
 
-from schemas.messages import FollowedWall, LaserScan, Walls
+from schemas.messages import FollowedWall, LaserScan, Walls, trusted
 from services.scan_health import forward_blind
 from schemas.params import PerceptionParams
-from services.perception.geometry import Fits, construct, fold_direction, to_segments
+from services.perception.geometry import Fits, fold_direction, to_segments
 
 MIN_WALL_LENGTH_M = 0.25
 """Shorter segments are kept in Walls.segments but never chosen as a followed wall."""
@@ -168,9 +168,7 @@ def describe(scan: LaserScan, method: str, fits: Fits, points: np.ndarray, param
             continue
         x0, y0, x1, y1 = float(fits.x0[k]), float(fits.y0[k]), float(fits.x1[k]), float(fits.y1[k])
         direction = math.atan2(y1 - y0, x1 - x0)
-        sides[side] = construct(FollowedWall, {"side": side, "distance": float(fits.r[k]), "angle": fold_direction(direction), "segment": k})
-    return construct(Walls, {
-        "stamp": scan.stamp, "seq": scan.seq, "frame_id": scan.frame_id, "method": method, "segments": to_segments(fits),
-        "left": sides["left"], "right": sides["right"], "front_distance": front_distance(points, params.front_width),
-        "blind": forward_blind(scan),
-    })
+        sides[side] = trusted(FollowedWall, side=side, distance=float(fits.r[k]), angle=fold_direction(direction), segment=k)
+    return trusted(Walls, stamp=scan.stamp, seq=scan.seq, frame_id=scan.frame_id, method=method, segments=to_segments(fits),
+                   left=sides["left"], right=sides["right"], front_distance=front_distance(points, params.front_width),
+                   blind=forward_blind(scan))
