@@ -35,7 +35,7 @@ from schemas.messages import LaserScan, ServiceHealth
 from schemas.topics import DEFAULT_CAR, ROOT, TOPICS, alive_key, health_key
 from schemas.services import BY_NAME, SERVICES, ServiceSpec
 from services.runtime.supervision import on_signals
-from services.runtime.warm import WarmPool
+from services.runtime.warm import WarmPool, reap
 from services.runtime.zenoh_config import ZenohSettings, open_session
 
 STOP_GRACE_S = 5.0
@@ -654,13 +654,7 @@ class Launcher:
                 p.send_signal(signal.SIGINT)
             except ProcessLookupError:
                 pass
-        deadline = time.monotonic() + STOP_GRACE_S
-        for p in procs:
-            try:
-                p.wait(timeout=max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        reap(procs, STOP_GRACE_S)
         if self._session is not None:
             try:
                 for d in self._declared:

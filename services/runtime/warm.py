@@ -45,6 +45,18 @@ POOLED = frozenset({"sim_bridge", "perception", "controller", "safety", "mux", "
 always started fresh)."""
 
 
+def reap(procs: list[subprocess.Popen], timeout: float) -> None:
+    """Wait for every process in ``procs`` within one shared ``timeout`` (s); SIGKILL and reap the
+    ones still running then."""
+    deadline = time.monotonic() + timeout
+    for p in procs:
+        try:
+            p.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
 class WarmPool:
     """Idle warm workers per service name, for one launcher at a time (one ``--jobs`` worker)."""
 
@@ -160,14 +172,9 @@ class WarmPool:
                 p.stdin.close()
             except OSError:
                 pass
-        deadline = time.monotonic() + timeout
-        for p in procs:
-            try:
-                p.wait(timeout=max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
-            with self._lock:
+        reap(procs, timeout)
+        with self._lock:
+            for p in procs:
                 self._forget(p)
 
     def __enter__(self) -> "WarmPool":
