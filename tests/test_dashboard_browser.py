@@ -214,13 +214,16 @@ viewport={"width": 1200, "height": 800})
         assert truth.event.wait(10)
         start = client.get_params("sim_bridge").values
         time.sleep(1.5)  # let the car drive away from its start pose
+        mark = len(truth.samples)
         second.get_by_role("button", name="Reset car to start pose").click()
 
         def back_at_start():
-            m = truth.latest
-            return m is not None and m.stamp < 0.5 and abs(m.pose.x - start["start_x"]) < 0.2 and abs(m.pose.y - start["start_y"]) < 0.2
+            # any truth since the click, not only the latest: on a loaded machine a poll can come
+            # after the restarted run's first 0.5 s
+            return any(m.stamp < 0.5 and abs(m.pose.x - start["start_x"]) < 0.2 and abs(m.pose.y - start["start_y"]) < 0.2
+                       for _, m in list(truth.samples)[mark:])
 
-        assert wait_for(back_at_start, timeout=10), truth.latest
+        assert wait_for(back_at_start, timeout=10), [(m.stamp, m.pose) for _, m in list(truth.samples)[mark:][:3]]
         after = client.get_params("sim_bridge").values
         assert after["reset"] == start["reset"] + 1 and after["start_x"] == start["start_x"]  # a restart, not a moved start
     finally:
@@ -241,6 +244,7 @@ def test_shift_click_places_the_car(stack, page):
     assert client.set_params("controller", {"speed": 0.0}).ok  # hold the car so the view is still
     time.sleep(1.0)
     car = truth.latest.pose
+    mark = len(truth.samples)
     page.keyboard.down("Shift")
     page.mouse.click(box["x"] + box["width"] / 2 - 120, box["y"] + box["height"] / 2)
     page.keyboard.up("Shift")
@@ -251,7 +255,8 @@ def test_shift_click_places_the_car(stack, page):
         return abs(v["start_x"] - expected_x) < 0.4 and abs(v["start_y"] - expected_y) < 0.4
 
     assert wait_for(placed, timeout=10), (client.get_params("sim_bridge").values, expected_x, expected_y)
-    assert wait_for(lambda: truth.latest.stamp < 1.0 and abs(truth.latest.pose.x - expected_x) < 0.4, timeout=10), truth.latest
+    assert wait_for(lambda: any(m.stamp < 1.0 and abs(m.pose.x - expected_x) < 0.4 for _, m in list(truth.samples)[mark:]),
+                    timeout=10), truth.latest
     page.get_by_text("car placed at").first.wait_for(timeout=10_000)
 
     # a click into solid wall: the bridge keeps its simulation and the page says so
