@@ -337,27 +337,6 @@ def test_a_dead_end_bay_in_the_followed_wall_is_driven_past(name: str, side: str
     _check(run(_case(side, name), CONTROLLER, speed), mean=0.15, peak=1.0)
 
 
-SIDE_CORRIDOR_KNOWN_FAILURE = pytest.mark.xfail(strict=True, reason=(
-    "not fixed: with the right wall followed at 1 m/s the doorway path's sidestep round clutter "
-    "(mode doorway+nudge) steers into the slanted corridor's mouth, and the car is held there"))
-
-
-@pytest.mark.parametrize("angle, d, side, speed", [
-    pytest.param(angle, d, side, speed, marks=SIDE_CORRIDOR_KNOWN_FAILURE if (angle, side, speed) == (45.0, "right", 1.0) else ())
-    for angle, d in ((90.0, 0.6), (45.0, 0.8)) for side in SIDES for speed in (1.0, 2.0)])
-def test_a_side_corridor_too_narrow_to_turn_into_is_driven_past(angle: float, d: float, side: str, speed: float) -> None:
-    """A 1.3 m corridor branches off through the followed wall, square or slanted forward
-    (building 31's gaps between office blocks): following the wall round its end turns the car
-    into it, where safety's box meets the corridor's far wall before the car is round. The turn is
-    judged along the arc the car can drive from where it is, with safety's box ahead of it, so the
-    car drives past (before, the slanted one held the car at its mouth for good)."""
-    s = 1.0 if side == "left" else -1.0
-    g = _pocket_map(1.3, 6.0, angle)
-    off = WIDTH / 2 - d
-    case = Case("side_corridor", g if side == "left" else _mirrored(g), Pose(x=1.0, y=s * off, yaw=0.0), side, 12.0, goal=(12.5, s * off))
-    _check(run(case, CONTROLLER, speed, d=d), mean=0.15, peak=1.0)
-
-
 @pytest.mark.parametrize("side", SIDES)
 @pytest.mark.parametrize("speed", (1.0, 2.0, 3.0))
 @pytest.mark.parametrize("name", ["jog0.3", "jog0.5"])

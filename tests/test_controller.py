@@ -329,36 +329,3 @@ def test_recovery_choices_change_what_the_law_sees_and_nothing_else() -> None:
     assert abs(Autonomy(p).update(w, p)[0].steering_angle) < 1e-6
     command, state = Autonomy(p).update(w, p, RecoveryState(stamp=0.9, choice="other_side"))
     assert state.side == "right" and state.choice == "other_side" and command.steering_angle < -0.01
-
-
-def test_drivable_path_turns_from_the_cars_heading_onto_a_path_across_it() -> None:
-    """A path square to the car's heading, 0.2 m ahead (the scene moved to the wall round an
-    opening): the car cannot be on it at once; the drivable route leaves the rear axle along the
-    heading and ends parallel to the path, beyond it by about the arc's radius."""
-    from services.controller.pursuit import drivable
-
-    rear, rho = (-0.27, 0.0), 1.0
-    across = [(0.2 - 0.27, -3.0), (0.2 - 0.27, 8.0)]  # heading +y (left), crossing the car's line just ahead
-    route, turn_end = drivable(across, rear, rho)
-    assert route is not across and turn_end > 0.0
-    assert route[1] == pytest.approx(rear, abs=1e-9)  # the turn starts where the car is
-    end_dir = np.subtract(route[-1], route[-2])
-    assert end_dir[0] == pytest.approx(0.0, abs=1e-6) and end_dir[1] > 0  # leaves along the path's direction
-    assert route[-2][0] == pytest.approx(rear[0] + rho, abs=0.02)  # a full-radius quarter turn from the car: beyond the line
-    along = [(-3.0, 0.1), (8.0, 0.1)]
-    assert drivable(along, rear, rho) == (along, 0.0)  # a path along the heading is drivable as drawn
-
-
-def test_box_check_sees_a_wall_within_safetys_box_along_the_path() -> None:
-    """``box_blocked`` asks whether safety's box (its default length ahead of the laser, the
-    car's half width) meets a scan segment anywhere along the path."""
-    from services.controller.pursuit import box_blocked, safety_box
-
-    ahead, half = safety_box(1.0)
-    straight = [(-3.0, 0.0), (8.0, 0.0)]
-    wall_at = lambda x: walls([seg(x, -1.0, x, 1.0)])  # noqa: E731  (a wall across the path)
-    assert box_blocked(straight, wall_at(ahead - 0.05), 3.0, 0.0, 1.0)  # within the box from the laser
-    assert not box_blocked(straight, wall_at(ahead + 0.15), 3.0, 0.0, 1.0)  # (poses at the laser and one step on)
-    assert box_blocked(straight, wall_at(ahead + 1.0), 3.0, 1.2, 1.0)  # reached while driving on along the path
-    beside = walls([seg(0.0, half + 0.05, 5.0, half + 0.05)])
-    assert not box_blocked(straight, beside, 3.0, 3.0, 1.0)  # a wall alongside, just outside the box

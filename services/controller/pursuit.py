@@ -20,13 +20,10 @@ perception's wall scene (``Walls.scene_left/right``, services/perception/scene.p
     first) by following its offset line; nothing at all in view: drive straight (no spiralling).
 Two checks on the path's room (its distance to every segment of the scan, clutter included):
 a path heading toward the followed side (round a wall's end, along a wall turned that way) is
-taken only if the car fits along it and ``turn_room`` beyond, judged along the arc the car can
-drive from where it is (``drivable``) and with safety's box ahead of it all along
-(``box_blocked``), else the car drives on past the opening (mode ``pass``): parallel to the wall
-across the way, or along the followed wall where it resumes beyond the opening; niches, bays,
-cluttered side openings and corridors too narrow to turn into are no corners. Once in a turn,
-only a free way past ends it. And clutter standing in the path beyond the stopping distance moves
-the path away from the wall by up to ``avoid_shift`` (mode ``...+nudge``).
+taken only if the car fits along it and ``turn_room`` beyond, else the car drives on past the
+opening parallel to the wall across the way (mode ``pass``): niches, bays and cluttered side
+openings are no corners; and clutter standing in the path beyond the stopping distance moves the
+path away from the wall by up to ``avoid_shift`` (mode ``...+nudge``).
 The rear axle then pursues the point one look-ahead L = L0 + v * T (at most L_max) along that
 path: curvature 2 y / |g|^2 in the rear-axle frame. While a corner arc is within reach the
 look-ahead is capped (``pursuit_corner_lookahead``): a long look-ahead cuts the arc, which at a
@@ -44,10 +41,9 @@ import numpy as np
 from schemas import car
 from schemas.envelope import ENVELOPE
 from schemas.messages import ControllerState, DriveCommand, Walls, WallScene
-from schemas.params import ControllerParams, SafetyParams
+from schemas.params import ControllerParams
 from services import wall_geometry as wg
 from services.perception.scene import scene_of
-from services.safety.bounded_box import box_length
 from services.wall_geometry import Vec
 from services.controller.common import away_sign, outputs, r_turn
 
@@ -138,36 +134,6 @@ def cumulative_lengths(poly: list[Vec]) -> list[float]:
     return out
 
 
-def arc_radius(p: ControllerParams) -> float:
-    """Radius (m) of the path's corner arcs: ARC_FACTOR times the tightest turn, wider above ARC_SPEED."""
-    return ARC_FACTOR * r_turn(p) * max(1.0, p.speed / ARC_SPEED)
-
-
-DRIVABLE_ANGLE_RAD = math.radians(30.0)
-"""A path heading this far off the car's own heading where the car is cannot be followed as drawn."""
-
-
-def drivable(poly: list[Vec], rear: Vec, rho: float) -> tuple[list[Vec], float]:
-    """(path, arc length of its end of turn): the path as the car can drive it from the rear axle.
-
-    Where the path's direction beside the car is more than DRIVABLE_ANGLE_RAD off the car's
-    heading (the scene moved on to the wall round an opening's corner while the car is abreast
-    of it), the car cannot turn onto the path's line at once: it turns on an arc of ``rho`` from
-    its heading into the path's direction, entering the line if the line is far enough ahead, else
-    ending on a parallel line beyond it (deeper into the opening). Elsewhere the path is drivable
-    as it is (0.0: no turn of its own)."""
-    _, closest, t = project(poly, rear)
-    turn = math.atan2(t[1], t[0])
-    if not DRIVABLE_ANGLE_RAD < abs(turn) < math.radians(150.0):
-        return poly, 0.0
-    # where the car's heading line (through the rear axle, along +x) meets the path's line
-    ahead = closest[0] - rear[0] - (closest[1] - rear[1]) * t[0] / t[1]
-    pivot = (rear[0] + max(ahead, rho * math.tan(abs(turn) / 2.0)), rear[1])
-    arc = wg.fillet(pivot, (1.0, 0.0), t, rho)
-    out = [(rear[0] - BEHIND_M, rear[1]), *arc, wg.along(arc[-1], AHEAD_M, t)]
-    return out, cumulative_lengths(out)[-2]
-
-
 def build_path(walls: Walls, scene: WallScene, p: ControllerParams) -> tuple[list[Vec], str, tuple[float, float]]:
     """(polyline of (x, y) vertices, mode, (start, end) arc length of the corner arc or (inf, inf)).
     The corner and the wall end are perception's (``scene``), acted on only once confirmed."""
@@ -175,7 +141,7 @@ def build_path(walls: Walls, scene: WallScene, p: ControllerParams) -> tuple[lis
     s = walls.segments[scene.segment]
     n, u = wg.normal(s), wg.travel(s, side)
     foot = wg.scale(s.r - d, n)
-    rho = arc_radius(p)
+    rho = ARC_FACTOR * r_turn(p) * max(1.0, p.speed / ARC_SPEED)
     start = wg.along(foot, -BEHIND_M, u)
     if not wg.usable(s):
         # Two walls fitted as one (a corner seen obliquely): its line is a chamfer across the
@@ -219,63 +185,24 @@ def clearance(poly: list[Vec], walls: Walls, s_from: float, length: float, step:
     return float(clearances(poly, walls, s_from, length, step).min())
 
 
-def _samples(poly: list[Vec], s_from: float, length: float, step: float) -> tuple[np.ndarray, ...]:
-    """(x, y, tx, ty): points of the path every ``step`` from arc length ``s_from`` over ``length``
-    (beyond the end: extrapolated along the last piece) and the unit tangent there."""
-    cum = np.asarray(cumulative_lengths(poly))
-    pts = np.asarray(poly, dtype=float)
-    s = s_from + step * np.arange(max(1, int(length / step)) + 1)
-    k = np.minimum(np.maximum(np.searchsorted(cum, s, side="right") - 1, 0), len(cum) - 2)
-    piece = np.maximum(cum[k + 1] - cum[k], 1e-12)
-    t = (s - cum[k]) / piece
-    dx, dy = pts[k + 1, 0] - pts[k, 0], pts[k + 1, 1] - pts[k, 1]
-    return pts[k, 0] + t * dx, pts[k, 1] + t * dy, dx / piece, dy / piece
-
-
 def clearances(poly: list[Vec], walls: Walls, s_from: float, length: float, step: float = 0.1) -> np.ndarray:
     """Distance (m) from each path sample (every ``step`` from ``s_from``) to the nearest segment
     of the scan. One numpy pass over samples x segments: it runs a few times per scan."""
     if not walls.segments:
         return np.full(max(1, int(length / step)) + 1, math.inf)
-    qx, qy, _, _ = _samples(poly, s_from, length, step)
-    qx, qy = qx[:, None], qy[:, None]  # samples down, segments across
+    cum = np.asarray(cumulative_lengths(poly))
+    pts = np.asarray(poly, dtype=float)
+    s = s_from + step * np.arange(max(1, int(length / step)) + 1)
+    k = np.minimum(np.maximum(np.searchsorted(cum, s, side="right") - 1, 0), len(cum) - 2)
+    t = (s - cum[k]) / np.maximum(cum[k + 1] - cum[k], 1e-12)  # beyond the end: extrapolated along the last piece
+    qx = (pts[k, 0] + t * (pts[k + 1, 0] - pts[k, 0]))[:, None]  # samples down, segments across
+    qy = (pts[k, 1] + t * (pts[k + 1, 1] - pts[k, 1]))[:, None]
     g = np.array([(w.x0, w.y0, w.x1 - w.x0, w.y1 - w.y0) for w in walls.segments]).T
     ax, ay, bx, by = g[0], g[1], g[2], g[3]
     rx, ry = qx - ax, qy - ay
     u = np.minimum(np.maximum((rx * bx + ry * by) / np.maximum(bx * bx + by * by, 1e-12), 0.0), 1.0)
     gx, gy = rx - u * bx, ry - u * by
     return np.sqrt((gx * gx + gy * gy).min(axis=1))
-
-
-SAFETY_DEFAULTS = SafetyParams()
-WALL_POINT_STEP_M = 0.05
-"""Spacing (m) of the points the box check takes along each segment."""
-
-
-def safety_box(speed: float) -> tuple[float, float]:
-    """(length ahead of the laser, half width), m, of safety's box at ``speed`` with its default
-    parameters (services/safety/core.py: the report's box, never shorter than the reach needed to
-    stop): a path along which that box would meet a wall is one safety stops the car on."""
-    length = max(box_length(SAFETY_DEFAULTS, speed), ENVELOPE.reach_needed(0.0))
-    return length, SAFETY_DEFAULTS.width / 2.0 + SAFETY_DEFAULTS.margin
-
-
-def box_blocked(poly: list[Vec], walls: Walls, s_from: float, length: float, speed: float, step: float = 0.1) -> bool:
-    """Some pose of the laser along the path (every ``step`` from ``s_from`` over ``length``,
-    heading along the path) has a point of a scan segment inside safety's box (``safety_box``)."""
-    if not walls.segments:
-        return False
-    ahead, half = safety_box(speed)
-    wall_pts = []
-    for w in walls.segments:
-        n = max(2, int(math.hypot(w.x1 - w.x0, w.y1 - w.y0) / WALL_POINT_STEP_M) + 1)
-        f = np.linspace(0.0, 1.0, n)
-        wall_pts.append(np.column_stack((w.x0 + f * (w.x1 - w.x0), w.y0 + f * (w.y1 - w.y0))))
-    q = np.concatenate(wall_pts)
-    px, py, tx, ty = (a[:, None] for a in _samples(poly, s_from, length, step))  # poses down, wall points across
-    rx, ry = q[:, 0] - px, q[:, 1] - py
-    along, across = rx * tx + ry * ty, ry * tx - rx * ty
-    return bool(((along > 0.0) & (along <= ahead) & (np.abs(across) <= half)).any())
 
 
 def project(poly: list[Vec], point: Vec) -> tuple[float, Vec, Vec]:
@@ -340,39 +267,6 @@ def _straight_on(walls: Walls, side: str) -> list[Vec]:
     return [wg.scale(-BEHIND_M, u), wg.scale(AHEAD_M, u)]
 
 
-RESUME_ANGLE_RAD = math.radians(30.0)
-"""A wall ahead on the followed side within this angle of the car's heading is where the
-followed wall resumes beyond an opening."""
-RESUME_SHIFT_M = 1.0
-"""The path along a resumed wall moves the car at most this far sideways (m): a wall farther off
-is across a room, not the followed wall resuming."""
-
-
-def _along_resumed(walls: Walls, side: str, d: float) -> list[Vec] | None:
-    """The other path past an opening: the offset line, ``d`` toward the car, of the nearest wall
-    ahead on the followed side that runs within RESUME_ANGLE_RAD of the car's heading and whose
-    offset line is within RESUME_SHIFT_M of the laser (the wall beyond the opening). For a car
-    already turned toward the opening, where its own heading no longer leads past it. Fits of any
-    quality count, as for a doorway (perception.scene.continuation): the wall beyond an opening
-    is often a ragged run of door jambs. None when no such wall is seen."""
-    sign = 1.0 if side == "left" else -1.0
-    best: tuple[float, int] | None = None
-    for i, s in enumerate(walls.segments):
-        if s.length() < wg.MIN_WALL_M or max(s.x0, s.x1) <= 0.0:
-            continue
-        closest = wg.closest_point(s)
-        u = wg.travel(s, side)
-        if sign * closest[1] <= 0.0 or u[0] < math.cos(RESUME_ANGLE_RAD) or not 0.0 < s.r - d <= RESUME_SHIFT_M:
-            continue
-        if best is None or wg.norm(closest) < best[0]:
-            best = (wg.norm(closest), i)
-    if best is None:
-        return None
-    s = walls.segments[best[1]]
-    foot, u = wg.scale(s.r - d, wg.normal(s)), wg.travel(s, side)
-    return [wg.along(foot, -BEHIND_M, u), wg.along(foot, AHEAD_M, u)]
-
-
 CLEARANCE_STEP_M = 0.1
 """Spacing (m) of the path samples ``clearances`` measures."""
 NUDGE_STEP_M = 0.15
@@ -420,8 +314,6 @@ class PursuitController:
         """(stamp, steering) of the last cycle that had a wall on the followed side."""
         self._passing = False
         """The last cycle drove on past an opening: a turn toward it now needs PASS_HYSTERESIS_M more room."""
-        self._turning = False
-        """The last cycle took a turn toward the followed side: only a free way on past the opening ends it."""
 
     def update(self, walls: Walls, p: ControllerParams) -> tuple[DriveCommand, ControllerState]:
         scene = scene_of(walls, p.side)
@@ -450,44 +342,17 @@ class PursuitController:
         beyond = (max(arc_end - s_rear, lookahead) if math.isfinite(arc_end) else lookahead) + p.turn_room
         toward = p.turn_room > 0 and _turns_toward(poly, p.side, s_rear, beyond)
         passing, self._passing = self._passing and toward, False
-        turning, self._turning = self._turning and toward, False
         if toward:
             # A path heading toward the followed side goes into whatever the wall's end opens
             # onto: a corridor, or a niche, a pocket, a cluttered room. Take it only where the
             # car fits along the turn and ``turn_room`` beyond it; else drive on past the opening,
             # parallel to the wall across the way.
-            # The room is judged along the path the car can drive from where it is (``drivable``),
-            # not only along the line the path is drawn on, and with safety's box ahead of the car
-            # all along it: a turn safety would stop the car in is no way on.
-            route, turn_end = drivable(poly, rear, arc_radius(p))
-            s_route = project(route, rear)[0] if route is not poly else s_rear
-            along = max(beyond, turn_end - s_route + p.turn_room)
-            room = clearance(route, walls, max(0.0, s_route), along)
-            if room < ROOM_M + (PASS_HYSTERESIS_M if passing else 0.0) or box_blocked(route, walls, max(0.0, s_route), along, p.speed):
-                # Past the opening: the first way on that is free (room and box); else the roomiest
-                # of them if it has more room than the turn (none is free: the least bad, and safety
-                # judges it). Compared so, a way on is measured far enough beyond to still turn at
-                # its end: at a corridor's sharp bend straight ahead has room now and leads into the
-                # end wall.
-                best: list[Vec] | None = None
-                most = room
-                for straight in (_straight_on(walls, p.side), _along_resumed(walls, p.side, p.desired_distance)):
-                    if straight is None:
-                        continue
-                    s_on, reach = project(straight, (0.0, 0.0))[0], lookahead + p.turn_room
-                    if clearance(straight, walls, s_on, reach) >= ROOM_M and not box_blocked(straight, walls, s_on, reach, p.speed):
-                        best = straight
-                        break
-                    if turning:
-                        continue  # the least bad is only chosen before a turn; once in one, it is driven
-                    gap = clearance(straight, walls, s_on, reach + 0.5 * math.pi * arc_radius(p))
-                    if gap > most:
-                        best, most = straight, gap
-                if best is not None:
-                    poly, mode, (arc_start, arc_end) = best, "pass", (math.inf, math.inf)
+            if clearance(poly, walls, max(0.0, s_rear), beyond) < ROOM_M + (PASS_HYSTERESIS_M if passing else 0.0):
+                straight = _straight_on(walls, p.side)
+                if clearance(straight, walls, BEHIND_M, lookahead + p.turn_room) >= ROOM_M:
+                    poly, mode, (arc_start, arc_end) = straight, "pass", (math.inf, math.inf)
                     s_rear, _, _ = project(poly, rear)
                     self._passing = True
-        self._turning = toward and not self._passing
         planned = poly
         if p.avoid_shift > 0 and mode not in ("seek",):
             nudged = _around_clutter(poly, walls, p, s_rear, lookahead, scene)
