@@ -4,19 +4,26 @@ the reason when either is missing) and a stack with the dashboard, started by th
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import shutil
 import threading
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
+from dashboard.app import scenario_requests
+from schemas.scenario import Scenario, load_scenario
+from schemas.topics import TRUTH
 from services.runtime.client import StackClient
 from services.runtime.launcher import Launcher
 from services.runtime.zenoh_config import ZenohSettings
-from tests.conftest import free_port
+from tests.conftest import free_port, wait_for
 from tests.dashboard_login import ENV
 
+STATA_DEMO = Path(__file__).resolve().parents[1] / "scenarios" / "demo" / "demo_stata.yaml"
+"""The default demo (./run.sh): the Stata basement, whose map origin has yaw 3.14."""
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [
     "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
@@ -90,3 +97,35 @@ def pick(page, label: str, option: str, tries: int = 3) -> None:
             if attempt == tries - 1:
                 raise
             page.keyboard.press("Escape")
+
+
+def load_scenario_running(client, path: Path | str, controller: dict | None = None) -> Scenario:
+    """Load the scenario at ``path`` into the running stack as the page's "Load scenario" does
+    (``scenario_requests``: the controller first, the simulator last), the controller's values
+    overridden by ``controller``; returns once the car has been seen at the scenario's start pose."""
+    scenario = load_scenario(str(path))
+    truth = client.tap(TRUTH)
+    mark = len(truth.samples)
+    for service, values in scenario_requests(scenario):
+        sent = {**values, **(controller or {})} if service == "controller" else values
+        assert client.set_params(service, sent).ok, service
+    start = (scenario.start.x, scenario.start.y)
+    # any truth since the change: the car may drive off the start before a poll comes
+    assert wait_for(lambda: any(math.dist((m.pose.x, m.pose.y), start) < 0.3 for _, m in list(truth.samples)[mark:]), timeout=30), \
+        (truth.latest, start)
+    return scenario
+
+
+@contextlib.contextmanager
+def scenario_loaded(client, path: Path | str) -> Iterator[Scenario]:
+    """``load_scenario_running``, then every value it changed set back to what it was (the
+    simulator last: its map and start pose restart the car where it was started)."""
+    scenario = load_scenario(str(path))
+    requests = scenario_requests(scenario)
+    before = {service: client.get_params(service).values for service, _ in requests}
+    try:
+        yield load_scenario_running(client, path)
+    finally:
+        for service, values in requests:
+            old = {k: before[service][k] for k in values if k in before[service]}
+            assert client.set_params(service, old).ok, (service, old)

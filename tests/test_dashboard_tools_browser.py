@@ -23,17 +23,14 @@ from mcap.reader import make_reader
 
 from schemas.codec import decode
 from schemas.messages import DriveCommand, LaserScan
-from schemas.scenario import load_scenario
 from schemas.services import CONTROL_PATH
 from schemas.topics import TRUTH
-from dashboard.app import scenario_requests
 from dashboard.scene import COLORS
-from tests.browser import chromium, dashboard_stack
+from tests.browser import STATA_DEMO, chromium, dashboard_stack, load_scenario_running
 from tests.dashboard_login import login
 from tests.test_dashboard_browser import wait_for
 
 NAMES = [*CONTROL_PATH, "dashboard"]
-STATA_DEMO = Path(__file__).resolve().parents[1] / "scenarios" / "demo" / "demo_stata.yaml"
 FOLLOW_HEIGHT_M = 14.0
 """The follow view's default camera height."""
 FOV_DEG = 75.0
@@ -150,12 +147,7 @@ def test_measure_gives_map_distances_on_building_31_and_on_the_stata_basement(st
         assert page.get_by_text(re.compile(r"^distance \d")).count() == 0
 
         # the Stata basement: its map origin has yaw 3.14
-        scenario = load_scenario(str(STATA_DEMO))
-        for service, values in scenario_requests(scenario):
-            held = {**values, "speed": 0.0} if service == "controller" else values  # the car stays at the start
-            assert client.set_params(service, held).ok, service
-        start = (scenario.start.x, scenario.start.y)
-        assert wait_for(lambda: math.dist((truth.latest.pose.x, truth.latest.pose.y), start) < 0.3, timeout=30), truth.latest
+        load_scenario_running(client, STATA_DEMO, controller={"speed": 0.0})  # the car stays at the start
         # the half-done measurement was on the other map: it is gone
         page.get_by_text("click a first point on the ground").first.wait_for(timeout=20_000)
         truth = hold_car(stack)
