@@ -13,12 +13,15 @@ import time
 import numpy as np
 import pytest
 
+from dashboard.app import FOLLOW_HEIGHT_M
+from dashboard.controls import control_specs, in_use
 from dashboard.scene import COLORS
 from schemas.messages import DriveCommand
+from schemas.params import ControllerParams
 from schemas.topics import CONTROLLER_STATE, DRIVE_OUT, DRIVE_TELEOP, SCAN, TRUTH
 from schemas.services import CONTROL_PATH
 from sim_bridge.occupancy_map import load_map
-from tests.browser import chromium, dashboard_stack
+from tests.browser import STATA_DEMO, chromium, dashboard_stack, pick, scenario_loaded
 from tests.dashboard_login import login
 
 NAMES = [*CONTROL_PATH, "dashboard"]
@@ -100,7 +103,22 @@ def aim_distance(tap, seconds: float = 2.0, at_least: int = 20, timeout: float =
     return float(np.median(d))
 
 
-def test_a_slider_of_the_active_law_changes_how_the_car_steers(stack, page):
+@pytest.fixture(params=["building_31", "stata_demo"])
+def on_map(request, stack):
+    """The test on the stack's own map (building_31, origin yaw 0), then on the default demo (the
+    Stata basement, origin yaw 3.14: ./run.sh's scenario), loaded as the page loads a scenario and
+    undone afterwards."""
+    client = stack["client"]
+    if request.param == "building_31":
+        assert client.get_params("sim_bridge").values["map"] == "building_31"
+        yield request.param
+        return
+    with scenario_loaded(client, STATA_DEMO) as scenario:
+        assert client.get_params("sim_bridge").values["map"] == scenario.map == "stata_basement"
+        yield request.param
+
+
+def test_a_slider_of_the_active_law_changes_how_the_car_steers(stack, page, on_map):
     """Under the default law (pursuit) the first controller sliders are pursuit's own; the
     dual-mode gains are folded away as unused. Pushing Look-ahead to its top moves the point the
     running controller steers at (controller/state) farther out, up to the look-ahead ceiling."""
@@ -393,3 +411,113 @@ def test_the_phone_layout_shows_the_car_with_the_panel_a_drawer(stack, page):
         assert in_view(estop.bounding_box())
     finally:
         phone.close()
+
+
+def canvas_centre(pg) -> tuple[float, float, float]:
+    """(x, y) of the canvas centre on the page, and metres per pixel there for a camera straight
+    above the ground at the follow view's default height (viser's vertical field of view: 75°)."""
+    box = pg.locator("canvas").first.bounding_box()
+    return box["x"] + box["width"] / 2, box["y"] + box["height"] / 2, 2 * FOLLOW_HEIGHT_M * math.tan(math.radians(75.0) / 2) / box["height"]
+
+
+def moved_from(truth, pose) -> float:
+    return math.hypot(truth.latest.pose.x - pose.x, truth.latest.pose.y - pose.y)
+
+
+def test_follow_view_keeps_the_car_centred_and_free_view_does_not_move(stack, page):
+    """Follow car (the default): while the car drives 2 m its outline is drawn at the canvas centre
+    in every screenshot (the camera went with it). Free: the camera stays where the car was when
+    the view was picked; the car, driven 2 m on, is drawn where its ground-truth offset from there
+    puts it on the still camera's pixels, and no longer at the centre."""
+    client = stack["client"]
+    truth = client.tap(TRUTH)
+    assert truth.event.wait(10)
+    cx, cy, metres_per_px = canvas_centre(page)
+    slow = {"speed": 0.5}  # the follow camera steps every 0.2 s: 10 cm at this speed, 4 px
+    assert client.set_params("controller", slow).ok
+    try:
+        # from the start pose: the car has room to drive (a long run can end held by safety)
+        reset = client.get_params("sim_bridge").values["reset"]
+        mark = len(truth.samples)
+        assert client.set_params("sim_bridge", {"reset": reset + 1}).ok
+        assert wait_for(lambda: any(m.stamp < 1.0 for _, m in list(truth.samples)[mark:]), timeout=15), truth.latest
+        assert wait_for(lambda: truth.latest.speed > 0.3, timeout=15), truth.latest
+        start, seen = truth.latest.pose, []
+        deadline = time.monotonic() + 60
+        r = 40
+        around = {"x": cx - r, "y": cy - r, "width": 2 * r, "height": 2 * r}
+        # a screenshot takes long on a loaded machine (software WebGL): at least three of them
+        while (moved_from(truth, start) < 2.0 or len(seen) < 3) and time.monotonic() < deadline:
+            seen.append((round(moved_from(truth, start), 2), car_pixels_near(page.screenshot(clip=around), r, r, radius=r)))
+        assert moved_from(truth, start) >= 2.0, f"the car did not drive 2 m: {truth.latest}"
+        assert len(seen) >= 3 and all(n > 10 for _, n in seen), f"(metres driven, car pixels at the centre): {seen}"
+
+        # hold the car, let the follow camera settle above it, then free the camera and drive on
+        assert client.set_params("controller", {"speed": 0.0}).ok
+        assert wait_for(lambda: abs(truth.latest.speed) < 0.01, timeout=20), truth.latest
+        time.sleep(1.0)
+        held = truth.latest.pose
+        assert car_pixels_near(page.screenshot(), cx, cy) > 10, "the held car is not at the centre in follow view"
+        pick(page, "View", "free")
+        time.sleep(1.0)
+        assert client.set_params("controller", slow).ok
+        assert wait_for(lambda: moved_from(truth, held) > 2.0, timeout=30), f"the car did not drive 2 m: {truth.latest}"
+        assert client.set_params("controller", {"speed": 0.0}).ok
+        assert wait_for(lambda: abs(truth.latest.speed) < 0.01, timeout=20), truth.latest
+        time.sleep(1.0)  # a camera that (wrongly) follows would have caught up by now
+        car = truth.latest.pose
+        ex, ey = cx + (car.x - held.x) / metres_per_px, cy - (car.y - held.y) / metres_per_px
+        png = page.screenshot()
+        at_car, at_centre = car_pixels_near(png, ex, ey), car_pixels_near(png, cx, cy)
+        assert at_car > 10 and at_centre < 3, \
+            f"free view: {at_car} car pixels at ({ex:.0f}, {ey:.0f}) where the car is, {at_centre} at the centre ({cx:.0f}, {cy:.0f})"
+    finally:
+        pick(page, "View", "follow car")
+        client.set_params("controller", {"speed": 1.0})
+
+
+DESKTOP = {"width": 1280, "height": 800}
+
+
+def shown_uncovered(locator) -> str:
+    """'' when the element's box lies inside the viewport and what shows at its centre is the
+    element (or a child of it), else what is wrong."""
+    return locator.evaluate(
+        "(e) => { const r = e.getBoundingClientRect();"
+        " if (!(r.width > 0 && r.height > 0)) return 'not displayed';"
+        " if (r.left < 0 || r.top < 0 || r.right > window.innerWidth || r.bottom > window.innerHeight)"
+        "   return `outside the viewport: ${Math.round(r.left)},${Math.round(r.top)} to ${Math.round(r.right)},${Math.round(r.bottom)}`;"
+        " const hit = document.elementFromPoint(r.left + r.width / 2, r.top + r.height / 2);"
+        " return hit && e.contains(hit) ? '' : 'covered by ' + (hit ? hit.outerHTML.slice(0, 120) : 'nothing'); }")
+
+
+def test_at_1280x800_estop_and_the_active_laws_sliders_show_together(stack, page):
+    """An operator at 1280x800 with the Parameters folder open on the controller tab, scrolled to
+    the active law's sliders: every one of them and E-STOP are in the viewport at once, none
+    covered (the element at each one's centre is that element)."""
+    values = stack["client"].get_params("controller").values
+    labels = [s.label for s in control_specs(ControllerParams) if s.kind == "slider" and s.only_for and in_use(s, values)]
+    assert len(labels) >= 5, labels  # the law's own sliders, from the same specs the page is built from
+    desk = page.context.browser.new_page(viewport=DESKTOP)
+    try:
+        desk.goto(stack["url"])
+        desk.get_by_text("Mux winner").first.wait_for(timeout=60_000)
+        login(desk)
+        tab = desk.get_by_role("tab", name="controller")
+        tab.scroll_into_view_if_needed()
+        tab.click()
+        assert wait_for(lambda: tab.get_attribute("aria-selected") == "true", timeout=10)
+        desk.get_by_text("Unused by the active control law").first.wait_for(timeout=10_000)
+        sliders = [control_for(desk, label) for label in labels]
+        sliders[0].evaluate("(e) => e.scrollIntoView({block: 'start'})")
+        estop = desk.get_by_role("button", name="E-STOP", exact=True)
+
+        def problems() -> dict[str, str]:
+            found = {label: shown_uncovered(s) for label, s in [("E-STOP", estop), *zip(labels, sliders)]}
+            return {k: v for k, v in found.items() if v}
+
+        assert wait_for(lambda: not problems(), timeout=10), problems()
+        # and they are live: the tab's status says so (the panel is not a stale copy)
+        assert desk.get_by_text("✓ controller: live").first.is_visible()
+    finally:
+        desk.close()
