@@ -12,7 +12,10 @@ browser or a slow answer never slows the control loop or the e-stop, and no zeno
 from inside a zenoh callback. Scene and widgets are server-wide: every
 browser sees the same state; the log console (dashboard/console.py), the topic list
 (dashboard/topics_view.py) and the plots (dashboard/plot_view.py) are per browser, each tab picking
-what it shows, redrawn by the render thread at most every ``CONSOLE_S``. The measuring click
+what it shows, redrawn by the render thread at most every ``CONSOLE_S`` (the topic list every
+``TOPICS_S``). Markdown is sent only when its text changed, at rates a person cannot tell from
+faster ones (``STATUS_S``, ``HEALTH_S``): each redraw costs the browser's main thread, where an
+E-STOP click waits. The measuring click
 (dashboard/measure.py) is per browser too, drawn in that tab's own scene. Recording from the page
 (dashboard/recording.py) runs the project's recorder on a thread and zenoh session of its own.
 
@@ -77,9 +80,21 @@ LOG_FETCH_AT_S = (1.0, 5.0)
 """Seconds after start at which the recent lines of every service are asked for (``log/*``
 queries; repeated because a service's route may take a moment; duplicates are skipped)."""
 CONSOLE_S = 0.5
+"""The log console and the plots are redrawn at most this often (the console only when a line came)."""
 CARS_S = 0.5
 """The car overview and the selector's choices are redrawn at most this often."""
-"""The log console and the topic list are redrawn at most this often."""
+BANNER_S = 0.1
+"""The E-STOP banner and a placement's outcome are looked at this often (sent only when they change)."""
+STATUS_S = 0.5
+"""The status lines are redrawn at most this often, and only when their text changed. Numbers that
+change ten times a second are read no better than twice a second, and each markdown redraw keeps
+the browser's main thread (where an E-STOP click waits to be sent) and the dashboard's Python busy."""
+STATUS_PLOT_S = 0.25
+"""The status plot (last 20 s) is redrawn at most this often: 4 Hz still scrolls smoothly."""
+HEALTH_S = 1.0
+"""The health table is redrawn at most this often (its reports come once a second)."""
+TOPICS_S = 1.0
+"""Every browser's topic list is redrawn at most this often (rates are measured over seconds)."""
 TOPIC_BY_NAME = {t.name: t for t in TOPICS}
 PLOT_FIELDS = {t.name: numeric_fields(t.message) for t in TOPICS}
 """Per topic: the numeric fields a plot can show, with their units."""
@@ -751,7 +766,9 @@ class Dashboard(Observer[DashboardParams]):
     def _update_session(self, cg: "ClientGui") -> None:
         if cg.session_md is not None:
             left = self.sessions.remaining(cg.client.client_id)
-            cg.session_md.content = f"**operator** · session ends in {left / 60:.0f} min"
+            text = f"**operator** · session ends in {left / 60:.0f} min"
+            if cg.session_md.content != text:
+                cg.session_md.content = text
 
     def _expire_sessions(self) -> None:
         for cid in self.sessions.expired():
@@ -1183,7 +1200,7 @@ class Dashboard(Observer[DashboardParams]):
     # --- the render thread ------------------------------------------------------------------
 
     def _render_loop(self) -> None:
-        last_panel = last_health = last_follow = last_console = 0.0
+        last_banner = last_status = last_plot = last_health = last_follow = last_console = last_topics = 0.0
         seen_version = -1
         while not self.stop_event.is_set():
             started = time.monotonic()
@@ -1193,19 +1210,27 @@ class Dashboard(Observer[DashboardParams]):
                     seen_version = snap.params_version
                     self._sync_params(snap)
                 self.scene.update(snap)
-                if started - last_panel >= 0.1:
-                    last_panel = started
+                if started - last_banner >= BANNER_S:
+                    last_banner = started
+                    self._check_placement(snap)
+                    self._update_banner(snap)
+                if started - last_status >= STATUS_S:
+                    last_status = started
                     self._update_status(snap)
+                if started - last_plot >= STATUS_PLOT_S:
+                    last_plot = started
                     self._update_plot(snap)
                 if started - last_follow >= 0.2:
                     last_follow = started
                     self._follow(snap)
                 if started - last_console >= CONSOLE_S:
                     last_console = started
-                    self._update_consoles(time.monotonic())
+                    self._update_consoles(time.monotonic(), topics=started - last_topics >= TOPICS_S)
+                    if started - last_topics >= TOPICS_S:
+                        last_topics = started
                     self._update_recording()
                     self._update_cars(snap)
-                if started - last_health >= 0.5:
+                if started - last_health >= HEALTH_S:
                     last_health = started
                     self._update_health(snap)
                     self._expire_sessions()
@@ -1313,7 +1338,6 @@ class Dashboard(Observer[DashboardParams]):
                                "(the sim_bridge log says why)")
 
     def _update_status(self, snap: Snapshot) -> None:
-        self._check_placement(snap)
         L = snap.latest
         ctrl, mux, safety, truth, out = L.get("controller"), L.get("mux"), L.get("safety"), L.get("truth"), L.get("drive_out")
         lines = []
@@ -1336,11 +1360,20 @@ class Dashboard(Observer[DashboardParams]):
         recovery = L.get("recovery")
         if recovery is not None and (recovery.mode != "idle" or recovery.attempts):
             lines.append(f"**Recovery** {recovery.mode} · attempt {recovery.attempts} · backed {recovery.backed:.2f} m · {recovery.reason}")
-        self.status_md.content = "  \n".join(lines)
+        text = "  \n".join(lines)
+        if text != self.status_md.content:
+            self.status_md.content = text
+
+    def _update_banner(self, snap: Snapshot) -> None:
+        """The E-STOP banner under the button: latched or released (the mux's status or its
+        parameters say), sent only when it changes."""
+        mux = snap.latest.get("mux")
         latched = (mux is not None and mux.estop_latched) or bool(snap.params.get("mux", {}).get("estop_latched"))
         if not snap.param_errors.get("estop"):
-            self.estop_md.content = (f"**🛑 E-STOP LATCHED** on **{self.selected}** (zero speed until released)" if latched
-                                     else f"e-stop of **{self.selected}**: released")
+            text = (f"**🛑 E-STOP LATCHED** on **{self.selected}** (zero speed until released)" if latched
+                    else f"e-stop of **{self.selected}**: released")
+            if text != self.estop_md.content:
+                self.estop_md.content = text
 
     def _update_plot(self, snap: Snapshot) -> None:
         h = snap.history
@@ -1349,8 +1382,9 @@ class Dashboard(Observer[DashboardParams]):
         t = h[:, 0] - h[-1, 0]
         self.plot.data = (t, h[:, 1], h[:, 2])
 
-    def _update_consoles(self, now: float) -> None:
-        """Every browser's log console and topic list (each shows what its own pick asks for)."""
+    def _update_consoles(self, now: float, topics: bool = True) -> None:
+        """Every browser's log console and plots, and (``topics``) its topic list (each shows what
+        its own pick asks for)."""
         alive = self.state.snapshot().alive
         self.series.ingest()
         for cg in list(self._clients.values()):
@@ -1358,7 +1392,7 @@ class Dashboard(Observer[DashboardParams]):
                 cg.plots.update(now)
             if cg.console is not None:
                 cg.console.update(alive)
-            if cg.topics is not None:
+            if cg.topics is not None and topics:
                 cg.topics.update(now)
 
     def _update_health(self, snap: Snapshot) -> None:

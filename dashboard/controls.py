@@ -277,7 +277,7 @@ class ParamPanel:
 
     def sync(self, values: dict[str, Any] | None, error: str = "", alive: bool = True, error_fields: tuple[str, ...] = ()) -> None:
         if values is None:
-            self.status.content = f"_{self.service}: no answer yet (not running?)_"
+            self._status(f"_{self.service}: no answer yet (not running?)_")
             return
         for name, w in [*self.widgets.items(), *self.folded.items()]:
             if name not in values:
@@ -307,10 +307,15 @@ class ParamPanel:
             if md.visible != bool(text):
                 md.visible = bool(text)
         if error and not at_widget:
-            self.status.content = f"**⚠ {self.service} refused:** {error}"
+            self._status(f"**⚠ {self.service} refused:** {error}")
         elif error:
-            self.status.content = f"_{self.service}: a change was refused (reason at the widget)_"
+            self._status(f"_{self.service}: a change was refused (reason at the widget)_")
         elif not alive:
-            self.status.content = f"_{self.service}: not alive (showing its last values)_"
+            self._status(f"_{self.service}: not alive (showing its last values)_")
         else:
-            self.status.content = f"✓ {self.service}: live"
+            self._status(f"✓ {self.service}: live")
+
+    def _status(self, text: str) -> None:
+        """The status line, assigned only when it changes (every sync comes by here)."""
+        if self.status.content != text:
+            self.status.content = text
