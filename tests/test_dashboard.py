@@ -619,3 +619,44 @@ def test_the_markers_are_the_wall_scenes_events_pale_until_confirmed():
         assert not view._markers["wall_end"].visible and not view._labels["wall_end"].visible
     finally:
         server.stop()
+
+
+def test_status_markdown_goes_to_the_browser_at_most_at_its_rate_and_the_banner_only_when_it_changes():
+    """A controller state 20 times a second, each with other numbers: the status lines go out at
+    most every STATUS_S (each markdown redraw is the browser's main thread busy, where an E-STOP
+    click waits), and the E-STOP banner, whose text does not change, not at all after its first."""
+    import time
+
+    from viser._messages import GuiUpdateMessage
+
+    from dashboard.app import STATUS_S, build
+    from services.runtime.zenoh_config import ZenohSettings
+    from tests.conftest import free_port
+
+    dash = build(ZenohSettings(connect=[], listen=[]), DashboardParams(port=free_port()))
+    sent: list = []
+    ws = dash.server.gui._websock_interface
+    queue = ws.queue_message
+    ws.queue_message = lambda m: (sent.append(m), queue(m))[1]
+    runner = threading.Thread(target=dash.run, daemon=True)
+    runner.start()
+    try:
+        seconds, t0, i = 3.0, time.monotonic(), 0
+        while time.monotonic() - t0 < seconds:
+            i += 1
+            dash.state.put("controller", ControllerState(stamp=0.05 * i, side="left", desired_distance=0.6,
+                                                         distance_error=0.01 * i, steering_angle=0.001 * i))
+            time.sleep(0.05)
+        elapsed = time.monotonic() - t0
+
+        def updates(handle) -> list:
+            return [m for m in list(sent) if isinstance(m, GuiUpdateMessage) and m.uuid == handle._impl.uuid]
+
+        status = updates(dash.status_md)
+        assert 2 <= len(status) <= elapsed / STATUS_S + 1, (len(status), i)
+        assert all("Controller" in m.updates["_markdown"] for m in status)
+        assert len(updates(dash.estop_md)) <= 1, [m.updates for m in updates(dash.estop_md)]
+        assert "released" in dash.estop_md.content
+    finally:
+        dash.stop_event.set()
+        runner.join(timeout=10)
