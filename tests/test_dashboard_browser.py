@@ -420,37 +420,56 @@ def canvas_centre(pg) -> tuple[float, float, float]:
     return box["x"] + box["width"] / 2, box["y"] + box["height"] / 2, 2 * FOLLOW_HEIGHT_M * math.tan(math.radians(75.0) / 2) / box["height"]
 
 
+def car_at(png: bytes) -> tuple[float, float] | None:
+    """Where (image px) the car is drawn: the centre of its outline's (black) and heading line's
+    (blue) pixels, as ``car_pixels_near`` counts them; None when fewer than 10 are in the picture."""
+    from io import BytesIO
+
+    from PIL import Image
+
+    img = np.asarray(Image.open(BytesIO(png)).convert("RGB"), dtype=np.int16)
+    mask = (np.abs(img - np.array(COLORS["car"])).max(axis=2) <= 25) | (np.abs(img - np.array(COLORS["heading"])).max(axis=2) <= 40)
+    ys, xs = np.nonzero(mask)
+    return (float(xs.mean()), float(ys.mean())) if len(xs) >= 10 else None
+
+
 def moved_from(truth, pose) -> float:
     return math.hypot(truth.latest.pose.x - pose.x, truth.latest.pose.y - pose.y)
 
 
 def test_follow_view_keeps_the_car_centred_and_free_view_does_not_move(stack, page):
-    """Follow car (the default): while the car drives 2 m its outline is drawn at the canvas centre
-    in every screenshot (the camera went with it). Free: the camera stays where the car was when
+    """Follow car (the default): while the car drives 2 m it is drawn within 1 m of
+    the canvas centre in every screenshot (the camera went with it; a still one would show it 2 m
+    off by then). Free: the camera stays where the car was when
     the view was picked; the car, driven 2 m on, is drawn where its ground-truth offset from there
     puts it on the still camera's pixels, and no longer at the centre."""
     client = stack["client"]
     truth = client.tap(TRUTH)
     assert truth.event.wait(10)
     cx, cy, metres_per_px = canvas_centre(page)
-    slow = {"speed": 0.5}  # the follow camera steps every 0.2 s: 10 cm at this speed, 4 px
+    slow = {"speed": 0.3}  # the follow camera steps every 0.2 s, and a loaded browser draws it late: slow, it lags little
     assert client.set_params("controller", slow).ok
+    freed = False
     try:
         # from the start pose: the car has room to drive (a long run can end held by safety)
         reset = client.get_params("sim_bridge").values["reset"]
         mark = len(truth.samples)
         assert client.set_params("sim_bridge", {"reset": reset + 1}).ok
         assert wait_for(lambda: any(m.stamp < 1.0 for _, m in list(truth.samples)[mark:]), timeout=15), truth.latest
-        assert wait_for(lambda: truth.latest.speed > 0.3, timeout=15), truth.latest
+        assert wait_for(lambda: truth.latest.speed > 0.2, timeout=15), truth.latest
         start, seen = truth.latest.pose, []
         deadline = time.monotonic() + 60
-        r = 40
+        r = 160  # 3.8 m either side of the centre
         around = {"x": cx - r, "y": cy - r, "width": 2 * r, "height": 2 * r}
-        # a screenshot takes long on a loaded machine (software WebGL): at least three of them
-        while (moved_from(truth, start) < 2.0 or len(seen) < 3) and time.monotonic() < deadline:
-            seen.append((round(moved_from(truth, start), 2), car_pixels_near(page.screenshot(clip=around), r, r, radius=r)))
-        assert moved_from(truth, start) >= 2.0, f"the car did not drive 2 m: {truth.latest}"
-        assert len(seen) >= 3 and all(n > 10 for _, n in seen), f"(metres driven, car pixels at the centre): {seen}"
+        # a screenshot takes long on a loaded machine (software WebGL): at least three of them,
+        # the last one 2 m from the start
+        while (not seen or seen[-1][0] < 2.0 or len(seen) < 3) and time.monotonic() < deadline:
+            driven = round(moved_from(truth, start), 2)
+            at = car_at(page.screenshot(clip=around))
+            seen.append((driven, None if at is None else round(math.hypot(at[0] - r, at[1] - r) * metres_per_px, 2)))
+        assert seen and seen[-1][0] >= 2.0, f"the car did not drive 2 m: {truth.latest}"
+        assert len(seen) >= 3 and all(off is not None and off < 1.0 for _, off in seen), \
+            f"(metres driven, metres of the drawn car from the centre): {seen}"
 
         # hold the car, let the follow camera settle above it, then free the camera and drive on
         assert client.set_params("controller", {"speed": 0.0}).ok
@@ -459,6 +478,7 @@ def test_follow_view_keeps_the_car_centred_and_free_view_does_not_move(stack, pa
         held = truth.latest.pose
         assert car_pixels_near(page.screenshot(), cx, cy) > 10, "the held car is not at the centre in follow view"
         pick(page, "View", "free")
+        freed = True
         time.sleep(1.0)
         assert client.set_params("controller", slow).ok
         assert wait_for(lambda: moved_from(truth, held) > 2.0, timeout=30), f"the car did not drive 2 m: {truth.latest}"
@@ -472,7 +492,8 @@ def test_follow_view_keeps_the_car_centred_and_free_view_does_not_move(stack, pa
         assert at_car > 10 and at_centre < 3, \
             f"free view: {at_car} car pixels at ({ex:.0f}, {ey:.0f}) where the car is, {at_centre} at the centre ({cx:.0f}, {cy:.0f})"
     finally:
-        pick(page, "View", "follow car")
+        if freed:
+            pick(page, "View", "follow car")
         client.set_params("controller", {"speed": 1.0})
 
 
@@ -494,30 +515,30 @@ def shown_uncovered(locator) -> str:
 def test_at_1280x800_estop_and_the_active_laws_sliders_show_together(stack, page):
     """An operator at 1280x800 with the Parameters folder open on the controller tab, scrolled to
     the active law's sliders: every one of them and E-STOP are in the viewport at once, none
-    covered (the element at each one's centre is that element)."""
+    covered (the element at each one's centre is that element). The operator's page, made
+    1280x800 (a second page would render the scene a second time in software on a loaded machine)."""
     values = stack["client"].get_params("controller").values
     labels = [s.label for s in control_specs(ControllerParams) if s.kind == "slider" and s.only_for and in_use(s, values)]
     assert len(labels) >= 5, labels  # the law's own sliders, from the same specs the page is built from
-    desk = page.context.browser.new_page(viewport=DESKTOP)
+    was = page.viewport_size
+    page.set_viewport_size(DESKTOP)
     try:
-        desk.goto(stack["url"])
-        desk.get_by_text("Mux winner").first.wait_for(timeout=60_000)
-        login(desk)
-        tab = desk.get_by_role("tab", name="controller")
+        tab = page.get_by_role("tab", name="controller")
         tab.scroll_into_view_if_needed()
         tab.click()
         assert wait_for(lambda: tab.get_attribute("aria-selected") == "true", timeout=10)
-        desk.get_by_text("Unused by the active control law").first.wait_for(timeout=10_000)
-        sliders = [control_for(desk, label) for label in labels]
+        page.get_by_text("Unused by the active control law").first.wait_for(timeout=10_000)
+        sliders = [control_for(page, label) for label in labels]
         sliders[0].evaluate("(e) => e.scrollIntoView({block: 'start'})")
-        estop = desk.get_by_role("button", name="E-STOP", exact=True)
+        estop = page.get_by_role("button", name="E-STOP", exact=True)
 
         def problems() -> dict[str, str]:
             found = {label: shown_uncovered(s) for label, s in [("E-STOP", estop), *zip(labels, sliders)]}
             return {k: v for k, v in found.items() if v}
 
         assert wait_for(lambda: not problems(), timeout=10), problems()
+        assert page.evaluate("[window.innerWidth, window.innerHeight]") == [DESKTOP["width"], DESKTOP["height"]]
         # and they are live: the tab's status says so (the panel is not a stale copy)
-        assert desk.get_by_text("✓ controller: live").first.is_visible()
+        assert page.get_by_text("✓ controller: live").first.is_visible()
     finally:
-        desk.close()
+        page.set_viewport_size(was)
