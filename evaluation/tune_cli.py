@@ -81,10 +81,18 @@ def open_storage(url: str):
                                           failed_trial_callback=optuna.storages.RetryFailedTrialCallback(max_retry=2))
 
 
-def make_sampler(name: str, seed: int | None, worker: int):
+def make_sampler(name: str, seed: int | None, worker: int, start: int = 0):
+    """The study's sampler for worker ``worker`` joining when the study holds ``start`` trials.
+    Workers of one study must not propose the same points, and neither may a resumed run: a seeded
+    sampler made afresh replays its random draws from the first, so with the same seed a resumed
+    study would propose its first trials again (identical runs, identical results). So the
+    sampler's seed is drawn from (seed, worker, start): the same command on a new study draws the
+    same points, a resumed one draws new ones."""
+    import numpy as np
     import optuna
 
-    seed = None if seed is None else seed + worker  # workers of one study must not propose the same points
+    if seed is not None:
+        seed = int(np.random.SeedSequence([seed, worker, start]).generate_state(1)[0])
     if name == "cmaes":
         return optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False)
     return optuna.samplers.TPESampler(seed=seed)
@@ -130,7 +138,7 @@ def run_worker(url: str, study_name: str, index: int, out: str = "out/tune") -> 
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         optuna.storages.fail_stale_trials(study)
     cfg = study.user_attrs["config"]
-    study.sampler = make_sampler(cfg["sampler"], cfg.get("seed"), index)
+    study.sampler = make_sampler(cfg["sampler"], cfg.get("seed"), index, len(study.get_trials(deepcopy=False)))
     dims = core.dims_from_json(cfg["dims"])
     runs = collect(cfg["suites"], [_abs(f) for f in cfg["scenarios"]])
     worker_id = f"{socket.gethostname()}:{os.getpid()}"

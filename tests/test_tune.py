@@ -116,6 +116,20 @@ def test_trials_rank_by_mean_score_then_time():
     assert core.counted([slow, failed, cut]) == [slow, failed] and core.interrupted([slow, failed, cut]) == [cut]
 
 
+def test_a_resumed_seeded_study_draws_new_points():
+    """A seeded sampler made afresh replays its draws: a resumed study (or a second worker) must
+    not propose the trials it already ran; the same command on a new study draws the same ones."""
+    def first_points(sampler, n=3):
+        study = optuna.create_study(sampler=sampler)
+        return [study.ask().suggest_float("x", 0.0, 1.0) for _ in range(n)]
+
+    fresh = first_points(tune_cli.make_sampler("tpe", 5, 0, 1))
+    assert first_points(tune_cli.make_sampler("tpe", 5, 0, 1)) == fresh
+    for other in (tune_cli.make_sampler("tpe", 5, 0, 4), tune_cli.make_sampler("tpe", 5, 1, 1),
+                  tune_cli.make_sampler("cmaes", 5, 0, 4)):
+        assert not set(first_points(other)) & set(fresh)
+
+
 def _trial_states(db: Path) -> list[tuple[str, int]]:
     """(state, number of sampled parameters) of the study's trials, read from Optuna's SQLite
     schema without writing; [] while the file or its tables are not there yet."""
