@@ -139,9 +139,15 @@ def goals(results: EvalResults) -> list[str]:
     return lines
 
 
+ENDURANCE_MOVING_STEP = 0.005
+"""A change in an endurance run's share of time moving smaller than this (half a point) is no change."""
+
+
 def compare_table(a: EvalResults, b: EvalResults, a_name: str = "A", b_name: str = "B") -> str:
     """Per scenario: pass/fail and score in A and B, the change, and whether B is better. A run
-    that starts failing is worse, one that starts passing better, whatever the scores do."""
+    that starts failing is worse, one that starts passing better, whatever the scores do. Else
+    collisions decide, then, for an endurance run (judged on holds and time moving, not on the
+    distance score), the share of time moving (by more than ENDURANCE_MOVING_STEP), else the score."""
     by_a = {(r.suite, r.scenario): r for r in a.results}
     by_b = {(r.suite, r.scenario): r for r in b.results}
     rows = [f"| suite | scenario | {a_name} pass | {b_name} pass | {a_name} score | {b_name} score | change | verdict "
@@ -156,9 +162,13 @@ def compare_table(a: EvalResults, b: EvalResults, a_name: str = "A", b_name: str
         judged = ra.passed is not None and rb.passed is not None
         if judged and ra.passed != rb.passed:
             verdict = "better" if rb.passed else "worse"
+        elif rb.collisions != ra.collisions:
+            verdict = "better" if rb.collisions < ra.collisions else "worse"
+        elif ra.endurance and rb.endurance:
+            moved = rb.moving_share - ra.moving_share
+            verdict = "better" if moved > ENDURANCE_MOVING_STEP else "worse" if moved < -ENDURANCE_MOVING_STEP else "same"
         else:
-            verdict = ("better" if delta > 1e-4 or rb.collisions < ra.collisions else
-                       "worse" if delta < -1e-4 or rb.collisions > ra.collisions else "same")
+            verdict = "better" if delta > 1e-4 else "worse" if delta < -1e-4 else "same"
         rows.append(f"| {key[0]} | {key[1]} | {_verdict(ra)} | {_verdict(rb)} | {ra.score:.4f} | {rb.score:.4f} | {delta:+.4f} | {verdict} "
                     f"| {ra.collisions} | {rb.collisions} |")
     return "\n".join(rows)

@@ -278,3 +278,18 @@ def test_eval_laws_runs_every_scenario_with_every_law_one_column_each(tmp_path):
     assert "| report | t1_straight_5m_2mph | PASS" in md
     with pytest.raises(SystemExit, match="unknown law"):
         eval_main([], [path], True, None, 1.0, {}, pictures=False, laws=["pursuit", "nope"])
+
+
+def test_compare_judges_an_endurance_run_by_its_time_moving_not_its_score():
+    """Two failing endurance runs: B's distance score is higher, but B stood held for most of the
+    ten minutes (the tuned set on basement_hallways: 33 % moving against 89 %). B is worse."""
+    def run(score: float, moving: float) -> EvalResults:
+        return EvalResults(mode="in-process", wall_time=1.0, results=[
+            ScenarioScore(scenario="endure_x", suite="endurance", controller="pursuit", score=score, mean_abs_error=0.1,
+                          max_abs_error=1.0, mit_error=0.3, reached_end=False, sim_time=600, wall_time=100, collisions=0,
+                          safety_stops=10, passed=False, failures=["moving < 90%"], moving_share=moving,
+                          endurance={"max_hold_s": 5.0, "min_moving_share": 0.9})])
+
+    assert "| worse |" in compare_table(run(0.90, 0.891), run(0.99, 0.331))
+    assert "| better |" in compare_table(run(0.99, 0.331), run(0.90, 0.891))
+    assert "| same |" in compare_table(run(0.90, 0.891), run(0.99, 0.893))  # within half a point
