@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from schemas import car
@@ -226,6 +226,9 @@ def test_any_minus_inf_ahead_is_a_stop(profile, index, speed) -> None:
 @settings(max_examples=200, deadline=None)
 @given(profile=profile_names, x=st.floats(0.3, 9.0), y=st.floats(-0.1, 0.1), speed=st.floats(0.0, 4.0),
        method=st.sampled_from(["box", "ttc", "box+ttc"]), rule=st.sampled_from(["turn", "friction"]))
+# found by hypothesis in a full run: one MIT-sim beam hits the post 0.30 m ahead, and the arc that
+# passes that hit by the half width still meets the post (it lies partly between two beams)
+@example(profile="mit_sim", x=0.3046875, y=0.078125, speed=1.0, method="ttc", rule="turn")
 def test_a_2cm_post_in_the_path_is_a_stop_or_the_governor_slows_for_it(profile, x, y, speed, method, rule) -> None:
     """Never a speed the envelope cannot stop from before the post: either the core stops, or
     its speed limit stops the car short of the post's near side (what the governor promises)."""

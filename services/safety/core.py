@@ -152,7 +152,10 @@ class SafetyCore:
         free_by_arc = {arc: _kth(path, k_ttc) for arc, path in paths.items()}
         current = min(arcs, key=lambda arc: abs(arc - steering))
         free = free_by_arc[current]  # the governor: stoppable on the arc the car is on, no swerve counted on
-        ttc_points = min(int((path <= limit).sum()) for path in paths.values())
+        # No stop while some reachable arc clears what is in the way, judged with the unseen gap
+        # between beams beside each return (a swerve past a thin post must not rely on its one hit).
+        escapes = {arc: path if arc == current else corridor_distance(scan, arc, half_width, unseen=True) for arc, path in paths.items()}
+        ttc_points = min(int((path <= limit).sum()) for path in escapes.values())
         nearest = max(float(path.min(initial=math.inf)) for path in paths.values())
         ttc_min = nearest / v if v > 1e-6 else math.inf
         ttc_fires = p.method in ("ttc", "box+ttc") and ttc_points >= k_ttc

@@ -22,9 +22,13 @@ from schemas import car
 from schemas.messages import LaserScan
 
 
-def corridor_distance(scan: LaserScan, steering: float, half_width: float, wheelbase: float = car.WHEELBASE_M) -> np.ndarray:
+def corridor_distance(scan: LaserScan, steering: float, half_width: float, wheelbase: float = car.WHEELBASE_M,
+                      unseen: bool = False) -> np.ndarray:
     """Distance (m) the LiDAR travels along the arc of ``steering`` before reaching each beam's
-    return; +inf for beams that are not returns or lie outside the swept corridor."""
+    return; +inf for beams that are not returns or lie outside the swept corridor. ``unseen``:
+    the corridor is wider, at each return, by the gap to the next beam there (range x angle
+    increment): what stands between two beams is not seen, so an arc that passes a return by
+    less than that may still meet it (a 2 cm post hit by one beam of the MIT-sim LiDAR)."""
     r = np.asarray(scan.ranges, dtype=np.float64)
     with np.errstate(invalid="ignore"):
         valid = np.isfinite(r) & (r >= scan.range_min) & (r <= scan.range_max) & (r > 0.0)
@@ -36,6 +40,8 @@ def corridor_distance(scan: LaserScan, steering: float, half_width: float, wheel
     a = scan.angles()[use]
     rv = np.where(close[use], max(scan.range_min, 0.0), r[use])
     x, y = rv * np.cos(a), rv * np.sin(a)
+    if unseen:
+        half_width = half_width + rv * abs(scan.angle_increment)
     kappa = math.tan(steering) / wheelbase  # rear-axle curvature, CCW positive
     if abs(kappa) < 1e-3:
         inside = (x > 0.0) & (np.abs(y) <= half_width)
