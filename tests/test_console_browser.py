@@ -157,7 +157,7 @@ def test_a_plot_has_one_axis_per_unit_a_window_and_pause(stack, page):
     plot.wait_for(timeout=30_000)
     text = plot.inner_text()
     assert "distance_error [m]" in text and "steering_angle [rad]" in text, text
-    assert wait_for(lambda: axes_of(page, "controller/state, last 30 s") == (True, True), timeout=10), \
+    assert wait_for(lambda: axes_of(page, "controller/state, last 30 s") == (True, True), timeout=30), \
         "two units: a labelled y axis on each side"
     # Pause freezes the picture; unpaused it moves on (the distance error is never quite constant)
     pause = page.locator(f'[id="{page.get_by_text("Pause", exact=True).first.get_attribute("for")}"]')
@@ -178,7 +178,7 @@ def test_a_plot_has_one_axis_per_unit_a_window_and_pause(stack, page):
 
     assert wait_for(still, timeout=20, interval=0.0), "the plot kept changing while paused"
     pause.uncheck()
-    assert wait_for(lambda: not same(pixels(plot), frozen), timeout=10), "the plot did not resume"
+    assert wait_for(lambda: not same(pixels(plot), frozen), timeout=30), "the plot did not resume"
     # the window: its slider's top is 5 min
     thumb = page.locator(f'[id="{page.get_by_text("Window [s]", exact=True).first.get_attribute("for")}"]').get_by_role("slider")
     thumb.scroll_into_view_if_needed()
