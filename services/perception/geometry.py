@@ -199,7 +199,6 @@ def fit_runs(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, sums: PrefixSum
 _SEGMENT_FIELDS = ("x0", "y0", "x1", "y1", "r", "theta", "n_points", "residual")
 
 
-
 def to_segments(fits: Fits) -> list[WallSegment]:
     """Fits as WallSegment messages (built without re-validation: every value is a float from numpy)."""
     cols = zip(fits.x0.tolist(), fits.y0.tolist(), fits.x1.tolist(), fits.y1.tolist(), fits.r.tolist(),

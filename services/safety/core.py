@@ -154,8 +154,11 @@ class SafetyCore:
         free = free_by_arc[current]  # the governor: stoppable on the arc the car is on, no swerve counted on
         # No stop while some reachable arc clears what is in the way, judged with the unseen gap
         # between beams beside each return (a swerve past a thin post must not rely on its one hit).
-        escapes = {arc: path if arc == current else corridor_distance(scan, arc, half_width, unseen=True) for arc, path in paths.items()}
-        ttc_points = min(int((path <= limit).sum()) for path in escapes.values())
+        # Nothing within reach on the car's own arc (the common case) needs no other arc looked at.
+        ttc_points = int((paths[current] <= limit).sum())
+        if ttc_points:
+            ttc_points = min([ttc_points, *(int((corridor_distance(scan, arc, half_width, unseen=True) <= limit).sum())
+                                            for arc in arcs if arc != current)])
         nearest = max(float(path.min(initial=math.inf)) for path in paths.values())
         ttc_min = nearest / v if v > 1e-6 else math.inf
         ttc_fires = p.method in ("ttc", "box+ttc") and ttc_points >= k_ttc
