@@ -46,7 +46,7 @@ from dashboard import presets
 from dashboard.auth import Sessions, load_or_create_token, session_seconds
 from dashboard.cars import OVERVIEW, CarDirectory, CarError, check_car, overview_markdown, row_from
 from dashboard.console import ConsoleView
-from dashboard.controls import ParamPanel, control_specs
+from dashboard.controls import ParamPanel, control_specs, show
 from dashboard.scene import COLORS, LAYERS, SceneView, yaw_wxyz
 from dashboard.logbook import LogBook
 from dashboard.measure import MeasureError, Measurement
@@ -766,9 +766,7 @@ class Dashboard(Observer[DashboardParams]):
     def _update_session(self, cg: "ClientGui") -> None:
         if cg.session_md is not None:
             left = self.sessions.remaining(cg.client.client_id)
-            text = f"**operator** · session ends in {left / 60:.0f} min"
-            if cg.session_md.content != text:
-                cg.session_md.content = text
+            show(cg.session_md, f"**operator** · session ends in {left / 60:.0f} min")
 
     def _expire_sessions(self) -> None:
         for cid in self.sessions.expired():
@@ -1225,9 +1223,10 @@ class Dashboard(Observer[DashboardParams]):
                     self._follow(snap)
                 if started - last_console >= CONSOLE_S:
                     last_console = started
-                    self._update_consoles(time.monotonic(), topics=started - last_topics >= TOPICS_S)
-                    if started - last_topics >= TOPICS_S:
+                    topics = started - last_topics >= TOPICS_S
+                    if topics:
                         last_topics = started
+                    self._update_consoles(time.monotonic(), topics=topics)
                     self._update_recording()
                     self._update_cars(snap)
                 if started - last_health >= HEALTH_S:
@@ -1360,9 +1359,7 @@ class Dashboard(Observer[DashboardParams]):
         recovery = L.get("recovery")
         if recovery is not None and (recovery.mode != "idle" or recovery.attempts):
             lines.append(f"**Recovery** {recovery.mode} · attempt {recovery.attempts} · backed {recovery.backed:.2f} m · {recovery.reason}")
-        text = "  \n".join(lines)
-        if text != self.status_md.content:
-            self.status_md.content = text
+        show(self.status_md, "  \n".join(lines))
 
     def _update_banner(self, snap: Snapshot) -> None:
         """The E-STOP banner under the button: latched or released (the mux's status or its
@@ -1370,10 +1367,8 @@ class Dashboard(Observer[DashboardParams]):
         mux = snap.latest.get("mux")
         latched = (mux is not None and mux.estop_latched) or bool(snap.params.get("mux", {}).get("estop_latched"))
         if not snap.param_errors.get("estop"):
-            text = (f"**🛑 E-STOP LATCHED** on **{self.selected}** (zero speed until released)" if latched
-                    else f"e-stop of **{self.selected}**: released")
-            if text != self.estop_md.content:
-                self.estop_md.content = text
+            show(self.estop_md, f"**🛑 E-STOP LATCHED** on **{self.selected}** (zero speed until released)" if latched
+                 else f"e-stop of **{self.selected}**: released")
 
     def _update_plot(self, snap: Snapshot) -> None:
         h = snap.history

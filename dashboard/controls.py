@@ -316,6 +316,12 @@ class ParamPanel:
             self._status(f"✓ {self.service}: live")
 
     def _status(self, text: str) -> None:
-        """The status line, assigned only when it changes (every sync comes by here)."""
-        if self.status.content != text:
-            self.status.content = text
+        """The status line (every sync comes by here)."""
+        show(self.status, text)
+
+
+def show(md: Any, text: str) -> None:
+    """Set a markdown widget's text only when it changes: each assignment is a redraw in every
+    browser, whose main thread an E-STOP click waits behind."""
+    if md.content != text:
+        md.content = text
