@@ -162,18 +162,24 @@ class SimBridge:
                 timer.due = time.monotonic()  # next scan at once
 
     def _peers_ready(self) -> bool:
-        """Lockstep warm-up: the services that answer a scan hold liveliness tokens (or we have
-        waited ``WARMUP_WAIT_S``), plus a short grace for their subscriptions to be routed."""
+        """Lockstep warm-up: the services that answer a scan hold liveliness tokens and someone
+        (the evaluation's harness, a recorder, the dashboard) is subscribed to the ground truth,
+        the run's record (or we have waited ``WARMUP_WAIT_S``), plus a short grace for the
+        peers' subscriptions to be routed. Without the watcher the first truths went nowhere
+        when warm service processes came up before the harness's subscription had reached us."""
         now = time.monotonic()
         if self.ready_at is None:
             self.warmup_since = self.warmup_since or now
             replies = self.node.session.liveliness().get(alive_key(self.node.car, "*"), timeout=0.3)
             alive = {str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None}
             missing = sorted(set(LOCKSTEP_PEERS) - alive)
-            if missing and now - self.warmup_since < WARMUP_WAIT_S:
+            watched = self.truth_out.matched
+            if (missing or not watched) and now - self.warmup_since < WARMUP_WAIT_S:
                 return False
             if missing:
                 self.node.log(f"lockstep: starting without {', '.join(missing)}; their scans will be misses")
+            if not watched:
+                self.node.log("lockstep: starting with nobody subscribed to the ground truth")
             self.ready_at = now + WARMUP_GRACE_S
         return now >= self.ready_at
 

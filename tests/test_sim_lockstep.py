@@ -108,3 +108,57 @@ def test_gate_holds_a_stop_verdict_until_the_stop_command_arrives(order):
         results.append(gate.complete(5, need))
     assert all(r is None for r in results[:-1])
     assert results[-1] is not None and results[-1]["safety"].speed == 0.0
+
+
+def test_the_first_lockstep_scan_waits_for_someone_to_record_the_ground_truth():
+    """Warm service processes come up in a fraction of a second, sooner than the evaluation's
+    subscription to the ground truth can reach the simulator; the simulator used to start stepping
+    as soon as the answering services were alive, and the first truths went nowhere (a run failed
+    with "ground truth of scans [1, 2, 3, 4] never arrived"). Here every answering service is
+    alive and answers at once, and the ground truth is subscribed to only 1.5 s later: its first
+    sample must still be scan 1's, and none may be skipped."""
+    import threading
+    import time
+
+    import zenoh
+
+    from schemas.codec import decode, encode
+    from schemas.messages import GroundTruth, LaserScan
+    from schemas.params import SimParams
+    from schemas.topics import DRIVE_OUT, SCAN, TRUTH, alive_key
+    from services.runtime.lockstep import LOCKSTEP_PEERS
+    from services.runtime.ports import free_loopback_port
+    from services.runtime.zenoh_config import ZenohSettings, open_session
+    from sim_bridge.service import build
+
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    host = open_session(ZenohSettings(connect=[], listen=[endpoint]))
+    declared = [host.liveliness().declare_token(alive_key(service=name)) for name in LOCKSTEP_PEERS]
+    answer = host.declare_publisher(DRIVE_OUT.key())
+
+    def on_scan(sample) -> None:  # the mux's answer to every scan, at once
+        scan = decode(sample.payload.to_bytes(), LaserScan)
+        answer.put(encode(DriveCommand(stamp=scan.stamp, seq=scan.seq, source="autonomy", speed=0.5)))
+
+    declared.append(host.declare_subscriber(SCAN.key(), on_scan))
+    node = build(ZenohSettings(connect=[endpoint]), SimParams(clock="lockstep"))
+    runner = threading.Thread(target=node.run, daemon=True)
+    runner.start()
+    seqs: list[int] = []
+    try:
+        time.sleep(1.5)
+        declared.append(host.declare_subscriber(TRUTH.key(), lambda s: seqs.append(decode(s.payload.to_bytes(), GroundTruth).seq)))
+        deadline = time.monotonic() + 30.0
+        while len(seqs) < 20 and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        node.stop_event.set()
+        runner.join(10.0)
+        for d in declared:
+            d.undeclare()
+        answer.undeclare()
+        host.close()
+    assert len(seqs) >= 20, seqs
+    assert seqs[0] == 1, f"the ground truth began at scan {seqs[0]}: scans 1..{seqs[0] - 1} went unrecorded"
+    distinct = sorted(set(seqs))
+    assert distinct == list(range(1, distinct[-1] + 1)), distinct[:30]

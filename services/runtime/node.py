@@ -76,6 +76,14 @@ class Publisher(Generic[M]):
         if self._counts is not None:
             self._counts[self.topic.name] = self._counts.get(self.topic.name, 0) + 1
 
+    @property
+    def matched(self) -> bool:
+        """Some subscriber is known to this session for the topic: a put now reaches it."""
+        try:
+            return bool(self._pub.matching_status.matching)
+        except Exception:
+            return False  # undeclared, or the session is gone
+
     def close(self) -> None:
         """Undeclare it (a publisher for another car that is no longer watched)."""
         try:
