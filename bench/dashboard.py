@@ -30,9 +30,14 @@ from schemas.services import CONTROL_PATH
 from services.runtime.ports import free_loopback_port
 
 CHROMIUM_ARGS = [
-    "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+    "--no-sandbox", "--disable-quic", "--no-first-run", "--disable-background-networking",
     "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
 ]
+"""Headless Chromium as the benchmark and the browser tests run it: WebGL and compositing on
+SwiftShader (this machine has no GPU), composited in Chromium's GPU process as a browser with a
+GPU composites. Not ``--disable-gpu``: that forces software compositing, which reads every WebGL
+frame back on the page's own thread (``GLES2::ReadPixels``, 82 % of that thread in a trace),
+so a click waited for whole frames -- no user's browser does that."""
 CONTROL = list(CONTROL_PATH)
 
 

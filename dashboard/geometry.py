@@ -177,6 +177,28 @@ def planned_arc(steering: float, wheelbase: float = car.WHEELBASE_M, length: flo
     return np.stack([np.sin(k * s) / k, (1.0 - np.cos(k * s)) / k], axis=1)
 
 
+def grid_segments(centre: tuple[float, float], span: float, step: float, skip_every: int = 0, z: float = 0.0) -> np.ndarray:
+    """The lines of a square grid, (N, 2, 3) segments: every ``step`` m on the map frame's axes
+    (whole multiples of ``step``), across a ``span``-metre square centred on ``centre``;
+    ``skip_every`` = k leaves out every k-th line (a coarser grid draws those)."""
+    half = span / 2.0
+    segs = []
+    for axis in (0, 1):
+        lo, hi = centre[axis] - half, centre[axis] + half
+        k0, k1 = math.ceil(lo / step - 1e-9), math.floor(hi / step + 1e-9)
+        for k in range(k0, k1 + 1):
+            if skip_every and k % skip_every == 0:
+                continue
+            at = k * step
+            a, b = (at, centre[1 - axis] - half), (at, centre[1 - axis] + half)
+            segs.append((a, b) if axis == 0 else (a[::-1], b[::-1]))
+    out = np.zeros((len(segs), 2, 3), dtype=np.float32)
+    if segs:
+        out[:, :, :2] = np.asarray(segs, dtype=np.float32)
+    out[:, :, 2] = z
+    return out
+
+
 def polyline_segments(points: np.ndarray, z: float = 0.0) -> np.ndarray:
     """(N, 2) polyline -> (N-1, 2, 3) line segments for viser."""
     p = np.asarray(points, dtype=np.float32).reshape(-1, 2)

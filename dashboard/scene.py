@@ -13,6 +13,7 @@ at every frame). A frame whose inputs are the ones already drawn sends nothing.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -53,6 +54,27 @@ PAD_SEGMENT = np.array([[1e5, 1e5, 0.0], [1e5 + 1.0, 1e5, 0.0]], dtype=np.float3
 """Padding of a line buffer beyond its real segments: far off any map, out of every view, 1 m long
 (a shorter one is zero-length in float32 out there, and a line shader normalises its direction)."""
 LAYERS = ("map", "scan", "walls", "box", "trail", "car")
+GRID_CELL_M = 1.0
+GRID_SECTION_M = 5.0
+
+
+@dataclass
+class GridLines:
+    """The grid under the map, drawn as thin line segments. Not viser's grid node: that one is a
+    plane whose fragment shader computes the lines at every pixel of the view, and in a browser
+    without a GPU (headless Chromium's SwiftShader) drawing it took most of each frame while the
+    E-STOP click waited for the page's thread."""
+
+    cells: Any
+    sections: Any
+    cell_size: float
+    """m between lines."""
+    section_size: float
+    """m between the darker lines."""
+    width: float
+    """m (x)."""
+    height: float
+    """m (y)."""
 """What the layer toggles show or hide; every scene node belongs to one."""
 
 
@@ -163,8 +185,7 @@ class SceneView:
         self.map_handle: Any = None
         self.map_points: np.ndarray = np.zeros((0, 2))
         """Map-frame wall cells the page draws (``map_wall_points``)."""
-        self.grid_handle = scene.add_grid("/grid", width=40.0, height=40.0, cell_size=1.0, section_size=5.0,
-                                          plane="xy", position=(0.0, 0.0, -0.03))
+        self.grid_handle: GridLines = self._draw_grid((0.0, 0.0), 40.0)
         self._scale_bar: Any = None
 
     def drawn(self, name: str) -> np.ndarray:
@@ -184,6 +205,16 @@ class SceneView:
             self._points.visible = bool(shown)
 
     # --- helpers --------------------------------------------------------------------------
+
+    def _draw_grid(self, centre: tuple[float, float], span: float) -> "GridLines":
+        """1 m cells and 5 m sections over a ``span``-metre square, as two nodes of thin lines."""
+        cells = geo.grid_segments(centre, span, GRID_CELL_M, skip_every=round(GRID_SECTION_M / GRID_CELL_M), z=-0.03)
+        sections = geo.grid_segments(centre, span, GRID_SECTION_M, z=-0.03)
+        scene = self.server.scene
+        return GridLines(
+            cells=scene.add_line_segments("/grid/cells", cells, (200, 200, 200), thickness=1.0, thickness_units="screen"),
+            sections=scene.add_line_segments("/grid/sections", sections, (140, 140, 140), thickness=1.5, thickness_units="screen"),
+            cell_size=GRID_CELL_M, section_size=GRID_SECTION_M, width=span, height=span)
 
     def _line(self, name: str, segments: np.ndarray, color: tuple[int, int, int], thickness: float) -> None:
         handle = self._lines.get(name)
@@ -251,8 +282,7 @@ class SceneView:
         # the grid: 1 m cells, 5 m sections, whole metres on the map frame's axes
         gx, gy = round(centre[0]), round(centre[1])
         span = float(math.ceil(size / 5.0 + 2) * 5)
-        self.grid_handle = self.server.scene.add_grid("/grid", width=span, height=span, cell_size=1.0, section_size=5.0,
-                                                      plane="xy", position=(float(gx), float(gy), -0.03))
+        self.grid_handle = self._draw_grid((float(gx), float(gy)), span)
         # a 5 m scale bar under the map's lower-left corner
         x0, y0 = float(lo[0]), float(lo[1]) - 1.0
         self._scale_bar = self.server.scene.add_line_segments(

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from bench.dashboard import CHROMIUM_ARGS  # one set of flags for the tests, the benchmark and the screenshots
 from dashboard.app import scenario_requests
 from schemas.scenario import Scenario, load_scenario
 from schemas.topics import TRUTH
@@ -25,10 +26,6 @@ from tests.dashboard_login import ENV
 STATA_DEMO = Path(__file__).resolve().parents[1] / "scenarios" / "demo" / "demo_stata.yaml"
 """The default demo (./run.sh): the Stata basement, whose map origin has yaw 3.14."""
 CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-    "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
-]
 
 sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
 if not (os.path.exists(CHROMIUM) or shutil.which("chromium")):
@@ -37,7 +34,7 @@ if not (os.path.exists(CHROMIUM) or shutil.which("chromium")):
 
 @contextlib.contextmanager
 def chromium() -> Iterator:
-    """Debian chromium launched headless by playwright (software WebGL), closed afterwards."""
+    """Debian chromium launched headless by playwright (WebGL on SwiftShader, bench.dashboard.CHROMIUM_ARGS), closed afterwards."""
     with sync_api.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         try:
