@@ -103,6 +103,10 @@ def aim_distance(tap, seconds: float = 2.0, at_least: int = 20, timeout: float =
     return float(np.median(d))
 
 
+STATA_SETTLED_S = 6.0
+"""Sim seconds into the Stata demo after which its car follows the wall."""
+
+
 @pytest.fixture(params=["building_31", "stata_demo"])
 def on_map(request, stack):
     """The test on the stack's own map (building_31, origin yaw 0), then on the default demo (the
@@ -115,6 +119,10 @@ def on_map(request, stack):
         return
     with scenario_loaded(client, STATA_DEMO) as scenario:
         assert client.get_params("sim_bridge").values["map"] == scenario.map == "stata_basement"
+        # the demo starts 1 m from its wall and closes in for ~5 s (the aim point 2.3 -> 0.5 m
+        # ahead): begin once it follows the wall, as the car on building_31 already does
+        truth = client.tap(TRUTH)
+        assert wait_for(lambda: truth.latest is not None and truth.latest.stamp >= STATA_SETTLED_S, timeout=60), truth.latest
         yield request.param
 
 
@@ -180,7 +188,7 @@ def test_refused_value_shows_the_reason(stack, page):
     assert client.get_params("controller").values["angle_kp"] == before
 
 
-def test_estop_gives_the_bridge_zero_speed_until_released(stack, page):
+def test_estop_gives_the_bridge_zero_speed_until_released(stack, page, on_map):
     """A teleop input keeps asking for 1 m/s (it outranks autonomy and safety, so the test does not
     depend on how well the car drives); the page's E-STOP must still bring drive/out to zero."""
     client = stack["client"]
@@ -299,7 +307,7 @@ def test_shift_click_places_the_car(stack, page):
     assert client.set_params("controller", {"speed": 1.0}).ok
 
 
-def test_teleop_keys_drive_the_simulated_car_and_release_stops_it(stack, page):
+def test_teleop_keys_drive_the_simulated_car_and_release_stops_it(stack, page, on_map):
     """Off by default; an operator turns it on, holds the up arrow: drive/teleop from the page wins
     the mux and the simulated car moves; release: zero speed (dead-man), and the car stops."""
     client = stack["client"]
@@ -358,7 +366,7 @@ def in_view(box: dict | None) -> bool:
         and box["x"] + box["width"] <= PHONE["width"] and box["y"] + box["height"] <= PHONE["height"]
 
 
-def test_the_phone_layout_shows_the_car_with_the_panel_a_drawer(stack, page):
+def test_the_phone_layout_shows_the_car_with_the_panel_a_drawer(stack, page, on_map):
     """At 390x844 the panel is a drawer, closed at load: the follow view keeps the car at the
     canvas centre, uncovered, with the drawer closed and open; the drawer's button opens it onto
     the parameters; E-STOP is on screen and stops the car in both states."""
@@ -437,7 +445,7 @@ def moved_from(truth, pose) -> float:
     return math.hypot(truth.latest.pose.x - pose.x, truth.latest.pose.y - pose.y)
 
 
-def test_follow_view_keeps_the_car_centred_and_free_view_does_not_move(stack, page):
+def test_follow_view_keeps_the_car_centred_and_free_view_does_not_move(stack, page, on_map):
     """Follow car (the default): while the car drives 2 m it is drawn within 1 m of
     the canvas centre in every screenshot (the camera went with it; a still one would show it 2 m
     off by then). Free: the camera stays where the car was when
@@ -512,7 +520,7 @@ def shown_uncovered(locator) -> str:
         " return hit && e.contains(hit) ? '' : 'covered by ' + (hit ? hit.outerHTML.slice(0, 120) : 'nothing'); }")
 
 
-def test_at_1280x800_estop_and_the_active_laws_sliders_show_together(stack, page):
+def test_at_1280x800_estop_and_the_active_laws_sliders_show_together(stack, page, on_map):
     """An operator at 1280x800 with the Parameters folder open on the controller tab, scrolled to
     the active law's sliders: every one of them and E-STOP are in the viewport at once, none
     covered (the element at each one's centre is that element). The operator's page, made
