@@ -14,7 +14,7 @@ import collections
 import time
 from typing import Any
 
-from schemas.messages import DriveCommand, Pose
+from schemas.messages import DriveCommand
 from schemas.params import SIM_REBUILD, SimParams
 from schemas.topics import DRIVE_OUT, ODOM, SCAN, TRUTH, alive_key
 from services.runtime.lockstep import LOCKSTEP_PEERS, WARMUP_GRACE_S, WARMUP_RESEND_S, WARMUP_WAIT_S

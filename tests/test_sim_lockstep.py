@@ -120,8 +120,6 @@ def test_the_first_lockstep_scan_waits_for_someone_to_record_the_ground_truth():
     import threading
     import time
 
-    import zenoh
-
     from schemas.codec import decode, encode
     from schemas.messages import GroundTruth, LaserScan
     from schemas.params import SimParams
