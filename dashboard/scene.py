@@ -54,16 +54,19 @@ PAD_SEGMENT = np.array([[1e5, 1e5, 0.0], [1e5 + 1.0, 1e5, 0.0]], dtype=np.float3
 """Padding of a line buffer beyond its real segments: far off any map, out of every view, 1 m long
 (a shorter one is zero-length in float32 out there, and a line shader normalises its direction)."""
 LAYERS = ("map", "scan", "walls", "box", "trail", "car")
+"""What the layer toggles show or hide; every scene node belongs to one."""
 GRID_CELL_M = 1.0
+"""m between the grid's lines."""
 GRID_SECTION_M = 5.0
+"""m between its darker lines."""
 
 
 @dataclass
 class GridLines:
     """The grid under the map, drawn as thin line segments. Not viser's grid node: that one is a
-    plane whose fragment shader computes the lines at every pixel of the view, and in a browser
-    without a GPU (headless Chromium's SwiftShader) drawing it took most of each frame while the
-    E-STOP click waited for the page's thread."""
+    plane whose fragment shader computes the lines at every pixel of the view; in headless
+    Chromium on SwiftShader (no GPU) the page's long tasks, which an E-STOP click waits behind,
+    averaged 148 ms with it and 88 ms without (software compositing, this project's 2-core machine)."""
 
     cells: Any
     sections: Any
@@ -75,7 +78,6 @@ class GridLines:
     """m (x)."""
     height: float
     """m (y)."""
-"""What the layer toggles show or hide; every scene node belongs to one."""
 
 
 def layer_of(name: str) -> str:

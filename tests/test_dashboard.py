@@ -434,17 +434,17 @@ def test_layer_toggles_hide_and_show_their_nodes_and_the_grid_and_scale_bar_are_
         assert (g.cell_size, g.section_size) == (1.0, 5.0)
         lo, hi = view.map_points.min(axis=0), view.map_points.max(axis=0)
         assert g.width >= hi[0] - lo[0] and g.height >= hi[1] - lo[1]
-        cells, sections = np.asarray(g.cells.points), np.asarray(g.sections.points)
-        for lines, step, others in ((cells, 1.0, True), (sections, 5.0, False)):
-            upright = lines[lines[:, 0, 0] == lines[:, 1, 0]]  # lines of constant x
-            across = lines[lines[:, 0, 1] == lines[:, 1, 1]]
-            assert len(upright) + len(across) == len(lines) and len(upright) and len(across)
+        # the lines themselves: whole metres on the map frame's axes, every 5th one a section's
+        # (drawn once, by the sections), together covering the map
+        for lines, step, sections in ((np.asarray(g.cells.points), 1.0, False), (np.asarray(g.sections.points), 5.0, True)):
+            upright = lines[lines[:, 0, 0] == lines[:, 1, 0]]  # constant x
+            across = lines[lines[:, 0, 1] == lines[:, 1, 1]]  # constant y
+            assert len(upright) and len(across) and len(upright) + len(across) == len(lines)
             xs, ys = upright[:, 0, 0], across[:, 0, 1]
             for at in (xs, ys):
-                assert np.allclose(at / step, np.round(at / step))  # whole metres / 5 m on the map's axes
-                assert (np.any(np.round(at) % 5 != 0) if others else np.all(np.round(at) % 5 == 0))
+                assert np.allclose(at / step, np.round(at / step))
+                assert np.all((np.round(at) % 5 == 0) == sections)
             assert xs.min() <= lo[0] and xs.max() >= hi[0] - step and ys.min() <= lo[1] and ys.max() >= hi[1] - step
-        assert not np.any(np.isin(np.round(cells[cells[:, 0, 0] == cells[:, 1, 0]][:, 0, 0]) % 5, [0]))  # sections drawn once
         bar = np.asarray(view._scale_bar.points)
         assert abs(abs(bar[0, 1, 0] - bar[0, 0, 0]) - 5.0) < 1e-6 and bar[0, 0, 1] == bar[0, 1, 1]
         free_r, free_c = np.nonzero(grid.distance * grid.resolution > 0.8)

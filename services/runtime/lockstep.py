@@ -7,8 +7,9 @@ scenario and a seed give the same trajectory on every run, in one process or acr
    miss (``GroundTruth.lockstep_misses``) and the car keeps its previous command for that period.
 2. **Warm-up**: until the first answer ever arrives, the first scan waits for ``LOCKSTEP_PEERS``
    to be alive and for a subscriber of the ground truth, the run's record (at most
-   ``WARMUP_WAIT_S``, then ``WARMUP_GRACE_S`` for the peers' subscriptions to reach the simulator); then the same scan is re-sent every ``WARMUP_RESEND_S`` until answered,
-   and the clock does not move, so a slow start cannot change the trajectory.
+   ``WARMUP_WAIT_S``, then ``WARMUP_GRACE_S`` for the peers' subscriptions to reach the
+   simulator); then the same scan is re-sent every ``WARMUP_RESEND_S`` until answered, and the
+   clock does not move, so a slow start cannot change the trajectory.
 3. **The mux** (services/mux/service.py) holds back: it releases one drive/out for scan N only
    once ``LockstepGate`` says every input of ``PER_SCAN_INPUTS`` has spoken for N -- autonomy's
    command, and safety's SafetyStatus (published for every scan), plus safety's stop command when
