@@ -33,11 +33,11 @@ CHROMIUM_ARGS = [
     "--no-sandbox", "--disable-quic", "--no-first-run", "--disable-background-networking",
     "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
 ]
-"""Headless Chromium as the benchmark and the browser tests run it: WebGL and compositing on
-SwiftShader (this machine has no GPU), composited in Chromium's GPU process as a browser with a
-GPU composites. Not ``--disable-gpu``: that forces software compositing, which reads every WebGL
-frame back on the page's own thread (``GLES2::ReadPixels``, 82 % of that thread in a trace),
-so a click waited for whole frames -- no user's browser does that."""
+"""Headless Chromium as the benchmark runs it: WebGL and compositing on SwiftShader (this machine
+has no GPU), composited in Chromium's GPU process as a browser with a GPU composites. Not
+``--disable-gpu`` (the browser tests' choice, tests/browser.py): that forces software compositing,
+which reads every WebGL frame back on the page's own thread (``GLES2::ReadPixels``, 82 % of that
+thread in a trace), so a click waited for whole frames -- no user's browser does that."""
 CONTROL = list(CONTROL_PATH)
 
 

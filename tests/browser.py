@@ -13,7 +13,6 @@ from pathlib import Path
 
 import pytest
 
-from bench.dashboard import CHROMIUM_ARGS  # one set of flags for the tests, the benchmark and the screenshots
 from dashboard.app import scenario_requests
 from schemas.scenario import Scenario, load_scenario
 from schemas.topics import TRUTH
@@ -26,6 +25,15 @@ from tests.dashboard_login import ENV
 STATA_DEMO = Path(__file__).resolve().parents[1] / "scenarios" / "demo" / "demo_stata.yaml"
 """The default demo (./run.sh): the Stata basement, whose map origin has yaw 3.14."""
 CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+    "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
+]
+"""The tests' headless Chromium: software compositing (``--disable-gpu``), unlike
+``bench.dashboard.CHROMIUM_ARGS``. Composited in Chromium's one GPU process instead (SwiftShader),
+a page's E-STOP click is far quicker, but a second page's first render starved behind the first
+page's and the follow view's camera lagged the car in the full suite on two loaded cores (three
+failures in one run); each renderer compositing its own frames keeps the pages apart."""
 
 sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
 if not (os.path.exists(CHROMIUM) or shutil.which("chromium")):
@@ -34,7 +42,7 @@ if not (os.path.exists(CHROMIUM) or shutil.which("chromium")):
 
 @contextlib.contextmanager
 def chromium() -> Iterator:
-    """Debian chromium launched headless by playwright (WebGL on SwiftShader, bench.dashboard.CHROMIUM_ARGS), closed afterwards."""
+    """Debian chromium launched headless by playwright (WebGL on SwiftShader, software compositing), closed afterwards."""
     with sync_api.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         try:
