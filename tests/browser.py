@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from bench.dashboard import CHROMIUM_ARGS as BENCH_CHROMIUM_ARGS
 from dashboard.app import scenario_requests
 from schemas.scenario import Scenario, load_scenario
 from schemas.topics import TRUTH
@@ -25,14 +26,11 @@ from tests.dashboard_login import ENV
 STATA_DEMO = Path(__file__).resolve().parents[1] / "scenarios" / "demo" / "demo_stata.yaml"
 """The default demo (./run.sh): the Stata basement, whose map origin has yaw 3.14."""
 CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-    "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
-]
-"""The tests' headless Chromium: software compositing (``--disable-gpu``), unlike
-``bench.dashboard.CHROMIUM_ARGS``. Composited in Chromium's one GPU process instead (SwiftShader),
-a page's E-STOP click is far quicker, but a second page's first render starved behind the first
-page's and the follow view's camera lagged the car in the full suite on two loaded cores (three
+CHROMIUM_ARGS = [*BENCH_CHROMIUM_ARGS, "--disable-gpu"]
+"""The tests' headless Chromium: the benchmark's flags plus software compositing
+(``--disable-gpu``). Composited in Chromium's one GPU process instead (SwiftShader), a page's
+E-STOP click is far quicker, but a second page's first render starved behind the first page's
+and the follow view's camera lagged the car in the full suite on two loaded cores (three
 failures in one run); each renderer compositing its own frames keeps the pages apart."""
 
 sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
